@@ -1,0 +1,6 @@
+//! The `rmi` command line: one file per subcommand, wired together here.
+
+/// Entry point of the `rmi` binary.
+pub fn main() -> std::process::ExitCode {
+    std::process::ExitCode::SUCCESS
+}

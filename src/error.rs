@@ -1,0 +1,36 @@
+//! The crate-wide error type: one variant per module error, each with structured fields.
+
+/// Every error rmi returns. Each module owns its own error enum; this wraps them.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Sim(#[from] crate::sim::Error),
+    #[error(transparent)]
+    Render(#[from] crate::render::Error),
+    #[error(transparent)]
+    Scene(#[from] crate::scene::Error),
+    #[error(transparent)]
+    Rm(#[from] crate::rm::Error),
+    #[error(transparent)]
+    Infer(#[from] crate::infer::Error),
+    #[error(transparent)]
+    Nn(#[from] crate::nn::Error),
+    #[error("{context}: {source}")]
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Usage(String),
+}
+
+/// `Result` with rmi's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// An I/O error with the path or action it concerns.
+    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        Error::Io { context: context.into(), source }
+    }
+}

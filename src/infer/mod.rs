@@ -1,0 +1,8 @@
+//! Reward machine inference from recorded frames: embeddings, DBSCAN, prototypes, labeling, Algorithm 1.
+
+/// Errors of this module.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{0}")]
+    Other(String),
+}

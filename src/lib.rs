@@ -1,0 +1,20 @@
+//! rmi: reward machines inferred from robot demonstrations.
+//!
+//! The crate simulates a Franka Emika Panda doing block manipulation in MuJoCo 2.2
+//! ([`sim`], [`render`], [`scene`]), infers a reward machine from recorded camera
+//! frames with no predefined propositions ([`rm`], [`infer`]) and runs the neural
+//! networks of the method through ONNX Runtime ([`nn`]).
+//!
+//! It follows Baert, Leroux and Simoens, *Reward Machine Inference for Robotic
+//! Manipulation* (the paper in `shared/paper`), and uses its names throughout.
+
+pub mod cli;
+pub mod error;
+pub mod infer;
+pub mod nn;
+pub mod render;
+pub mod rm;
+pub mod scene;
+pub mod sim;
+
+pub use error::{Error, Result};
