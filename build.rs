@@ -1,1 +1,44 @@
-fn main(){}
+//! Build script: links Debian's MuJoCo 2.2.2, compiles the headless GL context code in
+//! `vendor/`, and (only with the `regen-bindings` feature) regenerates `bindings/mujoco.rs`.
+
+fn main() {
+    println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-changed=vendor/glctx.c");
+    println!("cargo:rerun-if-env-changed=MUJOCO_LIB_DIR");
+
+    // Debian ships no pkg-config file for MuJoCo; the library lives in the multiarch dir.
+    if let Ok(dir) = std::env::var("MUJOCO_LIB_DIR") {
+        println!("cargo:rustc-link-search=native={dir}");
+    }
+    println!("cargo:rustc-link-lib=dylib=mujoco");
+
+    // EGL and OSMesa are loaded with dlopen at run time (one GL platform per process),
+    // so only libdl is linked here.
+    cc::Build::new()
+        .file("vendor/glctx.c")
+        .warnings(true)
+        .extra_warnings(true)
+        .compile("rmi_glctx");
+    println!("cargo:rustc-link-lib=dylib=dl");
+
+    #[cfg(feature = "regen-bindings")]
+    regen::bindings();
+}
+
+#[cfg(feature = "regen-bindings")]
+mod regen {
+    pub fn bindings() {
+        let out = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bindings/mujoco.rs");
+        let b = bindgen::Builder::default()
+            .header("/usr/include/mujoco/mujoco.h")
+            .allowlist_function("mj.*")
+            .allowlist_type("mj.*")
+            .allowlist_var("mj.*")
+            .derive_default(true)
+            .layout_tests(false)
+            .generate_comments(false)
+            .generate()
+            .expect("bindgen failed on /usr/include/mujoco/mujoco.h (is libclang-dev installed?)");
+        b.write_to_file(&out).expect("cannot write bindings/mujoco.rs");
+    }
+}

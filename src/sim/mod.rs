@@ -1,8 +1,104 @@
 //! The safe MuJoCo 2.2 layer: models, data, typed ids, stepping, contacts, Jacobians.
+//!
+//! All of rmi's `unsafe` code for physics lives in this module (the GL/rendering half
+//! lives in [`crate::render`]). Every entry point installs MuJoCo error and warning
+//! handlers first, so MuJoCo never waits on stdin or exits the process.
 
-/// Errors of this module.
+mod data;
+pub(crate) mod ffi;
+mod handler;
+mod model;
+
+pub use data::{Contact, Data, SimState};
+pub use model::{ActuatorId, BodyId, CameraId, GeomId, JointId, KeyId, Model, SiteId};
+
+/// `Result` with this module's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// The kinds of named MuJoCo objects rmi resolves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ObjKind {
+    Body,
+    Joint,
+    Geom,
+    Site,
+    Camera,
+    Actuator,
+    Key,
+}
+
+impl ObjKind {
+    fn raw(self) -> i32 {
+        (match self {
+            ObjKind::Body => ffi::mjtObj__mjOBJ_BODY,
+            ObjKind::Joint => ffi::mjtObj__mjOBJ_JOINT,
+            ObjKind::Geom => ffi::mjtObj__mjOBJ_GEOM,
+            ObjKind::Site => ffi::mjtObj__mjOBJ_SITE,
+            ObjKind::Camera => ffi::mjtObj__mjOBJ_CAMERA,
+            ObjKind::Actuator => ffi::mjtObj__mjOBJ_ACTUATOR,
+            ObjKind::Key => ffi::mjtObj__mjOBJ_KEY,
+        }) as i32
+    }
+}
+
+impl std::fmt::Display for ObjKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = match self {
+            ObjKind::Body => "body",
+            ObjKind::Joint => "joint",
+            ObjKind::Geom => "geom",
+            ObjKind::Site => "site",
+            ObjKind::Camera => "camera",
+            ObjKind::Actuator => "actuator",
+            ObjKind::Key => "keyframe",
+        };
+        f.write_str(s)
+    }
+}
+
+/// MuJoCo's warning kinds (`mjtWarning`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Warning {
+    Inertia,
+    ContactFull,
+    ConstraintFull,
+    VisualGeomFull,
+    BadQpos,
+    BadQvel,
+    BadQacc,
+    BadCtrl,
+}
+
+impl Warning {
+    fn from_index(i: usize) -> Self {
+        use Warning::*;
+        [Inertia, ContactFull, ConstraintFull, VisualGeomFull, BadQpos, BadQvel, BadQacc, BadCtrl][i.min(7)]
+    }
+    /// Whether the warning means the physics can no longer be trusted.
+    pub fn is_unstable(self) -> bool {
+        !matches!(self, Warning::Inertia | Warning::VisualGeomFull)
+    }
+}
+
+/// Errors of the simulator layer.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{0}")]
-    Other(String),
+    /// The MJCF could not be loaded or compiled; `message` is MuJoCo's text.
+    #[error("cannot load MuJoCo model {source_name}: {message}")]
+    Load { source_name: String, message: String },
+    /// MuJoCo raised an error inside a call.
+    #[error("MuJoCo error in {call}: {message}")]
+    Mujoco { call: &'static str, message: String },
+    /// The simulation diverged or overflowed a buffer; MuJoCo reset the state.
+    #[error("simulation unstable at t = {time:.4} s: MuJoCo warning {warning:?} (info {info}); the state was reset: lower the time step, gains or velocities, or restart the episode")]
+    Unstable { warning: Warning, info: i32, time: f64 },
+    /// A name that the model does not contain.
+    #[error("the model has no {kind} named {name:?} (available: {})", available.join(", "))]
+    NotFound { kind: ObjKind, name: String, available: Vec<String> },
+    /// An array of the wrong length.
+    #[error("{what} has length {got}, the model needs {expected}")]
+    SizeMismatch { what: String, got: usize, expected: usize },
+    /// An argument rejected before calling MuJoCo.
+    #[error("invalid argument: {0}")]
+    InvalidArgument(String),
 }

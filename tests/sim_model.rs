@@ -1,0 +1,152 @@
+//! Integration tests of the safe MuJoCo layer against the real libmujoco 2.2.2.
+use std::sync::Arc;
+
+use rmi::sim::{Data, Error, Model, ObjKind};
+
+const PENDULUM: &str = r#"
+<mujoco model="pendulum">
+  <compiler angle="radian"/>
+  <option timestep="0.002"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="1 1 0.1"/>
+    <body name="link" pos="0 0 1">
+      <joint name="hinge" type="hinge" axis="0 1 0" range="-3 3" limited="true"/>
+      <geom name="rod" type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="1"/>
+      <site name="tip" pos="0.3 0 0"/>
+    </body>
+    <body name="box" pos="0.5 0 0.2">
+      <freejoint name="box_free"/>
+      <geom name="box_geom" type="box" size="0.025 0.025 0.025" mass="0.1"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="torque" joint="hinge" ctrlrange="-1 1" ctrllimited="true"/>
+  </actuator>
+  <keyframe>
+    <key name="tilted" qpos="0.5 0.5 0 0.2 1 0 0 0"/>
+  </keyframe>
+</mujoco>
+"#;
+
+fn pendulum() -> Arc<Model> {
+    Arc::new(Model::from_xml_string(PENDULUM).expect("pendulum loads"))
+}
+
+#[test]
+fn loads_and_resolves_names() {
+    let m = pendulum();
+    assert_eq!((m.nq(), m.nv(), m.nu()), (8, 7, 1));
+    let j = m.joint("hinge").unwrap();
+    assert_eq!(m.joint_qpos_adr(j), 0);
+    assert_eq!(m.joint_range(j), Some((-3.0, 3.0)));
+    assert_eq!(m.name_of(ObjKind::Body, m.body("box").unwrap().index()).as_deref(), Some("box"));
+    match m.site("nope") {
+        Err(Error::NotFound { kind: ObjKind::Site, name, available }) => {
+            assert_eq!(name, "nope");
+            assert_eq!(available, vec!["tip".to_string()]);
+        }
+        other => panic!("expected NotFound, got {other:?}"),
+    }
+}
+
+#[test]
+fn malformed_mjcf_returns_mujocos_message_and_process_goes_on() {
+    let err = Model::from_xml_string("<mujoco><worldbody><geom type=\"box\"/></worldbody>").unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("cannot load MuJoCo model"), "{msg}");
+    assert!(msg.len() > 40, "MuJoCo's own text should be included: {msg}");
+    let err = Model::from_xml_string("<mujoco><worldbody><geom type=\"nosuchtype\" size=\"1\"/></worldbody></mujoco>")
+        .unwrap_err();
+    assert!(err.to_string().contains("nosuchtype") || err.to_string().to_lowercase().contains("type"), "{err}");
+    let err = Model::from_xml_file("/nonexistent/model.xml").unwrap_err();
+    assert!(err.to_string().contains("/nonexistent/model.xml"), "{err}");
+    // The process is still alive and MuJoCo still works.
+    let m = pendulum();
+    let mut d = Data::new(&m).unwrap();
+    d.step().unwrap();
+}
+
+#[test]
+fn stepping_is_bit_identical_from_the_same_start() {
+    let m = pendulum();
+    let key = m.keyframe("tilted").unwrap();
+    let run = || {
+        let mut d = Data::new(&m).unwrap();
+        d.reset_keyframe(key).unwrap();
+        for i in 0..1000 {
+            d.ctrl_mut()[0] = (i as f64 * 0.01).sin();
+            d.step().unwrap();
+        }
+        d.state()
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a.qpos.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), b.qpos.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    assert_eq!(a.qvel.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), b.qvel.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    assert!(a.time > 1.99 && a.time < 2.01);
+    // The box fell onto the floor and rests there (half size 0.025).
+    assert!((a.qpos[3] - 0.025).abs() < 2e-3, "box z = {}", a.qpos[3]);
+}
+
+#[test]
+fn state_save_restore_and_clone_reproduce_the_future() {
+    let m = pendulum();
+    let mut d = Data::new(&m).unwrap();
+    d.step_n(100).unwrap();
+    let s = d.state();
+    let mut twin = d.clone();
+    d.step_n(200).unwrap();
+    twin.step_n(200).unwrap();
+    assert_eq!(d.qpos(), twin.qpos());
+    let end = d.state();
+    d.set_state(&s).unwrap();
+    d.step_n(200).unwrap();
+    // Restoring qpos/qvel/act/ctrl/warm-start reproduces the future up to solver round-off
+    // (MuJoCo keeps other solver scratch state); exact replays start from a reset instead.
+    let again = d.state();
+    assert_eq!(again.time, end.time);
+    for (a, b) in again.qpos.iter().zip(&end.qpos).chain(again.qvel.iter().zip(&end.qvel)) {
+        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+    }
+}
+
+#[test]
+fn contacts_and_jacobians() {
+    let m = pendulum();
+    let mut d = Data::new(&m).unwrap();
+    d.step_n(500).unwrap();
+    let (floor, boxg) = (m.geom("floor").unwrap(), m.geom("box_geom").unwrap());
+    let cs = d.contacts();
+    assert!(cs.iter().any(|c| (c.geom1 == floor && c.geom2 == boxg) || (c.geom1 == boxg && c.geom2 == floor)));
+    let f = d.contact_force(0).unwrap();
+    assert!(f[0] > 0.0, "normal force positive: {f:?}");
+    assert!(d.contact_force(99).is_err());
+    // Tip Jacobian: the tip moves along the arc, |dp/dq| = 0.3 m.
+    let tip = m.site("tip").unwrap();
+    let (jp, _) = d.jac_site(tip);
+    assert_eq!(jp.shape(), (3, 7));
+    let col = jp.column(0);
+    assert!((col.norm() - 0.3).abs() < 1e-9, "{col}");
+}
+
+#[test]
+fn diverging_simulation_is_a_typed_unstable_error() {
+    let m = pendulum();
+    let mut d = Data::new(&m).unwrap();
+    d.qvel_mut()[0] = f64::NAN;
+    match d.step() {
+        Err(Error::Unstable { .. }) => {}
+        other => panic!("expected Unstable, got {other:?}"),
+    }
+    // MuJoCo reset the state; stepping again works.
+    d.step().unwrap();
+    assert!(d.qvel().iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn set_state_rejects_wrong_lengths() {
+    let m = pendulum();
+    let mut d = Data::new(&m).unwrap();
+    let mut s = d.state();
+    s.qpos.pop();
+    assert!(matches!(d.set_state(&s), Err(Error::SizeMismatch { .. })));
+}
