@@ -9,6 +9,7 @@ pub(crate) mod ffi;
 mod handler;
 mod model;
 
+pub(crate) use handler::{install as install_handlers, take_error};
 pub use data::{Contact, Data, SimState};
 pub use model::{ActuatorId, BodyId, CameraId, GeomId, JointId, KeyId, Model, SiteId};
 

@@ -185,6 +185,10 @@ impl Model {
     pub fn ngeom(&self) -> usize {
         self.raw().ngeom as usize
     }
+    /// Number of cameras.
+    pub fn ncam(&self) -> usize {
+        self.raw().ncam as usize
+    }
     /// Number of keyframes.
     pub fn nkey(&self) -> usize {
         self.raw().nkey as usize
