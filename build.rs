@@ -39,6 +39,7 @@ mod regen {
             .generate_comments(false)
             .generate()
             .expect("bindgen failed on /usr/include/mujoco/mujoco.h (is libclang-dev installed?)");
-        b.write_to_file(&out).expect("cannot write bindings/mujoco.rs");
+        b.write_to_file(&out)
+            .expect("cannot write bindings/mujoco.rs");
     }
 }

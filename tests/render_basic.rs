@@ -39,15 +39,26 @@ fn check_camera(r: &mut Renderer, m: &Model, d: &mut Data, cam: &str) -> Frame {
     let cam = m.camera(cam).unwrap();
     let f = r.render(d, cam).unwrap();
     let cm: CameraModel = r.camera_model(d, cam);
-    let distinct: std::collections::HashSet<[u8; 3]> = (0..f.width * f.height).step_by(7).map(|i| f.pixel(i % f.width, i / f.width)).collect();
-    assert!(distinct.len() > 4, "frame looks blank: {} distinct colours", distinct.len());
+    let distinct: std::collections::HashSet<[u8; 3]> = (0..f.width * f.height)
+        .step_by(7)
+        .map(|i| f.pixel(i % f.width, i / f.width))
+        .collect();
+    assert!(
+        distinct.len() > 4,
+        "frame looks blank: {} distinct colours",
+        distinct.len()
+    );
     for (name, channel) in [("red", 0), ("green", 1), ("blue", 2)] {
         // The top face centre of each block.
         let g = m.geom(name).unwrap();
         let top = d.geom_pos(g) + nalgebra::Vector3::new(0.0, 0.0, 0.025);
         let (u, v) = cm.pixel_of(top).expect("block in view");
         let px = f.pixel(u, v);
-        assert_eq!(dominant(px), channel, "{name} at ({u},{v}) has colour {px:?}");
+        assert_eq!(
+            dominant(px),
+            channel,
+            "{name} at ({u},{v}) has colour {px:?}"
+        );
         assert!(px[channel] > 100, "{name}: {px:?}");
     }
     f
@@ -74,7 +85,10 @@ fn frames_show_each_block_at_its_projected_pixel_and_depth_is_metric() {
 #[test]
 fn wrong_sizes_and_foreign_data_are_errors() {
     let (m, _) = setup();
-    assert!(Renderer::new(&m, 1024, 1024).unwrap_err().to_string().contains("offwidth"));
+    assert!(Renderer::new(&m, 1024, 1024)
+        .unwrap_err()
+        .to_string()
+        .contains("offwidth"));
     let mut r = Renderer::new(&m, 64, 64).unwrap();
     let other = Arc::new(Model::from_xml_string(SCENE).unwrap());
     let mut d2 = Data::new(&other).unwrap();
@@ -84,7 +98,9 @@ fn wrong_sizes_and_foreign_data_are_errors() {
 /// Child half of the parity test: renders with the platform in RMI_GL and writes raw RGB.
 #[test]
 fn child_render_for_parity() {
-    let Ok(out) = std::env::var("RMI_PARITY_OUT") else { return };
+    let Ok(out) = std::env::var("RMI_PARITY_OUT") else {
+        return;
+    };
     let (m, mut d) = setup();
     let mut r = Renderer::new(&m, 128, 128).unwrap();
     let mut bytes = r.render(&mut d, m.camera("front").unwrap()).unwrap().rgb;
@@ -108,7 +124,14 @@ fn egl_and_osmesa_give_the_same_image() {
         images.push(std::fs::read(&out).unwrap());
     }
     assert_eq!(images[0].len(), 2 * 128 * 128 * 3);
-    let differing = images[0].iter().zip(&images[1]).filter(|(a, b)| (**a as i32 - **b as i32).abs() > 2).count();
-    assert!(differing <= images[0].len() / 1000, "{differing} bytes differ between EGL and OSMesa");
+    let differing = images[0]
+        .iter()
+        .zip(&images[1])
+        .filter(|(a, b)| (**a as i32 - **b as i32).abs() > 2)
+        .count();
+    assert!(
+        differing <= images[0].len() / 1000,
+        "{differing} bytes differ between EGL and OSMesa"
+    );
     let _ = GlBackend::OsMesa;
 }

@@ -39,9 +39,17 @@ fn loads_and_resolves_names() {
     let j = m.joint("hinge").unwrap();
     assert_eq!(m.joint_qpos_adr(j), 0);
     assert_eq!(m.joint_range(j), Some((-3.0, 3.0)));
-    assert_eq!(m.name_of(ObjKind::Body, m.body("box").unwrap().index()).as_deref(), Some("box"));
+    assert_eq!(
+        m.name_of(ObjKind::Body, m.body("box").unwrap().index())
+            .as_deref(),
+        Some("box")
+    );
     match m.site("nope") {
-        Err(Error::NotFound { kind: ObjKind::Site, name, available }) => {
+        Err(Error::NotFound {
+            kind: ObjKind::Site,
+            name,
+            available,
+        }) => {
             assert_eq!(name, "nope");
             assert_eq!(available, vec!["tip".to_string()]);
         }
@@ -51,13 +59,22 @@ fn loads_and_resolves_names() {
 
 #[test]
 fn malformed_mjcf_returns_mujocos_message_and_process_goes_on() {
-    let err = Model::from_xml_string("<mujoco><worldbody><geom type=\"box\"/></worldbody>").unwrap_err();
+    let err =
+        Model::from_xml_string("<mujoco><worldbody><geom type=\"box\"/></worldbody>").unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains("cannot load MuJoCo model"), "{msg}");
-    assert!(msg.len() > 40, "MuJoCo's own text should be included: {msg}");
-    let err = Model::from_xml_string("<mujoco><worldbody><geom type=\"nosuchtype\" size=\"1\"/></worldbody></mujoco>")
-        .unwrap_err();
-    assert!(err.to_string().contains("nosuchtype") || err.to_string().to_lowercase().contains("type"), "{err}");
+    assert!(
+        msg.len() > 40,
+        "MuJoCo's own text should be included: {msg}"
+    );
+    let err = Model::from_xml_string(
+        "<mujoco><worldbody><geom type=\"nosuchtype\" size=\"1\"/></worldbody></mujoco>",
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string().contains("nosuchtype") || err.to_string().to_lowercase().contains("type"),
+        "{err}"
+    );
     let err = Model::from_xml_file("/nonexistent/model.xml").unwrap_err();
     assert!(err.to_string().contains("/nonexistent/model.xml"), "{err}");
     // The process is still alive and MuJoCo still works.
@@ -80,8 +97,14 @@ fn stepping_is_bit_identical_from_the_same_start() {
         d.state()
     };
     let (a, b) = (run(), run());
-    assert_eq!(a.qpos.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), b.qpos.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
-    assert_eq!(a.qvel.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), b.qvel.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+    assert_eq!(
+        a.qpos.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        b.qpos.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        a.qvel.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        b.qvel.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
     assert!(a.time > 1.99 && a.time < 2.01);
     // The box fell onto the floor and rests there (half size 0.025).
     assert!((a.qpos[3] - 0.025).abs() < 2e-3, "box z = {}", a.qpos[3]);
@@ -104,7 +127,12 @@ fn state_save_restore_and_clone_reproduce_the_future() {
     // (MuJoCo keeps other solver scratch state); exact replays start from a reset instead.
     let again = d.state();
     assert_eq!(again.time, end.time);
-    for (a, b) in again.qpos.iter().zip(&end.qpos).chain(again.qvel.iter().zip(&end.qvel)) {
+    for (a, b) in again
+        .qpos
+        .iter()
+        .zip(&end.qpos)
+        .chain(again.qvel.iter().zip(&end.qvel))
+    {
         assert!((a - b).abs() < 1e-9, "{a} vs {b}");
     }
 }
@@ -116,7 +144,9 @@ fn contacts_and_jacobians() {
     d.step_n(500).unwrap();
     let (floor, boxg) = (m.geom("floor").unwrap(), m.geom("box_geom").unwrap());
     let cs = d.contacts();
-    assert!(cs.iter().any(|c| (c.geom1 == floor && c.geom2 == boxg) || (c.geom1 == boxg && c.geom2 == floor)));
+    assert!(cs
+        .iter()
+        .any(|c| (c.geom1 == floor && c.geom2 == boxg) || (c.geom1 == boxg && c.geom2 == floor)));
     let f = d.contact_force(0).unwrap();
     assert!(f[0] > 0.0, "normal force positive: {f:?}");
     assert!(d.contact_force(99).is_err());

@@ -33,7 +33,13 @@ pub struct CameraModel {
 
 impl CameraModel {
     /// Builds the model from a fovy, a size and a pose.
-    pub fn new(width: usize, height: usize, fovy_deg: f64, position: Vector3<f64>, rotation: Matrix3<f64>) -> Self {
+    pub fn new(
+        width: usize,
+        height: usize,
+        fovy_deg: f64,
+        position: Vector3<f64>,
+        rotation: Matrix3<f64>,
+    ) -> Self {
         let focal = 0.5 * height as f64 / (0.5 * fovy_deg.to_radians()).tan();
         let mut rot = [0.0; 9];
         for r in 0..3 {
@@ -61,7 +67,9 @@ impl CameraModel {
 
     /// The 3x3 intrinsic matrix K.
     pub fn intrinsics(&self) -> Matrix3<f64> {
-        Matrix3::new(self.focal, 0.0, self.cx, 0.0, self.focal, self.cy, 0.0, 0.0, 1.0)
+        Matrix3::new(
+            self.focal, 0.0, self.cx, 0.0, self.focal, self.cy, 0.0, 0.0, 1.0,
+        )
     }
 
     fn rot(&self) -> Matrix3<f64> {
@@ -88,12 +96,17 @@ impl CameraModel {
     pub fn pixel_of(&self, world: Vector3<f64>) -> Option<(usize, usize)> {
         let (p, _) = self.project(world)?;
         let (u, v) = (p.x.floor(), p.y.floor());
-        (u >= 0.0 && v >= 0.0 && (u as usize) < self.width && (v as usize) < self.height).then(|| (u as usize, v as usize))
+        (u >= 0.0 && v >= 0.0 && (u as usize) < self.width && (v as usize) < self.height)
+            .then(|| (u as usize, v as usize))
     }
 
     /// The world point at continuous pixel coordinates `(u, v)` and optical-axis depth.
     pub fn unproject(&self, u: f64, v: f64, depth: f64) -> Vector3<f64> {
-        let pc = Vector3::new((u - self.cx) * depth / self.focal, -(v - self.cy) * depth / self.focal, -depth);
+        let pc = Vector3::new(
+            (u - self.cx) * depth / self.focal,
+            -(v - self.cy) * depth / self.focal,
+            -depth,
+        );
         self.pos() + self.rot() * pc
     }
 
@@ -110,7 +123,13 @@ mod tests {
     fn looking_down() -> CameraModel {
         // A camera 1 m above the origin looking straight down: camera x = world x,
         // camera y = world y, camera z = world z (up), so it looks along -z.
-        CameraModel::new(256, 256, 45.0, Vector3::new(0.0, 0.0, 1.0), Matrix3::identity())
+        CameraModel::new(
+            256,
+            256,
+            45.0,
+            Vector3::new(0.0, 0.0, 1.0),
+            Matrix3::identity(),
+        )
     }
 
     #[test]
@@ -132,7 +151,10 @@ mod tests {
             let (p, depth) = c.project(w).unwrap();
             assert!((p.x - u).abs() < 1e-9 && (p.y - v).abs() < 1e-9 && (depth - d).abs() < 1e-12);
         }
-        assert!(c.project(Vector3::new(0.0, 0.0, 2.0)).is_none(), "behind the camera");
+        assert!(
+            c.project(Vector3::new(0.0, 0.0, 2.0)).is_none(),
+            "behind the camera"
+        );
     }
 
     #[test]

@@ -11,7 +11,13 @@ struct RawGl {
 }
 
 unsafe extern "C" {
-    fn rmi_gl_create(backend: c_int, width: c_int, height: c_int, err: *mut c_char, n: usize) -> *mut RawGl;
+    fn rmi_gl_create(
+        backend: c_int,
+        width: c_int,
+        height: c_int,
+        err: *mut c_char,
+        n: usize,
+    ) -> *mut RawGl;
     fn rmi_gl_make_current(g: *mut RawGl, err: *mut c_char, n: usize) -> c_int;
     fn rmi_gl_is_current(g: *const RawGl) -> c_int;
     fn rmi_gl_destroy(g: *mut RawGl);
@@ -48,7 +54,9 @@ impl std::str::FromStr for GlBackend {
         match s.to_ascii_lowercase().as_str() {
             "egl" | "" => Ok(GlBackend::Egl),
             "osmesa" => Ok(GlBackend::OsMesa),
-            other => Err(Error::Config(format!("RMI_GL={other:?} is not a GL platform: use egl or osmesa"))),
+            other => Err(Error::Config(format!(
+                "RMI_GL={other:?} is not a GL platform: use egl or osmesa"
+            ))),
         }
     }
 }
@@ -72,7 +80,9 @@ const ERR_LEN: usize = 512;
 
 fn err_text(buf: &[c_char]) -> String {
     // SAFETY: the C side always NUL-terminates (snprintf) a zeroed buffer.
-    unsafe { CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(buf.as_ptr()) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 impl GlContext {
@@ -87,9 +97,20 @@ impl GlContext {
         }
         let mut err = vec![0 as c_char; ERR_LEN];
         // SAFETY: the buffer holds ERR_LEN bytes as passed; sizes are small positive ints.
-        let raw = unsafe { rmi_gl_create(backend.raw(), width as c_int, height as c_int, err.as_mut_ptr(), ERR_LEN) };
+        let raw = unsafe {
+            rmi_gl_create(
+                backend.raw(),
+                width as c_int,
+                height as c_int,
+                err.as_mut_ptr(),
+                ERR_LEN,
+            )
+        };
         if raw.is_null() {
-            return Err(Error::Context { backend, message: err_text(&err) });
+            return Err(Error::Context {
+                backend,
+                message: err_text(&err),
+            });
         }
         Ok(GlContext { raw, backend })
     }
@@ -100,7 +121,10 @@ impl GlContext {
         // SAFETY: `raw` is a live context; the buffer size is as passed.
         let ok = unsafe { rmi_gl_make_current(self.raw, err.as_mut_ptr(), ERR_LEN) };
         if ok == 0 {
-            return Err(Error::Context { backend: self.backend, message: err_text(&err) });
+            return Err(Error::Context {
+                backend: self.backend,
+                message: err_text(&err),
+            });
         }
         if !self.is_current() {
             return Err(Error::NoCurrentContext);

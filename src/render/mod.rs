@@ -24,7 +24,12 @@ pub enum Error {
     Config(String),
     /// The frame size does not fit the model's off-screen buffer.
     #[error("frame size {width}x{height} does not fit the model's off-screen buffer {max_width}x{max_height}: raise <visual><global offwidth offheight> in the MJCF or render smaller")]
-    Size { width: usize, height: usize, max_width: usize, max_height: usize },
+    Size {
+        width: usize,
+        height: usize,
+        max_width: usize,
+        max_height: usize,
+    },
     /// MuJoCo raised an error while rendering.
     #[error("MuJoCo rendering error: {message}")]
     Mujoco { message: String },

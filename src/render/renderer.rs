@@ -70,10 +70,20 @@ impl Renderer {
     }
 
     /// As [`Renderer::new`] with an explicit GL platform.
-    pub fn with_backend(model: &Arc<Model>, width: usize, height: usize, backend: GlBackend) -> Result<Self, Error> {
+    pub fn with_backend(
+        model: &Arc<Model>,
+        width: usize,
+        height: usize,
+        backend: GlBackend,
+    ) -> Result<Self, Error> {
         let (ow, oh) = model.offscreen_size();
         if width == 0 || height == 0 || width > ow || height > oh {
-            return Err(Error::Size { width, height, max_width: ow, max_height: oh });
+            return Err(Error::Size {
+                width,
+                height,
+                max_width: ow,
+                max_height: oh,
+            });
         }
         let mut gl = GlContext::new(backend, width, height)?;
         gl.make_current()?;
@@ -90,7 +100,11 @@ impl Renderer {
             ffi::mjv_defaultOption(&mut option);
             ffi::mjv_defaultPerturb(&mut perturb);
             ffi::mjr_defaultContext(&mut *context);
-            ffi::mjr_makeContext(model.as_ptr(), &mut *context, ffi::mjtFontScale__mjFONTSCALE_50 as i32);
+            ffi::mjr_makeContext(
+                model.as_ptr(),
+                &mut *context,
+                ffi::mjtFontScale__mjFONTSCALE_50 as i32,
+            );
             ffi::mjr_setBuffer(ffi::mjtFramebuffer__mjFB_OFFSCREEN as i32, &mut *context);
         }
         // Sites (e.g. the grasp point) are markers, not scene objects: hide them.
@@ -111,7 +125,9 @@ impl Renderer {
             return Err(Error::Mujoco { message });
         }
         if r.context.currentBuffer != ffi::mjtFramebuffer__mjFB_OFFSCREEN as i32 {
-            return Err(Error::Mujoco { message: "could not select MuJoCo's off-screen framebuffer".into() });
+            return Err(Error::Mujoco {
+                message: "could not select MuJoCo's off-screen framebuffer".into(),
+            });
         }
         Ok(r)
     }
@@ -133,22 +149,43 @@ impl Renderer {
 
     /// Renders camera `cam` in the state `data` (which must belong to this renderer's model).
     pub fn render(&mut self, data: &mut Data, cam: CameraId) -> Result<Frame, Error> {
-        let mut frame = Frame { width: self.width, height: self.height, rgb: Vec::new(), depth: Vec::new() };
+        let mut frame = Frame {
+            width: self.width,
+            height: self.height,
+            rgb: Vec::new(),
+            depth: Vec::new(),
+        };
         self.render_into(data, cam, &mut frame)?;
         Ok(frame)
     }
 
     /// Renders into an existing frame, reusing its buffers.
-    pub fn render_into(&mut self, data: &mut Data, cam: CameraId, frame: &mut Frame) -> Result<(), Error> {
+    pub fn render_into(
+        &mut self,
+        data: &mut Data,
+        cam: CameraId,
+        frame: &mut Frame,
+    ) -> Result<(), Error> {
         if !Arc::ptr_eq(data.model(), &self.model) {
             return Err(Error::ModelMismatch);
         }
         if cam.index() >= self.model.ncam() {
-            return Err(Error::Mujoco { message: format!("camera {} out of range", cam.index()) });
+            return Err(Error::Mujoco {
+                message: format!("camera {} out of range", cam.index()),
+            });
         }
         self.gl.make_current()?;
-        let mut camera = ffi::mjvCamera { type_: ffi::mjtCamera__mjCAMERA_FIXED as i32, fixedcamid: cam.index() as i32, ..Default::default() };
-        let viewport = ffi::mjrRect { left: 0, bottom: 0, width: self.width as i32, height: self.height as i32 };
+        let mut camera = ffi::mjvCamera {
+            type_: ffi::mjtCamera__mjCAMERA_FIXED as i32,
+            fixedcamid: cam.index() as i32,
+            ..Default::default()
+        };
+        let viewport = ffi::mjrRect {
+            left: 0,
+            bottom: 0,
+            width: self.width as i32,
+            height: self.height as i32,
+        };
         // SAFETY: model and data belong together (checked above), all structs were made
         // for this model, the context is current, and the buffers hold width*height
         // pixels (3 bytes RGB, one f32 depth) as mjr_readPixels writes for this viewport.
@@ -162,9 +199,17 @@ impl Renderer {
                 ffi::mjtCatBit__mjCAT_ALL as i32,
                 &mut *self.scene,
             );
-            ffi::mjr_setBuffer(ffi::mjtFramebuffer__mjFB_OFFSCREEN as i32, &mut *self.context);
+            ffi::mjr_setBuffer(
+                ffi::mjtFramebuffer__mjFB_OFFSCREEN as i32,
+                &mut *self.context,
+            );
             ffi::mjr_render(viewport, &mut *self.scene, &*self.context);
-            ffi::mjr_readPixels(self.rgb.as_mut_ptr(), self.depth_raw.as_mut_ptr(), viewport, &*self.context);
+            ffi::mjr_readPixels(
+                self.rgb.as_mut_ptr(),
+                self.depth_raw.as_mut_ptr(),
+                viewport,
+                &*self.context,
+            );
         }
         if let Some(message) = crate::sim::take_error() {
             return Err(Error::Mujoco { message });
@@ -184,11 +229,15 @@ impl Renderer {
         // from the [0, 1] buffer to metric distance along the optical axis.
         for row in 0..h {
             let src = h - 1 - row;
-            frame.rgb[row * w * 3..(row + 1) * w * 3].copy_from_slice(&self.rgb[src * w * 3..(src + 1) * w * 3]);
+            frame.rgb[row * w * 3..(row + 1) * w * 3]
+                .copy_from_slice(&self.rgb[src * w * 3..(src + 1) * w * 3]);
             for col in 0..w {
                 let d = self.depth_raw[src * w + col] as f64;
-                frame.depth[row * w + col] =
-                    if d >= 1.0 { f32::INFINITY } else { (near * far / (far - d * (far - near))) as f32 };
+                frame.depth[row * w + col] = if d >= 1.0 {
+                    f32::INFINITY
+                } else {
+                    (near * far / (far - d * (far - near))) as f32
+                };
             }
         }
         Ok(())
@@ -197,7 +246,11 @@ impl Renderer {
 
 impl std::fmt::Debug for Renderer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Renderer").field("width", &self.width).field("height", &self.height).field("backend", &self.gl.backend).finish()
+        f.debug_struct("Renderer")
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("backend", &self.gl.backend)
+            .finish()
     }
 }
 

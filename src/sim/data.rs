@@ -86,9 +86,15 @@ impl Clone for Data {
     fn clone(&self) -> Self {
         handler::install();
         // SAFETY: mj_copyData allocates a new mjData (dest null) holding a full copy.
-        let p = unsafe { ffi::mj_copyData(std::ptr::null_mut(), self.model.as_ptr(), self.ptr.as_ptr()) };
+        let p = unsafe {
+            ffi::mj_copyData(std::ptr::null_mut(), self.model.as_ptr(), self.ptr.as_ptr())
+        };
         let ptr = std::ptr::NonNull::new(p).expect("mj_copyData failed: out of memory");
-        Data { ptr, model: Arc::clone(&self.model), seen: self.seen }
+        Data {
+            ptr,
+            model: Arc::clone(&self.model),
+            seen: self.seen,
+        }
     }
 }
 
@@ -104,11 +110,20 @@ impl Data {
                 // SAFETY: free the partially made data we will not return.
                 unsafe { ffi::mj_deleteData(p) };
             }
-            return Err(Error::Mujoco { call: "mj_makeData", message: e });
+            return Err(Error::Mujoco {
+                call: "mj_makeData",
+                message: e,
+            });
         }
-        let ptr = std::ptr::NonNull::new(p)
-            .ok_or(Error::Mujoco { call: "mj_makeData", message: "allocation failed".into() })?;
-        let mut d = Data { ptr, model: Arc::clone(model), seen: [0; ffi::mjtWarning__mjNWARNING as usize] };
+        let ptr = std::ptr::NonNull::new(p).ok_or(Error::Mujoco {
+            call: "mj_makeData",
+            message: "allocation failed".into(),
+        })?;
+        let mut d = Data {
+            ptr,
+            model: Arc::clone(model),
+            seen: [0; ffi::mjtWarning__mjNWARNING as usize],
+        };
         d.forward()?;
         Ok(d)
     }
@@ -143,7 +158,11 @@ impl Data {
                 let info = stat.lastinfo;
                 self.seen[i] = stat.number;
                 if w.is_unstable() {
-                    return Err(Error::Unstable { warning: w, info, time });
+                    return Err(Error::Unstable {
+                        warning: w,
+                        info,
+                        time,
+                    });
                 }
                 tracing::warn!(?w, info, time, "MuJoCo warning");
             }
@@ -194,7 +213,10 @@ impl Data {
     /// Resets to a keyframe (`mj_resetDataKeyframe`) and runs `forward`.
     pub fn reset_keyframe(&mut self, key: KeyId) -> Result<()> {
         if key.0 >= self.model.nkey() {
-            return Err(Error::InvalidArgument(format!("keyframe {} out of range", key.0)));
+            return Err(Error::InvalidArgument(format!(
+                "keyframe {} out of range",
+                key.0
+            )));
         }
         // SAFETY: as in `step`; the key index was checked above.
         unsafe { ffi::mj_resetDataKeyframe(self.model.as_ptr(), self.as_mut_ptr(), key.0 as i32) };
@@ -300,11 +322,21 @@ impl Data {
     /// The 6D force/torque of contact `i` in its contact frame (`mj_contactForce`).
     pub fn contact_force(&self, i: usize) -> Result<[f64; 6]> {
         if i >= self.raw().ncon.max(0) as usize {
-            return Err(Error::InvalidArgument(format!("contact {i} out of range (ncon = {})", self.raw().ncon)));
+            return Err(Error::InvalidArgument(format!(
+                "contact {i} out of range (ncon = {})",
+                self.raw().ncon
+            )));
         }
         let mut f = [0.0; 6];
         // SAFETY: index checked; `f` has the 6 entries MuJoCo writes.
-        unsafe { ffi::mj_contactForce(self.model.as_ptr(), self.ptr.as_ptr(), i as i32, f.as_mut_ptr()) };
+        unsafe {
+            ffi::mj_contactForce(
+                self.model.as_ptr(),
+                self.ptr.as_ptr(),
+                i as i32,
+                f.as_mut_ptr(),
+            )
+        };
         Ok(f)
     }
 
@@ -316,9 +348,18 @@ impl Data {
         // SAFETY: buffers hold 3*nv values as MuJoCo requires; the site id is typed and
         // came from this model.
         unsafe {
-            ffi::mj_jacSite(self.model.as_ptr(), self.ptr.as_ptr(), jp.as_mut_ptr(), jr.as_mut_ptr(), s.0 as i32)
+            ffi::mj_jacSite(
+                self.model.as_ptr(),
+                self.ptr.as_ptr(),
+                jp.as_mut_ptr(),
+                jr.as_mut_ptr(),
+                s.0 as i32,
+            )
         };
-        (DMatrix::from_row_slice(3, nv, &jp), DMatrix::from_row_slice(3, nv, &jr))
+        (
+            DMatrix::from_row_slice(3, nv, &jp),
+            DMatrix::from_row_slice(3, nv, &jr),
+        )
     }
 
     /// Translational and rotational Jacobians (3 x nv each) of a body's origin (`mj_jacBody`).
@@ -328,9 +369,18 @@ impl Data {
         let mut jr = vec![0.0; 3 * nv];
         // SAFETY: as in `jac_site`.
         unsafe {
-            ffi::mj_jacBody(self.model.as_ptr(), self.ptr.as_ptr(), jp.as_mut_ptr(), jr.as_mut_ptr(), b.0 as i32)
+            ffi::mj_jacBody(
+                self.model.as_ptr(),
+                self.ptr.as_ptr(),
+                jp.as_mut_ptr(),
+                jr.as_mut_ptr(),
+                b.0 as i32,
+            )
         };
-        (DMatrix::from_row_slice(3, nv, &jp), DMatrix::from_row_slice(3, nv, &jr))
+        (
+            DMatrix::from_row_slice(3, nv, &jp),
+            DMatrix::from_row_slice(3, nv, &jr),
+        )
     }
 
     /// A copy of the full integration state.
@@ -353,14 +403,22 @@ impl Data {
             if got == want {
                 Ok(())
             } else {
-                Err(Error::SizeMismatch { what: name.to_string(), got, expected: want })
+                Err(Error::SizeMismatch {
+                    what: name.to_string(),
+                    got,
+                    expected: want,
+                })
             }
         };
         check("qpos", s.qpos.len(), self.qpos().len())?;
         check("qvel", s.qvel.len(), self.qvel().len())?;
         check("act", s.act.len(), self.act().len())?;
         check("ctrl", s.ctrl.len(), self.ctrl().len())?;
-        check("qacc_warmstart", s.qacc_warmstart.len(), self.qacc_warmstart().len())?;
+        check(
+            "qacc_warmstart",
+            s.qacc_warmstart.len(),
+            self.qacc_warmstart().len(),
+        )?;
         check("mocap_pos", s.mocap_pos.len(), self.mocap_pos().len())?;
         check("mocap_quat", s.mocap_quat.len(), self.mocap_quat().len())?;
         self.raw_mut().time = s.time;

@@ -23,7 +23,10 @@ fn message(msg: *const c_char) -> String {
         return String::from("(no message)");
     }
     // SAFETY: MuJoCo passes a NUL-terminated string that lives for the duration of the call.
-    unsafe { CStr::from_ptr(msg) }.to_string_lossy().trim().to_string()
+    unsafe { CStr::from_ptr(msg) }
+        .to_string_lossy()
+        .trim()
+        .to_string()
 }
 
 extern "C" fn on_error(msg: *const c_char) {

@@ -9,8 +9,8 @@ pub(crate) mod ffi;
 mod handler;
 mod model;
 
-pub(crate) use handler::{install as install_handlers, take_error};
 pub use data::{Contact, Data, SimState};
+pub(crate) use handler::{install as install_handlers, take_error};
 pub use model::{ActuatorId, BodyId, CameraId, GeomId, JointId, KeyId, Model, SiteId};
 
 /// `Result` with this module's [`Error`].
@@ -73,7 +73,16 @@ pub enum Warning {
 impl Warning {
     fn from_index(i: usize) -> Self {
         use Warning::*;
-        [Inertia, ContactFull, ConstraintFull, VisualGeomFull, BadQpos, BadQvel, BadQacc, BadCtrl][i.min(7)]
+        [
+            Inertia,
+            ContactFull,
+            ConstraintFull,
+            VisualGeomFull,
+            BadQpos,
+            BadQvel,
+            BadQacc,
+            BadCtrl,
+        ][i.min(7)]
     }
     /// Whether the warning means the physics can no longer be trusted.
     pub fn is_unstable(self) -> bool {
@@ -86,19 +95,34 @@ impl Warning {
 pub enum Error {
     /// The MJCF could not be loaded or compiled; `message` is MuJoCo's text.
     #[error("cannot load MuJoCo model {source_name}: {message}")]
-    Load { source_name: String, message: String },
+    Load {
+        source_name: String,
+        message: String,
+    },
     /// MuJoCo raised an error inside a call.
     #[error("MuJoCo error in {call}: {message}")]
     Mujoco { call: &'static str, message: String },
     /// The simulation diverged or overflowed a buffer; MuJoCo reset the state.
     #[error("simulation unstable at t = {time:.4} s: MuJoCo warning {warning:?} (info {info}); the state was reset: lower the time step, gains or velocities, or restart the episode")]
-    Unstable { warning: Warning, info: i32, time: f64 },
+    Unstable {
+        warning: Warning,
+        info: i32,
+        time: f64,
+    },
     /// A name that the model does not contain.
     #[error("the model has no {kind} named {name:?} (available: {})", available.join(", "))]
-    NotFound { kind: ObjKind, name: String, available: Vec<String> },
+    NotFound {
+        kind: ObjKind,
+        name: String,
+        available: Vec<String>,
+    },
     /// An array of the wrong length.
     #[error("{what} has length {got}, the model needs {expected}")]
-    SizeMismatch { what: String, got: usize, expected: usize },
+    SizeMismatch {
+        what: String,
+        got: usize,
+        expected: usize,
+    },
     /// An argument rejected before calling MuJoCo.
     #[error("invalid argument: {0}")]
     InvalidArgument(String),

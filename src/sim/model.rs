@@ -75,7 +75,8 @@ impl std::fmt::Debug for Model {
 }
 
 fn cstring(what: &str, s: &str) -> Result<CString> {
-    CString::new(s).map_err(|_| Error::InvalidArgument(format!("{what} contains a NUL byte: {s:?}")))
+    CString::new(s)
+        .map_err(|_| Error::InvalidArgument(format!("{what} contains a NUL byte: {s:?}")))
 }
 
 impl Model {
@@ -99,7 +100,8 @@ impl Model {
         handler::install();
         const NAME: &str = "model.xml";
         let cname = cstring("name", NAME)?;
-        let len = c_int::try_from(xml.len()).map_err(|_| Error::InvalidArgument("MJCF string larger than 2 GiB".into()))?;
+        let len = c_int::try_from(xml.len())
+            .map_err(|_| Error::InvalidArgument("MJCF string larger than 2 GiB".into()))?;
         // mjVFS is ~2 MB (2000 file names of 1000 bytes): keep it on the heap.
         let mut vfs: Box<std::mem::MaybeUninit<ffi::mjVFS>> = Box::new_uninit();
         // SAFETY: mj_defaultVFS initialises every field of the struct it is given.
@@ -109,18 +111,28 @@ impl Model {
         // SAFETY: `vfs` is a valid, initialised VFS and `cname` a NUL-terminated string.
         let rc = unsafe { ffi::mj_makeEmptyFileVFS(&mut *vfs, cname.as_ptr(), len) };
         let result = if rc != 0 {
-            Err(Error::Load { source_name: "<string>".into(), message: format!("mj_makeEmptyFileVFS failed ({rc})") })
+            Err(Error::Load {
+                source_name: "<string>".into(),
+                message: format!("mj_makeEmptyFileVFS failed ({rc})"),
+            })
         } else {
             // SAFETY: the file was just created; mj_findFileVFS returns its index in 0..nfile.
             let idx = unsafe { ffi::mj_findFileVFS(&*vfs, cname.as_ptr()) };
             if idx < 0 {
-                Err(Error::Load { source_name: "<string>".into(), message: "VFS file vanished".into() })
+                Err(Error::Load {
+                    source_name: "<string>".into(),
+                    message: "VFS file vanished".into(),
+                })
             } else {
                 let idx = idx as usize;
                 // SAFETY: mj_makeEmptyFileVFS allocated `len` bytes at filedata[idx]; we copy
                 // exactly `len` bytes from the string, which does not overlap that buffer.
                 unsafe {
-                    std::ptr::copy_nonoverlapping(xml.as_ptr(), vfs.filedata[idx] as *mut u8, xml.len());
+                    std::ptr::copy_nonoverlapping(
+                        xml.as_ptr(),
+                        vfs.filedata[idx] as *mut u8,
+                        xml.len(),
+                    );
                 }
                 Self::load("<string>", &cname, &*vfs)
             }
@@ -134,15 +146,22 @@ impl Model {
         let mut err = vec![0 as c_char; ERR_LEN];
         // SAFETY: `cpath` is NUL-terminated, `vfs` is null or a valid VFS, and `err` has
         // ERR_LEN bytes as we tell MuJoCo.
-        let ptr = unsafe { ffi::mj_loadXML(cpath.as_ptr(), vfs, err.as_mut_ptr(), ERR_LEN as c_int) };
+        let ptr =
+            unsafe { ffi::mj_loadXML(cpath.as_ptr(), vfs, err.as_mut_ptr(), ERR_LEN as c_int) };
         // SAFETY: MuJoCo NUL-terminates the buffer (it was zeroed, and MuJoCo truncates).
-        let msg = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy().trim().to_string();
+        let msg = unsafe { CStr::from_ptr(err.as_ptr()) }
+            .to_string_lossy()
+            .trim()
+            .to_string();
         let raised = handler::take_error();
         match NonNull::new(ptr) {
             Some(ptr) => {
                 let model = Model { ptr };
                 if let Some(e) = raised {
-                    return Err(Error::Load { source_name: source_name.into(), message: e });
+                    return Err(Error::Load {
+                        source_name: source_name.into(),
+                        message: e,
+                    });
                 }
                 if !msg.is_empty() {
                     tracing::warn!(model = source_name, "MuJoCo compiler warning: {msg}");
@@ -151,7 +170,11 @@ impl Model {
             }
             None => Err(Error::Load {
                 source_name: source_name.into(),
-                message: if msg.is_empty() { raised.unwrap_or_else(|| "unknown error".into()) } else { msg },
+                message: if msg.is_empty() {
+                    raised.unwrap_or_else(|| "unknown error".into())
+                } else {
+                    msg
+                },
             }),
         }
     }
@@ -244,7 +267,9 @@ impl Model {
 
     /// All names of a kind, in index order (unnamed objects skipped).
     pub fn names(&self, kind: ObjKind) -> Vec<String> {
-        (0..self.count(kind)).filter_map(|i| self.name_of(kind, i)).collect()
+        (0..self.count(kind))
+            .filter_map(|i| self.name_of(kind, i))
+            .collect()
     }
 
     fn lookup(&self, kind: ObjKind, name: &str) -> Result<usize> {
@@ -252,7 +277,11 @@ impl Model {
         // SAFETY: valid model pointer and NUL-terminated name.
         let id = unsafe { ffi::mj_name2id(self.as_ptr(), kind.raw(), c.as_ptr()) };
         if id < 0 {
-            Err(Error::NotFound { kind, name: name.into(), available: self.names(kind) })
+            Err(Error::NotFound {
+                kind,
+                name: name.into(),
+                available: self.names(kind),
+            })
         } else {
             Ok(id as usize)
         }
