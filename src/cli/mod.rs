@@ -1,6 +1,55 @@
 //! The `rmi` command line: one file per subcommand, wired together here.
+use std::process::ExitCode;
 
-/// Entry point of the `rmi` binary.
-pub fn main() -> std::process::ExitCode {
-    std::process::ExitCode::SUCCESS
+use clap::{Parser, Subcommand};
+
+mod bench;
+mod render;
+mod run;
+mod task;
+
+/// rmi: reward machines inferred from robot demonstrations.
+#[derive(Debug, Parser)]
+#[command(name = "rmi", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Render a task's scene from one camera to a PNG file.
+    Render(render::Args),
+    /// Benchmarks that print figures and ratios against a reference from the same run.
+    Bench(bench::Args),
+    /// The main job on its defaults (see README).
+    Run(run::Args),
+}
+
+/// Entry point of the `rmi` binary: runs the subcommand, prints errors with their causes.
+pub fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("RMI_LOG").unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(a) => render::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Run(a) => run::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            let mut src = std::error::Error::source(&e);
+            while let Some(s) = src {
+                eprintln!("  caused by: {s}");
+                src = s.source();
+            }
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -1,0 +1,133 @@
+//! `rmi bench`: figures measured in one run beside a reference, reported as medians and ratios.
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+
+use crate::render::Renderer;
+use crate::sim::Data;
+use crate::{Error, Result};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    target: Target,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Target {
+    /// Physics steps/s through the Rust API beside Debian's mujoco-testspeed on the same
+    /// MJCF, and 256x256 RGB+depth frames/s per camera.
+    Sim(SimArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct SimArgs {
+    /// Task whose scene is simulated.
+    #[arg(long, default_value = super::task::DEFAULT_TASK)]
+    task: String,
+    /// Steps per rollout.
+    #[arg(long, default_value_t = 20_000)]
+    steps: usize,
+    /// Rollouts per side (the median is reported); the two sides alternate.
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Control noise scale, as mujoco-testspeed's `ctrlnoise`.
+    #[arg(long, default_value_t = 0.01)]
+    ctrlnoise: f64,
+    /// Frames rendered per camera and repeat.
+    #[arg(long, default_value_t = 200)]
+    frames: usize,
+    /// The reference program.
+    #[arg(long, default_value = "mujoco-testspeed")]
+    testspeed: PathBuf,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    match args.target {
+        Target::Sim(a) => sim(a),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Runs mujoco-testspeed once and parses its "Steps per second" line.
+fn testspeed(prog: &std::path::Path, xml: &std::path::Path, steps: usize, noise: f64) -> Result<f64> {
+    let out = Command::new(prog)
+        .arg(xml)
+        .arg(steps.to_string())
+        .arg("1")
+        .arg(format!("{noise:.6}"))
+        .output()
+        .map_err(|e| Error::io(format!("running {} (install libmujoco-samples: scripts/setup.sh)", prog.display()), e))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    text.lines()
+        .find(|l| l.contains("Steps per second"))
+        .and_then(|l| l.split(':').nth(1))
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .ok_or_else(|| Error::Usage(format!("could not parse the output of {}:\n{text}", prog.display())))
+}
+
+fn sim(a: SimArgs) -> Result<()> {
+    if a.steps == 0 || a.repeats == 0 {
+        return Err(Error::Usage("--steps and --repeats must be positive".into()));
+    }
+    let spec = super::task::scene(&a.task)?;
+    let xml = crate::scene::workcell_xml(&spec)?;
+    let dir = std::env::temp_dir().join(format!("rmi-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
+    let path = dir.join("scene.xml");
+    std::fs::write(&path, &xml).map_err(|e| Error::io(format!("writing {}", path.display()), e))?;
+    let model = std::sync::Arc::new(crate::sim::Model::from_xml_file(&path)?);
+
+    // Same protocol as testspeed: start from the model's reference state (qpos0), set a
+    // small pseudo-random control every step, call mj_step.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let nu = model.nu();
+    let noise: Vec<f64> = (0..a.steps * nu).map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0)).collect();
+    let (mut ours, mut reference) = (Vec::new(), Vec::new());
+    for _ in 0..a.repeats {
+        let mut d = Data::new(&model)?;
+        let t = Instant::now();
+        for s in 0..a.steps {
+            d.ctrl_mut().copy_from_slice(&noise[s * nu..(s + 1) * nu]);
+            d.step()?;
+        }
+        ours.push(a.steps as f64 / t.elapsed().as_secs_f64());
+        reference.push(testspeed(&a.testspeed, &path, a.steps, a.ctrlnoise)?);
+    }
+    let (o, r) = (median(ours.clone()), median(reference.clone()));
+    println!("physics: task {}, {} steps x {} rollouts, dt = {} s, nq = {}, nu = {}", a.task, a.steps, a.repeats, model.timestep(), model.nq(), nu);
+    println!("  rust api          median {:>9.0} steps/s  (all: {:?})", o, ours.iter().map(|x| x.round()).collect::<Vec<_>>());
+    println!("  mujoco-testspeed  median {:>9.0} steps/s  (all: {:?})", r, reference.iter().map(|x| x.round()).collect::<Vec<_>>());
+    println!("  ratio rust/testspeed = {:.3} (goal >= 0.95)", o / r);
+
+    let mut d = Data::new(&model)?;
+    d.reset_keyframe(model.keyframe("home")?)?;
+    let mut renderer = Renderer::new(&model, 256, 256)?;
+    println!("rendering: 256x256 RGB + metric depth, {:?}, {} frames x {} repeats", renderer.backend(), a.frames, a.repeats);
+    for cam in ["front", "top"] {
+        let id = model.camera(cam)?;
+        let mut frame = renderer.render(&mut d, id)?; // warm-up
+        let mut fps = Vec::new();
+        for _ in 0..a.repeats {
+            let t = Instant::now();
+            for _ in 0..a.frames {
+                renderer.render_into(&mut d, id, &mut frame)?;
+            }
+            fps.push(a.frames as f64 / t.elapsed().as_secs_f64());
+        }
+        println!("  {cam:<5} median {:>7.1} frames/s  (all: {:?})", median(fps.clone()), fps.iter().map(|x| (x * 10.0).round() / 10.0).collect::<Vec<_>>());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}

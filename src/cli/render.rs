@@ -1,0 +1,81 @@
+//! `rmi render`: one camera image of a task's initial scene, written as PNG.
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use clap::ValueEnum;
+
+use crate::render::Renderer;
+use crate::sim::{Data, Model};
+use crate::{Error, Result};
+
+/// The workcell's cameras.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Camera {
+    Front,
+    Top,
+}
+
+impl Camera {
+    /// The MJCF name of the camera.
+    pub fn name(self) -> &'static str {
+        match self {
+            Camera::Front => "front",
+            Camera::Top => "top",
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Task whose scene to render (stack2, place2, pyramid3, stack3, place3).
+    #[arg(long, default_value = super::task::DEFAULT_TASK)]
+    task: String,
+    /// Camera to render from.
+    #[arg(long, value_enum, default_value_t = Camera::Front)]
+    camera: Camera,
+    /// Output PNG file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed (reserved for jittered layouts; the default layout is fixed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Image size in pixels (square).
+    #[arg(long, default_value_t = crate::render::DEFAULT_SIZE)]
+    size: usize,
+}
+
+/// Loads a task's scene, resets it to the `home` keyframe and returns model and data.
+pub(crate) fn load_task(task: &str) -> Result<(Arc<Model>, Data)> {
+    let spec = super::task::scene(task)?;
+    let xml = crate::scene::workcell_xml(&spec)?;
+    let model = Arc::new(Model::from_xml_string(&xml)?);
+    let mut data = Data::new(&model)?;
+    data.reset_keyframe(model.keyframe("home")?)?;
+    Ok((model, data))
+}
+
+/// Writes a frame as PNG, through a temporary name so a failure leaves no partial file.
+pub(crate) fn write_png(frame: &crate::render::Frame, out: &std::path::Path) -> Result<()> {
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
+    }
+    let tmp = out.with_extension("png.part");
+    frame
+        .to_image()
+        .save_with_format(&tmp, image::ImageFormat::Png)
+        .map_err(|e| Error::Usage(format!("cannot write {}: {e}", tmp.display())))?;
+    std::fs::rename(&tmp, out).map_err(|e| Error::io(format!("renaming {} to {}", tmp.display(), out.display()), e))
+}
+
+pub fn run(args: Args) -> Result<()> {
+    if args.size == 0 || args.size > 1024 {
+        return Err(Error::Usage(format!("--size {} is out of range: use 1..=1024", args.size)));
+    }
+    let _ = args.seed;
+    let (model, mut data) = load_task(&args.task)?;
+    let mut renderer = Renderer::new(&model, args.size, args.size)?;
+    let frame = renderer.render(&mut data, model.camera(args.camera.name())?)?;
+    write_png(&frame, &args.out)?;
+    println!("wrote {} ({}x{}, {} camera, task {})", args.out.display(), args.size, args.size, args.camera.name(), args.task);
+    Ok(())
+}
