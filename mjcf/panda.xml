@@ -10,7 +10,9 @@
                      (general, biastype affine; the velocity damping of each
                      servo is the joint's own damping, which the Euler
                      integrator treats implicitly, so stiff gains stay stable
-                     at a 2 ms step).
+                     at a 2 ms step; damping 40 / 8 Nms/rad keeps the
+                     force-limited servos, 87 / 12 Nm as on the real arm,
+                     able to reach 1.5-2 rad/s).
        gripper       position servo on the finger opening, ctrl = distance
                      between the finger pads in metres, 0 (closed) .. 0.08
                      (open); it squeezes with at most 20 N.
@@ -51,20 +53,20 @@
       <body name="link1" pos="0 0 0.333">
         <inertial mass="4.97" pos="0.0039 0.0021 -0.0476"
                   fullinertia="0.7034 0.7066 0.0091 -0.0001 0.0068 0.0192"/>
-        <joint name="joint1" range="-2.8973 2.8973" damping="450"/>
+        <joint name="joint1" range="-2.8973 2.8973" damping="40"/>
         <geom type="capsule" fromto="0 0 -0.19 0 0 -0.06" size="0.06"/>
         <geom type="cylinder" fromto="0 -0.07 0 0 0.07 0" size="0.06" class="panda_dark"/>
 
         <body name="link2" quat="0.70710678 -0.70710678 0 0">
           <inertial mass="0.65" pos="-0.0031 -0.0287 0.0035"
                     fullinertia="0.0080 0.0281 0.0260 -0.0039 0.0103 0.0007"/>
-          <joint name="joint2" range="-1.7628 1.7628" damping="450"/>
+          <joint name="joint2" range="-1.7628 1.7628" damping="40"/>
           <geom type="capsule" fromto="0 0 0 0 -0.19 0" size="0.06"/>
 
           <body name="link3" pos="0 -0.316 0" quat="0.70710678 0.70710678 0 0">
             <inertial mass="3.23" pos="0.0275 0.0393 -0.0665"
                       fullinertia="0.0372 0.0362 0.0108 -0.0048 -0.0114 -0.0128"/>
-            <joint name="joint3" range="-2.8973 2.8973" damping="350"/>
+            <joint name="joint3" range="-2.8973 2.8973" damping="40"/>
             <geom type="capsule" fromto="0 0 -0.13 0 0 0" size="0.06"/>
             <geom type="capsule" fromto="0 0 0 0.0825 0 0" size="0.055"/>
             <geom type="cylinder" fromto="0.0825 -0.065 0 0.0825 0.065 0" size="0.055"
@@ -73,13 +75,13 @@
             <body name="link4" pos="0.0825 0 0" quat="0.70710678 0.70710678 0 0">
               <inertial mass="3.59" pos="-0.0532 0.1044 0.0275"
                         fullinertia="0.0259 0.0196 0.0283 0.0078 -0.0013 0.0086"/>
-              <joint name="joint4" range="-3.0718 -0.0698" damping="350"/>
+              <joint name="joint4" range="-3.0718 -0.0698" damping="40"/>
               <geom type="capsule" fromto="0 0 0 -0.0825 0.1 0" size="0.055"/>
 
               <body name="link5" pos="-0.0825 0.384 0" quat="0.70710678 -0.70710678 0 0">
                 <inertial mass="1.23" pos="-0.0120 0.0411 -0.0384"
                           fullinertia="0.0355 0.0295 0.0086 -0.0021 -0.0040 0.0002"/>
-                <joint name="joint5" range="-2.8973 2.8973" damping="200"/>
+                <joint name="joint5" range="-2.8973 2.8973" damping="8"/>
                 <geom type="capsule" fromto="0 0 -0.28 0 0 -0.08" size="0.05"/>
                 <geom type="cylinder" fromto="0 -0.055 0 0 0.055 0" size="0.05"
                       class="panda_dark"/>
@@ -88,13 +90,13 @@
                 <body name="link6" quat="0.70710678 0.70710678 0 0">
                   <inertial mass="1.67" pos="0.0601 -0.0141 -0.0105"
                             fullinertia="0.0020 0.0044 0.0054 0.0001 -0.0012 0.0003"/>
-                  <joint name="joint6" range="-0.0175 3.7525" damping="200"/>
+                  <joint name="joint6" range="-0.0175 3.7525" damping="8"/>
                   <geom type="capsule" fromto="0 0 0 0.088 0 0" size="0.045"/>
 
                   <body name="link7" pos="0.088 0 0" quat="0.70710678 0.70710678 0 0">
                     <inertial mass="0.74" pos="0.0105 -0.0043 0.0616"
                               fullinertia="0.0125 0.0100 0.0048 -0.0004 -0.0012 -0.0007"/>
-                    <joint name="joint7" range="-2.8973 2.8973" damping="200"/>
+                    <joint name="joint7" range="-2.8973 2.8973" damping="8"/>
                     <geom type="cylinder" fromto="0 0 -0.03 0 0 0.1" size="0.045" class="panda_dark"/>
 
                     <body name="hand" pos="0 0 0.107" quat="0.9238795 0 0 -0.3826834">
