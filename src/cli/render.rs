@@ -36,17 +36,20 @@ pub struct Args {
     /// Output PNG file.
     #[arg(long)]
     out: PathBuf,
-    /// Seed (reserved for jittered layouts; the default layout is fixed).
+    /// Seed of the layout jitter.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Shift each block by up to this many metres in x and y (0: the fixed layout).
+    #[arg(long, default_value_t = 0.0)]
+    jitter: f64,
     /// Image size in pixels (square).
     #[arg(long, default_value_t = crate::render::DEFAULT_SIZE)]
     size: usize,
 }
 
 /// Loads a task's scene, resets it to the `home` keyframe and returns model and data.
-pub(crate) fn load_task(task: &str) -> Result<(Arc<Model>, Data)> {
-    let spec = super::task::scene(task)?;
+pub(crate) fn load_task(task: &str, seed: u64, jitter: f64) -> Result<(Arc<Model>, Data)> {
+    let spec = super::task::scene_jittered(task, seed, jitter)?;
     let xml = crate::scene::workcell_xml(&spec)?;
     let model = Arc::new(Model::from_xml_string(&xml)?);
     let mut data = Data::new(&model)?;
@@ -80,8 +83,7 @@ pub fn run(args: Args) -> Result<()> {
             args.size
         )));
     }
-    let _ = args.seed;
-    let (model, mut data) = load_task(&args.task)?;
+    let (model, mut data) = load_task(&args.task, args.seed, args.jitter)?;
     let mut renderer = Renderer::new(&model, args.size, args.size)?;
     let frame = renderer.render(&mut data, model.camera(args.camera.name())?)?;
     write_png(&frame, &args.out)?;

@@ -21,7 +21,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let task = super::task::canonical(&args.task)?;
-    let (model, mut data) = super::render::load_task(task)?;
+    let (model, mut data) = super::render::load_task(task, 0, 0.0)?;
     let mut renderer = Renderer::new(
         &model,
         crate::render::DEFAULT_SIZE,

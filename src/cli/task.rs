@@ -35,11 +35,31 @@ pub fn canonical(name: &str) -> Result<&'static str> {
 
 /// The initial scene of a task: its blocks in the default layout.
 pub fn scene(name: &str) -> Result<SceneSpec> {
+    scene_jittered(name, 0, 0.0)
+}
+
+/// The initial scene of a task with each block shifted in x and y by up to `jitter`
+/// metres, drawn from a ChaCha8 RNG seeded with `seed` (`jitter = 0`: the fixed layout).
+pub fn scene_jittered(name: &str, seed: u64, jitter: f64) -> Result<SceneSpec> {
+    use rand::{Rng, SeedableRng};
+    if !(0.0..=0.02).contains(&jitter) {
+        return Err(Error::Usage(format!(
+            "--jitter {jitter} m is out of range: use 0..=0.02"
+        )));
+    }
     let name = canonical(name)?;
     let n = TASKS
         .iter()
         .find(|(t, _)| *t == name)
         .map(|(_, n)| *n)
         .unwrap_or(3);
-    Ok(SceneSpec::with_blocks(n))
+    let mut spec = SceneSpec::with_blocks(n);
+    if jitter > 0.0 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        for b in &mut spec.blocks {
+            b.pos[0] += rng.random_range(-jitter..=jitter);
+            b.pos[1] += rng.random_range(-jitter..=jitter);
+        }
+    }
+    Ok(spec)
 }
