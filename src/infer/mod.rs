@@ -1,8 +1,147 @@
 //! Reward machine inference from recorded frames: embeddings, DBSCAN, prototypes, labeling, Algorithm 1.
+//!
+//! The pipeline of the paper's section "Reward Machine Inference", step by step:
+//! crop each frame ([`PixelBox`]), embed it (`phi(s)`, an [`Embedder`]; the
+//! deterministic [`ThumbnailEmbedder`] needs no network), optionally reduce it with
+//! [`Pca`], cluster all embeddings with [`dbscan`], take the cluster means and
+//! prototypes (eq. 3-4, [`prototypes`]), label every frame (eq. 5,
+//! [`LabelingFunction`]), build the abstract demonstrations and run Algorithm 1
+//! ([`infer_delta_u`]), and assemble the [`RewardMachine`](crate::rm::RewardMachine).
+//! [`infer_reward_machine`] runs it all with parameters chosen from the
+//! demonstrations alone ([`choose_parameters`]); [`compare`] checks the result
+//! against a ground-truth machine.
+
+pub mod algorithm;
+pub mod compare;
+pub mod crop;
+pub mod dbscan;
+pub mod embed;
+pub mod labeling;
+pub mod params;
+pub mod pca;
+pub mod pipeline;
+pub mod prototype;
+pub mod synthetic;
+pub mod thumbnail;
+
+pub use algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
+pub use compare::{compare, Difference, Verdict};
+pub use crop::PixelBox;
+pub use dbscan::{
+    dbscan, k_distances, radius_neighbours, Clustering, DbscanParams, NeighbourSearch,
+};
+pub use embed::Embedder;
+pub use labeling::LabelingFunction;
+pub use params::{choose_parameters, ChosenParameters, InferenceParams};
+pub use pca::Pca;
+pub use pipeline::{
+    embed_demo, infer_from_features, infer_reward_machine, Diagnostic, InferenceResult,
+};
+pub use prototype::{prototypes, Prototype};
+pub use thumbnail::ThumbnailEmbedder;
+
+/// A frame with two or more propositions true: the paper requires at most one.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Overlap {
+    pub demo: usize,
+    pub frame: usize,
+    /// `(proposition index, ||phi(s) - phi(s_i*)||)` of every true proposition.
+    pub propositions: Vec<(usize, f64)>,
+}
+
+fn overlaps_text(overlaps: &[Overlap]) -> String {
+    let mut s: Vec<String> = overlaps
+        .iter()
+        .take(5)
+        .map(|o| {
+            let ps: Vec<String> = o
+                .propositions
+                .iter()
+                .map(|(p, d)| format!("p{p} (distance {d:.4})"))
+                .collect();
+            format!("demo {} frame {}: {}", o.demo, o.frame, ps.join(", "))
+        })
+        .collect();
+    if overlaps.len() > 5 {
+        s.push(format!("and {} more frames", overlaps.len() - 5));
+    }
+    s.join("; ")
+}
 
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{0}")]
-    Other(String),
+    #[error(
+        "the dataset has no demonstrations; record some first (rmi demos --task TASK --out DIR)"
+    )]
+    EmptyDataset,
+    #[error("demonstration {demo} has {frames} frames; inference needs at least {needed} per demonstration")]
+    TooFewFrames {
+        demo: usize,
+        frames: usize,
+        needed: usize,
+    },
+    #[error("demonstration {demo} frame {frame} has shape {got:?}; expected (height, width, 3) = {expected:?} like the first frame")]
+    FrameShape {
+        demo: usize,
+        frame: usize,
+        got: Vec<usize>,
+        expected: Vec<usize>,
+    },
+    #[error("crop box x={x} y={y} {width}x{height} does not fit in a {frame_width}x{frame_height} frame; pass a box inside the frame")]
+    CropOutside {
+        x: usize,
+        y: usize,
+        width: usize,
+        height: usize,
+        frame_width: usize,
+        frame_height: usize,
+    },
+    #[error("the embedder returned shape {got:?} for {frames} frames; expected ({frames}, {dim})")]
+    EmbeddingShape {
+        frames: usize,
+        dim: usize,
+        got: Vec<usize>,
+    },
+    #[error("features of demonstration {demo} have {got} columns; the first demonstration has {expected}")]
+    FeatureDim {
+        demo: usize,
+        got: usize,
+        expected: usize,
+    },
+    #[error("demonstration {demo} frame {frame} has a non-finite feature value")]
+    NonFinite { demo: usize, frame: usize },
+    #[error("parameter {name} = {value}: {reason}")]
+    InvalidParameter {
+        name: &'static str,
+        value: String,
+        reason: String,
+    },
+    #[error("the KD-tree search supports at most {max} dimensions, the features have {dim}; reduce them with PCA (e.g. --pca 8) or use brute force")]
+    KdTreeDimension { dim: usize, max: usize },
+    #[error("PCA failed: {reason}")]
+    Pca { reason: String },
+    #[error("no frame-to-frame change above zero in any demonstration: the videos show no motion, so no sub-goal can be told apart; check the recording")]
+    NoMotion,
+    #[error("no frame-to-frame step was small enough to count as a dwell (the robot never rests); record demonstrations that rest at each sub-goal or pass --min-points and --eps")]
+    NoDwell,
+    #[error("DBSCAN with eps = {eps:.6} and min points = {min_points} found {found} cluster(s) among {points} frames; at least 2 are needed (the initial state and a sub-goal): raise --eps or lower --min-points, or record longer dwells")]
+    TooFewClusters {
+        eps: f64,
+        min_points: usize,
+        found: usize,
+        points: usize,
+    },
+    #[error("with kappa = {kappa:.6}, {count} frames have two or more propositions true ({}); lower --kappa (automatic choice: leave it out)", overlaps_text(.overlaps))]
+    PropositionsNotExclusive {
+        kappa: f64,
+        count: usize,
+        overlaps: Vec<Overlap>,
+    },
+    #[error("no frame of demonstration {demo} is within kappa = {kappa:.6} of a prototype, so it has no abstract state; raise --kappa")]
+    DemoNeverLabelled { demo: usize, kappa: f64 },
+    #[error("state mapping has {got} entries; the inferred reward machine has {expected} states")]
+    MappingLength { got: usize, expected: usize },
+    #[error("state mapping names ground-truth state {state}, but the ground-truth machine has {count} states")]
+    MappingTarget { state: usize, count: usize },
 }

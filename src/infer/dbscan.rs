@@ -1,0 +1,390 @@
+//! DBSCAN (Ester et al. 1996) on a kiddo KD-tree or by brute force, and k-distances.
+//!
+//! The cluster expansion follows scikit-learn's `DBSCAN`: a point is a core point when
+//! at least `min_points` points, itself included, lie within `eps` (distance `<= eps`);
+//! clusters are grown from the unlabelled core points in index order, so cluster ids
+//! and the cluster a border point joins (the first cluster to reach it) are the same
+//! as scikit-learn's on the same points.
+//!
+//! kiddo measures squared Euclidean distance, so the radius given to it is `eps^2`.
+//! It needs the dimension at compile time: [`NeighbourSearch::KdTree`] is
+//! monomorphised for 1 to [`MAX_KD_DIM`] dimensions; beyond that KD-trees lose to a
+//! linear scan anyway, and [`NeighbourSearch::Auto`] uses brute force (blocked
+//! Gram-matrix distances in f64).
+
+use std::num::NonZero;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use ndarray::{s, Array1, ArrayView2, Axis};
+use serde::{Deserialize, Serialize};
+
+use super::Error;
+
+/// Highest dimension the KD-tree search is compiled for.
+pub const MAX_KD_DIM: usize = 8;
+
+/// How neighbours are found.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum NeighbourSearch {
+    /// KD-tree up to [`MAX_KD_DIM`] dimensions, brute force above.
+    #[default]
+    Auto,
+    /// kiddo's immutable KD-tree (handles many identical points).
+    KdTree,
+    /// All pairwise distances.
+    BruteForce,
+}
+
+/// Checked DBSCAN parameters: `eps > 0` finite and `min_points >= 1`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DbscanParams {
+    eps: f64,
+    min_points: usize,
+}
+
+impl DbscanParams {
+    /// Validates the parameters.
+    pub fn new(eps: f64, min_points: usize) -> crate::Result<Self> {
+        if !(eps.is_finite() && eps > 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "eps",
+                value: eps.to_string(),
+                reason: "DBSCAN's radius must be a positive finite number".into(),
+            }
+            .into());
+        }
+        if min_points == 0 {
+            return Err(Error::InvalidParameter {
+                name: "min_points",
+                value: "0".into(),
+                reason: "a dense region needs at least 1 point".into(),
+            }
+            .into());
+        }
+        Ok(DbscanParams { eps, min_points })
+    }
+
+    pub fn eps(&self) -> f64 {
+        self.eps
+    }
+
+    pub fn min_points(&self) -> usize {
+        self.min_points
+    }
+}
+
+/// The result of DBSCAN.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Clustering {
+    /// Cluster of each point; `None` is noise.
+    pub labels: Vec<Option<usize>>,
+    /// Whether each point is a core point.
+    pub core: Vec<bool>,
+    /// Number of clusters `k`.
+    pub num_clusters: usize,
+}
+
+impl Clustering {
+    /// The members of cluster `c`, ascending.
+    pub fn members(&self, c: usize) -> Vec<usize> {
+        (0..self.labels.len())
+            .filter(|&i| self.labels[i] == Some(c))
+            .collect()
+    }
+
+    /// Number of noise points.
+    pub fn noise(&self) -> usize {
+        self.labels.iter().filter(|l| l.is_none()).count()
+    }
+}
+
+fn resolve(search: NeighbourSearch, dim: usize) -> crate::Result<NeighbourSearch> {
+    match search {
+        NeighbourSearch::Auto if (1..=MAX_KD_DIM).contains(&dim) => Ok(NeighbourSearch::KdTree),
+        NeighbourSearch::Auto => Ok(NeighbourSearch::BruteForce),
+        NeighbourSearch::KdTree if !(1..=MAX_KD_DIM).contains(&dim) => {
+            Err(Error::KdTreeDimension {
+                dim,
+                max: MAX_KD_DIM,
+            }
+            .into())
+        }
+        s => Ok(s),
+    }
+}
+
+macro_rules! with_dim {
+    ($dim:expr, $f:ident, $($arg:expr),*) => {
+        match $dim {
+            1 => $f::<1>($($arg),*),
+            2 => $f::<2>($($arg),*),
+            3 => $f::<3>($($arg),*),
+            4 => $f::<4>($($arg),*),
+            5 => $f::<5>($($arg),*),
+            6 => $f::<6>($($arg),*),
+            7 => $f::<7>($($arg),*),
+            8 => $f::<8>($($arg),*),
+            d => unreachable!("dimension {d} was checked against MAX_KD_DIM"),
+        }
+    };
+}
+
+fn tree<const K: usize>(points: ArrayView2<'_, f64>) -> (Vec<[f64; K]>, ImmutableKdTree<f64, K>) {
+    let pts: Vec<[f64; K]> = points
+        .rows()
+        .into_iter()
+        .map(|r| std::array::from_fn(|j| r[j]))
+        .collect();
+    let tree = ImmutableKdTree::new_from_slice(&pts);
+    (pts, tree)
+}
+
+fn kd_within<const K: usize>(points: ArrayView2<'_, f64>, eps: f64) -> Vec<Vec<usize>> {
+    let (pts, tree) = tree::<K>(points);
+    pts.iter()
+        .map(|q| {
+            // Squared metric: square the radius.
+            let mut v: Vec<usize> = tree
+                .within_unsorted::<SquaredEuclidean>(q, eps * eps)
+                .into_iter()
+                .map(|n| n.item as usize)
+                .collect();
+            v.sort_unstable();
+            v
+        })
+        .collect()
+}
+
+fn kd_kth<const K: usize>(points: ArrayView2<'_, f64>, k: NonZero<usize>) -> Vec<f64> {
+    let (pts, tree) = tree::<K>(points);
+    pts.iter()
+        .map(|q| {
+            tree.nearest_n::<SquaredEuclidean>(q, k)
+                .last()
+                .map_or(f64::INFINITY, |n| n.distance.max(0.0).sqrt())
+        })
+        .collect()
+}
+
+/// Squared distances from rows `lo..hi` to every row, by `|x|^2 + |y|^2 - 2 x.y`, clamped at 0.
+fn brute_block(
+    points: ArrayView2<'_, f64>,
+    norms: &Array1<f64>,
+    lo: usize,
+    hi: usize,
+) -> ndarray::Array2<f64> {
+    let block = points.slice(s![lo..hi, ..]);
+    let mut d2 = block.dot(&points.t());
+    for (i, mut row) in d2.axis_iter_mut(Axis(0)).enumerate() {
+        let ni = norms[lo + i];
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = (ni + norms[j] - 2.0 * *v).max(0.0);
+        }
+        row[lo + i] = 0.0;
+    }
+    d2
+}
+
+const BLOCK: usize = 256;
+
+fn norms(points: ArrayView2<'_, f64>) -> Array1<f64> {
+    points.rows().into_iter().map(|r| r.dot(&r)).collect()
+}
+
+/// The indices within `eps` (inclusive) of each point, itself included, ascending.
+pub fn radius_neighbours(
+    points: ArrayView2<'_, f64>,
+    eps: f64,
+    search: NeighbourSearch,
+) -> crate::Result<Vec<Vec<usize>>> {
+    let dim = points.ncols();
+    Ok(match resolve(search, dim)? {
+        NeighbourSearch::KdTree => with_dim!(dim, kd_within, points, eps),
+        _ => {
+            let n = points.nrows();
+            let nn = norms(points);
+            let eps2 = eps * eps;
+            let mut out = Vec::with_capacity(n);
+            for lo in (0..n).step_by(BLOCK) {
+                let d2 = brute_block(points, &nn, lo, (lo + BLOCK).min(n));
+                for row in d2.rows() {
+                    out.push(
+                        row.iter()
+                            .enumerate()
+                            .filter(|(_, &d)| d <= eps2)
+                            .map(|(j, _)| j)
+                            .collect(),
+                    );
+                }
+            }
+            out
+        }
+    })
+}
+
+/// The k-distance of each point: the distance to its k-th nearest point, counting the
+/// point itself as the first (scikit-learn's `min_samples` convention, so with
+/// `k = min_points` a point is core exactly when its k-distance is `<= eps`).
+pub fn k_distances(
+    points: ArrayView2<'_, f64>,
+    k: usize,
+    search: NeighbourSearch,
+) -> crate::Result<Vec<f64>> {
+    let n = points.nrows();
+    let kk = NonZero::new(k).ok_or(Error::InvalidParameter {
+        name: "k",
+        value: "0".into(),
+        reason: "k must be at least 1".into(),
+    })?;
+    if k > n {
+        return Ok(vec![f64::INFINITY; n]);
+    }
+    let dim = points.ncols();
+    Ok(match resolve(search, dim)? {
+        NeighbourSearch::KdTree => with_dim!(dim, kd_kth, points, kk),
+        _ => {
+            let nn = norms(points);
+            let mut out = Vec::with_capacity(n);
+            for lo in (0..n).step_by(BLOCK) {
+                let d2 = brute_block(points, &nn, lo, (lo + BLOCK).min(n));
+                for row in d2.rows() {
+                    let mut v = row.to_vec();
+                    let (_, kth, _) = v.select_nth_unstable_by(k - 1, f64::total_cmp);
+                    out.push(kth.sqrt());
+                }
+            }
+            out
+        }
+    })
+}
+
+/// DBSCAN on the rows of `points`.
+pub fn dbscan(
+    points: ArrayView2<'_, f64>,
+    params: DbscanParams,
+    search: NeighbourSearch,
+) -> crate::Result<Clustering> {
+    let neighbours = radius_neighbours(points, params.eps, search)?;
+    Ok(dbscan_from_neighbours(&neighbours, params.min_points))
+}
+
+/// DBSCAN's cluster expansion given every point's eps-neighbourhood (itself included).
+pub fn dbscan_from_neighbours(neighbours: &[Vec<usize>], min_points: usize) -> Clustering {
+    let n = neighbours.len();
+    let core: Vec<bool> = neighbours.iter().map(|nb| nb.len() >= min_points).collect();
+    let mut labels: Vec<Option<usize>> = vec![None; n];
+    let mut next = 0;
+    let mut stack = Vec::new();
+    for start in 0..n {
+        if labels[start].is_some() || !core[start] {
+            continue;
+        }
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            if labels[i].is_some() {
+                continue;
+            }
+            labels[i] = Some(next);
+            if core[i] {
+                stack.extend(
+                    neighbours[i]
+                        .iter()
+                        .copied()
+                        .filter(|&v| labels[v].is_none()),
+                );
+            }
+        }
+        next += 1;
+    }
+    Clustering {
+        labels,
+        core,
+        num_clusters: next,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+    use rand::{Rng, SeedableRng};
+
+    fn blobs(seed: u64, dim: usize) -> Array2<f64> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let centres = [[0.0; 8], [3.0; 8], [-3.0; 8]];
+        Array2::from_shape_fn((300, dim), |(i, j)| {
+            if i >= 270 {
+                rng.random_range(-6.0..6.0)
+            } else {
+                centres[i % 3][j] + rng.random_range(-0.6..0.6)
+            }
+        })
+    }
+
+    #[test]
+    fn kd_tree_and_brute_force_agree_in_every_dimension() {
+        for dim in 1..=MAX_KD_DIM {
+            let x = blobs(dim as u64, dim);
+            let eps = 0.3 * (dim as f64).sqrt();
+            let a = radius_neighbours(x.view(), eps, NeighbourSearch::KdTree).unwrap();
+            let b = radius_neighbours(x.view(), eps, NeighbourSearch::BruteForce).unwrap();
+            assert_eq!(a, b, "dim {dim}");
+            let ka = k_distances(x.view(), 5, NeighbourSearch::KdTree).unwrap();
+            let kb = k_distances(x.view(), 5, NeighbourSearch::BruteForce).unwrap();
+            for (p, q) in ka.iter().zip(&kb) {
+                assert!((p - q).abs() < 1e-9, "dim {dim}: {p} vs {q}");
+            }
+            let p = DbscanParams::new(eps, 6).unwrap();
+            let ca = dbscan(x.view(), p, NeighbourSearch::KdTree).unwrap();
+            let cb = dbscan(x.view(), p, NeighbourSearch::BruteForce).unwrap();
+            assert_eq!(ca, cb);
+        }
+    }
+
+    #[test]
+    fn finds_the_three_blobs_and_marks_scattered_points_noise() {
+        let x = blobs(11, 2);
+        let c = dbscan(
+            x.view(),
+            DbscanParams::new(0.5, 5).unwrap(),
+            NeighbourSearch::Auto,
+        )
+        .unwrap();
+        assert_eq!(c.num_clusters, 3);
+        for i in 0..270 {
+            assert_eq!(c.labels[i], c.labels[i % 3], "blob point {i}");
+        }
+        assert!(c.noise() > 0);
+    }
+
+    #[test]
+    fn many_identical_points_work_on_the_kd_tree() {
+        let mut x = Array2::<f64>::zeros((500, 3));
+        x.slice_mut(s![250.., ..]).fill(1.0);
+        let c = dbscan(
+            x.view(),
+            DbscanParams::new(0.1, 10).unwrap(),
+            NeighbourSearch::KdTree,
+        )
+        .unwrap();
+        assert_eq!(c.num_clusters, 2);
+        assert_eq!(
+            k_distances(x.view(), 250, NeighbourSearch::KdTree).unwrap()[0],
+            0.0
+        );
+        assert_eq!(
+            k_distances(x.view(), 251, NeighbourSearch::KdTree).unwrap()[0],
+            3f64.sqrt()
+        );
+    }
+
+    #[test]
+    fn bad_parameters_are_rejected() {
+        assert!(DbscanParams::new(0.0, 3).is_err());
+        assert!(DbscanParams::new(f64::NAN, 3).is_err());
+        assert!(DbscanParams::new(1.0, 0).is_err());
+        let x = Array2::<f64>::zeros((4, 9));
+        assert!(radius_neighbours(x.view(), 1.0, NeighbourSearch::KdTree).is_err());
+        assert!(radius_neighbours(x.view(), 1.0, NeighbourSearch::Auto).is_ok());
+    }
+}

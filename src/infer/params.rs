@@ -1,0 +1,380 @@
+//! Automatic choice of DBSCAN's eps and min points and of kappa, from the demonstrations alone.
+//!
+//! # How rmi chooses the parameters (no hand tuning)
+//!
+//! The paper tuned epsilon, min points and kappa per task (its Table 1). rmi derives
+//! them from the demonstrations, relying on what the paper relies on: an expert rests
+//! at each sub-goal, so sub-goals are the densest states of the video.
+//!
+//! 1. **Dwells.** For each demonstration, the step `||phi(s_{t+1}) - phi(s_t)||` between
+//!    consecutive frames is near zero while the scene is still and large while the arm
+//!    moves. The still/moving threshold is Otsu's threshold (the split maximising the
+//!    between-class variance) of the logarithms of all steps. A *still run* is a
+//!    maximal run of consecutive frames whose steps are all below it. Sub-goal dwells
+//!    are long and of similar length, while pauses during a motion are short, so the
+//!    still runs are sorted by length and cut at the largest ratio between consecutive
+//!    lengths when that ratio is at least 2 (otherwise every still run is a dwell).
+//! 2. **min points** = `floor(L / 2) + 1`, where `L` is the shortest dwell: every dwell
+//!    (at least `L` frames) is dense, any pause of at most `L / 2` frames is not, and
+//!    half a dwell of margin absorbs noise.
+//! 3. **epsilon** from the k-distance distribution with `k = min points` (the distance
+//!    from a frame to its k-th nearest frame, itself counted first): dwell frames must
+//!    be core points (k-distance `<= eps`) and moving frames must not. eps is the
+//!    midpoint between the largest k-distance of a dwell frame and the smallest
+//!    k-distance of a moving frame; if the two ranges overlap, eps is the largest dwell
+//!    k-distance (all dwells stay dense) and a diagnostic says so.
+//! 4. **kappa** is the largest value keeping the propositions mutually exclusive on
+//!    every demonstration frame: at most one `p_i` is true at frame `s` exactly when
+//!    kappa does not exceed the distance `d_2(s)` from `phi(s)` to its second-nearest
+//!    prototype, so kappa = `min_s d_2(s)` (times `1 - 1e-9` to stay strictly below it).
+//!    The largest admissible kappa is the most tolerant one for the agent's states,
+//!    which never match a prototype exactly. A diagnostic reports clusters whose own
+//!    frames are not all within that kappa of their prototype.
+//!
+//! Every value can be overridden (`--eps`, `--min-points`, `--kappa`); the chosen
+//! values, and where each came from, are reported in [`ChosenParameters`].
+
+use ndarray::ArrayView2;
+use serde::{Deserialize, Serialize};
+
+use super::crop::PixelBox;
+use super::dbscan::{k_distances, NeighbourSearch};
+use super::Error;
+
+/// What the caller fixes; `None` means "choose automatically".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InferenceParams {
+    /// DBSCAN's epsilon_cluster.
+    pub eps: Option<f64>,
+    /// DBSCAN's min points.
+    pub min_points: Option<usize>,
+    /// The labeling threshold kappa of eq. 5.
+    pub kappa: Option<f64>,
+    /// Reduce the embeddings to this many principal components before clustering.
+    pub pca_dim: Option<usize>,
+    /// Neighbour search for DBSCAN and k-distances.
+    pub search: NeighbourSearch,
+    /// Turn on the shaping of eq. 6-7 with this gamma in the returned machine.
+    pub gamma: Option<f64>,
+    /// Report frames with two propositions true as diagnostics instead of failing.
+    pub allow_overlap: bool,
+    /// Crop applied to every frame before embedding.
+    pub crop: Option<PixelBox>,
+    /// Frames per embedder call.
+    pub batch_size: usize,
+}
+
+impl Default for InferenceParams {
+    fn default() -> Self {
+        InferenceParams {
+            eps: None,
+            min_points: None,
+            kappa: None,
+            pca_dim: None,
+            search: NeighbourSearch::Auto,
+            gamma: None,
+            allow_overlap: false,
+            crop: None,
+            batch_size: 32,
+        }
+    }
+}
+
+/// Whether a parameter was chosen automatically or given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    Automatic,
+    Override,
+}
+
+/// The parameters inference ran with, and the evidence they were chosen from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChosenParameters {
+    pub eps: f64,
+    pub eps_source: Source,
+    pub min_points: usize,
+    pub min_points_source: Source,
+    pub kappa: f64,
+    pub kappa_source: Source,
+    /// Otsu threshold on frame-to-frame steps below which the scene counts as still.
+    pub still_threshold: f64,
+    /// Lengths in frames of the detected dwells, per demonstration, in time order.
+    pub dwell_lengths: Vec<Vec<usize>>,
+    /// Shortest dwell, in frames.
+    pub shortest_dwell: usize,
+    /// Largest k-distance of a dwell frame and smallest of a moving frame (k = min points).
+    pub dwell_k_distance_max: f64,
+    pub moving_k_distance_min: f64,
+    /// `min_s d_2(s)`: the largest kappa keeping propositions exclusive.
+    pub kappa_exclusive_max: f64,
+    /// Largest distance from a cluster member to its own prototype.
+    pub cluster_radius_max: f64,
+    pub pca_dim: Option<usize>,
+}
+
+/// Otsu's threshold on `values`: the cut maximising the between-class variance.
+/// Returns the midpoint between the two classes' nearest values; `None` if all are equal.
+pub fn otsu_threshold(values: &[f64]) -> Option<f64> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n < 2 || v[0] == v[n - 1] {
+        return None;
+    }
+    let total: f64 = v.iter().sum();
+    let mut sum0 = 0.0;
+    let mut best = (f64::NEG_INFINITY, 0);
+    for i in 1..n {
+        sum0 += v[i - 1];
+        if v[i] == v[i - 1] {
+            continue;
+        }
+        let (w0, w1) = (i as f64, (n - i) as f64);
+        let (m0, m1) = (sum0 / w0, (total - sum0) / w1);
+        let between = w0 * w1 * (m0 - m1) * (m0 - m1);
+        if between > best.0 {
+            best = (between, i);
+        }
+    }
+    let i = best.1;
+    Some(0.5 * (v[i - 1] + v[i]))
+}
+
+/// The dwell analysis of step 1: still threshold, the dwell runs `(demo, first frame, length)`.
+#[derive(Clone, Debug)]
+pub struct Dwells {
+    pub still_threshold: f64,
+    pub runs: Vec<(usize, usize, usize)>,
+    /// Largest frame-to-frame step over all demonstrations.
+    pub max_step: f64,
+}
+
+/// Step 1: finds the dwells of every demonstration; `ranges[d]` is the rows of demo `d` in `points`.
+pub fn find_dwells(
+    points: ArrayView2<'_, f64>,
+    ranges: &[std::ops::Range<usize>],
+) -> crate::Result<Dwells> {
+    let steps: Vec<Vec<f64>> = ranges
+        .iter()
+        .map(|r| {
+            (r.start..r.end.saturating_sub(1))
+                .map(|t| {
+                    let (a, b) = (points.row(t), points.row(t + 1));
+                    a.iter()
+                        .zip(b.iter())
+                        .map(|(x, y)| (x - y) * (x - y))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .collect()
+        })
+        .collect();
+    let max_step = steps.iter().flatten().copied().fold(0.0, f64::max);
+    if max_step <= 0.0 {
+        return Err(Error::NoMotion.into());
+    }
+    let floor = max_step * 1e-9;
+    let logs: Vec<f64> = steps.iter().flatten().map(|s| (s + floor).ln()).collect();
+    let still_threshold = otsu_threshold(&logs)
+        .map(|t| t.exp() - floor)
+        .ok_or(Error::NoDwell)?;
+    let mut runs = Vec::new();
+    for (d, s) in steps.iter().enumerate() {
+        let mut t = 0;
+        while t < s.len() {
+            if s[t] <= still_threshold {
+                let start = t;
+                while t < s.len() && s[t] <= still_threshold {
+                    t += 1;
+                }
+                runs.push((d, start, t - start + 1));
+            } else {
+                t += 1;
+            }
+        }
+    }
+    if runs.is_empty() {
+        return Err(Error::NoDwell.into());
+    }
+    // Cut the still runs at the largest length ratio, if it is at least 2.
+    let mut lengths: Vec<usize> = runs.iter().map(|r| r.2).collect();
+    lengths.sort_unstable_by(|a, b| b.cmp(a));
+    let mut cut = 0; // minimum dwell length
+    let mut best_ratio = 2.0;
+    for w in lengths.windows(2) {
+        let ratio = w[0] as f64 / w[1] as f64;
+        if ratio >= best_ratio {
+            best_ratio = ratio;
+            cut = w[0];
+        }
+    }
+    runs.retain(|r| r.2 >= cut);
+    Ok(Dwells {
+        still_threshold,
+        runs,
+        max_step,
+    })
+}
+
+/// Steps 1-3: eps and min points (each from `params` when given there). kappa (step 4)
+/// needs the prototypes, so the pipeline sets it afterwards with [`exclusive_kappa`].
+pub fn choose_parameters(
+    points: ArrayView2<'_, f64>,
+    ranges: &[std::ops::Range<usize>],
+    params: &InferenceParams,
+) -> crate::Result<ChosenParameters> {
+    let dwells = find_dwells(points, ranges);
+    // Overrides for both parameters make the dwell analysis optional.
+    let dwells = match (dwells, params.eps, params.min_points) {
+        (Ok(d), _, _) => Some(d),
+        (Err(_), Some(_), Some(_)) => None,
+        (Err(e), _, _) => return Err(e),
+    };
+    let shortest = dwells
+        .as_ref()
+        .map_or(0, |d| d.runs.iter().map(|r| r.2).min().unwrap_or(0));
+    let (min_points, min_points_source) = match params.min_points {
+        Some(m) => (m, Source::Override),
+        None => (shortest / 2 + 1, Source::Automatic),
+    };
+    let mut dwell_max = f64::NAN;
+    let mut moving_min = f64::NAN;
+    let (eps, eps_source) = match (params.eps, &dwells) {
+        (Some(e), _) => (e, Source::Override),
+        (None, Some(d)) => {
+            let kd = k_distances(points, min_points, params.search)?;
+            let mut in_dwell = vec![false; points.nrows()];
+            for &(demo, start, len) in &d.runs {
+                let r0 = ranges[demo].start + start;
+                in_dwell[r0..r0 + len].iter_mut().for_each(|x| *x = true);
+            }
+            dwell_max = kd
+                .iter()
+                .zip(&in_dwell)
+                .filter(|(_, &w)| w)
+                .map(|(k, _)| *k)
+                .fold(0.0, f64::max);
+            moving_min = kd
+                .iter()
+                .zip(&in_dwell)
+                .filter(|(_, &w)| !w)
+                .map(|(k, _)| *k)
+                .fold(f64::INFINITY, f64::min);
+            let eps = if moving_min.is_infinite() {
+                (2.0 * dwell_max).max(d.max_step * 1e-3)
+            } else if dwell_max < moving_min {
+                0.5 * (dwell_max + moving_min)
+            } else {
+                dwell_max
+            };
+            (eps.max(d.max_step * 1e-9), Source::Automatic)
+        }
+        (None, None) => unreachable!("dwells are only skipped when eps is given"),
+    };
+    let mut dwell_lengths = vec![Vec::new(); ranges.len()];
+    if let Some(d) = &dwells {
+        for &(demo, _, len) in &d.runs {
+            dwell_lengths[demo].push(len);
+        }
+    }
+    Ok(ChosenParameters {
+        eps,
+        eps_source,
+        min_points,
+        min_points_source,
+        kappa: f64::NAN,
+        kappa_source: Source::Automatic,
+        still_threshold: dwells.as_ref().map_or(f64::NAN, |d| d.still_threshold),
+        dwell_lengths,
+        shortest_dwell: shortest,
+        dwell_k_distance_max: dwell_max,
+        moving_k_distance_min: moving_min,
+        kappa_exclusive_max: f64::NAN,
+        cluster_radius_max: f64::NAN,
+        pca_dim: params.pca_dim,
+    })
+}
+
+/// Step 4: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on
+/// every row of `points`, given the prototypes' features.
+pub fn exclusive_kappa(points: ArrayView2<'_, f64>, prototypes: &[Vec<f64>]) -> f64 {
+    let mut best = f64::INFINITY;
+    for row in points.rows() {
+        let (mut d1, mut d2) = (f64::INFINITY, f64::INFINITY);
+        for p in prototypes {
+            let d = p
+                .iter()
+                .zip(row.iter())
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+            if d < d1 {
+                d2 = d1;
+                d1 = d;
+            } else if d < d2 {
+                d2 = d;
+            }
+        }
+        best = best.min(d2);
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+
+    #[test]
+    fn otsu_splits_two_groups() {
+        let v = [0.0, 0.1, 0.05, 5.0, 5.2, 4.9, 5.1];
+        let t = otsu_threshold(&v).unwrap();
+        assert!(t > 0.1 && t < 4.9, "{t}");
+        assert_eq!(otsu_threshold(&[1.0, 1.0]), None);
+    }
+
+    /// A 1-D "video": dwell 20 at 0, move to 10 in 10 frames, pause 3, move on, dwell 20 at 20.
+    fn video() -> Array2<f64> {
+        let mut v = vec![0.0; 20];
+        v.extend((1..=10).map(|i| i as f64));
+        v.extend([10.0, 10.0]);
+        v.extend((11..=20).map(|i| i as f64));
+        v.extend(vec![20.0; 19]);
+        Array2::from_shape_vec((v.len(), 1), v).unwrap()
+    }
+
+    #[test]
+    fn dwells_exclude_short_pauses_and_give_min_points_and_eps() {
+        let x = video();
+        let d = find_dwells(x.view(), &[0..x.nrows()]).unwrap();
+        let lengths: Vec<usize> = d.runs.iter().map(|r| r.2).collect();
+        assert_eq!(lengths, vec![20, 20]);
+        let c = choose_parameters(x.view(), &[0..x.nrows()], &InferenceParams::default()).unwrap();
+        assert_eq!(c.min_points, 11);
+        assert_eq!(c.dwell_k_distance_max, 0.0);
+        assert!(c.eps > 0.0 && c.eps < c.moving_k_distance_min, "{c:?}");
+    }
+
+    #[test]
+    fn a_still_video_is_an_error_and_overrides_skip_the_analysis() {
+        let x = Array2::<f64>::zeros((30, 2));
+        assert!(find_dwells(x.view(), &[0..30]).is_err());
+        let p = InferenceParams {
+            eps: Some(0.5),
+            min_points: Some(4),
+            ..Default::default()
+        };
+        let c = choose_parameters(x.view(), &[0..30], &p).unwrap();
+        assert_eq!(
+            (c.eps, c.min_points, c.eps_source),
+            (0.5, 4, Source::Override)
+        );
+    }
+
+    #[test]
+    fn exclusive_kappa_is_the_smallest_second_distance() {
+        let x = Array2::from_shape_vec((3, 1), vec![0.0, 1.0, 4.0]).unwrap();
+        assert_eq!(exclusive_kappa(x.view(), &[vec![0.0], vec![4.0]]), 3.0);
+    }
+}

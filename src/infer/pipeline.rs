@@ -1,0 +1,481 @@
+//! The inference pipeline: frames -> embeddings -> DBSCAN -> prototypes -> labels -> Algorithm 1 -> reward machine.
+
+use ndarray::{Array2, ArrayView3, Axis};
+use serde::{Deserialize, Serialize};
+
+use super::algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
+use super::crop::PixelBox;
+use super::dbscan::{dbscan, Clustering, DbscanParams};
+use super::labeling::LabelingFunction;
+use super::params::{
+    choose_parameters, exclusive_kappa, ChosenParameters, InferenceParams, Source,
+};
+use super::pca::Pca;
+use super::prototype::{prototypes, Prototype};
+use super::{Embedder, Error, Overlap};
+use crate::rm::{PropositionId, PrototypeRef, RewardMachine, StateId};
+
+/// Fewest frames a demonstration may have (a dwell, a move and a dwell need more, but
+/// fewer cannot even show one change).
+pub const MIN_FRAMES: usize = 3;
+
+/// Something worth knowing about an inference run that did not stop it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Diagnostic {
+    /// A frame with two or more propositions true (only with `allow_overlap`).
+    MultiplePropositions {
+        demo: usize,
+        frame: usize,
+        propositions: Vec<(usize, f64)>,
+    },
+    /// Dwell and moving frames have overlapping k-distances: some moving frames are core points.
+    KDistanceOverlap { dwell_max: f64, moving_min: f64 },
+    /// Members of a cluster lie at or beyond kappa from its prototype, so `L` does not label them with it.
+    ClusterFramesOutsideKappa {
+        state: usize,
+        frames: usize,
+        max_distance: f64,
+    },
+    /// A demonstration's first abstract state is not `u0`.
+    DemoStartsElsewhere { demo: usize, state: usize },
+    /// The demonstrations end in different states; all of them are goals.
+    SeveralGoals { goals: Vec<usize> },
+    /// A state no transition reaches from `u0`.
+    UnreachableState { state: usize },
+}
+
+impl std::fmt::Display for Diagnostic {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Diagnostic::MultiplePropositions { demo, frame, propositions } => {
+                let ps: Vec<String> = propositions.iter().map(|(p, d)| format!("p{p} at distance {d:.4}")).collect();
+                write!(f, "demo {demo} frame {frame} has several propositions true: {}", ps.join(", "))
+            }
+            Diagnostic::KDistanceOverlap { dwell_max, moving_min } => write!(
+                f,
+                "k-distances of dwell frames (up to {dwell_max:.4}) and moving frames (from {moving_min:.4}) overlap; eps keeps every dwell dense"
+            ),
+            Diagnostic::ClusterFramesOutsideKappa { state, frames, max_distance } => write!(
+                f,
+                "{frames} frames of the cluster of u{state} are not labelled p{state} (up to {max_distance:.4} from its prototype)"
+            ),
+            Diagnostic::DemoStartsElsewhere { demo, state } => {
+                write!(f, "demo {demo} starts in u{state}, not in u0")
+            }
+            Diagnostic::SeveralGoals { goals } => write!(f, "the demonstrations end in different states {goals:?}; all are goal states"),
+            Diagnostic::UnreachableState { state } => write!(f, "u{state} cannot be reached from u0"),
+        }
+    }
+}
+
+/// Everything inference produced.
+#[derive(Clone, Debug)]
+pub struct InferenceResult {
+    /// The inferred reward machine; state `u_i` has proposition `p_i` and prototype `prototypes[i]`.
+    pub rm: RewardMachine,
+    /// The prototype of each state, in state order.
+    pub prototypes: Vec<Prototype>,
+    /// `L` of eq. 5, in state order, ready for the agent.
+    pub labeling: LabelingFunction,
+    /// The parameters used and how they were chosen.
+    pub params: ChosenParameters,
+    /// The abstract demonstration of each demonstration, in state order.
+    pub abstract_demos: Vec<AbstractDemo>,
+    /// DBSCAN's output (labels are DBSCAN's cluster ids, see `Prototype::cluster`).
+    pub clustering: Clustering,
+    pub diagnostics: Vec<Diagnostic>,
+}
+
+impl InferenceResult {
+    /// A short human-readable report.
+    pub fn report(&self) -> String {
+        let p = &self.params;
+        let src = |s: Source| {
+            if s == Source::Automatic {
+                "automatic"
+            } else {
+                "given"
+            }
+        };
+        let loops = self.rm.transitions().filter(|(a, b, _)| a == b).count();
+        let mut out = format!(
+            "reward machine: {} states, {} transitions ({} self-loops), initial u{}, goal(s) {:?}\n",
+            self.rm.num_states(),
+            self.rm.num_transitions(),
+            loops,
+            self.rm.initial().0,
+            self.rm.goals().iter().map(|g| g.0).collect::<Vec<_>>()
+        );
+        out.push_str(&format!(
+            "eps = {:.6} ({}), min points = {} ({}), kappa = {:.6} ({})\n",
+            p.eps,
+            src(p.eps_source),
+            p.min_points,
+            src(p.min_points_source),
+            p.kappa,
+            src(p.kappa_source)
+        ));
+        out.push_str(&format!(
+            "still threshold {:.6}; dwells per demo {:?}; shortest dwell {} frames; dwell k-distance <= {:.6}, moving k-distance >= {:.6}; exclusive kappa bound {:.6}; largest cluster radius {:.6}\n",
+            p.still_threshold, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.cluster_radius_max
+        ));
+        out.push_str(&format!(
+            "DBSCAN: {} clusters, {} noise frames of {}\n",
+            self.clustering.num_clusters,
+            self.clustering.noise(),
+            self.clustering.labels.len()
+        ));
+        for (i, pr) in self.prototypes.iter().enumerate() {
+            out.push_str(&format!(
+                "u{i}: prototype demo {} frame {} ({} frames in cluster)\n",
+                pr.demo, pr.frame, pr.size
+            ));
+        }
+        for d in &self.diagnostics {
+            out.push_str(&format!("note: {d}\n"));
+        }
+        out
+    }
+}
+
+/// Crops and embeds one demonstration's frames, in batches, checking every shape.
+pub fn embed_demo(
+    demo: usize,
+    frames: &[ArrayView3<'_, u8>],
+    embedder: &mut dyn Embedder,
+    crop: Option<PixelBox>,
+    batch_size: usize,
+) -> crate::Result<Array2<f32>> {
+    let Some(first) = frames.first() else {
+        return Err(Error::TooFewFrames {
+            demo,
+            frames: 0,
+            needed: MIN_FRAMES,
+        }
+        .into());
+    };
+    let expected = first.shape().to_vec();
+    for (i, f) in frames.iter().enumerate() {
+        if f.shape() != expected.as_slice() || f.shape()[2] != 3 {
+            return Err(Error::FrameShape {
+                demo,
+                frame: i,
+                got: f.shape().to_vec(),
+                expected: vec![expected[0], expected[1], 3],
+            }
+            .into());
+        }
+    }
+    let dim = embedder.dim();
+    let mut out = Array2::<f32>::zeros((frames.len(), dim));
+    for (b, chunk) in frames.chunks(batch_size.max(1)).enumerate() {
+        let cropped: Vec<ArrayView3<'_, u8>> = match crop {
+            Some(c) => chunk
+                .iter()
+                .map(|f| c.apply(f.view()))
+                .collect::<crate::Result<_>>()?,
+            None => chunk.iter().map(|f| f.view()).collect(),
+        };
+        let e = embedder.embed(&cropped)?;
+        if e.dim() != (chunk.len(), dim) {
+            return Err(Error::EmbeddingShape {
+                frames: chunk.len(),
+                dim,
+                got: e.shape().to_vec(),
+            }
+            .into());
+        }
+        let lo = b * batch_size.max(1);
+        out.slice_mut(ndarray::s![lo..lo + chunk.len(), ..])
+            .assign(&e);
+    }
+    Ok(out)
+}
+
+/// Infers the reward machine from raw demonstrations (frames `(H, W, 3)`, rows top-down).
+pub fn infer_reward_machine(
+    demos: &[Vec<ndarray::Array3<u8>>],
+    embedder: &mut dyn Embedder,
+    params: &InferenceParams,
+) -> crate::Result<InferenceResult> {
+    if demos.is_empty() {
+        return Err(Error::EmptyDataset.into());
+    }
+    let mut features = Vec::with_capacity(demos.len());
+    for (d, frames) in demos.iter().enumerate() {
+        if frames.len() < MIN_FRAMES {
+            return Err(Error::TooFewFrames {
+                demo: d,
+                frames: frames.len(),
+                needed: MIN_FRAMES,
+            }
+            .into());
+        }
+        let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|f| f.view()).collect();
+        features.push(embed_demo(
+            d,
+            &views,
+            embedder,
+            params.crop,
+            params.batch_size,
+        )?);
+    }
+    infer_from_features(&features, params)
+}
+
+/// Infers the reward machine from the embeddings `phi(s)` of each demonstration (one row per frame).
+pub fn infer_from_features(
+    features: &[Array2<f32>],
+    params: &InferenceParams,
+) -> crate::Result<InferenceResult> {
+    if features.is_empty() {
+        return Err(Error::EmptyDataset.into());
+    }
+    let dim = features[0].ncols();
+    let mut ranges = Vec::with_capacity(features.len());
+    let mut frame_of = Vec::new();
+    for (d, f) in features.iter().enumerate() {
+        if f.nrows() < MIN_FRAMES {
+            return Err(Error::TooFewFrames {
+                demo: d,
+                frames: f.nrows(),
+                needed: MIN_FRAMES,
+            }
+            .into());
+        }
+        if f.ncols() != dim {
+            return Err(Error::FeatureDim {
+                demo: d,
+                got: f.ncols(),
+                expected: dim,
+            }
+            .into());
+        }
+        if let Some((t, _)) = f
+            .axis_iter(Axis(0))
+            .enumerate()
+            .find(|(_, r)| r.iter().any(|v| !v.is_finite()))
+        {
+            return Err(Error::NonFinite { demo: d, frame: t }.into());
+        }
+        ranges.push(frame_of.len()..frame_of.len() + f.nrows());
+        frame_of.extend((0..f.nrows()).map(|t| (d, t)));
+    }
+    let views: Vec<_> = features.iter().map(|f| f.view()).collect();
+    let x = ndarray::concatenate(Axis(0), &views)
+        .expect("equal widths checked")
+        .mapv(f64::from);
+
+    let pca = match params.pca_dim {
+        Some(k) => Some(Pca::fit(x.view(), k)?),
+        None => None,
+    };
+    let y = match &pca {
+        Some(p) => p.transform(x.view()),
+        None => x,
+    };
+
+    // Steps 1-3 of the parameter choice, then DBSCAN.
+    let mut chosen = choose_parameters(y.view(), &ranges, params)?;
+    let mut diagnostics = Vec::new();
+    if chosen.eps_source == Source::Automatic
+        && chosen.dwell_k_distance_max >= chosen.moving_k_distance_min
+    {
+        diagnostics.push(Diagnostic::KDistanceOverlap {
+            dwell_max: chosen.dwell_k_distance_max,
+            moving_min: chosen.moving_k_distance_min,
+        });
+    }
+    let clustering = dbscan(
+        y.view(),
+        DbscanParams::new(chosen.eps, chosen.min_points)?,
+        params.search,
+    )?;
+    if clustering.num_clusters < 2 {
+        return Err(Error::TooFewClusters {
+            eps: chosen.eps,
+            min_points: chosen.min_points,
+            found: clustering.num_clusters,
+            points: y.nrows(),
+        }
+        .into());
+    }
+
+    // eq. 3-4, then kappa (step 4) and eq. 5 on every frame.
+    let protos = prototypes(y.view(), &clustering, &frame_of);
+    let feats: Vec<Vec<f64>> = protos.iter().map(|p| p.feature.clone()).collect();
+    chosen.kappa_exclusive_max = exclusive_kappa(y.view(), &feats);
+    let (kappa, kappa_source) = match params.kappa {
+        Some(k) if k.is_finite() && k > 0.0 => (k, Source::Override),
+        Some(k) => {
+            return Err(Error::InvalidParameter {
+                name: "kappa",
+                value: k.to_string(),
+                reason: "must be a positive finite number".into(),
+            }
+            .into())
+        }
+        None => (chosen.kappa_exclusive_max * (1.0 - 1e-9), Source::Automatic),
+    };
+    chosen.kappa = kappa;
+    chosen.kappa_source = kappa_source;
+    let cluster_labeling = LabelingFunction {
+        prototypes: feats,
+        kappa,
+        pca: pca.clone(),
+    };
+
+    let mut labels: Vec<Vec<PropositionId>> = Vec::with_capacity(y.nrows());
+    let mut overlaps = Vec::new();
+    for (r, row) in y.rows().into_iter().enumerate() {
+        let l = cluster_labeling.label_projected(row);
+        if l.len() > 1 {
+            let d = cluster_labeling.distances(row);
+            overlaps.push(Overlap {
+                demo: frame_of[r].0,
+                frame: frame_of[r].1,
+                propositions: l.iter().map(|p| (p.0, d[p.0])).collect(),
+            });
+        }
+        labels.push(l);
+    }
+
+    // States in order of first appearance, so u0 is the state of the first labelled frames.
+    let k = clustering.num_clusters;
+    let mut order: Vec<usize> = Vec::with_capacity(k);
+    for l in &labels {
+        for p in l {
+            if !order.contains(&p.0) {
+                order.push(p.0);
+            }
+        }
+    }
+    order.extend((0..k).filter(|c| !order.contains(c)).collect::<Vec<_>>());
+    let mut state_of_cluster = vec![0; k];
+    for (s, &c) in order.iter().enumerate() {
+        state_of_cluster[c] = s;
+    }
+    let relabel = |l: &Vec<PropositionId>| -> Vec<PropositionId> {
+        let mut v: Vec<PropositionId> = l
+            .iter()
+            .map(|p| PropositionId(state_of_cluster[p.0]))
+            .collect();
+        v.sort();
+        v
+    };
+    if !overlaps.is_empty() {
+        for o in &mut overlaps {
+            o.propositions = o
+                .propositions
+                .iter()
+                .map(|&(p, d)| (state_of_cluster[p], d))
+                .collect();
+        }
+        if !params.allow_overlap {
+            return Err(Error::PropositionsNotExclusive {
+                kappa,
+                count: overlaps.len(),
+                overlaps,
+            }
+            .into());
+        }
+        diagnostics.extend(
+            overlaps
+                .into_iter()
+                .map(|o| Diagnostic::MultiplePropositions {
+                    demo: o.demo,
+                    frame: o.frame,
+                    propositions: o.propositions,
+                }),
+        );
+    }
+    let protos: Vec<Prototype> = order.iter().map(|&c| protos[c].clone()).collect();
+    let labeling = LabelingFunction {
+        prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
+        kappa,
+        pca,
+    };
+
+    // How well L covers each cluster.
+    let mut radius_max: f64 = 0.0;
+    for (s, pr) in protos.iter().enumerate() {
+        let members = clustering.members(pr.cluster);
+        let dists: Vec<f64> = members
+            .iter()
+            .map(|&m| labeling.distances(y.row(m))[s])
+            .collect();
+        let far: Vec<f64> = dists.iter().copied().filter(|&d| d >= kappa).collect();
+        radius_max = dists.iter().copied().fold(radius_max, f64::max);
+        if !far.is_empty() {
+            diagnostics.push(Diagnostic::ClusterFramesOutsideKappa {
+                state: s,
+                frames: far.len(),
+                max_distance: far.iter().copied().fold(0.0, f64::max),
+            });
+        }
+    }
+    chosen.cluster_radius_max = radius_max;
+
+    // Abstract demonstrations, u0 and the goal(s).
+    let abstract_demos: Vec<AbstractDemo> = ranges
+        .iter()
+        .map(|r| labels[r.clone()].iter().map(relabel).collect())
+        .collect();
+    let mut goals: Vec<StateId> = Vec::new();
+    for (d, ad) in abstract_demos.iter().enumerate() {
+        let first = ad.iter().find(|p| !p.is_empty());
+        let last = ad.iter().rev().find(|p| !p.is_empty());
+        let (Some(first), Some(last)) = (first, last) else {
+            return Err(Error::DemoNeverLabelled { demo: d, kappa }.into());
+        };
+        if first[0].0 != 0 {
+            diagnostics.push(Diagnostic::DemoStartsElsewhere {
+                demo: d,
+                state: first[0].0,
+            });
+        }
+        let g = StateId(last[0].0);
+        if !goals.contains(&g) {
+            goals.push(g);
+        }
+    }
+    goals.sort();
+    if goals.len() > 1 {
+        diagnostics.push(Diagnostic::SeveralGoals {
+            goals: goals.iter().map(|g| g.0).collect(),
+        });
+    }
+
+    // Algorithm 1 and the machine.
+    let u0 = StateId(0);
+    let delta_u = infer_delta_u(&abstract_demos, u0, |p| StateId(p.0));
+    let refs: Vec<PrototypeRef> = protos
+        .iter()
+        .map(|p| PrototypeRef {
+            demo: p.demo,
+            frame: p.frame,
+        })
+        .collect();
+    let mut rm = build_reward_machine(k, &refs, u0, &goals, &delta_u)?;
+    rm.set_shaping(params.gamma)?;
+    let mut reached = vec![false; k];
+    reached[0] = true;
+    for &(_, _, v) in &delta_u {
+        reached[v.0] = true;
+    }
+    for (s, r) in reached.iter().enumerate() {
+        if !r {
+            diagnostics.push(Diagnostic::UnreachableState { state: s });
+        }
+    }
+    Ok(InferenceResult {
+        rm,
+        prototypes: protos,
+        labeling,
+        params: chosen,
+        abstract_demos,
+        clustering,
+        diagnostics,
+    })
+}
