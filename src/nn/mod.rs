@@ -1,8 +1,116 @@
 //! Neural networks on ONNX Runtime: ONNX writer, graph builder, training graphs, backbones.
+//!
+//! The pieces, bottom up:
+//! - [`runtime`]: finds and loads the ONNX Runtime C library, creates sessions;
+//! - [`onnx`]: the ONNX protobuf messages (written here from the ONNX spec) and their encoding;
+//! - [`graph`]: a small graph builder over the ops the networks need, exporting ONNX models;
+//! - [`autodiff`]: reverse-mode differentiation over a builder graph plus Adam, emitted as
+//!   ordinary ONNX ops, so that one training step is one plain ONNX model ([`train`] runs it);
+//! - [`torch`]: PyTorch checkpoints (legacy and zip formats) read without torch;
+//! - [`backbone`]: EfficientNet-Lite0 (ImageNet weights) and ResNet-50 (torchvision layout);
+//! - [`embedder`]: the image embedder phi(s) used by reward machine inference;
+//! - [`qnet`]: the fully-convolutional Q-network of the paper and its training graph.
+
+pub mod autodiff;
+pub mod backbone;
+pub mod embedder;
+pub mod graph;
+pub mod imagenet;
+pub mod onnx;
+
+pub mod runtime;
+pub mod torch;
+pub mod train;
+
+pub use embedder::CnnEmbedder;
+pub use graph::{DType, Graph, Tensor};
+pub use runtime::Model;
+
+use std::path::PathBuf;
 
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{0}")]
-    Other(String),
+    /// No ONNX Runtime library was found in any of the searched places.
+    #[error(
+        "ONNX Runtime library not found (looked for {searched}); run scripts/setup.sh, \
+         or set ORT_DYLIB_PATH to a libonnxruntime.so of version 1.24 or newer"
+    )]
+    RuntimeMissing { searched: String },
+    /// The library exists but could not be loaded (wrong file, too old, ...).
+    #[error(
+        "ONNX Runtime library {path} cannot be used: {reason}; run scripts/setup.sh, \
+         or set ORT_DYLIB_PATH to a libonnxruntime.so of version 1.24 or newer"
+    )]
+    RuntimeLoad { path: PathBuf, reason: String },
+    /// An ONNX Runtime call failed.
+    #[error("ONNX Runtime failed while {context}: {message}")]
+    Ort { context: String, message: String },
+    /// A graph was built with inconsistent shapes or arguments.
+    #[error("graph op {op}: {detail}")]
+    Graph { op: String, detail: String },
+    /// Reverse-mode differentiation met an op or configuration it cannot differentiate.
+    #[error("cannot differentiate op {op} (node {node}): {detail}")]
+    NoGradient {
+        op: String,
+        node: String,
+        detail: String,
+    },
+    /// A checkpoint file could not be read.
+    #[error("checkpoint {path}: {detail}")]
+    Checkpoint { path: PathBuf, detail: String },
+    /// A checkpoint's tensors do not match the architecture.
+    #[error(
+        "checkpoint does not match {arch}: {} missing, {} unexpected, {} with wrong shape\n{listing}",
+        missing.len(), unexpected.len(), wrong_shape.len()
+    )]
+    CheckpointMismatch {
+        arch: String,
+        missing: Vec<(String, Vec<usize>)>,
+        unexpected: Vec<(String, Vec<usize>)>,
+        wrong_shape: Vec<(String, Vec<usize>, Vec<usize>)>,
+        listing: String,
+    },
+    /// An input tensor or image has the wrong size.
+    #[error("input {name}: expected {expected}, got {got}")]
+    InputShape {
+        name: String,
+        expected: String,
+        got: String,
+    },
+    /// A backbone name that is not known.
+    #[error("unknown backbone {name:?}; known backbones: {known}")]
+    UnknownBackbone { name: String, known: String },
+    /// Pretrained weights were expected but not found.
+    #[error(
+        "weights for {backbone} not found at {path}; run scripts/setup.sh or pass --weights FILE"
+    )]
+    WeightsMissing { backbone: String, path: PathBuf },
+    /// An image file could not be read.
+    #[error("image {path}: {detail}")]
+    Image { path: PathBuf, detail: String },
+    /// A training or inference session was used with the wrong named value.
+    #[error("{what} {name:?} is not known to this model; known: {known}")]
+    UnknownName {
+        what: String,
+        name: String,
+        known: String,
+    },
+}
+
+/// Converts an `ort` error into this module's error, naming what was being done.
+pub(crate) fn ort_err<E: std::fmt::Display>(context: impl Into<String>) -> impl FnOnce(E) -> Error {
+    let context = context.into();
+    move |e| Error::Ort {
+        context,
+        message: e.to_string(),
+    }
+}
+
+/// Shorthand for a [`Error::Graph`] error.
+pub(crate) fn graph_err(op: &str, detail: impl Into<String>) -> Error {
+    Error::Graph {
+        op: op.to_string(),
+        detail: detail.into(),
+    }
 }

@@ -1,0 +1,609 @@
+//! Reverse-mode differentiation over a builder [`Graph`], emitting the backward pass as standard
+//! ONNX opset-17 ops, and Adam as ONNX ops: a whole training step is one plain ONNX model.
+//!
+//! Backward recipes (each checked against central finite differences in `tests/nn_grad.rs`):
+//! - Conv: weight gradient as a Conv over transposed tensors (batch as channels, dilation =
+//!   forward stride), sliced to the kernel; depthwise convs as one grouped Conv; input gradient
+//!   as ConvTranspose; bias gradient a ReduceSum over N, H, W.
+//! - BatchNorm (inference form, frozen statistics): dx = dy * gamma / sqrt(var + eps),
+//!   dgamma = sum(dy * x_hat), dbeta = sum(dy).
+//! - ReLU / ReLU6: Where on the active region; MaxPool: its Indices output and
+//!   ScatterElements(reduction = add); bilinear upsampling: MatMul with the transposed
+//!   interpolation matrices; GatherND: ScatterND(reduction = add) into zeros.
+
+use std::collections::{HashMap, HashSet};
+
+use super::graph::{
+    bilinear_matrix, pool_indices_name, transpose2, Emitter, Graph, Op, Source, Tensor,
+};
+use super::onnx::{AttributeProto, ModelProto, ValueInfoProto};
+use super::{graph_err, Error};
+use crate::Result;
+
+/// Adam's hyperparameters (Kingma and Ba); the learning rate is a graph input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Adam {
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+}
+
+impl Default for Adam {
+    fn default() -> Self {
+        Adam {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
+    }
+}
+
+/// Name of the gradient output for parameter/input `name` in a gradient model.
+pub fn grad_name(name: &str) -> String {
+    format!("grad.{name}")
+}
+
+/// Names of a parameter's Adam state and of its updated outputs in a training model.
+pub fn adam_names(name: &str) -> [String; 6] {
+    [
+        format!("adam_m.{name}"),
+        format!("adam_v.{name}"),
+        format!("{name}.new"),
+        format!("adam_m.{name}.new"),
+        format!("adam_v.{name}.new"),
+        grad_name(name),
+    ]
+}
+
+/// Name of the step-number input of a training model (a float scalar, 1 for the first step).
+pub const STEP: &str = "adam.step";
+/// Name of the learning-rate input of a training model (a float scalar).
+pub const LR: &str = "adam.lr";
+/// Name of the loss output of gradient and training models.
+pub const LOSS: &str = "loss";
+
+fn validate_wrt(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<()> {
+    if !g.shape(loss).is_empty() {
+        return Err(graph_err(
+            "autodiff",
+            format!("the loss {} must be a scalar", g.name(loss)),
+        )
+        .into());
+    }
+    for &p in wrt {
+        if !matches!(g.info(p).source, Source::Param | Source::Input) {
+            return Err(graph_err(
+                "autodiff",
+                format!("{} is neither a parameter nor an input", g.name(p)),
+            )
+            .into());
+        }
+    }
+    Ok(())
+}
+
+/// A model computing the loss and its gradient with respect to `wrt` (parameters or float
+/// inputs). Parameters in `wrt` become graph inputs (so they can be varied), the others stay
+/// initializers. Outputs: [`LOSS`] and `grad.<name>` per entry of `wrt`.
+pub fn gradient_model(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<ModelProto> {
+    validate_wrt(g, loss, wrt)?;
+    let mut em = Emitter::new(g);
+    let wrt_set: HashSet<Tensor> = wrt.iter().copied().collect();
+    let mut inputs: Vec<ValueInfoProto> = g.inputs().iter().map(|&t| em.value_info(t)).collect();
+    for &p in g.params() {
+        if wrt_set.contains(&p) {
+            inputs.push(em.value_info(p));
+        } else {
+            em.initializer_param(p);
+        }
+    }
+    g.emit_forward(&mut em, true)?;
+    let grads = emit_backward(g, &mut em, loss, wrt)?;
+    let mut outputs = vec![];
+    em.identity(g.name(loss), LOSS);
+    outputs.push(em.value_info_named(LOSS, loss));
+    for &p in wrt {
+        let gname = grad_name(g.name(p));
+        match grads.get(&p) {
+            Some(src) => em.identity(src, &gname),
+            None => {
+                // The loss does not depend on p: its gradient is zero.
+                let z = zeros_like(&mut em, g.name(p));
+                em.identity(&z, &gname);
+            }
+        }
+        outputs.push(em.value_info_named(&gname, p));
+    }
+    Ok(em.finish(inputs, outputs))
+}
+
+/// A training-step model: forward, backward and one Adam update of the trainable parameters.
+///
+/// Inputs: the graph inputs (the batch), each trainable parameter `p`, its Adam state
+/// `adam_m.p`, `adam_v.p`, the step number [`STEP`] and learning rate [`LR`] (float scalars).
+/// Outputs: [`LOSS`], `p.new`, `adam_m.p.new`, `adam_v.p.new`. Frozen parameters stay
+/// initializers.
+///
+/// The update (Kingma and Ba, Algorithm 1): m' = b1 m + (1 - b1) g, v' = b2 v + (1 - b2) g^2,
+/// p' = p - lr (m' / (1 - b1^t)) / (sqrt(v' / (1 - b2^t)) + eps).
+pub fn training_model(
+    g: &Graph,
+    loss: Tensor,
+    trainable: &[Tensor],
+    adam: Adam,
+) -> Result<ModelProto> {
+    validate_wrt(g, loss, trainable)?;
+    for &p in trainable {
+        if g.info(p).source != Source::Param {
+            return Err(graph_err(
+                "training_model",
+                format!("{} is not a parameter", g.name(p)),
+            )
+            .into());
+        }
+    }
+    let mut em = Emitter::new(g);
+    let tset: HashSet<Tensor> = trainable.iter().copied().collect();
+    let mut inputs: Vec<ValueInfoProto> = g.inputs().iter().map(|&t| em.value_info(t)).collect();
+    for &p in g.params() {
+        if tset.contains(&p) {
+            let [m, v, ..] = adam_names(g.name(p));
+            inputs.push(em.value_info(p));
+            inputs.push(em.value_info_named(&m, p));
+            inputs.push(em.value_info_named(&v, p));
+        } else {
+            em.initializer_param(p);
+        }
+    }
+    inputs.push(ValueInfoProto::tensor(
+        STEP,
+        super::onnx::data_type::FLOAT,
+        &[],
+    ));
+    inputs.push(ValueInfoProto::tensor(
+        LR,
+        super::onnx::data_type::FLOAT,
+        &[],
+    ));
+    g.emit_forward(&mut em, true)?;
+    let grads = emit_backward(g, &mut em, loss, trainable)?;
+
+    em.identity(g.name(loss), LOSS);
+    let mut outputs = vec![em.value_info_named(LOSS, loss)];
+    let b1 = em.scalar(adam.beta1 as f64);
+    let b2 = em.scalar(adam.beta2 as f64);
+    let omb1 = em.scalar(1.0 - adam.beta1 as f64);
+    let omb2 = em.scalar(1.0 - adam.beta2 as f64);
+    let one = em.scalar(1.0);
+    let eps = em.scalar(adam.eps as f64);
+    // Bias corrections: lr_t = lr / (1 - b1^t), and 1 / (1 - b2^t) applied to v'.
+    let b1t = em.op("Pow", &[&b1, STEP], vec![]);
+    let b2t = em.op("Pow", &[&b2, STEP], vec![]);
+    let c1 = em.op("Sub", &[&one, &b1t], vec![]);
+    let c2 = em.op("Sub", &[&one, &b2t], vec![]);
+    let lr_t = em.op("Div", &[LR, &c1], vec![]);
+    for &p in trainable {
+        let name = g.name(p).to_string();
+        let [m, v, p_new, m_new, v_new, _] = adam_names(&name);
+        let gr = match grads.get(&p) {
+            Some(s) => s.clone(),
+            None => zeros_like(&mut em, &name),
+        };
+        let t1 = em.op("Mul", &[&b1, &m], vec![]);
+        let t2 = em.op("Mul", &[&omb1, &gr], vec![]);
+        em.node_to("Add", &[&t1, &t2], &[&m_new], vec![]);
+        let g2 = em.op("Mul", &[&gr, &gr], vec![]);
+        let t3 = em.op("Mul", &[&b2, &v], vec![]);
+        let t4 = em.op("Mul", &[&omb2, &g2], vec![]);
+        em.node_to("Add", &[&t3, &t4], &[&v_new], vec![]);
+        let vh = em.op("Div", &[&v_new, &c2], vec![]);
+        let sq = em.op("Sqrt", &[&vh], vec![]);
+        let den = em.op("Add", &[&sq, &eps], vec![]);
+        let r = em.op("Div", &[&m_new, &den], vec![]);
+        let upd = em.op("Mul", &[&r, &lr_t], vec![]);
+        em.node_to("Sub", &[&name, &upd], &[&p_new], vec![]);
+        outputs.push(em.value_info_named(&p_new, p));
+        outputs.push(em.value_info_named(&m_new, p));
+        outputs.push(em.value_info_named(&v_new, p));
+    }
+    Ok(em.finish(inputs, outputs))
+}
+
+fn zeros_like(em: &mut Emitter, x: &str) -> String {
+    let s = em.op("Shape", &[x], vec![]);
+    let zero = em.scalar(0.0);
+    em.op("Expand", &[&zero, &s], vec![])
+}
+
+/// Emits the backward pass of `loss` and returns, for each tensor of `wrt` the loss depends
+/// on, the name of its gradient.
+pub(crate) fn emit_backward(
+    g: &Graph,
+    em: &mut Emitter,
+    loss: Tensor,
+    wrt: &[Tensor],
+) -> Result<HashMap<Tensor, String>> {
+    // Which tensors carry gradient: the wrt set and everything computed from it.
+    let mut needs: HashSet<Tensor> = wrt.iter().copied().collect();
+    for node in &g.nodes {
+        if node.inputs.iter().any(|t| needs.contains(t)) {
+            needs.insert(node.output);
+        }
+    }
+    let mut grads: HashMap<Tensor, String> = HashMap::new();
+    let one = em.scalar(1.0);
+    grads.insert(loss, one);
+    for node in g.nodes.iter().rev() {
+        let Some(dy) = grads.get(&node.output).cloned() else {
+            continue;
+        };
+        let need: Vec<bool> = node.inputs.iter().map(|t| needs.contains(t)).collect();
+        if !need.iter().any(|&b| b) {
+            continue;
+        }
+        let dx = backward_node(g, em, node, &dy, &need)?;
+        for (i, d) in dx.into_iter().enumerate() {
+            let (Some(d), true) = (d, need[i]) else {
+                continue;
+            };
+            let t = node.inputs[i];
+            let acc = match grads.remove(&t) {
+                Some(prev) => em.op("Add", &[&prev, &d], vec![]),
+                None => d,
+            };
+            grads.insert(t, acc);
+        }
+    }
+    Ok(wrt
+        .iter()
+        .filter_map(|t| grads.get(t).map(|s| (*t, s.clone())))
+        .collect())
+}
+
+fn no_grad(node: &super::graph::Node, detail: &str) -> Error {
+    Error::NoGradient {
+        op: node.op.name().into(),
+        node: node.name.clone(),
+        detail: detail.into(),
+    }
+}
+
+fn backward_node(
+    g: &Graph,
+    em: &mut Emitter,
+    node: &super::graph::Node,
+    dy: &str,
+    need: &[bool],
+) -> Result<Vec<Option<String>>> {
+    let name = |t: Tensor| g.name(t).to_string();
+    let y = name(node.output);
+    let n_in = node.inputs.len();
+    let mut out: Vec<Option<String>> = vec![None; n_in];
+    match &node.op {
+        Op::Conv {
+            stride,
+            pads,
+            dilation,
+            groups,
+        } => {
+            let (x, w) = (node.inputs[0], node.inputs[1]);
+            let xs = g.shape(x).to_vec();
+            let ws = g.shape(w).to_vec();
+            let ys = g.shape(node.output).to_vec();
+            let (c, h, wd) = (xs[1].unwrap_or(0), xs[2].unwrap_or(0), xs[3].unwrap_or(0));
+            let (o, kh, kw) = (ws[0].unwrap_or(0), ws[2].unwrap_or(0), ws[3].unwrap_or(0));
+            let (ho, wo) = (ys[2].unwrap_or(0), ys[3].unwrap_or(0));
+            if n_in == 3 && need[2] {
+                let axes = em.const_i64(&[0, 2, 3], &[3]);
+                out[2] = Some(em.op(
+                    "ReduceSum",
+                    &[dy, &axes],
+                    vec![AttributeProto::int("keepdims", 0)],
+                ));
+            }
+            if need[0] {
+                // Input gradient: ConvTranspose with the forward geometry.
+                let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
+                let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
+                let (oph, opw) = (h - full_h, wd - full_w);
+                if oph < 0
+                    || opw < 0
+                    || oph >= stride[0].max(dilation[0])
+                    || opw >= stride[1].max(dilation[1])
+                {
+                    return Err(
+                        no_grad(node, "the input size is not reachable by ConvTranspose").into(),
+                    );
+                }
+                out[0] = Some(em.op(
+                    "ConvTranspose",
+                    &[dy, &name(w)],
+                    vec![
+                        AttributeProto::ints("strides", stride),
+                        AttributeProto::ints("pads", pads),
+                        AttributeProto::ints("dilations", dilation),
+                        AttributeProto::int("group", *groups),
+                        AttributeProto::ints("output_padding", &[oph, opw]),
+                    ],
+                ));
+            }
+            if need[1] {
+                // Weight gradient: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x] xpad[n, c, s y + d i, s x + d j]:
+                // a Conv of x (channels and batch swapped) with dy as the kernel, dilated by the stride.
+                let attrs = vec![
+                    AttributeProto::ints("strides", dilation),
+                    AttributeProto::ints("pads", pads),
+                    AttributeProto::ints("dilations", stride),
+                ];
+                let r_h = (h + pads[0] + pads[2] - stride[0] * (ho - 1) - 1) / dilation[0] + 1;
+                let r_w = (wd + pads[1] + pads[3] - stride[1] * (wo - 1) - 1) / dilation[1] + 1;
+                let gw = if *groups == 1 {
+                    let xt = em.op(
+                        "Transpose",
+                        &[&name(x)],
+                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+                    );
+                    let dyt = em.op(
+                        "Transpose",
+                        &[dy],
+                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+                    );
+                    let r = em.op("Conv", &[&xt, &dyt], attrs); // (C, O, r_h, r_w)
+                    let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
+                    em.op(
+                        "Transpose",
+                        &[&r],
+                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+                    )
+                } else if *groups == c && o == c {
+                    // Depthwise: one group per (sample, channel), then a sum over samples.
+                    let Some(n) = xs[0] else {
+                        return Err(no_grad(
+                            node,
+                            "the weight gradient of a depthwise conv needs a fixed batch size",
+                        )
+                        .into());
+                    };
+                    let s1 = em.const_i64(&[1, n * c, h, wd], &[4]);
+                    let xr = em.op("Reshape", &[&name(x), &s1], vec![]);
+                    let s2 = em.const_i64(&[n * c, 1, ho, wo], &[4]);
+                    let dyr = em.op("Reshape", &[dy, &s2], vec![]);
+                    let mut attrs = attrs;
+                    attrs.push(AttributeProto::int("group", n * c));
+                    let r = em.op("Conv", &[&xr, &dyr], attrs); // (1, N C, r_h, r_w)
+                    let s3 = em.const_i64(&[n, c, r_h, r_w], &[4]);
+                    let r = em.op("Reshape", &[&r, &s3], vec![]);
+                    let ax = em.const_i64(&[0], &[1]);
+                    let r = em.op(
+                        "ReduceSum",
+                        &[&r, &ax],
+                        vec![AttributeProto::int("keepdims", 1)],
+                    ); // (1, C, r_h, r_w)
+                    let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
+                    em.op(
+                        "Transpose",
+                        &[&r],
+                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+                    )
+                } else {
+                    return Err(no_grad(
+                        node,
+                        "weight gradients exist for groups = 1 and depthwise convs only",
+                    )
+                    .into());
+                };
+                out[1] = Some(gw);
+            }
+        }
+        Op::BatchNorm { eps } => {
+            let [x, gamma, _beta, mean, var] = [0, 1, 2, 3, 4].map(|i| name(node.inputs[i]));
+            if need[3] || need[4] {
+                return Err(no_grad(
+                    node,
+                    "running statistics are frozen (inference-form batch norm)",
+                )
+                .into());
+            }
+            let c = g.shape(node.inputs[0])[1].unwrap_or(0);
+            let e = em.scalar(*eps as f64);
+            let ve = em.op("Add", &[&var, &e], vec![]);
+            let sd = em.op("Sqrt", &[&ve], vec![]);
+            let inv = em.op("Reciprocal", &[&sd], vec![]);
+            let s4 = em.const_i64(&[1, c, 1, 1], &[4]);
+            let axes = em.const_i64(&[0, 2, 3], &[3]);
+            if need[0] {
+                let sc = em.op("Mul", &[&gamma, &inv], vec![]);
+                let sc4 = em.op("Reshape", &[&sc, &s4], vec![]);
+                out[0] = Some(em.op("Mul", &[dy, &sc4], vec![]));
+            }
+            if need[1] {
+                let m4 = em.op("Reshape", &[&mean, &s4], vec![]);
+                let xc = em.op("Sub", &[&x, &m4], vec![]);
+                let p = em.op("Mul", &[dy, &xc], vec![]);
+                let t = em.op(
+                    "ReduceSum",
+                    &[&p, &axes],
+                    vec![AttributeProto::int("keepdims", 0)],
+                );
+                out[1] = Some(em.op("Mul", &[&t, &inv], vec![]));
+            }
+            if need[2] {
+                out[2] = Some(em.op(
+                    "ReduceSum",
+                    &[dy, &axes],
+                    vec![AttributeProto::int("keepdims", 0)],
+                ));
+            }
+        }
+        Op::Relu => {
+            let zero = em.scalar(0.0);
+            let m = em.op("Greater", &[&y, &zero], vec![]);
+            out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
+        }
+        Op::Relu6 => {
+            let x = name(node.inputs[0]);
+            let zero = em.scalar(0.0);
+            let six = em.scalar(6.0);
+            let a = em.op("Greater", &[&x, &zero], vec![]);
+            let b = em.op("Less", &[&x, &six], vec![]);
+            let m = em.op("And", &[&a, &b], vec![]);
+            out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
+        }
+        Op::Add => {
+            out[0] = Some(dy.to_string());
+            out[1] = Some(dy.to_string());
+        }
+        Op::MaxPool { .. } => {
+            let x = name(node.inputs[0]);
+            let idx = pool_indices_name(&y);
+            let flat = em.const_i64(&[-1], &[1]);
+            let zx = zeros_like(em, &x);
+            let zf = em.op("Reshape", &[&zx, &flat], vec![]);
+            let idf = em.op("Reshape", &[&idx, &flat], vec![]);
+            let dyf = em.op("Reshape", &[dy, &flat], vec![]);
+            let s = em.op(
+                "ScatterElements",
+                &[&zf, &idf, &dyf],
+                vec![
+                    AttributeProto::int("axis", 0),
+                    AttributeProto::string("reduction", "add"),
+                ],
+            );
+            let sh = em.op("Shape", &[&x], vec![]);
+            out[0] = Some(em.op("Reshape", &[&s, &sh], vec![]));
+        }
+        Op::GlobalAvgPool => {
+            let x = name(node.inputs[0]);
+            let xs = g.shape(node.inputs[0]);
+            let hw = (xs[2].unwrap_or(1) * xs[3].unwrap_or(1)) as f64;
+            let k = em.scalar(1.0 / hw);
+            let d = em.op("Mul", &[dy, &k], vec![]);
+            let ax = em.const_i64(&[2, 3], &[2]);
+            let d = em.op("Unsqueeze", &[&d, &ax], vec![]);
+            let sh = em.op("Shape", &[&x], vec![]);
+            out[0] = Some(em.op("Expand", &[&d, &sh], vec![]));
+        }
+        Op::Linear => {
+            let (x, w) = (name(node.inputs[0]), name(node.inputs[1]));
+            if need[0] {
+                out[0] = Some(em.op("MatMul", &[dy, &w], vec![]));
+            }
+            if need[1] {
+                out[1] = Some(em.op("Gemm", &[dy, &x], vec![AttributeProto::int("transA", 1)]));
+            }
+            if need[2] {
+                let ax = em.const_i64(&[0], &[1]);
+                out[2] = Some(em.op(
+                    "ReduceSum",
+                    &[dy, &ax],
+                    vec![AttributeProto::int("keepdims", 0)],
+                ));
+            }
+        }
+        Op::UpsampleBilinear { out_h, out_w } => {
+            let s = g.shape(node.inputs[0]);
+            let (h, w) = (s[2].unwrap_or(1) as usize, s[3].unwrap_or(1) as usize);
+            let (oh, ow) = (*out_h as usize, *out_w as usize);
+            // y = Ah x Aw^T, so dx = Ah^T dy Aw.
+            let ah = em.const_f32(&bilinear_matrix(h, oh), &[oh as i64, h as i64]);
+            let aw = em.const_f32(&bilinear_matrix(w, ow), &[ow as i64, w as i64]);
+            let _ = transpose2; // the forward pass uses the transposes
+            let t = em.op(
+                "Transpose",
+                &[dy],
+                vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
+            );
+            let t = em.op("MatMul", &[&t, &ah], vec![]); // (N, C, OW, H)
+            let t = em.op(
+                "Transpose",
+                &[&t],
+                vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
+            );
+            out[0] = Some(em.op("MatMul", &[&t, &aw], vec![]));
+        }
+        Op::Concat { axis } => {
+            let mut start = 0;
+            for (i, &t) in node.inputs.iter().enumerate() {
+                let len = g.shape(t)[*axis as usize].unwrap_or(0);
+                if need[i] {
+                    let st = em.const_i64(&[start], &[1]);
+                    let en = em.const_i64(&[start + len], &[1]);
+                    let ax = em.const_i64(&[*axis], &[1]);
+                    out[i] = Some(em.op("Slice", &[dy, &st, &en, &ax], vec![]));
+                }
+                start += len;
+            }
+        }
+        Op::Slice { axis, start, end } => {
+            let s = g.shape(node.inputs[0]);
+            let rank = s.len();
+            let len = s[*axis as usize].unwrap_or(0);
+            let mut pads = vec![0i64; 2 * rank];
+            pads[*axis as usize] = *start;
+            pads[rank + *axis as usize] = len - end;
+            let p = em.const_i64(&pads, &[2 * rank as i64]);
+            out[0] = Some(em.op("Pad", &[dy, &p], vec![]));
+        }
+        Op::Reshape { .. } => {
+            let sh = em.op("Shape", &[&name(node.inputs[0])], vec![]);
+            out[0] = Some(em.op("Reshape", &[dy, &sh], vec![]));
+        }
+        Op::Transpose { perm } => {
+            let mut inv = vec![0i64; perm.len()];
+            for (i, &p) in perm.iter().enumerate() {
+                inv[p as usize] = i as i64;
+            }
+            out[0] = Some(em.op("Transpose", &[dy], vec![AttributeProto::ints("perm", &inv)]));
+        }
+        Op::GatherNd => {
+            if need[1] {
+                return Err(no_grad(node, "indices are not differentiable").into());
+            }
+            let data = name(node.inputs[0]);
+            let full = em.batch_indices(&data, &name(node.inputs[1]));
+            let z = zeros_like(em, &data);
+            out[0] = Some(em.op(
+                "ScatterND",
+                &[&z, &full, dy],
+                vec![AttributeProto::string("reduction", "add")],
+            ));
+        }
+        Op::Huber { delta } => {
+            if need[1] {
+                return Err(no_grad(node, "targets are not differentiable").into());
+            }
+            // d/dpred mean(huber(pred - target)) = clip(pred - target, -delta, delta) / N.
+            let (p, t) = (name(node.inputs[0]), name(node.inputs[1]));
+            let d = em.op("Sub", &[&p, &t], vec![]);
+            let lo = em.scalar(-(*delta as f64));
+            let hi = em.scalar(*delta as f64);
+            let c = em.op("Clip", &[&d, &lo, &hi], vec![]);
+            let sz = em.op("Size", &[&d], vec![]);
+            let szf = em.op(
+                "Cast",
+                &[&sz],
+                vec![AttributeProto::int(
+                    "to",
+                    super::onnx::data_type::FLOAT as i64,
+                )],
+            );
+            let c = em.op("Div", &[&c, &szf], vec![]);
+            out[0] = Some(em.op("Mul", &[&c, dy], vec![]));
+        }
+        Op::Softmax | Op::Preprocess { .. } => {
+            return Err(no_grad(node, "this op is for inference only").into());
+        }
+    }
+    Ok(out)
+}
+
+/// Crops a (A, B, r_h, r_w) weight-gradient tensor to the kernel size (kh, kw).
+fn crop_kernel(em: &mut Emitter, r: &str, r_h: i64, r_w: i64, kh: i64, kw: i64) -> String {
+    if r_h == kh && r_w == kw {
+        return r.to_string();
+    }
+    let st = em.const_i64(&[0, 0], &[2]);
+    let en = em.const_i64(&[kh, kw], &[2]);
+    let ax = em.const_i64(&[2, 3], &[2]);
+    em.op("Slice", &[r, &st, &en, &ax], vec![])
+}

@@ -1,0 +1,125 @@
+//! The CNN image embedder phi(s): globally pooled backbone features of frames, with the
+//! backbone's own preprocessing (the paper's "Extracting Feature Representations").
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use ndarray::{Array2, ArrayView3};
+
+use super::backbone::{BackboneKind, Cut};
+use super::graph::{DType, Graph};
+use super::runtime::{read_f32, tensor_u8, Model, SessionOptions};
+use super::Error;
+use crate::infer::Embedder;
+use crate::Result;
+
+/// Smallest frame side the backbones accept (five stride-2 stages).
+pub const MIN_SIDE: usize = 32;
+
+/// Pooled features of a pretrained backbone, one model per frame size (built on first use).
+pub struct CnnEmbedder {
+    kind: BackboneKind,
+    weights: Option<PathBuf>,
+    models: HashMap<(usize, usize), Model>,
+    /// Frames per ONNX Runtime call.
+    pub batch: usize,
+    opts: SessionOptions,
+}
+
+impl std::fmt::Debug for CnnEmbedder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CnnEmbedder")
+            .field("kind", &self.kind)
+            .field("batch", &self.batch)
+            .finish()
+    }
+}
+
+impl CnnEmbedder {
+    /// An embedder over `kind` with `weights` (default: the backbone's pretrained file).
+    /// The weights are checked now, so a bad file fails here rather than at the first frame.
+    pub fn new(kind: BackboneKind, weights: Option<&Path>) -> Result<Self> {
+        let e = CnnEmbedder {
+            kind,
+            weights: weights.map(Path::to_path_buf),
+            models: HashMap::new(),
+            batch: 16,
+            opts: SessionOptions::default(),
+        };
+        e.graph(64, 64)?;
+        Ok(e)
+    }
+
+    /// The backbone.
+    pub fn kind(&self) -> BackboneKind {
+        self.kind
+    }
+
+    /// The embedding graph for (h, w) frames: u8 (N, h, w, 3) to features (N, dim).
+    pub fn graph(&self, h: usize, w: usize) -> Result<Graph> {
+        let mut g = Graph::new();
+        let frames = g.input(
+            "frames",
+            DType::U8,
+            &[None, Some(h as i64), Some(w as i64), Some(3)],
+        )?;
+        let (mean, std) = self.kind.normalization();
+        let x = g.preprocess(frames, mean, std)?;
+        let mut wts = self.kind.weights(self.weights.as_deref(), 0)?;
+        let f = self.kind.build(&mut g, x, &mut wts, Cut::Pooled)?;
+        wts.finish(false)?;
+        g.output("features", f);
+        Ok(g)
+    }
+
+    fn model(&mut self, h: usize, w: usize) -> Result<&mut Model> {
+        if !self.models.contains_key(&(h, w)) {
+            let g = self.graph(h, w)?;
+            let m = Model::load(&g.to_onnx()?.to_bytes(), &self.opts)?;
+            self.models.insert((h, w), m);
+        }
+        Ok(self.models.get_mut(&(h, w)).expect("inserted above"))
+    }
+}
+
+impl Embedder for CnnEmbedder {
+    fn dim(&self) -> usize {
+        self.kind.feature_dim()
+    }
+
+    fn embed(&mut self, frames: &[ArrayView3<'_, u8>]) -> Result<Array2<f32>> {
+        let dim = self.dim();
+        let Some(first) = frames.first() else {
+            return Ok(Array2::zeros((0, dim)));
+        };
+        let (h, w, _) = first.dim();
+        for (i, f) in frames.iter().enumerate() {
+            let (fh, fw, c) = f.dim();
+            if (fh, fw) != (h, w) || c != 3 || h < MIN_SIDE || w < MIN_SIDE {
+                return Err(Error::InputShape {
+                    name: format!("frame {i}"),
+                    expected: format!("({h}, {w}, 3) like frame 0, sides >= {MIN_SIDE}"),
+                    got: format!("({fh}, {fw}, {c})"),
+                }
+                .into());
+            }
+        }
+        let mut out = Vec::with_capacity(frames.len() * dim);
+        let batch = self.batch.max(1);
+        for chunk in frames.chunks(batch) {
+            let mut data = Vec::with_capacity(chunk.len() * h * w * 3);
+            for f in chunk {
+                data.extend(f.iter().copied());
+            }
+            let x = tensor_u8(&[chunk.len(), h, w, 3], data)?;
+            let m = self.model(h, w)?;
+            let r = m.run(vec![("frames".into(), &x)])?;
+            let v = r
+                .get("features")
+                .ok_or_else(|| super::graph_err("CnnEmbedder", "no features output"))?;
+            out.extend(read_f32(v)?.1);
+        }
+        Array2::from_shape_vec((frames.len(), dim), out)
+            .map_err(|e| super::graph_err("CnnEmbedder", e.to_string()).into())
+    }
+}

@@ -1,0 +1,277 @@
+//! ONNX Runtime provisioning: finding and loading the C library once per process, and sessions.
+//!
+//! The library is looked up, in order, at `$ORT_DYLIB_PATH`, `$RMI_CACHE/onnxruntime/libonnxruntime.so`
+//! and `~/.cache/rmi/onnxruntime/libonnxruntime.so` (where `scripts/setup.sh` puts 1.24.3 from the
+//! PyPI wheel). `ort` checks the version: a library older than the API level rmi is built for
+//! (1.24) is refused with a clear error.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::Session;
+use ort::value::DynValue;
+
+use super::{ort_err, Error};
+use crate::Result;
+
+/// The ONNX Runtime library's file name.
+pub const LIBRARY_NAME: &str = "libonnxruntime.so";
+
+/// The places searched for the library, in order (only those whose variables are set).
+pub fn candidate_paths() -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        out.push(PathBuf::from(p));
+    }
+    if let Some(c) = std::env::var_os("RMI_CACHE").filter(|p| !p.is_empty()) {
+        out.push(Path::new(&c).join("onnxruntime").join(LIBRARY_NAME));
+    }
+    if let Some(h) = std::env::var_os("HOME").filter(|p| !p.is_empty()) {
+        out.push(
+            Path::new(&h)
+                .join(".cache/rmi/onnxruntime")
+                .join(LIBRARY_NAME),
+        );
+    }
+    out
+}
+
+/// The library to load: `$ORT_DYLIB_PATH` if set (even when it does not exist, so that a wrong
+/// override is reported rather than silently replaced), else the first cache path that exists.
+pub fn locate_library() -> Result<PathBuf> {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        let p = PathBuf::from(p);
+        if !p.exists() {
+            return Err(Error::RuntimeLoad {
+                path: p,
+                reason: "ORT_DYLIB_PATH names a file that does not exist".into(),
+            }
+            .into());
+        }
+        return Ok(p);
+    }
+    let cands = candidate_paths();
+    cands.iter().find(|p| p.exists()).cloned().ok_or_else(|| {
+        let searched = if cands.is_empty() {
+            "ORT_DYLIB_PATH, RMI_CACHE and HOME are all unset".to_string()
+        } else {
+            cands
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        Error::RuntimeMissing { searched }.into()
+    })
+}
+
+/// Loads the library at `path` and checks its version, without creating an environment.
+///
+/// Only the first successful load in a process counts (ONNX Runtime is process-global).
+pub fn load_library(path: &Path) -> Result<()> {
+    ort::init_from(path).map_err(|e| Error::RuntimeLoad {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    Ok(())
+}
+
+static ENV: OnceLock<std::result::Result<ort::environment::Environment, String>> = OnceLock::new();
+
+/// The process-wide ONNX Runtime environment, loading the library on first use.
+pub fn environment() -> Result<&'static ort::environment::Environment> {
+    let r = ENV.get_or_init(|| {
+        let path = locate_library().map_err(|e| e.to_string())?;
+        let builder = ort::init_from(&path).map_err(|e| {
+            Error::RuntimeLoad {
+                path: path.clone(),
+                reason: e.to_string(),
+            }
+            .to_string()
+        })?;
+        builder.with_name("rmi").build().map_err(|e| {
+            Error::RuntimeLoad {
+                path: path.clone(),
+                reason: e.to_string(),
+            }
+            .to_string()
+        })
+    });
+    match r {
+        Ok(env) => Ok(env),
+        // The first failure is cached; re-derive a typed error carrying its message.
+        Err(msg) => Err(Error::RuntimeLoad {
+            path: locate_library().unwrap_or_else(|_| PathBuf::from(LIBRARY_NAME)),
+            reason: msg.clone(),
+        }
+        .into()),
+    }
+}
+
+/// Session options for [`Model::load`].
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    /// Intra-op threads (0 = ONNX Runtime's default, one per core).
+    pub threads: usize,
+    /// Run ONNX Runtime's graph optimizations (constant folding, Conv+BN fusion...).
+    pub optimize: bool,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        SessionOptions {
+            threads: 0,
+            optimize: true,
+        }
+    }
+}
+
+/// A loaded ONNX model: a session plus the names of its inputs and outputs.
+pub struct Model {
+    session: Session,
+    inputs: Vec<String>,
+    outputs: Vec<String>,
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model")
+            .field("inputs", &self.inputs)
+            .field("outputs", &self.outputs)
+            .finish()
+    }
+}
+
+impl Model {
+    /// Creates a session from an encoded ONNX model.
+    pub fn load(bytes: &[u8], opts: &SessionOptions) -> Result<Self> {
+        let env = environment()?;
+        let mut b = Session::builder(env).map_err(ort_err("creating a session builder"))?;
+        if opts.threads > 0 {
+            b = b
+                .with_intra_threads(opts.threads)
+                .map_err(ort_err("setting threads"))?;
+        }
+        let level = if opts.optimize {
+            GraphOptimizationLevel::All
+        } else {
+            GraphOptimizationLevel::Disable
+        };
+        b = b
+            .with_optimization_level(level)
+            .map_err(ort_err("setting the optimization level"))?;
+        let session = b
+            .commit_from_memory(bytes)
+            .map_err(ort_err("loading an ONNX model"))?;
+        let inputs = session
+            .inputs()
+            .iter()
+            .map(|o| o.name().to_string())
+            .collect();
+        let outputs = session
+            .outputs()
+            .iter()
+            .map(|o| o.name().to_string())
+            .collect();
+        Ok(Model {
+            session,
+            inputs,
+            outputs,
+        })
+    }
+
+    /// Names of the model's inputs, in order.
+    pub fn input_names(&self) -> &[String] {
+        &self.inputs
+    }
+
+    /// Names of the model's outputs, in order.
+    pub fn output_names(&self) -> &[String] {
+        &self.outputs
+    }
+
+    /// Runs the model on named inputs and returns all outputs by name (owned values that
+    /// outlive this call, so they can be fed back in without copying).
+    pub fn run(&mut self, inputs: Vec<(String, &DynValue)>) -> Result<HashMap<String, DynValue>> {
+        for (n, _) in &inputs {
+            if !self.inputs.contains(n) {
+                return Err(Error::UnknownName {
+                    what: "input".into(),
+                    name: n.clone(),
+                    known: self.inputs.join(", "),
+                }
+                .into());
+            }
+        }
+        let ins: Vec<(
+            std::borrow::Cow<'_, str>,
+            ort::session::SessionInputValue<'_>,
+        )> = inputs
+            .into_iter()
+            .map(|(n, v)| {
+                (
+                    std::borrow::Cow::Owned(n),
+                    ort::session::SessionInputValue::from(v),
+                )
+            })
+            .collect();
+        let mut out = self.session.run(ins).map_err(ort_err("running a model"))?;
+        let mut map = HashMap::new();
+        for name in &self.outputs {
+            if let Some(v) = out.remove(name.as_str()) {
+                map.insert(name.clone(), v);
+            }
+        }
+        Ok(map)
+    }
+}
+
+/// A float32 ORT tensor from a shape and data.
+pub fn tensor_f32(shape: &[usize], data: Vec<f32>) -> Result<DynValue> {
+    let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+    Ok(ort::value::Tensor::from_array((shape, data))
+        .map_err(ort_err("creating a float tensor"))?
+        .into_dyn())
+}
+
+/// A float64 ORT tensor from a shape and data.
+pub fn tensor_f64(shape: &[usize], data: Vec<f64>) -> Result<DynValue> {
+    let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+    Ok(ort::value::Tensor::from_array((shape, data))
+        .map_err(ort_err("creating a double tensor"))?
+        .into_dyn())
+}
+
+/// An int64 ORT tensor from a shape and data.
+pub fn tensor_i64(shape: &[usize], data: Vec<i64>) -> Result<DynValue> {
+    let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+    Ok(ort::value::Tensor::from_array((shape, data))
+        .map_err(ort_err("creating an int64 tensor"))?
+        .into_dyn())
+}
+
+/// Shape and float32 data of an ORT tensor (copied).
+pub fn read_f32(v: &DynValue) -> Result<(Vec<usize>, Vec<f32>)> {
+    let (shape, data) = v
+        .try_extract_tensor::<f32>()
+        .map_err(ort_err("reading a float tensor"))?;
+    Ok((shape.iter().map(|&d| d as usize).collect(), data.to_vec()))
+}
+
+/// Shape and float64 data of an ORT tensor (copied).
+pub fn read_f64(v: &DynValue) -> Result<(Vec<usize>, Vec<f64>)> {
+    let (shape, data) = v
+        .try_extract_tensor::<f64>()
+        .map_err(ort_err("reading a double tensor"))?;
+    Ok((shape.iter().map(|&d| d as usize).collect(), data.to_vec()))
+}
+
+/// A u8 ORT tensor from a shape and data.
+pub fn tensor_u8(shape: &[usize], data: Vec<u8>) -> Result<DynValue> {
+    let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+    Ok(ort::value::Tensor::from_array((shape, data))
+        .map_err(ort_err("creating a u8 tensor"))?
+        .into_dyn())
+}
