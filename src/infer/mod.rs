@@ -68,9 +68,6 @@ fn overlaps_text(overlaps: &[Overlap]) -> String {
     s.join("; ")
 }
 
-pub mod embed;
-pub use embed::Embedder;
-
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
