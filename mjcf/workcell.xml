@@ -62,11 +62,11 @@
     </body>
 
     <!-- Front camera: beyond the far edge of the table, looking back at the
-         robot (at the point 0.4 0 0.15), so the arm is behind the blocks and
-         never hides them at rest; image right is +y. At 256x256 the
-         workspace fills image rows ~140-205 and the resting arm rows ~20-120. -->
-    <camera name="front" mode="fixed" pos="1.5 0 0.7" xyaxes="0 1 0 -0.4472136 0 0.8944272"
-            fovy="50"/>
+         robot (at the point 0.45 0 0.05), so the arm is behind the blocks and
+         never hides them at rest; image right is +y. It frames the workspace
+         (x 0.3..0.7, y -0.3..0.3) large, as the paper's cropped frames. -->
+    <camera name="front" mode="fixed" pos="1.25 0 0.62" xyaxes="0 1 0 -0.5804 0 0.8146"
+            fovy="45"/>
     <!-- Top-down camera: 2.5 m above the workspace centre with a narrow field
          of view (near-orthographic); image up is +x, image right is -y. It
          sees x 0.15..0.85, y -0.35..0.35 on the table: the whole workspace,

@@ -15,6 +15,8 @@ pub enum Error {
     Infer(#[from] crate::infer::Error),
     #[error(transparent)]
     Nn(#[from] crate::nn::Error),
+    #[error(transparent)]
+    Task(#[from] crate::task::Error),
     #[error("{context}: {source}")]
     Io {
         context: String,

@@ -16,5 +16,6 @@ pub mod render;
 pub mod rm;
 pub mod scene;
 pub mod sim;
+pub mod task;
 
 pub use error::{Error, Result};

@@ -20,8 +20,9 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let task = super::task::canonical(&args.task)?;
-    let (model, mut data) = super::render::load_task(task, 0, 0.0)?;
+    let task = crate::task::Task::load(&args.task)?;
+    let (model, mut data) = super::render::load_task(&args.task, 0, 0.0)?;
+    let task = task.id;
     let mut renderer = Renderer::new(
         &model,
         crate::render::DEFAULT_SIZE,

@@ -1,0 +1,444 @@
+//! Tasks as data: blocks, start layout, goal poses and the partial order of sub-goals, with the ground-truth reward machine each one defines.
+//!
+//! A task file (`tasks/*.toml`, see `tasks/place3.toml`) lists the blocks, each with a
+//! start position on the table and a goal position, and `before` pairs: `["a", "b"]` means
+//! block `a` must reach its goal before block `b` does. Sub-goal `i` is "block `i` is at
+//! its goal". The ground-truth RM has one state per reachable set of achieved sub-goals
+//! ([`RewardMachine::from_subgoal_order`]); the configuration of a state puts the achieved
+//! blocks at their goals and the others at their start, and the state's proposition is
+//! true when the placement error to that configuration (the mean distance of every block
+//! to its position there) is below `proposition_threshold` (0.05 m, as in the paper).
+use std::path::Path;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::rm::{PropositionId, RewardMachine, StateId};
+use crate::scene::{BlockSpec, SceneSpec, BLOCK_HALF_SIZE, PALETTE, TABLE_TOP_Z};
+
+/// The built-in task files, embedded so the binary works from any directory.
+const BUILTIN: [(&str, &str); 5] = [
+    ("stack2", include_str!("../../tasks/stack2.toml")),
+    ("place2", include_str!("../../tasks/place2.toml")),
+    ("pyramid3", include_str!("../../tasks/pyramid3.toml")),
+    ("stack3", include_str!("../../tasks/stack3.toml")),
+    ("place3", include_str!("../../tasks/place3.toml")),
+];
+
+/// Errors of task files.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("cannot parse task file {source_name}: {message}")]
+    Parse {
+        source_name: String,
+        message: String,
+    },
+    #[error("task {task}: {message}")]
+    Invalid { task: String, message: String },
+    #[error("unknown task {name:?}: use one of {} or the path of a task file (.toml)", known.join(", "))]
+    Unknown { name: String, known: Vec<String> },
+}
+
+/// One block of a task file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskBlock {
+    /// Label, and colour when `rgba` is absent (a palette name: red, green, blue, yellow,
+    /// magenta, cyan).
+    pub name: String,
+    /// Explicit colour, RGBA in 0..1.
+    #[serde(default)]
+    pub rgba: Option<[f32; 4]>,
+    /// Edge length of the cube in metres.
+    #[serde(default = "default_size")]
+    pub size: f64,
+    /// Start position (x, y) on the table.
+    pub start: [f64; 2],
+    /// Goal position of the block's centre (x, y, z).
+    pub goal: [f64; 3],
+}
+
+fn default_size() -> f64 {
+    2.0 * BLOCK_HALF_SIZE
+}
+fn default_threshold() -> f64 {
+    0.05
+}
+fn default_success() -> f64 {
+    0.02
+}
+
+/// A task file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSpec {
+    /// Display name, e.g. `Place-3`.
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub blocks: Vec<TaskBlock>,
+    /// Ordering constraints: `[a, b]` = block `a` reaches its goal before block `b`.
+    #[serde(default)]
+    pub before: Vec<[String; 2]>,
+    /// Placement error below which a ground-truth proposition holds (metres).
+    #[serde(default = "default_threshold")]
+    pub proposition_threshold: f64,
+    /// Distance within which every block must end for an episode to succeed (metres).
+    #[serde(default = "default_success")]
+    pub success_tolerance: f64,
+}
+
+/// A validated task with its ground-truth reward machine.
+#[derive(Debug, Clone)]
+pub struct Task {
+    /// Short identifier (`place3`), from the file name.
+    pub id: String,
+    pub spec: TaskSpec,
+    before: Vec<(usize, usize)>,
+    /// For each RM state (index = `StateId.0`), the achieved sub-goals.
+    achieved: Vec<Vec<usize>>,
+    rm: RewardMachine,
+}
+
+impl Task {
+    /// A built-in task by name (`Place-3`, `place3`: case and dashes ignored), or a task file.
+    pub fn load(name_or_path: &str) -> crate::Result<Task> {
+        if name_or_path.ends_with(".toml") || Path::new(name_or_path).is_file() {
+            return Task::from_file(name_or_path);
+        }
+        let key = canonical_name(name_or_path);
+        match BUILTIN.iter().find(|(n, _)| *n == key) {
+            Some((id, text)) => Task::from_toml(id, text, &format!("tasks/{id}.toml")),
+            None => Err(Error::Unknown {
+                name: name_or_path.into(),
+                known: BUILTIN.iter().map(|(n, _)| n.to_string()).collect(),
+            }
+            .into()),
+        }
+    }
+
+    /// The ids of the built-in tasks.
+    pub fn builtin_ids() -> Vec<&'static str> {
+        BUILTIN.iter().map(|(n, _)| *n).collect()
+    }
+
+    /// Loads a task file; its id is the file stem.
+    pub fn from_file(path: impl AsRef<Path>) -> crate::Result<Task> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| crate::Error::io(format!("reading task file {}", path.display()), e))?;
+        let id = path
+            .file_stem()
+            .map(|s| canonical_name(&s.to_string_lossy()))
+            .unwrap_or_default();
+        Task::from_toml(&id, &text, &path.display().to_string())
+    }
+
+    /// Parses and validates a task from TOML text.
+    pub fn from_toml(id: &str, text: &str, source_name: &str) -> crate::Result<Task> {
+        let spec: TaskSpec = toml::from_str(text).map_err(|e| Error::Parse {
+            source_name: source_name.into(),
+            message: e.to_string(),
+        })?;
+        Task::new(id, spec)
+    }
+
+    /// Validates a spec and builds its ground-truth RM.
+    pub fn new(id: &str, spec: TaskSpec) -> crate::Result<Task> {
+        let invalid = |message: String| Error::Invalid {
+            task: spec.name.clone(),
+            message,
+        };
+        if spec.blocks.is_empty() {
+            return Err(invalid("a task needs at least one block".into()).into());
+        }
+        for (i, b) in spec.blocks.iter().enumerate() {
+            if spec.blocks[..i].iter().any(|o| o.name == b.name) {
+                return Err(invalid(format!("two blocks are named {:?}", b.name)).into());
+            }
+            if b.rgba.is_none() && !PALETTE.iter().any(|(n, _)| *n == b.name) {
+                return Err(invalid(format!(
+                    "block {:?} has no rgba and is not a palette colour ({})",
+                    b.name,
+                    PALETTE
+                        .iter()
+                        .map(|(n, _)| *n)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
+                .into());
+            }
+            if b.goal[2] < TABLE_TOP_Z + 0.5 * b.size - 1e-9 {
+                return Err(invalid(format!(
+                    "block {:?} has its goal below the table top",
+                    b.name
+                ))
+                .into());
+            }
+        }
+        if !(spec.proposition_threshold > 0.0 && spec.success_tolerance > 0.0) {
+            return Err(invalid(
+                "proposition_threshold and success_tolerance must be positive".into(),
+            )
+            .into());
+        }
+        let index = |n: &str| {
+            spec.blocks
+                .iter()
+                .position(|b| b.name == n)
+                .ok_or_else(|| invalid(format!("`before` names {n:?}, which is not a block")))
+        };
+        let mut before = Vec::new();
+        for [a, b] in &spec.before {
+            before.push((index(a)?, index(b)?));
+        }
+        let names: Vec<&str> = spec.blocks.iter().map(|b| b.name.as_str()).collect();
+        let rm = RewardMachine::from_subgoal_order(&names, &before)?;
+        let achieved = crate::rm::subgoal_sets(names.len(), &before)?;
+        let task = Task {
+            id: id.to_string(),
+            spec,
+            before,
+            achieved,
+            rm,
+        };
+        // The start scene must be valid (inside the workspace, no overlaps).
+        crate::scene::workcell_xml(&task.scene(0, 0.0)?)?;
+        Ok(task)
+    }
+
+    /// The ground-truth reward machine.
+    pub fn reward_machine(&self) -> &RewardMachine {
+        &self.rm
+    }
+
+    /// Number of blocks (= sub-goals).
+    pub fn num_blocks(&self) -> usize {
+        self.spec.blocks.len()
+    }
+
+    /// The ordering constraints as index pairs.
+    pub fn before(&self) -> &[(usize, usize)] {
+        &self.before
+    }
+
+    /// The sub-goals achieved in RM state `u`.
+    pub fn achieved(&self, u: StateId) -> &[usize] {
+        &self.achieved[u.0]
+    }
+
+    /// Every valid order of sub-goals (the linear extensions of the partial order).
+    pub fn orders(&self) -> Vec<Vec<usize>> {
+        crate::infer::synthetic::linear_extensions(self.num_blocks(), &self.before)
+    }
+
+    /// The env id of the task (`rmi/Place3-v0`).
+    pub fn env_id(&self) -> String {
+        let stem: String = self
+            .spec
+            .name
+            .chars()
+            .filter(|c| c.is_ascii_alphanumeric())
+            .collect();
+        format!("rmi/{stem}-v0")
+    }
+
+    /// The start scene; with `jitter > 0`, each block's start is shifted in x and y by up
+    /// to `jitter` metres drawn from a ChaCha8 RNG seeded with `seed`.
+    pub fn scene(&self, seed: u64, jitter: f64) -> crate::Result<SceneSpec> {
+        use rand::{Rng, SeedableRng};
+        if !(0.0..=0.02).contains(&jitter) {
+            return Err(crate::Error::Usage(format!(
+                "jitter {jitter} m is out of range: use 0..=0.02"
+            )));
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut spec = SceneSpec::with_blocks(self.num_blocks());
+        spec.blocks = self
+            .spec
+            .blocks
+            .iter()
+            .map(|b| {
+                let rgba = b.rgba.unwrap_or_else(|| {
+                    PALETTE
+                        .iter()
+                        .find(|(n, _)| *n == b.name)
+                        .map(|(_, c)| *c)
+                        .unwrap_or([0.5, 0.5, 0.5, 1.0])
+                });
+                let (dx, dy) = if jitter > 0.0 {
+                    (
+                        rng.random_range(-jitter..=jitter),
+                        rng.random_range(-jitter..=jitter),
+                    )
+                } else {
+                    (0.0, 0.0)
+                };
+                BlockSpec {
+                    name: b.name.clone(),
+                    rgba,
+                    half_size: 0.5 * b.size,
+                    pos: [b.start[0] + dx, b.start[1] + dy, TABLE_TOP_Z + 0.5 * b.size],
+                }
+            })
+            .collect();
+        Ok(spec)
+    }
+
+    /// Goal positions of the blocks.
+    pub fn goals(&self) -> Vec<Vector3<f64>> {
+        self.spec
+            .blocks
+            .iter()
+            .map(|b| Vector3::from(b.goal))
+            .collect()
+    }
+
+    /// The block positions of RM state `u`'s configuration, for an episode that started
+    /// with the blocks at `starts`.
+    pub fn configuration(&self, u: StateId, starts: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+        let done = &self.achieved[u.0];
+        (0..self.num_blocks())
+            .map(|i| {
+                if done.contains(&i) {
+                    Vector3::from(self.spec.blocks[i].goal)
+                } else {
+                    starts[i]
+                }
+            })
+            .collect()
+    }
+
+    /// Placement error: the mean distance of every block to its position in `target`.
+    pub fn placement_error(positions: &[Vector3<f64>], target: &[Vector3<f64>]) -> f64 {
+        positions
+            .iter()
+            .zip(target)
+            .map(|(p, t)| (p - t).norm())
+            .sum::<f64>()
+            / positions.len().max(1) as f64
+    }
+
+    /// Placement error to the final goal.
+    pub fn goal_error(&self, positions: &[Vector3<f64>]) -> f64 {
+        Task::placement_error(positions, &self.goals())
+    }
+
+    /// Whether every block is within `success_tolerance` of its goal.
+    pub fn success(&self, positions: &[Vector3<f64>]) -> bool {
+        positions
+            .iter()
+            .zip(self.goals())
+            .all(|(p, g)| (p - g).norm() < self.spec.success_tolerance)
+    }
+
+    /// The ground-truth labeling function: the propositions of the states whose
+    /// configuration is within `proposition_threshold` of `positions` (placement error).
+    pub fn true_propositions(
+        &self,
+        positions: &[Vector3<f64>],
+        starts: &[Vector3<f64>],
+    ) -> Vec<PropositionId> {
+        self.rm
+            .states()
+            .filter(|(u, _)| {
+                Task::placement_error(positions, &self.configuration(*u, starts))
+                    < self.spec.proposition_threshold
+            })
+            .filter_map(|(_, s)| s.proposition)
+            .collect()
+    }
+}
+
+/// `Place-3` -> `place3`.
+pub fn canonical_name(name: &str) -> String {
+    name.chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .collect::<String>()
+        .to_ascii_lowercase()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_tasks_have_the_papers_rm_sizes_and_orders() {
+        let expect = [
+            ("stack2", 3, 1),
+            ("place2", 4, 2),
+            ("pyramid3", 5, 2),
+            ("stack3", 4, 1),
+            ("place3", 8, 6),
+        ];
+        for (id, states, orders) in expect {
+            let t = Task::load(id).unwrap();
+            assert_eq!(t.reward_machine().num_states(), states, "{id}");
+            assert_eq!(t.orders().len(), orders, "{id}");
+        }
+        assert_eq!(Task::load("Place-3").unwrap().env_id(), "rmi/Place3-v0");
+    }
+
+    #[test]
+    fn ground_truth_propositions_are_mutually_exclusive_at_every_configuration() {
+        for id in Task::builtin_ids() {
+            let t = Task::load(id).unwrap();
+            let starts: Vec<_> = t
+                .scene(0, 0.0)
+                .unwrap()
+                .blocks
+                .iter()
+                .map(|b| Vector3::from(b.pos))
+                .collect();
+            for (u, s) in t.reward_machine().states() {
+                let conf = t.configuration(u, &starts);
+                let props = t.true_propositions(&conf, &starts);
+                assert_eq!(props, vec![s.proposition.unwrap()], "{id}: state {u:?}");
+            }
+            let goal = t.goals();
+            assert!(t.success(&goal) && t.goal_error(&goal) == 0.0);
+            assert!(!t.success(&starts));
+        }
+    }
+
+    #[test]
+    fn bad_task_files_name_the_problem() {
+        let e = Task::from_toml("x", "name = 'X'\nblocks = []", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("at least one block"), "{e}");
+        let e = Task::from_toml(
+            "x",
+            "name = 'X'\n[[blocks]]\nname='red'\nstart=[0.5,0]\n",
+            "x.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("x.toml") && e.contains("goal"), "{e}");
+        let text = "name='X'\nbefore=[['red','pink']]\n[[blocks]]\nname='red'\nstart=[0.5,0]\ngoal=[0.4,0,0.025]\n";
+        let e = Task::from_toml("x", text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("pink"), "{e}");
+        let cyc = "name='X'\nbefore=[['red','green'],['green','red']]\n[[blocks]]\nname='red'\nstart=[0.5,0.1]\ngoal=[0.4,0,0.025]\n[[blocks]]\nname='green'\nstart=[0.5,-0.1]\ngoal=[0.4,0,0.075]\n";
+        assert!(Task::from_toml("x", cyc, "x.toml")
+            .unwrap_err()
+            .to_string()
+            .contains("cycle"));
+        assert!(Task::load("stack9")
+            .unwrap_err()
+            .to_string()
+            .contains("place3"));
+    }
+
+    #[test]
+    fn jitter_is_seeded_and_bounded() {
+        let t = Task::load("place3").unwrap();
+        let a = t.scene(7, 0.01).unwrap();
+        assert_eq!(a, t.scene(7, 0.01).unwrap());
+        assert_ne!(a, t.scene(8, 0.01).unwrap());
+        for (b, s) in a.blocks.iter().zip(&t.spec.blocks) {
+            assert!((b.pos[0] - s.start[0]).abs() <= 0.01 && (b.pos[1] - s.start[1]).abs() <= 0.01);
+        }
+    }
+}
