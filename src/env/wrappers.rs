@@ -1,0 +1,146 @@
+//! Environment wrappers: a time limit (truncation) and the reward machine wrapper (labeling function -> RM state and reward).
+use super::{Env, Info, Observation, Space, Step, Value};
+use crate::rm::{PropositionId, RewardMachine, StateId};
+
+/// A labeling function `L: S -> 2^AP` over observations (the paper's eq. 5 for inferred
+/// machines, placement errors for the ground truth).
+pub trait Labeler {
+    /// The propositions true in the state behind `obs`/`info`.
+    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::Result<Vec<PropositionId>>;
+}
+
+/// The ground-truth labeling function: the environment's own `info.true_propositions`,
+/// computed from the simulator's object poses (only possible in simulation).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct GroundTruthLabeler;
+
+impl Labeler for GroundTruthLabeler {
+    fn labels(&mut self, _obs: &Observation, info: &Info) -> crate::Result<Vec<PropositionId>> {
+        Ok(info.true_propositions.clone())
+    }
+}
+
+/// Truncates episodes after `max_steps` steps.
+#[derive(Debug)]
+pub struct TimeLimit<E> {
+    pub inner: E,
+    max_steps: usize,
+    elapsed: usize,
+}
+
+impl<E> TimeLimit<E> {
+    /// Wraps `inner`; `max_steps` must be positive.
+    pub fn new(inner: E, max_steps: usize) -> crate::Result<Self> {
+        if max_steps == 0 {
+            return Err(crate::Error::Usage(
+                "a time limit needs max_steps >= 1".into(),
+            ));
+        }
+        Ok(TimeLimit {
+            inner,
+            max_steps,
+            elapsed: 0,
+        })
+    }
+}
+
+impl<E: Env> Env for TimeLimit<E> {
+    type Action = E::Action;
+    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
+        self.elapsed = 0;
+        self.inner.reset(seed)
+    }
+    fn step(&mut self, action: &E::Action) -> crate::Result<Step> {
+        let mut s = self.inner.step(action)?;
+        self.elapsed += 1;
+        if self.elapsed >= self.max_steps && !s.terminated {
+            s.truncated = true;
+        }
+        Ok(s)
+    }
+    fn observation_space(&self) -> Space {
+        self.inner.observation_space()
+    }
+    fn action_space(&self) -> Space {
+        self.inner.action_space()
+    }
+    fn action_from_value(&self, v: &Value) -> crate::Result<E::Action> {
+        self.inner.action_from_value(v)
+    }
+}
+
+/// Replaces the environment's reward with a reward machine's: after every step the
+/// labeling function gives `L(s')`, the RM moves to `u' = delta_u(u, L(s'))` and pays
+/// `delta_r(u, u')` (shaped when the machine has shaping on). The RM state is put in the
+/// observation; reaching an RM goal state terminates the episode.
+pub struct RewardMachineEnv<E, L> {
+    pub inner: E,
+    rm: RewardMachine,
+    labeler: L,
+    u: StateId,
+}
+
+impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
+    /// Wraps `inner` with `rm` and a labeling function.
+    pub fn new(inner: E, rm: RewardMachine, labeler: L) -> Self {
+        let u = rm.initial();
+        RewardMachineEnv {
+            inner,
+            rm,
+            labeler,
+            u,
+        }
+    }
+    /// The reward machine.
+    pub fn reward_machine(&self) -> &RewardMachine {
+        &self.rm
+    }
+    /// The current RM state.
+    pub fn rm_state(&self) -> StateId {
+        self.u
+    }
+}
+
+impl<E: Env, L: Labeler> Env for RewardMachineEnv<E, L> {
+    type Action = E::Action;
+    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
+        let (mut obs, mut info) = self.inner.reset(seed)?;
+        self.u = self.rm.initial();
+        info.labels = self.labeler.labels(&obs, &info)?;
+        obs.rm_state = self.u.0;
+        Ok((obs, info))
+    }
+    fn step(&mut self, action: &E::Action) -> crate::Result<Step> {
+        let mut s = self.inner.step(action)?;
+        let labels = self.labeler.labels(&s.obs, &s.info)?;
+        let out = self.rm.step(self.u, &labels)?;
+        self.u = out.next;
+        s.obs.rm_state = out.next.0;
+        s.info.labels = labels;
+        s.info.rm_reward = Some(out.reward);
+        s.reward = out.reward;
+        s.terminated = s.terminated || out.done;
+        Ok(s)
+    }
+    fn observation_space(&self) -> Space {
+        match self.inner.observation_space() {
+            Space::Dict(mut v) => {
+                for (k, s) in v.iter_mut() {
+                    if k == "rm_state" {
+                        *s = Space::Discrete {
+                            n: self.rm.num_states(),
+                        };
+                    }
+                }
+                Space::Dict(v)
+            }
+            other => other,
+        }
+    }
+    fn action_space(&self) -> Space {
+        self.inner.action_space()
+    }
+    fn action_from_value(&self, v: &Value) -> crate::Result<E::Action> {
+        self.inner.action_from_value(v)
+    }
+}
