@@ -10,6 +10,8 @@ pub enum Error {
     #[error(transparent)]
     Scene(#[from] crate::scene::Error),
     #[error(transparent)]
+    Robot(#[from] crate::robot::Error),
+    #[error(transparent)]
     Rm(#[from] crate::rm::Error),
     #[error(transparent)]
     Infer(#[from] crate::infer::Error),

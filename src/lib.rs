@@ -14,6 +14,7 @@ pub mod infer;
 pub mod nn;
 pub mod render;
 pub mod rm;
+pub mod robot;
 pub mod scene;
 pub mod sim;
 

@@ -22,8 +22,16 @@ fn run(tool: &str, args: &[&str]) -> String {
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("{tool} not runnable ({e}): run `bash scripts/setup.sh`"));
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "{tool} {args:?} failed ({}):\n{text}", out.status);
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "{tool} {args:?} failed ({}):\n{text}",
+        out.status
+    );
     text
 }
 
@@ -31,7 +39,11 @@ fn run(tool: &str, args: &[&str]) -> String {
 fn figure(text: &str, label: &str) -> f64 {
     text.lines()
         .find_map(|l| l.trim_start().strip_prefix(label))
-        .and_then(|rest| rest.trim_start_matches([' ', ':']).split_whitespace().next())
+        .and_then(|rest| {
+            rest.trim_start_matches([' ', ':'])
+                .split_whitespace()
+                .next()
+        })
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no `{label}` figure in:\n{text}"))
 }
@@ -42,7 +54,10 @@ fn every_block_count_compiles_to_a_binary_model() {
         let xml = write_scene(n);
         let mjb = xml.with_extension("mjb");
         let _ = std::fs::remove_file(&mjb);
-        let text = run("mujoco-compile", &[xml.to_str().unwrap(), mjb.to_str().unwrap()]);
+        let text = run(
+            "mujoco-compile",
+            &[xml.to_str().unwrap(), mjb.to_str().unwrap()],
+        );
         assert!(text.contains("Done"), "{n} blocks:\n{text}");
         let size = std::fs::metadata(&mjb).map(|m| m.len()).unwrap_or(0);
         assert!(size > 10_000, "{n} blocks: binary model of {size} bytes");
@@ -57,17 +72,26 @@ fn saved_and_reloaded_scene_matches_the_original() {
         let text = run("mujoco-testxml", &[write_scene(n).to_str().unwrap()]);
         assert!(!text.contains("Error"), "{n} blocks:\n{text}");
         let diff = figure(&text, "Max difference");
-        assert!(diff < 1e-5, "{n} blocks: saved model differs by {diff}:\n{text}");
+        assert!(
+            diff < 1e-5,
+            "{n} blocks: saved model differs by {diff}:\n{text}"
+        );
     }
 }
 
 #[test]
 fn physics_of_the_six_block_scene_runs_with_the_expected_sizes() {
-    let text = run("mujoco-testspeed", &[write_scene(6).to_str().unwrap(), "2000", "1", "0.01", "0"]);
+    let text = run(
+        "mujoco-testspeed",
+        &[write_scene(6).to_str().unwrap(), "2000", "1", "0.01", "0"],
+    );
     // 7 arm hinges + 2 finger slides + 6 free joints of 6 dofs each.
     assert_eq!(figure(&text, "Degrees of freedom"), 9.0 + 36.0, "{text}");
     // The six blocks rest on the table: each box-on-plane contact has 4 points.
     let contacts = figure(&text, "Contacts per step");
-    assert!((20.0..=40.0).contains(&contacts), "contacts per step {contacts}:\n{text}");
+    assert!(
+        (20.0..=40.0).contains(&contacts),
+        "contacts per step {contacts}:\n{text}"
+    );
     assert!(figure(&text, "Simulation time") > 0.0);
 }

@@ -61,30 +61,51 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Runs mujoco-testspeed once and parses its "Steps per second" line.
-fn testspeed(prog: &std::path::Path, xml: &std::path::Path, steps: usize, noise: f64) -> Result<f64> {
+fn testspeed(
+    prog: &std::path::Path,
+    xml: &std::path::Path,
+    steps: usize,
+    noise: f64,
+) -> Result<f64> {
     let out = Command::new(prog)
         .arg(xml)
         .arg(steps.to_string())
         .arg("1")
         .arg(format!("{noise:.6}"))
         .output()
-        .map_err(|e| Error::io(format!("running {} (install libmujoco-samples: scripts/setup.sh)", prog.display()), e))?;
+        .map_err(|e| {
+            Error::io(
+                format!(
+                    "running {} (install libmujoco-samples: scripts/setup.sh)",
+                    prog.display()
+                ),
+                e,
+            )
+        })?;
     let text = String::from_utf8_lossy(&out.stdout);
     text.lines()
         .find(|l| l.contains("Steps per second"))
         .and_then(|l| l.split(':').nth(1))
         .and_then(|v| v.trim().parse::<f64>().ok())
-        .ok_or_else(|| Error::Usage(format!("could not parse the output of {}:\n{text}", prog.display())))
+        .ok_or_else(|| {
+            Error::Usage(format!(
+                "could not parse the output of {}:\n{text}",
+                prog.display()
+            ))
+        })
 }
 
 fn sim(a: SimArgs) -> Result<()> {
     if a.steps == 0 || a.repeats == 0 {
-        return Err(Error::Usage("--steps and --repeats must be positive".into()));
+        return Err(Error::Usage(
+            "--steps and --repeats must be positive".into(),
+        ));
     }
     let spec = super::task::scene(&a.task)?;
     let xml = crate::scene::workcell_xml(&spec)?;
     let dir = std::env::temp_dir().join(format!("rmi-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
     let path = dir.join("scene.xml");
     std::fs::write(&path, &xml).map_err(|e| Error::io(format!("writing {}", path.display()), e))?;
     let model = std::sync::Arc::new(crate::sim::Model::from_xml_file(&path)?);
@@ -93,7 +114,9 @@ fn sim(a: SimArgs) -> Result<()> {
     // small pseudo-random control every step, call mj_step.
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let nu = model.nu();
-    let noise: Vec<f64> = (0..a.steps * nu).map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0)).collect();
+    let noise: Vec<f64> = (0..a.steps * nu)
+        .map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0))
+        .collect();
     let (mut ours, mut reference) = (Vec::new(), Vec::new());
     for _ in 0..a.repeats {
         let mut d = Data::new(&model)?;
@@ -106,15 +129,36 @@ fn sim(a: SimArgs) -> Result<()> {
         reference.push(testspeed(&a.testspeed, &path, a.steps, a.ctrlnoise)?);
     }
     let (o, r) = (median(ours.clone()), median(reference.clone()));
-    println!("physics: task {}, {} steps x {} rollouts, dt = {} s, nq = {}, nu = {}", a.task, a.steps, a.repeats, model.timestep(), model.nq(), nu);
-    println!("  rust api          median {:>9.0} steps/s  (all: {:?})", o, ours.iter().map(|x| x.round()).collect::<Vec<_>>());
-    println!("  mujoco-testspeed  median {:>9.0} steps/s  (all: {:?})", r, reference.iter().map(|x| x.round()).collect::<Vec<_>>());
+    println!(
+        "physics: task {}, {} steps x {} rollouts, dt = {} s, nq = {}, nu = {}",
+        a.task,
+        a.steps,
+        a.repeats,
+        model.timestep(),
+        model.nq(),
+        nu
+    );
+    println!(
+        "  rust api          median {:>9.0} steps/s  (all: {:?})",
+        o,
+        ours.iter().map(|x| x.round()).collect::<Vec<_>>()
+    );
+    println!(
+        "  mujoco-testspeed  median {:>9.0} steps/s  (all: {:?})",
+        r,
+        reference.iter().map(|x| x.round()).collect::<Vec<_>>()
+    );
     println!("  ratio rust/testspeed = {:.3} (goal >= 0.95)", o / r);
 
     let mut d = Data::new(&model)?;
     d.reset_keyframe(model.keyframe("home")?)?;
     let mut renderer = Renderer::new(&model, 256, 256)?;
-    println!("rendering: 256x256 RGB + metric depth, {:?}, {} frames x {} repeats", renderer.backend(), a.frames, a.repeats);
+    println!(
+        "rendering: 256x256 RGB + metric depth, {:?}, {} frames x {} repeats",
+        renderer.backend(),
+        a.frames,
+        a.repeats
+    );
     for cam in ["front", "top"] {
         let id = model.camera(cam)?;
         let mut frame = renderer.render(&mut d, id)?; // warm-up
@@ -126,7 +170,13 @@ fn sim(a: SimArgs) -> Result<()> {
             }
             fps.push(a.frames as f64 / t.elapsed().as_secs_f64());
         }
-        println!("  {cam:<5} median {:>7.1} frames/s  (all: {:?})", median(fps.clone()), fps.iter().map(|x| (x * 10.0).round() / 10.0).collect::<Vec<_>>());
+        println!(
+            "  {cam:<5} median {:>7.1} frames/s  (all: {:?})",
+            median(fps.clone()),
+            fps.iter()
+                .map(|x| (x * 10.0).round() / 10.0)
+                .collect::<Vec<_>>()
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

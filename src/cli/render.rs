@@ -57,25 +57,41 @@ pub(crate) fn load_task(task: &str) -> Result<(Arc<Model>, Data)> {
 /// Writes a frame as PNG, through a temporary name so a failure leaves no partial file.
 pub(crate) fn write_png(frame: &crate::render::Frame, out: &std::path::Path) -> Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
     }
     let tmp = out.with_extension("png.part");
     frame
         .to_image()
         .save_with_format(&tmp, image::ImageFormat::Png)
         .map_err(|e| Error::Usage(format!("cannot write {}: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, out).map_err(|e| Error::io(format!("renaming {} to {}", tmp.display(), out.display()), e))
+    std::fs::rename(&tmp, out).map_err(|e| {
+        Error::io(
+            format!("renaming {} to {}", tmp.display(), out.display()),
+            e,
+        )
+    })
 }
 
 pub fn run(args: Args) -> Result<()> {
     if args.size == 0 || args.size > 1024 {
-        return Err(Error::Usage(format!("--size {} is out of range: use 1..=1024", args.size)));
+        return Err(Error::Usage(format!(
+            "--size {} is out of range: use 1..=1024",
+            args.size
+        )));
     }
     let _ = args.seed;
     let (model, mut data) = load_task(&args.task)?;
     let mut renderer = Renderer::new(&model, args.size, args.size)?;
     let frame = renderer.render(&mut data, model.camera(args.camera.name())?)?;
     write_png(&frame, &args.out)?;
-    println!("wrote {} ({}x{}, {} camera, task {})", args.out.display(), args.size, args.size, args.camera.name(), args.task);
+    println!(
+        "wrote {} ({}x{}, {} camera, task {})",
+        args.out.display(),
+        args.size,
+        args.size,
+        args.camera.name(),
+        args.task
+    );
     Ok(())
 }

@@ -22,14 +22,20 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let task = super::task::canonical(&args.task)?;
     let (model, mut data) = super::render::load_task(task)?;
-    let mut renderer = Renderer::new(&model, crate::render::DEFAULT_SIZE, crate::render::DEFAULT_SIZE)?;
+    let mut renderer = Renderer::new(
+        &model,
+        crate::render::DEFAULT_SIZE,
+        crate::render::DEFAULT_SIZE,
+    )?;
     for cam in ["front", "top"] {
         let frame = renderer.render(&mut data, model.camera(cam)?)?;
         let path = args.out.join(format!("{task}_{cam}.png"));
         super::render::write_png(&frame, &path)?;
         println!("wrote {}", path.display());
     }
-    let blocks: Vec<_> = (0..).map_while(|i| model.body(&format!("block{i}")).ok()).collect();
+    let blocks: Vec<_> = (0..)
+        .map_while(|i| model.body(&format!("block{i}")).ok())
+        .collect();
     let start: Vec<_> = blocks.iter().map(|&b| data.body_pos(b)).collect();
     let home = model.keyframe("home")?;
     let steps = (args.seconds / model.timestep()).round() as usize;
@@ -37,7 +43,11 @@ pub fn run(args: Args) -> Result<()> {
     let t = Instant::now();
     data.step_n(steps)?;
     let wall = t.elapsed().as_secs_f64();
-    let drift = blocks.iter().zip(&start).map(|(&b, s)| (data.body_pos(b) - s).norm()).fold(0.0, f64::max);
+    let drift = blocks
+        .iter()
+        .zip(&start)
+        .map(|(&b, s)| (data.body_pos(b) - s).norm())
+        .fold(0.0, f64::max);
     println!(
         "rollout: {steps} steps ({:.1} s simulated) in {:.3} s wall ({:.0} steps/s); largest block drift {:.2} mm",
         args.seconds,

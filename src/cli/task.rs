@@ -3,26 +3,43 @@ use crate::scene::SceneSpec;
 use crate::{Error, Result};
 
 /// The paper's five tasks, by their names (case and dashes ignored: `Place-3`, `place3`).
-pub const TASKS: [(&str, usize); 5] =
-    [("stack2", 2), ("place2", 2), ("pyramid3", 3), ("stack3", 3), ("place3", 3)];
+pub const TASKS: [(&str, usize); 5] = [
+    ("stack2", 2),
+    ("place2", 2),
+    ("pyramid3", 3),
+    ("stack3", 3),
+    ("place3", 3),
+];
 
 /// The default task of the main job.
 pub const DEFAULT_TASK: &str = "pyramid3";
 
 /// The canonical name of a task (`Place-3` -> `place3`), or a usage error listing them.
 pub fn canonical(name: &str) -> Result<&'static str> {
-    let key: String = name.chars().filter(|c| c.is_ascii_alphanumeric()).collect::<String>().to_ascii_lowercase();
-    TASKS.iter().find(|(n, _)| *n == key).map(|(n, _)| *n).ok_or_else(|| {
-        Error::Usage(format!(
-            "unknown task {name:?}: choose one of {}",
-            TASKS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
-        ))
-    })
+    let key: String = name
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .collect::<String>()
+        .to_ascii_lowercase();
+    TASKS
+        .iter()
+        .find(|(n, _)| *n == key)
+        .map(|(n, _)| *n)
+        .ok_or_else(|| {
+            Error::Usage(format!(
+                "unknown task {name:?}: choose one of {}",
+                TASKS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+            ))
+        })
 }
 
 /// The initial scene of a task: its blocks in the default layout.
 pub fn scene(name: &str) -> Result<SceneSpec> {
     let name = canonical(name)?;
-    let n = TASKS.iter().find(|(t, _)| *t == name).map(|(_, n)| *n).unwrap_or(3);
+    let n = TASKS
+        .iter()
+        .find(|(t, _)| *t == name)
+        .map(|(_, n)| *n)
+        .unwrap_or(3);
     Ok(SceneSpec::with_blocks(n))
 }

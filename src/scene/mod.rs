@@ -58,6 +58,18 @@ pub const ARM_JOINT_LIMITS: [(f64, f64); 7] = [
     (-0.0175, 3.7525),
     (-2.8973, 2.8973),
 ];
+/// Stiffness of the arm's position servos actuator1..actuator7 (N m / rad),
+/// as in `mjcf/panda.xml` (`gainprm`); the controller divides its gravity
+/// feed-forward by these.
+pub const ARM_SERVO_KP: [f64; 7] = [4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0];
+/// Stiffness of the gripper servo on the pad distance (N / m).
+pub const GRIPPER_SERVO_KP: f64 = 1000.0;
+
+/// The arm and hand alone (`mjcf/panda.xml`), a standalone MJCF with the
+/// same base pose and kinematics as the workcell's: the robot controller
+/// uses it for forward kinematics and Jacobians without the blocks.
+pub const ARM_XML: &str = include_str!("../../mjcf/panda.xml");
+
 /// Gripper control (`gripper` actuator's ctrl) for fully open fingers: the
 /// distance between the finger pads in metres.
 pub const GRIPPER_OPEN: f64 = 0.08;

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 /// The workcell template, compiled into the crate.
 const WORKCELL_TEMPLATE: &str = include_str!("../../mjcf/workcell.xml");
 /// The arm and hand, included textually at the template's `<include>`.
-const PANDA_XML: &str = include_str!("../../mjcf/panda.xml");
+const PANDA_XML: &str = super::ARM_XML;
 
 const INCLUDE_PANDA: &str = r#"<include file="panda.xml"/>"#;
 const BLOCKS_MARKER: &str = "<!-- @BLOCKS@ -->";
@@ -214,6 +214,18 @@ mod tests {
         assert_eq!(inner.trim(), "<worldbody/>");
         assert!(mujoco_children("<!-- open", "t").is_err());
         assert!(mujoco_children("<worldbody/>", "t").is_err());
+    }
+
+    #[test]
+    fn servo_gains_match_the_arm_file() {
+        let gains: Vec<f64> = PANDA_XML
+            .split("gainprm=\"")
+            .skip(1)
+            .filter_map(|s| s.split('"').next()?.parse().ok())
+            .collect();
+        let mut want = crate::scene::ARM_SERVO_KP.to_vec();
+        want.push(crate::scene::GRIPPER_SERVO_KP);
+        assert_eq!(gains, want);
     }
 
     #[test]

@@ -1,0 +1,59 @@
+//! Robot control of the workcell's Panda: damped-least-squares IK, straight-line Cartesian moves, the gripper and grasp detection.
+//!
+//! [`Panda`] drives the arm's position servos through a differential IK on a
+//! kinematic twin of the arm ([`Kinematics`]) and adds a gravity
+//! feed-forward, so the real arm settles on the commanded pose. Grasps are
+//! friction grasps between the two finger pads: nothing is welded.
+//! Every motion advances the simulation in control ticks and calls an
+//! [`Observer`] after each tick (to record frames, for instance).
+
+mod controller;
+mod kinematics;
+
+pub use controller::{ControlConfig, Grasp, MoveReport, NoObserver, Observer, Panda};
+pub use kinematics::{
+    pose_distance, pose_error, site_pose, top_down, ArmJacobian, ArmQ, IkConfig, Kinematics,
+};
+
+/// Errors of robot control.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(
+        "target ({:.3}, {:.3}, {:.3}) is out of the arm's reach: the IK stopped {position_error:.4} m \
+         and {orientation_error:.4} rad away; choose a target inside the workspace",
+        target[0], target[1], target[2]
+    )]
+    Unreachable {
+        target: [f64; 3],
+        position_error: f64,
+        orientation_error: f64,
+    },
+    #[error(
+        "the arm did not settle at the target within {timeout} s: {position_error:.4} m and \
+         {orientation_error:.4} rad away (blocked by a contact?)"
+    )]
+    NotReached {
+        position_error: f64,
+        orientation_error: f64,
+        timeout: f64,
+    },
+    #[error("target pose is not finite: {0}")]
+    NonFiniteTarget(String),
+    #[error("control setting {field} = {value} is invalid: it must be {need}")]
+    BadConfig {
+        field: &'static str,
+        value: f64,
+        need: &'static str,
+    },
+    #[error("joint {joint} has no range in the model: the IK needs joint limits")]
+    UnlimitedJoint { joint: &'static str },
+    #[error("the IK system J Jᵀ + λ² I is not positive definite: raise ik.damping")]
+    Singular,
+    #[error("gripper opening {value} m is outside {min}..{max}")]
+    BadGripper { value: f64, min: f64, max: f64 },
+    #[error(
+        "the workcell's arm differs from the controller's kinematic model: the tcp is {offset:.2e} m \
+         away at the same joint angles; build scenes with rmi::scene::workcell_xml"
+    )]
+    KinematicsMismatch { offset: f64 },
+}

@@ -1,0 +1,234 @@
+//! Robot control on the real workcell: reaching poses, straight-line moves within speed limits, friction grasps and lifts.
+
+use nalgebra::Vector3;
+use rmi::robot::{self, top_down, ArmQ, ControlConfig, Grasp, NoObserver, Panda};
+use rmi::scene::{self, names, workcell_xml, SceneSpec};
+use rmi::sim::{Data, Model};
+use std::sync::Arc;
+
+/// A workcell with `n` blocks in the default row, reset to `home`, and its controller.
+fn workcell(n: usize) -> (Data, Panda) {
+    let xml = workcell_xml(&SceneSpec::with_blocks(n)).expect("valid scene");
+    let model = Arc::new(Model::from_xml_string(&xml).expect("scene loads"));
+    let mut data = Data::new(&model).expect("data");
+    let home = model.keyframe(names::HOME_KEY).expect("home keyframe");
+    data.reset_keyframe(home).expect("reset");
+    let panda = Panda::new(&data, ControlConfig::default()).expect("controller binds");
+    (data, panda)
+}
+
+fn block_pos(data: &Data, i: usize) -> Vector3<f64> {
+    data.body_pos(
+        data.model()
+            .body(&names::block_body(i))
+            .expect("block body"),
+    )
+}
+
+#[test]
+fn reaches_commanded_poses_and_stays_there() {
+    let (mut data, mut panda) = workcell(2);
+    let targets = [
+        (0.45, 0.0, 0.2, 0.0),
+        (0.35, 0.25, 0.12, 0.6),
+        (0.65, -0.25, 0.1, -0.8),
+        (0.6, 0.2, 0.3, 1.2),
+        (0.3, -0.3, 0.06, 0.0),
+    ];
+    for (x, y, z, yaw) in targets {
+        let target = top_down(Vector3::new(x, y, z), yaw);
+        let report = panda
+            .move_to(&mut data, &target, &mut NoObserver)
+            .unwrap_or_else(|e| panic!("({x}, {y}, {z}): {e}"));
+        assert!(report.position_error < 0.002, "({x}, {y}, {z}): {report:?}");
+        panda.hold(&mut data, 0.5, &mut NoObserver).expect("hold");
+        let (ep, er) = robot::pose_distance(&panda.tcp_pose(&data), &target);
+        assert!(
+            ep < 0.002 && er < 0.02,
+            "({x}, {y}, {z}) after 0.5 s: {ep} m, {er} rad"
+        );
+        let q = panda.arm_q(&data);
+        for (k, (lo, hi)) in scene::ARM_JOINT_LIMITS.iter().enumerate() {
+            assert!(
+                *lo <= q[k] && q[k] <= *hi,
+                "joint{} = {} outside its limits",
+                k + 1,
+                q[k]
+            );
+        }
+    }
+    let report = panda.go_home(&mut data, &mut NoObserver).expect("home");
+    let err = (panda.arm_q(&data) - ArmQ::from(scene::HOME_ARM_QPOS)).amax();
+    assert!(err < 0.01, "rest pose error {err} rad ({report:?})");
+}
+
+#[test]
+fn cartesian_moves_follow_the_line_within_the_speed_limit() {
+    let (mut data, mut panda) = workcell(1);
+    let a = top_down(Vector3::new(0.35, 0.2, 0.15), 0.0);
+    panda
+        .move_to(&mut data, &a, &mut NoObserver)
+        .expect("start pose");
+    let b = top_down(Vector3::new(0.65, -0.2, 0.15), 0.0);
+    let mut samples: Vec<(f64, Vector3<f64>)> = Vec::new();
+    let tcp = data.model().site(names::TCP_SITE).expect("tcp");
+    let mut record = |d: &Data| {
+        samples.push((d.time(), d.site_pos(tcp)));
+        Ok(())
+    };
+    panda.move_to(&mut data, &b, &mut record).expect("move");
+    let (pa, pb) = (a.translation.vector, b.translation.vector);
+    let dir = (pb - pa).normalize();
+    let mut max_dev: f64 = 0.0;
+    let mut max_speed: f64 = 0.0;
+    for w in samples.windows(2) {
+        let (t0, p0) = w[0];
+        let (t1, p1) = w[1];
+        max_speed = max_speed.max((p1 - p0).norm() / (t1 - t0));
+        let rel = p1 - pa;
+        max_dev = max_dev.max((rel - dir * rel.dot(&dir)).norm());
+    }
+    let limit = ControlConfig::default().max_linear_speed;
+    assert!(samples.len() > 50, "{} ticks", samples.len());
+    assert!(max_dev < 0.005, "left the straight line by {max_dev} m");
+    assert!(
+        max_speed < 1.1 * limit,
+        "peak speed {max_speed} m/s over the {limit} m/s limit"
+    );
+    assert!(
+        max_speed > 0.8 * limit,
+        "peak speed {max_speed} m/s: the profile should use the limit"
+    );
+}
+
+#[test]
+fn unreachable_targets_fail_before_moving() {
+    let (mut data, mut panda) = workcell(1);
+    let t0 = data.time();
+    let far = top_down(Vector3::new(1.5, 0.0, 0.1), 0.0);
+    let e = panda.move_to(&mut data, &far, &mut NoObserver).unwrap_err();
+    assert!(
+        matches!(e, rmi::Error::Robot(robot::Error::Unreachable { .. })),
+        "{e}"
+    );
+    assert_eq!(data.time(), t0, "the arm must not move");
+    let nan = top_down(Vector3::new(f64::NAN, 0.0, 0.1), 0.0);
+    let e = panda.move_to(&mut data, &nan, &mut NoObserver).unwrap_err();
+    assert!(
+        matches!(e, rmi::Error::Robot(robot::Error::NonFiniteTarget(_))),
+        "{e}"
+    );
+    let e = panda
+        .set_gripper(&mut data, 0.2, &mut NoObserver)
+        .unwrap_err();
+    assert!(
+        matches!(e, rmi::Error::Robot(robot::Error::BadGripper { .. })),
+        "{e}"
+    );
+}
+
+#[test]
+fn picks_a_block_and_lifts_it_ten_centimetres_without_dropping_it() {
+    // Three blocks in a row 0.1 m apart: the middle one, block1, is at (0.5, 0).
+    let (mut data, mut panda) = workcell(3);
+    let start = block_pos(&data, 1);
+    let side = [block_pos(&data, 0), block_pos(&data, 2)];
+    panda
+        .open_gripper(&mut data, &mut NoObserver)
+        .expect("open");
+    panda
+        .move_to(
+            &mut data,
+            &top_down(start + Vector3::new(0.0, 0.0, 0.12), 0.0),
+            &mut NoObserver,
+        )
+        .expect("above");
+    panda
+        .move_to(&mut data, &top_down(start, 0.0), &mut NoObserver)
+        .expect("descend");
+    let grasp = panda
+        .close_gripper(&mut data, &mut NoObserver)
+        .expect("close");
+    let Grasp::Holding { block, width } = grasp else {
+        panic!("nothing grasped: {grasp:?}")
+    };
+    assert_eq!(block, 1);
+    assert!(
+        (width - 2.0 * scene::BLOCK_HALF_SIZE).abs() < 0.004,
+        "pad distance {width}"
+    );
+    let lift = start + Vector3::new(0.0, 0.0, 0.10);
+    panda
+        .move_to(&mut data, &top_down(lift, 0.0), &mut NoObserver)
+        .expect("lift");
+    panda.hold(&mut data, 1.0, &mut NoObserver).expect("hold");
+    let held = block_pos(&data, 1);
+    assert!(
+        (held.z - start.z - 0.10).abs() < 0.005,
+        "block rose {} m",
+        held.z - start.z
+    );
+    assert!(
+        (held.xy() - start.xy()).norm() < 0.005,
+        "block slid sideways to {held:?}"
+    );
+    assert_eq!(panda.grasped_block(&data), Some(1), "still held");
+    // Held by friction: it stays with the hand through a carry move, then falls when released.
+    let carry = top_down(Vector3::new(0.4, 0.0, 0.2), 0.0);
+    panda
+        .move_to(&mut data, &carry, &mut NoObserver)
+        .expect("carry");
+    let offset = block_pos(&data, 1) - panda.tcp_pose(&data).translation.vector;
+    assert!(
+        offset.norm() < 0.005,
+        "block moved in the hand by {offset:?}"
+    );
+    panda
+        .open_gripper(&mut data, &mut NoObserver)
+        .expect("release");
+    panda.hold(&mut data, 1.0, &mut NoObserver).expect("fall");
+    let dropped = block_pos(&data, 1);
+    assert!(
+        (dropped.z - scene::BLOCK_HALF_SIZE).abs() < 0.003,
+        "released block at z {}",
+        dropped.z
+    );
+    assert_eq!(
+        panda.grasp_state(&data),
+        Grasp::Empty {
+            width: panda.gripper_width(&data)
+        }
+    );
+    // The neighbours were not disturbed.
+    for (i, p) in [(0, side[0]), (2, side[1])] {
+        assert!(
+            (block_pos(&data, i) - p).norm() < 0.002,
+            "block{i} was pushed"
+        );
+    }
+}
+
+#[test]
+fn closing_on_empty_table_reports_nothing_grasped() {
+    let (mut data, mut panda) = workcell(1);
+    panda
+        .open_gripper(&mut data, &mut NoObserver)
+        .expect("open");
+    panda
+        .move_to(
+            &mut data,
+            &top_down(Vector3::new(0.4, -0.2, 0.03), 0.0),
+            &mut NoObserver,
+        )
+        .expect("down");
+    let grasp = panda
+        .close_gripper(&mut data, &mut NoObserver)
+        .expect("close");
+    let Grasp::Empty { width } = grasp else {
+        panic!("grasped air: {grasp:?}")
+    };
+    assert!(
+        width < 0.002,
+        "fingers should close fully, pad distance {width}"
+    );
+}
