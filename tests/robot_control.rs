@@ -232,3 +232,63 @@ fn closing_on_empty_table_reports_nothing_grasped() {
         "fingers should close fully, pad distance {width}"
     );
 }
+
+#[test]
+fn stacks_one_block_on_another_by_friction_alone() {
+    let (mut data, mut panda) = workcell(3);
+    let wall = std::time::Instant::now();
+    let (from, onto) = (block_pos(&data, 0), block_pos(&data, 1));
+    let h = scene::BLOCK_HALF_SIZE;
+    let up = Vector3::new(0.0, 0.0, 0.12);
+    let obs = &mut NoObserver;
+    panda.open_gripper(&mut data, obs).expect("open");
+    panda
+        .move_to(&mut data, &top_down(from + up, 0.0), obs)
+        .expect("above block0");
+    panda
+        .move_to(&mut data, &top_down(from, 0.0), obs)
+        .expect("descend");
+    assert!(matches!(
+        panda.close_gripper(&mut data, obs).expect("close"),
+        Grasp::Holding { block: 0, .. }
+    ));
+    panda
+        .move_to(&mut data, &top_down(from + up, 0.0), obs)
+        .expect("lift");
+    panda
+        .move_to(&mut data, &top_down(onto + up, 0.0), obs)
+        .expect("carry");
+    // Release 2 mm above the resting height on block1.
+    let place = onto + Vector3::new(0.0, 0.0, 2.0 * h + 0.002);
+    panda
+        .move_to(&mut data, &top_down(place, 0.0), obs)
+        .expect("lower");
+    panda.open_gripper(&mut data, obs).expect("release");
+    panda
+        .move_to(&mut data, &top_down(onto + up, 0.0), obs)
+        .expect("retreat");
+    panda.go_home(&mut data, obs).expect("home");
+    panda.hold(&mut data, 0.5, obs).expect("settle");
+    let top = block_pos(&data, 0);
+    let base = block_pos(&data, 1);
+    println!(
+        "pick-and-place: {:.2} s simulated in {:.2} s wall, block0 {:.4} m off its goal",
+        data.time(),
+        wall.elapsed().as_secs_f64(),
+        (top - (onto + Vector3::new(0.0, 0.0, 2.0 * h))).norm()
+    );
+    assert!(
+        (top.xy() - onto.xy()).norm() < 0.005,
+        "block0 at {top:?}, block1 was at {onto:?}"
+    );
+    assert!(
+        (top.z - (base.z + 2.0 * h)).abs() < 0.003,
+        "block0 not resting on block1: z {} vs {}",
+        top.z,
+        base.z
+    );
+    assert!(
+        (base - onto).norm() < 0.003,
+        "block1 was pushed to {base:?}"
+    );
+}

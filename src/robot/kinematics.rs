@@ -117,6 +117,21 @@ pub fn top_down(pos: Vector3<f64>, yaw: f64) -> Isometry3<f64> {
     )
 }
 
+/// The yaw of a top-down hand pose: the angle of the tcp x axis in the
+/// world's x-y plane (inverse of [`top_down`]'s `yaw`).
+pub fn hand_yaw(pose: &Isometry3<f64>) -> f64 {
+    let x = pose.rotation * Vector3::x();
+    x.y.atan2(x.x)
+}
+
+/// The two-finger gripper is symmetric under a half turn: of `yaw + k π`,
+/// the one closest to `reference` (e.g. the current hand yaw), so the wrist
+/// never turns more than a quarter turn to line up with a block.
+pub fn nearest_grasp_yaw(yaw: f64, reference: f64) -> f64 {
+    let pi = std::f64::consts::PI;
+    yaw + ((reference - yaw) / pi).round() * pi
+}
+
 /// The pose of a site from a [`Data`] (position and orientation matrix).
 pub fn site_pose(data: &Data, site: SiteId) -> Isometry3<f64> {
     let rot = Rotation3::from_matrix_unchecked(data.site_mat(site));
@@ -367,6 +382,19 @@ mod tests {
                     q[i]
                 );
             }
+        }
+    }
+
+    #[test]
+    fn grasp_yaw_is_the_half_turn_closest_to_the_reference() {
+        let pi = std::f64::consts::PI;
+        assert!((nearest_grasp_yaw(0.1, 3.0) - (0.1 + pi)).abs() < 1e-12);
+        assert!((nearest_grasp_yaw(3.0, 0.0) - (3.0 - pi)).abs() < 1e-12);
+        assert!((nearest_grasp_yaw(-1.3, 0.2) - (-1.3)).abs() < 1e-12);
+        assert!((nearest_grasp_yaw(-1.4, 0.2) - (-1.4 + pi)).abs() < 1e-12);
+        for yaw in [-2.0, -0.3, 0.0, 1.0, 2.5] {
+            let got = hand_yaw(&top_down(Vector3::new(0.5, 0.0, 0.1), yaw));
+            assert!((got - yaw).abs() < 1e-12, "yaw {yaw} -> {got}");
         }
     }
 
