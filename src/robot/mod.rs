@@ -12,7 +12,8 @@ mod kinematics;
 
 pub use controller::{ControlConfig, Grasp, MoveReport, NoObserver, Observer, Panda};
 pub use kinematics::{
-    pose_distance, pose_error, site_pose, top_down, ArmJacobian, ArmQ, IkConfig, Kinematics,
+    hand_yaw, nearest_grasp_yaw, pose_distance, pose_error, site_pose, top_down, ArmJacobian, ArmQ,
+    IkConfig, Kinematics,
 };
 
 /// Errors of robot control.
