@@ -292,3 +292,62 @@ fn stacks_one_block_on_another_by_friction_alone() {
         "block1 was pushed to {base:?}"
     );
 }
+
+#[test]
+fn picks_and_lifts_across_the_whole_workspace_at_several_yaws() {
+    use rmi::robot::nearest_grasp_yaw;
+    let h = scene::BLOCK_HALF_SIZE;
+    let (lo, hi) = (scene::WORKSPACE_MIN, scene::WORKSPACE_MAX);
+    let mut worst: f64 = 0.0;
+    for &x in &[lo[0] + h, 0.5, hi[0] - h] {
+        for &y in &[lo[1] + h, 0.0, hi[1] - h] {
+            let yaw_block: f64 = if (x + y) > 0.7 { 0.8 } else { 0.0 };
+            let mut spec = SceneSpec::with_blocks(1);
+            spec.blocks[0].pos = [x, y, h];
+            let xml = workcell_xml(&spec).expect("valid scene");
+            let model = Arc::new(Model::from_xml_string(&xml).expect("loads"));
+            let mut data = Data::new(&model).expect("data");
+            data.reset_keyframe(model.keyframe(names::HOME_KEY).expect("home"))
+                .expect("reset");
+            let mut panda = Panda::new(&data, ControlConfig::default()).expect("controller");
+            let obs = &mut NoObserver;
+            let start = block_pos(&data, 0);
+            let yaw = nearest_grasp_yaw(yaw_block, robot::hand_yaw(&panda.tcp_pose(&data)));
+            let at = |p: Vector3<f64>| top_down(p, yaw);
+            let up = Vector3::new(0.0, 0.0, 0.12);
+            let ctx = format!("block at ({x}, {y}), yaw {yaw:.2}");
+            panda
+                .move_to(&mut data, &at(start + up), obs)
+                .unwrap_or_else(|e| panic!("{ctx}: {e}"));
+            panda
+                .move_to(&mut data, &at(start), obs)
+                .unwrap_or_else(|e| panic!("{ctx}: {e}"));
+            let g = panda.close_gripper(&mut data, obs).expect("close");
+            assert!(matches!(g, Grasp::Holding { block: 0, .. }), "{ctx}: {g:?}");
+            panda
+                .move_to(&mut data, &at(start + Vector3::new(0.0, 0.0, 0.1)), obs)
+                .unwrap_or_else(|e| panic!("{ctx}: {e}"));
+            let lifted = block_pos(&data, 0);
+            assert!(
+                (lifted.z - start.z - 0.1).abs() < 0.005,
+                "{ctx}: rose {}",
+                lifted.z - start.z
+            );
+            panda
+                .move_to(&mut data, &at(start + Vector3::new(0.0, 0.0, 0.002)), obs)
+                .unwrap_or_else(|e| panic!("{ctx}: {e}"));
+            panda.open_gripper(&mut data, obs).expect("open");
+            panda
+                .move_to(&mut data, &at(start + up), obs)
+                .unwrap_or_else(|e| panic!("{ctx}: {e}"));
+            let back = block_pos(&data, 0);
+            worst = worst.max((back - start).norm());
+            assert!(
+                (back - start).norm() < 0.005,
+                "{ctx}: put back {:.4} m away",
+                (back - start).norm()
+            );
+        }
+    }
+    println!("worst put-back error over the workspace: {worst:.4} m");
+}
