@@ -351,3 +351,65 @@ fn picks_and_lifts_across_the_whole_workspace_at_several_yaws() {
     }
     println!("worst put-back error over the workspace: {worst:.4} m");
 }
+
+/// Figures, not a check: `cargo test --release --test robot_control -- --ignored --nocapture`.
+/// Times a full pick-and-place under the controller and, in the same run, the
+/// same number of bare physics steps from the same start, and prints the ratio.
+#[test]
+#[ignore]
+fn bench_controller_overhead_against_bare_stepping() {
+    let runs = 5;
+    let mut controlled = Vec::new();
+    let mut bare = Vec::new();
+    let mut steps = 0;
+    for _ in 0..runs {
+        let (mut data, mut panda) = workcell(3);
+        let t0 = data.time();
+        let wall = std::time::Instant::now();
+        let (from, onto) = (block_pos(&data, 0), block_pos(&data, 1));
+        let up = Vector3::new(0.0, 0.0, 0.12);
+        let obs = &mut NoObserver;
+        panda.open_gripper(&mut data, obs).expect("open");
+        panda
+            .move_to(&mut data, &top_down(from + up, 0.0), obs)
+            .expect("above");
+        panda
+            .move_to(&mut data, &top_down(from, 0.0), obs)
+            .expect("descend");
+        panda.close_gripper(&mut data, obs).expect("close");
+        panda
+            .move_to(&mut data, &top_down(onto + up, 0.0), obs)
+            .expect("carry");
+        panda
+            .move_to(
+                &mut data,
+                &top_down(onto + Vector3::new(0.0, 0.0, 0.052), 0.0),
+                obs,
+            )
+            .expect("lower");
+        panda.open_gripper(&mut data, obs).expect("release");
+        panda.go_home(&mut data, obs).expect("home");
+        controlled.push(wall.elapsed().as_secs_f64());
+        steps = ((data.time() - t0) / scene::TIMESTEP).round() as usize;
+        let (mut data, _) = workcell(3);
+        let wall = std::time::Instant::now();
+        data.step_n(steps).expect("bare steps");
+        bare.push(wall.elapsed().as_secs_f64());
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    let (c, b) = (median(&mut controlled), median(&mut bare));
+    println!(
+        "pick-and-place: {steps} steps ({:.2} s simulated); controlled {:.3} s wall ({:.0} steps/s, {:.0}x real time), \
+         bare stepping {:.3} s ({:.0} steps/s); controller overhead ratio {:.2} (medians of {runs})",
+        steps as f64 * scene::TIMESTEP,
+        c,
+        steps as f64 / c,
+        steps as f64 * scene::TIMESTEP / c,
+        b,
+        steps as f64 / b,
+        c / b
+    );
+}
