@@ -413,3 +413,61 @@ fn bench_controller_overhead_against_bare_stepping() {
         c / b
     );
 }
+
+#[test]
+fn pick_and_place_skills_build_a_pyramid_and_report_typed_failures() {
+    use rmi::robot::SkillConfig;
+    let (mut data, mut panda) = workcell(3);
+    let cfg = SkillConfig::default();
+    let obs = &mut NoObserver;
+    let h = scene::BLOCK_HALF_SIZE;
+    // Base: block0 and block2 side by side along y with a 2 mm gap, then block1
+    // on top of both. The fingers close along x when placing (yaw pi/2), so they
+    // never reach into the gap between the base blocks.
+    let place_yaw = std::f64::consts::FRAC_PI_2;
+    let goals = [
+        (0, Vector3::new(0.45, 0.126, h)),
+        (2, Vector3::new(0.45, 0.074, h)),
+        (1, Vector3::new(0.45, 0.1, 3.0 * h)),
+    ];
+    for (block, goal) in goals {
+        let at = block_pos(&data, block);
+        let held = panda
+            .pick(&mut data, at, 0.0, &cfg, obs)
+            .unwrap_or_else(|e| panic!("pick block{block}: {e}"));
+        assert_eq!(held.block, block);
+        assert!(
+            held.offset.norm() < 0.005,
+            "block{block} sits {:?} from the tcp",
+            held.offset
+        );
+        panda
+            .place(&mut data, &held, goal, place_yaw, &cfg, obs)
+            .unwrap_or_else(|e| panic!("place block{block}: {e}"));
+    }
+    panda.go_home(&mut data, obs).expect("home");
+    panda.hold(&mut data, 0.5, obs).expect("settle");
+    for (block, goal) in goals {
+        let err = (block_pos(&data, block) - goal).norm();
+        println!("pyramid: block{block} {err:.4} m from its goal");
+        assert!(err < 0.01, "block{block} ended {err:.4} m from its goal");
+    }
+    // An empty spot: nothing grasped, and the hand comes back up.
+    let empty = Vector3::new(0.6, -0.2, h);
+    let e = panda.pick(&mut data, empty, 0.0, &cfg, obs).unwrap_err();
+    assert!(
+        matches!(e, rmi::Error::Robot(robot::Error::NothingGrasped { .. })),
+        "{e}"
+    );
+    assert!(panda.tcp_pose(&data).translation.z > empty.z + 0.1);
+    // Out of reach: refused before any motion.
+    let t = data.time();
+    let e = panda
+        .pick(&mut data, Vector3::new(1.3, 0.0, h), 0.0, &cfg, obs)
+        .unwrap_err();
+    assert!(
+        matches!(e, rmi::Error::Robot(robot::Error::Unreachable { .. })),
+        "{e}"
+    );
+    assert_eq!(data.time(), t);
+}

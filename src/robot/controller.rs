@@ -531,6 +531,12 @@ impl Panda {
     pub fn block_count(&self) -> usize {
         self.blocks.len()
     }
+
+    /// World position of block `i`'s centre, if the scene has that block.
+    pub fn block_position(&self, data: &Data, i: usize) -> Option<nalgebra::Vector3<f64>> {
+        let g = *self.blocks.get(i)?;
+        Some(data.body_pos(data.model().geom_body(g)))
+    }
 }
 
 /// `3 s² - 2 s³`: zero velocity at both ends, peak speed 1.5 at s = 1/2.

@@ -9,12 +9,14 @@
 
 mod controller;
 mod kinematics;
+mod skills;
 
 pub use controller::{ControlConfig, Grasp, MoveReport, NoObserver, Observer, Panda};
 pub use kinematics::{
     hand_yaw, nearest_grasp_yaw, pose_distance, pose_error, site_pose, top_down, ArmJacobian, ArmQ,
     IkConfig, Kinematics,
 };
+pub use skills::{Held, SkillConfig};
 
 /// Errors of robot control.
 #[derive(Debug, thiserror::Error)]
@@ -50,6 +52,13 @@ pub enum Error {
     UnlimitedJoint { joint: &'static str },
     #[error("the IK system J Jᵀ + λ² I is not positive definite: raise ik.damping")]
     Singular,
+    #[error(
+        "nothing between the fingers at ({:.3}, {:.3}, {:.3}): the pads closed on no block",
+        at[0], at[1], at[2]
+    )]
+    NothingGrasped { at: [f64; 3] },
+    #[error("block {block} slipped out of the fingers during {during}")]
+    Dropped { block: usize, during: &'static str },
     #[error("gripper opening {value} m is outside {min}..{max}")]
     BadGripper { value: f64, min: f64, max: f64 },
     #[error(

@@ -1,0 +1,145 @@
+//! Pick and place skills in world coordinates, built on the controller's moves, with typed failures.
+
+use super::controller::{Grasp, Observer, Panda};
+use super::kinematics::top_down;
+use super::Error;
+use crate::sim::Data;
+use nalgebra::Vector3;
+
+/// Heights and clearances of the pick and place skills.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SkillConfig {
+    /// Height of the approach and retreat poses above the grasp or release point (m).
+    pub approach_height: f64,
+    /// Extra height of the release point above the requested block centre (m),
+    /// so the held block is not pressed into what it is placed on.
+    pub release_clearance: f64,
+}
+
+impl Default for SkillConfig {
+    fn default() -> Self {
+        Self {
+            approach_height: 0.12,
+            release_clearance: 0.002,
+        }
+    }
+}
+
+impl SkillConfig {
+    /// Rejects negative or non-finite heights.
+    pub fn validate(&self) -> Result<(), Error> {
+        for (field, v) in [
+            ("approach_height", self.approach_height),
+            ("release_clearance", self.release_clearance),
+        ] {
+            if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
+                return Err(Error::BadConfig {
+                    field,
+                    value: v,
+                    need: "a number in 0..0.5 m",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A block in the hand, as the pick skill leaves it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Held {
+    /// Index of the block (`block{i}`).
+    pub block: usize,
+    /// Block centre minus `tcp` position right after lifting (world frame, m):
+    /// [`Panda::place`] subtracts it so the block, not the hand, lands on target.
+    pub offset: Vector3<f64>,
+}
+
+impl Panda {
+    /// Picks whatever lies between the fingers at `grasp` (the world point the
+    /// `tcp` goes to, normally a block's centre) with the hand pointing down
+    /// at `yaw`: open, approach from above, descend, close, lift back to the
+    /// approach height. Fails with [`Error::NothingGrasped`] (after lifting
+    /// the empty hand) or [`Error::Dropped`] if the block slips out on the way
+    /// up; unreachable poses fail before the arm moves toward them.
+    pub fn pick(
+        &mut self,
+        data: &mut Data,
+        grasp: Vector3<f64>,
+        yaw: f64,
+        cfg: &SkillConfig,
+        obs: &mut impl Observer,
+    ) -> crate::Result<Held> {
+        cfg.validate()?;
+        let above = grasp + Vector3::new(0.0, 0.0, cfg.approach_height);
+        // Check both poses before moving at all.
+        let seed = self.commanded_q();
+        let ik = self.config().ik.clone();
+        self.kinematics().solve(&top_down(above, yaw), &seed, &ik)?;
+        self.kinematics().solve(&top_down(grasp, yaw), &seed, &ik)?;
+        self.open_gripper(data, obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
+        self.move_to(data, &top_down(grasp, yaw), obs)?;
+        let grasped = self.close_gripper(data, obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
+        let Grasp::Holding { block, .. } = grasped else {
+            return Err(Error::NothingGrasped {
+                at: [grasp.x, grasp.y, grasp.z],
+            }
+            .into());
+        };
+        if self.grasped_block(data) != Some(block) {
+            return Err(Error::Dropped {
+                block,
+                during: "lift",
+            }
+            .into());
+        }
+        let centre = self.block_position(data, block).unwrap_or(grasp);
+        Ok(Held {
+            block,
+            offset: centre - self.tcp_pose(data).translation.vector,
+        })
+    }
+
+    /// Places the block `held` so that its centre ends at `target` (world,
+    /// m), hand pointing down at `yaw`: carry at the approach height, lower to
+    /// `release_clearance` above the target, open, retreat upward. Fails with
+    /// [`Error::Dropped`] if the block is no longer between the pads before
+    /// the release.
+    pub fn place(
+        &mut self,
+        data: &mut Data,
+        held: &Held,
+        target: Vector3<f64>,
+        yaw: f64,
+        cfg: &SkillConfig,
+        obs: &mut impl Observer,
+    ) -> crate::Result<()> {
+        cfg.validate()?;
+        let release = target - held.offset + Vector3::new(0.0, 0.0, cfg.release_clearance);
+        let above = release + Vector3::new(0.0, 0.0, cfg.approach_height);
+        let seed = self.commanded_q();
+        let ik = self.config().ik.clone();
+        self.kinematics().solve(&top_down(above, yaw), &seed, &ik)?;
+        self.kinematics()
+            .solve(&top_down(release, yaw), &seed, &ik)?;
+        let check = |panda: &Panda, data: &Data, during: &'static str| {
+            if panda.grasped_block(data) == Some(held.block) {
+                Ok(())
+            } else {
+                Err(crate::Error::from(Error::Dropped {
+                    block: held.block,
+                    during,
+                }))
+            }
+        };
+        check(self, data, "the start of the carry")?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
+        check(self, data, "the carry")?;
+        self.move_to(data, &top_down(release, yaw), obs)?;
+        check(self, data, "the descent")?;
+        self.open_gripper(data, obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
+        Ok(())
+    }
+}
