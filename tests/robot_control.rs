@@ -471,3 +471,50 @@ fn pick_and_place_skills_build_a_pyramid_and_report_typed_failures() {
     );
     assert_eq!(data.time(), t);
 }
+
+#[test]
+fn a_block_let_go_is_reported_dropped_and_control_is_deterministic() {
+    use rmi::robot::SkillConfig;
+    let run = || {
+        let (mut data, mut panda) = workcell(2);
+        let cfg = SkillConfig::default();
+        let at = block_pos(&data, 1);
+        let held = panda
+            .pick(&mut data, at, 0.0, &cfg, &mut NoObserver)
+            .expect("pick");
+        (data, panda, held)
+    };
+    let (mut data, mut panda, held) = run();
+    let (again, _, _) = run();
+    assert_eq!(
+        data.qpos(),
+        again.qpos(),
+        "same start, same commands: bit-identical state"
+    );
+    assert_eq!(data.qvel(), again.qvel());
+    // Loosen the fingers 2 cm beyond the block: it falls, and placing it must fail.
+    let loose = 2.0 * scene::BLOCK_HALF_SIZE + 0.02;
+    panda
+        .set_gripper(&mut data, loose, &mut NoObserver)
+        .expect("loosen");
+    panda.hold(&mut data, 0.5, &mut NoObserver).expect("fall");
+    let goal = Vector3::new(0.4, -0.2, scene::BLOCK_HALF_SIZE);
+    let e = panda
+        .place(
+            &mut data,
+            &held,
+            goal,
+            0.0,
+            &SkillConfig::default(),
+            &mut NoObserver,
+        )
+        .unwrap_err();
+    assert!(
+        matches!(e, rmi::Error::Robot(robot::Error::Dropped { block: 1, .. })),
+        "{e}"
+    );
+    assert!(
+        block_pos(&data, 1).z < 0.03,
+        "the block is back on the table"
+    );
+}

@@ -6,6 +6,27 @@
 //! friction grasps between the two finger pads: nothing is welded.
 //! Every motion advances the simulation in control ticks and calls an
 //! [`Observer`] after each tick (to record frames, for instance).
+//! [`Panda::pick`] and [`Panda::place`] chain the moves into pick and place
+//! skills in world coordinates, with typed failures (nothing grasped, dropped
+//! on the way, unreachable).
+//!
+//! ```
+//! use rmi::robot::{ControlConfig, NoObserver, Panda, SkillConfig};
+//! use rmi::scene::{workcell_xml, SceneSpec};
+//! use rmi::sim::{Data, Model};
+//! # fn main() -> rmi::Result<()> {
+//! let model = std::sync::Arc::new(Model::from_xml_string(&workcell_xml(&SceneSpec::with_blocks(2))?)?);
+//! let mut data = Data::new(&model)?;
+//! data.reset_keyframe(model.keyframe("home")?)?;
+//! let mut panda = Panda::new(&data, ControlConfig::default())?;
+//! let block = panda.block_position(&data, 0).expect("block0");
+//! let held = panda.pick(&mut data, block, 0.0, &SkillConfig::default(), &mut NoObserver)?;
+//! let goal = nalgebra::Vector3::new(0.4, -0.2, rmi::scene::BLOCK_HALF_SIZE);
+//! panda.place(&mut data, &held, goal, 0.0, &SkillConfig::default(), &mut NoObserver)?;
+//! panda.go_home(&mut data, &mut NoObserver)?;
+//! # Ok(())
+//! # }
+//! ```
 
 mod controller;
 mod kinematics;
