@@ -15,6 +15,7 @@ pub mod infer;
 pub mod nn;
 pub mod render;
 pub mod rm;
+pub mod robot;
 pub mod scene;
 pub mod sim;
 pub mod task;
