@@ -6,8 +6,11 @@
 //!   its goal, `truncated` when a time limit cut the episode. Truncation is not termination.
 //! - Observations own their memory: nothing aliases the simulator.
 
+mod pick_place;
 mod spaces;
 mod wrappers;
+
+pub use pick_place::{EnvConfig, PickPlace, PickPlaceEnv, Workcell};
 
 pub use spaces::{DType, Space, Value};
 pub use wrappers::{GroundTruthLabeler, Labeler, RewardMachineEnv, TimeLimit};

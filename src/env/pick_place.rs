@@ -1,0 +1,397 @@
+//! `PickPlaceEnv`: a task's workcell driven by the pick-and-place primitive in top-down pixel coordinates.
+//!
+//! Action `(u_pick, v_pick, u_place, v_place)`: pixels of the top-down image of the
+//! current observation (`u` right, `v` down). The primitive maps each pixel and its
+//! depth to a world point through the top camera's model, then picks at the pick point
+//! (the grasp centre half a block below the seen surface), carries, places the held block
+//! on the surface seen at the place pixel, releases, and goes back to the rest pose. It
+//! ends in an [`Outcome`]; robot failures are outcomes, not errors. Only an unstable
+//! simulation is an error (reset the environment).
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+use ndarray::{Array2, Array3};
+
+use super::{observation_space, Env, Info, Observation, Outcome, Space, Step, Value};
+use crate::render::{CameraModel, Renderer};
+use crate::robot::{ControlConfig, Held, NoObserver, Observer, Panda, SkillConfig};
+use crate::scene::{WORKSPACE_MAX, WORKSPACE_MIN};
+use crate::sim::{BodyId, CameraId, Data, KeyId, Model};
+use crate::task::Task;
+
+/// Hand yaw of the primitive: the fingers close along world x (across the robot's
+/// reach), so a block lowered onto two side-by-side blocks (a pyramid) is not dragged
+/// sideways when the fingers open.
+const GRASP_YAW: f64 = std::f64::consts::FRAC_PI_2;
+
+/// A pick-and-place action in top-down pixel coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct PickPlace {
+    pub pick: [i64; 2],
+    pub place: [i64; 2],
+}
+
+/// Settings of the environment.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EnvConfig {
+    /// Image size (square), pixels.
+    pub size: usize,
+    /// Block start jitter in metres (0: the task's fixed layout).
+    pub jitter: f64,
+    /// Controller settings.
+    pub control: ControlConfig,
+    /// Pick and place heights.
+    pub skills: SkillConfig,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            size: crate::render::DEFAULT_SIZE,
+            jitter: 0.0,
+            control: ControlConfig::default(),
+            skills: SkillConfig::default(),
+        }
+    }
+}
+
+/// The simulation behind an environment: model, state, controller, renderer, and the
+/// task's bookkeeping. Shared by the environment and the expert demonstrator.
+pub struct Workcell {
+    pub task: Task,
+    pub cfg: EnvConfig,
+    pub model: Arc<Model>,
+    pub data: Data,
+    pub panda: Panda,
+    pub renderer: Renderer,
+    pub top: CameraId,
+    pub front: CameraId,
+    home: KeyId,
+    blocks: Vec<BodyId>,
+    block_qpos: Vec<usize>,
+    /// Block positions at the start of the episode (the unachieved sub-goals' places).
+    pub starts: Vec<Vector3<f64>>,
+}
+
+impl Workcell {
+    /// Builds the workcell of `task`.
+    pub fn new(task: Task, cfg: EnvConfig) -> crate::Result<Self> {
+        let xml = crate::scene::workcell_xml(&task.scene(0, 0.0)?)?;
+        let model = Arc::new(Model::from_xml_string(&xml)?);
+        let mut data = Data::new(&model)?;
+        let home = model.keyframe("home")?;
+        data.reset_keyframe(home)?;
+        let blocks: Vec<BodyId> = (0..task.num_blocks())
+            .map(|i| model.body(&format!("block{i}")))
+            .collect::<Result<_, _>>()?;
+        let block_qpos = (0..task.num_blocks())
+            .map(|i| {
+                model
+                    .joint(&format!("block{i}_free"))
+                    .map(|j| model.joint_qpos_adr(j))
+            })
+            .collect::<Result<_, _>>()?;
+        let renderer = Renderer::new(&model, cfg.size, cfg.size)?;
+        let panda = Panda::new(&data, cfg.control.clone())?;
+        let (top, front) = (model.camera("top")?, model.camera("front")?);
+        let mut w = Workcell {
+            task,
+            cfg,
+            model,
+            data,
+            panda,
+            renderer,
+            top,
+            front,
+            home,
+            blocks,
+            block_qpos,
+            starts: Vec::new(),
+        };
+        w.reset(0)?;
+        Ok(w)
+    }
+
+    /// Resets to the rest pose with the blocks at their (seeded, jittered) start.
+    pub fn reset(&mut self, seed: u64) -> crate::Result<()> {
+        self.data.reset_keyframe(self.home)?;
+        let spec = self.task.scene(seed, self.cfg.jitter)?;
+        for (b, &adr) in spec.blocks.iter().zip(&self.block_qpos) {
+            let q = self.data.qpos_mut();
+            q[adr..adr + 3].copy_from_slice(&b.pos);
+            q[adr + 3..adr + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        }
+        self.data.forward()?;
+        self.panda = Panda::new(&self.data, self.cfg.control.clone())?;
+        // Let contacts settle so the first frame shows the resting scene.
+        self.panda.hold(&mut self.data, 0.1, &mut NoObserver)?;
+        self.starts = self.positions();
+        Ok(())
+    }
+
+    /// Current block centres.
+    pub fn positions(&self) -> Vec<Vector3<f64>> {
+        self.blocks.iter().map(|&b| self.data.body_pos(b)).collect()
+    }
+
+    /// Current block poses (x, y, z, qw, qx, qy, qz).
+    pub fn poses(&self) -> Vec<[f64; 7]> {
+        self.blocks
+            .iter()
+            .map(|&b| {
+                let p = self.data.body_pos(b);
+                let q = self.data.body_quat(b);
+                [p.x, p.y, p.z, q.w, q.i, q.j, q.k]
+            })
+            .collect()
+    }
+
+    /// The top camera model at the environment's image size.
+    pub fn top_camera(&self) -> CameraModel {
+        self.renderer.camera_model(&self.data, self.top)
+    }
+
+    /// The front camera model at the environment's image size.
+    pub fn front_camera(&self) -> CameraModel {
+        self.renderer.camera_model(&self.data, self.front)
+    }
+
+    /// Renders the observation (copies; nothing aliases the simulator).
+    pub fn observe(&mut self, rm_state: usize) -> crate::Result<Observation> {
+        let s = self.cfg.size;
+        let top = self.renderer.render(&mut self.data, self.top)?;
+        let front = self.renderer.render(&mut self.data, self.front)?;
+        Ok(Observation {
+            top_rgb: Array3::from_shape_vec((s, s, 3), top.rgb).expect("renderer size"),
+            top_depth: Array2::from_shape_vec((s, s), top.depth).expect("renderer size"),
+            front_rgb: Array3::from_shape_vec((s, s, 3), front.rgb).expect("renderer size"),
+            rm_state,
+        })
+    }
+
+    /// The info for the current state.
+    pub fn info(&self, outcome: Option<Outcome>, env_reward: f64) -> Info {
+        let pos = self.positions();
+        Info {
+            object_poses: self.poses(),
+            placement_error: self.task.goal_error(&pos),
+            true_propositions: self.task.true_propositions(&pos, &self.starts),
+            success: self.task.success(&pos),
+            outcome,
+            env_reward,
+            rm_reward: None,
+            labels: Vec::new(),
+        }
+    }
+
+    /// Executes the pick-and-place primitive at pixels of the top image whose depth map is
+    /// `depth`, calling `obs` after every control tick.
+    pub fn pick_place(
+        &mut self,
+        action: &PickPlace,
+        depth: &Array2<f32>,
+        obs: &mut impl Observer,
+    ) -> crate::Result<Outcome> {
+        let cam = self.top_camera();
+        let point = |px: [i64; 2]| -> Result<Vector3<f64>, Outcome> {
+            let (w, h) = (cam.width as i64, cam.height as i64);
+            if px[0] < 0 || px[1] < 0 || px[0] >= w || px[1] >= h {
+                return Err(Outcome::OutsideImage { pixel: px });
+            }
+            let d = depth[(px[1] as usize, px[0] as usize)] as f64;
+            let p = cam.pixel_to_world(px[0] as usize, px[1] as usize, d);
+            let inside = d.is_finite()
+                && (0..2).all(|k| p[k] >= WORKSPACE_MIN[k] && p[k] <= WORKSPACE_MAX[k])
+                && p.z <= WORKSPACE_MAX[2];
+            if inside {
+                Ok(p)
+            } else {
+                Err(Outcome::OutsideWorkspace {
+                    point: [p.x, p.y, p.z],
+                })
+            }
+        };
+        let pick_surface = match point(action.pick) {
+            Ok(p) => p,
+            Err(o) => return Ok(o),
+        };
+        let place_surface = match point(action.place) {
+            Ok(p) => p,
+            Err(o) => return Ok(o),
+        };
+        let table = crate::scene::TABLE_TOP_Z;
+        if pick_surface.z < table + 0.01 {
+            // The bare table: nothing to close the fingers on, so the arm does not move.
+            return Ok(Outcome::NothingGrasped);
+        }
+        let half = crate::scene::BLOCK_HALF_SIZE;
+        let grasp = Vector3::new(
+            pick_surface.x,
+            pick_surface.y,
+            (pick_surface.z - half).max(table + 0.015),
+        );
+        let skills = self.cfg.skills.clone();
+        // A block comes to rest on the highest surface under its footprint, not on the one
+        // seen through a gap at the place pixel (a pyramid's top block spans two blocks).
+        let support = footprint_height(&cam, depth, action.place, half);
+        let outcome = match self
+            .panda
+            .pick(&mut self.data, grasp, GRASP_YAW, &skills, obs)
+        {
+            Ok(held) => self.place_held(held, place_surface, support, &skills, obs)?,
+            Err(e) => robot_outcome(e)?,
+        };
+        self.panda.go_home(&mut self.data, obs)?;
+        Ok(outcome)
+    }
+
+    fn place_held(
+        &mut self,
+        held: Held,
+        surface: Vector3<f64>,
+        support: f64,
+        skills: &SkillConfig,
+        obs: &mut impl Observer,
+    ) -> crate::Result<Outcome> {
+        let half = self
+            .model
+            .geom_size(self.model.geom(&format!("block{}_geom", held.block))?)[0];
+        let target = Vector3::new(surface.x, surface.y, support.max(surface.z) + half);
+        match self
+            .panda
+            .place(&mut self.data, &held, target, GRASP_YAW, skills, obs)
+        {
+            Ok(()) => Ok(Outcome::Done),
+            Err(e) => robot_outcome(e),
+        }
+    }
+}
+
+/// The highest world z seen in the square of half-width `half` metres (at the surface's
+/// depth) around pixel `px` of the depth map.
+fn footprint_height(cam: &CameraModel, depth: &Array2<f32>, px: [i64; 2], half: f64) -> f64 {
+    let (u0, v0) = (px[0] as usize, px[1] as usize);
+    let d0 = depth[(v0, u0)] as f64;
+    let r = (0.9 * half * cam.focal / d0).floor().max(0.0) as i64;
+    let mut best = f64::NEG_INFINITY;
+    for v in (px[1] - r).max(0)..=(px[1] + r).min(cam.height as i64 - 1) {
+        for u in (px[0] - r).max(0)..=(px[0] + r).min(cam.width as i64 - 1) {
+            let d = depth[(v as usize, u as usize)] as f64;
+            if d.is_finite() {
+                best = best.max(cam.pixel_to_world(u as usize, v as usize, d).z);
+            }
+        }
+    }
+    best
+}
+
+/// Robot failures become outcomes; simulator failures stay errors.
+fn robot_outcome(e: crate::Error) -> crate::Result<Outcome> {
+    use crate::robot::Error as R;
+    match e {
+        crate::Error::Robot(R::NothingGrasped { .. }) => Ok(Outcome::NothingGrasped),
+        crate::Error::Robot(R::Dropped { .. }) => Ok(Outcome::Dropped),
+        crate::Error::Robot(r @ (R::Unreachable { .. } | R::NotReached { .. } | R::Singular)) => {
+            Ok(Outcome::Unreachable {
+                detail: r.to_string(),
+            })
+        }
+        other => Err(other),
+    }
+}
+
+/// The environment of one task (`rmi/Place3-v0`, ...): sparse reward 1 when every
+/// block reaches its goal, which terminates the episode.
+pub struct PickPlaceEnv {
+    cell: Workcell,
+    depth: Array2<f32>,
+    rng: rand_chacha::ChaCha8Rng,
+    done: bool,
+}
+
+impl PickPlaceEnv {
+    /// The environment of `task`.
+    pub fn new(task: Task, cfg: EnvConfig) -> crate::Result<Self> {
+        use rand::SeedableRng;
+        let cell = Workcell::new(task, cfg)?;
+        let s = cell.cfg.size;
+        Ok(PickPlaceEnv {
+            cell,
+            depth: Array2::zeros((s, s)),
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(0),
+            done: false,
+        })
+    }
+
+    /// The simulation behind the environment.
+    pub fn workcell(&self) -> &Workcell {
+        &self.cell
+    }
+
+    /// The task.
+    pub fn task(&self) -> &Task {
+        &self.cell.task
+    }
+}
+
+impl Env for PickPlaceEnv {
+    type Action = PickPlace;
+
+    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
+        use rand::{Rng, SeedableRng};
+        if let Some(s) = seed {
+            self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
+        }
+        let episode_seed: u64 = self.rng.random();
+        self.cell.reset(episode_seed)?;
+        self.done = false;
+        let obs = self.cell.observe(0)?;
+        self.depth = obs.top_depth.clone();
+        Ok((obs, self.cell.info(None, 0.0)))
+    }
+
+    fn step(&mut self, action: &PickPlace) -> crate::Result<Step> {
+        if self.done {
+            return Err(crate::Error::Usage(
+                "step() after the episode terminated: call reset() first".into(),
+            ));
+        }
+        let depth = std::mem::take(&mut self.depth);
+        let outcome = self.cell.pick_place(action, &depth, &mut NoObserver)?;
+        let obs = self.cell.observe(0)?;
+        self.depth = obs.top_depth.clone();
+        let mut info = self.cell.info(Some(outcome), 0.0);
+        let terminated = info.success;
+        let reward = if terminated { 1.0 } else { 0.0 };
+        info.env_reward = reward;
+        self.done = terminated;
+        Ok(Step {
+            obs,
+            reward,
+            terminated,
+            truncated: false,
+            info,
+        })
+    }
+
+    fn observation_space(&self) -> Space {
+        observation_space(self.cell.cfg.size, 1)
+    }
+
+    fn action_space(&self) -> Space {
+        let s = self.cell.cfg.size;
+        Space::MultiDiscrete {
+            nvec: vec![s, s, s, s],
+        }
+    }
+
+    fn action_from_value(&self, v: &Value) -> crate::Result<PickPlace> {
+        match v {
+            Value::Ints(x) if self.action_space().contains(v) => Ok(PickPlace { pick: [x[0], x[1]], place: [x[2], x[3]] }),
+            other => Err(crate::Error::Usage(format!(
+                "action {other:?} is not in the action space (4 pixel coordinates u_pick, v_pick, u_place, v_place in 0..{})",
+                self.cell.cfg.size
+            ))),
+        }
+    }
+}
