@@ -4,6 +4,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod demos;
 mod render;
 mod run;
 mod task;
@@ -24,6 +25,10 @@ enum Command {
     Bench(bench::Args),
     /// The main job on its defaults (see README).
     Run(run::Args),
+    /// Record the demonstration set of a task (every valid sub-goal order).
+    Demos(demos::DemosArgs),
+    /// Run the expert without recording and print its success table.
+    Expert(demos::ExpertArgs),
 }
 
 /// Entry point of the `rmi` binary: runs the subcommand, prints errors with their causes.
@@ -40,6 +45,8 @@ pub fn main() -> ExitCode {
         Command::Render(a) => render::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Run(a) => run::run(a),
+        Command::Demos(a) => demos::demos(a),
+        Command::Expert(a) => demos::expert(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -82,7 +82,7 @@ pub fn observation_space(size: usize, num_rm_states: usize) -> Space {
 }
 
 /// How the last action's primitive ended.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Outcome {
     /// The block was picked and released at the place point.

@@ -1,0 +1,82 @@
+//! The algorithmic expert: completes a task in a given sub-goal order through the same pick-and-place primitive as the agent.
+use nalgebra::Vector3;
+
+use crate::env::{Outcome, PickPlace, Workcell};
+use crate::robot::Observer;
+
+/// One executed sub-goal of an expert episode.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SubgoalResult {
+    /// The block moved.
+    pub block: usize,
+    /// The action the expert chose.
+    pub action: PickPlace,
+    /// How the primitive ended.
+    pub outcome: Outcome,
+    /// Distance of the block to its goal afterwards (m).
+    pub placement_error: f64,
+    /// Wall-clock seconds of the primitive.
+    pub wall_seconds: f64,
+}
+
+/// The expert's action for moving `block` to its goal from the current scene: pick at the
+/// pixel of the block's top face centre, place at the pixel of the goal's support point.
+pub fn action_for(cell: &Workcell, block: usize) -> crate::Result<PickPlace> {
+    let cam = cell.top_camera();
+    let half = 0.5 * cell.task.spec.blocks[block].size;
+    let top_face = cell.positions()[block] + Vector3::new(0.0, 0.0, half);
+    let support = cell.task.goals()[block] - Vector3::new(0.0, 0.0, half);
+    let px = |p: Vector3<f64>, what: &str| {
+        cam.pixel_of(p)
+            .map(|(u, v)| [u as i64, v as i64])
+            .ok_or_else(|| {
+                crate::Error::Usage(format!(
+                    "the {what} of block {block} is outside the top camera's view"
+                ))
+            })
+    };
+    Ok(PickPlace {
+        pick: px(top_face, "top face")?,
+        place: px(support, "goal")?,
+    })
+}
+
+/// Runs the expert through `order` (block indices): one primitive per sub-goal, then,
+/// like a human demonstrator, a rest of `rest_seconds` with the arm at its rest pose
+/// (RM inference relies on sub-goals being the densest states of the video). `obs` sees
+/// every control tick. Stops at the first primitive that fails.
+pub fn run_order(
+    cell: &mut Workcell,
+    order: &[usize],
+    rest_seconds: f64,
+    obs: &mut impl Observer,
+) -> crate::Result<Vec<SubgoalResult>> {
+    let mut results = Vec::new();
+    for &block in order {
+        if block >= cell.task.num_blocks() {
+            return Err(crate::Error::Usage(format!(
+                "order names block {block}, the task has {}",
+                cell.task.num_blocks()
+            )));
+        }
+        let action = action_for(cell, block)?;
+        let depth = cell.observe(0)?.top_depth;
+        let t = std::time::Instant::now();
+        let outcome = cell.pick_place(&action, &depth, obs)?;
+        let wall_seconds = t.elapsed().as_secs_f64();
+        let placement_error = (cell.positions()[block] - cell.task.goals()[block]).norm();
+        let ok = outcome == Outcome::Done;
+        results.push(SubgoalResult {
+            block,
+            action,
+            outcome,
+            placement_error,
+            wall_seconds,
+        });
+        if !ok {
+            break;
+        }
+        cell.panda.hold(&mut cell.data, rest_seconds, obs)?;
+    }
+    Ok(results)
+}
