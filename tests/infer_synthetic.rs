@@ -1,0 +1,89 @@
+//! End-to-end inference on synthetic videos: the inferred reward machine is isomorphic to the ground truth.
+
+use rmi::infer::synthetic::SyntheticTask;
+use rmi::infer::{compare, infer_reward_machine, InferenceParams, ThumbnailEmbedder};
+use rmi::rm::{RewardMachine, StateId};
+
+fn names(n: usize) -> Vec<String> {
+    (0..n).map(|i| format!("b{i}")).collect()
+}
+
+/// Renders every valid order of `task` (the paper's demo sets), infers the RM with the
+/// automatic parameters and checks it against `from_subgoal_order` through the
+/// achieved sub-goals at each prototype frame.
+fn infers_ground_truth(task: &SyntheticTask, seed: u64) -> rmi::infer::InferenceResult {
+    let orders = task.orders();
+    let demos: Vec<_> = orders.iter().enumerate().map(|(i, o)| task.render(o, seed * 100 + i as u64)).collect();
+    let frames: Vec<_> = demos.iter().map(|d| d.frames.clone()).collect();
+    let mut embedder = ThumbnailEmbedder::default();
+    let result = infer_reward_machine(&frames, &mut embedder, &InferenceParams::default())
+        .unwrap_or_else(|e| panic!("inference failed: {e}"));
+    let gt = RewardMachine::from_subgoal_order(&names(task.colours.len()), &task.before).unwrap();
+    let mapping: Vec<Option<StateId>> = result
+        .prototypes
+        .iter()
+        .map(|p| task.state_of(demos[p.demo].achieved[p.frame]).map(StateId))
+        .collect();
+    let verdict = compare(&result.rm, &gt, &mapping, true).unwrap();
+    assert!(
+        verdict.isomorphic,
+        "{}\nverdict: {}\nmapping {mapping:?}",
+        result.report(),
+        verdict.to_json_line()
+    );
+    eprintln!("{}", result.report());
+    // Prototypes are frames where the arm rests (a sub-goal), not transit frames.
+    for p in &result.prototypes {
+        assert!(demos[p.demo].resting[p.frame], "prototype at demo {} frame {} is a transit frame", p.demo, p.frame);
+    }
+    result
+}
+
+#[test]
+fn stack2_one_demo() {
+    let r = infers_ground_truth(&SyntheticTask::stack(2), 1);
+    assert_eq!(r.rm.num_states(), 3);
+}
+
+#[test]
+fn place2_two_demos() {
+    let r = infers_ground_truth(&SyntheticTask::place(2), 1);
+    assert_eq!(r.rm.num_states(), 4);
+}
+
+#[test]
+fn pyramid3_two_demos() {
+    let r = infers_ground_truth(&SyntheticTask::pyramid3(), 1);
+    assert_eq!(r.rm.num_states(), 5);
+}
+
+#[test]
+fn stack3_one_demo() {
+    let r = infers_ground_truth(&SyntheticTask::stack(3), 1);
+    assert_eq!(r.rm.num_states(), 4);
+}
+
+#[test]
+fn place3_six_demos() {
+    let r = infers_ground_truth(&SyntheticTask::place(3), 1);
+    assert_eq!(r.rm.num_states(), 8);
+    assert!(r.diagnostics.is_empty(), "{}", r.report());
+}
+
+#[test]
+fn noisy_frames_and_other_seeds() {
+    for seed in 2..5 {
+        for task in [SyntheticTask::place(2), SyntheticTask::pyramid3(), SyntheticTask::stack(3)] {
+            let noisy = SyntheticTask { noise: 12, ..task };
+            infers_ground_truth(&noisy, seed);
+        }
+    }
+}
+
+#[test]
+fn a_task_defined_only_by_new_data_place4() {
+    // 4 blocks, any order: 16 states, 24 demos would be the full set; 24 orders render quickly.
+    let task = SyntheticTask { dwell: 20, ..SyntheticTask::place(4) };
+    let r = infers_ground_truth(&task, 7);
+    assert_eq!(r.rm.num_states(), 16);
+}
