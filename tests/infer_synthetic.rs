@@ -13,7 +13,11 @@ fn names(n: usize) -> Vec<String> {
 /// achieved sub-goals at each prototype frame.
 fn infers_ground_truth(task: &SyntheticTask, seed: u64) -> rmi::infer::InferenceResult {
     let orders = task.orders();
-    let demos: Vec<_> = orders.iter().enumerate().map(|(i, o)| task.render(o, seed * 100 + i as u64)).collect();
+    let demos: Vec<_> = orders
+        .iter()
+        .enumerate()
+        .map(|(i, o)| task.render(o, seed * 100 + i as u64))
+        .collect();
     let frames: Vec<_> = demos.iter().map(|d| d.frames.clone()).collect();
     let mut embedder = ThumbnailEmbedder::default();
     let result = infer_reward_machine(&frames, &mut embedder, &InferenceParams::default())
@@ -34,7 +38,11 @@ fn infers_ground_truth(task: &SyntheticTask, seed: u64) -> rmi::infer::Inference
     eprintln!("{}", result.report());
     // Prototypes are frames where the arm rests (a sub-goal), not transit frames.
     for p in &result.prototypes {
-        assert!(demos[p.demo].resting[p.frame], "prototype at demo {} frame {} is a transit frame", p.demo, p.frame);
+        assert!(
+            demos[p.demo].resting[p.frame],
+            "prototype at demo {} frame {} is a transit frame",
+            p.demo, p.frame
+        );
     }
     result
 }
@@ -73,7 +81,11 @@ fn place3_six_demos() {
 #[test]
 fn noisy_frames_and_other_seeds() {
     for seed in 2..5 {
-        for task in [SyntheticTask::place(2), SyntheticTask::pyramid3(), SyntheticTask::stack(3)] {
+        for task in [
+            SyntheticTask::place(2),
+            SyntheticTask::pyramid3(),
+            SyntheticTask::stack(3),
+        ] {
             let noisy = SyntheticTask { noise: 12, ..task };
             infers_ground_truth(&noisy, seed);
         }
@@ -83,7 +95,10 @@ fn noisy_frames_and_other_seeds() {
 #[test]
 fn a_task_defined_only_by_new_data_place4() {
     // 4 blocks, any order: 16 states, 24 demos would be the full set; 24 orders render quickly.
-    let task = SyntheticTask { dwell: 20, ..SyntheticTask::place(4) };
+    let task = SyntheticTask {
+        dwell: 20,
+        ..SyntheticTask::place(4)
+    };
     let r = infers_ground_truth(&task, 7);
     assert_eq!(r.rm.num_states(), 16);
 }

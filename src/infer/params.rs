@@ -9,7 +9,9 @@
 //! 1. **Dwells.** For each demonstration, the step `||phi(s_{t+1}) - phi(s_t)||` between
 //!    consecutive frames is near zero while the scene is still and large while the arm
 //!    moves. The still/moving threshold is Otsu's threshold (the split maximising the
-//!    between-class variance) of the logarithms of all steps. A *still run* is a
+//!    between-class variance) of the logarithms of all steps; the split only counts if
+//!    the median moving step is at least 3 times the median still step (otherwise the
+//!    video never rests and inference stops with an error). A *still run* is a
 //!    maximal run of consecutive frames whose steps are all below it. Sub-goal dwells
 //!    are long and of similar length, while pauses during a motion are short, so the
 //!    still runs are sorted by length and cut at the largest ratio between consecutive
@@ -141,6 +143,10 @@ pub fn otsu_threshold(values: &[f64]) -> Option<f64> {
     Some(0.5 * (v[i - 1] + v[i]))
 }
 
+/// The median moving step must be at least this many times the median still step for
+/// the split of step 1 to count as dwells versus motion.
+pub const MIN_SPEED_RATIO: f64 = 3.0;
+
 /// The dwell analysis of step 1: still threshold, the dwell runs `(demo, first frame, length)`.
 #[derive(Clone, Debug)]
 pub struct Dwells {
@@ -179,6 +185,17 @@ pub fn find_dwells(
     let still_threshold = otsu_threshold(&logs)
         .map(|t| t.exp() - floor)
         .ok_or(Error::NoDwell)?;
+    // Otsu always splits; a real dwell is much stiller than motion.
+    let median = |mut v: Vec<f64>| -> f64 {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let all = steps.iter().flatten().copied();
+    let still = median(all.clone().filter(|&s| s <= still_threshold).collect());
+    let moving = median(all.filter(|&s| s > still_threshold).collect());
+    if moving < MIN_SPEED_RATIO * still {
+        return Err(Error::NoDwell.into());
+    }
     let mut runs = Vec::new();
     for (d, s) in steps.iter().enumerate() {
         let mut t = 0;

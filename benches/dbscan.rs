@@ -1,0 +1,127 @@
+//! DBSCAN benchmark: rmi (kiddo KD-tree and brute force) against scikit-learn on the same points, with ratios.
+//!
+//! Run: `source ~/.cache/rmi/env.sh && cargo bench --bench dbscan`. Each figure is the
+//! median of REPEATS runs of the clustering alone (neighbour search + expansion; for
+//! scikit-learn `DBSCAN(...).fit` timed inside Python, without interpreter start-up),
+//! one thread each, measured in the same run on the same points.
+
+mod dbscan_common;
+
+use std::time::Instant;
+
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+use rmi::infer::synthetic::SyntheticTask;
+use rmi::infer::{dbscan, DbscanParams, Embedder, NeighbourSearch, Pca, ThumbnailEmbedder};
+
+use dbscan_common::sklearn;
+
+const REPEATS: usize = 5;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn blobs(seed: u64, n: usize, dim: usize) -> Array2<f64> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let centres: Vec<Vec<f64>> = (0..8)
+        .map(|_| (0..dim).map(|_| rng.random_range(-10.0..10.0)).collect())
+        .collect();
+    Array2::from_shape_fn((n, dim), |(i, j)| {
+        if i % 10 == 9 {
+            rng.random_range(-12.0..12.0)
+        } else {
+            centres[i % 8][j] + rng.random_range(-1.0..1.0)
+        }
+    })
+}
+
+fn video(dim: Option<usize>) -> Array2<f64> {
+    let task = SyntheticTask {
+        noise: 10,
+        ..SyntheticTask::place(3)
+    };
+    let mut e = ThumbnailEmbedder::default();
+    let mut rows = Vec::new();
+    for (i, o) in task.orders().iter().enumerate() {
+        let d = task.render(o, i as u64);
+        let views: Vec<_> = d.frames.iter().map(|f| f.view()).collect();
+        rows.push(e.embed(&views).expect("thumbnail").mapv(f64::from));
+    }
+    let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
+    let x = ndarray::concatenate(ndarray::Axis(0), &views).expect("same width");
+    match dim {
+        Some(k) => Pca::fit(x.view(), k).expect("pca").transform(x.view()),
+        None => x,
+    }
+}
+
+fn time_ours(x: &Array2<f64>, p: DbscanParams, search: NeighbourSearch) -> (f64, usize) {
+    let mut t = Vec::new();
+    let mut k = 0;
+    for _ in 0..REPEATS {
+        let t0 = Instant::now();
+        let c = dbscan(x.view(), p, search).expect("dbscan");
+        t.push(t0.elapsed().as_secs_f64());
+        k = c.num_clusters;
+    }
+    (median(t), k)
+}
+
+fn main() {
+    // `cargo bench` passes --bench; nothing to parse.
+    let py = sklearn::python();
+    if py.is_none() {
+        eprintln!("RMI_PYTHON is not set (source ~/.cache/rmi/env.sh): scikit-learn columns will be empty");
+    }
+    let cases: Vec<(String, Array2<f64>, f64, usize)> = vec![
+        ("blobs 3-d".into(), blobs(1, 2_000, 3), 0.5, 10),
+        ("blobs 3-d".into(), blobs(2, 10_000, 3), 0.5, 10),
+        ("blobs 3-d".into(), blobs(3, 50_000, 3), 0.5, 10),
+        ("blobs 8-d".into(), blobs(4, 10_000, 8), 1.2, 10),
+        ("place-3 video, PCA 8".into(), video(Some(8)), 0.5, 16),
+        ("place-3 video, 768-d".into(), video(None), 0.5, 16),
+    ];
+    println!(
+        "{:<24} {:>7} {:>4} {:>9} {:>12} {:>12} {:>12} {:>14}",
+        "points", "n", "dim", "clusters", "rmi kd ms", "rmi brute ms", "sklearn ms", "sklearn/rmi"
+    );
+    for (name, x, eps, min_points) in cases {
+        let p = DbscanParams::new(eps, min_points).expect("valid");
+        let kd = (x.ncols() <= rmi::infer::dbscan::MAX_KD_DIM)
+            .then(|| time_ours(&x, p, NeighbourSearch::KdTree));
+        let brute = (x.nrows() <= 20_000).then(|| time_ours(&x, p, NeighbourSearch::BruteForce));
+        let best = kd.or(brute).expect("one method runs");
+        let sk = py.as_ref().map(|py| {
+            let r = sklearn::sklearn_dbscan(py, x.view(), eps, min_points, REPEATS)
+                .expect("scikit-learn");
+            let k = r
+                .labels
+                .iter()
+                .filter(|&&l| l >= 0)
+                .collect::<std::collections::BTreeSet<_>>()
+                .len();
+            assert_eq!(
+                k, best.1,
+                "{name}: scikit-learn found {k} clusters, rmi {}",
+                best.1
+            );
+            median(r.seconds)
+        });
+        let ms = |v: Option<f64>| v.map_or("-".to_string(), |s| format!("{:.2}", s * 1e3));
+        let ratio = sk.map_or("-".to_string(), |s| format!("{:.2}x", s / best.0));
+        println!(
+            "{:<24} {:>7} {:>4} {:>9} {:>12} {:>12} {:>12} {:>14}",
+            name,
+            x.nrows(),
+            x.ncols(),
+            best.1,
+            ms(kd.map(|k| k.0)),
+            ms(brute.map(|b| b.0)),
+            ms(sk),
+            ratio
+        );
+    }
+    println!("(medians of {REPEATS} runs; ratio = scikit-learn time / fastest rmi time, > 1 means rmi is faster)");
+}

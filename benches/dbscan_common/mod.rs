@@ -1,0 +1,3 @@
+//! Helpers shared by the DBSCAN benchmark and the scikit-learn comparison test.
+
+pub mod sklearn;

@@ -1,0 +1,139 @@
+//! `rmi infer` and `rmi compare` on a directory of PNG demonstrations rendered from a synthetic Place-2 task.
+
+use rmi::infer::synthetic::SyntheticTask;
+use rmi::rm::{RewardMachine, StateId};
+
+fn save(frame: &ndarray::Array3<u8>, path: &std::path::Path) {
+    let (h, w, _) = frame.dim();
+    image::RgbImage::from_raw(w as u32, h as u32, frame.iter().copied().collect())
+        .unwrap()
+        .save(path)
+        .unwrap();
+}
+
+#[test]
+fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos_dir = dir.path().join("demos");
+    let task = SyntheticTask {
+        noise: 6,
+        ..SyntheticTask::place(2)
+    };
+    let demos: Vec<_> = task
+        .orders()
+        .iter()
+        .enumerate()
+        .map(|(i, o)| task.render(o, i as u64))
+        .collect();
+    for (d, demo) in demos.iter().enumerate() {
+        let front = demos_dir.join(format!("demo_{d:03}/front"));
+        std::fs::create_dir_all(&front).unwrap();
+        for (t, f) in demo.frames.iter().enumerate() {
+            save(f, &front.join(format!("{t:05}.png")));
+        }
+    }
+    let out = dir.path().join("out");
+    let args = rmi::cli::infer::Args {
+        demos: demos_dir.clone(),
+        out: out.clone(),
+        eps: None,
+        min_points: None,
+        kappa: None,
+        pca: None,
+        grid: 16,
+        crop: None,
+        gamma: Some(0.9),
+        allow_overlap: false,
+    };
+    rmi::cli::infer::run(args).unwrap();
+    for f in [
+        "rm.json",
+        "rm.txt",
+        "rm.dot",
+        "params.json",
+        "labeling.json",
+        "report.txt",
+        "prototypes/u0_front.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let rm =
+        RewardMachine::from_json(&std::fs::read_to_string(out.join("rm.json")).unwrap()).unwrap();
+    assert_eq!(rm.num_states(), 4);
+    assert_eq!(rm.shaping_gamma(), Some(0.9));
+    let text = RewardMachine::from_reward_machines_text(
+        &std::fs::read_to_string(out.join("rm.txt")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(text.num_states(), 4);
+    let params: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("params.json")).unwrap()).unwrap();
+    assert_eq!(params["chosen"]["eps_source"], "automatic");
+
+    // Map each inferred state to the ground truth through its prototype frame.
+    let mapping: Vec<Option<usize>> = rm
+        .states()
+        .map(|(_, s)| {
+            let p = s.prototype.unwrap();
+            task.state_of(demos[p.demo].achieved[p.frame])
+        })
+        .collect();
+    let gt = RewardMachine::from_subgoal_order(&["r", "g"], &[]).unwrap();
+    std::fs::write(dir.path().join("gt.json"), gt.to_json()).unwrap();
+    std::fs::write(
+        dir.path().join("mapping.json"),
+        serde_json::to_string(&mapping).unwrap(),
+    )
+    .unwrap();
+    let mapped: Vec<_> = mapping.iter().map(|m| m.map(StateId)).collect();
+    assert!(
+        rmi::infer::compare(&rm, &gt, &mapped, true)
+            .unwrap()
+            .isomorphic
+    );
+    rmi::cli::compare::run(rmi::cli::compare::Args {
+        rm: out.join("rm.json"),
+        ground_truth: dir.path().join("gt.json"),
+        mapping: dir.path().join("mapping.json"),
+        ignore_self_loops: false,
+    })
+    .unwrap();
+}
+
+#[test]
+fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = |demos| rmi::cli::infer::Args {
+        demos,
+        out: dir.path().join("out"),
+        eps: None,
+        min_points: None,
+        kappa: None,
+        pca: None,
+        grid: 16,
+        crop: None,
+        gamma: None,
+        allow_overlap: false,
+    };
+    let err = rmi::cli::infer::run(args(dir.path().to_path_buf()))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("no demonstrations") && err.contains("rmi demos"),
+        "{err}"
+    );
+    let bad = dir.path().join("d0/front");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::write(bad.join("00000.png"), b"not a png").unwrap();
+    let err = rmi::cli::infer::run(args(dir.path().to_path_buf()))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("00000.png") && err.contains("not a readable image"),
+        "{err}"
+    );
+    let err = rmi::cli::infer::run(args(dir.path().join("missing")))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("missing"), "{err}");
+}
