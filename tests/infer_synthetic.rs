@@ -102,3 +102,56 @@ fn a_task_defined_only_by_new_data_place4() {
     let r = infers_ground_truth(&task, 7);
     assert_eq!(r.rm.num_states(), 16);
 }
+
+#[test]
+fn gripper_pauses_shorter_than_half_a_dwell_are_not_sub_goals() {
+    for task in [SyntheticTask::place(3), SyntheticTask::stack(3)] {
+        let paused = SyntheticTask {
+            pause: 8,
+            noise: 8,
+            ..task
+        };
+        infers_ground_truth(&paused, 3);
+    }
+}
+
+#[test]
+fn pca_to_8_dimensions_then_the_kd_tree() {
+    let task = SyntheticTask {
+        noise: 8,
+        ..SyntheticTask::place(3)
+    };
+    let orders = task.orders();
+    let demos: Vec<_> = orders
+        .iter()
+        .enumerate()
+        .map(|(i, o)| task.render(o, i as u64))
+        .collect();
+    let frames: Vec<_> = demos.iter().map(|d| d.frames.clone()).collect();
+    let params = InferenceParams {
+        pca_dim: Some(8),
+        ..Default::default()
+    };
+    let r = infer_reward_machine(&frames, &mut ThumbnailEmbedder::default(), &params).unwrap();
+    let gt = RewardMachine::from_subgoal_order(&names(3), &[]).unwrap();
+    let mapping: Vec<_> = r
+        .prototypes
+        .iter()
+        .map(|p| task.state_of(demos[p.demo].achieved[p.frame]).map(StateId))
+        .collect();
+    let v = compare(&r.rm, &gt, &mapping, true).unwrap();
+    assert!(v.isomorphic, "{}\n{}", r.report(), v.to_json_line());
+    // The labeling function carries the PCA: raw embeddings of a prototype frame label it.
+    let mut e = ThumbnailEmbedder::default();
+    use rmi::infer::Embedder;
+    for (i, p) in r.prototypes.iter().enumerate() {
+        let phi = e
+            .embed(&[frames[p.demo][p.frame].view()])
+            .unwrap()
+            .mapv(f64::from);
+        assert_eq!(
+            r.labeling.label(phi.row(0)),
+            vec![rmi::rm::PropositionId(i)]
+        );
+    }
+}

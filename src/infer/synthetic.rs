@@ -30,6 +30,9 @@ pub struct SyntheticTask {
     pub dwell: usize,
     /// Frames per arm motion (to the block, carrying it, back to rest).
     pub transit: usize,
+    /// Frames the arm holds still at the block while "closing the gripper" (a short
+    /// pause that is not a sub-goal).
+    pub pause: usize,
     /// Uniform per-pixel noise amplitude (0 for exact, bit-identical dwell frames).
     pub noise: u8,
 }
@@ -67,6 +70,7 @@ impl SyntheticTask {
             before,
             dwell: 30,
             transit: 12,
+            pause: 0,
             noise: 0,
         }
     }
