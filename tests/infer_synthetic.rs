@@ -105,9 +105,16 @@ fn a_task_defined_only_by_new_data_place4() {
 
 #[test]
 fn gripper_pauses_shorter_than_half_a_dwell_are_not_sub_goals() {
-    for task in [SyntheticTask::place(3), SyntheticTask::stack(3)] {
+    // Dwells of 30 frames; grasp pauses of 12 frames (+1 arrival frame), recurring across demos.
+    for task in [
+        SyntheticTask::stack(2),
+        SyntheticTask::place(2),
+        SyntheticTask::pyramid3(),
+        SyntheticTask::stack(3),
+        SyntheticTask::place(3),
+    ] {
         let paused = SyntheticTask {
-            pause: 8,
+            pause: 12,
             noise: 8,
             ..task
         };

@@ -12,10 +12,12 @@
 //!    between-class variance) of the logarithms of all steps; the split only counts if
 //!    the median moving step is at least 3 times the median still step (otherwise the
 //!    video never rests and inference stops with an error). A *still run* is a
-//!    maximal run of consecutive frames whose steps are all below it. Sub-goal dwells
-//!    are long and of similar length, while pauses during a motion are short, so the
-//!    still runs are sorted by length and cut at the largest ratio between consecutive
-//!    lengths when that ratio is at least 2 (otherwise every still run is a dwell).
+//!    maximal run of consecutive frames whose steps are all below it. A demonstration
+//!    starts and ends at rest, so the still runs holding its first or last frame are
+//!    dwells; with `R` the shortest of those over all demonstrations, the dwells are
+//!    the still runs of at least `R / 2` frames, and shorter ones are pauses during a
+//!    motion (a grasp), not sub-goals. (If no demonstration starts or ends still, the
+//!    run lengths are sorted and cut at the first drop by a factor of 2 or more.)
 //! 2. **min points** = `floor(L / 2) + 1`, where `L` is the shortest dwell: every dwell
 //!    (at least `L` frames) is dense, any pause of at most `L / 2` frames is not, and
 //!    half a dwell of margin absorbs noise.
@@ -24,7 +26,12 @@
 //!    be core points (k-distance `<= eps`) and moving frames must not. eps is the
 //!    midpoint between the largest k-distance of a dwell frame and the smallest
 //!    k-distance of a moving frame; if the two ranges overlap, eps is the largest dwell
-//!    k-distance (all dwells stay dense) and a diagnostic says so.
+//!    k-distance (all dwells stay dense) and a diagnostic says so. Frames of pauses
+//!    (still runs too short to be dwells) are in neither group.
+//! 3b. **Clusters need a dwell.** A pause that recurs in several demonstrations (the
+//!    same grasp from the same configuration) can be dense too; a DBSCAN cluster is a
+//!    sub-goal only if at least min points of its frames lie in dwells. Other clusters
+//!    are dropped (their frames become noise) and reported.
 //! 4. **kappa** is the largest value keeping the propositions mutually exclusive on
 //!    every demonstration frame: at most one `p_i` is true at frame `s` exactly when
 //!    kappa does not exceed the distance `d_2(s)` from `phi(s)` to its second-nearest
@@ -152,6 +159,8 @@ pub const MIN_SPEED_RATIO: f64 = 3.0;
 pub struct Dwells {
     pub still_threshold: f64,
     pub runs: Vec<(usize, usize, usize)>,
+    /// Still runs too short to be dwells (pauses during a motion), same layout.
+    pub pauses: Vec<(usize, usize, usize)>,
     /// Largest frame-to-frame step over all demonstrations.
     pub max_step: f64,
 }
@@ -214,24 +223,51 @@ pub fn find_dwells(
     if runs.is_empty() {
         return Err(Error::NoDwell.into());
     }
-    // Cut the still runs at the largest length ratio, if it is at least 2.
-    let mut lengths: Vec<usize> = runs.iter().map(|r| r.2).collect();
-    lengths.sort_unstable_by(|a, b| b.cmp(a));
-    let mut cut = 0; // minimum dwell length
-    let mut best_ratio = 2.0;
-    for w in lengths.windows(2) {
-        let ratio = w[0] as f64 / w[1] as f64;
-        if ratio >= best_ratio {
-            best_ratio = ratio;
-            cut = w[0];
+    // Demonstrations start and end at rest: the still runs holding a demonstration's
+    // first or last frame are dwells, and the shortest of them sets the scale.
+    let opening_closing = runs
+        .iter()
+        .filter(|&&(d, start, len)| start == 0 || start + len == ranges[d].len())
+        .map(|r| r.2)
+        .min();
+    let cut = match opening_closing {
+        Some(reference) => reference.div_ceil(2),
+        None => {
+            // No demonstration starts or ends still: cut at the first drop by a factor 2
+            // or more, going from the longest run down.
+            let mut lengths: Vec<usize> = runs.iter().map(|r| r.2).collect();
+            lengths.sort_unstable_by(|a, b| b.cmp(a));
+            lengths
+                .windows(2)
+                .find(|w| w[0] >= 2 * w[1])
+                .map_or(0, |w| w[0])
         }
-    }
-    runs.retain(|r| r.2 >= cut);
+    };
+    let (runs, pauses) = runs.into_iter().partition(|r| r.2 >= cut);
     Ok(Dwells {
         still_threshold,
         runs,
+        pauses,
         max_step,
     })
+}
+
+impl Dwells {
+    /// Per stacked row: `(in a dwell, in any still run)`.
+    pub fn masks(&self, ranges: &[std::ops::Range<usize>], rows: usize) -> (Vec<bool>, Vec<bool>) {
+        let mut dwell = vec![false; rows];
+        let mut still = vec![false; rows];
+        for (list, is_dwell) in [(&self.runs, true), (&self.pauses, false)] {
+            for &(demo, start, len) in list {
+                let r0 = ranges[demo].start + start;
+                for r in r0..r0 + len {
+                    still[r] = true;
+                    dwell[r] |= is_dwell;
+                }
+            }
+        }
+        (dwell, still)
+    }
 }
 
 /// Steps 1-3: eps and min points (each from `params` when given there). kappa (step 4)
@@ -240,7 +276,7 @@ pub fn choose_parameters(
     points: ArrayView2<'_, f64>,
     ranges: &[std::ops::Range<usize>],
     params: &InferenceParams,
-) -> crate::Result<ChosenParameters> {
+) -> crate::Result<(ChosenParameters, Option<Dwells>)> {
     let dwells = find_dwells(points, ranges);
     // Overrides for both parameters make the dwell analysis optional.
     let dwells = match (dwells, params.eps, params.min_points) {
@@ -261,20 +297,17 @@ pub fn choose_parameters(
         (Some(e), _) => (e, Source::Override),
         (None, Some(d)) => {
             let kd = k_distances(points, min_points, params.search)?;
-            let mut in_dwell = vec![false; points.nrows()];
-            for &(demo, start, len) in &d.runs {
-                let r0 = ranges[demo].start + start;
-                in_dwell[r0..r0 + len].iter_mut().for_each(|x| *x = true);
-            }
+            let (in_dwell, still) = d.masks(ranges, points.nrows());
             dwell_max = kd
                 .iter()
                 .zip(&in_dwell)
                 .filter(|(_, &w)| w)
                 .map(|(k, _)| *k)
                 .fold(0.0, f64::max);
+            // Moving frames: in no still run (pauses are neither dwell nor moving).
             moving_min = kd
                 .iter()
-                .zip(&in_dwell)
+                .zip(&still)
                 .filter(|(_, &w)| !w)
                 .map(|(k, _)| *k)
                 .fold(f64::INFINITY, f64::min);
@@ -295,7 +328,7 @@ pub fn choose_parameters(
             dwell_lengths[demo].push(len);
         }
     }
-    Ok(ChosenParameters {
+    let chosen = ChosenParameters {
         eps,
         eps_source,
         min_points,
@@ -310,7 +343,8 @@ pub fn choose_parameters(
         kappa_exclusive_max: f64::NAN,
         cluster_radius_max: f64::NAN,
         pca_dim: params.pca_dim,
-    })
+    };
+    Ok((chosen, dwells))
 }
 
 /// Step 4: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on
@@ -367,7 +401,8 @@ mod tests {
         let d = find_dwells(x.view(), &[0..x.nrows()]).unwrap();
         let lengths: Vec<usize> = d.runs.iter().map(|r| r.2).collect();
         assert_eq!(lengths, vec![20, 20]);
-        let c = choose_parameters(x.view(), &[0..x.nrows()], &InferenceParams::default()).unwrap();
+        let (c, _) =
+            choose_parameters(x.view(), &[0..x.nrows()], &InferenceParams::default()).unwrap();
         assert_eq!(c.min_points, 11);
         assert_eq!(c.dwell_k_distance_max, 0.0);
         assert!(c.eps > 0.0 && c.eps < c.moving_k_distance_min, "{c:?}");
@@ -382,7 +417,7 @@ mod tests {
             min_points: Some(4),
             ..Default::default()
         };
-        let c = choose_parameters(x.view(), &[0..30], &p).unwrap();
+        let (c, _) = choose_parameters(x.view(), &[0..30], &p).unwrap();
         assert_eq!(
             (c.eps, c.min_points, c.eps_source),
             (0.5, 4, Source::Override)

@@ -43,6 +43,14 @@ pub enum Diagnostic {
     SeveralGoals { goals: Vec<usize> },
     /// A state no transition reaches from `u0`.
     UnreachableState { state: usize },
+    /// A dense cluster with fewer than min points dwell frames (a recurring pause, not a
+    /// sub-goal); its frames became noise. `demo`/`frame` is its first frame.
+    DiscardedCluster {
+        frames: usize,
+        dwell_frames: usize,
+        demo: usize,
+        frame: usize,
+    },
 }
 
 impl std::fmt::Display for Diagnostic {
@@ -65,6 +73,10 @@ impl std::fmt::Display for Diagnostic {
             }
             Diagnostic::SeveralGoals { goals } => write!(f, "the demonstrations end in different states {goals:?}; all are goal states"),
             Diagnostic::UnreachableState { state } => write!(f, "u{state} cannot be reached from u0"),
+            Diagnostic::DiscardedCluster { frames, dwell_frames, demo, frame } => write!(
+                f,
+                "a dense cluster of {frames} frames ({dwell_frames} in dwells, from demo {demo} frame {frame}) is not a sub-goal and was dropped"
+            ),
         }
     }
 }
@@ -277,7 +289,7 @@ pub fn infer_from_features(
     };
 
     // Steps 1-3 of the parameter choice, then DBSCAN.
-    let mut chosen = choose_parameters(y.view(), &ranges, params)?;
+    let (mut chosen, dwells) = choose_parameters(y.view(), &ranges, params)?;
     let mut diagnostics = Vec::new();
     if chosen.eps_source == Source::Automatic
         && chosen.dwell_k_distance_max >= chosen.moving_k_distance_min
@@ -287,11 +299,37 @@ pub fn infer_from_features(
             moving_min: chosen.moving_k_distance_min,
         });
     }
-    let clustering = dbscan(
+    let mut clustering = dbscan(
         y.view(),
         DbscanParams::new(chosen.eps, chosen.min_points)?,
         params.search,
     )?;
+    // Step 3b: a cluster is a sub-goal only if min points of its frames are dwell frames.
+    if let Some(d) = &dwells {
+        let (in_dwell, _) = d.masks(&ranges, y.nrows());
+        let mut renumber = vec![None; clustering.num_clusters];
+        let mut kept = 0;
+        for (c, slot) in renumber.iter_mut().enumerate() {
+            let members = clustering.members(c);
+            let dwell_frames = members.iter().filter(|&&m| in_dwell[m]).count();
+            if dwell_frames >= chosen.min_points {
+                *slot = Some(kept);
+                kept += 1;
+            } else {
+                let (demo, frame) = frame_of[members[0]];
+                diagnostics.push(Diagnostic::DiscardedCluster {
+                    frames: members.len(),
+                    dwell_frames,
+                    demo,
+                    frame,
+                });
+            }
+        }
+        for l in clustering.labels.iter_mut() {
+            *l = l.and_then(|c| renumber[c]);
+        }
+        clustering.num_clusters = kept;
+    }
     if clustering.num_clusters < 2 {
         return Err(Error::TooFewClusters {
             eps: chosen.eps,

@@ -152,6 +152,9 @@ impl SyntheticTask {
                     false,
                 );
             }
+            for _ in 0..self.pause {
+                emit(&mut demo, &pos, grip(from), None, achieved, false);
+            }
             for i in 1..=self.transit {
                 let t = i as f64 / self.transit as f64;
                 pos[g] = lerp(from, to, t);
