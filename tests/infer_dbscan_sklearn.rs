@@ -85,6 +85,7 @@ fn assert_same_as_sklearn(x: &Array2<f64>, eps: f64, min_points: usize, what: &s
                 }
             }
         }
+        #[allow(clippy::needless_range_loop)]
         for i in 0..x.nrows() {
             if ours.core[i] {
                 continue;

@@ -64,7 +64,7 @@ fn a_video_that_never_rests_finds_no_cluster() {
         }
     });
     let e = message(infer_from_features(
-        &[x.clone()],
+        std::slice::from_ref(&x),
         &InferenceParams::default(),
     ));
     assert!(e.contains("dwell") || e.contains("cluster"), "{e}");

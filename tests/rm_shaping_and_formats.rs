@@ -5,7 +5,8 @@ use rmi::rm::{DotOptions, PropositionId, RewardMachine};
 /// The paper's properties of eq. 7 on every edge of the five tasks' ground-truth machines.
 #[test]
 fn shaped_rewards_on_every_edge_of_the_five_tasks() {
-    let tasks: [(&[&str], &[(usize, usize)]); 5] = [
+    type Task<'a> = (&'a [&'a str], &'a [(usize, usize)]);
+    let tasks: [Task; 5] = [
         (&["a", "b"], &[(0, 1)]),
         (&["a", "b"], &[]),
         (&["a", "b", "c"], &[(0, 2), (1, 2)]),

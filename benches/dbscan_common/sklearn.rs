@@ -10,6 +10,7 @@ use ndarray::ArrayView2;
 pub struct Reference {
     /// -1 for noise.
     pub labels: Vec<i64>,
+    #[allow(dead_code)]
     pub core: Vec<bool>,
     pub seconds: Vec<f64>,
 }

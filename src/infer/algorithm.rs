@@ -24,11 +24,13 @@ pub fn infer_delta_u(
         let mut u = u0;
         for p in d {
             for &p_i in p {
-                if !delta_u.contains_key(&(u, p_i)) {
-                    delta_u.insert((u, p_i), state_of(p_i));
+                // if delta_u(u, p_i) = undefined: delta_u(u, p_i) <- u_i
+                let next = *delta_u.entry((u, p_i)).or_insert_with(|| {
                     order.push((u, p_i, state_of(p_i)));
-                }
-                u = delta_u[&(u, p_i)];
+                    state_of(p_i)
+                });
+                // u <- delta_u(u, p_i)
+                u = next;
             }
         }
     }

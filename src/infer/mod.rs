@@ -3,12 +3,12 @@
 //! The pipeline of the paper's section "Reward Machine Inference", step by step:
 //! crop each frame ([`PixelBox`]), embed it (`phi(s)`, an [`Embedder`]; the
 //! deterministic [`ThumbnailEmbedder`] needs no network), optionally reduce it with
-//! [`Pca`], cluster all embeddings with [`dbscan`], take the cluster means and
+//! [`Pca`], cluster all embeddings with [`dbscan()`], take the cluster means and
 //! prototypes (eq. 3-4, [`prototypes`]), label every frame (eq. 5,
 //! [`LabelingFunction`]), build the abstract demonstrations and run Algorithm 1
 //! ([`infer_delta_u`]), and assemble the [`RewardMachine`](crate::rm::RewardMachine).
 //! [`infer_reward_machine`] runs it all with parameters chosen from the
-//! demonstrations alone ([`choose_parameters`]); [`compare`] checks the result
+//! demonstrations alone ([`choose_parameters`]); [`compare()`] checks the result
 //! against a ground-truth machine.
 
 pub mod algorithm;
@@ -87,6 +87,12 @@ pub enum Error {
         frame: usize,
         got: Vec<usize>,
         expected: Vec<usize>,
+    },
+    #[error("frame {frame} of the batch has shape {shape:?}; the thumbnail embedder needs RGB frames of at least {grid}x{grid} pixels (lower --grid or check the crop)")]
+    FrameTooSmall {
+        frame: usize,
+        shape: Vec<usize>,
+        grid: usize,
     },
     #[error("crop box x={x} y={y} {width}x{height} does not fit in a {frame_width}x{frame_height} frame; pass a box inside the frame")]
     CropOutside {

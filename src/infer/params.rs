@@ -28,11 +28,11 @@
 //!    k-distance of a moving frame; if the two ranges overlap, eps is the largest dwell
 //!    k-distance (all dwells stay dense) and a diagnostic says so. Frames of pauses
 //!    (still runs too short to be dwells) are in neither group.
-//! 3b. **Clusters need a dwell.** A pause that recurs in several demonstrations (the
+//! 4. **Clusters need a dwell.** A pause that recurs in several demonstrations (the
 //!    same grasp from the same configuration) can be dense too; a DBSCAN cluster is a
 //!    sub-goal only if at least min points of its frames lie in dwells. Other clusters
 //!    are dropped (their frames become noise) and reported.
-//! 4. **kappa** is the largest value keeping the propositions mutually exclusive on
+//! 5. **kappa** is the largest value keeping the propositions mutually exclusive on
 //!    every demonstration frame: at most one `p_i` is true at frame `s` exactly when
 //!    kappa does not exceed the distance `d_2(s)` from `phi(s)` to its second-nearest
 //!    prototype, so kappa = `min_s d_2(s)` (times `1 - 1e-9` to stay strictly below it).
@@ -270,7 +270,7 @@ impl Dwells {
     }
 }
 
-/// Steps 1-3: eps and min points (each from `params` when given there). kappa (step 4)
+/// Steps 1-3: eps and min points (each from `params` when given there). kappa (step 5)
 /// needs the prototypes, so the pipeline sets it afterwards with [`exclusive_kappa`].
 pub fn choose_parameters(
     points: ArrayView2<'_, f64>,
@@ -347,7 +347,7 @@ pub fn choose_parameters(
     Ok((chosen, dwells))
 }
 
-/// Step 4: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on
+/// Step 5: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on
 /// every row of `points`, given the prototypes' features.
 pub fn exclusive_kappa(points: ArrayView2<'_, f64>, prototypes: &[Vec<f64>]) -> f64 {
     let mut best = f64::INFINITY;
@@ -373,6 +373,7 @@ pub fn exclusive_kappa(points: ArrayView2<'_, f64>, prototypes: &[Vec<f64>]) -> 
 }
 
 #[cfg(test)]
+#[allow(clippy::single_range_in_vec_init)]
 mod tests {
     use super::*;
     use ndarray::Array2;

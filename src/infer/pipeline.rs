@@ -304,7 +304,7 @@ pub fn infer_from_features(
         DbscanParams::new(chosen.eps, chosen.min_points)?,
         params.search,
     )?;
-    // Step 3b: a cluster is a sub-goal only if min points of its frames are dwell frames.
+    // Step 4 of the parameter choice: a cluster is a sub-goal only if min points of its frames are dwell frames.
     if let Some(d) = &dwells {
         let (in_dwell, _) = d.masks(&ranges, y.nrows());
         let mut renumber = vec![None; clustering.num_clusters];
@@ -340,7 +340,7 @@ pub fn infer_from_features(
         .into());
     }
 
-    // eq. 3-4, then kappa (step 4) and eq. 5 on every frame.
+    // eq. 3-4, then kappa (step 5) and eq. 5 on every frame.
     let protos = prototypes(y.view(), &clustering, &frame_of);
     let feats: Vec<Vec<f64>> = protos.iter().map(|p| p.feature.clone()).collect();
     chosen.kappa_exclusive_max = exclusive_kappa(y.view(), &feats);

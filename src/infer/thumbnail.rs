@@ -55,11 +55,10 @@ impl Embedder for ThumbnailEmbedder {
         for (i, frame) in frames.iter().enumerate() {
             let (h, w, c) = frame.dim();
             if c != 3 || h < g || w < g {
-                return Err(Error::FrameShape {
-                    demo: 0,
+                return Err(Error::FrameTooSmall {
                     frame: i,
-                    got: vec![h, w, c],
-                    expected: vec![g.max(h), g.max(w), 3],
+                    shape: vec![h, w, c],
+                    grid: g,
                 }
                 .into());
             }
