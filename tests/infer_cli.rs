@@ -57,6 +57,15 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    let has_dot = std::process::Command::new("dot")
+        .arg("-V")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert_eq!(
+        out.join("rm.png").is_file(),
+        has_dot,
+        "rm.png is drawn exactly when Graphviz is installed"
+    );
     let rm =
         RewardMachine::from_json(&std::fs::read_to_string(out.join("rm.json")).unwrap()).unwrap();
     assert_eq!(rm.num_states(), 4);

@@ -51,6 +51,11 @@ impl LabelingFunction {
             .collect()
     }
 
+    /// `L(s)` for an embedder's output row (f32), as [`Embedder::embed`](super::Embedder::embed) returns it.
+    pub fn label_embedding(&self, phi: ArrayView1<'_, f32>) -> Vec<PropositionId> {
+        self.label(phi.mapv(f64::from).view())
+    }
+
     /// `L(s)` for a raw embedding `phi(s)`.
     pub fn label(&self, phi: ArrayView1<'_, f64>) -> Vec<PropositionId> {
         self.label_projected(self.project(phi).view())
