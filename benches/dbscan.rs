@@ -124,4 +124,35 @@ fn main() {
         );
     }
     println!("(medians of {REPEATS} runs; ratio = scikit-learn time / fastest rmi time, > 1 means rmi is faster)");
+
+    // The whole inference on the synthetic Place-3 demo set (6 demos), for scale.
+    let task = SyntheticTask {
+        noise: 10,
+        pause: 8,
+        ..SyntheticTask::place(3)
+    };
+    let frames: Vec<_> = task
+        .orders()
+        .iter()
+        .enumerate()
+        .map(|(i, o)| task.render(o, i as u64).frames)
+        .collect();
+    let n: usize = frames.iter().map(|f| f.len()).sum();
+    let mut t = Vec::new();
+    let mut states = 0;
+    for _ in 0..REPEATS {
+        let t0 = Instant::now();
+        let r = rmi::infer::infer_reward_machine(
+            &frames,
+            &mut ThumbnailEmbedder::default(),
+            &rmi::infer::InferenceParams::default(),
+        )
+        .expect("inference");
+        t.push(t0.elapsed().as_secs_f64());
+        states = r.rm.num_states();
+    }
+    println!(
+        "full inference, synthetic Place-3 ({n} frames 64x64, thumbnail 768-d, automatic parameters): {:.1} ms median, {states} states",
+        median(t) * 1e3
+    );
 }

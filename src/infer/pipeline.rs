@@ -237,6 +237,22 @@ pub fn infer_reward_machine(
 }
 
 /// Infers the reward machine from the embeddings `phi(s)` of each demonstration (one row per frame).
+///
+/// Steps: optional PCA; eps and min points ([`choose_parameters`], unless given); DBSCAN
+/// on all frames of all demonstrations; clusters without min points dwell frames are
+/// dropped; cluster means and prototypes (eq. 3-4); kappa (the largest keeping the
+/// propositions exclusive on every frame, unless given); `L(s)` of every frame (eq. 5),
+/// failing with [`Error::PropositionsNotExclusive`] (frames and distances) if a frame has
+/// two propositions true, unless `allow_overlap`; the abstract demonstrations;
+/// Algorithm 1; the machine.
+///
+/// States are numbered in order of first appearance in the abstract demonstrations
+/// (demonstration 0 first), so the initial state `u0` is the state of the first
+/// labelled frames of demonstration 0, i.e. the cluster of its first frames; every
+/// demonstration is expected to start there (a diagnostic says otherwise). The goal
+/// state is the state of the last labelled frame of each demonstration, i.e. the
+/// cluster of its last frames; if demonstrations end in different states, all of them
+/// are goals and a diagnostic says so.
 pub fn infer_from_features(
     features: &[Array2<f32>],
     params: &InferenceParams,
