@@ -36,6 +36,7 @@ fn infers_ground_truth(task: &SyntheticTask, seed: u64) -> rmi::infer::Inference
         verdict.to_json_line()
     );
     eprintln!("{}", result.report());
+    assert!(rmi::infer::structurally_isomorphic(&result.rm, &gt, true));
     // Prototypes are frames where the arm rests (a sub-goal), not transit frames.
     for p in &result.prototypes {
         assert!(

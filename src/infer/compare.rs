@@ -225,6 +225,37 @@ pub fn compare(
     })
 }
 
+/// Whether some state mapping makes `a` and `b` isomorphic (same number of states,
+/// transitions as `(from, to)` pairs, initial and goal states), found by petgraph's VF2
+/// search. Use [`compare`] to list differences under a known mapping.
+pub fn structurally_isomorphic(a: &RewardMachine, b: &RewardMachine, self_loops: bool) -> bool {
+    fn graph(rm: &RewardMachine, self_loops: bool) -> petgraph::graph::DiGraph<(bool, bool), ()> {
+        let mut g = petgraph::graph::DiGraph::new();
+        for (u, _) in rm.states() {
+            g.add_node((u == rm.initial(), rm.is_goal(u)));
+        }
+        let edges: BTreeSet<(StateId, StateId)> = rm
+            .transitions()
+            .filter(|(x, y, _)| self_loops || x != y)
+            .map(|(x, y, _)| (x, y))
+            .collect();
+        for (x, y) in edges {
+            g.add_edge(
+                petgraph::graph::NodeIndex::new(x.0),
+                petgraph::graph::NodeIndex::new(y.0),
+                (),
+            );
+        }
+        g
+    }
+    petgraph::algo::is_isomorphic_matching(
+        &graph(a, self_loops),
+        &graph(b, self_loops),
+        |x, y| x == y,
+        |_, _| true,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -237,6 +268,23 @@ mod tests {
         let v = compare(&gt, &gt, &id, true).unwrap();
         assert!(v.isomorphic, "{v:?}");
         assert_eq!(v.to_json_line(), r#"{"isomorphic":true,"differences":[]}"#);
+    }
+
+    #[test]
+    fn structural_isomorphism_finds_the_mapping_itself() {
+        let place2 = RewardMachine::from_subgoal_order(&["a", "b"], &[]).unwrap();
+        let swapped = RewardMachine::from_subgoal_order(&["b", "a"], &[]).unwrap();
+        let stack2 = RewardMachine::from_subgoal_order(&["a", "b"], &[(0, 1)]).unwrap();
+        let pyramid =
+            RewardMachine::from_subgoal_order(&["a", "b", "c"], &[(0, 2), (1, 2)]).unwrap();
+        let chain4 =
+            RewardMachine::from_subgoal_order(&["a", "b", "c", "d"], &[(0, 1), (1, 2), (2, 3)])
+                .unwrap();
+        assert!(structurally_isomorphic(&place2, &swapped, true));
+        assert!(!structurally_isomorphic(&place2, &stack2, true));
+        // Same counts (5 states), different shape.
+        assert_eq!(pyramid.num_states(), chain4.num_states());
+        assert!(!structurally_isomorphic(&pyramid, &chain4, false));
     }
 
     #[test]

@@ -25,7 +25,7 @@ pub mod synthetic;
 pub mod thumbnail;
 
 pub use algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
-pub use compare::{compare, Difference, Verdict};
+pub use compare::{compare, structurally_isomorphic, Difference, Verdict};
 pub use crop::PixelBox;
 pub use dbscan::{
     dbscan, k_distances, radius_neighbours, Clustering, DbscanParams, NeighbourSearch,
