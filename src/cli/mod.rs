@@ -4,7 +4,9 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod compare;
 mod demos;
+mod infer;
 mod render;
 mod run;
 mod task;
@@ -29,6 +31,10 @@ enum Command {
     Demos(demos::DemosArgs),
     /// Run the expert without recording and print its success table.
     Expert(demos::ExpertArgs),
+    /// Infer a reward machine from recorded demonstrations.
+    Infer(infer::Args),
+    /// Compare an inferred reward machine with the ground truth of its demonstrations.
+    Compare(compare::Args),
 }
 
 /// Entry point of the `rmi` binary: runs the subcommand, prints errors with their causes.
@@ -47,6 +53,8 @@ pub fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Demos(a) => demos::demos(a),
         Command::Expert(a) => demos::expert(a),
+        Command::Infer(a) => infer::run(a),
+        Command::Compare(a) => compare::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

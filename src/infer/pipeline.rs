@@ -43,6 +43,14 @@ pub enum Diagnostic {
     SeveralGoals { goals: Vec<usize> },
     /// A state no transition reaches from `u0`.
     UnreachableState { state: usize },
+    /// A dense cluster with fewer than min points dwell frames (a recurring pause, not a
+    /// sub-goal); its frames became noise. `demo`/`frame` is its first frame.
+    DiscardedCluster {
+        frames: usize,
+        dwell_frames: usize,
+        demo: usize,
+        frame: usize,
+    },
 }
 
 impl std::fmt::Display for Diagnostic {
@@ -65,6 +73,10 @@ impl std::fmt::Display for Diagnostic {
             }
             Diagnostic::SeveralGoals { goals } => write!(f, "the demonstrations end in different states {goals:?}; all are goal states"),
             Diagnostic::UnreachableState { state } => write!(f, "u{state} cannot be reached from u0"),
+            Diagnostic::DiscardedCluster { frames, dwell_frames, demo, frame } => write!(
+                f,
+                "a dense cluster of {frames} frames ({dwell_frames} in dwells, from demo {demo} frame {frame}) is not a sub-goal and was dropped"
+            ),
         }
     }
 }
@@ -225,6 +237,22 @@ pub fn infer_reward_machine(
 }
 
 /// Infers the reward machine from the embeddings `phi(s)` of each demonstration (one row per frame).
+///
+/// Steps: optional PCA; eps and min points ([`choose_parameters`], unless given); DBSCAN
+/// on all frames of all demonstrations; clusters without min points dwell frames are
+/// dropped; cluster means and prototypes (eq. 3-4); kappa (the largest keeping the
+/// propositions exclusive on every frame, unless given); `L(s)` of every frame (eq. 5),
+/// failing with [`Error::PropositionsNotExclusive`] (frames and distances) if a frame has
+/// two propositions true, unless `allow_overlap`; the abstract demonstrations;
+/// Algorithm 1; the machine.
+///
+/// States are numbered in order of first appearance in the abstract demonstrations
+/// (demonstration 0 first), so the initial state `u0` is the state of the first
+/// labelled frames of demonstration 0, i.e. the cluster of its first frames; every
+/// demonstration is expected to start there (a diagnostic says otherwise). The goal
+/// state is the state of the last labelled frame of each demonstration, i.e. the
+/// cluster of its last frames; if demonstrations end in different states, all of them
+/// are goals and a diagnostic says so.
 pub fn infer_from_features(
     features: &[Array2<f32>],
     params: &InferenceParams,
@@ -277,7 +305,7 @@ pub fn infer_from_features(
     };
 
     // Steps 1-3 of the parameter choice, then DBSCAN.
-    let mut chosen = choose_parameters(y.view(), &ranges, params)?;
+    let (mut chosen, dwells) = choose_parameters(y.view(), &ranges, params)?;
     let mut diagnostics = Vec::new();
     if chosen.eps_source == Source::Automatic
         && chosen.dwell_k_distance_max >= chosen.moving_k_distance_min
@@ -287,11 +315,37 @@ pub fn infer_from_features(
             moving_min: chosen.moving_k_distance_min,
         });
     }
-    let clustering = dbscan(
+    let mut clustering = dbscan(
         y.view(),
         DbscanParams::new(chosen.eps, chosen.min_points)?,
         params.search,
     )?;
+    // Step 4 of the parameter choice: a cluster is a sub-goal only if min points of its frames are dwell frames.
+    if let Some(d) = &dwells {
+        let (in_dwell, _) = d.masks(&ranges, y.nrows());
+        let mut renumber = vec![None; clustering.num_clusters];
+        let mut kept = 0;
+        for (c, slot) in renumber.iter_mut().enumerate() {
+            let members = clustering.members(c);
+            let dwell_frames = members.iter().filter(|&&m| in_dwell[m]).count();
+            if dwell_frames >= chosen.min_points {
+                *slot = Some(kept);
+                kept += 1;
+            } else {
+                let (demo, frame) = frame_of[members[0]];
+                diagnostics.push(Diagnostic::DiscardedCluster {
+                    frames: members.len(),
+                    dwell_frames,
+                    demo,
+                    frame,
+                });
+            }
+        }
+        for l in clustering.labels.iter_mut() {
+            *l = l.and_then(|c| renumber[c]);
+        }
+        clustering.num_clusters = kept;
+    }
     if clustering.num_clusters < 2 {
         return Err(Error::TooFewClusters {
             eps: chosen.eps,
@@ -302,7 +356,7 @@ pub fn infer_from_features(
         .into());
     }
 
-    // eq. 3-4, then kappa (step 4) and eq. 5 on every frame.
+    // eq. 3-4, then kappa (step 5) and eq. 5 on every frame.
     let protos = prototypes(y.view(), &clustering, &frame_of);
     let feats: Vec<Vec<f64>> = protos.iter().map(|p| p.feature.clone()).collect();
     chosen.kappa_exclusive_max = exclusive_kappa(y.view(), &feats);
