@@ -163,3 +163,65 @@ fn pca_to_8_dimensions_then_the_kd_tree() {
         );
     }
 }
+
+#[test]
+fn the_crop_keeps_out_a_flickering_margin() {
+    use rand::{Rng, SeedableRng};
+    use rmi::infer::PixelBox;
+    let task = SyntheticTask::place(2);
+    let orders = task.orders();
+    let demos: Vec<_> = orders
+        .iter()
+        .enumerate()
+        .map(|(i, o)| task.render(o, i as u64))
+        .collect();
+    // Put each 64x64 frame at (16, 8) in a 96x96 frame whose margin flickers every frame.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let frames: Vec<Vec<ndarray::Array3<u8>>> = demos
+        .iter()
+        .map(|d| {
+            d.frames
+                .iter()
+                .map(|f| {
+                    let mut big =
+                        ndarray::Array3::<u8>::from_shape_fn((96, 96, 3), |_| rng.random());
+                    big.slice_mut(ndarray::s![8..72, 16..80, ..]).assign(f);
+                    big
+                })
+                .collect()
+        })
+        .collect();
+    let crop = PixelBox {
+        x: 16,
+        y: 8,
+        width: 64,
+        height: 64,
+    };
+    let params = InferenceParams {
+        crop: Some(crop),
+        ..Default::default()
+    };
+    let r = infer_reward_machine(&frames, &mut ThumbnailEmbedder::default(), &params).unwrap();
+    let gt = RewardMachine::from_subgoal_order(&names(2), &[]).unwrap();
+    let mapping: Vec<_> = r
+        .prototypes
+        .iter()
+        .map(|p| task.state_of(demos[p.demo].achieved[p.frame]).map(StateId))
+        .collect();
+    let v = compare(&r.rm, &gt, &mapping, true).unwrap();
+    assert!(v.isomorphic, "{}\n{}", r.report(), v.to_json_line());
+    // Without the crop the flicker hides the dwells.
+    let uncropped = infer_reward_machine(
+        &frames,
+        &mut ThumbnailEmbedder::default(),
+        &InferenceParams::default(),
+    );
+    let wrong = match uncropped {
+        Err(_) => true,
+        Ok(u) => !rmi::infer::structurally_isomorphic(&u.rm, &gt, true),
+    };
+    assert!(
+        wrong,
+        "the flickering margin should break inference without the crop"
+    );
+}
