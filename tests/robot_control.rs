@@ -353,57 +353,71 @@ fn picks_and_lifts_across_the_whole_workspace_at_several_yaws() {
 }
 
 /// Figures, not a check: `cargo test --release --test robot_control -- --ignored --nocapture`.
-/// Times a full pick-and-place under the controller and, in the same run, the
-/// same number of bare physics steps from the same start, and prints the ratio.
+/// Times a full pick-and-place under the controller and, in the same run, a
+/// replay of the same controls (recorded once per control tick) by bare
+/// physics steps from the same start, and prints their ratio: the cost of
+/// the controller (IK, gravity feed-forward, grasp checks) over the physics.
 #[test]
 #[ignore]
 fn bench_controller_overhead_against_bare_stepping() {
     let runs = 5;
     let mut controlled = Vec::new();
-    let mut bare = Vec::new();
+    let mut replayed = Vec::new();
     let mut steps = 0;
     for _ in 0..runs {
         let (mut data, mut panda) = workcell(3);
+        let substeps = panda.substeps();
+        let mut ctrls: Vec<Vec<f64>> = Vec::new();
+        let mut record = |d: &Data| {
+            ctrls.push(d.ctrl().to_vec());
+            Ok(())
+        };
         let t0 = data.time();
         let wall = std::time::Instant::now();
         let (from, onto) = (block_pos(&data, 0), block_pos(&data, 1));
         let up = Vector3::new(0.0, 0.0, 0.12);
-        let obs = &mut NoObserver;
-        panda.open_gripper(&mut data, obs).expect("open");
+        panda.open_gripper(&mut data, &mut record).expect("open");
         panda
-            .move_to(&mut data, &top_down(from + up, 0.0), obs)
+            .move_to(&mut data, &top_down(from + up, 0.0), &mut record)
             .expect("above");
         panda
-            .move_to(&mut data, &top_down(from, 0.0), obs)
+            .move_to(&mut data, &top_down(from, 0.0), &mut record)
             .expect("descend");
-        panda.close_gripper(&mut data, obs).expect("close");
+        panda.close_gripper(&mut data, &mut record).expect("close");
         panda
-            .move_to(&mut data, &top_down(onto + up, 0.0), obs)
+            .move_to(&mut data, &top_down(onto + up, 0.0), &mut record)
             .expect("carry");
+        let lower = top_down(onto + Vector3::new(0.0, 0.0, 0.052), 0.0);
         panda
-            .move_to(
-                &mut data,
-                &top_down(onto + Vector3::new(0.0, 0.0, 0.052), 0.0),
-                obs,
-            )
+            .move_to(&mut data, &lower, &mut record)
             .expect("lower");
-        panda.open_gripper(&mut data, obs).expect("release");
-        panda.go_home(&mut data, obs).expect("home");
+        panda.open_gripper(&mut data, &mut record).expect("release");
+        panda.go_home(&mut data, &mut record).expect("home");
         controlled.push(wall.elapsed().as_secs_f64());
         steps = ((data.time() - t0) / scene::TIMESTEP).round() as usize;
+        let placed = block_pos(&data, 0);
         let (mut data, _) = workcell(3);
         let wall = std::time::Instant::now();
-        data.step_n(steps).expect("bare steps");
-        bare.push(wall.elapsed().as_secs_f64());
+        for c in &ctrls {
+            data.ctrl_mut().copy_from_slice(c);
+            data.step_n(substeps).expect("replay");
+        }
+        replayed.push(wall.elapsed().as_secs_f64());
+        let drift = (block_pos(&data, 0) - placed).norm();
+        assert!(
+            drift < 0.01,
+            "the replay should redo the same task (block0 {drift} m apart)"
+        );
     }
     let median = |v: &mut Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
         v[v.len() / 2]
     };
-    let (c, b) = (median(&mut controlled), median(&mut bare));
+    let (c, b) = (median(&mut controlled), median(&mut replayed));
     println!(
-        "pick-and-place: {steps} steps ({:.2} s simulated); controlled {:.3} s wall ({:.0} steps/s, {:.0}x real time), \
-         bare stepping {:.3} s ({:.0} steps/s); controller overhead ratio {:.2} (medians of {runs})",
+        "pick-and-place: {steps} steps ({:.2} s simulated); controlled {:.3} s wall \
+         ({:.0} steps/s, {:.0}x real time), replay by bare stepping {:.3} s ({:.0} steps/s); \
+         controller overhead ratio {:.2} (medians of {runs})",
         steps as f64 * scene::TIMESTEP,
         c,
         steps as f64 / c,

@@ -72,7 +72,7 @@ impl Default for ControlConfig {
             joint_tolerance: 0.01,
             settle_timeout: 1.5,
             gripper_timeout: 1.5,
-            tracking_iterations: 3,
+            tracking_iterations: 1,
             gravity_compensation: true,
             ik: IkConfig::default(),
         }
