@@ -210,7 +210,7 @@ impl Panda {
         panda.sync(data);
         let twin = panda.kin.fk(&panda.q_des)?;
         let offset = (twin.translation.vector - data.site_pos(panda.tcp)).norm();
-        if !(offset < 1e-6) {
+        if offset.is_nan() || offset >= 1e-6 {
             return Err(Error::KinematicsMismatch { offset }.into());
         }
         Ok(panda)
@@ -560,8 +560,10 @@ mod tests {
 
     #[test]
     fn bad_settings_are_rejected_with_their_name() {
-        let mut cfg = ControlConfig::default();
-        cfg.max_linear_speed = 0.0;
+        let cfg = ControlConfig {
+            max_linear_speed: 0.0,
+            ..Default::default()
+        };
         assert!(matches!(
             cfg.validate(),
             Err(Error::BadConfig {
@@ -569,8 +571,10 @@ mod tests {
                 ..
             })
         ));
-        let mut cfg = ControlConfig::default();
-        cfg.control_period = 0.001;
+        let cfg = ControlConfig {
+            control_period: 0.001,
+            ..Default::default()
+        };
         assert!(matches!(
             cfg.validate(),
             Err(Error::BadConfig {

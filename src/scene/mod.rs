@@ -47,7 +47,15 @@ pub const DEFAULT_ROW_X: f64 = 0.5;
 /// The rest pose `home` of the arm (rad, joint1..joint7): the hand points
 /// down 0.45 m above the table at x = 0.15, y = 0, behind the block area, so
 /// neither camera sees it over a block.
-pub const HOME_ARM_QPOS: [f64; 7] = [0.0, -1.3433, 0.0, -2.6618, 0.0, 1.3185, 0.785398];
+pub const HOME_ARM_QPOS: [f64; 7] = [
+    0.0,
+    -1.3433,
+    0.0,
+    -2.6618,
+    0.0,
+    1.3185,
+    std::f64::consts::FRAC_PI_4,
+];
 /// Lower and upper limits of joint1..joint7 (rad), as in `mjcf/panda.xml`.
 pub const ARM_JOINT_LIMITS: [(f64, f64); 7] = [
     (-2.8973, 2.8973),
