@@ -532,3 +532,30 @@ fn a_block_let_go_is_reported_dropped_and_control_is_deterministic() {
         "the block is back on the table"
     );
 }
+
+#[test]
+fn a_release_point_inside_the_block_below_still_stacks_on_contact() {
+    use rmi::robot::SkillConfig;
+    let (mut data, mut panda) = workcell(2);
+    let cfg = SkillConfig::default();
+    let h = scene::BLOCK_HALF_SIZE;
+    let (from, onto) = (block_pos(&data, 0), block_pos(&data, 1));
+    let held = panda
+        .pick(&mut data, from, 0.0, &cfg, &mut NoObserver)
+        .expect("pick");
+    // 6 mm too low: the held block meets block1 first and is released there.
+    let goal = onto + Vector3::new(0.0, 0.0, 2.0 * h - 0.006);
+    panda
+        .place(&mut data, &held, goal, 0.0, &cfg, &mut NoObserver)
+        .expect("place on contact");
+    panda.hold(&mut data, 0.5, &mut NoObserver).expect("settle");
+    let (top, base) = (block_pos(&data, 0), block_pos(&data, 1));
+    assert!(
+        (top.z - base.z - 2.0 * h).abs() < 0.003,
+        "block0 at z {} on block1 at {}",
+        top.z,
+        base.z
+    );
+    assert!((top.xy() - base.xy()).norm() < 0.005);
+    assert!((base - onto).norm() < 0.003, "block1 pushed to {base:?}");
+}

@@ -14,6 +14,10 @@ pub struct SkillConfig {
     /// Extra height of the release point above the requested block centre (m),
     /// so the held block is not pressed into what it is placed on.
     pub release_clearance: f64,
+    /// A descent (to grasp or to release) that something blocks this close
+    /// to its end point (m) counts as arrived: the fingers close, or the
+    /// block is released, where the arm stopped.
+    pub contact_tolerance: f64,
 }
 
 impl Default for SkillConfig {
@@ -21,6 +25,7 @@ impl Default for SkillConfig {
         Self {
             approach_height: 0.12,
             release_clearance: 0.002,
+            contact_tolerance: 0.01,
         }
     }
 }
@@ -31,6 +36,7 @@ impl SkillConfig {
         for (field, v) in [
             ("approach_height", self.approach_height),
             ("release_clearance", self.release_clearance),
+            ("contact_tolerance", self.contact_tolerance),
         ] {
             if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
                 return Err(Error::BadConfig {
@@ -55,12 +61,35 @@ pub struct Held {
 }
 
 impl Panda {
+    /// A descent to `target` that may end early on contact: a
+    /// [`Error::NotReached`] within `contact_tolerance` of the target is
+    /// arrival; anything else is passed on.
+    fn descend(
+        &mut self,
+        data: &mut Data,
+        target: Vector3<f64>,
+        yaw: f64,
+        cfg: &SkillConfig,
+        obs: &mut impl Observer,
+    ) -> crate::Result<()> {
+        match self.move_to(data, &top_down(target, yaw), obs) {
+            Err(crate::Error::Robot(Error::NotReached { position_error, .. }))
+                if position_error < cfg.contact_tolerance =>
+            {
+                Ok(())
+            }
+            other => other.map(|_| ()),
+        }
+    }
+
     /// Picks whatever lies between the fingers at `grasp` (the world point the
     /// `tcp` goes to, normally a block's centre) with the hand pointing down
     /// at `yaw`: open, approach from above, descend, close, lift back to the
-    /// approach height. Fails with [`Error::NothingGrasped`] (after lifting
-    /// the empty hand) or [`Error::Dropped`] if the block slips out on the way
-    /// up; unreachable poses fail before the arm moves toward them.
+    /// approach height. A descent stopped by a contact within
+    /// `contact_tolerance` of `grasp` closes where it stopped. Fails with
+    /// [`Error::NothingGrasped`] (after lifting the empty hand) or
+    /// [`Error::Dropped`] if the block slips out on the way up; unreachable
+    /// poses fail before the arm moves toward them.
     pub fn pick(
         &mut self,
         data: &mut Data,
@@ -78,7 +107,7 @@ impl Panda {
         self.kinematics().solve(&top_down(grasp, yaw), &seed, &ik)?;
         self.open_gripper(data, obs)?;
         self.move_to(data, &top_down(above, yaw), obs)?;
-        self.move_to(data, &top_down(grasp, yaw), obs)?;
+        self.descend(data, grasp, yaw, cfg, obs)?;
         let grasped = self.close_gripper(data, obs)?;
         self.move_to(data, &top_down(above, yaw), obs)?;
         let Grasp::Holding { block, .. } = grasped else {
@@ -103,7 +132,8 @@ impl Panda {
 
     /// Places the block `held` so that its centre ends at `target` (world,
     /// m), hand pointing down at `yaw`: carry at the approach height, lower to
-    /// `release_clearance` above the target, open, retreat upward. Fails with
+    /// `release_clearance` above the target (or until what is below stops it
+    /// within `contact_tolerance`), open, retreat upward. Fails with
     /// [`Error::Dropped`] if the block is no longer between the pads before
     /// the release.
     pub fn place(
@@ -136,7 +166,7 @@ impl Panda {
         check(self, data, "the start of the carry")?;
         self.move_to(data, &top_down(above, yaw), obs)?;
         check(self, data, "the carry")?;
-        self.move_to(data, &top_down(release, yaw), obs)?;
+        self.descend(data, release, yaw, cfg, obs)?;
         check(self, data, "the descent")?;
         self.open_gripper(data, obs)?;
         self.move_to(data, &top_down(above, yaw), obs)?;
