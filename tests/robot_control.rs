@@ -545,9 +545,14 @@ fn a_release_point_inside_the_block_below_still_stacks_on_contact() {
         .expect("pick");
     // 6 mm too low: the held block meets block1 first and is released there.
     let goal = onto + Vector3::new(0.0, 0.0, 2.0 * h - 0.006);
+    let t0 = data.time();
     panda
         .place(&mut data, &held, goal, 0.0, &cfg, &mut NoObserver)
         .expect("place on contact");
+    let took = data.time() - t0;
+    println!("place stopped by contact took {took:.2} s");
+    // The stalled descent is cut short, not waited out to the settle timeout.
+    assert!(took < 3.5, "place took {took} s");
     panda.hold(&mut data, 0.5, &mut NoObserver).expect("settle");
     let (top, base) = (block_pos(&data, 0), block_pos(&data, 1));
     assert!(

@@ -367,25 +367,37 @@ impl Panda {
         })
     }
 
-    /// Waits until the measured `tcp` is within the tolerances of `target` and the arm is still.
+    /// Waits until the measured `tcp` is within the tolerances of `target` and
+    /// the arm is still; gives up at `settle_timeout`, or as soon as the arm
+    /// stands still short of the target (pressed against something).
     fn settle_pose(
         &mut self,
         data: &mut Data,
         target: &Isometry3<f64>,
         obs: &mut impl Observer,
     ) -> crate::Result<(f64, f64)> {
-        let deadline = data.time() + self.cfg.settle_timeout;
+        let start = data.time();
+        let deadline = start + self.cfg.settle_timeout;
+        // Stalled: no progress of 0.1 mm for STALL_TICKS ticks (pressed against something).
+        const STALL_TICKS: usize = 10;
+        let (mut best, mut since_best) = (f64::INFINITY, 0);
         loop {
             let (ep, er) = pose_distance(&self.tcp_pose(data), target);
             let still = self.arm_speed(data) < 0.05;
             if ep < self.cfg.position_tolerance && er < self.cfg.orientation_tolerance && still {
                 return Ok((ep, er));
             }
-            if data.time() >= deadline {
+            if ep < best - 1e-4 {
+                (best, since_best) = (ep, 0);
+            } else {
+                since_best += 1;
+            }
+            let stalled = since_best >= STALL_TICKS && still;
+            if stalled || data.time() >= deadline {
                 return Err(Error::NotReached {
                     position_error: ep,
                     orientation_error: er,
-                    timeout: self.cfg.settle_timeout,
+                    waited: data.time() - start,
                 }
                 .into());
             }
@@ -432,7 +444,7 @@ impl Panda {
                 return Err(Error::NotReached {
                     position_error: 0.0,
                     orientation_error: err,
-                    timeout: self.cfg.settle_timeout,
+                    waited: self.cfg.settle_timeout,
                 }
                 .into());
             }

@@ -53,13 +53,13 @@ pub enum Error {
         orientation_error: f64,
     },
     #[error(
-        "the arm did not settle at the target within {timeout} s: {position_error:.4} m and \
-         {orientation_error:.4} rad away (blocked by a contact?)"
+        "the arm stopped {position_error:.4} m and {orientation_error:.4} rad short of the target \
+         after waiting {waited:.2} s (blocked by a contact?)"
     )]
     NotReached {
         position_error: f64,
         orientation_error: f64,
-        timeout: f64,
+        waited: f64,
     },
     #[error("target pose is not finite: {0}")]
     NonFiniteTarget(String),
