@@ -452,7 +452,10 @@ impl Panda {
         }
     }
 
-    /// Goes to the rest pose [`scene::HOME_ARM_QPOS`] in joint space.
+    /// Goes to the rest pose [`scene::HOME_ARM_QPOS`] in joint space. The
+    /// path is a straight line in joint space, not in Cartesian space: start
+    /// it from a pose above the blocks (the skills end at their approach
+    /// height).
     pub fn go_home(
         &mut self,
         data: &mut Data,
