@@ -8,40 +8,78 @@ use crate::Error;
 
 /// Compare an inferred reward machine with a ground-truth one.
 ///
-/// The mapping file is a JSON array with one entry per inferred state: the index of the
-/// ground-truth state it stands for, or null. (The demonstrations-based mapping, from
-/// the object poses at each prototype frame, plugs in here once the dataset reader exists.)
+/// With `--demos DIR` (the dataset it was inferred from), the ground truth is the task's
+/// RM and each inferred state is mapped to the ground-truth state whose configuration is
+/// closest to the object poses at its prototype frame. Otherwise give `--ground-truth`
+/// (RM JSON) and `--mapping`: a JSON array with one entry per inferred state, the index
+/// of the ground-truth state it stands for, or null.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The inferred reward machine (rm.json from `rmi infer`).
     #[arg(long)]
     pub rm: PathBuf,
+    /// The demonstrations the machine was inferred from.
+    #[arg(long, conflicts_with_all = ["ground_truth", "mapping"], required_unless_present_all = ["ground_truth", "mapping"])]
+    pub demos: Option<PathBuf>,
     /// The ground-truth reward machine (JSON).
-    #[arg(long)]
-    pub ground_truth: PathBuf,
+    #[arg(long, requires = "mapping")]
+    pub ground_truth: Option<PathBuf>,
     /// JSON array mapping each inferred state to a ground-truth state index (or null).
-    #[arg(long)]
-    pub mapping: PathBuf,
+    #[arg(long, requires = "ground_truth")]
+    pub mapping: Option<PathBuf>,
     /// Leave self-loops out of the comparison.
     #[arg(long)]
     pub ignore_self_loops: bool,
 }
 
-fn read(path: &PathBuf) -> crate::Result<String> {
+fn read(path: &std::path::Path) -> crate::Result<String> {
     std::fs::read_to_string(path).map_err(|e| Error::io(format!("reading {}", path.display()), e))
 }
 
 /// Runs `rmi compare`: one line per difference, then the verdict JSON as the last line.
 pub fn run(args: Args) -> crate::Result<()> {
     let inferred = RewardMachine::from_json(&read(&args.rm)?)?;
-    let gt = RewardMachine::from_json(&read(&args.ground_truth)?)?;
-    let mapping: Vec<Option<usize>> = serde_json::from_str(&read(&args.mapping)?).map_err(|e| {
-        Error::Usage(format!(
-            "{}: expected a JSON array of state indices or null ({e})",
-            args.mapping.display()
-        ))
-    })?;
-    let mapping: Vec<Option<StateId>> = mapping.into_iter().map(|m| m.map(StateId)).collect();
+    let (gt, mapping) = match (&args.demos, &args.ground_truth, &args.mapping) {
+        (Some(dir), _, _) => {
+            let data = crate::demo::Dataset::open(dir)?;
+            let (task, matches) =
+                crate::infer::ground_truth::map_to_ground_truth(&inferred, &data)?;
+            for m in &matches {
+                match m.ground_truth {
+                    Some(g) => println!(
+                        "u{} -> ground truth {} ({:?}), placement error {:.4} m",
+                        m.inferred,
+                        g,
+                        task.reward_machine().state(StateId(g))?.name,
+                        m.placement_error
+                    ),
+                    None => println!(
+                        "u{} -> no ground-truth state (closest placement error {:.4} m)",
+                        m.inferred, m.placement_error
+                    ),
+                }
+            }
+            (
+                task.reward_machine().clone(),
+                crate::infer::ground_truth::mapping_of(&matches),
+            )
+        }
+        (None, Some(gt), Some(map)) => {
+            let gt = RewardMachine::from_json(&read(gt)?)?;
+            let mapping: Vec<Option<usize>> = serde_json::from_str(&read(map)?).map_err(|e| {
+                Error::Usage(format!(
+                    "{}: expected a JSON array of state indices or null ({e})",
+                    map.display()
+                ))
+            })?;
+            (gt, mapping.into_iter().map(|m| m.map(StateId)).collect())
+        }
+        _ => {
+            return Err(Error::Usage(
+                "give --demos DIR, or both --ground-truth and --mapping".into(),
+            ))
+        }
+    };
     let verdict = compare(&inferred, &gt, &mapping, !args.ignore_self_loops)?;
     for d in &verdict.differences {
         println!("{d}");

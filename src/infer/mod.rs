@@ -16,6 +16,7 @@ pub mod compare;
 pub mod crop;
 pub mod dbscan;
 pub mod embed;
+pub mod ground_truth;
 pub mod labeling;
 pub mod params;
 pub mod pca;
