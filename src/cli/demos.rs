@@ -17,7 +17,8 @@ pub struct DemosArgs {
     /// Output dataset folder.
     #[arg(long)]
     out: PathBuf,
-    /// Seed of the first demonstration (demonstration k uses seed + k).
+    /// Seed of the start layout's jitter; every demonstration of the set starts from the
+    /// same layout, as a demonstrator resetting the scene between takes.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Demonstrations per valid sub-goal order.
@@ -61,7 +62,7 @@ pub fn demos(a: DemosArgs) -> Result<()> {
     for order in &orders {
         for _ in 0..a.per_order {
             let dir = a.out.join(format!("demo_{k:03}"));
-            let meta = record_demo(&mut cell, order, a.seed + k as u64, &cfg, &dir)?;
+            let meta = record_demo(&mut cell, order, a.seed, &cfg, &dir)?;
             if !meta.success {
                 bar.println(format!(
                     "warning: {} did not complete the task: {:?}",

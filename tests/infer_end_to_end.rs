@@ -1,0 +1,103 @@
+//! Regression tests of the whole method on simulator demonstrations: record the paper's demonstration sets with the expert, infer the RM with automatic parameters, and require isomorphism with the ground truth.
+use std::path::Path;
+use std::process::Command;
+
+fn rmi(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
+        .args(args)
+        .output()
+        .expect("rmi runs");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(
+        out.status.success(),
+        "rmi {args:?} failed:\n{stdout}\n{stderr}"
+    );
+    stdout.into_owned()
+}
+
+/// Records, infers and compares; returns the number of demonstrations recorded.
+fn infer_and_compare(task: &str, seed: u64, jitter: f64) -> usize {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let out = dir.path().join("rm");
+    let (seed, jitter) = (seed.to_string(), jitter.to_string());
+    rmi(&[
+        "demos",
+        "--task",
+        task,
+        "--out",
+        demos.to_str().unwrap(),
+        "--seed",
+        &seed,
+        "--jitter",
+        &jitter,
+    ]);
+    let report = rmi(&[
+        "infer",
+        "--demos",
+        demos.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    for f in ["rm.json", "rm.txt", "rm.dot", "params.json", "report.txt"] {
+        assert!(out.join(f).is_file(), "{task}: {f} missing");
+    }
+    let verdict = rmi(&[
+        "compare",
+        "--rm",
+        out.join("rm.json").to_str().unwrap(),
+        "--demos",
+        demos.to_str().unwrap(),
+    ]);
+    let last = verdict.lines().last().unwrap();
+    let v: serde_json::Value = serde_json::from_str(last).unwrap();
+    assert_eq!(
+        v["isomorphic"], true,
+        "{task} (seed {seed}, jitter {jitter}): {verdict}\n{report}"
+    );
+    std::fs::read_dir(&demos)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().is_dir())
+        .count()
+}
+
+#[test]
+fn stack2_from_one_demonstration() {
+    assert_eq!(infer_and_compare("stack2", 0, 0.0), 1);
+}
+
+#[test]
+fn place2_from_two_demonstrations() {
+    assert_eq!(infer_and_compare("place2", 0, 0.0), 2);
+}
+
+#[test]
+fn pyramid3_from_two_demonstrations() {
+    assert_eq!(infer_and_compare("pyramid3", 0, 0.0), 2);
+}
+
+#[test]
+fn stack3_from_one_demonstration() {
+    assert_eq!(infer_and_compare("stack3", 0, 0.0), 1);
+}
+
+#[test]
+fn place3_from_six_demonstrations() {
+    assert_eq!(infer_and_compare("place3", 0, 0.0), 6);
+}
+
+#[test]
+fn other_seeds_with_jittered_layouts() {
+    for task in ["place2", "pyramid3", "stack3"] {
+        infer_and_compare(task, 17, 0.01);
+    }
+}
+
+#[test]
+fn a_task_defined_only_by_a_new_task_file() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tasks/examples/stack4.toml");
+    assert_eq!(infer_and_compare(file.to_str().unwrap(), 3, 0.0), 1);
+}
