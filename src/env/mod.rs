@@ -7,10 +7,12 @@
 //! - Observations own their memory: nothing aliases the simulator.
 
 mod pick_place;
+mod registry;
 mod spaces;
 mod wrappers;
 
 pub use pick_place::{EnvConfig, PickPlace, PickPlaceEnv, Workcell};
+pub use registry::{ids, make, make_with, max_steps, task_of, RegisteredEnv, DEFAULT_GAMMA};
 
 pub use spaces::{DType, Space, Value};
 pub use wrappers::{GroundTruthLabeler, Labeler, RewardMachineEnv, TimeLimit};
