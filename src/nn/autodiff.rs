@@ -590,6 +590,15 @@ fn backward_node(
             let c = em.op("Div", &[&c, &szf], vec![]);
             out[0] = Some(em.op("Mul", &[&c, dy], vec![]));
         }
+        Op::Dot => {
+            let (x, r) = (name(node.inputs[0]), name(node.inputs[1]));
+            if need[0] {
+                out[0] = Some(em.op("Mul", &[&r, dy], vec![]));
+            }
+            if need[1] {
+                out[1] = Some(em.op("Mul", &[&x, dy], vec![]));
+            }
+        }
         Op::Softmax | Op::Preprocess { .. } => {
             return Err(no_grad(node, "this op is for inference only").into());
         }

@@ -124,6 +124,9 @@ pub enum Op {
     GatherNd,
     /// Mean Huber loss of pred (N) against target (N).
     Huber { delta: f32 },
+    /// sum(x * r) over all elements, r a fixed tensor of x's shape: a scalar (a linear probe
+    /// loss, used by gradient checks).
+    Dot,
     /// `Softmax` along the last axis (not differentiable here).
     Softmax,
     /// Frames to network input: u8 (N, H, W, 3) to float (N, 3, H, W), `(x / 255 - mean) / std`.
@@ -149,6 +152,7 @@ impl Op {
             Op::Transpose { .. } => "Transpose",
             Op::GatherNd => "GatherNd",
             Op::Huber { .. } => "Huber",
+            Op::Dot => "Dot",
             Op::Softmax => "Softmax",
             Op::Preprocess { .. } => "Preprocess",
         }
@@ -752,6 +756,14 @@ impl Graph {
         self.node(Op::Huber { delta }, vec![pred, target], vec![], DType::F32)
     }
 
+    /// sum(x * r): a scalar; `r` must have x's (fixed) shape.
+    pub fn dot(&mut self, x: Tensor, r: Tensor) -> Result<Tensor> {
+        if self.shape(x) != self.shape(r) || self.shape(x).iter().any(|d| d.is_none()) {
+            return Err(graph_err("Dot", format!("{} and {} must have the same fixed shape", fmt_shape(self.shape(x)), fmt_shape(self.shape(r)))).into());
+        }
+        self.node(Op::Dot, vec![x, r], vec![], DType::F32)
+    }
+
     /// Softmax over the last axis.
     pub fn softmax(&mut self, x: Tensor) -> Result<Tensor> {
         let s = self.shape(x).to_vec();
@@ -971,6 +983,10 @@ fn emit_node(g: &Graph, node: &Node, em: &mut Emitter, keep_pool_indices: bool) 
                 &[&y],
                 vec![AttributeProto::int("keepdims", 0)],
             );
+        }
+        Op::Dot => {
+            let m = em.op("Mul", &ins, vec![]);
+            em.node_to("ReduceSum", &[&m], &[&y], vec![AttributeProto::int("keepdims", 0)]);
         }
         Op::Softmax => em.node_to(
             "Softmax",

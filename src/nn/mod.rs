@@ -17,7 +17,7 @@ pub mod embedder;
 pub mod graph;
 pub mod imagenet;
 pub mod onnx;
-
+pub mod qnet;
 pub mod runtime;
 pub mod torch;
 pub mod train;

@@ -179,6 +179,7 @@ pub struct Weights {
     used: HashSet<String>,
     missing: Vec<(String, Vec<usize>)>,
     wrong_shape: Vec<(String, Vec<usize>, Vec<usize>)>,
+    share: bool,
 }
 
 impl Weights {
@@ -191,7 +192,14 @@ impl Weights {
             used: HashSet::new(),
             missing: vec![],
             wrong_shape: vec![],
+            share: false,
         }
+    }
+
+    /// Hands out the parameters already in the graph, by name (weight sharing between two
+    /// branches built by the same code).
+    pub fn shared(arch: &str) -> Self {
+        Weights { share: true, ..Self::random(arch, 0) }
     }
 
     /// Values from a checkpoint; parameters it lacks are reported by [`Weights::finish`].
@@ -244,6 +252,16 @@ impl Weights {
         shape: &[usize],
         init: Init,
     ) -> Result<Tensor> {
+        if self.share {
+            let t = g.find(name).ok_or_else(|| {
+                super::graph_err("shared weights", format!("{name} is not in the graph"))
+            })?;
+            let want: Vec<Option<i64>> = shape.iter().map(|&d| Some(d as i64)).collect();
+            if g.shape(t) != want.as_slice() {
+                return Err(super::graph_err("shared weights", format!("{name} has another shape")).into());
+            }
+            return Ok(t);
+        }
         let from_ckpt = self.checkpoint.as_ref().map(|sd| sd.get(name).cloned());
         let value = match from_ckpt {
             None => self.init(shape, init),

@@ -1,0 +1,241 @@
+//! The fully-convolutional Q-network of the paper (DQRM's pixel-wise action values): trunk =
+//! backbone to its stride-8 stage, two convolutions down to one channel, bilinear upsampling
+//! to the input size; the TD loss (Huber) only at the executed action's pixel. The place
+//! variant also sees the goal prototype image: both images go through the shared trunk and
+//! their feature maps are concatenated before the head.
+
+use std::path::Path;
+
+use ndarray::ArrayView3;
+use ort::value::DynValue;
+
+use super::autodiff::Adam;
+use super::backbone::{BackboneKind, Cut, Init, Weights};
+use super::graph::{DType, Graph, Padding, Tensor};
+use super::runtime::{read_f32, tensor_f32, tensor_i64, tensor_u8, Model, SessionOptions};
+use super::train::Trainer;
+use super::Error;
+use crate::Result;
+
+/// Input names of the Q-network's models.
+pub const IMAGE: &str = "image";
+/// The goal prototype image of the place variant.
+pub const GOAL: &str = "goal";
+/// Executed actions as (row, column) pixels, int64 (N, 2).
+pub const ACTION: &str = "action";
+/// TD targets r + gamma max Q', float (N).
+pub const TARGET: &str = "target";
+/// The Q map output, float (N, H, W).
+pub const Q: &str = "q";
+
+/// The Q-network's architecture and training constants.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QNetConfig {
+    /// The trunk's backbone.
+    pub backbone: BackboneKind,
+    /// Input image height and width (multiples of 8).
+    pub height: usize,
+    pub width: usize,
+    /// The fixed batch size of training steps.
+    pub batch: usize,
+    /// The place variant (current image + goal prototype).
+    pub place: bool,
+    /// Channels of the head's first (3x3) convolution.
+    pub hidden: usize,
+    /// Huber threshold of the TD loss.
+    pub huber_delta: f32,
+    /// Seed of the head's (and, without pretrained weights, the trunk's) initialisation.
+    pub seed: u64,
+    /// Load the backbone's pretrained trunk weights (else seeded random initialisation).
+    pub pretrained: bool,
+}
+
+impl Default for QNetConfig {
+    fn default() -> Self {
+        QNetConfig {
+            backbone: BackboneKind::EfficientNetLite0,
+            height: 256,
+            width: 256,
+            batch: 16,
+            place: false,
+            hidden: 64,
+            huber_delta: 1.0,
+            seed: 0,
+            pretrained: true,
+        }
+    }
+}
+
+/// A Q-network graph with its loss, ready to export forward and training models.
+#[derive(Debug)]
+pub struct QNetwork {
+    cfg: QNetConfig,
+    graph: Graph,
+    loss: Tensor,
+    trainable: Vec<Tensor>,
+}
+
+impl QNetwork {
+    /// Builds the network; `weights` overrides the backbone's default trunk weights
+    /// (`Some` of a missing file is an error; ResNet-50 without weights is random).
+    pub fn new(cfg: QNetConfig, weights: Option<&Path>) -> Result<Self> {
+        if cfg.height % 8 != 0 || cfg.width % 8 != 0 || cfg.height < 32 || cfg.width < 32 || cfg.batch == 0 {
+            return Err(Error::InputShape {
+                name: "Q-network config".into(),
+                expected: "height and width multiples of 8, at least 32; batch >= 1".into(),
+                got: format!("{}x{}, batch {}", cfg.height, cfg.width, cfg.batch),
+            }
+            .into());
+        }
+        let mut g = Graph::new();
+        let (h, w) = (cfg.height as i64, cfg.width as i64);
+        let n = Some(cfg.batch as i64);
+        let shape = [n, Some(h), Some(w), Some(3)];
+        let (mean, std) = cfg.backbone.normalization();
+        let mut wts = match (weights, cfg.pretrained) {
+            (Some(p), _) => cfg.backbone.weights(Some(p), cfg.seed)?,
+            (None, true) => cfg.backbone.weights(None, cfg.seed)?,
+            (None, false) => Weights::random(cfg.backbone.name(), cfg.seed),
+        };
+        let image = g.input(IMAGE, DType::U8, &shape)?;
+        let x = g.preprocess(image, mean, std)?;
+        // Trunk parameters are created once and shared by both images of the place variant.
+        let mut feats = g.scoped("trunk", |g| cfg.backbone.build(g, x, &mut wts, Cut::Stride8))?;
+        wts.finish(false)?;
+        if cfg.place {
+            let goal = g.input(GOAL, DType::U8, &shape)?;
+            let gx = g.preprocess(goal, mean, std)?;
+            let gf = g.scoped("goal_trunk", |g| share_trunk(g, &cfg, gx))?;
+            feats = g.concat(&[feats, gf], 1)?;
+        }
+        let c = g.shape(feats)[1].unwrap_or(0) as usize;
+        let mut hw = Weights::random("Q-network head", cfg.seed ^ 0x5eed);
+        let w1 = hw.param(&mut g, "head.conv1.weight", &[cfg.hidden, c, 3, 3], Init::He)?;
+        let b1 = hw.param(&mut g, "head.conv1.bias", &[cfg.hidden], Init::Uniform(c * 9))?;
+        let w2 = hw.param(&mut g, "head.conv2.weight", &[1, cfg.hidden, 1, 1], Init::Uniform(cfg.hidden))?;
+        let b2 = hw.param(&mut g, "head.conv2.bias", &[1], Init::Uniform(cfg.hidden))?;
+        let y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
+        let y = g.relu(y)?;
+        let y = g.conv(y, w2, Some(b2), 1, Padding::Symmetric, 1)?;
+        let y = g.upsample_bilinear(y, h, w)?;
+        let q = g.reshape(y, &[h, w])?;
+        g.output(Q, q);
+        let action = g.input(ACTION, DType::I64, &[n, Some(2)])?;
+        let target = g.input(TARGET, DType::F32, &[n])?;
+        let qa = g.gather_nd(q, action)?;
+        let loss = g.huber_loss(qa, target, cfg.huber_delta)?;
+        // All parameters train (pretrained trunk included) except frozen BN statistics.
+        let trainable = g
+            .params()
+            .iter()
+            .copied()
+            .filter(|&p| {
+                let n = g.name(p);
+                !n.ends_with("running_mean") && !n.ends_with("running_var")
+            })
+            .collect();
+        Ok(QNetwork { cfg, graph: g, loss, trainable })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &QNetConfig {
+        &self.cfg
+    }
+
+    /// The graph (parameters hold the current values).
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    /// Mutable graph, e.g. to write trained values back.
+    pub fn graph_mut(&mut self) -> &mut Graph {
+        &mut self.graph
+    }
+
+    /// The scalar TD loss tensor.
+    pub fn loss(&self) -> Tensor {
+        self.loss
+    }
+
+    /// The trainable parameters.
+    pub fn trainable(&self) -> &[Tensor] {
+        &self.trainable
+    }
+
+    /// The forward model (inputs image[, goal]; output q), parameters as initializers.
+    pub fn forward_model(&self, opts: &SessionOptions) -> Result<Model> {
+        let mut g = self.graph.clone();
+        g.outputs.retain(|(n, _)| n == Q);
+        let mut proto = g.to_onnx()?;
+        if let Some(gp) = proto.graph.as_mut() {
+            gp.input.retain(|i| i.name == IMAGE || i.name == GOAL);
+        }
+        Model::load(&proto.to_bytes(), opts)
+    }
+
+    /// A trainer of all trainable parameters with Adam.
+    pub fn trainer(&self, lr: f32, opts: &SessionOptions) -> Result<Trainer> {
+        Trainer::new(&self.graph, self.loss, &self.trainable, Adam::default(), lr, opts)
+    }
+
+    /// Frames (each (H, W, 3)) as the u8 image tensor, checking count and size.
+    pub fn frames_tensor(&self, name: &str, frames: &[ArrayView3<'_, u8>]) -> Result<DynValue> {
+        let (h, w, n) = (self.cfg.height, self.cfg.width, self.cfg.batch);
+        if frames.len() != n {
+            return Err(Error::InputShape { name: name.into(), expected: format!("{n} frames (the batch size)"), got: format!("{}", frames.len()) }.into());
+        }
+        let mut data = Vec::with_capacity(n * h * w * 3);
+        for (i, f) in frames.iter().enumerate() {
+            if f.dim() != (h, w, 3) {
+                return Err(Error::InputShape { name: format!("{name} frame {i}"), expected: format!("({h}, {w}, 3)"), got: format!("{:?}", f.dim()) }.into());
+            }
+            data.extend(f.iter().copied());
+        }
+        tensor_u8(&[n, h, w, 3], data)
+    }
+
+    /// The named inputs of a training step: images (and goals for the place variant),
+    /// executed actions (row, column) and TD targets.
+    pub fn batch(
+        &self,
+        images: &[ArrayView3<'_, u8>],
+        goals: Option<&[ArrayView3<'_, u8>]>,
+        actions: &[(usize, usize)],
+        targets: &[f32],
+    ) -> Result<Vec<(String, DynValue)>> {
+        let n = self.cfg.batch;
+        let mut out = vec![(IMAGE.to_string(), self.frames_tensor(IMAGE, images)?)];
+        match (self.cfg.place, goals) {
+            (true, Some(gs)) => out.push((GOAL.to_string(), self.frames_tensor(GOAL, gs)?)),
+            (true, None) => return Err(Error::InputShape { name: GOAL.into(), expected: "goal prototype frames (place network)".into(), got: "none".into() }.into()),
+            (false, Some(_)) => return Err(Error::InputShape { name: GOAL.into(), expected: "no goal frames (not a place network)".into(), got: "goal frames".into() }.into()),
+            (false, None) => {}
+        }
+        if actions.len() != n || targets.len() != n {
+            return Err(Error::InputShape { name: "actions/targets".into(), expected: format!("{n} each"), got: format!("{} and {}", actions.len(), targets.len()) }.into());
+        }
+        let mut a = Vec::with_capacity(2 * n);
+        for &(r, c) in actions {
+            if r >= self.cfg.height || c >= self.cfg.width {
+                return Err(Error::InputShape { name: ACTION.into(), expected: format!("pixels inside {}x{}", self.cfg.height, self.cfg.width), got: format!("({r}, {c})") }.into());
+            }
+            a.extend([r as i64, c as i64]);
+        }
+        out.push((ACTION.to_string(), tensor_i64(&[n, 2], a)?));
+        out.push((TARGET.to_string(), tensor_f32(&[n], targets.to_vec())?));
+        Ok(out)
+    }
+}
+
+/// Runs the trunk again on `x` with the parameters already in the graph (the place network's
+/// goal branch shares the trunk's weights).
+fn share_trunk(g: &mut Graph, cfg: &QNetConfig, x: Tensor) -> Result<Tensor> {
+    let mut w = Weights::shared(cfg.backbone.name());
+    cfg.backbone.build(g, x, &mut w, Cut::Stride8)
+}
+
+/// Reads the Q map (N, H, W) of a forward model's output.
+pub fn q_map(out: &std::collections::HashMap<String, DynValue>) -> Result<(Vec<usize>, Vec<f32>)> {
+    let v = out.get(Q).ok_or_else(|| super::graph_err("QNetwork", "no q output"))?;
+    read_f32(v)
+}

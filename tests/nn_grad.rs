@@ -1,0 +1,211 @@
+//! Gradient checks: every op's backward pass and the whole Q-network against central finite
+//! differences (relative error below 1e-3), with the backward graphs passing onnx.checker.
+
+mod nn_util;
+
+use ndarray::Array3;
+use ort::value::DynValue;
+use rmi::nn::autodiff::{grad_name, gradient_model, LOSS};
+use rmi::nn::graph::{DType, Graph, Padding, ParamValue, Tensor};
+use rmi::nn::qnet::{QNetConfig, QNetwork};
+use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
+
+fn pv(shape: &[usize], seed: u64, scale: f32, offset: f32) -> ParamValue {
+    let data = nn_util::rand_vec(seed, shape.iter().product()).into_iter().map(|v| v * scale + offset).collect();
+    ParamValue { shape: shape.to_vec(), data }
+}
+
+/// Loss of the gradient model at parameter values `vals` (by wrt position).
+fn run(m: &mut Model, g: &Graph, wrt: &[Tensor], vals: &[Vec<f32>], feeds: &[(String, DynValue)]) -> (f64, Vec<Vec<f32>>) {
+    let ts: Vec<DynValue> = wrt.iter().zip(vals).map(|(&p, v)| tensor_f32(&g.value(p).unwrap().shape, v.clone()).unwrap()).collect();
+    let mut ins: Vec<(String, &DynValue)> = feeds.iter().map(|(n, v)| (n.clone(), v)).collect();
+    for (p, t) in wrt.iter().zip(&ts) {
+        ins.push((g.name(*p).to_string(), t));
+    }
+    let out = m.run(ins).unwrap();
+    let loss = read_f32(&out[LOSS]).unwrap().1[0] as f64;
+    let grads = wrt.iter().map(|&p| read_f32(&out[&grad_name(g.name(p))]).unwrap().1).collect();
+    (loss, grads)
+}
+
+/// Directional checks: for each wrt tensor alone along a random direction, and for all of them
+/// along the gradient. Returns the largest relative error.
+fn check(g: &Graph, loss: Tensor, wrt: &[Tensor], feeds: &[(String, DynValue)], steps: &[f64], label: &str) -> f64 {
+    let proto = gradient_model(g, loss, wrt).unwrap();
+    let bytes = proto.to_bytes();
+    nn_util::onnx_check(&bytes);
+    let mut m = Model::load(&bytes, &SessionOptions { threads: 1, optimize: true }).unwrap();
+    let base: Vec<Vec<f32>> = wrt.iter().map(|&p| g.value(p).unwrap().data.clone()).collect();
+    let (_, grads) = run(&mut m, g, wrt, &base, feeds);
+    let mut worst: f64 = 0.0;
+    // Unit-norm directions: per tensor, half random and half along its own gradient (so the
+    // directional derivative is well above float32 round-off); then all along the gradient.
+    let unit = |v: Vec<f64>| -> Vec<f32> {
+        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-30);
+        v.into_iter().map(|x| (x / n) as f32).collect()
+    };
+    let mut directions: Vec<Vec<Vec<f32>>> = Vec::new();
+    for i in 0..wrt.len() {
+        let mut d: Vec<Vec<f32>> = base.iter().map(|b| vec![0.0; b.len()]).collect();
+        let r = unit(nn_util::rand_vec(100 + i as u64, base[i].len()).into_iter().map(f64::from).collect());
+        let gi = unit(grads[i].iter().map(|&x| x as f64).collect());
+        let has_grad = grads[i].iter().any(|&x| x != 0.0);
+        d[i] = unit(r.iter().zip(&gi).map(|(&a, &b)| a as f64 + if has_grad { b as f64 } else { 0.0 }).collect());
+        directions.push(d);
+    }
+    let all: Vec<f64> = grads.iter().flatten().map(|&x| x as f64).collect();
+    let all = unit(all);
+    let mut off = 0;
+    directions.push(grads.iter().map(|gv| { let s = all[off..off + gv.len()].to_vec(); off += gv.len(); s }).collect());
+    for (k, d) in directions.iter().enumerate() {
+        let shifted = |s: f64| -> Vec<Vec<f32>> {
+            base.iter().zip(d).map(|(b, dv)| b.iter().zip(dv).map(|(&x, &v)| (x as f64 + s * v as f64) as f32).collect()).collect()
+        };
+        let an: f64 = grads.iter().flatten().zip(d.iter().flatten()).map(|(&a, &b)| a as f64 * b as f64).sum();
+        // Central differences at each step size; the best agreement counts (float32 networks
+        // trade ReLU-kink crossings at large steps against round-off at small ones).
+        let (mut fd, mut rel) = (0.0, f64::INFINITY);
+        for &h in steps {
+            let (lp, _) = run(&mut m, g, wrt, &shifted(h), feeds);
+            let (lm, _) = run(&mut m, g, wrt, &shifted(-h), feeds);
+            let f = (lp - lm) / (2.0 * h);
+            let r = (f - an).abs() / f.abs().max(an.abs()).max(1e-8);
+            if std::env::var("RMI_GRAD_DEBUG").is_ok() {
+                println!("  h {h:.0e}: fd {f:.6e} an {an:.6e} rel {r:.2e}");
+            }
+            if r < rel {
+                (fd, rel) = (f, r);
+            }
+        }
+        let what = if k < wrt.len() { g.name(wrt[k]).to_string() } else { "all, along the gradient".into() };
+        if k < wrt.len() && grads[k].iter().all(|&x| x == 0.0) {
+            // A tensor the loss does not reach: the finite difference must vanish too.
+            assert!(fd.abs() < 1e-4, "{label}: {what}: zero gradient but finite difference {fd:.3e}");
+            continue;
+        }
+        assert!(an.abs() > 1e-6 || fd.abs() > 1e-6, "{label}: {what}: zero directional derivative, nothing is checked");
+        if std::env::var("RMI_GRAD_DEBUG").is_ok() {
+            println!("{label}: {what}: an {an:.6e} fd {fd:.6e} rel {rel:.2e}");
+            continue;
+        }
+        assert!(rel < 1e-3, "{label}: {what}: analytic {an:.7e} vs finite difference {fd:.7e} (relative error {rel:.2e})");
+        worst = worst.max(rel);
+    }
+    println!("{label}: worst relative error {worst:.2e}");
+    worst
+}
+
+/// A graph with `x` as a parameter (so its gradient is checked too) and a linear probe loss.
+fn probe(g: &mut Graph, y: Tensor, seed: u64) -> Tensor {
+    let shape: Vec<usize> = g.shape(y).iter().map(|d| d.unwrap() as usize).collect();
+    let r = g.constant_f32("probe", &shape, &nn_util::rand_vec(seed, shape.iter().product())).unwrap();
+    g.dot(y, r).unwrap()
+}
+
+#[test]
+fn conv_backward_dense_strided_same_padding() {
+    let mut g = Graph::new();
+    let x = g.param("x", pv(&[2, 3, 9, 8], 1, 1.0, 0.0)).unwrap();
+    let w = g.param("w", pv(&[4, 3, 3, 3], 2, 0.5, 0.0)).unwrap();
+    let b = g.param("b", pv(&[4], 3, 0.5, 0.0)).unwrap();
+    let y = g.conv(x, w, Some(b), 2, Padding::Same, 1).unwrap();
+    let l = probe(&mut g, y, 4);
+    check(&g, l, &[x, w, b], &[], &[1e-2], "conv 3x3 s2 same");
+}
+
+#[test]
+fn conv_backward_symmetric_padding_5x5_and_1x1() {
+    let mut g = Graph::new();
+    let x = g.param("x", pv(&[2, 2, 8, 8], 1, 1.0, 0.0)).unwrap();
+    let w = g.param("w", pv(&[3, 2, 5, 5], 2, 0.3, 0.0)).unwrap();
+    let y = g.conv(x, w, None, 1, Padding::Symmetric, 1).unwrap();
+    let w2 = g.param("w2", pv(&[2, 3, 1, 1], 5, 0.5, 0.0)).unwrap();
+    let y = g.conv(y, w2, None, 2, Padding::Symmetric, 1).unwrap();
+    let l = probe(&mut g, y, 4);
+    check(&g, l, &[x, w, w2], &[], &[1e-2], "conv 5x5 s1 + 1x1 s2");
+}
+
+#[test]
+fn conv_backward_depthwise_strided_same_padding() {
+    let mut g = Graph::new();
+    let x = g.param("x", pv(&[2, 4, 10, 10], 1, 1.0, 0.0)).unwrap();
+    let w = g.param("w", pv(&[4, 1, 5, 5], 2, 0.5, 0.0)).unwrap();
+    let y = g.conv(x, w, None, 2, Padding::Same, 4).unwrap();
+    let l = probe(&mut g, y, 4);
+    check(&g, l, &[x, w], &[], &[1e-2], "depthwise 5x5 s2 same");
+}
+
+#[test]
+fn batch_norm_relu_relu6_add_backward() {
+    let mut g = Graph::new();
+    let x = g.param("x", pv(&[2, 3, 4, 4], 1, 4.0, 2.0)).unwrap();
+    let s = g.param("bn.weight", pv(&[3], 2, 0.5, 1.0)).unwrap();
+    let b = g.param("bn.bias", pv(&[3], 3, 0.5, 0.0)).unwrap();
+    let m = g.param("bn.running_mean", pv(&[3], 4, 0.5, 0.0)).unwrap();
+    let v = g.param("bn.running_var", pv(&[3], 5, 0.3, 1.0)).unwrap();
+    let y = g.batch_norm(x, s, b, m, v, 1e-3).unwrap();
+    let a = g.relu6(y).unwrap();
+    let r = g.relu(y).unwrap();
+    let z = g.add(a, r).unwrap();
+    let l = probe(&mut g, z, 6);
+    check(&g, l, &[x, s, b], &[], &[1e-3], "batchnorm + relu6 + relu + add");
+}
+
+#[test]
+fn max_pool_and_global_avg_pool_backward() {
+    let mut g = Graph::new();
+    let x = g.param("x", pv(&[2, 2, 7, 7], 1, 1.0, 0.0)).unwrap();
+    let p = g.max_pool(x, 3, 2, 1).unwrap();
+    let a = g.global_avg_pool(p).unwrap();
+    let w = g.param("fc.w", pv(&[3, 2], 2, 1.0, 0.0)).unwrap();
+    let b = g.param("fc.b", pv(&[3], 3, 1.0, 0.0)).unwrap();
+    let y = g.linear(a, w, b).unwrap();
+    let l = probe(&mut g, y, 4);
+    check(&g, l, &[x, w, b], &[], &[1e-3], "maxpool + global avg pool + linear");
+}
+
+#[test]
+fn upsample_concat_slice_reshape_transpose_backward() {
+    let mut g = Graph::new();
+    let x = g.param("x", pv(&[2, 2, 4, 3], 1, 1.0, 0.0)).unwrap();
+    let u = g.upsample_bilinear(x, 8, 6).unwrap();
+    let x2 = g.param("x2", pv(&[2, 1, 8, 6], 2, 1.0, 0.0)).unwrap();
+    let c = g.concat(&[u, x2], 1).unwrap();
+    let s = g.slice(c, 1, 1, 3).unwrap();
+    let t = g.transpose(s, &[0, 2, 3, 1]).unwrap();
+    let r = g.reshape(t, &[8, 12]).unwrap();
+    let l = probe(&mut g, r, 3);
+    check(&g, l, &[x, x2], &[], &[1e-2], "upsample + concat + slice + transpose + reshape");
+}
+
+#[test]
+fn gather_nd_and_huber_backward_with_duplicate_indices() {
+    for delta in [0.3f32, 10.0] {
+        let mut g = Graph::new();
+        let q = g.param("q", pv(&[3, 4, 5], 1, 1.0, 0.0)).unwrap();
+        let a = g.input("a", DType::I64, &[Some(3), Some(2)]).unwrap();
+        let t = g.input("t", DType::F32, &[Some(3)]).unwrap();
+        let qa = g.gather_nd(q, a).unwrap();
+        let l = g.huber_loss(qa, t, delta).unwrap();
+        let feeds = vec![
+            ("a".to_string(), rmi::nn::runtime::tensor_i64(&[3, 2], vec![1, 2, 1, 2, 3, 4]).unwrap()),
+            ("t".to_string(), tensor_f32(&[3], vec![0.5, -1.5, 2.0]).unwrap()),
+        ];
+        check(&g, l, &[q], &feeds, &[1e-2], &format!("gathernd + huber delta {delta}"));
+    }
+}
+
+#[test]
+fn whole_q_network_gradient_matches_finite_differences() {
+    let bb = match std::env::var("RMI_GRAD_BB").as_deref() { Ok("resnet") => rmi::nn::backbone::BackboneKind::ResNet50, _ => rmi::nn::backbone::BackboneKind::EfficientNetLite0 };
+    let pre = std::env::var("RMI_GRAD_RANDOM").is_err();
+    let cfg = QNetConfig { height: 32, width: 32, batch: 2, hidden: 8, backbone: bb, pretrained: pre, ..QNetConfig::default() };
+    let net = QNetwork::new(cfg, None).unwrap();
+    let mut img = Array3::<u8>::zeros((32, 32, 3));
+    for ((y, x, c), v) in img.indexed_iter_mut() {
+        *v = ((y * 7 + x * 13 + c * 50) % 256) as u8;
+    }
+    let img2 = img.mapv(|v| 255 - v);
+    let feeds = net.batch(&[img.view(), img2.view()], None, &[(3, 5), (30, 17)], &[0.7, -0.4]).unwrap();
+    check(net.graph(), net.loss(), net.trainable(), &feeds, &std::env::var("RMI_GRAD_STEPS").ok().map(|s| s.split(',').map(|x| x.parse().unwrap()).collect::<Vec<f64>>()).unwrap_or(vec![3e-3, 1e-3, 3e-4]), "Q-network (Lite0 trunk, 32x32)");
+}
