@@ -3,39 +3,80 @@
 
 mod nn_util;
 
-use ndarray::Array3;
+use std::collections::HashMap;
+
+use ndarray::{Array3, ArrayD, IxDyn};
 use ort::value::DynValue;
 use rmi::nn::autodiff::{grad_name, gradient_model, LOSS};
+use rmi::nn::backbone::BackboneKind;
 use rmi::nn::graph::{DType, Graph, Padding, ParamValue, Tensor};
+use rmi::nn::qnet;
 use rmi::nn::qnet::{QNetConfig, QNetwork};
+use rmi::nn::reference::evaluate;
 use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
 
 fn pv(shape: &[usize], seed: u64, scale: f32, offset: f32) -> ParamValue {
-    let data = nn_util::rand_vec(seed, shape.iter().product()).into_iter().map(|v| v * scale + offset).collect();
-    ParamValue { shape: shape.to_vec(), data }
+    let data = nn_util::rand_vec(seed, shape.iter().product())
+        .into_iter()
+        .map(|v| v * scale + offset)
+        .collect();
+    ParamValue {
+        shape: shape.to_vec(),
+        data,
+    }
 }
 
 /// Loss of the gradient model at parameter values `vals` (by wrt position).
-fn run(m: &mut Model, g: &Graph, wrt: &[Tensor], vals: &[Vec<f32>], feeds: &[(String, DynValue)]) -> (f64, Vec<Vec<f32>>) {
-    let ts: Vec<DynValue> = wrt.iter().zip(vals).map(|(&p, v)| tensor_f32(&g.value(p).unwrap().shape, v.clone()).unwrap()).collect();
+fn run(
+    m: &mut Model,
+    g: &Graph,
+    wrt: &[Tensor],
+    vals: &[Vec<f32>],
+    feeds: &[(String, DynValue)],
+) -> (f64, Vec<Vec<f32>>) {
+    let ts: Vec<DynValue> = wrt
+        .iter()
+        .zip(vals)
+        .map(|(&p, v)| tensor_f32(&g.value(p).unwrap().shape, v.clone()).unwrap())
+        .collect();
     let mut ins: Vec<(String, &DynValue)> = feeds.iter().map(|(n, v)| (n.clone(), v)).collect();
     for (p, t) in wrt.iter().zip(&ts) {
         ins.push((g.name(*p).to_string(), t));
     }
     let out = m.run(ins).unwrap();
     let loss = read_f32(&out[LOSS]).unwrap().1[0] as f64;
-    let grads = wrt.iter().map(|&p| read_f32(&out[&grad_name(g.name(p))]).unwrap().1).collect();
+    let grads = wrt
+        .iter()
+        .map(|&p| read_f32(&out[&grad_name(g.name(p))]).unwrap().1)
+        .collect();
     (loss, grads)
 }
 
 /// Directional checks: for each wrt tensor alone along a random direction, and for all of them
 /// along the gradient. Returns the largest relative error.
-fn check(g: &Graph, loss: Tensor, wrt: &[Tensor], feeds: &[(String, DynValue)], steps: &[f64], label: &str) -> f64 {
+fn check(
+    g: &Graph,
+    loss: Tensor,
+    wrt: &[Tensor],
+    feeds: &[(String, DynValue)],
+    steps: &[f64],
+    label: &str,
+) -> f64 {
     let proto = gradient_model(g, loss, wrt).unwrap();
     let bytes = proto.to_bytes();
     nn_util::onnx_check(&bytes);
-    let mut m = Model::load(&bytes, &SessionOptions { threads: 1, optimize: true }).unwrap();
-    let base: Vec<Vec<f32>> = wrt.iter().map(|&p| g.value(p).unwrap().data.clone()).collect();
+    let mut m = Model::load(
+        &bytes,
+        &SessionOptions {
+            threads: 1,
+            optimize: true,
+        },
+    )
+    .unwrap();
+    let base: Vec<Vec<f32>> = wrt
+        .iter()
+        .map(|&p| g.value(p).unwrap().data.clone())
+        .collect();
     let (_, grads) = run(&mut m, g, wrt, &base, feeds);
     let mut worst: f64 = 0.0;
     // Unit-norm directions: per tensor, half random and half along its own gradient (so the
@@ -47,21 +88,53 @@ fn check(g: &Graph, loss: Tensor, wrt: &[Tensor], feeds: &[(String, DynValue)], 
     let mut directions: Vec<Vec<Vec<f32>>> = Vec::new();
     for i in 0..wrt.len() {
         let mut d: Vec<Vec<f32>> = base.iter().map(|b| vec![0.0; b.len()]).collect();
-        let r = unit(nn_util::rand_vec(100 + i as u64, base[i].len()).into_iter().map(f64::from).collect());
+        let r = unit(
+            nn_util::rand_vec(100 + i as u64, base[i].len())
+                .into_iter()
+                .map(f64::from)
+                .collect(),
+        );
         let gi = unit(grads[i].iter().map(|&x| x as f64).collect());
         let has_grad = grads[i].iter().any(|&x| x != 0.0);
-        d[i] = unit(r.iter().zip(&gi).map(|(&a, &b)| a as f64 + if has_grad { b as f64 } else { 0.0 }).collect());
+        d[i] = unit(
+            r.iter()
+                .zip(&gi)
+                .map(|(&a, &b)| a as f64 + if has_grad { b as f64 } else { 0.0 })
+                .collect(),
+        );
         directions.push(d);
     }
     let all: Vec<f64> = grads.iter().flatten().map(|&x| x as f64).collect();
     let all = unit(all);
     let mut off = 0;
-    directions.push(grads.iter().map(|gv| { let s = all[off..off + gv.len()].to_vec(); off += gv.len(); s }).collect());
+    directions.push(
+        grads
+            .iter()
+            .map(|gv| {
+                let s = all[off..off + gv.len()].to_vec();
+                off += gv.len();
+                s
+            })
+            .collect(),
+    );
     for (k, d) in directions.iter().enumerate() {
         let shifted = |s: f64| -> Vec<Vec<f32>> {
-            base.iter().zip(d).map(|(b, dv)| b.iter().zip(dv).map(|(&x, &v)| (x as f64 + s * v as f64) as f32).collect()).collect()
+            base.iter()
+                .zip(d)
+                .map(|(b, dv)| {
+                    b.iter()
+                        .zip(dv)
+                        .map(|(&x, &v)| (x as f64 + s * v as f64) as f32)
+                        .collect()
+                })
+                .collect()
         };
-        let an: f64 = grads.iter().flatten().zip(d.iter().flatten()).map(|(&a, &b)| a as f64 * b as f64).sum();
+        let an: f64 = grads
+            .iter()
+            .flatten()
+            .zip(d.iter().flatten())
+            .map(|(&a, &b)| a as f64 * b as f64)
+            .sum();
         // Central differences at each step size; the best agreement counts (float32 networks
         // trade ReLU-kink crossings at large steps against round-off at small ones).
         let (mut fd, mut rel) = (0.0, f64::INFINITY);
@@ -77,13 +150,23 @@ fn check(g: &Graph, loss: Tensor, wrt: &[Tensor], feeds: &[(String, DynValue)], 
                 (fd, rel) = (f, r);
             }
         }
-        let what = if k < wrt.len() { g.name(wrt[k]).to_string() } else { "all, along the gradient".into() };
+        let what = if k < wrt.len() {
+            g.name(wrt[k]).to_string()
+        } else {
+            "all, along the gradient".into()
+        };
         if k < wrt.len() && grads[k].iter().all(|&x| x == 0.0) {
             // A tensor the loss does not reach: the finite difference must vanish too.
-            assert!(fd.abs() < 1e-4, "{label}: {what}: zero gradient but finite difference {fd:.3e}");
+            assert!(
+                fd.abs() < 1e-4,
+                "{label}: {what}: zero gradient but finite difference {fd:.3e}"
+            );
             continue;
         }
-        assert!(an.abs() > 1e-6 || fd.abs() > 1e-6, "{label}: {what}: zero directional derivative, nothing is checked");
+        assert!(
+            an.abs() > 1e-6 || fd.abs() > 1e-6,
+            "{label}: {what}: zero directional derivative, nothing is checked"
+        );
         if std::env::var("RMI_GRAD_DEBUG").is_ok() {
             println!("{label}: {what}: an {an:.6e} fd {fd:.6e} rel {rel:.2e}");
             continue;
@@ -98,7 +181,13 @@ fn check(g: &Graph, loss: Tensor, wrt: &[Tensor], feeds: &[(String, DynValue)], 
 /// A graph with `x` as a parameter (so its gradient is checked too) and a linear probe loss.
 fn probe(g: &mut Graph, y: Tensor, seed: u64) -> Tensor {
     let shape: Vec<usize> = g.shape(y).iter().map(|d| d.unwrap() as usize).collect();
-    let r = g.constant_f32("probe", &shape, &nn_util::rand_vec(seed, shape.iter().product())).unwrap();
+    let r = g
+        .constant_f32(
+            "probe",
+            &shape,
+            &nn_util::rand_vec(seed, shape.iter().product()),
+        )
+        .unwrap();
     g.dot(y, r).unwrap()
 }
 
@@ -148,7 +237,14 @@ fn batch_norm_relu_relu6_add_backward() {
     let r = g.relu(y).unwrap();
     let z = g.add(a, r).unwrap();
     let l = probe(&mut g, z, 6);
-    check(&g, l, &[x, s, b], &[], &[1e-3], "batchnorm + relu6 + relu + add");
+    check(
+        &g,
+        l,
+        &[x, s, b],
+        &[],
+        &[1e-3],
+        "batchnorm + relu6 + relu + add",
+    );
 }
 
 #[test]
@@ -161,7 +257,14 @@ fn max_pool_and_global_avg_pool_backward() {
     let b = g.param("fc.b", pv(&[3], 3, 1.0, 0.0)).unwrap();
     let y = g.linear(a, w, b).unwrap();
     let l = probe(&mut g, y, 4);
-    check(&g, l, &[x, w, b], &[], &[1e-3], "maxpool + global avg pool + linear");
+    check(
+        &g,
+        l,
+        &[x, w, b],
+        &[],
+        &[1e-3],
+        "maxpool + global avg pool + linear",
+    );
 }
 
 #[test]
@@ -175,7 +278,14 @@ fn upsample_concat_slice_reshape_transpose_backward() {
     let t = g.transpose(s, &[0, 2, 3, 1]).unwrap();
     let r = g.reshape(t, &[8, 12]).unwrap();
     let l = probe(&mut g, r, 3);
-    check(&g, l, &[x, x2], &[], &[1e-2], "upsample + concat + slice + transpose + reshape");
+    check(
+        &g,
+        l,
+        &[x, x2],
+        &[],
+        &[1e-2],
+        "upsample + concat + slice + transpose + reshape",
+    );
 }
 
 #[test]
@@ -188,24 +298,242 @@ fn gather_nd_and_huber_backward_with_duplicate_indices() {
         let qa = g.gather_nd(q, a).unwrap();
         let l = g.huber_loss(qa, t, delta).unwrap();
         let feeds = vec![
-            ("a".to_string(), rmi::nn::runtime::tensor_i64(&[3, 2], vec![1, 2, 1, 2, 3, 4]).unwrap()),
-            ("t".to_string(), tensor_f32(&[3], vec![0.5, -1.5, 2.0]).unwrap()),
+            (
+                "a".to_string(),
+                rmi::nn::runtime::tensor_i64(&[3, 2], vec![1, 2, 1, 2, 3, 4]).unwrap(),
+            ),
+            (
+                "t".to_string(),
+                tensor_f32(&[3], vec![0.5, -1.5, 2.0]).unwrap(),
+            ),
         ];
-        check(&g, l, &[q], &feeds, &[1e-2], &format!("gathernd + huber delta {delta}"));
+        check(
+            &g,
+            l,
+            &[q],
+            &feeds,
+            &[1e-2],
+            &format!("gathernd + huber delta {delta}"),
+        );
     }
 }
 
-#[test]
-fn whole_q_network_gradient_matches_finite_differences() {
-    let bb = match std::env::var("RMI_GRAD_BB").as_deref() { Ok("resnet") => rmi::nn::backbone::BackboneKind::ResNet50, _ => rmi::nn::backbone::BackboneKind::EfficientNetLite0 };
-    let pre = std::env::var("RMI_GRAD_RANDOM").is_err();
-    let cfg = QNetConfig { height: 32, width: 32, batch: 2, hidden: 8, backbone: bb, pretrained: pre, ..QNetConfig::default() };
-    let net = QNetwork::new(cfg, None).unwrap();
+/// Whole-network check: analytic gradients from ONNX Runtime (float32) against central
+/// differences of the float64 reference interpreter, along unit directions per tensor (half
+/// random, half along its gradient) and along the whole gradient.
+fn check_against_reference(
+    g: &Graph,
+    loss: Tensor,
+    wrt: &[Tensor],
+    feeds: &[(String, DynValue)],
+    ref_feeds: &HashMap<String, ArrayD<f64>>,
+    every: usize,
+    label: &str,
+) -> f64 {
+    let bytes = gradient_model(g, loss, wrt).unwrap().to_bytes();
+    nn_util::onnx_check(&bytes);
+    let mut m = Model::load(
+        &bytes,
+        &SessionOptions {
+            threads: 1,
+            optimize: true,
+        },
+    )
+    .unwrap();
+    let base: Vec<Vec<f32>> = wrt
+        .iter()
+        .map(|&p| g.value(p).unwrap().data.clone())
+        .collect();
+    let (l32, grads) = run(&mut m, g, wrt, &base, feeds);
+    let ref_loss = |d: &[Vec<f64>], s: f64| -> f64 {
+        let ov: HashMap<Tensor, Vec<f64>> = wrt
+            .iter()
+            .zip(&base)
+            .zip(d)
+            .map(|((&p, b), dv)| {
+                (
+                    p,
+                    b.iter().zip(dv).map(|(&x, &v)| x as f64 + s * v).collect(),
+                )
+            })
+            .collect();
+        evaluate(g, ref_feeds, &ov).unwrap()[&loss]
+            .iter()
+            .next()
+            .copied()
+            .unwrap()
+    };
+    let zero: Vec<Vec<f64>> = base.iter().map(|b| vec![0.0; b.len()]).collect();
+    let l64 = ref_loss(&zero, 0.0);
+    assert!(
+        (l64 - l32).abs() <= 1e-4 * l64.abs().max(1.0),
+        "{label}: ONNX Runtime loss {l32} vs reference {l64}"
+    );
+    let unit = |v: Vec<f64>| -> Vec<f64> {
+        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
+        v.into_iter().map(|x| x / n).collect()
+    };
+    let mut dirs: Vec<(String, Vec<Vec<f64>>)> = Vec::new();
+    // Every `every`-th tensor (the reference interpreter is slow), then the whole gradient.
+    for i in (0..wrt.len()).step_by(every) {
+        let mut d = zero.clone();
+        let r = unit(
+            nn_util::rand_vec(100 + i as u64, base[i].len())
+                .into_iter()
+                .map(f64::from)
+                .collect(),
+        );
+        let gi = unit(grads[i].iter().map(|&x| x as f64).collect());
+        // 2 g + r never cancels, even for a one-element tensor.
+        d[i] = unit(r.iter().zip(&gi).map(|(a, b)| a + 2.0 * b).collect());
+        dirs.push((g.name(wrt[i]).to_string(), d));
+    }
+    let all = unit(grads.iter().flatten().map(|&x| x as f64).collect());
+    let mut off = 0;
+    dirs.push((
+        "all, along the gradient".into(),
+        grads
+            .iter()
+            .map(|gv| {
+                let s = all[off..off + gv.len()].to_vec();
+                off += gv.len();
+                s
+            })
+            .collect(),
+    ));
+    let h = 1e-5;
+    let mut worst: f64 = 0.0;
+    for (what, d) in &dirs {
+        let fd = (ref_loss(d, h) - ref_loss(d, -h)) / (2.0 * h);
+        let an: f64 = grads
+            .iter()
+            .flatten()
+            .zip(d.iter().flatten())
+            .map(|(&a, &b)| a as f64 * b)
+            .sum();
+        let rel = (fd - an).abs() / fd.abs().max(an.abs()).max(1e-12);
+        assert!(an.abs() > 1e-9 || fd.abs() > 1e-9, "{label}: {what}: zero directional derivative ({an:e}, {fd:e}, loss {l64}), nothing is checked");
+        assert!(rel < 1e-3, "{label}: {what}: analytic {an:.7e} vs finite difference {fd:.7e} (relative error {rel:.2e})");
+        worst = worst.max(rel);
+    }
+    println!(
+        "{label}: {} directions, worst relative error {worst:.2e}",
+        dirs.len()
+    );
+    worst
+}
+
+fn q_feeds(net: &QNetwork, place: bool) -> (Vec<(String, DynValue)>, HashMap<String, ArrayD<f64>>) {
     let mut img = Array3::<u8>::zeros((32, 32, 3));
     for ((y, x, c), v) in img.indexed_iter_mut() {
         *v = ((y * 7 + x * 13 + c * 50) % 256) as u8;
     }
     let img2 = img.mapv(|v| 255 - v);
-    let feeds = net.batch(&[img.view(), img2.view()], None, &[(3, 5), (30, 17)], &[0.7, -0.4]).unwrap();
-    check(net.graph(), net.loss(), net.trainable(), &feeds, &std::env::var("RMI_GRAD_STEPS").ok().map(|s| s.split(',').map(|x| x.parse().unwrap()).collect::<Vec<f64>>()).unwrap_or(vec![3e-3, 1e-3, 3e-4]), "Q-network (Lite0 trunk, 32x32)");
+    let imgs = [img.view(), img2.view()];
+    let goals = [img2.view(), img.view()];
+    let actions = [(3usize, 5usize), (30, 17)];
+    let targets = [0.7f32, -0.4];
+    let feeds = net
+        .batch(
+            &imgs,
+            if place { Some(&goals) } else { None },
+            &actions,
+            &targets,
+        )
+        .unwrap();
+    let stack = |fr: &[ndarray::ArrayView3<u8>]| {
+        ArrayD::from_shape_vec(
+            IxDyn(&[2, 32, 32, 3]),
+            fr.iter()
+                .flat_map(|f| f.iter().map(|&v| v as f64))
+                .collect(),
+        )
+        .unwrap()
+    };
+    let mut r = HashMap::new();
+    r.insert(qnet::IMAGE.to_string(), stack(&imgs));
+    if place {
+        r.insert(qnet::GOAL.to_string(), stack(&goals));
+    }
+    r.insert(
+        qnet::ACTION.to_string(),
+        ArrayD::from_shape_vec(IxDyn(&[2, 2]), vec![3.0, 5.0, 30.0, 17.0]).unwrap(),
+    );
+    r.insert(
+        qnet::TARGET.to_string(),
+        ArrayD::from_shape_vec(IxDyn(&[2]), vec![0.7, -0.4]).unwrap(),
+    );
+    (feeds, r)
+}
+
+#[test]
+fn whole_q_network_gradient_matches_finite_differences() {
+    let cfg = QNetConfig {
+        height: 32,
+        width: 32,
+        batch: 2,
+        hidden: 8,
+        huber_delta: 10.0,
+        ..QNetConfig::default()
+    };
+    let net = QNetwork::new(cfg, None).unwrap();
+    let (feeds, rf) = q_feeds(&net, false);
+    check_against_reference(
+        net.graph(),
+        net.loss(),
+        net.trainable(),
+        &feeds,
+        &rf,
+        1,
+        "Q-network (pretrained Lite0 trunk, 32x32)",
+    );
+}
+
+#[test]
+fn place_q_network_gradient_matches_finite_differences() {
+    let cfg = QNetConfig {
+        height: 32,
+        width: 32,
+        batch: 2,
+        hidden: 8,
+        huber_delta: 10.0,
+        place: true,
+        ..QNetConfig::default()
+    };
+    let net = QNetwork::new(cfg, None).unwrap();
+    let (feeds, rf) = q_feeds(&net, true);
+    check_against_reference(
+        net.graph(),
+        net.loss(),
+        net.trainable(),
+        &feeds,
+        &rf,
+        3,
+        "place Q-network (shared trunk, 32x32)",
+    );
+}
+
+#[test]
+fn resnet50_trunk_q_network_gradient_matches_finite_differences() {
+    let cfg = QNetConfig {
+        height: 32,
+        width: 32,
+        batch: 2,
+        hidden: 8,
+        huber_delta: 10.0,
+        backbone: BackboneKind::ResNet50,
+        pretrained: false,
+        ..QNetConfig::default()
+    };
+    let net = QNetwork::new(cfg, None).unwrap();
+    let (feeds, rf) = q_feeds(&net, false);
+    check_against_reference(
+        net.graph(),
+        net.loss(),
+        net.trainable(),
+        &feeds,
+        &rf,
+        8,
+        "Q-network (random ResNet-50 trunk, 32x32)",
+    );
 }

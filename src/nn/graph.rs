@@ -256,6 +256,14 @@ impl Graph {
         self.names.get(name).copied()
     }
 
+    /// (node name, output tensor) of every node, in order (for debugging and reports).
+    pub fn nodes_debug(&self) -> Vec<(String, Tensor)> {
+        self.nodes
+            .iter()
+            .map(|n| (n.name.clone(), n.output))
+            .collect()
+    }
+
     /// The graph's parameters, in creation order.
     pub fn params(&self) -> &[Tensor] {
         &self.params
@@ -759,7 +767,15 @@ impl Graph {
     /// sum(x * r): a scalar; `r` must have x's (fixed) shape.
     pub fn dot(&mut self, x: Tensor, r: Tensor) -> Result<Tensor> {
         if self.shape(x) != self.shape(r) || self.shape(x).iter().any(|d| d.is_none()) {
-            return Err(graph_err("Dot", format!("{} and {} must have the same fixed shape", fmt_shape(self.shape(x)), fmt_shape(self.shape(r)))).into());
+            return Err(graph_err(
+                "Dot",
+                format!(
+                    "{} and {} must have the same fixed shape",
+                    fmt_shape(self.shape(x)),
+                    fmt_shape(self.shape(r))
+                ),
+            )
+            .into());
         }
         self.node(Op::Dot, vec![x, r], vec![], DType::F32)
     }
@@ -986,7 +1002,12 @@ fn emit_node(g: &Graph, node: &Node, em: &mut Emitter, keep_pool_indices: bool) 
         }
         Op::Dot => {
             let m = em.op("Mul", &ins, vec![]);
-            em.node_to("ReduceSum", &[&m], &[&y], vec![AttributeProto::int("keepdims", 0)]);
+            em.node_to(
+                "ReduceSum",
+                &[&m],
+                &[&y],
+                vec![AttributeProto::int("keepdims", 0)],
+            );
         }
         Op::Softmax => em.node_to(
             "Softmax",

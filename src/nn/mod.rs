@@ -18,6 +18,7 @@ pub mod graph;
 pub mod imagenet;
 pub mod onnx;
 pub mod qnet;
+pub mod reference;
 pub mod runtime;
 pub mod torch;
 pub mod train;

@@ -79,7 +79,12 @@ impl QNetwork {
     /// Builds the network; `weights` overrides the backbone's default trunk weights
     /// (`Some` of a missing file is an error; ResNet-50 without weights is random).
     pub fn new(cfg: QNetConfig, weights: Option<&Path>) -> Result<Self> {
-        if cfg.height % 8 != 0 || cfg.width % 8 != 0 || cfg.height < 32 || cfg.width < 32 || cfg.batch == 0 {
+        if cfg.height % 8 != 0
+            || cfg.width % 8 != 0
+            || cfg.height < 32
+            || cfg.width < 32
+            || cfg.batch == 0
+        {
             return Err(Error::InputShape {
                 name: "Q-network config".into(),
                 expected: "height and width multiples of 8, at least 32; batch >= 1".into(),
@@ -100,7 +105,9 @@ impl QNetwork {
         let image = g.input(IMAGE, DType::U8, &shape)?;
         let x = g.preprocess(image, mean, std)?;
         // Trunk parameters are created once and shared by both images of the place variant.
-        let mut feats = g.scoped("trunk", |g| cfg.backbone.build(g, x, &mut wts, Cut::Stride8))?;
+        let mut feats = g.scoped("trunk", |g| {
+            cfg.backbone.build(g, x, &mut wts, Cut::Stride8)
+        })?;
         wts.finish(false)?;
         if cfg.place {
             let goal = g.input(GOAL, DType::U8, &shape)?;
@@ -110,9 +117,24 @@ impl QNetwork {
         }
         let c = g.shape(feats)[1].unwrap_or(0) as usize;
         let mut hw = Weights::random("Q-network head", cfg.seed ^ 0x5eed);
-        let w1 = hw.param(&mut g, "head.conv1.weight", &[cfg.hidden, c, 3, 3], Init::He)?;
-        let b1 = hw.param(&mut g, "head.conv1.bias", &[cfg.hidden], Init::Uniform(c * 9))?;
-        let w2 = hw.param(&mut g, "head.conv2.weight", &[1, cfg.hidden, 1, 1], Init::Uniform(cfg.hidden))?;
+        let w1 = hw.param(
+            &mut g,
+            "head.conv1.weight",
+            &[cfg.hidden, c, 3, 3],
+            Init::He,
+        )?;
+        let b1 = hw.param(
+            &mut g,
+            "head.conv1.bias",
+            &[cfg.hidden],
+            Init::Uniform(c * 9),
+        )?;
+        let w2 = hw.param(
+            &mut g,
+            "head.conv2.weight",
+            &[1, cfg.hidden, 1, 1],
+            Init::Uniform(cfg.hidden),
+        )?;
         let b2 = hw.param(&mut g, "head.conv2.bias", &[1], Init::Uniform(cfg.hidden))?;
         let y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
         let y = g.relu(y)?;
@@ -134,7 +156,12 @@ impl QNetwork {
                 !n.ends_with("running_mean") && !n.ends_with("running_var")
             })
             .collect();
-        Ok(QNetwork { cfg, graph: g, loss, trainable })
+        Ok(QNetwork {
+            cfg,
+            graph: g,
+            loss,
+            trainable,
+        })
     }
 
     /// The configuration.
@@ -175,19 +202,36 @@ impl QNetwork {
 
     /// A trainer of all trainable parameters with Adam.
     pub fn trainer(&self, lr: f32, opts: &SessionOptions) -> Result<Trainer> {
-        Trainer::new(&self.graph, self.loss, &self.trainable, Adam::default(), lr, opts)
+        Trainer::new(
+            &self.graph,
+            self.loss,
+            &self.trainable,
+            Adam::default(),
+            lr,
+            opts,
+        )
     }
 
     /// Frames (each (H, W, 3)) as the u8 image tensor, checking count and size.
     pub fn frames_tensor(&self, name: &str, frames: &[ArrayView3<'_, u8>]) -> Result<DynValue> {
         let (h, w, n) = (self.cfg.height, self.cfg.width, self.cfg.batch);
         if frames.len() != n {
-            return Err(Error::InputShape { name: name.into(), expected: format!("{n} frames (the batch size)"), got: format!("{}", frames.len()) }.into());
+            return Err(Error::InputShape {
+                name: name.into(),
+                expected: format!("{n} frames (the batch size)"),
+                got: format!("{}", frames.len()),
+            }
+            .into());
         }
         let mut data = Vec::with_capacity(n * h * w * 3);
         for (i, f) in frames.iter().enumerate() {
             if f.dim() != (h, w, 3) {
-                return Err(Error::InputShape { name: format!("{name} frame {i}"), expected: format!("({h}, {w}, 3)"), got: format!("{:?}", f.dim()) }.into());
+                return Err(Error::InputShape {
+                    name: format!("{name} frame {i}"),
+                    expected: format!("({h}, {w}, 3)"),
+                    got: format!("{:?}", f.dim()),
+                }
+                .into());
             }
             data.extend(f.iter().copied());
         }
@@ -207,17 +251,41 @@ impl QNetwork {
         let mut out = vec![(IMAGE.to_string(), self.frames_tensor(IMAGE, images)?)];
         match (self.cfg.place, goals) {
             (true, Some(gs)) => out.push((GOAL.to_string(), self.frames_tensor(GOAL, gs)?)),
-            (true, None) => return Err(Error::InputShape { name: GOAL.into(), expected: "goal prototype frames (place network)".into(), got: "none".into() }.into()),
-            (false, Some(_)) => return Err(Error::InputShape { name: GOAL.into(), expected: "no goal frames (not a place network)".into(), got: "goal frames".into() }.into()),
+            (true, None) => {
+                return Err(Error::InputShape {
+                    name: GOAL.into(),
+                    expected: "goal prototype frames (place network)".into(),
+                    got: "none".into(),
+                }
+                .into())
+            }
+            (false, Some(_)) => {
+                return Err(Error::InputShape {
+                    name: GOAL.into(),
+                    expected: "no goal frames (not a place network)".into(),
+                    got: "goal frames".into(),
+                }
+                .into())
+            }
             (false, None) => {}
         }
         if actions.len() != n || targets.len() != n {
-            return Err(Error::InputShape { name: "actions/targets".into(), expected: format!("{n} each"), got: format!("{} and {}", actions.len(), targets.len()) }.into());
+            return Err(Error::InputShape {
+                name: "actions/targets".into(),
+                expected: format!("{n} each"),
+                got: format!("{} and {}", actions.len(), targets.len()),
+            }
+            .into());
         }
         let mut a = Vec::with_capacity(2 * n);
         for &(r, c) in actions {
             if r >= self.cfg.height || c >= self.cfg.width {
-                return Err(Error::InputShape { name: ACTION.into(), expected: format!("pixels inside {}x{}", self.cfg.height, self.cfg.width), got: format!("({r}, {c})") }.into());
+                return Err(Error::InputShape {
+                    name: ACTION.into(),
+                    expected: format!("pixels inside {}x{}", self.cfg.height, self.cfg.width),
+                    got: format!("({r}, {c})"),
+                }
+                .into());
             }
             a.extend([r as i64, c as i64]);
         }
@@ -236,6 +304,8 @@ fn share_trunk(g: &mut Graph, cfg: &QNetConfig, x: Tensor) -> Result<Tensor> {
 
 /// Reads the Q map (N, H, W) of a forward model's output.
 pub fn q_map(out: &std::collections::HashMap<String, DynValue>) -> Result<(Vec<usize>, Vec<f32>)> {
-    let v = out.get(Q).ok_or_else(|| super::graph_err("QNetwork", "no q output"))?;
+    let v = out
+        .get(Q)
+        .ok_or_else(|| super::graph_err("QNetwork", "no q output"))?;
     read_f32(v)
 }

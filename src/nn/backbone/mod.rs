@@ -199,7 +199,10 @@ impl Weights {
     /// Hands out the parameters already in the graph, by name (weight sharing between two
     /// branches built by the same code).
     pub fn shared(arch: &str) -> Self {
-        Weights { share: true, ..Self::random(arch, 0) }
+        Weights {
+            share: true,
+            ..Self::random(arch, 0)
+        }
     }
 
     /// Values from a checkpoint; parameters it lacks are reported by [`Weights::finish`].
@@ -258,7 +261,11 @@ impl Weights {
             })?;
             let want: Vec<Option<i64>> = shape.iter().map(|&d| Some(d as i64)).collect();
             if g.shape(t) != want.as_slice() {
-                return Err(super::graph_err("shared weights", format!("{name} has another shape")).into());
+                return Err(super::graph_err(
+                    "shared weights",
+                    format!("{name} has another shape"),
+                )
+                .into());
             }
             return Ok(t);
         }
