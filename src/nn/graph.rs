@@ -800,14 +800,46 @@ impl Graph {
         )
     }
 
-    /// Writes the inference model: inputs, parameters as initializers, the named outputs.
+    /// Indices of the nodes the named outputs depend on.
+    fn needed_nodes(&self) -> std::collections::HashSet<usize> {
+        let mut needed = std::collections::HashSet::new();
+        let mut stack: Vec<Tensor> = self.outputs.iter().map(|(_, t)| *t).collect();
+        while let Some(t) = stack.pop() {
+            if let Source::Node(i) = self.info(t).source {
+                if needed.insert(i) {
+                    stack.extend(self.nodes[i].inputs.iter().copied());
+                }
+            }
+        }
+        needed
+    }
+
+    /// Writes the inference model: the inputs and parameters the named outputs depend on
+    /// (parameters as initializers), and the outputs.
     pub fn to_onnx(&self) -> Result<ModelProto> {
+        let needed = self.needed_nodes();
+        let used: std::collections::HashSet<Tensor> = needed
+            .iter()
+            .flat_map(|&i| self.nodes[i].inputs.iter().copied())
+            .chain(self.outputs.iter().map(|(_, t)| *t))
+            .collect();
         let mut em = Emitter::new(self);
         for p in &self.params {
-            em.initializer_param(*p);
+            if used.contains(p) {
+                em.initializer_param(*p);
+            }
         }
-        self.emit_forward(&mut em, false)?;
-        let inputs = self.inputs.iter().map(|&t| em.value_info(t)).collect();
+        for (t, c) in &self.consts {
+            if used.contains(t) {
+                em.inits.push(c.clone());
+            }
+        }
+        for (i, node) in self.nodes.iter().enumerate() {
+            if needed.contains(&i) {
+                emit_node(self, node, &mut em, false)?;
+            }
+        }
+        let inputs = self.inputs.iter().filter(|t| used.contains(t)).map(|&t| em.value_info(t)).collect();
         let mut outputs = Vec::new();
         for (name, t) in &self.outputs {
             em.identity(self.name(*t), name);
@@ -816,8 +848,8 @@ impl Graph {
         Ok(em.finish(inputs, outputs))
     }
 
-    /// Emits every node's forward ONNX nodes. With `keep_pool_indices`, MaxPool also outputs
-    /// its argmax indices (needed by the backward pass).
+    /// Emits every node's forward ONNX nodes (and the constants). With `keep_pool_indices`,
+    /// MaxPool also outputs its argmax indices (needed by the backward pass).
     pub(crate) fn emit_forward(&self, em: &mut Emitter, keep_pool_indices: bool) -> Result<()> {
         for c in self.consts.values() {
             em.inits.push(c.clone());

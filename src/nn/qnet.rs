@@ -193,11 +193,7 @@ impl QNetwork {
     pub fn forward_model(&self, opts: &SessionOptions) -> Result<Model> {
         let mut g = self.graph.clone();
         g.outputs.retain(|(n, _)| n == Q);
-        let mut proto = g.to_onnx()?;
-        if let Some(gp) = proto.graph.as_mut() {
-            gp.input.retain(|i| i.name == IMAGE || i.name == GOAL);
-        }
-        Model::load(&proto.to_bytes(), opts)
+        Model::load(&g.to_onnx()?.to_bytes(), opts)
     }
 
     /// A trainer of all trainable parameters with Adam.

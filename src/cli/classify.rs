@@ -1,0 +1,44 @@
+//! `rmi classify IMAGE...`: top-5 ImageNet classes of each image with a backbone, to check a
+//! backbone's architecture, weights and preprocessing by eye.
+
+use std::path::PathBuf;
+
+use crate::nn::backbone::BackboneKind;
+use crate::nn::imagenet::{labels, load_image, Classifier};
+use crate::Result;
+
+/// Arguments of `rmi classify`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// PNG images to classify.
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// Backbone: efficientnet-lite0 (ImageNet weights from scripts/setup.sh) or resnet50.
+    #[arg(long, default_value = "efficientnet-lite0")]
+    pub backbone: String,
+    /// A PyTorch checkpoint (legacy or zip format) to use instead of the default weights.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// How many classes to print per image.
+    #[arg(long, default_value_t = 5)]
+    pub top: usize,
+}
+
+/// Prints the top classes of each image with their probabilities.
+pub fn run(args: Args) -> Result<()> {
+    let kind = BackboneKind::parse(&args.backbone)?;
+    if kind == BackboneKind::ResNet50 && args.weights.is_none() {
+        eprintln!("note: resnet50 has no bundled weights; pass --weights FILE (torchvision checkpoint), classes below are from a random network");
+    }
+    let mut c = Classifier::new(kind, args.weights.as_deref())?;
+    let names = labels();
+    for path in &args.images {
+        let img = load_image(path)?;
+        let top = c.top_k(&[img.view()], args.top.max(1))?;
+        println!("{}", path.display());
+        for (i, p) in &top[0] {
+            println!("  {p:>7.4}  {} (class {i})", names[*i]);
+        }
+    }
+    Ok(())
+}
