@@ -99,7 +99,7 @@ fn check(
         d[i] = unit(
             r.iter()
                 .zip(&gi)
-                .map(|(&a, &b)| a as f64 + if has_grad { b as f64 } else { 0.0 })
+                .map(|(&a, &b)| a as f64 + if has_grad { 2.0 * b as f64 } else { 0.0 })
                 .collect(),
         );
         directions.push(d);
@@ -222,6 +222,54 @@ fn conv_backward_depthwise_strided_same_padding() {
     let y = g.conv(x, w, None, 2, Padding::Same, 4).unwrap();
     let l = probe(&mut g, y, 4);
     check(&g, l, &[x, w], &[], &[1e-2], "depthwise 5x5 s2 same");
+}
+
+#[test]
+fn conv_backward_pointwise_and_depthwise_fast_paths() {
+    // 1x1 (MatMul path), depthwise stride 1 (flipped-kernel Conv), depthwise with a symbolic
+    // batch (per-tap Slice path).
+    let mut g = Graph::new();
+    let x = g.param("x", pv(&[2, 3, 6, 5], 1, 1.0, 0.0)).unwrap();
+    let w1 = g.param("w1", pv(&[4, 3, 1, 1], 2, 0.5, 0.0)).unwrap();
+    let y = g.conv(x, w1, None, 1, Padding::Same, 1).unwrap();
+    let wd = g.param("wd", pv(&[4, 1, 3, 3], 3, 0.5, 0.0)).unwrap();
+    let y = g.conv(y, wd, None, 1, Padding::Same, 4).unwrap();
+    let l = probe(&mut g, y, 4);
+    check(&g, l, &[x, w1, wd], &[], &[1e-2], "1x1 + depthwise 3x3 s1");
+
+    let mut g = Graph::new();
+    let xi = g
+        .input("xi", DType::F32, &[None, Some(3), Some(7), Some(7)])
+        .unwrap();
+    let wd = g.param("wd", pv(&[3, 1, 5, 5], 3, 0.5, 0.0)).unwrap();
+    let y = g.conv(xi, wd, None, 2, Padding::Same, 3).unwrap();
+    let r = g.global_avg_pool(y).unwrap();
+    let tw = g.param("fc.w", pv(&[1, 3], 5, 1.0, 0.0)).unwrap();
+    let tb = g.param("fc.b", pv(&[1], 6, 1.0, 0.0)).unwrap();
+    let q = g.linear(r, tw, tb).unwrap();
+    let idx = g.input("idx", DType::I64, &[None, Some(1)]).unwrap();
+    let t = g.input("t", DType::F32, &[None]).unwrap();
+    let qa = g.gather_nd(q, idx).unwrap();
+    let l = g.huber_loss(qa, t, 10.0).unwrap();
+    let feeds = vec![
+        (
+            "xi".to_string(),
+            tensor_f32(&[2, 3, 7, 7], nn_util::rand_vec(9, 294)).unwrap(),
+        ),
+        (
+            "idx".to_string(),
+            rmi::nn::runtime::tensor_i64(&[2, 1], vec![0, 0]).unwrap(),
+        ),
+        ("t".to_string(), tensor_f32(&[2], vec![0.3, -0.2]).unwrap()),
+    ];
+    check(
+        &g,
+        l,
+        &[wd, tw, tb],
+        &feeds,
+        &[1e-2],
+        "depthwise 5x5 s2, symbolic batch",
+    );
 }
 
 #[test]

@@ -13,12 +13,26 @@ use rmi::nn::torch::StateDict;
 fn legacy_lite0_checkpoint_reads_all_tensors_contiguously() {
     let path = BackboneKind::EfficientNetLite0.default_weights().unwrap();
     let sd = StateDict::load(&path).unwrap();
-    assert_eq!(sd.tensors.len(), 296, "the state dict lists 296 tensors (num_batches_tracked included)");
-    let n: usize = sd.tensors.iter().filter(|(k, _)| !k.ends_with("num_batches_tracked")).map(|(_, v)| v.data.len()).sum();
+    assert_eq!(
+        sd.tensors.len(),
+        296,
+        "the state dict lists 296 tensors (num_batches_tracked included)"
+    );
+    let n: usize = sd
+        .tensors
+        .iter()
+        .filter(|(k, _)| !k.ends_with("num_batches_tracked"))
+        .map(|(_, v)| v.data.len())
+        .sum();
     assert!((4_600_000..4_700_000).contains(&n), "{n} values");
     let stem = sd.get("_conv_stem.weight").unwrap();
     assert_eq!(stem.shape, vec![32, 3, 3, 3]);
-    assert!(sd.get("_fc.bias").unwrap().data.iter().all(|v| v.is_finite()));
+    assert!(sd
+        .get("_fc.bias")
+        .unwrap()
+        .data
+        .iter()
+        .all(|v| v.is_finite()));
 }
 
 /// Writes a zip-format checkpoint the way torch.save does (data.pkl with persistent storage
@@ -57,8 +71,17 @@ with zipfile.ZipFile(sys.argv[1], "w") as z:
     z.writestr("archive/data/1", struct.pack("<q", 42))
     z.writestr("archive/version", "3\n")
 "#;
-    let out = Command::new(nn_util::python()).arg("-c").arg(script).arg(path).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(nn_util::python())
+        .arg("-c")
+        .arg(script)
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]

@@ -51,33 +51,69 @@ fn time<F: FnMut() -> Result<()>>(reps: usize, mut f: F) -> Result<f64> {
 /// Runs the benchmark and prints its figures.
 pub fn run(args: Args) -> Result<()> {
     let kind = BackboneKind::parse(&args.backbone)?;
-    let opts = SessionOptions { threads: args.threads, optimize: true };
+    let opts = SessionOptions {
+        threads: args.threads,
+        optimize: true,
+    };
     let (n, s) = (args.batch, args.size);
-    let cfg = QNetConfig { backbone: kind, height: s, width: s, batch: n, pretrained: kind == BackboneKind::EfficientNetLite0, ..QNetConfig::default() };
+    let cfg = QNetConfig {
+        backbone: kind,
+        height: s,
+        width: s,
+        batch: n,
+        pretrained: kind == BackboneKind::EfficientNetLite0,
+        ..QNetConfig::default()
+    };
     let net = QNetwork::new(cfg, None)?;
     let frames: Vec<Array3<u8>> = (0..n)
-        .map(|i| Array3::from_shape_fn((s, s, 3), |(y, x, c)| ((y * 3 + x * 5 + c * 70 + i * 11) % 256) as u8))
+        .map(|i| {
+            Array3::from_shape_fn((s, s, 3), |(y, x, c)| {
+                ((y * 3 + x * 5 + c * 70 + i * 11) % 256) as u8
+            })
+        })
         .collect();
     let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
     let actions: Vec<(usize, usize)> = (0..n).map(|i| ((i * 37) % s, (i * 91) % s)).collect();
     let targets: Vec<f32> = (0..n).map(|i| (i as f32 * 0.1).sin()).collect();
     let batch = net.batch(&views, None, &actions, &targets)?;
-    let feeds: Vec<(&str, &ort::value::DynValue)> = batch.iter().map(|(k, v)| (k.as_str(), v)).collect();
+    let feeds: Vec<(&str, &ort::value::DynValue)> =
+        batch.iter().map(|(k, v)| (k.as_str(), v)).collect();
 
     let mut fwd = net.forward_model(&opts)?;
-    let image = batch.iter().find(|(k, _)| k == IMAGE).map(|(_, v)| v).ok_or_else(|| crate::Error::Usage("no image input".into()))?;
-    let t_fwd = time(args.reps, || fwd.run(vec![(IMAGE.to_string(), image)]).map(|_| ()))?;
+    let image = batch
+        .iter()
+        .find(|(k, _)| k == IMAGE)
+        .map(|(_, v)| v)
+        .ok_or_else(|| crate::Error::Usage("no image input".into()))?;
+    let t_fwd = time(args.reps, || {
+        fwd.run(vec![(IMAGE.to_string(), image)]).map(|_| ())
+    })?;
     let mut tr = net.trainer(1e-4, &opts)?;
     let t_step = time(args.reps, || tr.step(&feeds).map(|_| ()))?;
-    println!("Q-network ({}, {s}x{s}, batch {n}), medians of {} runs:", kind.name(), args.reps);
+    println!(
+        "Q-network ({}, {s}x{s}, batch {n}), medians of {} runs:",
+        kind.name(),
+        args.reps
+    );
     println!("  forward pass      {:>9.1} ms", t_fwd * 1e3);
-    println!("  training step     {:>9.1} ms  (forward + backward + Adam, all parameters trainable)", t_step * 1e3);
+    println!(
+        "  training step     {:>9.1} ms  (forward + backward + Adam, all parameters trainable)",
+        t_step * 1e3
+    );
     println!("  step / forward    {:>9.2}  (goal <= 3.5)", t_step / t_fwd);
 
     let mut emb = CnnEmbedder::new(kind, None)?;
     emb.batch = n;
     let t_emb = time(args.reps, || emb.embed(&views).map(|_| ()))?;
-    println!("Embedder ({}, {s}x{s}, batch {n}, dim {}):", kind.name(), emb.dim());
-    println!("  {:>9.1} frames/s  ({:.1} ms per batch)", n as f64 / t_emb, t_emb * 1e3);
+    println!(
+        "Embedder ({}, {s}x{s}, batch {n}, dim {}):",
+        kind.name(),
+        emb.dim()
+    );
+    println!(
+        "  {:>9.1} frames/s  ({:.1} ms per batch)",
+        n as f64 / t_emb,
+        t_emb * 1e3
+    );
     Ok(())
 }

@@ -301,7 +301,126 @@ fn backward_node(
                     vec![AttributeProto::int("keepdims", 0)],
                 ));
             }
-            if need[0] {
+            let pointwise =
+                kh == 1 && kw == 1 && *stride == [1, 1] && *pads == [0; 4] && *groups == 1;
+            if pointwise {
+                // 1x1 conv = per-sample MatMul: y_n = W x_n over (C, H W).
+                let xr_shape = em.const_i64(&[0, c, h * wd], &[3]);
+                let dyr_shape = em.const_i64(&[0, o, h * wd], &[3]);
+                let dyr = em.op("Reshape", &[dy, &dyr_shape], vec![]);
+                let w2 = em.const_i64(&[o, c], &[2]);
+                if need[0] {
+                    let wr = em.op("Reshape", &[&name(w), &w2], vec![]);
+                    let wt = em.op(
+                        "Transpose",
+                        &[&wr],
+                        vec![AttributeProto::ints("perm", &[1, 0])],
+                    );
+                    let dx = em.op("MatMul", &[&wt, &dyr], vec![]);
+                    let sh = em.op("Shape", &[&name(x)], vec![]);
+                    out[0] = Some(em.op("Reshape", &[&dx, &sh], vec![]));
+                }
+                if need[1] {
+                    let xr = em.op("Reshape", &[&name(x), &xr_shape], vec![]);
+                    let xt = em.op(
+                        "Transpose",
+                        &[&xr],
+                        vec![AttributeProto::ints("perm", &[0, 2, 1])],
+                    );
+                    let m = em.op("MatMul", &[&dyr, &xt], vec![]); // (N, O, C)
+                    let ax = em.const_i64(&[0], &[1]);
+                    let r = em.op(
+                        "ReduceSum",
+                        &[&m, &ax],
+                        vec![AttributeProto::int("keepdims", 0)],
+                    );
+                    let ws4 = em.const_i64(&[o, c, 1, 1], &[4]);
+                    out[1] = Some(em.op("Reshape", &[&r, &ws4], vec![]));
+                }
+                return Ok(out);
+            }
+            let depthwise = *groups == c && o == c && c > 1 && *dilation == [1, 1];
+            if depthwise {
+                if need[0] {
+                    out[0] = Some(if *stride == [1, 1] {
+                        // Adjoint of a stride-1 depthwise conv: the same conv of dy with the
+                        // flipped kernel and mirrored padding.
+                        let st = em.const_i64(&[kh - 1, kw - 1], &[2]);
+                        let en = em.const_i64(&[-kh - 1, -kw - 1], &[2]);
+                        let ax = em.const_i64(&[2, 3], &[2]);
+                        let steps = em.const_i64(&[-1, -1], &[2]);
+                        let wf = em.op("Slice", &[&name(w), &st, &en, &ax, &steps], vec![]);
+                        em.op(
+                            "Conv",
+                            &[dy, &wf],
+                            vec![
+                                AttributeProto::ints(
+                                    "pads",
+                                    &[
+                                        kh - 1 - pads[0],
+                                        kw - 1 - pads[1],
+                                        kh - 1 - pads[2],
+                                        kw - 1 - pads[3],
+                                    ],
+                                ),
+                                AttributeProto::int("group", c),
+                            ],
+                        )
+                    } else {
+                        let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + kh;
+                        let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + kw;
+                        em.op(
+                            "ConvTranspose",
+                            &[dy, &name(w)],
+                            vec![
+                                AttributeProto::ints("strides", stride),
+                                AttributeProto::ints("pads", pads),
+                                AttributeProto::int("group", c),
+                                AttributeProto::ints("output_padding", &[h - full_h, wd - full_w]),
+                            ],
+                        )
+                    });
+                }
+                if need[1] && xs[0].is_some() {
+                    // Fixed batch: one grouped Conv, handled below with the general recipe.
+                } else if need[1] {
+                    // dW[c, i, j] = sum_{n, y, x} dy[n, c, y, x] xpad[n, c, s y + i, s x + j]:
+                    // one strided Slice, Mul and ReduceSum per kernel tap (any batch size).
+                    let pp = em.const_i64(&[0, 0, pads[0], pads[1], 0, 0, pads[2], pads[3]], &[8]);
+                    let xp = em.op("Pad", &[&name(x), &pp], vec![]);
+                    let ax = em.const_i64(&[2, 3], &[2]);
+                    let steps = em.const_i64(stride, &[2]);
+                    let red = em.const_i64(&[0, 2, 3], &[3]);
+                    let one = em.const_i64(&[1], &[1]);
+                    let mut taps = Vec::new();
+                    for i in 0..kh {
+                        for j in 0..kw {
+                            let st = em.const_i64(&[i, j], &[2]);
+                            let en = em.const_i64(
+                                &[i + stride[0] * (ho - 1) + 1, j + stride[1] * (wo - 1) + 1],
+                                &[2],
+                            );
+                            let xs = em.op("Slice", &[&xp, &st, &en, &ax, &steps], vec![]);
+                            let p = em.op("Mul", &[&xs, dy], vec![]);
+                            let r = em.op(
+                                "ReduceSum",
+                                &[&p, &red],
+                                vec![AttributeProto::int("keepdims", 0)],
+                            );
+                            taps.push(em.op("Unsqueeze", &[&r, &one], vec![]));
+                        }
+                    }
+                    let refs: Vec<&str> = taps.iter().map(|t| t.as_str()).collect();
+                    let cat = em.op("Concat", &refs, vec![AttributeProto::int("axis", 1)]);
+                    let ws4 = em.const_i64(&[c, 1, kh, kw], &[4]);
+                    out[1] = Some(em.op("Reshape", &[&cat, &ws4], vec![]));
+                    return Ok(out);
+                }
+                if !need[1] {
+                    return Ok(out);
+                }
+            }
+            if need[0] && !depthwise {
                 // Input gradient: ConvTranspose with the forward geometry.
                 let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
                 let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;

@@ -839,7 +839,12 @@ impl Graph {
                 emit_node(self, node, &mut em, false)?;
             }
         }
-        let inputs = self.inputs.iter().filter(|t| used.contains(t)).map(|&t| em.value_info(t)).collect();
+        let inputs = self
+            .inputs
+            .iter()
+            .filter(|t| used.contains(t))
+            .map(|&t| em.value_info(t))
+            .collect();
         let mut outputs = Vec::new();
         for (name, t) in &self.outputs {
             em.identity(self.name(*t), name);

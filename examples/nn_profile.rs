@@ -1,0 +1,108 @@
+//! Profiles one Q-network training step with ONNX Runtime's profiler and prints the time per
+//! op type: `cargo run --example nn_profile -- SIZE BATCH`.
+use std::collections::HashMap;
+
+use rmi::nn::autodiff::{training_model, Adam};
+use rmi::nn::qnet::{QNetConfig, QNetwork};
+
+fn main() -> rmi::Result<()> {
+    let a: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|s| s.parse().expect("SIZE BATCH"))
+        .collect();
+    let (s, n) = (
+        a.first().copied().unwrap_or(128),
+        a.get(1).copied().unwrap_or(8),
+    );
+    let net = QNetwork::new(
+        QNetConfig {
+            height: s,
+            width: s,
+            batch: n,
+            ..QNetConfig::default()
+        },
+        None,
+    )?;
+    let proto = training_model(net.graph(), net.loss(), net.trainable(), Adam::default())?;
+    let env = rmi::nn::runtime::environment()?;
+    let dir = tempfile::tempdir().map_err(|e| rmi::Error::io("tempdir", e))?;
+    let prof = dir.path().join("prof");
+    let mut sess = ort::session::Session::builder(env)
+        .unwrap()
+        .with_profiling(&prof)
+        .unwrap()
+        .commit_from_memory(&proto.to_bytes())
+        .unwrap();
+    // Feed zeros for params? Use real values: build inputs by name.
+    let frames: Vec<ndarray::Array3<u8>> = (0..n)
+        .map(|i| {
+            ndarray::Array3::from_shape_fn((s, s, 3), |(y, x, c)| {
+                ((y + x * 3 + c * 50 + i) % 256) as u8
+            })
+        })
+        .collect();
+    let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+    let acts: Vec<(usize, usize)> = (0..n).map(|i| (i % s, (i * 7) % s)).collect();
+    let batch = net.batch(&views, None, &acts, &vec![0.5; n])?;
+    let mut vals: Vec<(String, ort::value::DynValue)> = batch;
+    let g = net.graph();
+    for &p in net.trainable() {
+        let v = g.value(p).unwrap();
+        let name = g.name(p).to_string();
+        vals.push((
+            name.clone(),
+            rmi::nn::runtime::tensor_f32(&v.shape, v.data.clone())?,
+        ));
+        vals.push((
+            format!("adam_m.{name}"),
+            rmi::nn::runtime::tensor_f32(&v.shape, vec![0.0; v.data.len()])?,
+        ));
+        vals.push((
+            format!("adam_v.{name}"),
+            rmi::nn::runtime::tensor_f32(&v.shape, vec![0.0; v.data.len()])?,
+        ));
+    }
+    vals.push((
+        "adam.step".into(),
+        rmi::nn::runtime::tensor_f32(&[], vec![1.0])?,
+    ));
+    vals.push((
+        "adam.lr".into(),
+        rmi::nn::runtime::tensor_f32(&[], vec![1e-3])?,
+    ));
+    for _ in 0..3 {
+        let ins: Vec<(std::borrow::Cow<str>, ort::session::SessionInputValue)> = vals
+            .iter()
+            .map(|(k, v)| (std::borrow::Cow::from(k.as_str()), v.into()))
+            .collect();
+        sess.run(ins).unwrap();
+    }
+    let file = sess.end_profiling().unwrap();
+    let text = std::fs::read_to_string(&file).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut by_op: HashMap<String, f64> = HashMap::new();
+    let mut by_node: HashMap<String, f64> = HashMap::new();
+    for e in v.as_array().unwrap() {
+        if e["cat"] == "Node" && e["name"].as_str().unwrap_or("").ends_with("_kernel_time") {
+            let op = e["args"]["op_name"].as_str().unwrap_or("?").to_string();
+            let d = e["dur"].as_f64().unwrap_or(0.0) / 3.0 / 1000.0;
+            *by_op.entry(op).or_default() += d;
+            *by_node
+                .entry(e["name"].as_str().unwrap().to_string())
+                .or_default() += d;
+        }
+    }
+    let mut ops: Vec<_> = by_op.into_iter().collect();
+    ops.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let total: f64 = ops.iter().map(|o| o.1).sum();
+    println!("total {total:.1} ms per step");
+    for (o, t) in ops.iter().take(15) {
+        println!("{o:>20} {t:8.1} ms");
+    }
+    let mut nodes: Vec<_> = by_node.into_iter().collect();
+    nodes.sort_by(|a, b| b.1.total_cmp(&a.1));
+    for (o, t) in nodes.iter().take(15) {
+        println!("{o:>50} {t:8.1} ms");
+    }
+    Ok(())
+}
