@@ -24,6 +24,18 @@ fn main() -> rmi::Result<()> {
         None,
     )?;
     let proto = training_model(net.graph(), net.loss(), net.trainable(), Adam::default())?;
+    let count = |op: &str| {
+        proto
+            .graph
+            .as_ref()
+            .map_or(0, |g| g.node.iter().filter(|n| n.op_type == op).count())
+    };
+    println!(
+        "training model: {} Conv, {} BatchNormalization, {} ConvTranspose nodes",
+        count("Conv"),
+        count("BatchNormalization"),
+        count("ConvTranspose")
+    );
     let env = rmi::nn::runtime::environment()?;
     let dir = tempfile::tempdir().map_err(|e| rmi::Error::io("tempdir", e))?;
     let prof = dir.path().join("prof");

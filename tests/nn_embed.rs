@@ -21,7 +21,11 @@ fn scene(shift: usize, red: bool) -> Array3<u8> {
 }
 
 fn dist(a: ndarray::ArrayView1<f32>, b: ndarray::ArrayView1<f32>) -> f32 {
-    a.iter().zip(b.iter()).map(|(x, y)| (x - y).powi(2)).sum::<f32>().sqrt()
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f32>()
+        .sqrt()
 }
 
 #[test]
@@ -32,14 +36,24 @@ fn embeddings_are_deterministic_batch_invariant_and_meaningful() {
     let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
     let a = e.embed(&views).unwrap();
     assert_eq!(a.dim(), (3, 1280));
-    assert!(a.iter().all(|v| v.is_finite() && *v >= 0.0), "pooled ReLU6 features are non-negative");
+    assert!(
+        a.iter().all(|v| v.is_finite() && *v >= 0.0),
+        "pooled ReLU6 features are non-negative"
+    );
     e.batch = 1;
     let b = e.embed(&views).unwrap();
-    let max_diff = a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+    let max_diff = a
+        .iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
     assert!(max_diff < 1e-4, "batching changed embeddings by {max_diff}");
     let (d_shift, d_colour) = (dist(a.row(0), a.row(1)), dist(a.row(0), a.row(2)));
     println!("distance for a 2-pixel shift {d_shift:.3}, for a colour change {d_colour:.3}");
-    assert!(d_shift < d_colour, "a red block moved 2 px should stay closer ({d_shift}) than a blue block ({d_colour})");
+    assert!(
+        d_shift < d_colour,
+        "a red block moved 2 px should stay closer ({d_shift}) than a blue block ({d_colour})"
+    );
     assert_eq!(e.embed(&[]).unwrap().dim(), (0, 1280));
 }
 
@@ -48,15 +62,25 @@ fn bad_frames_and_weights_give_clear_errors() {
     let mut e = CnnEmbedder::new(BackboneKind::EfficientNetLite0, None).unwrap();
     let (a, b) = (scene(0, true), Array3::<u8>::zeros((64, 64, 3)));
     let err = e.embed(&[a.view(), b.view()]).unwrap_err().to_string();
-    assert!(err.contains("frame 1") && err.contains("(64, 80, 3)") && err.contains("(64, 64, 3)"), "{err}");
+    assert!(
+        err.contains("frame 1") && err.contains("(64, 80, 3)") && err.contains("(64, 64, 3)"),
+        "{err}"
+    );
     let tiny = Array3::<u8>::zeros((16, 16, 3));
     let err = e.embed(&[tiny.view()]).unwrap_err().to_string();
     assert!(err.contains(">= 32"), "{err}");
     let dir = tempfile::tempdir().unwrap();
     let junk = dir.path().join("w.pth");
     std::fs::write(&junk, b"junk").unwrap();
-    let err = CnnEmbedder::new(BackboneKind::EfficientNetLite0, Some(&junk)).unwrap_err().to_string();
+    let err = CnnEmbedder::new(BackboneKind::EfficientNetLite0, Some(&junk))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("w.pth"), "{err}");
-    let err = CnnEmbedder::new(BackboneKind::EfficientNetLite0, Some(&dir.path().join("missing.pth"))).unwrap_err().to_string();
+    let err = CnnEmbedder::new(
+        BackboneKind::EfficientNetLite0,
+        Some(&dir.path().join("missing.pth")),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("missing.pth"), "{err}");
 }

@@ -233,7 +233,7 @@ pub(crate) fn emit_backward(
     let mut grads: HashMap<Tensor, String> = HashMap::new();
     let one = em.scalar(1.0);
     grads.insert(loss, one);
-    for node in g.nodes.iter().rev() {
+    for (idx, node) in g.nodes.iter().enumerate().rev() {
         let Some(dy) = grads.get(&node.output).cloned() else {
             continue;
         };
@@ -241,7 +241,29 @@ pub(crate) fn emit_backward(
         if !need.iter().any(|&b| b) {
             continue;
         }
-        let dx = backward_node(g, em, node, &dy, &need)?;
+        let dx = match em.folded.get(&idx).cloned() {
+            Some(f) => backward_folded(g, em, &f, node, &dy, &needs)?,
+            None => backward_node(g, em, node, &dy, &need, None)?,
+        };
+        let (node, need) = match em.folded.get(&idx) {
+            // The folded pair's gradients belong to the conv's inputs and the BN parameters.
+            Some(f) => {
+                let conv = &g.nodes[f.conv];
+                let mut ins = conv.inputs.clone();
+                ins.extend_from_slice(&node.inputs[1..]);
+                let need: Vec<bool> = ins.iter().map(|t| needs.contains(t)).collect();
+                (
+                    std::borrow::Cow::Owned(super::graph::Node {
+                        op: node.op.clone(),
+                        inputs: ins,
+                        output: node.output,
+                        name: node.name.clone(),
+                    }),
+                    need,
+                )
+            }
+            None => (std::borrow::Cow::Borrowed(node), need),
+        };
         for (i, d) in dx.into_iter().enumerate() {
             let (Some(d), true) = (d, need[i]) else {
                 continue;
@@ -274,8 +296,16 @@ fn backward_node(
     node: &super::graph::Node,
     dy: &str,
     need: &[bool],
+    w_override: Option<&str>,
 ) -> Result<Vec<Option<String>>> {
-    let name = |t: Tensor| g.name(t).to_string();
+    let name = |t: Tensor| {
+        if let (Some(w), Op::Conv { .. }) = (w_override, &node.op) {
+            if node.inputs.get(1) == Some(&t) {
+                return w.to_string();
+            }
+        }
+        g.name(t).to_string()
+    };
     let y = name(node.output);
     let n_in = node.inputs.len();
     let mut out: Vec<Option<String>> = vec![None; n_in];
@@ -734,4 +764,68 @@ fn crop_kernel(em: &mut Emitter, r: &str, r_h: i64, r_w: i64, kh: i64, kw: i64) 
     let en = em.const_i64(&[kh, kw], &[2]);
     let ax = em.const_i64(&[2, 3], &[2]);
     em.op("Slice", &[r, &st, &en, &ax], vec![])
+}
+
+/// Backward pass of a conv + batch norm pair folded into one conv (see
+/// [`Graph::conv_bn_pairs`]): with w' = w s, b' = beta - mean s and dW', db' the folded conv's
+/// gradients, dW = dW' s, dbeta = db', dgamma = (sum(dW' w) - db' mean) / sqrt(var + eps).
+/// Returns gradients for [x, w, gamma, beta, mean, var].
+fn backward_folded(
+    g: &Graph,
+    em: &mut Emitter,
+    f: &super::graph::FoldedBn,
+    bn: &super::graph::Node,
+    dy: &str,
+    needs: &HashSet<Tensor>,
+) -> Result<Vec<Option<String>>> {
+    let conv = &g.nodes[f.conv];
+    let (x, w) = (conv.inputs[0], conv.inputs[1]);
+    let [gamma, beta, mean, var] = [1, 2, 3, 4].map(|k| bn.inputs[k]);
+    if needs.contains(&mean) || needs.contains(&var) {
+        return Err(no_grad(
+            bn,
+            "running statistics are frozen (inference-form batch norm)",
+        )
+        .into());
+    }
+    let (nx, nw, ng, nb) = (
+        needs.contains(&x),
+        needs.contains(&w),
+        needs.contains(&gamma),
+        needs.contains(&beta),
+    );
+    let cg = backward_node(g, em, conv, dy, &[nx, nw || ng], Some(&f.w_folded))?;
+    let mut out = vec![None; 6];
+    out[0] = cg[0].clone();
+    let axes = em.const_i64(&[0, 2, 3], &[3]);
+    let db = if nb || ng {
+        Some(em.op(
+            "ReduceSum",
+            &[dy, &axes],
+            vec![AttributeProto::int("keepdims", 0)],
+        ))
+    } else {
+        None
+    };
+    if let Some(dwp) = &cg[1] {
+        if nw {
+            out[1] = Some(em.op("Mul", &[dwp, &f.scale4], vec![]));
+        }
+        if ng {
+            let p = em.op("Mul", &[dwp, g.name(w)], vec![]);
+            let ax = em.const_i64(&[1, 2, 3], &[3]);
+            let sw = em.op(
+                "ReduceSum",
+                &[&p, &ax],
+                vec![AttributeProto::int("keepdims", 0)],
+            );
+            let dbm = em.op("Mul", &[db.as_deref().unwrap_or(""), g.name(mean)], vec![]);
+            let ds = em.op("Sub", &[&sw, &dbm], vec![]);
+            out[2] = Some(em.op("Mul", &[&ds, &f.inv], vec![]));
+        }
+    }
+    if nb {
+        out[3] = db;
+    }
+    Ok(out)
 }

@@ -859,9 +859,103 @@ impl Graph {
         for c in self.consts.values() {
             em.inits.push(c.clone());
         }
-        for node in &self.nodes {
-            emit_node(self, node, em, keep_pool_indices)?;
+        let pairs = if keep_pool_indices {
+            self.conv_bn_pairs()
+        } else {
+            HashMap::new()
+        };
+        let convs: std::collections::HashSet<usize> = pairs.values().copied().collect();
+        for (i, node) in self.nodes.iter().enumerate() {
+            if convs.contains(&i) {
+                continue; // emitted folded, with its batch norm
+            }
+            if let Some(&ci) = pairs.get(&i) {
+                self.emit_folded(em, ci, i)?;
+            } else {
+                emit_node(self, node, em, keep_pool_indices)?;
+            }
         }
+        Ok(())
+    }
+
+    /// (batch norm node, conv node) pairs where a bias-free conv feeds only a batch norm: in
+    /// training graphs these run as one conv with w' = w * s and b' = beta - mean * s,
+    /// s = gamma / sqrt(var + eps) (the batch norm's inference form folded into the conv).
+    pub(crate) fn conv_bn_pairs(&self) -> HashMap<usize, usize> {
+        let mut uses: HashMap<Tensor, usize> = HashMap::new();
+        for n in &self.nodes {
+            for &t in &n.inputs {
+                *uses.entry(t).or_default() += 1;
+            }
+        }
+        for (_, t) in &self.outputs {
+            *uses.entry(*t).or_default() += 1;
+        }
+        let mut pairs = HashMap::new();
+        for (j, n) in self.nodes.iter().enumerate() {
+            if !matches!(n.op, Op::BatchNorm { .. }) {
+                continue;
+            }
+            if let Source::Node(i) = self.info(n.inputs[0]).source {
+                let c = &self.nodes[i];
+                if matches!(c.op, Op::Conv { .. })
+                    && c.inputs.len() == 2
+                    && uses.get(&c.output) == Some(&1)
+                {
+                    pairs.insert(j, i);
+                }
+            }
+        }
+        pairs
+    }
+
+    fn emit_folded(&self, em: &mut Emitter, ci: usize, bj: usize) -> Result<()> {
+        let (conv, bn) = (&self.nodes[ci], &self.nodes[bj]);
+        let (
+            Op::Conv {
+                stride,
+                pads,
+                dilation,
+                groups,
+            },
+            Op::BatchNorm { eps },
+        ) = (&conv.op, &bn.op)
+        else {
+            return Err(graph_err("fold", "not a conv + batch norm pair").into());
+        };
+        let [_, gamma, beta, mean, var] =
+            [0, 1, 2, 3, 4].map(|k| self.name(bn.inputs[k]).to_string());
+        let o = self.shape(conv.inputs[1])[0].unwrap_or(0);
+        let e = em.scalar(*eps as f64);
+        let ve = em.op("Add", &[&var, &e], vec![]);
+        let sd = em.op("Sqrt", &[&ve], vec![]);
+        let inv = em.op("Reciprocal", &[&sd], vec![]);
+        let sc = em.op("Mul", &[&gamma, &inv], vec![]);
+        let s4s = em.const_i64(&[o, 1, 1, 1], &[4]);
+        let scale4 = em.op("Reshape", &[&sc, &s4s], vec![]);
+        let w_folded = em.op("Mul", &[self.name(conv.inputs[1]), &scale4], vec![]);
+        let ms = em.op("Mul", &[&mean, &sc], vec![]);
+        let bf = em.op("Sub", &[&beta, &ms], vec![]);
+        em.node_to(
+            "Conv",
+            &[self.name(conv.inputs[0]), &w_folded, &bf],
+            &[self.name(bn.output)],
+            vec![
+                AttributeProto::ints("strides", stride),
+                AttributeProto::ints("pads", pads),
+                AttributeProto::ints("dilations", dilation),
+                AttributeProto::int("group", *groups),
+            ],
+        );
+        em.folded.insert(
+            bj,
+            FoldedBn {
+                conv: ci,
+                w_folded,
+                scale4,
+                inv,
+            },
+        );
         Ok(())
     }
 }
@@ -1081,6 +1175,18 @@ pub(crate) struct Emitter<'g> {
     pub inits: Vec<TensorProto>,
     counter: usize,
     scalars: HashMap<u64, String>,
+    /// Batch norms folded into their conv (by BN node index): names of the folded weight
+    /// w' = w * s, the scale s = gamma / sqrt(var + eps) and 1 / sqrt(var + eps).
+    pub folded: HashMap<usize, FoldedBn>,
+}
+
+/// Names emitted for a conv + batch norm pair folded into one conv.
+#[derive(Debug, Clone)]
+pub(crate) struct FoldedBn {
+    pub conv: usize,
+    pub w_folded: String,
+    pub scale4: String,
+    pub inv: String,
 }
 
 impl<'g> Emitter<'g> {
@@ -1091,6 +1197,7 @@ impl<'g> Emitter<'g> {
             inits: Vec::new(),
             counter: 0,
             scalars: HashMap::new(),
+            folded: HashMap::new(),
         }
     }
 
