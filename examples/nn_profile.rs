@@ -111,6 +111,22 @@ fn main() -> rmi::Result<()> {
     for (o, t) in ops.iter().take(15) {
         println!("{o:>20} {t:8.1} ms");
     }
+    let mut by_tag: HashMap<String, f64> = HashMap::new();
+    for (k, v) in &by_node {
+        let tag = k.split('_').next().unwrap_or("");
+        *by_tag
+            .entry(if tag.is_empty() {
+                "forward".into()
+            } else {
+                tag.to_string()
+            })
+            .or_default() += v;
+    }
+    let mut tags: Vec<_> = by_tag.into_iter().collect();
+    tags.sort_by(|a, b| b.1.total_cmp(&a.1));
+    for (o, t) in &tags {
+        println!("{o:>24} {t:8.1} ms");
+    }
     let mut nodes: Vec<_> = by_node.into_iter().collect();
     nodes.sort_by(|a, b| b.1.total_cmp(&a.1));
     for (o, t) in nodes.iter().take(15) {

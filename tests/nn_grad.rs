@@ -135,17 +135,13 @@ fn check(
             .zip(d.iter().flatten())
             .map(|(&a, &b)| a as f64 * b as f64)
             .sum();
-        // Central differences at each step size; the best agreement counts (float32 networks
-        // trade ReLU-kink crossings at large steps against round-off at small ones).
+        // Central differences at each given step size (the op tests use one); the best counts.
         let (mut fd, mut rel) = (0.0, f64::INFINITY);
         for &h in steps {
             let (lp, _) = run(&mut m, g, wrt, &shifted(h), feeds);
             let (lm, _) = run(&mut m, g, wrt, &shifted(-h), feeds);
             let f = (lp - lm) / (2.0 * h);
             let r = (f - an).abs() / f.abs().max(an.abs()).max(1e-8);
-            if std::env::var("RMI_GRAD_DEBUG").is_ok() {
-                println!("  h {h:.0e}: fd {f:.6e} an {an:.6e} rel {r:.2e}");
-            }
             if r < rel {
                 (fd, rel) = (f, r);
             }
@@ -167,10 +163,6 @@ fn check(
             an.abs() > 1e-6 || fd.abs() > 1e-6,
             "{label}: {what}: zero directional derivative, nothing is checked"
         );
-        if std::env::var("RMI_GRAD_DEBUG").is_ok() {
-            println!("{label}: {what}: an {an:.6e} fd {fd:.6e} rel {rel:.2e}");
-            continue;
-        }
         assert!(rel < 1e-3, "{label}: {what}: analytic {an:.7e} vs finite difference {fd:.7e} (relative error {rel:.2e})");
         worst = worst.max(rel);
     }

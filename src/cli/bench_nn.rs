@@ -88,6 +88,29 @@ pub fn run(args: Args) -> Result<()> {
     let t_fwd = time(args.reps, || {
         fwd.run(vec![(IMAGE.to_string(), image)]).map(|_| ())
     })?;
+    // The same forward with parameters as inputs: the kernels a training step runs (ONNX
+    // Runtime cannot pre-pack or fuse weights that change every step).
+    let mut g = net.graph().clone();
+    g.outputs.retain(|(k, _)| k == crate::nn::qnet::Q);
+    let proto = crate::nn::autodiff::forward_model_with_param_inputs(&g, net.trainable())?;
+    let mut fwd_dyn = crate::nn::runtime::Model::load(&proto.to_bytes(), &opts)?;
+    let mut pvals = Vec::new();
+    for &p in net.trainable() {
+        let v = g
+            .value(p)
+            .ok_or_else(|| crate::Error::Usage("parameter without value".into()))?;
+        pvals.push((
+            g.name(p).to_string(),
+            crate::nn::runtime::tensor_f32(&v.shape, v.data.clone())?,
+        ));
+    }
+    let t_fwd_dyn = time(args.reps, || {
+        // (The training-form forward also computes the cheap TD loss: feed the whole batch.)
+        let mut ins: Vec<(String, &ort::value::DynValue)> =
+            batch.iter().map(|(k, v)| (k.clone(), v)).collect();
+        ins.extend(pvals.iter().map(|(k, v)| (k.clone(), v)));
+        fwd_dyn.run(ins).map(|_| ())
+    })?;
     let mut tr = net.trainer(1e-4, &opts)?;
     let t_step = time(args.reps, || tr.step(&feeds).map(|_| ()))?;
     println!(
@@ -95,12 +118,17 @@ pub fn run(args: Args) -> Result<()> {
         kind.name(),
         args.reps
     );
-    println!("  forward pass      {:>9.1} ms", t_fwd * 1e3);
+    println!(
+        "  forward pass      {:>9.1} ms  (inference model: constant weights, fused and pre-packed)",
+        t_fwd * 1e3
+    );
+    println!("  forward, training form {:>4.1} ms  (weights as inputs, batch norm folded: the step's kernels)", t_fwd_dyn * 1e3);
     println!(
         "  training step     {:>9.1} ms  (forward + backward + Adam, all parameters trainable)",
         t_step * 1e3
     );
     println!("  step / forward    {:>9.2}  (goal <= 3.5)", t_step / t_fwd);
+    println!("  step / training-form forward {:>5.2}", t_step / t_fwd_dyn);
 
     let mut emb = CnnEmbedder::new(kind, None)?;
     emb.batch = n;

@@ -231,6 +231,7 @@ pub(crate) fn emit_backward(
         }
     }
     let mut grads: HashMap<Tensor, String> = HashMap::new();
+    em.tag = "bw.";
     let one = em.scalar(1.0);
     grads.insert(loss, one);
     for (idx, node) in g.nodes.iter().enumerate().rev() {
@@ -241,6 +242,7 @@ pub(crate) fn emit_backward(
         if !need.iter().any(|&b| b) {
             continue;
         }
+        em.tag = "bw.";
         let dx = match em.folded.get(&idx).cloned() {
             Some(f) => backward_folded(g, em, &f, node, &dy, &needs)?,
             None => backward_node(g, em, node, &dy, &need, None)?,
@@ -331,6 +333,13 @@ fn backward_node(
                     vec![AttributeProto::int("keepdims", 0)],
                 ));
             }
+            em.tag = if kh == 1 && kw == 1 {
+                "bw.pointwise."
+            } else if *groups > 1 {
+                "bw.depthwise."
+            } else {
+                "bw.dense."
+            };
             let pointwise =
                 kh == 1 && kw == 1 && *stride == [1, 1] && *pads == [0; 4] && *groups == 1;
             if pointwise {
@@ -413,6 +422,7 @@ fn backward_node(
                 }
                 if need[1] && xs[0].is_some() {
                     // Fixed batch: one grouped Conv, handled below with the general recipe.
+                    em.tag = "bw.depthwise.dW.";
                 } else if need[1] {
                     // dW[c, i, j] = sum_{n, y, x} dy[n, c, y, x] xpad[n, c, s y + i, s x + j]:
                     // one strided Slice, Mul and ReduceSum per kernel tap (any batch size).
@@ -451,6 +461,7 @@ fn backward_node(
                 }
             }
             if need[0] && !depthwise {
+                em.tag = "bw.dense.dX.";
                 // Input gradient: ConvTranspose with the forward geometry.
                 let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
                 let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
@@ -590,13 +601,22 @@ fn backward_node(
             out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
         }
         Op::Relu6 => {
-            let x = name(node.inputs[0]);
+            // The mask 0 < x < 6 read from y = clip(x, 0, 6), so that x feeds only the Clip
+            // and ONNX Runtime can fuse it into the producing Conv.
             let zero = em.scalar(0.0);
             let six = em.scalar(6.0);
-            let a = em.op("Greater", &[&x, &zero], vec![]);
-            let b = em.op("Less", &[&x, &six], vec![]);
+            let a = em.op("Greater", &[&y, &zero], vec![]);
+            let b = em.op("Less", &[&y, &six], vec![]);
             let m = em.op("And", &[&a, &b], vec![]);
-            out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
+            let mf = em.op(
+                "Cast",
+                &[&m],
+                vec![AttributeProto::int(
+                    "to",
+                    super::onnx::data_type::FLOAT as i64,
+                )],
+            );
+            out[0] = Some(em.op("Mul", &[dy, &mf], vec![]));
         }
         Op::Add => {
             out[0] = Some(dy.to_string());
@@ -828,4 +848,27 @@ fn backward_folded(
         out[3] = db;
     }
     Ok(out)
+}
+
+/// The forward pass exactly as a training model computes it (same folded batch norms, same
+/// parameters-as-inputs convs), with `params` as graph inputs and the graph's named outputs:
+/// the reference against which a training step's cost is measured on equal kernels.
+pub fn forward_model_with_param_inputs(g: &Graph, params: &[Tensor]) -> Result<ModelProto> {
+    let mut em = Emitter::new(g);
+    let pset: HashSet<Tensor> = params.iter().copied().collect();
+    let mut inputs: Vec<ValueInfoProto> = g.inputs().iter().map(|&t| em.value_info(t)).collect();
+    for &p in g.params() {
+        if pset.contains(&p) {
+            inputs.push(em.value_info(p));
+        } else {
+            em.initializer_param(p);
+        }
+    }
+    g.emit_forward(&mut em, true)?;
+    let mut outputs = Vec::new();
+    for (name, t) in g.outputs() {
+        em.identity(g.name(*t), name);
+        outputs.push(em.value_info_named(name, *t));
+    }
+    Ok(em.finish(inputs, outputs))
 }

@@ -1178,6 +1178,9 @@ pub(crate) struct Emitter<'g> {
     /// Batch norms folded into their conv (by BN node index): names of the folded weight
     /// w' = w * s, the scale s = gamma / sqrt(var + eps) and 1 / sqrt(var + eps).
     pub folded: HashMap<usize, FoldedBn>,
+    /// Prefix of the names of nodes emitted next (e.g. "dW." in weight gradients), so that
+    /// profiles show which part of a training step a node belongs to.
+    pub tag: &'static str,
 }
 
 /// Names emitted for a conv + batch norm pair folded into one conv.
@@ -1198,6 +1201,7 @@ impl<'g> Emitter<'g> {
             counter: 0,
             scalars: HashMap::new(),
             folded: HashMap::new(),
+            tag: "",
         }
     }
 
@@ -1213,7 +1217,8 @@ impl<'g> Emitter<'g> {
         outputs: &[&str],
         attrs: Vec<AttributeProto>,
     ) {
-        let name = self.fresh(op);
+        let fresh = self.fresh(op);
+        let name = format!("{}{fresh}", self.tag);
         self.nodes.push(NodeProto {
             input: inputs.iter().map(|s| s.to_string()).collect(),
             output: outputs.iter().map(|s| s.to_string()).collect(),
@@ -1313,5 +1318,30 @@ impl<'g> Emitter<'g> {
 impl From<prost::DecodeError> for Error {
     fn from(e: prost::DecodeError) -> Self {
         graph_err("decode", e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_padding_matches_tensorflow() {
+        // 224 with k3 s2: output 112, total padding 1, all of it after.
+        assert_eq!(same_pads(224, 3, 2, 1), (0, 1));
+        // 112 with k5 s2: output 56, total padding 3, split 1 / 2.
+        assert_eq!(same_pads(112, 5, 2, 1), (1, 2));
+        // Stride 1 keeps the size with symmetric padding.
+        assert_eq!(same_pads(28, 5, 1, 1), (2, 2));
+    }
+
+    #[test]
+    fn interpolation_rows_sum_to_one() {
+        for (i, o) in [(4, 8), (32, 256), (5, 3)] {
+            let m = bilinear_matrix(i, o);
+            assert!(m
+                .chunks(i)
+                .all(|r| (r.iter().sum::<f32>() - 1.0).abs() < 1e-6));
+        }
     }
 }

@@ -666,3 +666,41 @@ fn read_zip(bytes: &[u8]) -> std::result::Result<StateDict, String> {
     }
     Ok(StateDict { tensors })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn half_floats_convert_exactly() {
+        assert_eq!(f16_to_f32(0x3c00), 1.0);
+        assert_eq!(f16_to_f32(0xc000), -2.0);
+        assert_eq!(f16_to_f32(0x3555), 0.333_251_95);
+        assert_eq!(f16_to_f32(0x0001), 5.960_464_5e-8); // smallest subnormal
+        assert!(f16_to_f32(0x7c00).is_infinite());
+    }
+
+    #[test]
+    fn strided_views_are_gathered_row_major() {
+        // A 2x2 view with strides (1, 2) of storage [0, 1, 2, 3] is its transpose.
+        let t = TensorRef {
+            key: "0".into(),
+            elem: Elem::F32,
+            offset: 0,
+            size: vec![2, 2],
+            stride: vec![1, 2],
+        };
+        let bytes: Vec<u8> = [0f32, 1.0, 2.0, 3.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        assert_eq!(
+            materialize(&t, &bytes).unwrap().data,
+            vec![0.0, 2.0, 1.0, 3.0]
+        );
+        let far = TensorRef { offset: 3, ..t };
+        assert!(materialize(&far, &bytes)
+            .unwrap_err()
+            .contains("storage of 4 elements"));
+    }
+}
