@@ -40,6 +40,12 @@ fn q_network_fits_a_fixed_batch() {
     let batch = net.batch(&views, None, &actions, &targets).unwrap();
     let feeds: Vec<(&str, &ort::value::DynValue)> =
         batch.iter().map(|(n, v)| (n.as_str(), v)).collect();
+    // The whole training model (every parameter trainable) is a valid ONNX file.
+    let proto = training_model(net.graph(), net.loss(), net.trainable(), Adam::default()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("qnet_train.onnx");
+    proto.save(&file).unwrap();
+    nn_util::onnx_check(&std::fs::read(&file).unwrap());
     let mut tr = net.trainer(1e-3, &SessionOptions::default()).unwrap();
     let first = tr.step(&feeds).unwrap();
     let mut last = first;

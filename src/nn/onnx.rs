@@ -209,6 +209,12 @@ impl ModelProto {
         self.encode_to_vec()
     }
 
+    /// Writes the model to an `.onnx` file.
+    pub fn save(&self, path: &std::path::Path) -> crate::Result<()> {
+        std::fs::write(path, self.to_bytes())
+            .map_err(|e| crate::Error::io(format!("writing ONNX model {}", path.display()), e))
+    }
+
     /// Decodes an `.onnx` file's bytes.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, prost::DecodeError> {
         ModelProto::decode(bytes)
