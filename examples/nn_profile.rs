@@ -1,5 +1,6 @@
 //! Profiles one Q-network training step with ONNX Runtime's profiler and prints the time per
-//! op type: `cargo run --example nn_profile -- SIZE BATCH`.
+//! op type: `cargo run --example nn_profile -- SIZE BATCH [forward]` (`forward`: the
+//! training-form forward pass alone).
 use std::collections::HashMap;
 
 use rmi::nn::autodiff::{training_model, Adam};
@@ -8,6 +9,7 @@ use rmi::nn::qnet::{QNetConfig, QNetwork};
 fn main() -> rmi::Result<()> {
     let a: Vec<usize> = std::env::args()
         .skip(1)
+        .take(2)
         .map(|s| s.parse().expect("SIZE BATCH"))
         .collect();
     let (s, n) = (
@@ -23,7 +25,12 @@ fn main() -> rmi::Result<()> {
         },
         None,
     )?;
-    let proto = training_model(net.graph(), net.loss(), net.trainable(), Adam::default())?;
+    let forward_only = std::env::args().nth(3).as_deref() == Some("forward");
+    let proto = if forward_only {
+        rmi::nn::autodiff::forward_model_with_param_inputs(net.graph(), net.trainable())?
+    } else {
+        training_model(net.graph(), net.loss(), net.trainable(), Adam::default())?
+    };
     let count = |op: &str| {
         proto
             .graph
@@ -65,6 +72,9 @@ fn main() -> rmi::Result<()> {
             name.clone(),
             rmi::nn::runtime::tensor_f32(&v.shape, v.data.clone())?,
         ));
+        if forward_only {
+            continue;
+        }
         vals.push((
             format!("adam_m.{name}"),
             rmi::nn::runtime::tensor_f32(&v.shape, vec![0.0; v.data.len()])?,
@@ -74,14 +84,10 @@ fn main() -> rmi::Result<()> {
             rmi::nn::runtime::tensor_f32(&v.shape, vec![0.0; v.data.len()])?,
         ));
     }
-    vals.push((
-        "adam.step".into(),
-        rmi::nn::runtime::tensor_f32(&[], vec![1.0])?,
-    ));
-    vals.push((
-        "adam.lr".into(),
-        rmi::nn::runtime::tensor_f32(&[], vec![1e-3])?,
-    ));
+    if !forward_only {
+        vals.push(("adam.step".into(), rmi::nn::runtime::tensor_f32(&[], vec![1.0])?));
+        vals.push(("adam.lr".into(), rmi::nn::runtime::tensor_f32(&[], vec![1e-3])?));
+    }
     for _ in 0..3 {
         let ins: Vec<(std::borrow::Cow<str>, ort::session::SessionInputValue)> = vals
             .iter()
