@@ -85,8 +85,14 @@ fn main() -> rmi::Result<()> {
         ));
     }
     if !forward_only {
-        vals.push(("adam.step".into(), rmi::nn::runtime::tensor_f32(&[], vec![1.0])?));
-        vals.push(("adam.lr".into(), rmi::nn::runtime::tensor_f32(&[], vec![1e-3])?));
+        vals.push((
+            "adam.step".into(),
+            rmi::nn::runtime::tensor_f32(&[], vec![1.0])?,
+        ));
+        vals.push((
+            "adam.lr".into(),
+            rmi::nn::runtime::tensor_f32(&[], vec![1e-3])?,
+        ));
     }
     for _ in 0..3 {
         let ins: Vec<(std::borrow::Cow<str>, ort::session::SessionInputValue)> = vals

@@ -9,7 +9,38 @@
 //! - [`torch`]: PyTorch checkpoints (legacy and zip formats) read without torch;
 //! - [`backbone`]: EfficientNet-Lite0 (ImageNet weights) and ResNet-50 (torchvision layout);
 //! - [`embedder`]: the image embedder phi(s) used by reward machine inference;
-//! - [`qnet`]: the fully-convolutional Q-network of the paper and its training graph.
+//! - [`qnet`]: the fully-convolutional Q-network of the paper and its training graph;
+//! - [`reference`]: a float64 interpreter of builder graphs, the oracle of gradient checks.
+//!
+//! A training step is one ONNX model run by the ordinary inference library:
+//!
+//! ```
+//! use rmi::nn::autodiff::Adam;
+//! use rmi::nn::graph::{DType, Graph, Padding, ParamValue};
+//! use rmi::nn::runtime::{tensor_f32, tensor_i64, SessionOptions};
+//! use rmi::nn::train::Trainer;
+//!
+//! # fn main() -> rmi::Result<()> {
+//! let mut g = Graph::new();
+//! let x = g.input("x", DType::F32, &[Some(2), Some(1), Some(8), Some(8)])?;
+//! let w = g.param("w", ParamValue { shape: vec![1, 1, 3, 3], data: vec![0.1; 9] })?;
+//! let q = g.conv(x, w, None, 1, Padding::Symmetric, 1)?;
+//! let q = g.reshape(q, &[8, 8])?;
+//! let a = g.input("a", DType::I64, &[Some(2), Some(2)])?;
+//! let t = g.input("t", DType::F32, &[Some(2)])?;
+//! let qa = g.gather_nd(q, a)?;
+//! let loss = g.huber_loss(qa, t, 1.0)?;
+//! let mut trainer = Trainer::new(&g, loss, &[w], Adam::default(), 1e-2, &SessionOptions::default())?;
+//! let (xv, av, tv) = (
+//!     tensor_f32(&[2, 1, 8, 8], vec![1.0; 128])?,
+//!     tensor_i64(&[2, 2], vec![0, 0, 7, 7])?,
+//!     tensor_f32(&[2], vec![1.0, -1.0])?,
+//! );
+//! let l = trainer.step(&[("x", &xv), ("a", &av), ("t", &tv)])?;
+//! println!("loss {l}");
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod autodiff;
 pub mod backbone;
