@@ -219,7 +219,7 @@ fn conv_backward_depthwise_strided_same_padding() {
 #[test]
 fn conv_backward_pointwise_and_depthwise_fast_paths() {
     // 1x1 (MatMul path), depthwise stride 1 (flipped-kernel Conv), depthwise with a symbolic
-    // batch (per-tap Slice path).
+    // batch (3-D Conv weight gradient, no fixed batch needed).
     let mut g = Graph::new();
     let x = g.param("x", pv(&[2, 3, 6, 5], 1, 1.0, 0.0)).unwrap();
     let w1 = g.param("w1", pv(&[4, 3, 1, 1], 2, 0.5, 0.0)).unwrap();

@@ -3,8 +3,11 @@
 //!
 //! Backward recipes (each checked against central finite differences in `tests/nn_grad.rs`):
 //! - Conv: weight gradient as a Conv over transposed tensors (batch as channels, dilation =
-//!   forward stride), sliced to the kernel; depthwise convs as one grouped Conv; input gradient
-//!   as ConvTranspose; bias gradient a ReduceSum over N, H, W.
+//!   forward stride), sliced to the kernel; for depthwise convs a grouped 3-D Conv with the batch
+//!   as depth; 1x1 convs as MatMuls; input gradient as ConvTranspose (a flipped-kernel Conv for
+//!   stride-1 depthwise convs); bias gradient a ReduceSum over N, H, W.
+//! - Conv followed by batch norm: folded into one conv in training graphs (w' = w s), with
+//!   the chain rule through the fold.
 //! - BatchNorm (inference form, frozen statistics): dx = dy * gamma / sqrt(var + eps),
 //!   dgamma = sum(dy * x_hat), dbeta = sum(dy).
 //! - ReLU / ReLU6: Where on the active region; MaxPool: its Indices output and
@@ -420,42 +423,7 @@ fn backward_node(
                         )
                     });
                 }
-                if need[1] && xs[0].is_some() {
-                    // Fixed batch: one grouped Conv, handled below with the general recipe.
-                    em.tag = "bw.depthwise.dW.";
-                } else if need[1] {
-                    // dW[c, i, j] = sum_{n, y, x} dy[n, c, y, x] xpad[n, c, s y + i, s x + j]:
-                    // one strided Slice, Mul and ReduceSum per kernel tap (any batch size).
-                    let pp = em.const_i64(&[0, 0, pads[0], pads[1], 0, 0, pads[2], pads[3]], &[8]);
-                    let xp = em.op("Pad", &[&name(x), &pp], vec![]);
-                    let ax = em.const_i64(&[2, 3], &[2]);
-                    let steps = em.const_i64(stride, &[2]);
-                    let red = em.const_i64(&[0, 2, 3], &[3]);
-                    let one = em.const_i64(&[1], &[1]);
-                    let mut taps = Vec::new();
-                    for i in 0..kh {
-                        for j in 0..kw {
-                            let st = em.const_i64(&[i, j], &[2]);
-                            let en = em.const_i64(
-                                &[i + stride[0] * (ho - 1) + 1, j + stride[1] * (wo - 1) + 1],
-                                &[2],
-                            );
-                            let xs = em.op("Slice", &[&xp, &st, &en, &ax, &steps], vec![]);
-                            let p = em.op("Mul", &[&xs, dy], vec![]);
-                            let r = em.op(
-                                "ReduceSum",
-                                &[&p, &red],
-                                vec![AttributeProto::int("keepdims", 0)],
-                            );
-                            taps.push(em.op("Unsqueeze", &[&r, &one], vec![]));
-                        }
-                    }
-                    let refs: Vec<&str> = taps.iter().map(|t| t.as_str()).collect();
-                    let cat = em.op("Concat", &refs, vec![AttributeProto::int("axis", 1)]);
-                    let ws4 = em.const_i64(&[c, 1, kh, kw], &[4]);
-                    out[1] = Some(em.op("Reshape", &[&cat, &ws4], vec![]));
-                    return Ok(out);
-                }
+                em.tag = "bw.depthwise.dW.";
                 if !need[1] {
                     return Ok(out);
                 }
@@ -516,35 +484,39 @@ fn backward_node(
                         vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
                     )
                 } else if *groups == c && o == c {
-                    // Depthwise: one group per (sample, channel), then a sum over samples.
-                    let Some(n) = xs[0] else {
-                        return Err(no_grad(
-                            node,
-                            "the weight gradient of a depthwise conv needs a fixed batch size",
-                        )
-                        .into());
-                    };
-                    let s1 = em.const_i64(&[1, n * c, h, wd], &[4]);
-                    let xr = em.op("Reshape", &[&name(x), &s1], vec![]);
-                    let s2 = em.const_i64(&[n * c, 1, ho, wo], &[4]);
-                    let dyr = em.op("Reshape", &[dy, &s2], vec![]);
-                    let mut attrs = attrs;
-                    attrs.push(AttributeProto::int("group", n * c));
-                    let r = em.op("Conv", &[&xr, &dyr], attrs); // (1, N C, r_h, r_w)
-                    let s3 = em.const_i64(&[n, c, r_h, r_w], &[4]);
-                    let r = em.op("Reshape", &[&r, &s3], vec![]);
-                    let ax = em.const_i64(&[0], &[1]);
-                    let r = em.op(
-                        "ReduceSum",
-                        &[&r, &ax],
-                        vec![AttributeProto::int("keepdims", 1)],
-                    ); // (1, C, r_h, r_w)
-                    let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
-                    em.op(
+                    // Depthwise: a 3-D Conv with the batch as depth, so that the kernel (dy,
+                    // depth N) sums over samples: input (1, C, N, Hp, Wp), kernel (C, 1, N, Ho, Wo),
+                    // groups C, dilation (1, stride), output (1, C, 1, r_h, r_w).
+                    let xt = em.op(
                         "Transpose",
-                        &[&r],
+                        &[&name(x)],
                         vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-                    )
+                    );
+                    let a0 = em.const_i64(&[0], &[1]);
+                    let x5 = em.op("Unsqueeze", &[&xt, &a0], vec![]);
+                    let dyt = em.op(
+                        "Transpose",
+                        &[dy],
+                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+                    );
+                    let a1 = em.const_i64(&[1], &[1]);
+                    let dy5 = em.op("Unsqueeze", &[&dyt, &a1], vec![]);
+                    let r = em.op(
+                        "Conv",
+                        &[&x5, &dy5],
+                        vec![
+                            AttributeProto::ints("strides", &[1, dilation[0], dilation[1]]),
+                            AttributeProto::ints(
+                                "pads",
+                                &[0, pads[0], pads[1], 0, pads[2], pads[3]],
+                            ),
+                            AttributeProto::ints("dilations", &[1, stride[0], stride[1]]),
+                            AttributeProto::int("group", c),
+                        ],
+                    );
+                    let s4 = em.const_i64(&[c, 1, r_h, r_w], &[4]);
+                    let r = em.op("Reshape", &[&r, &s4], vec![]);
+                    crop_kernel(em, &r, r_h, r_w, kh, kw)
                 } else {
                     return Err(no_grad(
                         node,
