@@ -3,8 +3,11 @@
 //!
 //! Backward recipes (each checked against central finite differences in `tests/nn_grad.rs`):
 //! - Conv: weight gradient as a Conv over transposed tensors (batch as channels, dilation =
-//!   forward stride), sliced to the kernel; depthwise convs as one grouped Conv; input gradient
-//!   as ConvTranspose; bias gradient a ReduceSum over N, H, W.
+//!   forward stride), sliced to the kernel; for depthwise convs a grouped 3-D Conv with the batch
+//!   as depth; 1x1 convs as MatMuls; input gradient as ConvTranspose (a flipped-kernel Conv for
+//!   stride-1 depthwise convs); bias gradient a ReduceSum over N, H, W.
+//! - Conv followed by batch norm: folded into one conv in training graphs (w' = w s), with
+//!   the chain rule through the fold.
 //! - BatchNorm (inference form, frozen statistics): dx = dy * gamma / sqrt(var + eps),
 //!   dgamma = sum(dy * x_hat), dbeta = sum(dy).
 //! - ReLU / ReLU6: Where on the active region; MaxPool: its Indices output and
@@ -231,9 +234,10 @@ pub(crate) fn emit_backward(
         }
     }
     let mut grads: HashMap<Tensor, String> = HashMap::new();
+    em.tag = "bw.";
     let one = em.scalar(1.0);
     grads.insert(loss, one);
-    for node in g.nodes.iter().rev() {
+    for (idx, node) in g.nodes.iter().enumerate().rev() {
         let Some(dy) = grads.get(&node.output).cloned() else {
             continue;
         };
@@ -241,7 +245,30 @@ pub(crate) fn emit_backward(
         if !need.iter().any(|&b| b) {
             continue;
         }
-        let dx = backward_node(g, em, node, &dy, &need)?;
+        em.tag = "bw.";
+        let dx = match em.folded.get(&idx).cloned() {
+            Some(f) => backward_folded(g, em, &f, node, &dy, &needs)?,
+            None => backward_node(g, em, node, &dy, &need, None)?,
+        };
+        let (node, need) = match em.folded.get(&idx) {
+            // The folded pair's gradients belong to the conv's inputs and the BN parameters.
+            Some(f) => {
+                let conv = &g.nodes[f.conv];
+                let mut ins = conv.inputs.clone();
+                ins.extend_from_slice(&node.inputs[1..]);
+                let need: Vec<bool> = ins.iter().map(|t| needs.contains(t)).collect();
+                (
+                    std::borrow::Cow::Owned(super::graph::Node {
+                        op: node.op.clone(),
+                        inputs: ins,
+                        output: node.output,
+                        name: node.name.clone(),
+                    }),
+                    need,
+                )
+            }
+            None => (std::borrow::Cow::Borrowed(node), need),
+        };
         for (i, d) in dx.into_iter().enumerate() {
             let (Some(d), true) = (d, need[i]) else {
                 continue;
@@ -274,8 +301,16 @@ fn backward_node(
     node: &super::graph::Node,
     dy: &str,
     need: &[bool],
+    w_override: Option<&str>,
 ) -> Result<Vec<Option<String>>> {
-    let name = |t: Tensor| g.name(t).to_string();
+    let name = |t: Tensor| {
+        if let (Some(w), Op::Conv { .. }) = (w_override, &node.op) {
+            if node.inputs.get(1) == Some(&t) {
+                return w.to_string();
+            }
+        }
+        g.name(t).to_string()
+    };
     let y = name(node.output);
     let n_in = node.inputs.len();
     let mut out: Vec<Option<String>> = vec![None; n_in];
@@ -301,7 +336,100 @@ fn backward_node(
                     vec![AttributeProto::int("keepdims", 0)],
                 ));
             }
-            if need[0] {
+            em.tag = if kh == 1 && kw == 1 {
+                "bw.pointwise."
+            } else if *groups > 1 {
+                "bw.depthwise."
+            } else {
+                "bw.dense."
+            };
+            let pointwise =
+                kh == 1 && kw == 1 && *stride == [1, 1] && *pads == [0; 4] && *groups == 1;
+            if pointwise {
+                // 1x1 conv = per-sample MatMul: y_n = W x_n over (C, H W).
+                let xr_shape = em.const_i64(&[0, c, h * wd], &[3]);
+                let dyr_shape = em.const_i64(&[0, o, h * wd], &[3]);
+                let dyr = em.op("Reshape", &[dy, &dyr_shape], vec![]);
+                let w2 = em.const_i64(&[o, c], &[2]);
+                if need[0] {
+                    let wr = em.op("Reshape", &[&name(w), &w2], vec![]);
+                    let wt = em.op(
+                        "Transpose",
+                        &[&wr],
+                        vec![AttributeProto::ints("perm", &[1, 0])],
+                    );
+                    let dx = em.op("MatMul", &[&wt, &dyr], vec![]);
+                    let sh = em.op("Shape", &[&name(x)], vec![]);
+                    out[0] = Some(em.op("Reshape", &[&dx, &sh], vec![]));
+                }
+                if need[1] {
+                    let xr = em.op("Reshape", &[&name(x), &xr_shape], vec![]);
+                    let xt = em.op(
+                        "Transpose",
+                        &[&xr],
+                        vec![AttributeProto::ints("perm", &[0, 2, 1])],
+                    );
+                    let m = em.op("MatMul", &[&dyr, &xt], vec![]); // (N, O, C)
+                    let ax = em.const_i64(&[0], &[1]);
+                    let r = em.op(
+                        "ReduceSum",
+                        &[&m, &ax],
+                        vec![AttributeProto::int("keepdims", 0)],
+                    );
+                    let ws4 = em.const_i64(&[o, c, 1, 1], &[4]);
+                    out[1] = Some(em.op("Reshape", &[&r, &ws4], vec![]));
+                }
+                return Ok(out);
+            }
+            let depthwise = *groups == c && o == c && c > 1 && *dilation == [1, 1];
+            if depthwise {
+                if need[0] {
+                    out[0] = Some(if *stride == [1, 1] {
+                        // Adjoint of a stride-1 depthwise conv: the same conv of dy with the
+                        // flipped kernel and mirrored padding.
+                        let st = em.const_i64(&[kh - 1, kw - 1], &[2]);
+                        let en = em.const_i64(&[-kh - 1, -kw - 1], &[2]);
+                        let ax = em.const_i64(&[2, 3], &[2]);
+                        let steps = em.const_i64(&[-1, -1], &[2]);
+                        let wf = em.op("Slice", &[&name(w), &st, &en, &ax, &steps], vec![]);
+                        em.op(
+                            "Conv",
+                            &[dy, &wf],
+                            vec![
+                                AttributeProto::ints(
+                                    "pads",
+                                    &[
+                                        kh - 1 - pads[0],
+                                        kw - 1 - pads[1],
+                                        kh - 1 - pads[2],
+                                        kw - 1 - pads[3],
+                                    ],
+                                ),
+                                AttributeProto::int("group", c),
+                            ],
+                        )
+                    } else {
+                        let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + kh;
+                        let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + kw;
+                        em.op(
+                            "ConvTranspose",
+                            &[dy, &name(w)],
+                            vec![
+                                AttributeProto::ints("strides", stride),
+                                AttributeProto::ints("pads", pads),
+                                AttributeProto::int("group", c),
+                                AttributeProto::ints("output_padding", &[h - full_h, wd - full_w]),
+                            ],
+                        )
+                    });
+                }
+                em.tag = "bw.depthwise.dW.";
+                if !need[1] {
+                    return Ok(out);
+                }
+            }
+            if need[0] && !depthwise {
+                em.tag = "bw.dense.dX.";
                 // Input gradient: ConvTranspose with the forward geometry.
                 let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
                 let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
@@ -356,35 +484,39 @@ fn backward_node(
                         vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
                     )
                 } else if *groups == c && o == c {
-                    // Depthwise: one group per (sample, channel), then a sum over samples.
-                    let Some(n) = xs[0] else {
-                        return Err(no_grad(
-                            node,
-                            "the weight gradient of a depthwise conv needs a fixed batch size",
-                        )
-                        .into());
-                    };
-                    let s1 = em.const_i64(&[1, n * c, h, wd], &[4]);
-                    let xr = em.op("Reshape", &[&name(x), &s1], vec![]);
-                    let s2 = em.const_i64(&[n * c, 1, ho, wo], &[4]);
-                    let dyr = em.op("Reshape", &[dy, &s2], vec![]);
-                    let mut attrs = attrs;
-                    attrs.push(AttributeProto::int("group", n * c));
-                    let r = em.op("Conv", &[&xr, &dyr], attrs); // (1, N C, r_h, r_w)
-                    let s3 = em.const_i64(&[n, c, r_h, r_w], &[4]);
-                    let r = em.op("Reshape", &[&r, &s3], vec![]);
-                    let ax = em.const_i64(&[0], &[1]);
-                    let r = em.op(
-                        "ReduceSum",
-                        &[&r, &ax],
-                        vec![AttributeProto::int("keepdims", 1)],
-                    ); // (1, C, r_h, r_w)
-                    let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
-                    em.op(
+                    // Depthwise: a 3-D Conv with the batch as depth, so that the kernel (dy,
+                    // depth N) sums over samples: input (1, C, N, Hp, Wp), kernel (C, 1, N, Ho, Wo),
+                    // groups C, dilation (1, stride), output (1, C, 1, r_h, r_w).
+                    let xt = em.op(
                         "Transpose",
-                        &[&r],
+                        &[&name(x)],
                         vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-                    )
+                    );
+                    let a0 = em.const_i64(&[0], &[1]);
+                    let x5 = em.op("Unsqueeze", &[&xt, &a0], vec![]);
+                    let dyt = em.op(
+                        "Transpose",
+                        &[dy],
+                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+                    );
+                    let a1 = em.const_i64(&[1], &[1]);
+                    let dy5 = em.op("Unsqueeze", &[&dyt, &a1], vec![]);
+                    let r = em.op(
+                        "Conv",
+                        &[&x5, &dy5],
+                        vec![
+                            AttributeProto::ints("strides", &[1, dilation[0], dilation[1]]),
+                            AttributeProto::ints(
+                                "pads",
+                                &[0, pads[0], pads[1], 0, pads[2], pads[3]],
+                            ),
+                            AttributeProto::ints("dilations", &[1, stride[0], stride[1]]),
+                            AttributeProto::int("group", c),
+                        ],
+                    );
+                    let s4 = em.const_i64(&[c, 1, r_h, r_w], &[4]);
+                    let r = em.op("Reshape", &[&r, &s4], vec![]);
+                    crop_kernel(em, &r, r_h, r_w, kh, kw)
                 } else {
                     return Err(no_grad(
                         node,
@@ -441,13 +573,22 @@ fn backward_node(
             out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
         }
         Op::Relu6 => {
-            let x = name(node.inputs[0]);
+            // The mask 0 < x < 6 read from y = clip(x, 0, 6), so that x feeds only the Clip
+            // and ONNX Runtime can fuse it into the producing Conv.
             let zero = em.scalar(0.0);
             let six = em.scalar(6.0);
-            let a = em.op("Greater", &[&x, &zero], vec![]);
-            let b = em.op("Less", &[&x, &six], vec![]);
+            let a = em.op("Greater", &[&y, &zero], vec![]);
+            let b = em.op("Less", &[&y, &six], vec![]);
             let m = em.op("And", &[&a, &b], vec![]);
-            out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
+            let mf = em.op(
+                "Cast",
+                &[&m],
+                vec![AttributeProto::int(
+                    "to",
+                    super::onnx::data_type::FLOAT as i64,
+                )],
+            );
+            out[0] = Some(em.op("Mul", &[dy, &mf], vec![]));
         }
         Op::Add => {
             out[0] = Some(dy.to_string());
@@ -590,6 +731,15 @@ fn backward_node(
             let c = em.op("Div", &[&c, &szf], vec![]);
             out[0] = Some(em.op("Mul", &[&c, dy], vec![]));
         }
+        Op::Dot => {
+            let (x, r) = (name(node.inputs[0]), name(node.inputs[1]));
+            if need[0] {
+                out[0] = Some(em.op("Mul", &[&r, dy], vec![]));
+            }
+            if need[1] {
+                out[1] = Some(em.op("Mul", &[&x, dy], vec![]));
+            }
+        }
         Op::Softmax | Op::Preprocess { .. } => {
             return Err(no_grad(node, "this op is for inference only").into());
         }
@@ -606,4 +756,91 @@ fn crop_kernel(em: &mut Emitter, r: &str, r_h: i64, r_w: i64, kh: i64, kw: i64) 
     let en = em.const_i64(&[kh, kw], &[2]);
     let ax = em.const_i64(&[2, 3], &[2]);
     em.op("Slice", &[r, &st, &en, &ax], vec![])
+}
+
+/// Backward pass of a conv + batch norm pair folded into one conv (see
+/// [`Graph::conv_bn_pairs`]): with w' = w s, b' = beta - mean s and dW', db' the folded conv's
+/// gradients, dW = dW' s, dbeta = db', dgamma = (sum(dW' w) - db' mean) / sqrt(var + eps).
+/// Returns gradients for [x, w, gamma, beta, mean, var].
+fn backward_folded(
+    g: &Graph,
+    em: &mut Emitter,
+    f: &super::graph::FoldedBn,
+    bn: &super::graph::Node,
+    dy: &str,
+    needs: &HashSet<Tensor>,
+) -> Result<Vec<Option<String>>> {
+    let conv = &g.nodes[f.conv];
+    let (x, w) = (conv.inputs[0], conv.inputs[1]);
+    let [gamma, beta, mean, var] = [1, 2, 3, 4].map(|k| bn.inputs[k]);
+    if needs.contains(&mean) || needs.contains(&var) {
+        return Err(no_grad(
+            bn,
+            "running statistics are frozen (inference-form batch norm)",
+        )
+        .into());
+    }
+    let (nx, nw, ng, nb) = (
+        needs.contains(&x),
+        needs.contains(&w),
+        needs.contains(&gamma),
+        needs.contains(&beta),
+    );
+    let cg = backward_node(g, em, conv, dy, &[nx, nw || ng], Some(&f.w_folded))?;
+    let mut out = vec![None; 6];
+    out[0] = cg[0].clone();
+    let axes = em.const_i64(&[0, 2, 3], &[3]);
+    let db = if nb || ng {
+        Some(em.op(
+            "ReduceSum",
+            &[dy, &axes],
+            vec![AttributeProto::int("keepdims", 0)],
+        ))
+    } else {
+        None
+    };
+    if let Some(dwp) = &cg[1] {
+        if nw {
+            out[1] = Some(em.op("Mul", &[dwp, &f.scale4], vec![]));
+        }
+        if ng {
+            let p = em.op("Mul", &[dwp, g.name(w)], vec![]);
+            let ax = em.const_i64(&[1, 2, 3], &[3]);
+            let sw = em.op(
+                "ReduceSum",
+                &[&p, &ax],
+                vec![AttributeProto::int("keepdims", 0)],
+            );
+            let dbm = em.op("Mul", &[db.as_deref().unwrap_or(""), g.name(mean)], vec![]);
+            let ds = em.op("Sub", &[&sw, &dbm], vec![]);
+            out[2] = Some(em.op("Mul", &[&ds, &f.inv], vec![]));
+        }
+    }
+    if nb {
+        out[3] = db;
+    }
+    Ok(out)
+}
+
+/// The forward pass exactly as a training model computes it (same folded batch norms, same
+/// parameters-as-inputs convs), with `params` as graph inputs and the graph's named outputs:
+/// the reference against which a training step's cost is measured on equal kernels.
+pub fn forward_model_with_param_inputs(g: &Graph, params: &[Tensor]) -> Result<ModelProto> {
+    let mut em = Emitter::new(g);
+    let pset: HashSet<Tensor> = params.iter().copied().collect();
+    let mut inputs: Vec<ValueInfoProto> = g.inputs().iter().map(|&t| em.value_info(t)).collect();
+    for &p in g.params() {
+        if pset.contains(&p) {
+            inputs.push(em.value_info(p));
+        } else {
+            em.initializer_param(p);
+        }
+    }
+    g.emit_forward(&mut em, true)?;
+    let mut outputs = Vec::new();
+    for (name, t) in g.outputs() {
+        em.identity(g.name(*t), name);
+        outputs.push(em.value_info_named(name, *t));
+    }
+    Ok(em.finish(inputs, outputs))
 }
