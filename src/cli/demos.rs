@@ -13,26 +13,26 @@ use crate::{Error, Result};
 pub struct DemosArgs {
     /// Task (built-in name or task file).
     #[arg(long)]
-    task: String,
+    pub(crate) task: String,
     /// Output dataset folder.
     #[arg(long)]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Seed of the start layout's jitter; every demonstration of the set starts from the
     /// same layout, as a demonstrator resetting the scene between takes.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// Demonstrations per valid sub-goal order.
     #[arg(long, default_value_t = 1)]
-    per_order: usize,
+    pub(crate) per_order: usize,
     /// Block start jitter in metres.
     #[arg(long, default_value_t = 0.0)]
-    jitter: f64,
+    pub(crate) jitter: f64,
     /// Frames per second of simulated time.
     #[arg(long, default_value_t = 10.0)]
-    fps: f64,
+    pub(crate) fps: f64,
     /// Frames of rest at the start and after each sub-goal.
     #[arg(long, default_value_t = 30)]
-    rest_frames: usize,
+    pub(crate) rest_frames: usize,
 }
 
 pub fn demos(a: DemosArgs) -> Result<()> {
@@ -87,16 +87,16 @@ pub fn demos(a: DemosArgs) -> Result<()> {
 pub struct ExpertArgs {
     /// Tasks (built-in names or task files); all built-in tasks when omitted.
     #[arg(long, num_args = 1..)]
-    task: Vec<String>,
+    pub(crate) task: Vec<String>,
     /// Episodes per task.
     #[arg(long, default_value_t = 100)]
-    episodes: usize,
+    pub(crate) episodes: usize,
     /// Seed of the first episode.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// Block start jitter in metres (seeded per episode).
     #[arg(long, default_value_t = 0.01)]
-    jitter: f64,
+    pub(crate) jitter: f64,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

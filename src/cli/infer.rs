@@ -39,6 +39,13 @@ pub struct Args {
     /// Cells per side of the thumbnail embedder.
     #[arg(long, default_value_t = 16)]
     pub grid: usize,
+    /// Feature extractor phi: `thumbnail` (deterministic grid of mean colours, no network)
+    /// or a pretrained CNN through ONNX Runtime: `efficientnet-lite0`, `resnet50`.
+    #[arg(long, default_value = "thumbnail")]
+    pub embedder: String,
+    /// Weights of the CNN embedder (default: the backbone's pretrained file).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
     /// Crop box applied to every frame, as x,y,width,height in pixels.
     #[arg(long, value_parser = parse_box)]
     pub crop: Option<PixelBox>,
@@ -148,7 +155,13 @@ pub fn run(args: Args) -> crate::Result<()> {
         crop: args.crop,
         batch_size: 32,
     };
-    let mut embedder = ThumbnailEmbedder::new(args.grid)?;
+    let mut embedder: Box<dyn crate::infer::Embedder> = match args.embedder.as_str() {
+        "thumbnail" => Box::new(ThumbnailEmbedder::new(args.grid)?),
+        name => Box::new(crate::nn::embedder::CnnEmbedder::new(
+            crate::nn::backbone::BackboneKind::parse(name)?,
+            args.weights.as_deref(),
+        )?),
+    };
     let mut features = Vec::new();
     let mut frame_files = Vec::new();
     for (d, dir) in demo_dirs.iter().enumerate() {
@@ -169,7 +182,7 @@ pub fn run(args: Args) -> crate::Result<()> {
         features.push(embed_demo(
             d,
             &views,
-            &mut embedder,
+            embedder.as_mut(),
             params.crop,
             params.batch_size,
         )?);

@@ -1,28 +1,46 @@
-//! `rmi run`: the main job. Today: the default task's scene from both cameras as PNG, and a
-//! short physics rollout of the arm holding its rest pose, with a summary of what moved.
+//! `rmi run`: the main job. For a task (Pyramid-3 by default): render the scene from both
+//! cameras, record the paper's demonstration set with the expert, infer the reward machine
+//! from the front-camera frames alone, and compare it with the ground truth.
 use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::render::Renderer;
-use crate::Result;
+use crate::task::Task;
+use crate::{Error, Result};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Task to run.
+    /// Task to run (built-in name or task file).
     #[arg(long, default_value = super::task::DEFAULT_TASK)]
     task: String,
-    /// Output folder.
+    /// Output folder; the job writes OUT/<task>/{scene,demos,rm}.
     #[arg(long, default_value = "out")]
     out: PathBuf,
-    /// Simulated seconds of the rollout.
-    #[arg(long, default_value_t = 2.0)]
-    seconds: f64,
+    /// Seed of the start layout's jitter.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Block start jitter in metres (0: the task's fixed layout).
+    #[arg(long, default_value_t = 0.0)]
+    jitter: f64,
+    /// Feature extractor for inference (thumbnail, efficientnet-lite0, resnet50).
+    #[arg(long, default_value = "thumbnail")]
+    embedder: String,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let task = crate::task::Task::load(&args.task)?;
-    let (model, mut data) = super::render::load_task(&args.task, 0, 0.0)?;
-    let task = task.id;
+    let task = Task::load(&args.task)?;
+    let root = args.out.join(&task.id);
+    let demos = root.join("demos");
+    if demos.exists() {
+        // Never overwrite recorded data: a new run needs a new folder.
+        return Err(Error::Usage(format!(
+            "{} exists already: remove it or pass another --out",
+            demos.display()
+        )));
+    }
+    println!("{}: {}", task.spec.name, task.spec.description);
+
+    let (model, mut data) = super::render::load_task(&args.task, args.seed, args.jitter)?;
     let mut renderer = Renderer::new(
         &model,
         crate::render::DEFAULT_SIZE,
@@ -30,31 +48,47 @@ pub fn run(args: Args) -> Result<()> {
     )?;
     for cam in ["front", "top"] {
         let frame = renderer.render(&mut data, model.camera(cam)?)?;
-        let path = args.out.join(format!("{task}_{cam}.png"));
+        let path = root.join("scene").join(format!("{cam}.png"));
         super::render::write_png(&frame, &path)?;
         println!("wrote {}", path.display());
     }
-    let blocks: Vec<_> = (0..)
-        .map_while(|i| model.body(&format!("block{i}")).ok())
-        .collect();
-    let start: Vec<_> = blocks.iter().map(|&b| data.body_pos(b)).collect();
-    let home = model.keyframe("home")?;
-    let steps = (args.seconds / model.timestep()).round() as usize;
-    data.ctrl_mut().copy_from_slice(model.key_ctrl(home));
+    drop(renderer);
+
     let t = Instant::now();
-    data.step_n(steps)?;
-    let wall = t.elapsed().as_secs_f64();
-    let drift = blocks
-        .iter()
-        .zip(&start)
-        .map(|(&b, s)| (data.body_pos(b) - s).norm())
-        .fold(0.0, f64::max);
-    println!(
-        "rollout: {steps} steps ({:.1} s simulated) in {:.3} s wall ({:.0} steps/s); largest block drift {:.2} mm",
-        args.seconds,
-        wall,
-        steps as f64 / wall,
-        drift * 1e3
-    );
-    Ok(())
+    super::demos::demos(super::demos::DemosArgs {
+        task: args.task.clone(),
+        out: demos.clone(),
+        seed: args.seed,
+        per_order: 1,
+        jitter: args.jitter,
+        fps: 10.0,
+        rest_frames: 30,
+    })?;
+    println!("recorded in {:.1} s", t.elapsed().as_secs_f64());
+
+    let t = Instant::now();
+    let rm = root.join("rm");
+    super::infer::run(super::infer::Args {
+        demos: demos.clone(),
+        out: rm.clone(),
+        eps: None,
+        min_points: None,
+        kappa: None,
+        pca: None,
+        grid: 16,
+        embedder: args.embedder.clone(),
+        weights: None,
+        crop: None,
+        gamma: Some(crate::env::DEFAULT_GAMMA),
+        allow_overlap: false,
+    })?;
+    println!("inferred in {:.1} s", t.elapsed().as_secs_f64());
+
+    super::compare::run(super::compare::Args {
+        rm: rm.join("rm.json"),
+        demos: Some(demos),
+        ground_truth: None,
+        mapping: None,
+        ignore_self_loops: false,
+    })
 }
