@@ -22,6 +22,18 @@ enum Target {
     Sim(SimArgs),
     /// Q-network training step / forward time at 256x256, batch 16, and embedder frames/s.
     Nn(super::bench_nn::Args),
+    /// Wall time per pick-and-place environment step and recorded demonstration frames/s.
+    Env(EnvArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct EnvArgs {
+    /// Task.
+    #[arg(long, default_value = "place3")]
+    task: String,
+    /// Episodes of expert actions through the environment.
+    #[arg(long, default_value_t = 5)]
+    episodes: usize,
 }
 
 #[derive(Debug, clap::Args)]
@@ -50,6 +62,7 @@ pub fn run(args: Args) -> Result<()> {
     match args.target {
         Target::Sim(a) => sim(a),
         Target::Nn(a) => super::bench_nn::run(a),
+        Target::Env(a) => env(a),
     }
 }
 
@@ -182,5 +195,48 @@ fn sim(a: SimArgs) -> Result<()> {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+fn env(a: EnvArgs) -> Result<()> {
+    use crate::env::{Env, EnvConfig, Outcome, PickPlaceEnv};
+    let task = crate::task::Task::load(&a.task)?;
+    let mut env = PickPlaceEnv::new(task.clone(), EnvConfig::default())?;
+    let orders = task.orders();
+    let (mut step_wall, mut sim_per_step) = (Vec::new(), Vec::new());
+    for e in 0..a.episodes.max(1) {
+        env.reset(Some(e as u64))?;
+        for &b in &orders[e % orders.len()] {
+            let action = crate::demo::action_for(env.workcell(), b)?;
+            let t0 = env.workcell().data.time();
+            let t = Instant::now();
+            let s = env.step(&action)?;
+            step_wall.push(t.elapsed().as_secs_f64());
+            sim_per_step.push(env.workcell().data.time() - t0);
+            if s.info.outcome != Some(Outcome::Done) {
+                return Err(Error::Usage(format!("the expert's primitive failed: {:?}", s.info.outcome)));
+            }
+        }
+    }
+    let (w, sim) = (median(step_wall.clone()), median(sim_per_step));
+    println!("environment: task {}, {} expert steps (pick-and-place primitives)", task.id, step_wall.len());
+    println!("  wall time per step   median {:.3} s ({:.1} s simulated, {:.0}x real time, incl. rendering the observation)", w, sim, sim / w);
+
+    let dir = std::env::temp_dir().join(format!("rmi-bench-env-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut cell = crate::env::Workcell::new(task.clone(), EnvConfig::default())?;
+    let cfg = crate::demo::RecordConfig::default();
+    let mut fps = Vec::new();
+    for (k, order) in orders.iter().enumerate().take(3) {
+        let t = Instant::now();
+        let meta = crate::demo::record_demo(&mut cell, order, 0, &cfg, &dir.join(format!("demo_{k:03}")))?;
+        fps.push(meta.num_frames as f64 / t.elapsed().as_secs_f64());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "  recording            median {:.1} frames/s (front + top PNG, poses; simulation included; {} demos)",
+        median(fps.clone()),
+        fps.len()
+    );
     Ok(())
 }
