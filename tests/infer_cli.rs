@@ -41,6 +41,8 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
         kappa: None,
         pca: None,
         grid: 16,
+        embedder: "thumbnail".into(),
+        weights: None,
         crop: None,
         gamma: Some(0.9),
         allow_overlap: false,
@@ -102,8 +104,9 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
     );
     rmi::cli::compare::run(rmi::cli::compare::Args {
         rm: out.join("rm.json"),
-        ground_truth: dir.path().join("gt.json"),
-        mapping: dir.path().join("mapping.json"),
+        demos: None,
+        ground_truth: Some(dir.path().join("gt.json")),
+        mapping: Some(dir.path().join("mapping.json")),
         ignore_self_loops: false,
     })
     .unwrap();
@@ -120,6 +123,8 @@ fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
         kappa: None,
         pca: None,
         grid: 16,
+        embedder: "thumbnail".into(),
+        weights: None,
         crop: None,
         gamma: None,
         allow_overlap: false,

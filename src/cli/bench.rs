@@ -214,12 +214,19 @@ fn env(a: EnvArgs) -> Result<()> {
             step_wall.push(t.elapsed().as_secs_f64());
             sim_per_step.push(env.workcell().data.time() - t0);
             if s.info.outcome != Some(Outcome::Done) {
-                return Err(Error::Usage(format!("the expert's primitive failed: {:?}", s.info.outcome)));
+                return Err(Error::Usage(format!(
+                    "the expert's primitive failed: {:?}",
+                    s.info.outcome
+                )));
             }
         }
     }
     let (w, sim) = (median(step_wall.clone()), median(sim_per_step));
-    println!("environment: task {}, {} expert steps (pick-and-place primitives)", task.id, step_wall.len());
+    println!(
+        "environment: task {}, {} expert steps (pick-and-place primitives)",
+        task.id,
+        step_wall.len()
+    );
     println!("  wall time per step   median {:.3} s ({:.1} s simulated, {:.0}x real time, incl. rendering the observation)", w, sim, sim / w);
 
     let dir = std::env::temp_dir().join(format!("rmi-bench-env-{}", std::process::id()));
@@ -229,7 +236,8 @@ fn env(a: EnvArgs) -> Result<()> {
     let mut fps = Vec::new();
     for (k, order) in orders.iter().enumerate().take(3) {
         let t = Instant::now();
-        let meta = crate::demo::record_demo(&mut cell, order, 0, &cfg, &dir.join(format!("demo_{k:03}")))?;
+        let meta =
+            crate::demo::record_demo(&mut cell, order, 0, &cfg, &dir.join(format!("demo_{k:03}")))?;
         fps.push(meta.num_frames as f64 / t.elapsed().as_secs_f64());
     }
     let _ = std::fs::remove_dir_all(&dir);

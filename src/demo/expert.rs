@@ -76,6 +76,9 @@ pub fn run_order(
         if !ok {
             break;
         }
+        // The arm's last few millimetres of settling belong to the motion, not to the rest.
+        cell.panda
+            .hold(&mut cell.data, crate::env::SETTLE_SECONDS, obs)?;
         cell.panda.hold(&mut cell.data, rest_seconds, obs)?;
     }
     Ok(results)

@@ -11,7 +11,7 @@ mod registry;
 mod spaces;
 mod wrappers;
 
-pub use pick_place::{EnvConfig, PickPlace, PickPlaceEnv, Workcell};
+pub use pick_place::{EnvConfig, PickPlace, PickPlaceEnv, Workcell, SETTLE_SECONDS};
 pub use registry::{ids, make, make_with, max_steps, task_of, RegisteredEnv, DEFAULT_GAMMA};
 
 pub use spaces::{DType, Space, Value};

@@ -24,6 +24,10 @@ use crate::task::Task;
 /// sideways when the fingers open.
 const GRASP_YAW: f64 = std::f64::consts::FRAC_PI_2;
 
+/// Seconds the arm holds still at a reset (and before an expert's rest): the servos'
+/// residual motion after a move decays within it.
+pub const SETTLE_SECONDS: f64 = 0.5;
+
 /// A pick-and-place action in top-down pixel coordinates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct PickPlace {
@@ -123,8 +127,9 @@ impl Workcell {
         }
         self.data.forward()?;
         self.panda = Panda::new(&self.data, self.cfg.control.clone())?;
-        // Let contacts settle so the first frame shows the resting scene.
-        self.panda.hold(&mut self.data, 0.1, &mut NoObserver)?;
+        // Let contacts and the servos settle so the first frame shows the scene at rest.
+        self.panda
+            .hold(&mut self.data, SETTLE_SECONDS, &mut NoObserver)?;
         self.starts = self.positions();
         Ok(())
     }

@@ -150,6 +150,9 @@ pub fn otsu_threshold(values: &[f64]) -> Option<f64> {
     Some(0.5 * (v[i - 1] + v[i]))
 }
 
+/// Relative noise floor of frame-to-frame steps (fraction of the largest step).
+pub const STILL_FLOOR: f64 = 1e-3;
+
 /// The median moving step must be at least this many times the median still step for
 /// the split of step 1 to count as dwells versus motion.
 pub const MIN_SPEED_RATIO: f64 = 3.0;
@@ -189,7 +192,10 @@ pub fn find_dwells(
     if max_step <= 0.0 {
         return Err(Error::NoMotion.into());
     }
-    let floor = max_step * 1e-9;
+    // Steps below a thousandth of the largest one (a pixel's edge flickering under
+    // sub-micrometre settling, say) are indistinguishable from standing still: the floor
+    // keeps Otsu's split from separating exact zeros from such flicker.
+    let floor = max_step * STILL_FLOOR;
     let logs: Vec<f64> = steps.iter().flatten().map(|s| (s + floor).ln()).collect();
     let still_threshold = otsu_threshold(&logs)
         .map(|t| t.exp() - floor)
