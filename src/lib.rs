@@ -14,6 +14,8 @@ pub mod env;
 pub mod error;
 pub mod infer;
 pub mod nn;
+#[cfg(feature = "python")]
+pub mod python;
 pub mod render;
 pub mod rm;
 pub mod robot;

@@ -1,0 +1,388 @@
+//! The `rmi_gym._rmi` Python extension (cargo feature `python`, built by maturin): the registered environments as a pyo3 class.
+//!
+//! The Python package `rmi_gym` (in `python/`) wraps [`PyEnv`] in a `gymnasium.Env`
+//! and registers every id of [`ids`] with gymnasium. This layer only moves data across
+//! the boundary:
+//!
+//! - arrays leave Rust as `(dtype, shape, bytes)` triples, copied out of the
+//!   [`Observation`](crate::env::Observation) (itself a copy of the renderer's buffers);
+//!   the Python side turns them into numpy arrays that own their memory, so nothing a
+//!   caller holds ever aliases the simulator;
+//! - `info` is the [`Info`](crate::env::Info) struct through serde, as plain dicts, lists
+//!   and numbers;
+//! - every [`crate::Error`] becomes a Python exception carrying its message (`ValueError`
+//!   for bad input such as an action outside the action space, `rmi_gym.RmiError`
+//!   otherwise), and a panic inside the environment is caught here and raised as
+//!   `RmiError` rather than unwinding into the interpreter.
+//!
+//! Threads: the environment (MuJoCo model and data, the renderer with its own GL
+//! context) is `Send` but not `Sync`; the renderer makes its context current on the
+//! calling thread before every frame. The class therefore keeps the environment in a
+//! `Mutex` (which makes the class `Send + Sync`, as pyo3 requires of a `#[pyclass]`
+//! that any Python thread may use) rather than being `unsendable` (which would raise on
+//! access from any thread but the creator's). `reset` and `step` release the GIL
+//! (`allow_threads`) and take the lock only after releasing it, so a second Python
+//! thread waiting for the same environment never blocks the interpreter.
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::Mutex;
+
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyList, PyTuple};
+use pyo3::IntoPyObjectExt;
+
+use crate::env::{
+    DType, Env, EnvConfig, GroundTruthLabeler, Info, Observation, PickPlaceEnv, RewardMachineEnv,
+    Space, TimeLimit, Value,
+};
+use crate::task::Task;
+
+pyo3::create_exception!(
+    _rmi,
+    RmiError,
+    PyRuntimeError,
+    "An error of the rmi environment (simulation, rendering, task); the message says what and where."
+);
+
+/// Shaping discount factor of the registered environments' ground-truth reward machine
+/// (the potential-based shaping of eq. 6-7).
+const SHAPING_GAMMA: f64 = 0.9;
+
+/// Steps per episode of a registered environment, per block of the task.
+const STEPS_PER_BLOCK: usize = 4;
+
+/// A registered environment: a task's pick-and-place environment under its ground-truth
+/// reward machine (with shaping) and a time limit.
+type GymEnv = TimeLimit<RewardMachineEnv<PickPlaceEnv, GroundTruthLabeler>>;
+
+/// The built-in tasks' env ids (`rmi/Place3-v0`, ...).
+fn env_ids() -> crate::Result<Vec<String>> {
+    Task::builtin_ids()
+        .into_iter()
+        .map(|name| Task::load(name).map(|t| t.env_id()))
+        .collect()
+}
+
+/// The environment registered as `id`, with its time limit.
+fn make_env(id: &str) -> crate::Result<(GymEnv, usize)> {
+    let known = env_ids()?;
+    let name = Task::builtin_ids()
+        .into_iter()
+        .zip(&known)
+        .find(|(_, k)| k.as_str() == id)
+        .map(|(n, _)| n)
+        .ok_or_else(|| {
+            crate::Error::Usage(format!(
+                "unknown environment id {id:?}: the registered ids are {}",
+                known.join(", ")
+            ))
+        })?;
+    let task = Task::load(name)?;
+    let rm = task.reward_machine().clone().with_shaping(SHAPING_GAMMA)?;
+    let max_steps = STEPS_PER_BLOCK * task.num_blocks();
+    let env = PickPlaceEnv::new(task, EnvConfig::default())?;
+    let env = TimeLimit::new(
+        RewardMachineEnv::new(env, rm, GroundTruthLabeler),
+        max_steps,
+    )?;
+    Ok((env, max_steps))
+}
+
+/// The message of `e` with every cause after it.
+fn message(e: &dyn std::error::Error) -> String {
+    let mut msg = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let text = s.to_string();
+        if !msg.contains(&text) {
+            msg.push_str(": ");
+            msg.push_str(&text);
+        }
+        source = s.source();
+    }
+    msg
+}
+
+/// The Python exception for an rmi error.
+fn to_py_err(e: crate::Error) -> PyErr {
+    match e {
+        crate::Error::Usage(msg) => PyValueError::new_err(msg),
+        other => RmiError::new_err(message(&other)),
+    }
+}
+
+/// Runs `f` without letting a panic unwind into Python: a panic becomes an `RmiError`.
+fn guarded<T>(what: &str, f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(payload) => {
+            let detail = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(RmiError::new_err(format!(
+                "internal error in {what}: {detail} (the environment may be broken: create a new one)"
+            )))
+        }
+    }
+}
+
+/// A [`Value`] as Python data: arrays as `(dtype, shape, bytes)` with numpy dtype strings
+/// (`"|u1"`, `"<f4"`, C order), integers as `int`, lists of integers as `list`, dicts as
+/// `dict` (in the space's key order).
+fn value_to_py(py: Python<'_>, v: &Value) -> PyResult<PyObject> {
+    fn array<'py>(
+        py: Python<'py>,
+        dtype: &str,
+        shape: &[usize],
+        bytes: &[u8],
+    ) -> PyResult<PyObject> {
+        let shape = PyTuple::new(py, shape)?;
+        (dtype, shape, PyBytes::new(py, bytes)).into_py_any(py)
+    }
+    match v {
+        // `iter()` walks the array in logical (C) order whatever its memory layout.
+        Value::U8(a) => array(py, "|u1", a.shape(), &a.iter().copied().collect::<Vec<_>>()),
+        Value::F32(a) => array(
+            py,
+            "<f4",
+            a.shape(),
+            &a.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<_>>(),
+        ),
+        Value::Int(x) => x.into_py_any(py),
+        Value::Ints(xs) => PyList::new(py, xs)?.into_py_any(py),
+        Value::Dict(items) => {
+            let d = PyDict::new(py);
+            for (k, v) in items {
+                d.set_item(k, value_to_py(py, v)?)?;
+            }
+            d.into_py_any(py)
+        }
+    }
+}
+
+/// A [`Space`] as Python data: `("box", shape, low, high, dtype)`, `("discrete", n)`,
+/// `("multi_discrete", nvec)` or `("dict", [(key, space), ...])`.
+fn space_to_py(py: Python<'_>, s: &Space) -> PyResult<PyObject> {
+    match s {
+        Space::Box {
+            shape,
+            low,
+            high,
+            dtype,
+        } => {
+            let dtype = match dtype {
+                DType::U8 => "uint8",
+                DType::F32 => "float32",
+            };
+            ("box", PyTuple::new(py, shape)?, *low, *high, dtype).into_py_any(py)
+        }
+        Space::Discrete { n } => ("discrete", *n).into_py_any(py),
+        Space::MultiDiscrete { nvec } => ("multi_discrete", PyList::new(py, nvec)?).into_py_any(py),
+        Space::Dict(items) => {
+            let list = PyList::empty(py);
+            for (k, s) in items {
+                list.append((k, space_to_py(py, s)?))?;
+            }
+            ("dict", list).into_py_any(py)
+        }
+    }
+}
+
+/// A JSON value as Python data (`None`, `bool`, `int`, `float`, `str`, `list`, `dict`).
+fn json_to_py(py: Python<'_>, v: &serde_json::Value) -> PyResult<PyObject> {
+    use serde_json::Value as J;
+    match v {
+        J::Null => Ok(py.None()),
+        J::Bool(b) => b.into_py_any(py),
+        J::Number(n) => match (n.as_i64(), n.as_u64(), n.as_f64()) {
+            (Some(i), _, _) => i.into_py_any(py),
+            (_, Some(u), _) => u.into_py_any(py),
+            (_, _, Some(f)) => f.into_py_any(py),
+            _ => Err(RmiError::new_err(format!("number {n} has no Python form"))),
+        },
+        J::String(s) => s.into_py_any(py),
+        J::Array(items) => {
+            let list = PyList::empty(py);
+            for x in items {
+                list.append(json_to_py(py, x)?)?;
+            }
+            list.into_py_any(py)
+        }
+        J::Object(map) => {
+            let d = PyDict::new(py);
+            for (k, x) in map {
+                d.set_item(k, json_to_py(py, x)?)?;
+            }
+            d.into_py_any(py)
+        }
+    }
+}
+
+fn info_to_py(py: Python<'_>, info: &Info) -> PyResult<PyObject> {
+    let v = serde_json::to_value(info)
+        .map_err(|e| RmiError::new_err(format!("info cannot be serialized: {e}")))?;
+    json_to_py(py, &v)
+}
+
+fn obs_to_py(py: Python<'_>, obs: &Observation) -> PyResult<PyObject> {
+    value_to_py(py, &obs.to_value())
+}
+
+/// One registered environment (`rmi/Place3-v0`, ...): the task's pick-and-place
+/// environment under its ground-truth reward machine, with shaping and a time limit.
+/// Use it through `gymnasium.make(id)` (the `rmi_gym` package) rather than directly.
+#[pyclass(name = "Env", module = "rmi_gym._rmi", frozen)]
+pub struct PyEnv {
+    id: String,
+    max_steps: usize,
+    num_rm_states: usize,
+    reward_machine_json: String,
+    observation_space: Space,
+    action_space: Space,
+    env: Mutex<GymEnv>,
+}
+
+impl PyEnv {
+    /// Runs `f` on the environment with the GIL released and panics caught.
+    fn with_env<T: Send>(
+        &self,
+        py: Python<'_>,
+        what: &str,
+        f: impl FnOnce(&mut GymEnv) -> crate::Result<T> + Send,
+    ) -> PyResult<T> {
+        let id = &self.id;
+        py.allow_threads(|| {
+            guarded(what, || {
+                let mut env = self.env.lock().map_err(|_| {
+                    RmiError::new_err(format!(
+                        "environment {id} was broken by an earlier internal error: create a new one"
+                    ))
+                })?;
+                f(&mut env).map_err(to_py_err)
+            })
+        })
+    }
+}
+
+#[pymethods]
+impl PyEnv {
+    /// Builds the environment registered as `id` (see `ids()`).
+    #[new]
+    fn new(py: Python<'_>, id: &str) -> PyResult<Self> {
+        let (env, max_steps) = py.allow_threads(|| {
+            guarded("environment construction", || {
+                make_env(id).map_err(to_py_err)
+            })
+        })?;
+        let rm = env.inner.reward_machine();
+        Ok(PyEnv {
+            id: id.to_string(),
+            max_steps,
+            num_rm_states: rm.num_states(),
+            reward_machine_json: rm.to_json(),
+            observation_space: env.observation_space(),
+            action_space: env.action_space(),
+            env: Mutex::new(env),
+        })
+    }
+
+    /// The env id.
+    #[getter]
+    fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// Steps after which an episode is truncated.
+    #[getter]
+    fn max_steps(&self) -> usize {
+        self.max_steps
+    }
+
+    /// Number of states of the environment's reward machine.
+    #[getter]
+    fn num_rm_states(&self) -> usize {
+        self.num_rm_states
+    }
+
+    /// The ground-truth reward machine, in rmi's JSON format.
+    #[getter]
+    fn reward_machine_json(&self) -> &str {
+        &self.reward_machine_json
+    }
+
+    /// The observation space as nested tuples (see the `rmi_gym` package).
+    fn observation_space(&self, py: Python<'_>) -> PyResult<PyObject> {
+        space_to_py(py, &self.observation_space)
+    }
+
+    /// The action space as nested tuples.
+    fn action_space(&self, py: Python<'_>) -> PyResult<PyObject> {
+        space_to_py(py, &self.action_space)
+    }
+
+    /// Starts an episode: `(obs, info)`. The same seed gives the same episode; `None`
+    /// continues the environment's seed stream.
+    #[pyo3(signature = (seed=None))]
+    fn reset(&self, py: Python<'_>, seed: Option<u64>) -> PyResult<(PyObject, PyObject)> {
+        let (obs, info) = self.with_env(py, "reset", |env| env.reset(seed))?;
+        Ok((obs_to_py(py, &obs)?, info_to_py(py, &info)?))
+    }
+
+    /// Executes the pick-and-place action `(u_pick, v_pick, u_place, v_place)`:
+    /// `(obs, reward, terminated, truncated, info)`.
+    fn step(
+        &self,
+        py: Python<'_>,
+        action: Vec<i64>,
+    ) -> PyResult<(PyObject, f64, bool, bool, PyObject)> {
+        let s = self.with_env(py, "step", |env| {
+            let a = env.action_from_value(&Value::Ints(action))?;
+            env.step(&a)
+        })?;
+        Ok((
+            obs_to_py(py, &s.obs)?,
+            s.reward,
+            s.terminated,
+            s.truncated,
+            info_to_py(py, &s.info)?,
+        ))
+    }
+
+    /// The expert demonstrator's action moving `block` from where it is now to its goal
+    /// (pixels of the current top-down image), for scripted agents and tests.
+    fn expert_action(&self, py: Python<'_>, block: usize) -> PyResult<[i64; 4]> {
+        self.with_env(py, "expert_action", |env| {
+            let cell = env.inner.inner.workcell();
+            if block >= cell.task.num_blocks() {
+                return Err(crate::Error::Usage(format!(
+                    "block {block} does not exist: the task has {} blocks",
+                    cell.task.num_blocks()
+                )));
+            }
+            let a = crate::demo::action_for(cell, block)?;
+            Ok([a.pick[0], a.pick[1], a.place[0], a.place[1]])
+        })
+    }
+
+    fn __repr__(&self) -> String {
+        format!("<rmi_gym._rmi.Env {}>", self.id)
+    }
+}
+
+/// Every registered env id.
+#[pyfunction]
+fn ids() -> PyResult<Vec<String>> {
+    env_ids().map_err(to_py_err)
+}
+
+/// The extension module `rmi_gym._rmi`.
+#[pymodule]
+#[pyo3(name = "_rmi")]
+fn rmi_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyEnv>()?;
+    m.add_function(wrap_pyfunction!(ids, m)?)?;
+    m.add("RmiError", m.py().get_type::<RmiError>())?;
+    Ok(())
+}
