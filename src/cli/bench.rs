@@ -20,6 +20,8 @@ enum Target {
     /// Physics steps/s through the Rust API beside Debian's mujoco-testspeed on the same
     /// MJCF, and 256x256 RGB+depth frames/s per camera.
     Sim(SimArgs),
+    /// Q-network training step / forward time at 256x256, batch 16, and embedder frames/s.
+    Nn(super::bench_nn::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -47,6 +49,7 @@ struct SimArgs {
 pub fn run(args: Args) -> Result<()> {
     match args.target {
         Target::Sim(a) => sim(a),
+        Target::Nn(a) => super::bench_nn::run(a),
     }
 }
 

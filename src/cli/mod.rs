@@ -4,6 +4,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod bench_nn;
+mod classify;
 mod compare;
 mod demos;
 mod infer;
@@ -31,6 +33,8 @@ enum Command {
     Demos(demos::DemosArgs),
     /// Run the expert without recording and print its success table.
     Expert(demos::ExpertArgs),
+    /// Print each image's top-5 ImageNet classes (checks a backbone and its weights).
+    Classify(classify::Args),
     /// Infer a reward machine from recorded demonstrations.
     Infer(infer::Args),
     /// Compare an inferred reward machine with the ground truth of its demonstrations.
@@ -53,6 +57,7 @@ pub fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Demos(a) => demos::demos(a),
         Command::Expert(a) => demos::expert(a),
+        Command::Classify(a) => classify::run(a),
         Command::Infer(a) => infer::run(a),
         Command::Compare(a) => compare::run(a),
     };

@@ -124,6 +124,9 @@ pub enum Op {
     GatherNd,
     /// Mean Huber loss of pred (N) against target (N).
     Huber { delta: f32 },
+    /// sum(x * r) over all elements, r a fixed tensor of x's shape: a scalar (a linear probe
+    /// loss, used by gradient checks).
+    Dot,
     /// `Softmax` along the last axis (not differentiable here).
     Softmax,
     /// Frames to network input: u8 (N, H, W, 3) to float (N, 3, H, W), `(x / 255 - mean) / std`.
@@ -149,6 +152,7 @@ impl Op {
             Op::Transpose { .. } => "Transpose",
             Op::GatherNd => "GatherNd",
             Op::Huber { .. } => "Huber",
+            Op::Dot => "Dot",
             Op::Softmax => "Softmax",
             Op::Preprocess { .. } => "Preprocess",
         }
@@ -250,6 +254,14 @@ impl Graph {
     /// The tensor called `name`, if any.
     pub fn find(&self, name: &str) -> Option<Tensor> {
         self.names.get(name).copied()
+    }
+
+    /// (node name, output tensor) of every node, in order (for debugging and reports).
+    pub fn nodes_debug(&self) -> Vec<(String, Tensor)> {
+        self.nodes
+            .iter()
+            .map(|n| (n.name.clone(), n.output))
+            .collect()
     }
 
     /// The graph's parameters, in creation order.
@@ -752,6 +764,22 @@ impl Graph {
         self.node(Op::Huber { delta }, vec![pred, target], vec![], DType::F32)
     }
 
+    /// sum(x * r): a scalar; `r` must have x's (fixed) shape.
+    pub fn dot(&mut self, x: Tensor, r: Tensor) -> Result<Tensor> {
+        if self.shape(x) != self.shape(r) || self.shape(x).iter().any(|d| d.is_none()) {
+            return Err(graph_err(
+                "Dot",
+                format!(
+                    "{} and {} must have the same fixed shape",
+                    fmt_shape(self.shape(x)),
+                    fmt_shape(self.shape(r))
+                ),
+            )
+            .into());
+        }
+        self.node(Op::Dot, vec![x, r], vec![], DType::F32)
+    }
+
     /// Softmax over the last axis.
     pub fn softmax(&mut self, x: Tensor) -> Result<Tensor> {
         let s = self.shape(x).to_vec();
@@ -772,14 +800,51 @@ impl Graph {
         )
     }
 
-    /// Writes the inference model: inputs, parameters as initializers, the named outputs.
+    /// Indices of the nodes the named outputs depend on.
+    fn needed_nodes(&self) -> std::collections::HashSet<usize> {
+        let mut needed = std::collections::HashSet::new();
+        let mut stack: Vec<Tensor> = self.outputs.iter().map(|(_, t)| *t).collect();
+        while let Some(t) = stack.pop() {
+            if let Source::Node(i) = self.info(t).source {
+                if needed.insert(i) {
+                    stack.extend(self.nodes[i].inputs.iter().copied());
+                }
+            }
+        }
+        needed
+    }
+
+    /// Writes the inference model: the inputs and parameters the named outputs depend on
+    /// (parameters as initializers), and the outputs.
     pub fn to_onnx(&self) -> Result<ModelProto> {
+        let needed = self.needed_nodes();
+        let used: std::collections::HashSet<Tensor> = needed
+            .iter()
+            .flat_map(|&i| self.nodes[i].inputs.iter().copied())
+            .chain(self.outputs.iter().map(|(_, t)| *t))
+            .collect();
         let mut em = Emitter::new(self);
         for p in &self.params {
-            em.initializer_param(*p);
+            if used.contains(p) {
+                em.initializer_param(*p);
+            }
         }
-        self.emit_forward(&mut em, false)?;
-        let inputs = self.inputs.iter().map(|&t| em.value_info(t)).collect();
+        for (t, c) in &self.consts {
+            if used.contains(t) {
+                em.inits.push(c.clone());
+            }
+        }
+        for (i, node) in self.nodes.iter().enumerate() {
+            if needed.contains(&i) {
+                emit_node(self, node, &mut em, false)?;
+            }
+        }
+        let inputs = self
+            .inputs
+            .iter()
+            .filter(|t| used.contains(t))
+            .map(|&t| em.value_info(t))
+            .collect();
         let mut outputs = Vec::new();
         for (name, t) in &self.outputs {
             em.identity(self.name(*t), name);
@@ -788,15 +853,109 @@ impl Graph {
         Ok(em.finish(inputs, outputs))
     }
 
-    /// Emits every node's forward ONNX nodes. With `keep_pool_indices`, MaxPool also outputs
-    /// its argmax indices (needed by the backward pass).
+    /// Emits every node's forward ONNX nodes (and the constants). With `keep_pool_indices`,
+    /// MaxPool also outputs its argmax indices (needed by the backward pass).
     pub(crate) fn emit_forward(&self, em: &mut Emitter, keep_pool_indices: bool) -> Result<()> {
         for c in self.consts.values() {
             em.inits.push(c.clone());
         }
-        for node in &self.nodes {
-            emit_node(self, node, em, keep_pool_indices)?;
+        let pairs = if keep_pool_indices {
+            self.conv_bn_pairs()
+        } else {
+            HashMap::new()
+        };
+        let convs: std::collections::HashSet<usize> = pairs.values().copied().collect();
+        for (i, node) in self.nodes.iter().enumerate() {
+            if convs.contains(&i) {
+                continue; // emitted folded, with its batch norm
+            }
+            if let Some(&ci) = pairs.get(&i) {
+                self.emit_folded(em, ci, i)?;
+            } else {
+                emit_node(self, node, em, keep_pool_indices)?;
+            }
         }
+        Ok(())
+    }
+
+    /// (batch norm node, conv node) pairs where a bias-free conv feeds only a batch norm: in
+    /// training graphs these run as one conv with w' = w * s and b' = beta - mean * s,
+    /// s = gamma / sqrt(var + eps) (the batch norm's inference form folded into the conv).
+    pub(crate) fn conv_bn_pairs(&self) -> HashMap<usize, usize> {
+        let mut uses: HashMap<Tensor, usize> = HashMap::new();
+        for n in &self.nodes {
+            for &t in &n.inputs {
+                *uses.entry(t).or_default() += 1;
+            }
+        }
+        for (_, t) in &self.outputs {
+            *uses.entry(*t).or_default() += 1;
+        }
+        let mut pairs = HashMap::new();
+        for (j, n) in self.nodes.iter().enumerate() {
+            if !matches!(n.op, Op::BatchNorm { .. }) {
+                continue;
+            }
+            if let Source::Node(i) = self.info(n.inputs[0]).source {
+                let c = &self.nodes[i];
+                if matches!(c.op, Op::Conv { .. })
+                    && c.inputs.len() == 2
+                    && uses.get(&c.output) == Some(&1)
+                {
+                    pairs.insert(j, i);
+                }
+            }
+        }
+        pairs
+    }
+
+    fn emit_folded(&self, em: &mut Emitter, ci: usize, bj: usize) -> Result<()> {
+        let (conv, bn) = (&self.nodes[ci], &self.nodes[bj]);
+        let (
+            Op::Conv {
+                stride,
+                pads,
+                dilation,
+                groups,
+            },
+            Op::BatchNorm { eps },
+        ) = (&conv.op, &bn.op)
+        else {
+            return Err(graph_err("fold", "not a conv + batch norm pair").into());
+        };
+        let [_, gamma, beta, mean, var] =
+            [0, 1, 2, 3, 4].map(|k| self.name(bn.inputs[k]).to_string());
+        let o = self.shape(conv.inputs[1])[0].unwrap_or(0);
+        let e = em.scalar(*eps as f64);
+        let ve = em.op("Add", &[&var, &e], vec![]);
+        let sd = em.op("Sqrt", &[&ve], vec![]);
+        let inv = em.op("Reciprocal", &[&sd], vec![]);
+        let sc = em.op("Mul", &[&gamma, &inv], vec![]);
+        let s4s = em.const_i64(&[o, 1, 1, 1], &[4]);
+        let scale4 = em.op("Reshape", &[&sc, &s4s], vec![]);
+        let w_folded = em.op("Mul", &[self.name(conv.inputs[1]), &scale4], vec![]);
+        let ms = em.op("Mul", &[&mean, &sc], vec![]);
+        let bf = em.op("Sub", &[&beta, &ms], vec![]);
+        em.node_to(
+            "Conv",
+            &[self.name(conv.inputs[0]), &w_folded, &bf],
+            &[self.name(bn.output)],
+            vec![
+                AttributeProto::ints("strides", stride),
+                AttributeProto::ints("pads", pads),
+                AttributeProto::ints("dilations", dilation),
+                AttributeProto::int("group", *groups),
+            ],
+        );
+        em.folded.insert(
+            bj,
+            FoldedBn {
+                conv: ci,
+                w_folded,
+                scale4,
+                inv,
+            },
+        );
         Ok(())
     }
 }
@@ -972,6 +1131,15 @@ fn emit_node(g: &Graph, node: &Node, em: &mut Emitter, keep_pool_indices: bool) 
                 vec![AttributeProto::int("keepdims", 0)],
             );
         }
+        Op::Dot => {
+            let m = em.op("Mul", &ins, vec![]);
+            em.node_to(
+                "ReduceSum",
+                &[&m],
+                &[&y],
+                vec![AttributeProto::int("keepdims", 0)],
+            );
+        }
         Op::Softmax => em.node_to(
             "Softmax",
             &ins,
@@ -1007,6 +1175,21 @@ pub(crate) struct Emitter<'g> {
     pub inits: Vec<TensorProto>,
     counter: usize,
     scalars: HashMap<u64, String>,
+    /// Batch norms folded into their conv (by BN node index): names of the folded weight
+    /// w' = w * s, the scale s = gamma / sqrt(var + eps) and 1 / sqrt(var + eps).
+    pub folded: HashMap<usize, FoldedBn>,
+    /// Prefix of the names of nodes emitted next (e.g. "dW." in weight gradients), so that
+    /// profiles show which part of a training step a node belongs to.
+    pub tag: &'static str,
+}
+
+/// Names emitted for a conv + batch norm pair folded into one conv.
+#[derive(Debug, Clone)]
+pub(crate) struct FoldedBn {
+    pub conv: usize,
+    pub w_folded: String,
+    pub scale4: String,
+    pub inv: String,
 }
 
 impl<'g> Emitter<'g> {
@@ -1017,6 +1200,8 @@ impl<'g> Emitter<'g> {
             inits: Vec::new(),
             counter: 0,
             scalars: HashMap::new(),
+            folded: HashMap::new(),
+            tag: "",
         }
     }
 
@@ -1032,7 +1217,8 @@ impl<'g> Emitter<'g> {
         outputs: &[&str],
         attrs: Vec<AttributeProto>,
     ) {
-        let name = self.fresh(op);
+        let fresh = self.fresh(op);
+        let name = format!("{}{fresh}", self.tag);
         self.nodes.push(NodeProto {
             input: inputs.iter().map(|s| s.to_string()).collect(),
             output: outputs.iter().map(|s| s.to_string()).collect(),
@@ -1132,5 +1318,30 @@ impl<'g> Emitter<'g> {
 impl From<prost::DecodeError> for Error {
     fn from(e: prost::DecodeError) -> Self {
         graph_err("decode", e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_padding_matches_tensorflow() {
+        // 224 with k3 s2: output 112, total padding 1, all of it after.
+        assert_eq!(same_pads(224, 3, 2, 1), (0, 1));
+        // 112 with k5 s2: output 56, total padding 3, split 1 / 2.
+        assert_eq!(same_pads(112, 5, 2, 1), (1, 2));
+        // Stride 1 keeps the size with symmetric padding.
+        assert_eq!(same_pads(28, 5, 1, 1), (2, 2));
+    }
+
+    #[test]
+    fn interpolation_rows_sum_to_one() {
+        for (i, o) in [(4, 8), (32, 256), (5, 3)] {
+            let m = bilinear_matrix(i, o);
+            assert!(m
+                .chunks(i)
+                .all(|r| (r.iter().sum::<f32>() - 1.0).abs() < 1e-6));
+        }
     }
 }
