@@ -31,11 +31,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList, PyTuple};
 use pyo3::IntoPyObjectExt;
 
-use crate::env::{
-    DType, Env, EnvConfig, GroundTruthLabeler, Info, Observation, PickPlaceEnv, RewardMachineEnv,
-    Space, TimeLimit, Value,
-};
-use crate::task::Task;
+use crate::env::{DType, Env, Info, Observation, RegisteredEnv, Space, Value};
 
 pyo3::create_exception!(
     _rmi,
@@ -44,47 +40,10 @@ pyo3::create_exception!(
     "An error of the rmi environment (simulation, rendering, task); the message says what and where."
 );
 
-/// Shaping discount factor of the registered environments' ground-truth reward machine
-/// (the potential-based shaping of eq. 6-7).
-const SHAPING_GAMMA: f64 = 0.9;
-
-/// Steps per episode of a registered environment, per block of the task.
-const STEPS_PER_BLOCK: usize = 4;
-
-/// A registered environment: a task's pick-and-place environment under its ground-truth
-/// reward machine (with shaping) and a time limit.
-type GymEnv = TimeLimit<RewardMachineEnv<PickPlaceEnv, GroundTruthLabeler>>;
-
-/// The built-in tasks' env ids (`rmi/Place3-v0`, ...).
-fn env_ids() -> crate::Result<Vec<String>> {
-    Task::builtin_ids()
-        .into_iter()
-        .map(|name| Task::load(name).map(|t| t.env_id()))
-        .collect()
-}
-
 /// The environment registered as `id`, with its time limit.
-fn make_env(id: &str) -> crate::Result<(GymEnv, usize)> {
-    let known = env_ids()?;
-    let name = Task::builtin_ids()
-        .into_iter()
-        .zip(&known)
-        .find(|(_, k)| k.as_str() == id)
-        .map(|(n, _)| n)
-        .ok_or_else(|| {
-            crate::Error::Usage(format!(
-                "unknown environment id {id:?}: the registered ids are {}",
-                known.join(", ")
-            ))
-        })?;
-    let task = Task::load(name)?;
-    let rm = task.reward_machine().clone().with_shaping(SHAPING_GAMMA)?;
-    let max_steps = STEPS_PER_BLOCK * task.num_blocks();
-    let env = PickPlaceEnv::new(task, EnvConfig::default())?;
-    let env = TimeLimit::new(
-        RewardMachineEnv::new(env, rm, GroundTruthLabeler),
-        max_steps,
-    )?;
+fn make_env(id: &str) -> crate::Result<(RegisteredEnv, usize)> {
+    let env = crate::env::make(id)?;
+    let max_steps = crate::env::max_steps(env.inner.inner.task().num_blocks());
     Ok((env, max_steps))
 }
 
@@ -241,7 +200,7 @@ pub struct PyEnv {
     reward_machine_json: String,
     observation_space: Space,
     action_space: Space,
-    env: Mutex<GymEnv>,
+    env: Mutex<RegisteredEnv>,
 }
 
 impl PyEnv {
@@ -250,7 +209,7 @@ impl PyEnv {
         &self,
         py: Python<'_>,
         what: &str,
-        f: impl FnOnce(&mut GymEnv) -> crate::Result<T> + Send,
+        f: impl FnOnce(&mut RegisteredEnv) -> crate::Result<T> + Send,
     ) -> PyResult<T> {
         let id = &self.id;
         py.allow_threads(|| {
@@ -373,8 +332,8 @@ impl PyEnv {
 
 /// Every registered env id.
 #[pyfunction]
-fn ids() -> PyResult<Vec<String>> {
-    env_ids().map_err(to_py_err)
+fn ids() -> Vec<String> {
+    crate::env::ids()
 }
 
 /// The extension module `rmi_gym._rmi`.

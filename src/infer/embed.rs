@@ -5,5 +5,8 @@ pub trait Embedder {
     /// Length of each feature vector.
     fn dim(&self) -> usize;
     /// Embeds a batch of RGB u8 frames, each (H, W, 3) with rows top-down, into an (N, dim) array.
-    fn embed(&mut self, frames: &[ndarray::ArrayView3<'_, u8>]) -> crate::Result<ndarray::Array2<f32>>;
+    fn embed(
+        &mut self,
+        frames: &[ndarray::ArrayView3<'_, u8>],
+    ) -> crate::Result<ndarray::Array2<f32>>;
 }
