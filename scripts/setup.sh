@@ -27,14 +27,14 @@ if [ "${#missing[@]}" -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-# --- Python tools (checks against scikit-learn / onnx.checker, sample photos) ---
+# --- Python tools (checks against scikit-learn / onnx.checker, sample photos; the gymnasium bindings) ---
 VENV="$CACHE/venv"
-PY_STAMP="$VENV/.rmi-py-v1"
+PY_STAMP="$VENV/.rmi-py-v2"
 if [ ! -f "$PY_STAMP" ]; then
   log "creating Python environment in $VENV"
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install -q --upgrade pip
-  "$VENV/bin/pip" install -q numpy scikit-learn onnx scikit-image
+  "$VENV/bin/pip" install -q numpy scikit-learn onnx scikit-image maturin gymnasium pytest
   touch "$PY_STAMP"
 fi
 

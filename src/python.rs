@@ -24,7 +24,9 @@
 //! (`allow_threads`) and take the lock only after releasing it, so a second Python
 //! thread waiting for the same environment never blocks the interpreter.
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
+use std::time::Instant;
 
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -101,14 +103,19 @@ fn value_to_py(py: Python<'_>, v: &Value) -> PyResult<PyObject> {
         (dtype, shape, PyBytes::new(py, bytes)).into_py_any(py)
     }
     match v {
-        // `iter()` walks the array in logical (C) order whatever its memory layout.
-        Value::U8(a) => array(py, "|u1", a.shape(), &a.iter().copied().collect::<Vec<_>>()),
-        Value::F32(a) => array(
-            py,
-            "<f4",
-            a.shape(),
-            &a.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<_>>(),
-        ),
+        // A standard-layout array is copied as one slice; any other layout is walked in
+        // logical (C) order by `iter()`.
+        Value::U8(a) => match a.as_slice() {
+            Some(bytes) => array(py, "|u1", a.shape(), bytes),
+            None => array(py, "|u1", a.shape(), &a.iter().copied().collect::<Vec<_>>()),
+        },
+        Value::F32(a) => {
+            let mut bytes = Vec::with_capacity(4 * a.len());
+            for x in a.iter() {
+                bytes.extend_from_slice(&x.to_le_bytes());
+            }
+            array(py, "<f4", a.shape(), &bytes)
+        }
         Value::Int(x) => x.into_py_any(py),
         Value::Ints(xs) => PyList::new(py, xs)?.into_py_any(py),
         Value::Dict(items) => {
@@ -201,6 +208,8 @@ pub struct PyEnv {
     observation_space: Space,
     action_space: Space,
     env: Mutex<RegisteredEnv>,
+    /// Wall seconds (f64 bits) of the last `reset`/`step` inside the Rust environment.
+    last_seconds: AtomicU64,
 }
 
 impl PyEnv {
@@ -219,7 +228,11 @@ impl PyEnv {
                         "environment {id} was broken by an earlier internal error: create a new one"
                     ))
                 })?;
-                f(&mut env).map_err(to_py_err)
+                let t0 = Instant::now();
+                let r = f(&mut env).map_err(to_py_err);
+                let dt = t0.elapsed().as_secs_f64();
+                self.last_seconds.store(dt.to_bits(), Ordering::Relaxed);
+                r
             })
         })
     }
@@ -244,6 +257,7 @@ impl PyEnv {
             observation_space: env.observation_space(),
             action_space: env.action_space(),
             env: Mutex::new(env),
+            last_seconds: AtomicU64::new(0f64.to_bits()),
         })
     }
 
@@ -269,6 +283,13 @@ impl PyEnv {
     #[getter]
     fn reward_machine_json(&self) -> &str {
         &self.reward_machine_json
+    }
+
+    /// Wall seconds the last `reset`, `step` or `expert_action` spent in the Rust
+    /// environment itself (without crossing the boundary or converting its result).
+    #[getter]
+    fn last_call_seconds(&self) -> f64 {
+        f64::from_bits(self.last_seconds.load(Ordering::Relaxed))
     }
 
     /// The observation space as nested tuples (see the `rmi_gym` package).

@@ -249,3 +249,32 @@ def test_step_releases_the_gil(make):
     # With the GIL held for the whole step the spinning thread would not run at all.
     assert wall > 0.05
     assert during > 10_000, f"only {during} increments in {wall:.2f} s of step"
+
+
+def test_envs_made_on_one_thread_step_on_others_concurrently(make):
+    # Each environment owns a GL context that its renderer makes current on the calling
+    # thread: two environments stepped at once from two worker threads give the frames
+    # of one stepped on the main thread.
+    ref, a, b = make("rmi/Place2-v0"), make("rmi/Place2-v0"), make("rmi/Place2-v0")
+    for env in (ref, a, b):
+        env.reset(seed=5)
+    action = ref.unwrapped.expert_action(0)
+    expected = ref.step(action)
+    results, errors = {}, []
+
+    def run(name, env):
+        try:
+            results[name] = env.step(action)
+        except Exception as e:  # noqa: BLE001  (reported below)
+            errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(n, e)) for n, e in (("a", a), ("b", b))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    for name in ("a", "b"):
+        assert_obs_equal(results[name][0], expected[0])
+        assert results[name][1:4] == expected[1:4]
+        assert np.array_equal(results[name][4]["object_poses"], expected[4]["object_poses"])
