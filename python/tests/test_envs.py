@@ -1,5 +1,6 @@
 """The rmi environments through gymnasium: registration, the env checker, the reset/step contract, determinism, the RM state, owned memory, errors, the GIL."""
 
+import json
 import threading
 import time
 import warnings
@@ -140,6 +141,20 @@ def test_rm_state_follows_the_subgoals_in_the_observation(make):
     assert info["success"] and info["env_reward"] == 1.0
     assert info["placement_error"] < 0.02
     assert r2 > r1 and r2 > 0.0
+
+
+@pytest.mark.parametrize(
+    "env_id, states", [("rmi/Place3-v0", 8), ("rmi/Pyramid3-v0", 5), ("rmi/Stack3-v0", 4)]
+)
+def test_rm_state_space_is_the_ground_truth_machine(env_id, states):
+    # Issue 3: one RM state per reachable set of achieved sub-goals.
+    env = rmi_gym.RmiEnv(env_id)
+    rm = json.loads(env.reward_machine_json)
+    assert len(rm["states"]) == states == env.observation_space["rm_state"].n
+    assert rm["initial"] == 0 and len(rm["goals"]) == 1
+    assert rm["shaping_gamma"] == pytest.approx(0.9)
+    assert env.max_steps == 9  # three attempts per block
+    env.close()
 
 
 def test_place2_orders_reach_different_rm_states(make):
