@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The full test run: set-up (idempotent, cached), then every Rust test against the real
-# MuJoCo, renderer and ONNX Runtime. Used verbatim by .ci/run.
+# MuJoCo, renderer and ONNX Runtime, then the Python/gymnasium tests. Used verbatim by .ci/run.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
@@ -8,3 +8,4 @@ bash scripts/setup.sh
 source "${RMI_CACHE:-$HOME/.cache/rmi}/env.sh"
 cargo build --all-targets --locked
 cargo test --locked --no-fail-fast -- --test-threads=2
+bash scripts/python_tests.sh
