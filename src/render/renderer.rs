@@ -8,6 +8,11 @@ use super::camera::CameraModel;
 use super::gl::{GlBackend, GlContext};
 use super::Error;
 
+/// Serialises GL context creation and MuJoCo's render-context set-up and tear-down across
+/// threads: MuJoCo's GL loader (glad) and the dlopen-ed EGL/OSMesa entry points are
+/// process-global and filled on first use, which is not thread-safe.
+static GL_SETUP: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Default frame size (the paper's 256 x 256).
 pub const DEFAULT_SIZE: usize = 256;
 
@@ -85,6 +90,7 @@ impl Renderer {
                 max_height: oh,
             });
         }
+        let _setup = GL_SETUP.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         let mut gl = GlContext::new(backend, width, height)?;
         gl.make_current()?;
         crate::sim::install_handlers();
@@ -258,6 +264,7 @@ impl Drop for Renderer {
     fn drop(&mut self) {
         // Free GL objects with our context current; if that fails, MuJoCo's GL calls would
         // hit another context, so leak them instead (the context is destroyed next anyway).
+        let _setup = GL_SETUP.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         if self.gl.make_current().is_ok() {
             // SAFETY: both structs were made by MuJoCo for this context, freed once.
             unsafe {
