@@ -303,10 +303,17 @@ impl PyEnv {
     }
 
     /// Starts an episode: `(obs, info)`. The same seed gives the same episode; `None`
-    /// continues the environment's seed stream.
-    #[pyo3(signature = (seed=None))]
-    fn reset(&self, py: Python<'_>, seed: Option<u64>) -> PyResult<(PyObject, PyObject)> {
-        let (obs, info) = self.with_env(py, "reset", |env| env.reset(seed))?;
+    /// continues the environment's seed stream; `jitter` (metres) shifts the block starts
+    /// for this episode (gymnasium's `options={"jitter": ...}`).
+    #[pyo3(signature = (seed=None, jitter=None))]
+    fn reset(
+        &self,
+        py: Python<'_>,
+        seed: Option<u64>,
+        jitter: Option<f64>,
+    ) -> PyResult<(PyObject, PyObject)> {
+        let options = crate::env::ResetOptions { jitter };
+        let (obs, info) = self.with_env(py, "reset", |env| env.reset_with(seed, &options))?;
         Ok((obs_to_py(py, &obs)?, info_to_py(py, &info)?))
     }
 

@@ -1,6 +1,6 @@
 //! One conformance suite over every registered environment id: the reset/step contract, observations inside their space, determinism, fresh resets, owned observations, truncation and bad actions.
 use rand::SeedableRng;
-use rmi::env::{ids, make, Env, Outcome, PickPlace, RegisteredEnv, Step};
+use rmi::env::{ids, make, Env, Outcome, PickPlace, RegisteredEnv, ResetOptions, Step};
 
 fn expert_action(env: &RegisteredEnv, block: usize) -> PickPlace {
     rmi::demo::action_for(env.inner.inner.workcell(), block).unwrap()
@@ -94,6 +94,18 @@ fn every_registered_env_conforms() {
         );
         let (other, _) = env.reset(Some(4)).unwrap();
         assert!(obs_space.contains(&other.to_value()));
+        // Options: a jittered layout for this episode only, seeded like the rest.
+        let opts = ResetOptions { jitter: Some(0.01) };
+        let (j1, ji1) = env.reset_with(Some(5), &opts).unwrap();
+        let (j2, _) = twin.reset_with(Some(5), &opts).unwrap();
+        assert_eq!(j1, j2, "{id}: jittered resets with the same seed differ");
+        assert_ne!(
+            ji1.object_poses, info0.object_poses,
+            "{id}: jitter option ignored"
+        );
+        assert!(env
+            .reset_with(Some(5), &ResetOptions { jitter: Some(0.5) })
+            .is_err());
     }
 }
 

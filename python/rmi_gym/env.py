@@ -97,12 +97,16 @@ class RmiEnv(gymnasium.Env):
     ) -> tuple[dict[str, Any], dict[str, Any]]:
         if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+        options = dict(options or {})
+        jitter = options.pop("jitter", None)
         if options:
             raise ValueError(
-                f"unknown reset options {sorted(options)}: rmi environments take none"
+                f"unknown reset options {sorted(options)}: rmi environments take only 'jitter' (metres)"
             )
         super().reset(seed=seed)
-        obs, info = self._rust().reset(None if seed is None else int(seed))
+        obs, info = self._rust().reset(
+            None if seed is None else int(seed), None if jitter is None else float(jitter)
+        )
         obs = _value(obs)
         self._front = obs["front_rgb"]
         return obs, _info(info)

@@ -293,3 +293,15 @@ def test_envs_made_on_one_thread_step_on_others_concurrently(make):
         assert_obs_equal(results[name][0], expected[0])
         assert results[name][1:4] == expected[1:4]
         assert np.array_equal(results[name][4]["object_poses"], expected[4]["object_poses"])
+
+
+def test_reset_option_jitter_moves_the_layout_reproducibly():
+    env = gymnasium.make("rmi/Stack2-v0")
+    _, plain = env.reset(seed=5)
+    _, a = env.reset(seed=5, options={"jitter": 0.01})
+    _, b = env.reset(seed=5, options={"jitter": 0.01})
+    assert np.array_equal(a["object_poses"], b["object_poses"])
+    assert not np.array_equal(a["object_poses"], plain["object_poses"])
+    with pytest.raises(ValueError, match="jitter"):
+        env.reset(seed=5, options={"jitter": 0.5})
+    env.close()

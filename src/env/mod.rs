@@ -122,6 +122,13 @@ pub struct Info {
     pub labels: Vec<PropositionId>,
 }
 
+/// Per-episode options of `reset` (gymnasium's `options`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct ResetOptions {
+    /// Block start jitter in metres for this episode, instead of the configured one.
+    pub jitter: Option<f64>,
+}
+
 /// The result of one `step`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Step {
@@ -136,8 +143,16 @@ pub struct Step {
 pub trait Env {
     /// The action type.
     type Action;
-    /// Starts an episode. `seed = None` continues the environment's RNG stream.
-    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)>;
+    /// Starts an episode with `options`. `seed = None` continues the environment's RNG stream.
+    fn reset_with(
+        &mut self,
+        seed: Option<u64>,
+        options: &ResetOptions,
+    ) -> crate::Result<(Observation, Info)>;
+    /// Starts an episode with the default options (gymnasium's `reset(seed=...)`).
+    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
+        self.reset_with(seed, &ResetOptions::default())
+    }
     /// Executes one action.
     fn step(&mut self, action: &Self::Action) -> crate::Result<Step>;
     /// The space observations lie in.

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 use ndarray::{Array2, Array3};
 
-use super::{observation_space, Env, Info, Observation, Outcome, Space, Step, Value};
+use super::{observation_space, Env, Info, Observation, Outcome, ResetOptions, Space, Step, Value};
 use crate::render::{CameraModel, Renderer};
 use crate::robot::{ControlConfig, Held, NoObserver, Observer, Panda, SkillConfig};
 use crate::scene::{WORKSPACE_MAX, WORKSPACE_MIN};
@@ -118,8 +118,13 @@ impl Workcell {
 
     /// Resets to the rest pose with the blocks at their (seeded, jittered) start.
     pub fn reset(&mut self, seed: u64) -> crate::Result<()> {
+        self.reset_jittered(seed, self.cfg.jitter)
+    }
+
+    /// As [`Workcell::reset`] with a given start jitter (metres).
+    pub fn reset_jittered(&mut self, seed: u64, jitter: f64) -> crate::Result<()> {
         self.data.reset_keyframe(self.home)?;
-        let spec = self.task.scene(seed, self.cfg.jitter)?;
+        let spec = self.task.scene(seed, jitter)?;
         for (b, &adr) in spec.blocks.iter().zip(&self.block_qpos) {
             let q = self.data.qpos_mut();
             q[adr..adr + 3].copy_from_slice(&b.pos);
@@ -342,13 +347,18 @@ impl PickPlaceEnv {
 impl Env for PickPlaceEnv {
     type Action = PickPlace;
 
-    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
+    fn reset_with(
+        &mut self,
+        seed: Option<u64>,
+        options: &ResetOptions,
+    ) -> crate::Result<(Observation, Info)> {
         use rand::{Rng, SeedableRng};
         if let Some(s) = seed {
             self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
         }
         let episode_seed: u64 = self.rng.random();
-        self.cell.reset(episode_seed)?;
+        self.cell
+            .reset_jittered(episode_seed, options.jitter.unwrap_or(self.cell.cfg.jitter))?;
         self.done = false;
         let obs = self.cell.observe(0)?;
         self.depth = obs.top_depth.clone();

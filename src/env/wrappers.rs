@@ -1,5 +1,5 @@
 //! Environment wrappers: a time limit (truncation) and the reward machine wrapper (labeling function -> RM state and reward).
-use super::{Env, Info, Observation, Space, Step, Value};
+use super::{Env, Info, Observation, ResetOptions, Space, Step, Value};
 use crate::rm::{PropositionId, RewardMachine, StateId};
 
 /// A labeling function `L: S -> 2^AP` over observations (the paper's eq. 5 for inferred
@@ -46,9 +46,13 @@ impl<E> TimeLimit<E> {
 
 impl<E: Env> Env for TimeLimit<E> {
     type Action = E::Action;
-    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
+    fn reset_with(
+        &mut self,
+        seed: Option<u64>,
+        options: &ResetOptions,
+    ) -> crate::Result<(Observation, Info)> {
         self.elapsed = 0;
-        self.inner.reset(seed)
+        self.inner.reset_with(seed, options)
     }
     fn step(&mut self, action: &E::Action) -> crate::Result<Step> {
         let mut s = self.inner.step(action)?;
@@ -103,8 +107,12 @@ impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
 
 impl<E: Env, L: Labeler> Env for RewardMachineEnv<E, L> {
     type Action = E::Action;
-    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
-        let (mut obs, mut info) = self.inner.reset(seed)?;
+    fn reset_with(
+        &mut self,
+        seed: Option<u64>,
+        options: &ResetOptions,
+    ) -> crate::Result<(Observation, Info)> {
+        let (mut obs, mut info) = self.inner.reset_with(seed, options)?;
         self.u = self.rm.initial();
         info.labels = self.labeler.labels(&obs, &info)?;
         obs.rm_state = self.u.0;

@@ -90,7 +90,9 @@ impl Renderer {
                 max_height: oh,
             });
         }
-        let _setup = GL_SETUP.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _setup = GL_SETUP
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
         let mut gl = GlContext::new(backend, width, height)?;
         gl.make_current()?;
         crate::sim::install_handlers();
@@ -264,7 +266,9 @@ impl Drop for Renderer {
     fn drop(&mut self) {
         // Free GL objects with our context current; if that fails, MuJoCo's GL calls would
         // hit another context, so leak them instead (the context is destroyed next anyway).
-        let _setup = GL_SETUP.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _setup = GL_SETUP
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
         if self.gl.make_current().is_ok() {
             // SAFETY: both structs were made by MuJoCo for this context, freed once.
             unsafe {
