@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
 
+use super::median;
 use crate::render::Renderer;
 use crate::sim::Data;
 use crate::{Error, Result};
@@ -63,16 +64,6 @@ pub fn run(args: Args) -> Result<()> {
         Target::Sim(a) => sim(a),
         Target::Nn(a) => super::bench_nn::run(a),
         Target::Env(a) => env(a),
-    }
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
     }
 }
 

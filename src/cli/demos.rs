@@ -3,6 +3,7 @@ use std::path::PathBuf;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
+use super::median;
 use crate::demo::{record_demo, run_order, RecordConfig};
 use crate::env::{EnvConfig, Outcome, Workcell};
 use crate::robot::NoObserver;
@@ -97,14 +98,6 @@ pub struct ExpertArgs {
     /// Block start jitter in metres (seeded per episode).
     #[arg(long, default_value_t = 0.01)]
     pub(crate) jitter: f64,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
 }
 
 pub fn expert(a: ExpertArgs) -> Result<()> {

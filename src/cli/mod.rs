@@ -74,3 +74,18 @@ pub fn main() -> ExitCode {
         }
     }
 }
+
+/// The median of a sample (the mean of the two middle values for an even count; NaN when
+/// empty), as every benchmark and table of the command line reports.
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
