@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use ndarray::Array3;
 
+use super::median;
 use crate::infer::Embedder;
 use crate::nn::backbone::BackboneKind;
 use crate::nn::embedder::CnnEmbedder;
@@ -30,11 +31,6 @@ pub struct Args {
     /// ONNX Runtime intra-op threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn time<F: FnMut() -> Result<()>>(reps: usize, mut f: F) -> Result<f64> {
