@@ -44,6 +44,7 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
         embedder: "thumbnail".into(),
         weights: None,
         crop: None,
+        full_frame: false,
         gamma: Some(0.9),
         allow_overlap: false,
     };
@@ -126,6 +127,7 @@ fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
         embedder: "thumbnail".into(),
         weights: None,
         crop: None,
+        full_frame: false,
         gamma: None,
         allow_overlap: false,
     };

@@ -46,9 +46,14 @@ pub struct Args {
     /// Weights of the CNN embedder (default: the backbone's pretrained file).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Crop box applied to every frame, as x,y,width,height in pixels.
-    #[arg(long, value_parser = parse_box)]
+    /// Crop box applied to every frame, as x,y,width,height in pixels. By default, for
+    /// datasets recorded by `rmi demos`, the table region seen by the front camera
+    /// (from the camera model in meta.json); otherwise the whole frame.
+    #[arg(long, value_parser = parse_box, conflicts_with = "full_frame")]
     pub crop: Option<PixelBox>,
+    /// Use whole frames (no default table crop).
+    #[arg(long)]
+    pub full_frame: bool,
     /// Shaping discount factor written into the reward machine (eq. 6-7).
     #[arg(long)]
     pub gamma: Option<f64>,
@@ -138,6 +143,13 @@ fn save_png(frame: &Array3<u8>, path: &Path) -> crate::Result<()> {
         .map_err(|e| Error::Usage(format!("writing {}: {e}", path.display())))
 }
 
+/// The table region of the front camera, for a demonstration folder written by `rmi demos`.
+fn default_crop(demo: &Path) -> Option<PixelBox> {
+    let text = std::fs::read_to_string(demo.join("meta.json")).ok()?;
+    let meta: crate::demo::DemoMeta = serde_json::from_str(&text).ok()?;
+    Some(crate::infer::crop::table_box(&meta.cameras.front))
+}
+
 /// Runs `rmi infer`.
 pub fn run(args: Args) -> crate::Result<()> {
     let demo_dirs = sorted_entries(&args.demos, true)?;
@@ -152,7 +164,11 @@ pub fn run(args: Args) -> crate::Result<()> {
         search: NeighbourSearch::Auto,
         gamma: args.gamma,
         allow_overlap: args.allow_overlap,
-        crop: args.crop,
+        crop: match (args.crop, args.full_frame) {
+            (Some(b), _) => Some(b),
+            (None, true) => None,
+            (None, false) => default_crop(&demo_dirs[0]),
+        },
         batch_size: 32,
     };
     let mut embedder: Box<dyn crate::infer::Embedder> = match args.embedder.as_str() {

@@ -79,6 +79,7 @@ pub fn run(args: Args) -> Result<()> {
         embedder: args.embedder.clone(),
         weights: None,
         crop: None,
+        full_frame: false,
         gamma: Some(crate::env::DEFAULT_GAMMA),
         allow_overlap: false,
     })?;

@@ -76,3 +76,53 @@ mod tests {
         .is_err());
     }
 }
+
+/// The default crop of the paper ("the tabletop area where task-relevant objects are
+/// located"): the bounding box, in the image of `camera`, of the workspace above the table
+/// (`scene::WORKSPACE_MIN..WORKSPACE_MAX`, widened by a block's width, from the table top to
+/// 0.25 m above it), clamped to the image.
+pub fn table_box(camera: &crate::render::CameraModel) -> PixelBox {
+    use crate::scene::{BLOCK_HALF_SIZE, TABLE_TOP_Z, WORKSPACE_MAX, WORKSPACE_MIN};
+    let m = 2.0 * BLOCK_HALF_SIZE;
+    let (mut u0, mut v0, mut u1, mut v1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &x in &[WORKSPACE_MIN[0] - m, WORKSPACE_MAX[0] + m] {
+        for &y in &[WORKSPACE_MIN[1] - m, WORKSPACE_MAX[1] + m] {
+            for &z in &[TABLE_TOP_Z, TABLE_TOP_Z + 0.25] {
+                if let Some((p, _)) = camera.project(nalgebra::Vector3::new(x, y, z)) {
+                    u0 = u0.min(p.x);
+                    v0 = v0.min(p.y);
+                    u1 = u1.max(p.x);
+                    v1 = v1.max(p.y);
+                }
+            }
+        }
+    }
+    let clamp = |v: f64, hi: usize| v.clamp(0.0, hi as f64) as usize;
+    let (x0, y0) = (
+        clamp(u0.floor(), camera.width),
+        clamp(v0.floor(), camera.height),
+    );
+    let (x1, y1) = (
+        clamp(u1.ceil(), camera.width),
+        clamp(v1.ceil(), camera.height),
+    );
+    if x1 <= x0 || y1 <= y0 {
+        return PixelBox {
+            x: 0,
+            y: 0,
+            width: camera.width,
+            height: camera.height,
+        };
+    }
+    PixelBox {
+        x: x0,
+        y: y0,
+        width: x1 - x0,
+        height: y1 - y0,
+    }
+}
