@@ -96,11 +96,11 @@ fn wrong_sizes_and_foreign_data_are_errors() {
 }
 
 /// Child half of the parity test: renders with the platform in RMI_GL and writes raw RGB.
+/// Ignored in a normal run; `egl_and_osmesa_give_the_same_image` runs it in child processes.
 #[test]
+#[ignore = "run by egl_and_osmesa_give_the_same_image in a child process"]
 fn child_render_for_parity() {
-    let Ok(out) = std::env::var("RMI_PARITY_OUT") else {
-        return;
-    };
+    let out = std::env::var("RMI_PARITY_OUT").expect("RMI_PARITY_OUT names the output file");
     let (m, mut d) = setup();
     let mut r = Renderer::new(&m, 128, 128).unwrap();
     let mut bytes = r.render(&mut d, m.camera("front").unwrap()).unwrap().rgb;
@@ -115,7 +115,12 @@ fn egl_and_osmesa_give_the_same_image() {
     for backend in ["egl", "osmesa"] {
         let out = dir.path().join(backend);
         let st = std::process::Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "child_render_for_parity", "--test-threads=1"])
+            .args([
+                "--exact",
+                "child_render_for_parity",
+                "--ignored",
+                "--test-threads=1",
+            ])
             .env("RMI_GL", backend)
             .env("RMI_PARITY_OUT", &out)
             .status()
