@@ -60,7 +60,7 @@ pub fn run_order(
             )));
         }
         let action = action_for(cell, block)?;
-        let depth = cell.observe(0)?.top_depth;
+        let depth = cell.top_depth()?;
         let t = std::time::Instant::now();
         let outcome = cell.pick_place(&action, &depth, obs)?;
         let wall_seconds = t.elapsed().as_secs_f64();

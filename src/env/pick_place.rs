@@ -179,6 +179,14 @@ impl Workcell {
         })
     }
 
+    /// The top camera's depth map alone (what the primitive needs), without the RGB
+    /// images of a full observation.
+    pub fn top_depth(&mut self) -> crate::Result<Array2<f32>> {
+        let s = self.cfg.size;
+        let top = self.renderer.render(&mut self.data, self.top)?;
+        Ok(Array2::from_shape_vec((s, s), top.depth).expect("renderer size"))
+    }
+
     /// The info for the current state.
     pub fn info(&self, outcome: Option<Outcome>, env_reward: f64) -> Info {
         let pos = self.positions();
