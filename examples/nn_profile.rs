@@ -43,6 +43,10 @@ fn main() -> rmi::Result<()> {
         count("BatchNormalization"),
         count("ConvTranspose")
     );
+    if let Some(path) = std::env::var_os("RMI_PROFILE_SAVE") {
+        std::fs::write(&path, proto.to_bytes())
+            .map_err(|e| rmi::Error::io("saving the model", e))?;
+    }
     let env = rmi::nn::runtime::environment()?;
     let dir = tempfile::tempdir().map_err(|e| rmi::Error::io("tempdir", e))?;
     let prof = dir.path().join("prof");

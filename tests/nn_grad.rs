@@ -70,6 +70,7 @@ fn check(
         &SessionOptions {
             threads: 1,
             optimize: true,
+            kernels: None,
         },
     )
     .unwrap();
@@ -377,6 +378,7 @@ fn check_against_reference(
         &SessionOptions {
             threads: 1,
             optimize: true,
+            kernels: None,
         },
     )
     .unwrap();

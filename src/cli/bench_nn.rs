@@ -9,6 +9,7 @@ use super::median;
 use crate::infer::Embedder;
 use crate::nn::backbone::BackboneKind;
 use crate::nn::embedder::CnnEmbedder;
+use crate::nn::nchwc::Kernels;
 use crate::nn::qnet::{QNetConfig, QNetwork, IMAGE};
 use crate::nn::runtime::SessionOptions;
 use crate::Result;
@@ -31,6 +32,9 @@ pub struct Args {
     /// ONNX Runtime intra-op threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Do not also time the training step as the portable (standard-op) graph.
+    #[arg(long)]
+    pub skip_portable: bool,
 }
 
 fn time<F: FnMut() -> Result<()>>(reps: usize, mut f: F) -> Result<f64> {
@@ -47,9 +51,11 @@ fn time<F: FnMut() -> Result<()>>(reps: usize, mut f: F) -> Result<f64> {
 /// Runs the benchmark and prints its figures.
 pub fn run(args: Args) -> Result<()> {
     let kind = BackboneKind::parse(&args.backbone)?;
+    let kernels = Kernels::auto();
     let opts = SessionOptions {
         threads: args.threads,
         optimize: true,
+        kernels: Some(kernels),
     };
     let (n, s) = (args.batch, args.size);
     let cfg = QNetConfig {
@@ -88,7 +94,8 @@ pub fn run(args: Args) -> Result<()> {
     // Runtime cannot pre-pack or fuse weights that change every step).
     let mut g = net.graph().clone();
     g.outputs.retain(|(k, _)| k == crate::nn::qnet::Q);
-    let proto = crate::nn::autodiff::forward_model_with_param_inputs(&g, net.trainable())?;
+    let proto =
+        crate::nn::autodiff::forward_model_with_param_inputs_with(&g, net.trainable(), kernels)?;
     let mut fwd_dyn = crate::nn::runtime::Model::load(&proto.to_bytes(), &opts)?;
     let mut pvals = Vec::new();
     for &p in net.trainable() {
@@ -109,21 +116,50 @@ pub fn run(args: Args) -> Result<()> {
     })?;
     let mut tr = net.trainer(1e-4, &opts)?;
     let t_step = time(args.reps, || tr.step(&feeds).map(|_| ()))?;
+    drop(tr);
+    // The same step as the portable standard-op graph (what `training_model` exports).
+    let t_portable = if kernels == Kernels::Portable || args.skip_portable {
+        None
+    } else {
+        let popts = SessionOptions {
+            kernels: Some(Kernels::Portable),
+            ..opts.clone()
+        };
+        let mut tp = net.trainer(1e-4, &popts)?;
+        Some(time(args.reps, || tp.step(&feeds).map(|_| ()))?)
+    };
+    let kname = match kernels {
+        Kernels::Blocked(b) => format!("ONNX Runtime NCHWc kernels, block {b}"),
+        Kernels::Portable => "standard ONNX ops".to_string(),
+    };
     println!(
-        "Q-network ({}, {s}x{s}, batch {n}), medians of {} runs:",
+        "Q-network ({}, {s}x{s}, batch {n}), medians of {} runs, training on {kname}:",
         kind.name(),
         args.reps
     );
     println!(
-        "  forward pass      {:>9.1} ms  (inference model: constant weights, fused and pre-packed)",
+        "  forward pass           {:>7.1} ms  (inference model: constant weights, fused and pre-packed)",
         t_fwd * 1e3
     );
-    println!("  forward, training form {:>4.1} ms  (weights as inputs, batch norm folded: the step's kernels)", t_fwd_dyn * 1e3);
     println!(
-        "  training step     {:>9.1} ms  (forward + backward + Adam, all parameters trainable)",
+        "  forward, training form {:>7.1} ms  (weights as inputs, batch norm folded: the step's kernels)",
+        t_fwd_dyn * 1e3
+    );
+    println!(
+        "  training step          {:>7.1} ms  (forward + backward + Adam, all parameters trainable)",
         t_step * 1e3
     );
-    println!("  step / forward    {:>9.2}  (goal <= 3.5)", t_step / t_fwd);
+    if let Some(tp) = t_portable {
+        println!(
+            "  training step, portable graph {:>6.1} ms  (standard ops only; {:.2}x the lowered step)",
+            tp * 1e3,
+            tp / t_step
+        );
+    }
+    println!(
+        "  step / forward         {:>7.2}  (goal <= 3.5)",
+        t_step / t_fwd
+    );
     println!("  step / training-form forward {:>5.2}", t_step / t_fwd_dyn);
 
     let mut emb = CnnEmbedder::new(kind, None)?;

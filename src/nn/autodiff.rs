@@ -19,6 +19,7 @@ use std::collections::{HashMap, HashSet};
 use super::graph::{
     bilinear_matrix, pool_indices_name, transpose2, Emitter, Graph, Op, Source, Tensor,
 };
+use super::nchwc::{self, Form, Kernels};
 use super::onnx::{AttributeProto, ModelProto, ValueInfoProto};
 use super::{graph_err, Error};
 use crate::Result;
@@ -89,6 +90,16 @@ fn validate_wrt(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<()> {
 /// inputs). Parameters in `wrt` become graph inputs (so they can be varied), the others stay
 /// initializers. Outputs: [`LOSS`] and `grad.<name>` per entry of `wrt`.
 pub fn gradient_model(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<ModelProto> {
+    gradient_model_with(g, loss, wrt, Kernels::Portable)
+}
+
+/// [`gradient_model`] lowered to `kernels`.
+pub fn gradient_model_with(
+    g: &Graph,
+    loss: Tensor,
+    wrt: &[Tensor],
+    kernels: Kernels,
+) -> Result<ModelProto> {
     validate_wrt(g, loss, wrt)?;
     let mut em = Emitter::new(g);
     let wrt_set: HashSet<Tensor> = wrt.iter().copied().collect();
@@ -100,7 +111,7 @@ pub fn gradient_model(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<ModelPr
             em.initializer_param(p);
         }
     }
-    g.emit_forward(&mut em, true)?;
+    emit_forward(g, &mut em, kernels)?;
     let grads = emit_backward(g, &mut em, loss, wrt)?;
     let mut outputs = vec![];
     em.identity(g.name(loss), LOSS);
@@ -135,6 +146,18 @@ pub fn training_model(
     trainable: &[Tensor],
     adam: Adam,
 ) -> Result<ModelProto> {
+    training_model_with(g, loss, trainable, adam, Kernels::Portable)
+}
+
+/// [`training_model`] lowered to `kernels` (the same step on ONNX Runtime's NCHWc kernels
+/// with [`Kernels::Blocked`]; see [`super::nchwc`]).
+pub fn training_model_with(
+    g: &Graph,
+    loss: Tensor,
+    trainable: &[Tensor],
+    adam: Adam,
+    kernels: Kernels,
+) -> Result<ModelProto> {
     validate_wrt(g, loss, trainable)?;
     for &p in trainable {
         if g.info(p).source != Source::Param {
@@ -168,7 +191,7 @@ pub fn training_model(
         super::onnx::data_type::FLOAT,
         &[],
     ));
-    g.emit_forward(&mut em, true)?;
+    emit_forward(g, &mut em, kernels)?;
     let grads = emit_backward(g, &mut em, loss, trainable)?;
 
     em.identity(g.name(loss), LOSS);
@@ -212,6 +235,14 @@ pub fn training_model(
     Ok(em.finish(inputs, outputs))
 }
 
+/// The training-form forward pass (batch norms folded, pool indices kept) on `kernels`.
+fn emit_forward(g: &Graph, em: &mut Emitter, kernels: Kernels) -> Result<()> {
+    match kernels {
+        Kernels::Portable => g.emit_forward(em, true),
+        Kernels::Blocked(b) => nchwc::emit_forward_blocked(g, em, b),
+    }
+}
+
 fn zeros_like(em: &mut Emitter, x: &str) -> String {
     let s = em.op("Shape", &[x], vec![]);
     let zero = em.scalar(0.0);
@@ -246,9 +277,23 @@ pub(crate) fn emit_backward(
             continue;
         }
         em.tag = "bw.";
-        let dx = match em.folded.get(&idx).cloned() {
-            Some(f) => backward_folded(g, em, &f, node, &dy, &needs)?,
-            None => backward_node(g, em, node, &dy, &need, None)?,
+        let form = nchwc::form(em, idx);
+        let dx = match (form, em.folded.get(&idx).cloned()) {
+            (Some(Form::Elementwise), _) => nchwc::elementwise_backward_blocked(g, em, node, &dy)?,
+            (Some(Form::Conv { blocked_input }), Some(f)) => {
+                backward_folded(g, em, &f, node, &dy, &needs, Some(blocked_input))?
+            }
+            (Some(Form::Conv { blocked_input }), None) => {
+                nchwc::conv_backward_blocked(g, em, node, &dy, &need, None, blocked_input)?
+            }
+            (None, Some(f)) => backward_folded(g, em, &f, node, &dy, &needs, None)?,
+            (None, None) => backward_node(g, em, node, &dy, &need, None)?,
+        };
+        // The layout each gradient came out in (blocked or NCHW), per input.
+        let dx_blocked = |i: usize| match form {
+            Some(Form::Elementwise) => true,
+            Some(Form::Conv { blocked_input }) => i == 0 && blocked_input,
+            None => false,
         };
         let (node, need) = match em.folded.get(&idx) {
             // The folded pair's gradients belong to the conv's inputs and the BN parameters.
@@ -274,6 +319,7 @@ pub(crate) fn emit_backward(
                 continue;
             };
             let t = node.inputs[i];
+            let d = nchwc::to_home(g, em, t, d, dx_blocked(i));
             let acc = match grads.remove(&t) {
                 Some(prev) => em.op("Add", &[&prev, &d], vec![]),
                 None => d,
@@ -295,7 +341,7 @@ fn no_grad(node: &super::graph::Node, detail: &str) -> Error {
     }
 }
 
-fn backward_node(
+pub(crate) fn backward_node(
     g: &Graph,
     em: &mut Emitter,
     node: &super::graph::Node,
@@ -769,6 +815,7 @@ fn backward_folded(
     bn: &super::graph::Node,
     dy: &str,
     needs: &HashSet<Tensor>,
+    blocked: Option<bool>,
 ) -> Result<Vec<Option<String>>> {
     let conv = &g.nodes[f.conv];
     let (x, w) = (conv.inputs[0], conv.inputs[1]);
@@ -786,18 +833,30 @@ fn backward_folded(
         needs.contains(&gamma),
         needs.contains(&beta),
     );
-    let cg = backward_node(g, em, conv, dy, &[nx, nw || ng], Some(&f.w_folded))?;
+    let cg = match blocked {
+        Some(bi) => {
+            nchwc::conv_backward_blocked(g, em, conv, dy, &[nx, nw || ng], Some(&f.w_folded), bi)?
+        }
+        None => backward_node(g, em, conv, dy, &[nx, nw || ng], Some(&f.w_folded))?,
+    };
     let mut out = vec![None; 6];
     out[0] = cg[0].clone();
-    let axes = em.const_i64(&[0, 2, 3], &[3]);
-    let db = if nb || ng {
-        Some(em.op(
-            "ReduceSum",
-            &[dy, &axes],
-            vec![AttributeProto::int("keepdims", 0)],
-        ))
-    } else {
-        None
+    let db = match (nb || ng, blocked) {
+        (false, _) => None,
+        (true, Some(_)) => {
+            let ys = g.shape(conv.output);
+            let o = g.shape(w)[0].unwrap_or(0);
+            let (ho, wo) = (ys[2].unwrap_or(0), ys[3].unwrap_or(0));
+            Some(em.blocked_channel_sum(dy, o, ho, wo))
+        }
+        (true, None) => {
+            let axes = em.const_i64(&[0, 2, 3], &[3]);
+            Some(em.op(
+                "ReduceSum",
+                &[dy, &axes],
+                vec![AttributeProto::int("keepdims", 0)],
+            ))
+        }
     };
     if let Some(dwp) = &cg[1] {
         if nw {
@@ -826,6 +885,15 @@ fn backward_folded(
 /// parameters-as-inputs convs), with `params` as graph inputs and the graph's named outputs:
 /// the reference against which a training step's cost is measured on equal kernels.
 pub fn forward_model_with_param_inputs(g: &Graph, params: &[Tensor]) -> Result<ModelProto> {
+    forward_model_with_param_inputs_with(g, params, Kernels::Portable)
+}
+
+/// [`forward_model_with_param_inputs`] lowered to `kernels`.
+pub fn forward_model_with_param_inputs_with(
+    g: &Graph,
+    params: &[Tensor],
+    kernels: Kernels,
+) -> Result<ModelProto> {
     let mut em = Emitter::new(g);
     let pset: HashSet<Tensor> = params.iter().copied().collect();
     let mut inputs: Vec<ValueInfoProto> = g.inputs().iter().map(|&t| em.value_info(t)).collect();
@@ -836,7 +904,7 @@ pub fn forward_model_with_param_inputs(g: &Graph, params: &[Tensor]) -> Result<M
             em.initializer_param(p);
         }
     }
-    g.emit_forward(&mut em, true)?;
+    emit_forward(g, &mut em, kernels)?;
     let mut outputs = Vec::new();
     for (name, t) in g.outputs() {
         em.identity(g.name(*t), name);

@@ -909,18 +909,42 @@ impl Graph {
         pairs
     }
 
-    fn emit_folded(&self, em: &mut Emitter, ci: usize, bj: usize) -> Result<()> {
+    pub(crate) fn emit_folded(&self, em: &mut Emitter, ci: usize, bj: usize) -> Result<()> {
+        let (w_folded, bf) = self.emit_fold_params(em, ci, bj)?;
         let (conv, bn) = (&self.nodes[ci], &self.nodes[bj]);
-        let (
-            Op::Conv {
-                stride,
-                pads,
-                dilation,
-                groups,
-            },
-            Op::BatchNorm { eps },
-        ) = (&conv.op, &bn.op)
+        let Op::Conv {
+            stride,
+            pads,
+            dilation,
+            groups,
+        } = &conv.op
         else {
+            return Err(graph_err("fold", "not a conv + batch norm pair").into());
+        };
+        em.node_to(
+            "Conv",
+            &[self.name(conv.inputs[0]), &w_folded, &bf],
+            &[self.name(bn.output)],
+            vec![
+                AttributeProto::ints("strides", stride),
+                AttributeProto::ints("pads", pads),
+                AttributeProto::ints("dilations", dilation),
+                AttributeProto::int("group", *groups),
+            ],
+        );
+        Ok(())
+    }
+
+    /// Emits the folded weight w' = w s and bias b' = beta - mean s of a conv + batch norm
+    /// pair, records them in `em.folded` and returns (w', b').
+    pub(crate) fn emit_fold_params(
+        &self,
+        em: &mut Emitter,
+        ci: usize,
+        bj: usize,
+    ) -> Result<(String, String)> {
+        let (conv, bn) = (&self.nodes[ci], &self.nodes[bj]);
+        let (Op::Conv { .. }, Op::BatchNorm { eps }) = (&conv.op, &bn.op) else {
             return Err(graph_err("fold", "not a conv + batch norm pair").into());
         };
         let [_, gamma, beta, mean, var] =
@@ -936,27 +960,16 @@ impl Graph {
         let w_folded = em.op("Mul", &[self.name(conv.inputs[1]), &scale4], vec![]);
         let ms = em.op("Mul", &[&mean, &sc], vec![]);
         let bf = em.op("Sub", &[&beta, &ms], vec![]);
-        em.node_to(
-            "Conv",
-            &[self.name(conv.inputs[0]), &w_folded, &bf],
-            &[self.name(bn.output)],
-            vec![
-                AttributeProto::ints("strides", stride),
-                AttributeProto::ints("pads", pads),
-                AttributeProto::ints("dilations", dilation),
-                AttributeProto::int("group", *groups),
-            ],
-        );
         em.folded.insert(
             bj,
             FoldedBn {
                 conv: ci,
-                w_folded,
+                w_folded: w_folded.clone(),
                 scale4,
                 inv,
             },
         );
-        Ok(())
+        Ok((w_folded, bf))
     }
 }
 
@@ -991,7 +1004,12 @@ pub(crate) fn transpose2(m: &[f32], r: usize, c: usize) -> Vec<f32> {
     t
 }
 
-fn emit_node(g: &Graph, node: &Node, em: &mut Emitter, keep_pool_indices: bool) -> Result<()> {
+pub(crate) fn emit_node(
+    g: &Graph,
+    node: &Node,
+    em: &mut Emitter,
+    keep_pool_indices: bool,
+) -> Result<()> {
     let ins: Vec<String> = node.inputs.iter().map(|&t| g.name(t).to_string()).collect();
     let ins: Vec<&str> = ins.iter().map(|s| s.as_str()).collect();
     let y = g.name(node.output).to_string();
@@ -1181,6 +1199,8 @@ pub(crate) struct Emitter<'g> {
     /// Prefix of the names of nodes emitted next (e.g. "dW." in weight gradients), so that
     /// profiles show which part of a training step a node belongs to.
     pub tag: &'static str,
+    /// Layout bookkeeping when the graph is lowered to ONNX Runtime's NCHWc kernels.
+    pub(crate) blocked: Option<super::nchwc::Layout>,
 }
 
 /// Names emitted for a conv + batch norm pair folded into one conv.
@@ -1202,6 +1222,7 @@ impl<'g> Emitter<'g> {
             scalars: HashMap::new(),
             folded: HashMap::new(),
             tag: "",
+            blocked: None,
         }
     }
 
@@ -1304,14 +1325,16 @@ impl<'g> Emitter<'g> {
     }
 
     pub fn finish(self, inputs: Vec<ValueInfoProto>, outputs: Vec<ValueInfoProto>) -> ModelProto {
-        ModelProto::new(GraphProto {
+        let mut m = ModelProto::new(GraphProto {
             node: self.nodes,
             name: "rmi".into(),
             initializer: self.inits,
             input: inputs,
             output: outputs,
             ..Default::default()
-        })
+        });
+        super::nchwc::add_domain(&mut m);
+        m
     }
 }
 

@@ -47,6 +47,7 @@ pub mod backbone;
 pub mod embedder;
 pub mod graph;
 pub mod imagenet;
+pub mod nchwc;
 pub mod onnx;
 pub mod qnet;
 pub mod reference;

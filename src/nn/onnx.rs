@@ -249,6 +249,15 @@ impl AttributeProto {
             ..Default::default()
         }
     }
+    /// A FLOATS attribute.
+    pub fn floats(name: &str, floats: &[f32]) -> Self {
+        AttributeProto {
+            name: name.into(),
+            r#type: attribute_type::FLOATS,
+            floats: floats.to_vec(),
+            ..Default::default()
+        }
+    }
     /// A STRING attribute.
     pub fn string(name: &str, s: &str) -> Self {
         AttributeProto {

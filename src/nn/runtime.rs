@@ -117,6 +117,9 @@ pub struct SessionOptions {
     pub threads: usize,
     /// Run ONNX Runtime's graph optimizations (constant folding, Conv+BN fusion...).
     pub optimize: bool,
+    /// Kernels training graphs are lowered to (`None`: the fastest available,
+    /// [`super::nchwc::Kernels::auto`]).
+    pub kernels: Option<super::nchwc::Kernels>,
 }
 
 impl Default for SessionOptions {
@@ -124,6 +127,7 @@ impl Default for SessionOptions {
         SessionOptions {
             threads: 0,
             optimize: true,
+            kernels: None,
         }
     }
 }

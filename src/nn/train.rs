@@ -5,8 +5,9 @@ use std::collections::HashMap;
 
 use ort::value::DynValue;
 
-use super::autodiff::{adam_names, training_model, Adam, LOSS, LR, STEP};
+use super::autodiff::{adam_names, training_model_with, Adam, LOSS, LR, STEP};
 use super::graph::{Graph, ParamValue, Tensor};
+use super::nchwc::Kernels;
 use super::runtime::{read_f32, tensor_f32, Model, SessionOptions};
 use super::Error;
 use crate::Result;
@@ -14,6 +15,7 @@ use crate::Result;
 /// A training session over a subset of a graph's parameters.
 pub struct Trainer {
     model: Model,
+    kernels: Kernels,
     trainable: Vec<String>,
     state: HashMap<String, DynValue>,
     step: u64,
@@ -41,7 +43,8 @@ impl Trainer {
         lr: f32,
         opts: &SessionOptions,
     ) -> Result<Self> {
-        let proto = training_model(g, loss, trainable, adam)?;
+        let kernels = opts.kernels.unwrap_or_else(Kernels::auto);
+        let proto = training_model_with(g, loss, trainable, adam, kernels)?;
         let model = Model::load(&proto.to_bytes(), opts)?;
         let mut state = HashMap::new();
         let mut names = Vec::new();
@@ -59,11 +62,17 @@ impl Trainer {
         }
         Ok(Trainer {
             model,
+            kernels,
             trainable: names,
             state,
             step: 0,
             lr,
         })
+    }
+
+    /// The kernels the training step runs on.
+    pub fn kernels(&self) -> Kernels {
+        self.kernels
     }
 
     /// Number of steps taken.

@@ -1,0 +1,780 @@
+//! ONNX Runtime's blocked-channel (NCHWc) CPU kernels in training graphs.
+//!
+//! ONNX Runtime rewrites the convolutions of an inference model into its `com.microsoft.nchwc`
+//! kernels (channels in blocks of 8 or 16 lanes, weights reordered once) but only when the
+//! weights are constant initializers; in a training step the weights are graph inputs, so the
+//! standard-op graph runs on the slow generic kernels (grouped convolutions through im2col).
+//! This module emits the same rewrite for training graphs, with the weights reordered inside
+//! the graph every step, and the backward pass in the blocked layout too:
+//! - activations of the trunk stay blocked: a tensor of logical shape (N, C, H, W) is stored as
+//!   (N, Cp, H, W) with Cp = C rounded up to the block size B and memory order
+//!   [N][Cp/B][H][W][B]; padded channels hold zeros. Reshaping it to (N, Cp/B, H, W, B) gives
+//!   the same memory a standard 5-D view, which is how spatial ops are written on it.
+//! - filters: OIHWBo for depthwise convs and convs with a plain NCHW input (the stem),
+//!   OIHWBiBo otherwise (the layouts of ONNX Runtime's NCHWc transformer, `mlas/lib/reorder.cpp`).
+//! - the depthwise weight gradient, which costs kh x kw passes over the activations in standard
+//!   ops, is one blocked depthwise conv: x as (1, N Cp, H, W) and dy as the (N Cp, 1, Ho, Wo)
+//!   filter (the same memory as dy in the blocked layout), dilated by the forward stride.
+//!
+//! The portable graph (standard ops only, [`super::autodiff::training_model`]) stays what is
+//! exported; this lowering is what a [`super::train::Trainer`] runs when the kernels exist
+//! (checked once per process by [`block_size`]) and is tested against the portable graph.
+
+use std::collections::{HashMap, HashSet};
+use std::sync::OnceLock;
+
+use super::graph::{Emitter, Graph, Op, Tensor};
+use super::onnx::{AttributeProto, GraphProto, ModelProto, NodeProto, ValueInfoProto};
+use crate::Result;
+
+/// The operator domain of ONNX Runtime's NCHWc kernels.
+pub const DOMAIN: &str = "com.microsoft.nchwc";
+
+/// Which kernels a training graph is lowered to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernels {
+    /// Standard ONNX ops only (opens in any ONNX tool).
+    Portable,
+    /// ONNX Runtime's NCHWc CPU kernels with this channel block size.
+    Blocked(i64),
+}
+
+impl Kernels {
+    /// The fastest kernels this process's ONNX Runtime offers: blocked when [`block_size`]
+    /// finds them, unless `RMI_KERNELS=portable`.
+    pub fn auto() -> Kernels {
+        if std::env::var("RMI_KERNELS").is_ok_and(|v| v == "portable") {
+            return Kernels::Portable;
+        }
+        match block_size() {
+            Some(b) => Kernels::Blocked(b),
+            None => Kernels::Portable,
+        }
+    }
+}
+
+static BLOCK: OnceLock<Option<i64>> = OnceLock::new();
+
+/// The NCHWc block size of this process's ONNX Runtime (8 with AVX2, 16 with AVX-512), or
+/// `None` when its CPU provider has no NCHWc kernels. Measured, not guessed: a `ReorderInput`
+/// of a 4-channel tensor pads the channels to one block.
+pub fn block_size() -> Option<i64> {
+    *BLOCK.get_or_init(|| probe().ok().flatten())
+}
+
+fn probe() -> Result<Option<i64>> {
+    use super::runtime::{read_f32, tensor_f32, Model, SessionOptions};
+    let node = NodeProto {
+        input: vec!["x".into()],
+        output: vec!["y".into()],
+        name: "probe".into(),
+        op_type: "ReorderInput".into(),
+        domain: DOMAIN.into(),
+        ..Default::default()
+    };
+    let mut model = ModelProto::new(GraphProto {
+        node: vec![node],
+        name: "nchwc_probe".into(),
+        input: vec![ValueInfoProto::tensor(
+            "x",
+            super::onnx::data_type::FLOAT,
+            &[Ok(1), Ok(4), Ok(1), Ok(1)],
+        )],
+        output: vec![ValueInfoProto::tensor(
+            "y",
+            super::onnx::data_type::FLOAT,
+            &[Ok(1), Err("C".into()), Ok(1), Ok(1)],
+        )],
+        ..Default::default()
+    });
+    add_domain(&mut model);
+    let mut m = Model::load(&model.to_bytes(), &SessionOptions::default())?;
+    let x = tensor_f32(&[1, 4, 1, 1], vec![1.0, 2.0, 3.0, 4.0])?;
+    let out = m.run(vec![("x".into(), &x)])?;
+    let (shape, data) = read_f32(&out["y"])?;
+    let b = shape.get(1).copied().unwrap_or(0);
+    // The layout must be the documented one: the 4 channels first, then zeros.
+    let ok = b >= 4 && data.len() == b && data[..4] == [1.0, 2.0, 3.0, 4.0];
+    Ok(ok.then_some(b as i64))
+}
+
+/// Adds the NCHWc opset import when a model uses its ops.
+pub(crate) fn add_domain(m: &mut ModelProto) {
+    let uses = m
+        .graph
+        .as_ref()
+        .is_some_and(|g| g.node.iter().any(|n| n.domain == DOMAIN));
+    if uses && !m.opset_import.iter().any(|o| o.domain == DOMAIN) {
+        m.opset_import.push(super::onnx::OperatorSetIdProto {
+            domain: DOMAIN.into(),
+            version: 1,
+        });
+    }
+}
+
+fn round_up(c: i64, b: i64) -> i64 {
+    (c + b - 1) / b * b
+}
+
+/// How a node of the builder graph ran in a blocked training graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Form {
+    /// A conv with a blocked input (`true`) or a plain NCHW input (`false`), blocked output.
+    Conv { blocked_input: bool },
+    /// An elementwise op (ReLU, ReLU6, Add) on blocked tensors.
+    Elementwise,
+}
+
+/// Layout bookkeeping of a blocked emission.
+#[derive(Debug, Default)]
+pub(crate) struct Layout {
+    /// The block size.
+    pub b: i64,
+    /// Tensors whose primary form is blocked (their gradients are blocked too).
+    pub home: HashSet<Tensor>,
+    /// The blocked form of a tensor, where one was emitted.
+    pub blocked: HashMap<Tensor, String>,
+    /// Blocked tensors whose NCHW form (under the builder's name) was emitted.
+    pub nchw_ready: HashSet<Tensor>,
+    /// Nodes that ran blocked.
+    pub nodes: HashMap<usize, Form>,
+}
+
+/// Name of the blocked form of a builder tensor.
+fn blk_name(g: &Graph, t: Tensor) -> String {
+    format!("{}@nchwc", g.name(t))
+}
+
+fn channels(g: &Graph, t: Tensor) -> i64 {
+    g.shape(t).get(1).copied().flatten().unwrap_or(0)
+}
+
+impl Emitter<'_> {
+    fn layout(&mut self) -> &mut Layout {
+        self.blocked.get_or_insert_with(Layout::default)
+    }
+
+    /// A node of the NCHWc domain with fresh output; returns its name.
+    pub(crate) fn nchwc_op(
+        &mut self,
+        op: &str,
+        inputs: &[&str],
+        attrs: Vec<AttributeProto>,
+    ) -> String {
+        let out = self.fresh(op);
+        self.nchwc_node_to(op, inputs, &out, attrs);
+        out
+    }
+
+    pub(crate) fn nchwc_node_to(
+        &mut self,
+        op: &str,
+        inputs: &[&str],
+        out: &str,
+        attrs: Vec<AttributeProto>,
+    ) {
+        self.node_to(op, inputs, &[out], attrs);
+        if let Some(n) = self.nodes.last_mut() {
+            n.domain = DOMAIN.into();
+        }
+    }
+
+    /// NCHW (N, c, H, W) to blocked; channels are zero-padded to a multiple of 4 first
+    /// (`ReorderInput` takes multiples of 4 only).
+    pub(crate) fn to_blocked(&mut self, x: &str, c: i64) -> String {
+        let x = if c % 4 != 0 {
+            let p = self.const_i64(&[0, 0, 0, 0, 0, round_up(c, 4) - c, 0, 0], &[8]);
+            self.op("Pad", &[x, &p], vec![])
+        } else {
+            x.to_string()
+        };
+        self.nchwc_op("ReorderInput", &[&x], vec![])
+    }
+
+    /// Blocked to NCHW with `c` logical channels.
+    pub(crate) fn to_nchw(&mut self, x: &str, c: i64) -> String {
+        self.nchwc_op(
+            "ReorderOutput",
+            &[x],
+            vec![AttributeProto::int("channels", c)],
+        )
+    }
+
+    /// Makes the NCHW form of a blocked tensor available under its builder name.
+    pub(crate) fn ensure_nchw(&mut self, t: Tensor) {
+        let g = self.g;
+        let Some(l) = self.blocked.as_ref() else {
+            return;
+        };
+        if !l.home.contains(&t) || l.nchw_ready.contains(&t) {
+            return;
+        }
+        let src = blk_name(g, t);
+        let c = channels(g, t);
+        self.nchwc_node_to(
+            "ReorderOutput",
+            &[&src],
+            g.name(t),
+            vec![AttributeProto::int("channels", c)],
+        );
+        self.layout().nchw_ready.insert(t);
+    }
+
+    /// The blocked form of `t` (emitting a `ReorderInput` of its NCHW form if needed).
+    fn blocked_of(&mut self, t: Tensor) -> String {
+        let g = self.g;
+        if let Some(n) = self.blocked.as_ref().and_then(|l| l.blocked.get(&t)) {
+            return n.clone();
+        }
+        let n = self.to_blocked(g.name(t), channels(g, t));
+        self.layout().blocked.insert(t, n.clone());
+        n
+    }
+
+    /// Zero-pads axis 0 (and axis 1 when `i_to` is set) of a 4-D filter.
+    fn pad_filter(&mut self, w: &str, o: i64, o_to: i64, i: i64, i_to: i64) -> String {
+        if o == o_to && i == i_to {
+            return w.to_string();
+        }
+        let p = self.const_i64(&[0, 0, 0, 0, o_to - o, i_to - i, 0, 0], &[8]);
+        self.op("Pad", &[w, &p], vec![])
+    }
+
+    /// Filter (o, i, kh, kw) in ONNX Runtime's OIHWBo layout (depthwise, NCHW input).
+    pub(crate) fn filter_bo(&mut self, w: &str, o: i64, i: i64, kh: i64, kw: i64) -> String {
+        let b = self.layout().b;
+        let op = round_up(o, b);
+        let w = self.pad_filter(w, o, op, i, i);
+        let s5 = self.const_i64(&[op / b, b, i, kh, kw], &[5]);
+        let r = self.op("Reshape", &[&w, &s5], vec![]);
+        let t = self.op(
+            "Transpose",
+            &[&r],
+            vec![AttributeProto::ints("perm", &[0, 2, 3, 4, 1])],
+        );
+        let s4 = self.const_i64(&[op, i, kh, kw], &[4]);
+        self.op("Reshape", &[&t, &s4], vec![])
+    }
+
+    /// Filter (o, i, kh, kw) in ONNX Runtime's OIHWBiBo layout (blocked input and output).
+    pub(crate) fn filter_bibo(&mut self, w: &str, o: i64, i: i64, kh: i64, kw: i64) -> String {
+        let b = self.layout().b;
+        let (op, ip) = (round_up(o, b), round_up(i, b));
+        let w = self.pad_filter(w, o, op, i, ip);
+        let s6 = self.const_i64(&[op / b, b, ip / b, b, kh, kw], &[6]);
+        let r = self.op("Reshape", &[&w, &s6], vec![]);
+        let t = self.op(
+            "Transpose",
+            &[&r],
+            vec![AttributeProto::ints("perm", &[0, 2, 4, 5, 3, 1])],
+        );
+        let s4 = self.const_i64(&[op, ip, kh, kw], &[4]);
+        self.op("Reshape", &[&t, &s4], vec![])
+    }
+
+    /// A bias (o) zero-padded to the blocked channel count.
+    fn pad_bias(&mut self, bias: &str, o: i64) -> String {
+        let b = self.layout().b;
+        let op = round_up(o, b);
+        if op == o {
+            return bias.to_string();
+        }
+        let p = self.const_i64(&[0, op - o], &[2]);
+        self.op("Pad", &[bias, &p], vec![])
+    }
+
+    /// The per-channel sum over N, H, W of a blocked (N, Cp, H, W) tensor, cut to `c`
+    /// channels: a bias gradient.
+    pub(crate) fn blocked_channel_sum(&mut self, dy: &str, c: i64, h: i64, w: i64) -> String {
+        let b = self.layout().b;
+        let cp = round_up(c, b);
+        let s5 = self.const_i64(&[0, cp / b, h, w, b], &[5]);
+        let v = self.op("Reshape", &[dy, &s5], vec![]);
+        let ax = self.const_i64(&[0, 2, 3], &[3]);
+        let r = self.op(
+            "ReduceSum",
+            &[&v, &ax],
+            vec![AttributeProto::int("keepdims", 0)],
+        );
+        let s1 = self.const_i64(&[cp], &[1]);
+        let r = self.op("Reshape", &[&r, &s1], vec![]);
+        self.cut(&r, &[c], &[0])
+    }
+
+    /// Slices the first `len[k]` entries of axes `axes[k]` (nothing when already that size is
+    /// not known here: callers pass only axes that need it).
+    fn cut(&mut self, x: &str, len: &[i64], axes: &[i64]) -> String {
+        let st = self.const_i64(&vec![0; len.len()], &[len.len() as i64]);
+        let en = self.const_i64(len, &[len.len() as i64]);
+        let ax = self.const_i64(axes, &[axes.len() as i64]);
+        self.op("Slice", &[x, &st, &en, &ax], vec![])
+    }
+}
+
+/// Whether a conv can run blocked: plain (groups 1) or depthwise, no dilation.
+fn conv_kind(g: &Graph, conv: &super::graph::Node) -> Option<bool> {
+    let Op::Conv {
+        dilation, groups, ..
+    } = &conv.op
+    else {
+        return None;
+    };
+    let c = channels(g, conv.inputs[0]);
+    let o = g.shape(conv.inputs[1])[0].unwrap_or(0);
+    if *dilation != [1, 1] {
+        return None;
+    }
+    match *groups {
+        1 => Some(false),
+        gr if gr == c && o == c && c > 1 => Some(true),
+        _ => None,
+    }
+}
+
+/// Emits the forward pass of a training graph with the trunk blocked (see the module doc).
+/// Nodes that cannot run blocked are emitted in standard form on NCHW tensors.
+pub(crate) fn emit_forward_blocked(g: &Graph, em: &mut Emitter, b: i64) -> Result<()> {
+    em.blocked = Some(Layout {
+        b,
+        ..Default::default()
+    });
+    for c in g.consts.values() {
+        em.inits.push(c.clone());
+    }
+    let pairs = g.conv_bn_pairs();
+    let convs: HashSet<usize> = pairs.values().copied().collect();
+    let mut consumers: HashMap<Tensor, Vec<usize>> = HashMap::new();
+    for (i, n) in g.nodes.iter().enumerate() {
+        for &t in &n.inputs {
+            consumers.entry(t).or_default().push(i);
+        }
+    }
+    let outputs: HashSet<Tensor> = g.outputs.iter().map(|(_, t)| *t).collect();
+    let mut fused: HashSet<usize> = HashSet::new();
+    for (i, node) in g.nodes.iter().enumerate() {
+        if convs.contains(&i) || fused.contains(&i) {
+            continue;
+        }
+        let conv_idx = match (&node.op, pairs.get(&i)) {
+            (Op::Conv { .. }, _) => Some(i),
+            (Op::BatchNorm { .. }, Some(&ci)) => Some(ci),
+            _ => None,
+        };
+        if let Some(ci) = conv_idx {
+            if emit_conv_blocked(g, em, i, ci, &consumers, &outputs, &mut fused)? {
+                continue;
+            }
+            // Not blockable: standard form on NCHW tensors.
+            for &t in &g.nodes[ci].inputs {
+                em.ensure_nchw(t);
+            }
+            if ci == i {
+                super::graph::emit_node(g, node, em, true)?;
+            } else {
+                g.emit_folded(em, ci, i)?;
+            }
+            continue;
+        }
+        let home = &em.layout().home;
+        let all_blocked = !node.inputs.is_empty() && node.inputs.iter().all(|t| home.contains(t));
+        if all_blocked && matches!(node.op, Op::Relu | Op::Relu6 | Op::Add) {
+            let ins: Vec<String> = node.inputs.iter().map(|&t| blk_name(g, t)).collect();
+            let ins: Vec<&str> = ins.iter().map(|s| s.as_str()).collect();
+            let y = blk_name(g, node.output);
+            match node.op {
+                Op::Relu => em.node_to("Relu", &ins, &[&y], vec![]),
+                Op::Relu6 => {
+                    let lo = em.scalar(0.0);
+                    let hi = em.scalar(6.0);
+                    em.node_to("Clip", &[ins[0], &lo, &hi], &[&y], vec![]);
+                }
+                _ => em.node_to("Add", &ins, &[&y], vec![]),
+            }
+            let l = em.layout();
+            l.home.insert(node.output);
+            l.blocked.insert(node.output, y);
+            l.nodes.insert(i, Form::Elementwise);
+            continue;
+        }
+        for &t in &node.inputs {
+            em.ensure_nchw(t);
+        }
+        super::graph::emit_node(g, node, em, true)?;
+    }
+    for &t in &outputs {
+        em.ensure_nchw(t);
+    }
+    Ok(())
+}
+
+/// Emits conv node `ci` (with its folded batch norm `i` when `i != ci`) blocked, fusing a
+/// following ReLU/ReLU6 that is the only consumer. Returns false when it cannot run blocked.
+fn emit_conv_blocked(
+    g: &Graph,
+    em: &mut Emitter,
+    i: usize,
+    ci: usize,
+    consumers: &HashMap<Tensor, Vec<usize>>,
+    outputs: &HashSet<Tensor>,
+    fused: &mut HashSet<usize>,
+) -> Result<bool> {
+    let conv = &g.nodes[ci];
+    let Some(depthwise) = conv_kind(g, conv) else {
+        return Ok(false);
+    };
+    let Op::Conv {
+        stride,
+        pads,
+        groups,
+        ..
+    } = conv.op.clone()
+    else {
+        return Ok(false);
+    };
+    let b = em.layout().b;
+    let x = conv.inputs[0];
+    let c = channels(g, x);
+    let ws = g.shape(conv.inputs[1]).to_vec();
+    let (o, wi, kh, kw) = (
+        ws[0].unwrap_or(0),
+        ws[1].unwrap_or(0),
+        ws[2].unwrap_or(0),
+        ws[3].unwrap_or(0),
+    );
+    let x_blocked = em.layout().home.contains(&x);
+    let blocked_input = if x_blocked {
+        true
+    } else if !depthwise && c < b {
+        false // the stem: NCHW input, OIHWBo filter
+    } else {
+        true // reordered below
+    };
+    let xin = if blocked_input {
+        em.blocked_of(x)
+    } else {
+        em.ensure_nchw(x);
+        g.name(x).to_string()
+    };
+    // Weights and bias (the folded batch norm's when there is one).
+    let (w, bias) = if i != ci {
+        let f = g.emit_fold_params(em, ci, i)?;
+        (f.0, Some(f.1))
+    } else {
+        (
+            g.name(conv.inputs[1]).to_string(),
+            conv.inputs.get(2).map(|&t| g.name(t).to_string()),
+        )
+    };
+    let wb = if depthwise || !blocked_input {
+        em.filter_bo(&w, o, wi, kh, kw)
+    } else {
+        em.filter_bibo(&w, o, wi, kh, kw)
+    };
+    let bias = bias.map(|bn| em.pad_bias(&bn, o));
+    // A single ReLU/ReLU6 consumer becomes the conv's fused activation.
+    let out_t = g.nodes[i].output;
+    let mut final_t = out_t;
+    let mut attrs = vec![
+        AttributeProto::ints("strides", &stride),
+        AttributeProto::ints("pads", &pads),
+        AttributeProto::int("group", if depthwise { round_up(c, b) } else { groups }),
+    ];
+    if let (Some([k]), false) = (
+        consumers.get(&out_t).map(|v| v.as_slice()),
+        outputs.contains(&out_t),
+    ) {
+        match g.nodes[*k].op {
+            Op::Relu6 => {
+                attrs.push(AttributeProto::string("activation", "Clip"));
+                attrs.push(AttributeProto::floats("activation_params", &[0.0, 6.0]));
+            }
+            Op::Relu => attrs.push(AttributeProto::string("activation", "Relu")),
+            _ => {}
+        }
+        if matches!(g.nodes[*k].op, Op::Relu6 | Op::Relu) {
+            fused.insert(*k);
+            final_t = g.nodes[*k].output;
+            em.layout().nodes.insert(*k, Form::Elementwise);
+        }
+    }
+    let y = blk_name(g, final_t);
+    let mut ins: Vec<&str> = vec![&xin, &wb];
+    if let Some(bn) = &bias {
+        ins.push(bn);
+    }
+    em.nchwc_node_to("Conv", &ins, &y, attrs);
+    let l = em.layout();
+    l.home.insert(out_t);
+    l.home.insert(final_t);
+    l.blocked.insert(final_t, y);
+    l.nodes.insert(i, Form::Conv { blocked_input });
+    Ok(true)
+}
+
+/// The conv's backward pass with a blocked `dy`: gradients for [x, w, b] (x's in the form the
+/// forward consumed it: blocked when `blocked_input`; w and b in their logical layouts).
+/// `w_override` names the weight the forward used (a folded batch norm's w').
+pub(crate) fn conv_backward_blocked(
+    g: &Graph,
+    em: &mut Emitter,
+    node: &super::graph::Node,
+    dy: &str,
+    need: &[bool],
+    w_override: Option<&str>,
+    blocked_input: bool,
+) -> Result<Vec<Option<String>>> {
+    let Op::Conv {
+        stride,
+        pads,
+        groups,
+        ..
+    } = node.op.clone()
+    else {
+        return Err(super::graph_err("nchwc", "not a conv").into());
+    };
+    let (x, w) = (node.inputs[0], node.inputs[1]);
+    let xs = g.shape(x).to_vec();
+    let (n, c, h, wd) = (
+        xs[0],
+        xs[1].unwrap_or(0),
+        xs[2].unwrap_or(0),
+        xs[3].unwrap_or(0),
+    );
+    let ws = g.shape(w).to_vec();
+    let (o, kh, kw) = (ws[0].unwrap_or(0), ws[2].unwrap_or(0), ws[3].unwrap_or(0));
+    let ys = g.shape(node.output).to_vec();
+    let (ho, wo) = (ys[2].unwrap_or(0), ys[3].unwrap_or(0));
+    let wname = w_override
+        .map(str::to_string)
+        .unwrap_or_else(|| g.name(w).to_string());
+    let b = em.layout().b;
+    let (cp, op) = (round_up(c, b), round_up(o, b));
+    let depthwise = groups == c && groups > 1;
+    let pointwise = kh == 1 && kw == 1 && stride == [1, 1] && pads == [0; 4] && groups == 1;
+    let n_in = node.inputs.len();
+    let mut out: Vec<Option<String>> = vec![None; n_in];
+    if n_in == 3 && need[2] {
+        out[2] = Some(em.blocked_channel_sum(dy, o, ho, wo));
+    }
+    // The NCHW form of dy, for the rules that fall back to standard ops.
+    let mut dy_nchw: Option<String> = None;
+    let mut nchw_dy =
+        |em: &mut Emitter| -> String { dy_nchw.get_or_insert_with(|| em.to_nchw(dy, o)).clone() };
+    let portable = |em: &mut Emitter, dyn_: &str, which: usize| -> Result<Option<String>> {
+        let mut nd = vec![false; n_in];
+        nd[which] = true;
+        em.ensure_nchw(x);
+        let r = super::autodiff::backward_node(g, em, node, dyn_, &nd, w_override)?;
+        Ok(r.into_iter().nth(which).flatten())
+    };
+    if need[1] {
+        em.tag = "bw.nchwc.dW.";
+        out[1] = if pointwise && blocked_input {
+            let (cb, ob, hw) = (cp / b, op / b, h * wd);
+            let xb = em.blocked_of(x);
+            let s4 = em.const_i64(&[0, cb, hw, b], &[4]);
+            let x4 = em.op("Reshape", &[&xb, &s4], vec![]);
+            let a1 = em.const_i64(&[1], &[1]);
+            let x5 = em.op("Unsqueeze", &[&x4, &a1], vec![]); // (N, 1, Cb, HW, B)
+            let s4d = em.const_i64(&[0, ob, hw, b], &[4]);
+            let d4 = em.op("Reshape", &[dy, &s4d], vec![]);
+            let a2 = em.const_i64(&[2], &[1]);
+            let d5 = em.op("Unsqueeze", &[&d4, &a2], vec![]);
+            let d5t = em.op(
+                "Transpose",
+                &[&d5],
+                vec![AttributeProto::ints("perm", &[0, 1, 2, 4, 3])],
+            ); // (N, Ob, 1, B, HW)
+            let m = em.op("MatMul", &[&d5t, &x5], vec![]); // (N, Ob, Cb, Bo, Bi)
+            let a0 = em.const_i64(&[0], &[1]);
+            let r = em.op(
+                "ReduceSum",
+                &[&m, &a0],
+                vec![AttributeProto::int("keepdims", 0)],
+            );
+            let r = em.op(
+                "Transpose",
+                &[&r],
+                vec![AttributeProto::ints("perm", &[0, 2, 1, 3])],
+            ); // (Ob, Bo, Cb, Bi)
+            let s2 = em.const_i64(&[op, cp], &[2]);
+            let r = em.op("Reshape", &[&r, &s2], vec![]);
+            let r = em.cut(&r, &[o, c], &[0, 1]);
+            let s = em.const_i64(&[o, c, 1, 1], &[4]);
+            Some(em.op("Reshape", &[&r, &s], vec![]))
+        } else if depthwise && blocked_input && n.is_some() {
+            // dW[c, i, j] = sum_n,y,x dy[n, c, y, x] xpad[n, c, s y + i, s x + j]: a blocked
+            // depthwise conv over the N Cp planes of x with dy as the filter, then a sum over N.
+            let n = n.unwrap_or(1);
+            let xb = em.blocked_of(x);
+            let s1 = em.const_i64(&[1, n * cp, h, wd], &[4]);
+            let x1 = em.op("Reshape", &[&xb, &s1], vec![]);
+            let s2 = em.const_i64(&[n * cp, 1, ho, wo], &[4]);
+            let k = em.op("Reshape", &[dy, &s2], vec![]);
+            let rh = h + pads[0] + pads[2] - stride[0] * (ho - 1);
+            let rw = wd + pads[1] + pads[3] - stride[1] * (wo - 1);
+            let r = em.nchwc_op(
+                "Conv",
+                &[&x1, &k],
+                vec![
+                    AttributeProto::ints("pads", &pads),
+                    AttributeProto::ints("dilations", &stride),
+                    AttributeProto::int("group", n * cp),
+                ],
+            );
+            let r = em.to_nchw(&r, n * cp);
+            let s3 = em.const_i64(&[n, cp, rh, rw], &[4]);
+            let r = em.op("Reshape", &[&r, &s3], vec![]);
+            let a0 = em.const_i64(&[0], &[1]);
+            let r = em.op(
+                "ReduceSum",
+                &[&r, &a0],
+                vec![AttributeProto::int("keepdims", 0)],
+            );
+            let r = em.cut(&r, &[c, kh, kw], &[0, 1, 2]);
+            let s = em.const_i64(&[c, 1, kh, kw], &[4]);
+            Some(em.op("Reshape", &[&r, &s], vec![]))
+        } else {
+            let d = nchw_dy(em);
+            portable(em, &d, 1)?
+        };
+    }
+    if need[0] {
+        em.tag = "bw.nchwc.dX.";
+        let mirrored = [
+            kh - 1 - pads[0],
+            kw - 1 - pads[1],
+            kh - 1 - pads[2],
+            kw - 1 - pads[3],
+        ];
+        out[0] = if !blocked_input {
+            let d = nchw_dy(em);
+            portable(em, &d, 0)?
+        } else if pointwise {
+            let wt = em.op(
+                "Transpose",
+                &[&wname],
+                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+            );
+            let wb = em.filter_bibo(&wt, c, o, 1, 1);
+            Some(em.nchwc_op("Conv", &[dy, &wb], vec![]))
+        } else if depthwise && mirrored[0] >= 0 && mirrored[1] >= 0 {
+            let wf = flip(em, &wname, kh, kw);
+            let wb = em.filter_bo(&wf, c, 1, kh, kw);
+            let (src, pads_t) = if stride == [1, 1] {
+                (dy.to_string(), mirrored.to_vec())
+            } else {
+                // Zero-insert dy (in the 7-D view of its blocked memory), then a stride-1 conv.
+                let (sh, sw) = (stride[0], stride[1]);
+                let ob = cp / b;
+                let s7 = em.const_i64(&[0, ob, ho, 1, wo, 1, b], &[7]);
+                let d7 = em.op("Reshape", &[dy, &s7], vec![]);
+                let p = em.const_i64(&[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, sh - 1, 0, sw - 1, 0], &[14]);
+                let d7 = em.op("Pad", &[&d7, &p], vec![]);
+                let mut r_h = h - ho * sh - mirrored[0] + kh - 1;
+                let mut r_w = wd - wo * sw - mirrored[1] + kw - 1;
+                let (lh, lw) = (ho * sh + r_h.min(0), wo * sw + r_w.min(0));
+                let z = if r_h < 0 || r_w < 0 {
+                    let s5 = em.const_i64(&[0, ob, ho * sh, wo * sw, b], &[5]);
+                    let z5 = em.op("Reshape", &[&d7, &s5], vec![]);
+                    let z5 = em.cut(&z5, &[lh, lw], &[2, 3]);
+                    r_h = r_h.max(0);
+                    r_w = r_w.max(0);
+                    let s4 = em.const_i64(&[0, cp, lh, lw], &[4]);
+                    em.op("Reshape", &[&z5, &s4], vec![])
+                } else {
+                    let s4 = em.const_i64(&[0, cp, lh, lw], &[4]);
+                    em.op("Reshape", &[&d7, &s4], vec![])
+                };
+                (z, vec![mirrored[0], mirrored[1], r_h, r_w])
+            };
+            Some(em.nchwc_op(
+                "Conv",
+                &[&src, &wb],
+                vec![
+                    AttributeProto::ints("pads", &pads_t),
+                    AttributeProto::int("group", cp),
+                ],
+            ))
+        } else if groups == 1 && stride == [1, 1] && mirrored.iter().all(|&p| p >= 0) {
+            let wt = em.op(
+                "Transpose",
+                &[&wname],
+                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+            );
+            let wf = flip(em, &wt, kh, kw);
+            let wb = em.filter_bibo(&wf, c, o, kh, kw);
+            Some(em.nchwc_op(
+                "Conv",
+                &[dy, &wb],
+                vec![AttributeProto::ints("pads", &mirrored)],
+            ))
+        } else {
+            let d = nchw_dy(em);
+            portable(em, &d, 0)?.map(|dx| em.to_blocked(&dx, c))
+        };
+    }
+    Ok(out)
+}
+
+/// A 4-D filter flipped along both spatial axes.
+fn flip(em: &mut Emitter, w: &str, kh: i64, kw: i64) -> String {
+    let st = em.const_i64(&[kh - 1, kw - 1], &[2]);
+    let en = em.const_i64(&[-kh - 1, -kw - 1], &[2]);
+    let ax = em.const_i64(&[2, 3], &[2]);
+    let steps = em.const_i64(&[-1, -1], &[2]);
+    em.op("Slice", &[w, &st, &en, &ax, &steps], vec![])
+}
+
+/// Backward of an elementwise node that ran blocked: gradients of its (blocked) inputs.
+pub(crate) fn elementwise_backward_blocked(
+    g: &Graph,
+    em: &mut Emitter,
+    node: &super::graph::Node,
+    dy: &str,
+) -> Result<Vec<Option<String>>> {
+    em.tag = "bw.nchwc.";
+    let y = em
+        .blocked
+        .as_ref()
+        .and_then(|l| l.blocked.get(&node.output))
+        .cloned()
+        .unwrap_or_else(|| blk_name(g, node.output));
+    let zero = em.scalar(0.0);
+    Ok(match node.op {
+        Op::Relu => {
+            let m = em.op("Greater", &[&y, &zero], vec![]);
+            vec![Some(em.op("Where", &[&m, dy, &zero], vec![]))]
+        }
+        Op::Relu6 => {
+            let six = em.scalar(6.0);
+            let a = em.op("Greater", &[&y, &zero], vec![]);
+            let c = em.op("Less", &[&y, &six], vec![]);
+            let m = em.op("And", &[&a, &c], vec![]);
+            vec![Some(em.op("Where", &[&m, dy, &zero], vec![]))]
+        }
+        Op::Add => vec![Some(dy.to_string()), Some(dy.to_string())],
+        _ => {
+            return Err(super::graph_err(
+                "nchwc",
+                format!("{} has no blocked backward", node.op.name()),
+            )
+            .into())
+        }
+    })
+}
+
+/// Converts a gradient of `t` computed in one layout (`blocked`) to `t`'s primary layout.
+pub(crate) fn to_home(g: &Graph, em: &mut Emitter, t: Tensor, d: String, blocked: bool) -> String {
+    let home = em.blocked.as_ref().is_some_and(|l| l.home.contains(&t));
+    match (blocked, home) {
+        (true, false) => em.to_nchw(&d, channels(g, t)),
+        (false, true) => em.to_blocked(&d, channels(g, t)),
+        _ => d,
+    }
+}
+
+/// The form a node ran in, when the graph was lowered.
+pub(crate) fn form(em: &Emitter, idx: usize) -> Option<Form> {
+    em.blocked.as_ref().and_then(|l| l.nodes.get(&idx)).copied()
+}

@@ -1,0 +1,187 @@
+//! The training graph lowered to ONNX Runtime's NCHWc kernels computes what the portable
+//! (standard-op) graph computes: the same loss and the same gradients for every parameter, on
+//! the Q-networks (pick and place, EfficientNet-Lite0 and ResNet-50 trunks).
+
+mod nn_util;
+
+use ndarray::Array3;
+use ort::value::DynValue;
+use rmi::nn::autodiff::{grad_name, gradient_model_with, LOSS};
+use rmi::nn::backbone::BackboneKind;
+use rmi::nn::nchwc::{block_size, Kernels, DOMAIN};
+use rmi::nn::qnet::{QNetConfig, QNetwork};
+use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
+
+fn block() -> i64 {
+    let b = block_size();
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // ONNX Runtime's MLAS has NCHWc kernels on every AVX2 machine: 8 lanes, 16 with AVX-512.
+        let b = b.expect("ONNX Runtime should offer NCHWc kernels on an AVX2 machine");
+        assert!(b == 8 || b == 16, "unexpected block size {b}");
+        return b;
+    }
+    b.unwrap_or(8)
+}
+
+fn frames(n: usize, h: usize, w: usize, seed: usize) -> Vec<Array3<u8>> {
+    (0..n)
+        .map(|i| {
+            Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+                ((y * 7 + x * 13 + c * 50 + i * 31 + seed) % 256) as u8
+            })
+        })
+        .collect()
+}
+
+/// Loss and gradients (by parameter name) of the gradient model on `kernels`.
+fn grads(net: &QNetwork, kernels: Kernels) -> (f32, Vec<(String, Vec<f32>)>) {
+    let g = net.graph();
+    let proto = gradient_model_with(g, net.loss(), net.trainable(), kernels).unwrap();
+    let uses_nchwc = proto
+        .graph
+        .as_ref()
+        .unwrap()
+        .node
+        .iter()
+        .filter(|n| n.domain == DOMAIN)
+        .count();
+    match kernels {
+        Kernels::Portable => assert_eq!(uses_nchwc, 0),
+        Kernels::Blocked(_) => assert!(uses_nchwc > 10, "only {uses_nchwc} NCHWc nodes"),
+    }
+    let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();
+    let cfg = net.config();
+    let (h, w) = (cfg.height, cfg.width);
+    let imgs = frames(cfg.batch, h, w, 0);
+    let goals = frames(cfg.batch, h, w, 99);
+    let iv: Vec<_> = imgs.iter().map(|f| f.view()).collect();
+    let gv: Vec<_> = goals.iter().map(|f| f.view()).collect();
+    let actions: Vec<(usize, usize)> = (0..cfg.batch)
+        .map(|i| ((i * 37) % h, (i * 11 + 5) % w))
+        .collect();
+    let targets: Vec<f32> = (0..cfg.batch).map(|i| 0.3 - 0.2 * i as f32).collect();
+    let batch = net
+        .batch(&iv, cfg.place.then_some(&gv[..]), &actions, &targets)
+        .unwrap();
+    let params: Vec<(String, DynValue)> = net
+        .trainable()
+        .iter()
+        .map(|&p| {
+            let v = g.value(p).unwrap();
+            (
+                g.name(p).to_string(),
+                tensor_f32(&v.shape, v.data.clone()).unwrap(),
+            )
+        })
+        .collect();
+    let mut ins: Vec<(String, &DynValue)> = batch.iter().map(|(k, v)| (k.clone(), v)).collect();
+    ins.extend(params.iter().map(|(k, v)| (k.clone(), v)));
+    let out = m.run(ins).unwrap();
+    let loss = read_f32(&out[LOSS]).unwrap().1[0];
+    let gs = net
+        .trainable()
+        .iter()
+        .map(|&p| {
+            let n = g.name(p).to_string();
+            let d = read_f32(&out[&grad_name(&n)]).unwrap().1;
+            (n, d)
+        })
+        .collect();
+    (loss, gs)
+}
+
+fn compare(net: &QNetwork, label: &str) {
+    let b = block();
+    let (lp, gp) = grads(net, Kernels::Portable);
+    let (lb, gb) = grads(net, Kernels::Blocked(b));
+    assert!(
+        (lp - lb).abs() <= 1e-5 * lp.abs().max(1.0),
+        "{label}: loss {lp} (portable) vs {lb} (NCHWc)"
+    );
+    let mut worst = 0f64;
+    let mut nonzero = 0;
+    for ((n, p), (_, q)) in gp.iter().zip(&gb) {
+        assert_eq!(p.len(), q.len(), "{label}: {n}");
+        let norm = p.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+        let diff = p
+            .iter()
+            .zip(q)
+            .map(|(a, b)| ((a - b) as f64).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if norm > 0.0 {
+            nonzero += 1;
+        }
+        let rel = diff / norm.max(1e-12);
+        assert!(
+            diff <= 1e-4 * norm + 1e-9,
+            "{label}: gradient of {n} differs: |portable - NCHWc| = {diff:.3e}, |portable| = {norm:.3e}"
+        );
+        if norm > 0.0 {
+            worst = worst.max(rel);
+        }
+    }
+    assert!(
+        nonzero * 10 >= gp.len() * 9,
+        "{label}: most gradients are zero: nothing is compared"
+    );
+    println!(
+        "{label}: block {b}, loss {lp:.6} / {lb:.6}, {} gradients, worst relative difference {worst:.2e}",
+        gp.len()
+    );
+}
+
+#[test]
+fn pick_q_network_gradients_match_the_portable_graph() {
+    let net = QNetwork::new(
+        QNetConfig {
+            height: 64,
+            width: 64,
+            batch: 2,
+            hidden: 16,
+            huber_delta: 10.0,
+            ..QNetConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    compare(&net, "pick Q-network (Lite0, 64x64)");
+}
+
+#[test]
+fn place_q_network_gradients_match_the_portable_graph() {
+    let net = QNetwork::new(
+        QNetConfig {
+            height: 32,
+            width: 48,
+            batch: 3,
+            hidden: 8,
+            huber_delta: 10.0,
+            place: true,
+            ..QNetConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    compare(&net, "place Q-network (Lite0, 32x48, shared trunk)");
+}
+
+#[test]
+fn resnet50_q_network_gradients_match_the_portable_graph() {
+    let net = QNetwork::new(
+        QNetConfig {
+            backbone: BackboneKind::ResNet50,
+            height: 32,
+            width: 32,
+            batch: 2,
+            hidden: 8,
+            huber_delta: 10.0,
+            pretrained: false,
+            ..QNetConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    compare(&net, "ResNet-50 trunk Q-network (random, 32x32)");
+}
