@@ -3,7 +3,7 @@
 //! training-form forward pass alone).
 use std::collections::HashMap;
 
-use rmi::nn::autodiff::{training_model, Adam};
+use rmi::nn::autodiff::Adam;
 use rmi::nn::qnet::{QNetConfig, QNetwork};
 
 fn main() -> rmi::Result<()> {
@@ -26,10 +26,21 @@ fn main() -> rmi::Result<()> {
         None,
     )?;
     let forward_only = std::env::args().nth(3).as_deref() == Some("forward");
+    let kernels = rmi::nn::nchwc::Kernels::auto();
     let proto = if forward_only {
-        rmi::nn::autodiff::forward_model_with_param_inputs(net.graph(), net.trainable())?
+        rmi::nn::autodiff::forward_model_with_param_inputs_with(
+            net.graph(),
+            net.trainable(),
+            kernels,
+        )?
     } else {
-        training_model(net.graph(), net.loss(), net.trainable(), Adam::default())?
+        rmi::nn::autodiff::training_model_with(
+            net.graph(),
+            net.loss(),
+            net.trainable(),
+            Adam::default(),
+            kernels,
+        )?
     };
     let count = |op: &str| {
         proto

@@ -288,12 +288,20 @@ impl Emitter<'_> {
     pub(crate) fn blocked_channel_sum(&mut self, dy: &str, c: i64, h: i64, w: i64) -> String {
         let b = self.layout().b;
         let cp = round_up(c, b);
-        let s5 = self.const_i64(&[0, cp / b, h, w, b], &[5]);
-        let v = self.op("Reshape", &[dy, &s5], vec![]);
-        let ax = self.const_i64(&[0, 2, 3], &[3]);
+        // Two single-axis sums (the spatial one over contiguous rows) run far faster in ONNX
+        // Runtime than one ReduceSum over axes (0, 2, 3) of the 5-D view.
+        let s4 = self.const_i64(&[0, cp / b, h * w, b], &[4]);
+        let v = self.op("Reshape", &[dy, &s4], vec![]);
+        let a2 = self.const_i64(&[2], &[1]);
         let r = self.op(
             "ReduceSum",
-            &[&v, &ax],
+            &[&v, &a2],
+            vec![AttributeProto::int("keepdims", 0)],
+        );
+        let a0 = self.const_i64(&[0], &[1]);
+        let r = self.op(
+            "ReduceSum",
+            &[&r, &a0],
             vec![AttributeProto::int("keepdims", 0)],
         );
         let s1 = self.const_i64(&[cp], &[1]);
@@ -742,16 +750,17 @@ pub(crate) fn elementwise_backward_blocked(
         .unwrap_or_else(|| blk_name(g, node.output));
     let zero = em.scalar(0.0);
     Ok(match node.op {
+        // The masks multiply as floats: ONNX Runtime's Cast + Mul beats its broadcasting Where.
         Op::Relu => {
             let m = em.op("Greater", &[&y, &zero], vec![]);
-            vec![Some(em.op("Where", &[&m, dy, &zero], vec![]))]
+            vec![Some(mask_mul(em, &m, dy))]
         }
         Op::Relu6 => {
             let six = em.scalar(6.0);
             let a = em.op("Greater", &[&y, &zero], vec![]);
             let c = em.op("Less", &[&y, &six], vec![]);
             let m = em.op("And", &[&a, &c], vec![]);
-            vec![Some(em.op("Where", &[&m, dy, &zero], vec![]))]
+            vec![Some(mask_mul(em, &m, dy))]
         }
         Op::Add => vec![Some(dy.to_string()), Some(dy.to_string())],
         _ => {
@@ -762,6 +771,18 @@ pub(crate) fn elementwise_backward_blocked(
             .into())
         }
     })
+}
+
+fn mask_mul(em: &mut Emitter, m: &str, dy: &str) -> String {
+    let mf = em.op(
+        "Cast",
+        &[m],
+        vec![AttributeProto::int(
+            "to",
+            super::onnx::data_type::FLOAT as i64,
+        )],
+    );
+    em.op("Mul", &[dy, &mf], vec![])
 }
 
 /// Converts a gradient of `t` computed in one layout (`blocked`) to `t`'s primary layout.
