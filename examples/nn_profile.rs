@@ -1,6 +1,8 @@
 //! Profiles one Q-network training step with ONNX Runtime's profiler and prints the time per
-//! op type: `cargo run --example nn_profile -- SIZE BATCH [forward]` (`forward`: the
-//! training-form forward pass alone).
+//! op type, per part of the step and per node (medians over 5 runs): `cargo run --release
+//! --example nn_profile -- SIZE BATCH [forward]` (`forward`: the training-form forward pass
+//! alone). The step is lowered as a Trainer lowers it (`RMI_KERNELS=portable` for the portable
+//! graph); `RMI_PROFILE_SAVE=FILE` also writes the profiled model.
 use std::collections::HashMap;
 
 use rmi::nn::autodiff::Adam;
@@ -26,7 +28,7 @@ fn main() -> rmi::Result<()> {
         None,
     )?;
     let forward_only = std::env::args().nth(3).as_deref() == Some("forward");
-    let kernels = rmi::nn::nchwc::Kernels::auto();
+    let kernels = rmi::nn::nchwc::Kernels::from_env()?;
     let proto = if forward_only {
         rmi::nn::autodiff::forward_model_with_param_inputs_with(
             net.graph(),
@@ -109,7 +111,7 @@ fn main() -> rmi::Result<()> {
             rmi::nn::runtime::tensor_f32(&[], vec![1e-3])?,
         ));
     }
-    for _ in 0..3 {
+    for _ in 0..5 {
         let ins: Vec<(std::borrow::Cow<str>, ort::session::SessionInputValue)> = vals
             .iter()
             .map(|(k, v)| (std::borrow::Cow::from(k.as_str()), v.into()))
@@ -119,17 +121,25 @@ fn main() -> rmi::Result<()> {
     let file = sess.end_profiling().unwrap();
     let text = std::fs::read_to_string(&file).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let mut by_op: HashMap<String, f64> = HashMap::new();
-    let mut by_node: HashMap<String, f64> = HashMap::new();
+    // Per node, the median over the runs (the first run of a session is much slower).
+    let mut runs: HashMap<String, (String, Vec<f64>)> = HashMap::new();
     for e in v.as_array().unwrap() {
         if e["cat"] == "Node" && e["name"].as_str().unwrap_or("").ends_with("_kernel_time") {
             let op = e["args"]["op_name"].as_str().unwrap_or("?").to_string();
-            let d = e["dur"].as_f64().unwrap_or(0.0) / 3.0 / 1000.0;
-            *by_op.entry(op).or_default() += d;
-            *by_node
-                .entry(e["name"].as_str().unwrap().to_string())
-                .or_default() += d;
+            let d = e["dur"].as_f64().unwrap_or(0.0) / 1000.0;
+            runs.entry(e["name"].as_str().unwrap().to_string())
+                .or_insert_with(|| (op, Vec::new()))
+                .1
+                .push(d);
         }
+    }
+    let mut by_op: HashMap<String, f64> = HashMap::new();
+    let mut by_node: HashMap<String, f64> = HashMap::new();
+    for (name, (op, mut ds)) in runs {
+        ds.sort_by(f64::total_cmp);
+        let d = ds[ds.len() / 2];
+        *by_op.entry(op).or_default() += d;
+        by_node.insert(name, d);
     }
     let mut ops: Vec<_> = by_op.into_iter().collect();
     ops.sort_by(|a, b| b.1.total_cmp(&a.1));

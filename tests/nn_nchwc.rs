@@ -185,3 +185,79 @@ fn resnet50_q_network_gradients_match_the_portable_graph() {
     .unwrap();
     compare(&net, "ResNet-50 trunk Q-network (random, 32x32)");
 }
+
+#[test]
+fn lowered_and_portable_trainers_take_the_same_steps() {
+    let net = QNetwork::new(
+        QNetConfig {
+            height: 32,
+            width: 32,
+            batch: 2,
+            hidden: 8,
+            ..QNetConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    let imgs = frames(2, 32, 32, 5);
+    let iv: Vec<_> = imgs.iter().map(|f| f.view()).collect();
+    let batch = net
+        .batch(&iv, None, &[(3, 4), (30, 9)], &[0.8, -0.3])
+        .unwrap();
+    let feeds: Vec<(&str, &DynValue)> = batch.iter().map(|(k, v)| (k.as_str(), v)).collect();
+    let run = |kernels: Kernels| {
+        let opts = SessionOptions {
+            kernels: Some(kernels),
+            ..SessionOptions::default()
+        };
+        let mut tr = net.trainer(1e-3, &opts).unwrap();
+        assert_eq!(tr.kernels(), kernels);
+        let losses: Vec<f32> = (0..4).map(|_| tr.step(&feeds).unwrap()).collect();
+        (losses, tr.param("head.conv1.weight").unwrap().data)
+    };
+    let (lp, wp) = run(Kernels::Portable);
+    let (lb, wb) = run(Kernels::Blocked(block()));
+    for (a, b) in lp.iter().zip(&lb) {
+        assert!(
+            (a - b).abs() <= 1e-4 * a.abs().max(1.0),
+            "losses {lp:?} vs {lb:?}"
+        );
+    }
+    assert!(lp[3] < lp[0], "the steps did not lower the loss: {lp:?}");
+    let w0 = &net
+        .graph()
+        .value(net.graph().find("head.conv1.weight").unwrap())
+        .unwrap()
+        .data;
+    let moved: f64 = wp
+        .iter()
+        .zip(w0)
+        .map(|(a, b)| ((a - b) as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let diff: f64 = wp
+        .iter()
+        .zip(&wb)
+        .map(|(a, b)| ((a - b) as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        moved > 0.0 && diff <= 1e-2 * moved,
+        "weights moved {moved:.3e}, differ by {diff:.3e}"
+    );
+}
+
+#[test]
+fn an_unknown_kernel_choice_is_refused_by_name() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rmi"))
+        .args(["bench", "nn", "--size", "32", "--batch", "1"])
+        .env("RMI_KERNELS", "fastest")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("RMI_KERNELS") && err.contains("portable"),
+        "{err}"
+    );
+}

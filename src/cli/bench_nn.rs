@@ -51,7 +51,7 @@ fn time<F: FnMut() -> Result<()>>(reps: usize, mut f: F) -> Result<f64> {
 /// Runs the benchmark and prints its figures.
 pub fn run(args: Args) -> Result<()> {
     let kind = BackboneKind::parse(&args.backbone)?;
-    let kernels = Kernels::auto();
+    let kernels = Kernels::from_env()?;
     let opts = SessionOptions {
         threads: args.threads,
         optimize: true,

@@ -18,7 +18,8 @@
 //!
 //! The portable graph (standard ops only, [`super::autodiff::training_model`]) stays what is
 //! exported; this lowering is what a [`super::train::Trainer`] runs when the kernels exist
-//! (checked once per process by [`block_size`]) and is tested against the portable graph.
+//! (checked once per process by [`block_size`]; `RMI_KERNELS=portable` turns it off) and is
+//! tested against the portable graph (`tests/nn_nchwc.rs`).
 
 use std::collections::{HashMap, HashSet};
 use std::sync::OnceLock;
@@ -41,14 +42,35 @@ pub enum Kernels {
 
 impl Kernels {
     /// The fastest kernels this process's ONNX Runtime offers: blocked when [`block_size`]
-    /// finds them, unless `RMI_KERNELS=portable`.
+    /// finds them, else portable.
     pub fn auto() -> Kernels {
-        if std::env::var("RMI_KERNELS").is_ok_and(|v| v == "portable") {
-            return Kernels::Portable;
-        }
         match block_size() {
             Some(b) => Kernels::Blocked(b),
             None => Kernels::Portable,
+        }
+    }
+
+    /// The kernels `RMI_KERNELS` asks for: unset, empty or `auto` = [`Kernels::auto`],
+    /// `portable` = standard ops, `nchwc` = the NCHWc kernels (an error where they are
+    /// missing).
+    pub fn from_env() -> Result<Kernels> {
+        let v = std::env::var("RMI_KERNELS").unwrap_or_default();
+        match v.as_str() {
+            "" | "auto" => Ok(Kernels::auto()),
+            "portable" => Ok(Kernels::Portable),
+            "nchwc" => block_size().map(Kernels::Blocked).ok_or_else(|| {
+                super::graph_err(
+                    "RMI_KERNELS=nchwc",
+                    "this ONNX Runtime has no NCHWc CPU kernels (its ReorderInput probe failed); \
+                     unset RMI_KERNELS or set it to portable",
+                )
+                .into()
+            }),
+            other => Err(super::graph_err(
+                "RMI_KERNELS",
+                format!("unknown value {other:?}: use auto, portable or nchwc"),
+            )
+            .into()),
         }
     }
 }

@@ -117,8 +117,8 @@ pub struct SessionOptions {
     pub threads: usize,
     /// Run ONNX Runtime's graph optimizations (constant folding, Conv+BN fusion...).
     pub optimize: bool,
-    /// Kernels training graphs are lowered to (`None`: the fastest available,
-    /// [`super::nchwc::Kernels::auto`]).
+    /// Kernels training graphs are lowered to (`None`: as `RMI_KERNELS` says, by default
+    /// the fastest available, see [`super::nchwc::Kernels::from_env`]).
     pub kernels: Option<super::nchwc::Kernels>,
 }
 
@@ -234,6 +234,9 @@ impl Model {
 
 /// A float32 ORT tensor from a shape and data.
 pub fn tensor_f32(shape: &[usize], data: Vec<f32>) -> Result<DynValue> {
+    // Creating a value calls into the library: load it (from rmi's search path) first, or
+    // `ort` would try the bare name and panic when it is not on the loader path.
+    environment()?;
     let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
     Ok(ort::value::Tensor::from_array((shape, data))
         .map_err(ort_err("creating a float tensor"))?
@@ -242,6 +245,7 @@ pub fn tensor_f32(shape: &[usize], data: Vec<f32>) -> Result<DynValue> {
 
 /// A float64 ORT tensor from a shape and data.
 pub fn tensor_f64(shape: &[usize], data: Vec<f64>) -> Result<DynValue> {
+    environment()?; // see `tensor_f32`
     let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
     Ok(ort::value::Tensor::from_array((shape, data))
         .map_err(ort_err("creating a double tensor"))?
@@ -250,6 +254,7 @@ pub fn tensor_f64(shape: &[usize], data: Vec<f64>) -> Result<DynValue> {
 
 /// An int64 ORT tensor from a shape and data.
 pub fn tensor_i64(shape: &[usize], data: Vec<i64>) -> Result<DynValue> {
+    environment()?; // see `tensor_f32`
     let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
     Ok(ort::value::Tensor::from_array((shape, data))
         .map_err(ort_err("creating an int64 tensor"))?
@@ -274,6 +279,7 @@ pub fn read_f64(v: &DynValue) -> Result<(Vec<usize>, Vec<f64>)> {
 
 /// A u8 ORT tensor from a shape and data.
 pub fn tensor_u8(shape: &[usize], data: Vec<u8>) -> Result<DynValue> {
+    environment()?; // see `tensor_f32`
     let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
     Ok(ort::value::Tensor::from_array((shape, data))
         .map_err(ort_err("creating a u8 tensor"))?

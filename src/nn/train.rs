@@ -43,7 +43,10 @@ impl Trainer {
         lr: f32,
         opts: &SessionOptions,
     ) -> Result<Self> {
-        let kernels = opts.kernels.unwrap_or_else(Kernels::auto);
+        let kernels = match opts.kernels {
+            Some(k) => k,
+            None => Kernels::from_env()?,
+        };
         let proto = training_model_with(g, loss, trainable, adam, kernels)?;
         let model = Model::load(&proto.to_bytes(), opts)?;
         let mut state = HashMap::new();
