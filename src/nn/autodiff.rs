@@ -1,5 +1,7 @@
 //! Reverse-mode differentiation over a builder [`Graph`], emitting the backward pass as standard
 //! ONNX opset-17 ops, and Adam as ONNX ops: a whole training step is one plain ONNX model.
+//! The `_with` variants lower the same step to ONNX Runtime's NCHWc kernels
+//! ([`super::nchwc`]); the rules below are those of the portable graph.
 //!
 //! Backward recipes (each checked against central finite differences in `tests/nn_grad.rs`):
 //! - Conv: weight gradient as a Conv over transposed tensors (batch as channels, dilation =

@@ -6,6 +6,8 @@
 //! - [`graph`]: a small graph builder over the ops the networks need, exporting ONNX models;
 //! - [`autodiff`]: reverse-mode differentiation over a builder graph plus Adam, emitted as
 //!   ordinary ONNX ops, so that one training step is one plain ONNX model ([`train`] runs it);
+//! - [`nchwc`]: the same step lowered to ONNX Runtime's blocked-channel CPU kernels (what a
+//!   [`train::Trainer`] runs where they exist);
 //! - [`torch`]: PyTorch checkpoints (legacy and zip formats) read without torch;
 //! - [`backbone`]: EfficientNet-Lite0 (ImageNet weights) and ResNet-50 (torchvision layout);
 //! - [`embedder`]: the image embedder phi(s) used by reward machine inference;
