@@ -600,24 +600,57 @@ pub(crate) fn conv_backward_blocked(
     if need[1] {
         em.tag = "bw.nchwc.dW.";
         out[1] = if groups == 1 && (blocked_input || c < b) {
-            let geo = Window {
-                c,
-                o,
-                h,
-                w: wd,
-                ho,
-                wo,
-                kh,
-                kw,
-                stride,
-                pads,
-            };
-            let xin = if blocked_input {
-                em.blocked_of(x)
+            if blocked_input {
+                let xb = em.blocked_of(x);
+                let geo = Window {
+                    c,
+                    o,
+                    h,
+                    w: wd,
+                    ho,
+                    wo,
+                    kh,
+                    kw,
+                    stride,
+                    pads,
+                };
+                Some(dense_dw(em, &xb, dy, &geo))
             } else {
-                g.name(x).to_string()
-            };
-            Some(dense_dw(em, &xin, dy, &geo, blocked_input))
+                // The stem (plain NCHW x with few channels): its im2col, (N, C kh kw, Ho, Wo),
+                // comes out of one blocked conv with a constant one-hot filter (ONNX Runtime's
+                // fast path, far cheaper than kh kw strided slices), and the weight gradient is
+                // then that of a 1x1 conv on it.
+                let taps = c * kh * kw;
+                let mut onehot = vec![0f32; (taps * taps) as usize];
+                for k in 0..taps {
+                    onehot[(k * taps + k) as usize] = 1.0;
+                }
+                let f = em.const_f32(&onehot, &[taps, c, kh, kw]);
+                let fb = em.filter_bo(&f, taps, c, kh, kw);
+                let cols = em.nchwc_op(
+                    "Conv",
+                    &[g.name(x), &fb],
+                    vec![
+                        AttributeProto::ints("strides", &stride),
+                        AttributeProto::ints("pads", &pads),
+                    ],
+                );
+                let one = Window {
+                    c: taps,
+                    o,
+                    h: ho,
+                    w: wo,
+                    ho,
+                    wo,
+                    kh: 1,
+                    kw: 1,
+                    stride: [1, 1],
+                    pads: [0; 4],
+                };
+                let r = dense_dw(em, &cols, dy, &one);
+                let s = em.const_i64(&[o, c, kh, kw], &[4]);
+                Some(em.op("Reshape", &[&r, &s], vec![]))
+            }
         } else if depthwise && blocked_input && n.is_some() {
             // dW[c, i, j] = sum_n,y,x dy[n, c, y, x] xpad[n, c, s y + i, s x + j]: a blocked
             // depthwise conv over the N Cp planes of x with dy as the filter, then a sum over N.
@@ -747,46 +780,28 @@ struct Window {
     pads: [i64; 4],
 }
 
-/// Weight gradient of a groups-1 conv with a blocked dy: dW[o, c, i, j] = sum_n,y,x
+/// Weight gradient of a groups-1 conv from blocked x and dy: dW[o, c, i, j] = sum_n,y,x
 /// dy[n, o, y, x] xpad[n, c, s y + i, s x + j]. Each kernel tap's (strided) window of x is cut
-/// from its padded view and the windows are stacked, so that one batched MatMul against dy
-/// covers all taps. With a blocked x the windows are cut from its 5-D view (N, Cb, H, W, B);
-/// with a plain NCHW x (the stem) they form an im2col matrix (N, 1, C taps, Ho Wo).
-fn dense_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window, blocked_x: bool) -> String {
+/// from x's padded 5-D view (N, Cb, H, W, B) and the windows are stacked, so that one batched
+/// MatMul against dy covers all taps.
+fn dense_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
     let b = em.layout().b;
     let (cp, op) = (round_up(k.c, b), round_up(k.o, b));
-    let (ob, hw, taps) = (op / b, k.ho * k.wo, k.kh * k.kw);
-    let (pt, pl, pb, pr) = (k.pads[0], k.pads[1], k.pads[2], k.pads[3]);
+    let (cb, ob, hw, taps) = (cp / b, op / b, k.ho * k.wo, k.kh * k.kw);
     let [sh, sw] = k.stride;
-    // x as (N, C', H, W[, B]) with C' = Cb (blocked) or C (NCHW); spatial axes 2 and 3.
-    let (xv, rank) = if blocked_x {
-        let s5 = em.const_i64(&[0, cp / b, k.h, k.w, b], &[5]);
-        (em.op("Reshape", &[x, &s5], vec![]), 5)
-    } else {
-        (x.to_string(), 4)
-    };
+    let s5 = em.const_i64(&[0, cb, k.h, k.w, b], &[5]);
+    let xv = em.op("Reshape", &[x, &s5], vec![]);
     let xp = if k.pads == [0; 4] {
         xv
     } else {
-        let mut p = vec![0i64; 2 * rank];
-        p[2] = pt;
-        p[3] = pl;
-        p[rank + 2] = pb;
-        p[rank + 3] = pr;
-        let p = em.const_i64(&p, &[2 * rank as i64]);
+        let [pt, pl, pb, pr] = k.pads;
+        let p = em.const_i64(&[0, 0, pt, pl, 0, 0, 0, pb, pr, 0], &[10]);
         em.op("Pad", &[&xv, &p], vec![])
-    };
-    let cdim = if blocked_x { cp / b } else { k.c };
-    let win_shape: Vec<i64> = if blocked_x {
-        vec![0, cdim, 1, hw, b]
-    } else {
-        vec![0, cdim, 1, hw]
     };
     let mut wins = Vec::new();
     for i in 0..k.kh {
         for j in 0..k.kw {
-            let whole = taps == 1 && k.stride == [1, 1] && k.pads == [0; 4];
-            let win = if whole {
+            let win = if taps == 1 && k.stride == [1, 1] && k.pads == [0; 4] {
                 xp.clone()
             } else {
                 let st = em.const_i64(&[i, j], &[2]);
@@ -795,7 +810,7 @@ fn dense_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window, blocked_x: bool) ->
                 let steps = em.const_i64(&[sh, sw], &[2]);
                 em.op("Slice", &[&xp, &st, &en, &ax, &steps], vec![])
             };
-            let s = em.const_i64(&win_shape, &[win_shape.len() as i64]);
+            let s = em.const_i64(&[0, cb, 1, hw, b], &[5]);
             wins.push(em.op("Reshape", &[&win, &s], vec![]));
         }
     }
@@ -804,59 +819,31 @@ fn dense_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window, blocked_x: bool) ->
         wins[0].clone()
     } else {
         em.op("Concat", &refs, vec![AttributeProto::int("axis", 2)])
-    }; // (N, C', T, HW[, B])
-    if blocked_x {
-        let a1 = em.const_i64(&[1], &[1]);
-        let x6 = em.op("Unsqueeze", &[&xs, &a1], vec![]); // (N, 1, Cb, T, HW, B)
-        let s6 = em.const_i64(&[0, ob, 1, 1, hw, b], &[6]);
-        let d6 = em.op("Reshape", &[dy, &s6], vec![]);
-        let d6 = em.op(
-            "Transpose",
-            &[&d6],
-            vec![AttributeProto::ints("perm", &[0, 1, 2, 3, 5, 4])],
-        ); // (N, Ob, 1, 1, B, HW)
-        let m = em.op("MatMul", &[&d6, &x6], vec![]); // (N, Ob, Cb, T, Bo, Bi)
-        let a0 = em.const_i64(&[0], &[1]);
-        let r = em.op(
-            "ReduceSum",
-            &[&m, &a0],
-            vec![AttributeProto::int("keepdims", 0)],
-        );
-        let r = em.op(
-            "Transpose",
-            &[&r],
-            vec![AttributeProto::ints("perm", &[0, 3, 1, 4, 2])],
-        ); // (Ob, Bo, Cb, Bi, T)
-        let s4 = em.const_i64(&[op, cp, k.kh, k.kw], &[4]);
-        let r = em.op("Reshape", &[&r, &s4], vec![]);
-        em.cut(&r, &[k.o, k.c], &[0, 1])
-    } else {
-        let s4 = em.const_i64(&[0, 1, k.c * taps, hw], &[4]);
-        let x4 = em.op("Reshape", &[&xs, &s4], vec![]);
-        let x4 = em.op(
-            "Transpose",
-            &[&x4],
-            vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
-        ); // (N, 1, HW, C T)
-        let s4d = em.const_i64(&[0, ob, hw, b], &[4]);
-        let d4 = em.op("Reshape", &[dy, &s4d], vec![]);
-        let d4 = em.op(
-            "Transpose",
-            &[&d4],
-            vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
-        ); // (N, Ob, B, HW)
-        let m = em.op("MatMul", &[&d4, &x4], vec![]); // (N, Ob, B, C T)
-        let a0 = em.const_i64(&[0], &[1]);
-        let r = em.op(
-            "ReduceSum",
-            &[&m, &a0],
-            vec![AttributeProto::int("keepdims", 0)],
-        );
-        // Columns are (c, tap) with c outer: (Op, C, kh, kw).
-        let s4 = em.const_i64(&[op, k.c, k.kh, k.kw], &[4]);
-        let r = em.op("Reshape", &[&r, &s4], vec![]);
-        em.cut(&r, &[k.o], &[0])
-    }
+    }; // (N, Cb, T, HW, B)
+    let a1 = em.const_i64(&[1], &[1]);
+    let x6 = em.op("Unsqueeze", &[&xs, &a1], vec![]); // (N, 1, Cb, T, HW, B)
+    let s6 = em.const_i64(&[0, ob, 1, 1, hw, b], &[6]);
+    let d6 = em.op("Reshape", &[dy, &s6], vec![]);
+    let d6 = em.op(
+        "Transpose",
+        &[&d6],
+        vec![AttributeProto::ints("perm", &[0, 1, 2, 3, 5, 4])],
+    ); // (N, Ob, 1, 1, B, HW)
+    let m = em.op("MatMul", &[&d6, &x6], vec![]); // (N, Ob, Cb, T, Bo, Bi)
+    let a0 = em.const_i64(&[0], &[1]);
+    let r = em.op(
+        "ReduceSum",
+        &[&m, &a0],
+        vec![AttributeProto::int("keepdims", 0)],
+    );
+    let r = em.op(
+        "Transpose",
+        &[&r],
+        vec![AttributeProto::ints("perm", &[0, 3, 1, 4, 2])],
+    ); // (Ob, Bo, Cb, Bi, T)
+    let s4 = em.const_i64(&[op, cp, k.kh, k.kw], &[4]);
+    let r = em.op("Reshape", &[&r, &s4], vec![]);
+    em.cut(&r, &[k.o, k.c], &[0, 1])
 }
 
 /// A 4-D filter flipped along both spatial axes.
