@@ -8,6 +8,7 @@ use ndarray::Array3;
 use ort::value::DynValue;
 use rmi::nn::autodiff::{grad_name, gradient_model_with, LOSS};
 use rmi::nn::backbone::BackboneKind;
+use rmi::nn::graph::{DType, Graph, Padding, ParamValue, Tensor};
 use rmi::nn::nchwc::{block_size, Kernels, DOMAIN};
 use rmi::nn::qnet::{QNetConfig, QNetwork};
 use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
@@ -260,4 +261,122 @@ fn an_unknown_kernel_choice_is_refused_by_name() {
         err.contains("RMI_KERNELS") && err.contains("portable"),
         "{err}"
     );
+}
+
+fn pv(g: &mut Graph, name: &str, shape: &[usize], seed: u64, scale: f32) -> Tensor {
+    let data = nn_util::rand_vec(seed, shape.iter().product())
+        .into_iter()
+        .map(|v| v * scale)
+        .collect();
+    g.param(
+        name,
+        ParamValue {
+            shape: shape.to_vec(),
+            data,
+        },
+    )
+    .unwrap()
+}
+
+/// Loss and gradients of a small graph on `kernels`, for the input `x` and every parameter.
+fn graph_grads(
+    g: &Graph,
+    loss: Tensor,
+    x: Tensor,
+    xs: &[usize],
+    kernels: Kernels,
+) -> Vec<Vec<f32>> {
+    let mut wrt = vec![x];
+    wrt.extend_from_slice(g.params());
+    let proto = gradient_model_with(g, loss, &wrt, kernels).unwrap();
+    let blocked_convs = proto
+        .graph
+        .as_ref()
+        .unwrap()
+        .node
+        .iter()
+        .filter(|n| n.domain == DOMAIN && n.op_type == "Conv")
+        .count();
+    if let Kernels::Blocked(_) = kernels {
+        // 6 forward convs, their blocked input and weight gradients.
+        assert!(blocked_convs >= 10, "only {blocked_convs} blocked convs");
+    }
+    let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();
+    let xv = tensor_f32(xs, nn_util::rand_vec(7, xs.iter().product())).unwrap();
+    let params: Vec<(String, DynValue)> = g
+        .params()
+        .iter()
+        .map(|&p| {
+            let v = g.value(p).unwrap();
+            (
+                g.name(p).to_string(),
+                tensor_f32(&v.shape, v.data.clone()).unwrap(),
+            )
+        })
+        .collect();
+    let mut ins: Vec<(String, &DynValue)> = vec![(g.name(x).to_string(), &xv)];
+    ins.extend(params.iter().map(|(k, v)| (k.clone(), v)));
+    let out = m.run(ins).unwrap();
+    let mut r = vec![read_f32(&out[LOSS]).unwrap().1];
+    for &t in &wrt {
+        r.push(read_f32(&out[&grad_name(g.name(t))]).unwrap().1);
+    }
+    r
+}
+
+#[test]
+fn odd_channels_strides_and_fallbacks_match_the_portable_graph() {
+    // A plain NCHW input with few channels (the stem form, its input gradient through the
+    // standard-op fallback), 20 and 12 channels (not block multiples), a 5x5 stride-2
+    // depthwise conv with TF padding, a 3x3 stride-2 dense conv on a blocked input (its input
+    // gradient through the fallback), ReLU, ReLU6, a residual Add and a MaxPool (a standard
+    // op between blocked tensors: layouts converted both ways).
+    let mut g = Graph::new();
+    let xs = [2usize, 6, 18, 22];
+    let x = g
+        .input("x", DType::F32, &[Some(2), Some(6), Some(18), Some(22)])
+        .unwrap();
+    let w0 = pv(&mut g, "w0", &[20, 6, 3, 3], 1, 0.3);
+    let b0 = pv(&mut g, "b0", &[20], 2, 0.1);
+    let y = g.conv(x, w0, Some(b0), 1, Padding::Symmetric, 1).unwrap();
+    let y = g.relu6(y).unwrap();
+    let wd = pv(&mut g, "wd", &[20, 1, 5, 5], 3, 0.3);
+    let y = g.conv(y, wd, None, 2, Padding::Same, 20).unwrap();
+    let y = g.relu(y).unwrap();
+    let wp = pv(&mut g, "wp", &[12, 20, 1, 1], 4, 0.3);
+    let bp = pv(&mut g, "bp", &[12], 5, 0.1);
+    let p = g.conv(y, wp, Some(bp), 1, Padding::Symmetric, 1).unwrap();
+    let wq = pv(&mut g, "wq", &[12, 12, 1, 1], 6, 0.3);
+    let q = g.conv(p, wq, None, 1, Padding::Symmetric, 1).unwrap();
+    let r = g.add(p, q).unwrap();
+    let r = g.max_pool(r, 3, 1, 1).unwrap();
+    let ws = pv(&mut g, "ws", &[8, 12, 3, 3], 8, 0.3);
+    let z = g.conv(r, ws, None, 2, Padding::Same, 1).unwrap();
+    let shape: Vec<usize> = g.shape(z).iter().map(|d| d.unwrap() as usize).collect();
+    let probe = g
+        .constant_f32(
+            "probe",
+            &shape,
+            &nn_util::rand_vec(9, shape.iter().product()),
+        )
+        .unwrap();
+    let loss = g.dot(z, probe).unwrap();
+    let gp = graph_grads(&g, loss, x, &xs, Kernels::Portable);
+    let gb = graph_grads(&g, loss, x, &xs, Kernels::Blocked(block()));
+    let names = ["loss", "x", "w0", "b0", "wd", "wp", "bp", "wq", "ws"];
+    assert_eq!(gp.len(), names.len());
+    for ((p, q), n) in gp.iter().zip(&gb).zip(names) {
+        let norm = p.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+        let diff = p
+            .iter()
+            .zip(q)
+            .map(|(a, b)| ((a - b) as f64).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(norm > 0.0, "{n}: zero gradient, nothing is compared");
+        assert!(
+            diff <= 1e-4 * norm,
+            "{n}: |portable - NCHWc| = {diff:.3e}, |portable| = {norm:.3e}"
+        );
+    }
 }
