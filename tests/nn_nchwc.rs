@@ -13,16 +13,22 @@ use rmi::nn::nchwc::{block_size, Kernels, DOMAIN};
 use rmi::nn::qnet::{QNetConfig, QNetwork};
 use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
 
-fn block() -> i64 {
+/// The block size; `None` (after checking that training falls back to the portable graph)
+/// on a machine whose ONNX Runtime has no NCHWc kernels.
+fn block() -> Option<i64> {
     let b = block_size();
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // ONNX Runtime's MLAS has NCHWc kernels on every AVX2 machine: 8 lanes, 16 with AVX-512.
         let b = b.expect("ONNX Runtime should offer NCHWc kernels on an AVX2 machine");
         assert!(b == 8 || b == 16, "unexpected block size {b}");
-        return b;
+        return Some(b);
     }
-    b.unwrap_or(8)
+    if b.is_none() {
+        assert_eq!(Kernels::auto(), Kernels::Portable);
+        eprintln!("no NCHWc kernels here: training runs the portable graph, nothing to compare");
+    }
+    b
 }
 
 fn frames(n: usize, h: usize, w: usize, seed: usize) -> Vec<Array3<u8>> {
@@ -93,7 +99,7 @@ fn grads(net: &QNetwork, kernels: Kernels) -> (f32, Vec<(String, Vec<f32>)>) {
 }
 
 fn compare(net: &QNetwork, label: &str) {
-    let b = block();
+    let Some(b) = block() else { return };
     let (lp, gp) = grads(net, Kernels::Portable);
     let (lb, gb) = grads(net, Kernels::Blocked(b));
     assert!(
@@ -217,7 +223,8 @@ fn lowered_and_portable_trainers_take_the_same_steps() {
         (losses, tr.param("head.conv1.weight").unwrap().data)
     };
     let (lp, wp) = run(Kernels::Portable);
-    let (lb, wb) = run(Kernels::Blocked(block()));
+    let Some(b) = block() else { return };
+    let (lb, wb) = run(Kernels::Blocked(b));
     for (a, b) in lp.iter().zip(&lb) {
         assert!(
             (a - b).abs() <= 1e-4 * a.abs().max(1.0),
@@ -362,7 +369,8 @@ fn odd_channels_strides_and_fallbacks_match_the_portable_graph() {
         .unwrap();
     let loss = g.dot(z, probe).unwrap();
     let gp = graph_grads(&g, loss, x, &xs, Kernels::Portable);
-    let gb = graph_grads(&g, loss, x, &xs, Kernels::Blocked(block()));
+    let Some(b) = block() else { return };
+    let gb = graph_grads(&g, loss, x, &xs, Kernels::Blocked(b));
     let names = ["loss", "x", "w0", "b0", "wd", "wp", "bp", "wq", "ws"];
     assert_eq!(gp.len(), names.len());
     for ((p, q), n) in gp.iter().zip(&gb).zip(names) {
