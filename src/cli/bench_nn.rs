@@ -87,9 +87,6 @@ pub fn run(args: Args) -> Result<()> {
         .find(|(k, _)| k == IMAGE)
         .map(|(_, v)| v)
         .ok_or_else(|| crate::Error::Usage("no image input".into()))?;
-    let t_fwd = time(args.reps, || {
-        fwd.run(vec![(IMAGE.to_string(), image)]).map(|_| ())
-    })?;
     // The same forward with parameters as inputs: the kernels a training step runs (ONNX
     // Runtime cannot pre-pack or fuse weights that change every step).
     let mut g = net.graph().clone();
@@ -107,15 +104,29 @@ pub fn run(args: Args) -> Result<()> {
             crate::nn::runtime::tensor_f32(&v.shape, v.data.clone())?,
         ));
     }
-    let t_fwd_dyn = time(args.reps, || {
+    let mut tr = net.trainer(1e-4, &opts)?;
+    let mut run_fwd = || fwd.run(vec![(IMAGE.to_string(), image)]).map(|_| ());
+    let mut run_fwd_dyn = || {
         // (The training-form forward also computes the cheap TD loss: feed the whole batch.)
         let mut ins: Vec<(String, &ort::value::DynValue)> =
             batch.iter().map(|(k, v)| (k.clone(), v)).collect();
         ins.extend(pvals.iter().map(|(k, v)| (k.clone(), v)));
         fwd_dyn.run(ins).map(|_| ())
-    })?;
-    let mut tr = net.trainer(1e-4, &opts)?;
-    let t_step = time(args.reps, || tr.step(&feeds).map(|_| ()))?;
+    };
+    // Three rounds, each timing the forward, the training-form forward and the step in blocks
+    // of back-to-back runs (warm, as each runs in a loop); machine noise that drifts between
+    // blocks is evened out by taking the median of the per-round figures and ratios.
+    let (mut tf, mut td, mut ts, mut ratios) = (vec![], vec![], vec![], vec![]);
+    for _ in 0..3 {
+        let f = time(args.reps, &mut run_fwd)?;
+        let d = time(args.reps, &mut run_fwd_dyn)?;
+        let st = time(args.reps, || tr.step(&feeds).map(|_| ()))?;
+        tf.push(f);
+        td.push(d);
+        ts.push(st);
+        ratios.push(st / f);
+    }
+    let (t_fwd, t_fwd_dyn, t_step, ratio) = (median(tf), median(td), median(ts), median(ratios));
     drop(tr);
     // The same step as the portable standard-op graph (what `training_model` exports).
     let t_portable = if kernels == Kernels::Portable || args.skip_portable {
@@ -133,7 +144,7 @@ pub fn run(args: Args) -> Result<()> {
         Kernels::Portable => "standard ONNX ops".to_string(),
     };
     println!(
-        "Q-network ({}, {s}x{s}, batch {n}), medians of {} runs, training on {kname}:",
+        "Q-network ({}, {s}x{s}, batch {n}), medians of 3 rounds of {} runs, training on {kname}:",
         kind.name(),
         args.reps
     );
@@ -157,8 +168,8 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     println!(
-        "  step / forward         {:>7.2}  (goal <= 3.5)",
-        t_step / t_fwd
+        "  step / forward         {:>7.2}  (goal <= 3.5; median of the 3 rounds' ratios)",
+        ratio
     );
     println!("  step / training-form forward {:>5.2}", t_step / t_fwd_dyn);
 
