@@ -541,6 +541,106 @@ fn emit_conv_blocked(
     Ok(true)
 }
 
+/// The geometry of a conv: batch (when fixed), channels, sizes, kernel, stride, pads, groups.
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    n: Option<i64>,
+    c: i64,
+    o: i64,
+    h: i64,
+    w: i64,
+    ho: i64,
+    wo: i64,
+    kh: i64,
+    kw: i64,
+    stride: [i64; 2],
+    pads: [i64; 4],
+    groups: i64,
+}
+
+impl Window {
+    fn of(g: &Graph, node: &super::graph::Node) -> Result<Window> {
+        let Op::Conv {
+            stride,
+            pads,
+            groups,
+            ..
+        } = node.op.clone()
+        else {
+            return Err(super::graph_err("nchwc", "not a conv").into());
+        };
+        let d = |t: Tensor, i: usize| g.shape(t)[i].unwrap_or(0);
+        let (x, w, y) = (node.inputs[0], node.inputs[1], node.output);
+        Ok(Window {
+            n: g.shape(x)[0],
+            c: d(x, 1),
+            o: d(w, 0),
+            h: d(x, 2),
+            w: d(x, 3),
+            ho: d(y, 2),
+            wo: d(y, 3),
+            kh: d(w, 2),
+            kw: d(w, 3),
+            stride,
+            pads,
+            groups,
+        })
+    }
+
+    fn depthwise(&self) -> bool {
+        self.groups == self.c && self.groups > 1
+    }
+
+    fn pointwise(&self) -> bool {
+        self.kh == 1
+            && self.kw == 1
+            && self.stride == [1, 1]
+            && self.pads == [0; 4]
+            && self.groups == 1
+    }
+
+    /// Padding of the stride-1 conv with the flipped kernel that is the input gradient.
+    fn mirrored(&self) -> [i64; 4] {
+        let [pt, pl, pb, pr] = self.pads;
+        [
+            self.kh - 1 - pt,
+            self.kw - 1 - pl,
+            self.kh - 1 - pb,
+            self.kw - 1 - pr,
+        ]
+    }
+}
+
+/// The standard-op rule of a conv, for the cases the blocked rules do not cover: dy is converted
+/// to NCHW once, x's NCHW form is made available, the result is NCHW.
+struct Fallback<'a> {
+    node: &'a super::graph::Node,
+    dy: &'a str,
+    w_override: Option<&'a str>,
+    dy_nchw: Option<String>,
+}
+
+impl Fallback<'_> {
+    fn grad(
+        &mut self,
+        g: &Graph,
+        em: &mut Emitter,
+        which: usize,
+        o: i64,
+    ) -> Result<Option<String>> {
+        let dy = self.dy;
+        let d = self
+            .dy_nchw
+            .get_or_insert_with(|| em.to_nchw(dy, o))
+            .clone();
+        let mut need = vec![false; self.node.inputs.len()];
+        need[which] = true;
+        em.ensure_nchw(self.node.inputs[0]);
+        let r = super::autodiff::backward_node(g, em, self.node, &d, &need, self.w_override)?;
+        Ok(r.into_iter().nth(which).flatten())
+    }
+}
+
 /// The conv's backward pass with a blocked `dy`: gradients for [x, w, b] (x's in the form the
 /// forward consumed it: blocked when `blocked_input`; w and b in their logical layouts).
 /// `w_override` names the weight the forward used (a folded batch norm's w').
@@ -553,231 +653,183 @@ pub(crate) fn conv_backward_blocked(
     w_override: Option<&str>,
     blocked_input: bool,
 ) -> Result<Vec<Option<String>>> {
-    let Op::Conv {
-        stride,
-        pads,
-        groups,
-        ..
-    } = node.op.clone()
-    else {
-        return Err(super::graph_err("nchwc", "not a conv").into());
-    };
+    let k = Window::of(g, node)?;
     let (x, w) = (node.inputs[0], node.inputs[1]);
-    let xs = g.shape(x).to_vec();
-    let (n, c, h, wd) = (
-        xs[0],
-        xs[1].unwrap_or(0),
-        xs[2].unwrap_or(0),
-        xs[3].unwrap_or(0),
-    );
-    let ws = g.shape(w).to_vec();
-    let (o, kh, kw) = (ws[0].unwrap_or(0), ws[2].unwrap_or(0), ws[3].unwrap_or(0));
-    let ys = g.shape(node.output).to_vec();
-    let (ho, wo) = (ys[2].unwrap_or(0), ys[3].unwrap_or(0));
     let wname = w_override
         .map(str::to_string)
         .unwrap_or_else(|| g.name(w).to_string());
-    let b = em.layout().b;
-    let cp = round_up(c, b);
-    let depthwise = groups == c && groups > 1;
-    let pointwise = kh == 1 && kw == 1 && stride == [1, 1] && pads == [0; 4] && groups == 1;
-    let n_in = node.inputs.len();
-    let mut out: Vec<Option<String>> = vec![None; n_in];
-    if n_in == 3 && need[2] {
-        out[2] = Some(em.blocked_channel_sum(dy, o, ho, wo));
-    }
-    // The NCHW form of dy, for the rules that fall back to standard ops.
-    let mut dy_nchw: Option<String> = None;
-    let mut nchw_dy =
-        |em: &mut Emitter| -> String { dy_nchw.get_or_insert_with(|| em.to_nchw(dy, o)).clone() };
-    let portable = |em: &mut Emitter, dyn_: &str, which: usize| -> Result<Option<String>> {
-        let mut nd = vec![false; n_in];
-        nd[which] = true;
-        em.ensure_nchw(x);
-        let r = super::autodiff::backward_node(g, em, node, dyn_, &nd, w_override)?;
-        Ok(r.into_iter().nth(which).flatten())
+    let mut fallback = Fallback {
+        node,
+        dy,
+        w_override,
+        dy_nchw: None,
     };
+    let mut out: Vec<Option<String>> = vec![None; node.inputs.len()];
+    if out.len() == 3 && need[2] {
+        out[2] = Some(em.blocked_channel_sum(dy, k.o, k.ho, k.wo));
+    }
     if need[1] {
         em.tag = "bw.nchwc.dW.";
-        out[1] = if groups == 1 && (blocked_input || c < b) {
-            if blocked_input {
-                let xb = em.blocked_of(x);
-                let geo = Window {
-                    c,
-                    o,
-                    h,
-                    w: wd,
-                    ho,
-                    wo,
-                    kh,
-                    kw,
-                    stride,
-                    pads,
-                };
-                Some(dense_dw(em, &xb, dy, &geo))
-            } else {
-                // The stem (plain NCHW x with few channels): its im2col, (N, C kh kw, Ho, Wo),
-                // comes out of one blocked conv with a constant one-hot filter (ONNX Runtime's
-                // fast path, far cheaper than kh kw strided slices), and the weight gradient is
-                // then that of a 1x1 conv on it.
-                let taps = c * kh * kw;
-                let mut onehot = vec![0f32; (taps * taps) as usize];
-                for k in 0..taps {
-                    onehot[(k * taps + k) as usize] = 1.0;
-                }
-                let f = em.const_f32(&onehot, &[taps, c, kh, kw]);
-                let fb = em.filter_bo(&f, taps, c, kh, kw);
-                let cols = em.nchwc_op(
-                    "Conv",
-                    &[g.name(x), &fb],
-                    vec![
-                        AttributeProto::ints("strides", &stride),
-                        AttributeProto::ints("pads", &pads),
-                    ],
-                );
-                let one = Window {
-                    c: taps,
-                    o,
-                    h: ho,
-                    w: wo,
-                    ho,
-                    wo,
-                    kh: 1,
-                    kw: 1,
-                    stride: [1, 1],
-                    pads: [0; 4],
-                };
-                let r = dense_dw(em, &cols, dy, &one);
-                let s = em.const_i64(&[o, c, kh, kw], &[4]);
-                Some(em.op("Reshape", &[&r, &s], vec![]))
-            }
-        } else if depthwise && blocked_input && n.is_some() {
-            // dW[c, i, j] = sum_n,y,x dy[n, c, y, x] xpad[n, c, s y + i, s x + j]: a blocked
-            // depthwise conv over the N Cp planes of x with dy as the filter, then a sum over N.
-            let n = n.unwrap_or(1);
+        let b = em.layout().b;
+        out[1] = if k.groups == 1 && blocked_input {
             let xb = em.blocked_of(x);
-            let s1 = em.const_i64(&[1, n * cp, h, wd], &[4]);
-            let x1 = em.op("Reshape", &[&xb, &s1], vec![]);
-            let s2 = em.const_i64(&[n * cp, 1, ho, wo], &[4]);
-            let k = em.op("Reshape", &[dy, &s2], vec![]);
-            let rh = h + pads[0] + pads[2] - stride[0] * (ho - 1);
-            let rw = wd + pads[1] + pads[3] - stride[1] * (wo - 1);
-            let r = em.nchwc_op(
-                "Conv",
-                &[&x1, &k],
-                vec![
-                    AttributeProto::ints("pads", &pads),
-                    AttributeProto::ints("dilations", &stride),
-                    AttributeProto::int("group", n * cp),
-                ],
-            );
-            let r = em.to_nchw(&r, n * cp);
-            let s3 = em.const_i64(&[n, cp, rh, rw], &[4]);
-            let r = em.op("Reshape", &[&r, &s3], vec![]);
-            let a0 = em.const_i64(&[0], &[1]);
-            let r = em.op(
-                "ReduceSum",
-                &[&r, &a0],
-                vec![AttributeProto::int("keepdims", 0)],
-            );
-            let r = em.cut(&r, &[c, kh, kw], &[0, 1, 2]);
-            let s = em.const_i64(&[c, 1, kh, kw], &[4]);
-            Some(em.op("Reshape", &[&r, &s], vec![]))
+            Some(dense_dw(em, &xb, dy, &k))
+        } else if k.groups == 1 && k.c < b {
+            Some(stem_dw(em, g.name(x), dy, &k))
+        } else if k.depthwise() && blocked_input && k.n.is_some() {
+            let xb = em.blocked_of(x);
+            Some(depthwise_dw(em, &xb, dy, &k))
         } else {
-            let d = nchw_dy(em);
-            portable(em, &d, 1)?
+            fallback.grad(g, em, 1, k.o)?
         };
     }
     if need[0] {
         em.tag = "bw.nchwc.dX.";
-        let mirrored = [
-            kh - 1 - pads[0],
-            kw - 1 - pads[1],
-            kh - 1 - pads[2],
-            kw - 1 - pads[3],
-        ];
+        let m = k.mirrored();
         out[0] = if !blocked_input {
-            let d = nchw_dy(em);
-            portable(em, &d, 0)?
-        } else if pointwise {
+            fallback.grad(g, em, 0, k.o)?
+        } else if k.pointwise() {
             let wt = em.op(
                 "Transpose",
                 &[&wname],
                 vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
             );
-            let wb = em.filter_bibo(&wt, c, o, 1, 1);
+            let wb = em.filter_bibo(&wt, k.c, k.o, 1, 1);
             Some(em.nchwc_op("Conv", &[dy, &wb], vec![]))
-        } else if depthwise && mirrored[0] >= 0 && mirrored[1] >= 0 {
-            let wf = flip(em, &wname, kh, kw);
-            let wb = em.filter_bo(&wf, c, 1, kh, kw);
-            let (src, pads_t) = if stride == [1, 1] {
-                (dy.to_string(), mirrored.to_vec())
-            } else {
-                // Zero-insert dy (in the 7-D view of its blocked memory), then a stride-1 conv.
-                let (sh, sw) = (stride[0], stride[1]);
-                let ob = cp / b;
-                let s7 = em.const_i64(&[0, ob, ho, 1, wo, 1, b], &[7]);
-                let d7 = em.op("Reshape", &[dy, &s7], vec![]);
-                let p = em.const_i64(&[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, sh - 1, 0, sw - 1, 0], &[14]);
-                let d7 = em.op("Pad", &[&d7, &p], vec![]);
-                let mut r_h = h - ho * sh - mirrored[0] + kh - 1;
-                let mut r_w = wd - wo * sw - mirrored[1] + kw - 1;
-                let (lh, lw) = (ho * sh + r_h.min(0), wo * sw + r_w.min(0));
-                let z = if r_h < 0 || r_w < 0 {
-                    let s5 = em.const_i64(&[0, ob, ho * sh, wo * sw, b], &[5]);
-                    let z5 = em.op("Reshape", &[&d7, &s5], vec![]);
-                    let z5 = em.cut(&z5, &[lh, lw], &[2, 3]);
-                    r_h = r_h.max(0);
-                    r_w = r_w.max(0);
-                    let s4 = em.const_i64(&[0, cp, lh, lw], &[4]);
-                    em.op("Reshape", &[&z5, &s4], vec![])
-                } else {
-                    let s4 = em.const_i64(&[0, cp, lh, lw], &[4]);
-                    em.op("Reshape", &[&d7, &s4], vec![])
-                };
-                (z, vec![mirrored[0], mirrored[1], r_h, r_w])
-            };
-            Some(em.nchwc_op(
-                "Conv",
-                &[&src, &wb],
-                vec![
-                    AttributeProto::ints("pads", &pads_t),
-                    AttributeProto::int("group", cp),
-                ],
-            ))
-        } else if groups == 1 && stride == [1, 1] && mirrored.iter().all(|&p| p >= 0) {
+        } else if k.depthwise() && m[0] >= 0 && m[1] >= 0 {
+            Some(depthwise_dx(em, &wname, dy, &k))
+        } else if k.groups == 1 && k.stride == [1, 1] && m.iter().all(|&p| p >= 0) {
             let wt = em.op(
                 "Transpose",
                 &[&wname],
                 vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
             );
-            let wf = flip(em, &wt, kh, kw);
-            let wb = em.filter_bibo(&wf, c, o, kh, kw);
-            Some(em.nchwc_op(
-                "Conv",
-                &[dy, &wb],
-                vec![AttributeProto::ints("pads", &mirrored)],
-            ))
+            let wf = flip(em, &wt, k.kh, k.kw);
+            let wb = em.filter_bibo(&wf, k.c, k.o, k.kh, k.kw);
+            Some(em.nchwc_op("Conv", &[dy, &wb], vec![AttributeProto::ints("pads", &m)]))
         } else {
-            let d = nchw_dy(em);
-            portable(em, &d, 0)?.map(|dx| em.to_blocked(&dx, c))
+            fallback
+                .grad(g, em, 0, k.o)?
+                .map(|dx| em.to_blocked(&dx, k.c))
         };
     }
     Ok(out)
 }
 
-/// The geometry of a conv: channels, sizes, kernel, stride and pads.
-struct Window {
-    c: i64,
-    o: i64,
-    h: i64,
-    w: i64,
-    ho: i64,
-    wo: i64,
-    kh: i64,
-    kw: i64,
-    stride: [i64; 2],
-    pads: [i64; 4],
+/// Weight gradient of the stem (a plain NCHW x with fewer channels than a block): its im2col,
+/// (N, C kh kw, Ho, Wo), comes out of one blocked conv with a constant one-hot filter (ONNX
+/// Runtime's fast path, far cheaper than kh kw strided slices), and the weight gradient is then
+/// that of a 1x1 conv on it.
+fn stem_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
+    let taps = k.c * k.kh * k.kw;
+    let mut onehot = vec![0f32; (taps * taps) as usize];
+    for t in 0..taps {
+        onehot[(t * taps + t) as usize] = 1.0;
+    }
+    let f = em.const_f32(&onehot, &[taps, k.c, k.kh, k.kw]);
+    let fb = em.filter_bo(&f, taps, k.c, k.kh, k.kw);
+    let cols = em.nchwc_op(
+        "Conv",
+        &[x, &fb],
+        vec![
+            AttributeProto::ints("strides", &k.stride),
+            AttributeProto::ints("pads", &k.pads),
+        ],
+    );
+    let one = Window {
+        c: taps,
+        h: k.ho,
+        w: k.wo,
+        kh: 1,
+        kw: 1,
+        stride: [1, 1],
+        pads: [0; 4],
+        ..*k
+    };
+    let r = dense_dw(em, &cols, dy, &one);
+    let s = em.const_i64(&[k.o, k.c, k.kh, k.kw], &[4]);
+    em.op("Reshape", &[&r, &s], vec![])
+}
+
+/// Weight gradient of a depthwise conv, dW[c, i, j] = sum_n,y,x dy[n, c, y, x]
+/// xpad[n, c, s y + i, s x + j]: a blocked depthwise conv over the N Cp planes of x with dy as
+/// the filter (the same memory as dy in the blocked layout), dilated by the stride, then a sum
+/// over N.
+fn depthwise_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
+    let b = em.layout().b;
+    let (n, cp) = (k.n.unwrap_or(1), round_up(k.c, b));
+    let s1 = em.const_i64(&[1, n * cp, k.h, k.w], &[4]);
+    let x1 = em.op("Reshape", &[x, &s1], vec![]);
+    let s2 = em.const_i64(&[n * cp, 1, k.ho, k.wo], &[4]);
+    let f = em.op("Reshape", &[dy, &s2], vec![]);
+    let rh = k.h + k.pads[0] + k.pads[2] - k.stride[0] * (k.ho - 1);
+    let rw = k.w + k.pads[1] + k.pads[3] - k.stride[1] * (k.wo - 1);
+    let r = em.nchwc_op(
+        "Conv",
+        &[&x1, &f],
+        vec![
+            AttributeProto::ints("pads", &k.pads),
+            AttributeProto::ints("dilations", &k.stride),
+            AttributeProto::int("group", n * cp),
+        ],
+    );
+    let r = em.to_nchw(&r, n * cp);
+    let s3 = em.const_i64(&[n, cp, rh, rw], &[4]);
+    let r = em.op("Reshape", &[&r, &s3], vec![]);
+    let a0 = em.const_i64(&[0], &[1]);
+    let r = em.op(
+        "ReduceSum",
+        &[&r, &a0],
+        vec![AttributeProto::int("keepdims", 0)],
+    );
+    let r = em.cut(&r, &[k.c, k.kh, k.kw], &[0, 1, 2]);
+    let s = em.const_i64(&[k.c, 1, k.kh, k.kw], &[4]);
+    em.op("Reshape", &[&r, &s], vec![])
+}
+
+/// Input gradient of a depthwise conv: the stride-1 blocked conv of dy with the flipped kernel;
+/// with a stride, of dy zero-inserted in the 7-D view of its blocked memory.
+fn depthwise_dx(em: &mut Emitter, w: &str, dy: &str, k: &Window) -> String {
+    let b = em.layout().b;
+    let cp = round_up(k.c, b);
+    let m = k.mirrored();
+    let wf = flip(em, w, k.kh, k.kw);
+    let wb = em.filter_bo(&wf, k.c, 1, k.kh, k.kw);
+    let (src, pads) = if k.stride == [1, 1] {
+        (dy.to_string(), m.to_vec())
+    } else {
+        let [sh, sw] = k.stride;
+        let cb = cp / b;
+        let s7 = em.const_i64(&[0, cb, k.ho, 1, k.wo, 1, b], &[7]);
+        let d7 = em.op("Reshape", &[dy, &s7], vec![]);
+        let p = em.const_i64(&[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, sh - 1, 0, sw - 1, 0], &[14]);
+        let d7 = em.op("Pad", &[&d7, &p], vec![]);
+        // The zero-inserted dy is s Ho long; the conv's far padding makes the output H long
+        // (a negative one is a cut of trailing zeros instead).
+        let (far_h, far_w) = (
+            k.h - k.ho * sh - m[0] + k.kh - 1,
+            k.w - k.wo * sw - m[1] + k.kw - 1,
+        );
+        let (lh, lw) = (k.ho * sh + far_h.min(0), k.wo * sw + far_w.min(0));
+        let z = if far_h < 0 || far_w < 0 {
+            let s5 = em.const_i64(&[0, cb, k.ho * sh, k.wo * sw, b], &[5]);
+            let z5 = em.op("Reshape", &[&d7, &s5], vec![]);
+            em.cut(&z5, &[lh, lw], &[2, 3])
+        } else {
+            d7
+        };
+        let s4 = em.const_i64(&[0, cp, lh, lw], &[4]);
+        let z = em.op("Reshape", &[&z, &s4], vec![]);
+        (z, vec![m[0], m[1], far_h.max(0), far_w.max(0)])
+    };
+    em.nchwc_op(
+        "Conv",
+        &[&src, &wb],
+        vec![
+            AttributeProto::ints("pads", &pads),
+            AttributeProto::int("group", cp),
+        ],
+    )
 }
 
 /// Weight gradient of a groups-1 conv from blocked x and dy: dW[o, c, i, j] = sum_n,y,x
