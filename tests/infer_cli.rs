@@ -152,4 +152,18 @@ fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("missing"), "{err}");
+    // A demonstration recorded by `rmi demos` (it has a meta.json) is validated first: a broken
+    // meta.json is an error naming it, not a silent switch from the table crop to the full frame.
+    let rec = tempfile::tempdir().unwrap();
+    let front = rec.path().join("demo_000/front");
+    std::fs::create_dir_all(&front).unwrap();
+    save(
+        &ndarray::Array3::<u8>::zeros((8, 8, 3)),
+        &front.join("00000.png"),
+    );
+    std::fs::write(rec.path().join("demo_000/meta.json"), b"{\"format\": ").unwrap();
+    let err = rmi::cli::infer::run(args(rec.path().to_path_buf()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("meta.json") && err.contains("JSON"), "{err}");
 }

@@ -143,11 +143,21 @@ fn save_png(frame: &Array3<u8>, path: &Path) -> crate::Result<()> {
         .map_err(|e| Error::Usage(format!("writing {}: {e}", path.display())))
 }
 
-/// The table region of the front camera, for a demonstration folder written by `rmi demos`.
-fn default_crop(demo: &Path) -> Option<PixelBox> {
-    let text = std::fs::read_to_string(demo.join("meta.json")).ok()?;
-    let meta: crate::demo::DemoMeta = serde_json::from_str(&text).ok()?;
-    Some(crate::infer::crop::table_box(&meta.cameras.front))
+/// Opens (and so validates) every demonstration written by `rmi demos` (those with a
+/// meta.json; plain folders of PNGs have none) and returns the first one's front camera: the
+/// default crop comes from it. A broken demonstration is an error naming the file, never a
+/// silent fall-back to the full frame.
+fn recorded_front_camera(
+    demo_dirs: &[PathBuf],
+) -> crate::Result<Option<crate::render::CameraModel>> {
+    let mut camera = None;
+    for d in demo_dirs {
+        if d.join("meta.json").exists() {
+            let demo = crate::demo::Demo::open(d)?;
+            camera.get_or_insert(demo.meta.cameras.front);
+        }
+    }
+    Ok(camera)
 }
 
 /// Runs `rmi infer`.
@@ -156,6 +166,7 @@ pub fn run(args: Args) -> crate::Result<()> {
     if demo_dirs.is_empty() {
         return Err(crate::infer::Error::EmptyDataset.into());
     }
+    let camera = recorded_front_camera(&demo_dirs)?;
     let params = InferenceParams {
         eps: args.eps,
         min_points: args.min_points,
@@ -167,7 +178,7 @@ pub fn run(args: Args) -> crate::Result<()> {
         crop: match (args.crop, args.full_frame) {
             (Some(b), _) => Some(b),
             (None, true) => None,
-            (None, false) => default_crop(&demo_dirs[0]),
+            (None, false) => camera.as_ref().map(crate::infer::crop::table_box),
         },
         batch_size: 32,
     };
