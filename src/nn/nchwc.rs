@@ -501,9 +501,12 @@ fn emit_conv_blocked(
         em.filter_bibo(&w, o, wi, kh, kw)
     };
     let bias = bias.map(|bn| em.pad_bias(&bn, o));
-    // A single ReLU/ReLU6 consumer becomes the conv's fused activation.
+    // A single ReLU/ReLU6 consumer becomes the conv's fused activation; a single residual Add
+    // whose other input is already blocked becomes its fused Sum input (as ONNX Runtime fuses
+    // inference models).
     let out_t = g.nodes[i].output;
     let mut final_t = out_t;
+    let mut sum: Option<String> = None;
     let mut attrs = vec![
         AttributeProto::ints("strides", &stride),
         AttributeProto::ints("pads", &pads),
@@ -521,16 +524,35 @@ fn emit_conv_blocked(
             Op::Relu => attrs.push(AttributeProto::string("activation", "Relu")),
             _ => {}
         }
-        if matches!(g.nodes[*k].op, Op::Relu6 | Op::Relu) {
+        let add = &g.nodes[*k];
+        let skip = match add.op {
+            Op::Add if add.inputs[0] == out_t && add.inputs[1] != out_t => Some(add.inputs[1]),
+            Op::Add if add.inputs[1] == out_t && add.inputs[0] != out_t => Some(add.inputs[0]),
+            _ => None,
+        };
+        if let Some(skip) = skip {
+            if let Some(sb) = em.layout().blocked.get(&skip).cloned() {
+                let home = em.layout().home.contains(&skip);
+                if home && g.shape(skip) == g.shape(out_t) {
+                    sum = Some(sb);
+                }
+            }
+        }
+        if matches!(add.op, Op::Relu6 | Op::Relu) || sum.is_some() {
             fused.insert(*k);
-            final_t = g.nodes[*k].output;
+            final_t = add.output;
             em.layout().nodes.insert(*k, Form::Elementwise);
         }
     }
     let y = blk_name(g, final_t);
     let mut ins: Vec<&str> = vec![&xin, &wb];
-    if let Some(bn) = &bias {
-        ins.push(bn);
+    match (&bias, &sum) {
+        (Some(bn), _) => ins.push(bn),
+        (None, Some(_)) => ins.push(""), // the optional bias, absent
+        (None, None) => {}
+    }
+    if let Some(sb) = &sum {
+        ins.push(sb);
     }
     em.nchwc_node_to("Conv", &ins, &y, attrs);
     let l = em.layout();
