@@ -203,7 +203,7 @@ impl Emitter<'_> {
 
     /// NCHW (N, c, H, W) to blocked; channels are zero-padded to a multiple of 4 first
     /// (`ReorderInput` takes multiples of 4 only).
-    pub(crate) fn to_blocked(&mut self, x: &str, c: i64) -> String {
+    pub(crate) fn reorder_input(&mut self, x: &str, c: i64) -> String {
         let x = if c % 4 != 0 {
             let p = self.const_i64(&[0, 0, 0, 0, 0, round_up(c, 4) - c, 0, 0], &[8]);
             self.op("Pad", &[x, &p], vec![])
@@ -214,7 +214,7 @@ impl Emitter<'_> {
     }
 
     /// Blocked to NCHW with `c` logical channels.
-    pub(crate) fn to_nchw(&mut self, x: &str, c: i64) -> String {
+    pub(crate) fn reorder_output(&mut self, x: &str, c: i64) -> String {
         self.nchwc_op(
             "ReorderOutput",
             &[x],
@@ -248,7 +248,7 @@ impl Emitter<'_> {
         if let Some(n) = self.blocked.as_ref().and_then(|l| l.blocked.get(&t)) {
             return n.clone();
         }
-        let n = self.to_blocked(g.name(t), channels(g, t));
+        let n = self.reorder_input(g.name(t), channels(g, t));
         self.layout().blocked.insert(t, n.clone());
         n
     }
@@ -653,7 +653,7 @@ impl Fallback<'_> {
         let dy = self.dy;
         let d = self
             .dy_nchw
-            .get_or_insert_with(|| em.to_nchw(dy, o))
+            .get_or_insert_with(|| em.reorder_output(dy, o))
             .clone();
         let mut need = vec![false; self.node.inputs.len()];
         need[which] = true;
@@ -732,7 +732,7 @@ pub(crate) fn conv_backward_blocked(
         } else {
             fallback
                 .grad(g, em, 0, k.o)?
-                .map(|dx| em.to_blocked(&dx, k.c))
+                .map(|dx| em.reorder_input(&dx, k.c))
         };
     }
     Ok(out)
@@ -795,7 +795,7 @@ fn depthwise_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
             AttributeProto::int("group", n * cp),
         ],
     );
-    let r = em.to_nchw(&r, n * cp);
+    let r = em.reorder_output(&r, n * cp);
     let s3 = em.const_i64(&[n, cp, rh, rw], &[4]);
     let r = em.op("Reshape", &[&r, &s3], vec![]);
     let a0 = em.const_i64(&[0], &[1]);
@@ -984,8 +984,8 @@ fn mask_mul(em: &mut Emitter, m: &str, dy: &str) -> String {
 pub(crate) fn to_home(g: &Graph, em: &mut Emitter, t: Tensor, d: String, blocked: bool) -> String {
     let home = em.blocked.as_ref().is_some_and(|l| l.home.contains(&t));
     match (blocked, home) {
-        (true, false) => em.to_nchw(&d, channels(g, t)),
-        (false, true) => em.to_blocked(&d, channels(g, t)),
+        (true, false) => em.reorder_output(&d, channels(g, t)),
+        (false, true) => em.reorder_input(&d, channels(g, t)),
         _ => d,
     }
 }
