@@ -19,7 +19,8 @@
 use std::collections::{HashMap, HashSet};
 
 use super::graph::{
-    bilinear_matrix, pool_indices_name, transpose2, Emitter, Graph, Op, Source, Tensor,
+    bilinear_matrix, pool_indices_name, transpose2, ConvGeometry, Emitter, Graph, Op, Source,
+    Tensor,
 };
 use super::nchwc::{self, Form, Kernels};
 use super::onnx::{AttributeProto, ModelProto, ValueInfoProto};
@@ -291,12 +292,7 @@ pub(crate) fn emit_backward(
             (None, Some(f)) => backward_folded(g, em, &f, node, &dy, &needs, None)?,
             (None, None) => backward_node(g, em, node, &dy, &need, None)?,
         };
-        // The layout each gradient came out in (blocked or NCHW), per input.
-        let dx_blocked = |i: usize| match form {
-            Some(Form::Elementwise) => true,
-            Some(Form::Conv { blocked_input }) => i == 0 && blocked_input,
-            None => false,
-        };
+
         let (node, need) = match em.folded.get(&idx) {
             // The folded pair's gradients belong to the conv's inputs and the BN parameters.
             Some(f) => {
@@ -321,7 +317,8 @@ pub(crate) fn emit_backward(
                 continue;
             };
             let t = node.inputs[i];
-            let d = nchwc::to_home(g, em, t, d, dx_blocked(i));
+            let blocked = form.is_some_and(|f| f.blocked_grad(i));
+            let d = nchwc::to_home(g, em, t, d, blocked);
             let acc = match grads.remove(&t) {
                 Some(prev) => em.op("Add", &[&prev, &d], vec![]),
                 None => d,
@@ -370,12 +367,8 @@ pub(crate) fn backward_node(
             groups,
         } => {
             let (x, w) = (node.inputs[0], node.inputs[1]);
-            let xs = g.shape(x).to_vec();
-            let ws = g.shape(w).to_vec();
-            let ys = g.shape(node.output).to_vec();
-            let (c, h, wd) = (xs[1].unwrap_or(0), xs[2].unwrap_or(0), xs[3].unwrap_or(0));
-            let (o, kh, kw) = (ws[0].unwrap_or(0), ws[2].unwrap_or(0), ws[3].unwrap_or(0));
-            let (ho, wo) = (ys[2].unwrap_or(0), ys[3].unwrap_or(0));
+            let k = ConvGeometry::of(g, node)?;
+            let (c, h, wd, o, kh, kw, ho, wo) = (k.c, k.h, k.w, k.o, k.kh, k.kw, k.ho, k.wo);
             if n_in == 3 && need[2] {
                 let axes = em.const_i64(&[0, 2, 3], &[3]);
                 out[2] = Some(em.op(
@@ -391,9 +384,7 @@ pub(crate) fn backward_node(
             } else {
                 "bw.dense."
             };
-            let pointwise =
-                kh == 1 && kw == 1 && *stride == [1, 1] && *pads == [0; 4] && *groups == 1;
-            if pointwise {
+            if k.pointwise() {
                 // 1x1 conv = per-sample MatMul: y_n = W x_n over (C, H W).
                 let xr_shape = em.const_i64(&[0, c, h * wd], &[3]);
                 let dyr_shape = em.const_i64(&[0, o, h * wd], &[3]);
@@ -846,10 +837,8 @@ fn backward_folded(
     let db = match (nb || ng, blocked) {
         (false, _) => None,
         (true, Some(_)) => {
-            let ys = g.shape(conv.output);
-            let o = g.shape(w)[0].unwrap_or(0);
-            let (ho, wo) = (ys[2].unwrap_or(0), ys[3].unwrap_or(0));
-            Some(em.blocked_channel_sum(dy, o, ho, wo))
+            let k = ConvGeometry::of(g, conv)?;
+            Some(em.blocked_channel_sum(dy, k.o, k.ho, k.wo))
         }
         (true, None) => {
             let axes = em.const_i64(&[0, 2, 3], &[3]);

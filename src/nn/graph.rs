@@ -973,6 +973,79 @@ impl Graph {
     }
 }
 
+/// The geometry of a conv node: batch (when fixed), channels, sizes, kernel, stride, pads,
+/// dilation, groups.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ConvGeometry {
+    pub(crate) n: Option<i64>,
+    pub(crate) c: i64,
+    pub(crate) o: i64,
+    pub(crate) h: i64,
+    pub(crate) w: i64,
+    pub(crate) ho: i64,
+    pub(crate) wo: i64,
+    pub(crate) kh: i64,
+    pub(crate) kw: i64,
+    pub(crate) stride: [i64; 2],
+    pub(crate) pads: [i64; 4],
+    pub(crate) dilation: [i64; 2],
+    pub(crate) groups: i64,
+}
+
+impl ConvGeometry {
+    pub(crate) fn of(g: &Graph, node: &Node) -> Result<ConvGeometry> {
+        let Op::Conv {
+            stride,
+            pads,
+            dilation,
+            groups,
+        } = node.op.clone()
+        else {
+            return Err(graph_err("ConvGeometry", "not a conv").into());
+        };
+        let d = |t: Tensor, i: usize| g.shape(t)[i].unwrap_or(0);
+        let (x, w, y) = (node.inputs[0], node.inputs[1], node.output);
+        Ok(ConvGeometry {
+            n: g.shape(x)[0],
+            c: d(x, 1),
+            o: d(w, 0),
+            h: d(x, 2),
+            w: d(x, 3),
+            ho: d(y, 2),
+            wo: d(y, 3),
+            kh: d(w, 2),
+            kw: d(w, 3),
+            stride,
+            pads,
+            dilation,
+            groups,
+        })
+    }
+
+    pub(crate) fn depthwise(&self) -> bool {
+        self.groups == self.c && self.groups > 1
+    }
+
+    pub(crate) fn pointwise(&self) -> bool {
+        self.kh == 1
+            && self.kw == 1
+            && self.stride == [1, 1]
+            && self.pads == [0; 4]
+            && self.groups == 1
+    }
+
+    /// Padding of the stride-1 conv with the flipped kernel that is the input gradient.
+    pub(crate) fn mirrored(&self) -> [i64; 4] {
+        let [pt, pl, pb, pr] = self.pads;
+        [
+            self.kh - 1 - pt,
+            self.kw - 1 - pl,
+            self.kh - 1 - pb,
+            self.kw - 1 - pr,
+        ]
+    }
+}
+
 /// The name of MaxPool's indices output for a node output `y`.
 pub(crate) fn pool_indices_name(y: &str) -> String {
     format!("{y}.argmax")

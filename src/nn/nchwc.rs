@@ -24,7 +24,7 @@
 use std::collections::{HashMap, HashSet};
 use std::sync::OnceLock;
 
-use super::graph::{Emitter, Graph, Op, Tensor};
+use super::graph::{ConvGeometry, Emitter, Graph, Op, Tensor};
 use super::onnx::{AttributeProto, GraphProto, ModelProto, NodeProto, ValueInfoProto};
 use crate::Result;
 
@@ -147,15 +147,27 @@ pub(crate) enum Form {
     Elementwise,
 }
 
+impl Form {
+    /// Whether the backward pass gives input `i`'s gradient in the blocked layout (parameters'
+    /// gradients are always in their logical layouts).
+    pub(crate) fn blocked_grad(&self, i: usize) -> bool {
+        match *self {
+            Form::Elementwise => true,
+            Form::Conv { blocked_input } => i == 0 && blocked_input,
+        }
+    }
+}
+
 /// Layout bookkeeping of a blocked emission.
 #[derive(Debug, Default)]
 pub(crate) struct Layout {
     /// The block size.
     pub b: i64,
-    /// Tensors whose primary form is blocked (their gradients are blocked too).
+    /// Tensors whose primary form is blocked, named [`blk_name`] (their gradients are
+    /// blocked too).
     pub home: HashSet<Tensor>,
-    /// The blocked form of a tensor, where one was emitted.
-    pub blocked: HashMap<Tensor, String>,
+    /// Blocked copies (`ReorderInput`) of NCHW tensors a blocked conv consumed.
+    pub aliases: HashMap<Tensor, String>,
     /// Blocked tensors whose NCHW form (under the builder's name) was emitted.
     pub nchw_ready: HashSet<Tensor>,
     /// Nodes that ran blocked.
@@ -242,14 +254,19 @@ impl Emitter<'_> {
         self.layout().nchw_ready.insert(t);
     }
 
-    /// The blocked form of `t` (emitting a `ReorderInput` of its NCHW form if needed).
+    /// The blocked form of `t`: its own name when it is blocked, else a `ReorderInput` of its
+    /// NCHW form (emitted once).
     fn blocked_of(&mut self, t: Tensor) -> String {
         let g = self.g;
-        if let Some(n) = self.blocked.as_ref().and_then(|l| l.blocked.get(&t)) {
+        let l = self.layout();
+        if l.home.contains(&t) {
+            return blk_name(g, t);
+        }
+        if let Some(n) = l.aliases.get(&t) {
             return n.clone();
         }
         let n = self.reorder_input(g.name(t), channels(g, t));
-        self.layout().blocked.insert(t, n.clone());
+        self.layout().aliases.insert(t, n.clone());
         n
     }
 
@@ -341,22 +358,15 @@ impl Emitter<'_> {
     }
 }
 
-/// Whether a conv can run blocked: plain (groups 1) or depthwise, no dilation.
-fn conv_kind(g: &Graph, conv: &super::graph::Node) -> Option<bool> {
-    let Op::Conv {
-        dilation, groups, ..
-    } = &conv.op
-    else {
-        return None;
-    };
-    let c = channels(g, conv.inputs[0]);
-    let o = g.shape(conv.inputs[1])[0].unwrap_or(0);
-    if *dilation != [1, 1] {
+/// Whether a conv can run blocked (plain, groups 1, or depthwise; no dilation), and if so
+/// whether it is depthwise.
+fn conv_kind(k: &ConvGeometry) -> Option<bool> {
+    if k.dilation != [1, 1] {
         return None;
     }
-    match *groups {
+    match k.groups {
         1 => Some(false),
-        gr if gr == c && o == c && c > 1 => Some(true),
+        _ if k.depthwise() && k.o == k.c => Some(true),
         _ => None,
     }
 }
@@ -422,7 +432,6 @@ pub(crate) fn emit_forward_blocked(g: &Graph, em: &mut Emitter, b: i64) -> Resul
             }
             let l = em.layout();
             l.home.insert(node.output);
-            l.blocked.insert(node.output, y);
             l.nodes.insert(i, Form::Elementwise);
             continue;
         }
@@ -449,28 +458,14 @@ fn emit_conv_blocked(
     fused: &mut HashSet<usize>,
 ) -> Result<bool> {
     let conv = &g.nodes[ci];
-    let Some(depthwise) = conv_kind(g, conv) else {
-        return Ok(false);
-    };
-    let Op::Conv {
-        stride,
-        pads,
-        groups,
-        ..
-    } = conv.op.clone()
-    else {
+    let k = ConvGeometry::of(g, conv)?;
+    let Some(depthwise) = conv_kind(&k) else {
         return Ok(false);
     };
     let b = em.layout().b;
     let x = conv.inputs[0];
-    let c = channels(g, x);
-    let ws = g.shape(conv.inputs[1]).to_vec();
-    let (o, wi, kh, kw) = (
-        ws[0].unwrap_or(0),
-        ws[1].unwrap_or(0),
-        ws[2].unwrap_or(0),
-        ws[3].unwrap_or(0),
-    );
+    let (c, o, kh, kw) = (k.c, k.o, k.kh, k.kw);
+    let wi = g.shape(conv.inputs[1])[1].unwrap_or(0);
     let x_blocked = em.layout().home.contains(&x);
     let blocked_input = if x_blocked {
         true
@@ -508,9 +503,9 @@ fn emit_conv_blocked(
     let mut final_t = out_t;
     let mut sum: Option<String> = None;
     let mut attrs = vec![
-        AttributeProto::ints("strides", &stride),
-        AttributeProto::ints("pads", &pads),
-        AttributeProto::int("group", if depthwise { round_up(c, b) } else { groups }),
+        AttributeProto::ints("strides", &k.stride),
+        AttributeProto::ints("pads", &k.pads),
+        AttributeProto::int("group", if depthwise { round_up(c, b) } else { k.groups }),
     ];
     if let (Some([k]), false) = (
         consumers.get(&out_t).map(|v| v.as_slice()),
@@ -531,11 +526,8 @@ fn emit_conv_blocked(
             _ => None,
         };
         if let Some(skip) = skip {
-            if let Some(sb) = em.layout().blocked.get(&skip).cloned() {
-                let home = em.layout().home.contains(&skip);
-                if home && g.shape(skip) == g.shape(out_t) {
-                    sum = Some(sb);
-                }
+            if em.layout().home.contains(&skip) && g.shape(skip) == g.shape(out_t) {
+                sum = Some(blk_name(g, skip));
             }
         }
         if matches!(add.op, Op::Relu6 | Op::Relu) || sum.is_some() {
@@ -558,79 +550,8 @@ fn emit_conv_blocked(
     let l = em.layout();
     l.home.insert(out_t);
     l.home.insert(final_t);
-    l.blocked.insert(final_t, y);
     l.nodes.insert(i, Form::Conv { blocked_input });
     Ok(true)
-}
-
-/// The geometry of a conv: batch (when fixed), channels, sizes, kernel, stride, pads, groups.
-#[derive(Debug, Clone, Copy)]
-struct Window {
-    n: Option<i64>,
-    c: i64,
-    o: i64,
-    h: i64,
-    w: i64,
-    ho: i64,
-    wo: i64,
-    kh: i64,
-    kw: i64,
-    stride: [i64; 2],
-    pads: [i64; 4],
-    groups: i64,
-}
-
-impl Window {
-    fn of(g: &Graph, node: &super::graph::Node) -> Result<Window> {
-        let Op::Conv {
-            stride,
-            pads,
-            groups,
-            ..
-        } = node.op.clone()
-        else {
-            return Err(super::graph_err("nchwc", "not a conv").into());
-        };
-        let d = |t: Tensor, i: usize| g.shape(t)[i].unwrap_or(0);
-        let (x, w, y) = (node.inputs[0], node.inputs[1], node.output);
-        Ok(Window {
-            n: g.shape(x)[0],
-            c: d(x, 1),
-            o: d(w, 0),
-            h: d(x, 2),
-            w: d(x, 3),
-            ho: d(y, 2),
-            wo: d(y, 3),
-            kh: d(w, 2),
-            kw: d(w, 3),
-            stride,
-            pads,
-            groups,
-        })
-    }
-
-    fn depthwise(&self) -> bool {
-        self.groups == self.c && self.groups > 1
-    }
-
-    fn pointwise(&self) -> bool {
-        self.kh == 1
-            && self.kw == 1
-            && self.stride == [1, 1]
-            && self.pads == [0; 4]
-            && self.groups == 1
-    }
-
-    /// Padding of the stride-1 conv with the flipped kernel that is the input gradient.
-    fn mirrored(&self) -> [i64; 4] {
-        let [pt, pl, pb, pr] = self.pads;
-        [
-            self.kh - 1 - pt,
-            self.kw - 1 - pl,
-            self.kh - 1 - pb,
-            self.kw - 1 - pr,
-        ]
-    }
 }
 
 /// The standard-op rule of a conv, for the cases the blocked rules do not cover: dy is converted
@@ -675,7 +596,7 @@ pub(crate) fn conv_backward_blocked(
     w_override: Option<&str>,
     blocked_input: bool,
 ) -> Result<Vec<Option<String>>> {
-    let k = Window::of(g, node)?;
+    let k = ConvGeometry::of(g, node)?;
     let (x, w) = (node.inputs[0], node.inputs[1]);
     let wname = w_override
         .map(str::to_string)
@@ -742,7 +663,7 @@ pub(crate) fn conv_backward_blocked(
 /// (N, C kh kw, Ho, Wo), comes out of one blocked conv with a constant one-hot filter (ONNX
 /// Runtime's fast path, far cheaper than kh kw strided slices), and the weight gradient is then
 /// that of a 1x1 conv on it.
-fn stem_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
+fn stem_dw(em: &mut Emitter, x: &str, dy: &str, k: &ConvGeometry) -> String {
     let taps = k.c * k.kh * k.kw;
     let mut onehot = vec![0f32; (taps * taps) as usize];
     for t in 0..taps {
@@ -758,7 +679,7 @@ fn stem_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
             AttributeProto::ints("pads", &k.pads),
         ],
     );
-    let one = Window {
+    let one = ConvGeometry {
         c: taps,
         h: k.ho,
         w: k.wo,
@@ -777,7 +698,7 @@ fn stem_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
 /// xpad[n, c, s y + i, s x + j]: a blocked depthwise conv over the N Cp planes of x with dy as
 /// the filter (the same memory as dy in the blocked layout), dilated by the stride, then a sum
 /// over N.
-fn depthwise_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
+fn depthwise_dw(em: &mut Emitter, x: &str, dy: &str, k: &ConvGeometry) -> String {
     let b = em.layout().b;
     let (n, cp) = (k.n.unwrap_or(1), round_up(k.c, b));
     let s1 = em.const_i64(&[1, n * cp, k.h, k.w], &[4]);
@@ -811,7 +732,7 @@ fn depthwise_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
 
 /// Input gradient of a depthwise conv: the stride-1 blocked conv of dy with the flipped kernel;
 /// with a stride, of dy zero-inserted in the 7-D view of its blocked memory.
-fn depthwise_dx(em: &mut Emitter, w: &str, dy: &str, k: &Window) -> String {
+fn depthwise_dx(em: &mut Emitter, w: &str, dy: &str, k: &ConvGeometry) -> String {
     let b = em.layout().b;
     let cp = round_up(k.c, b);
     let m = k.mirrored();
@@ -858,7 +779,7 @@ fn depthwise_dx(em: &mut Emitter, w: &str, dy: &str, k: &Window) -> String {
 /// dy[n, o, y, x] xpad[n, c, s y + i, s x + j]. Each kernel tap's (strided) window of x is cut
 /// from x's padded 5-D view (N, Cb, H, W, B) and the windows are stacked, so that one batched
 /// MatMul against dy covers all taps.
-fn dense_dw(em: &mut Emitter, x: &str, dy: &str, k: &Window) -> String {
+fn dense_dw(em: &mut Emitter, x: &str, dy: &str, k: &ConvGeometry) -> String {
     let b = em.layout().b;
     let (cp, op) = (round_up(k.c, b), round_up(k.o, b));
     let (cb, ob, hw, taps) = (cp / b, op / b, k.ho * k.wo, k.kh * k.kw);
@@ -937,12 +858,7 @@ pub(crate) fn elementwise_backward_blocked(
     dy: &str,
 ) -> Result<Vec<Option<String>>> {
     em.tag = "bw.nchwc.";
-    let y = em
-        .blocked
-        .as_ref()
-        .and_then(|l| l.blocked.get(&node.output))
-        .cloned()
-        .unwrap_or_else(|| blk_name(g, node.output));
+    let y = blk_name(g, node.output);
     let zero = em.scalar(0.0);
     Ok(match node.op {
         // The masks multiply as floats: ONNX Runtime's Cast + Mul beats its broadcasting Where.
