@@ -11,6 +11,25 @@ fn save(frame: &ndarray::Array3<u8>, path: &std::path::Path) {
         .unwrap();
 }
 
+/// `rmi infer DEMOS --out OUT` with every other option at its default.
+fn infer_args(demos: std::path::PathBuf, out: std::path::PathBuf) -> rmi::cli::infer::Args {
+    rmi::cli::infer::Args {
+        demos,
+        out,
+        eps: None,
+        min_points: None,
+        kappa: None,
+        pca: None,
+        grid: 16,
+        embedder: "thumbnail".into(),
+        weights: None,
+        crop: None,
+        full_frame: false,
+        gamma: None,
+        allow_overlap: false,
+    }
+}
+
 #[test]
 fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() {
     let dir = tempfile::tempdir().unwrap();
@@ -34,19 +53,8 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
     }
     let out = dir.path().join("out");
     let args = rmi::cli::infer::Args {
-        demos: demos_dir.clone(),
-        out: out.clone(),
-        eps: None,
-        min_points: None,
-        kappa: None,
-        pca: None,
-        grid: 16,
-        embedder: "thumbnail".into(),
-        weights: None,
-        crop: None,
-        full_frame: false,
         gamma: Some(0.9),
-        allow_overlap: false,
+        ..infer_args(demos_dir.clone(), out.clone())
     };
     rmi::cli::infer::run(args).unwrap();
     for f in [
@@ -116,21 +124,7 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
 #[test]
 fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
     let dir = tempfile::tempdir().unwrap();
-    let args = |demos| rmi::cli::infer::Args {
-        demos,
-        out: dir.path().join("out"),
-        eps: None,
-        min_points: None,
-        kappa: None,
-        pca: None,
-        grid: 16,
-        embedder: "thumbnail".into(),
-        weights: None,
-        crop: None,
-        full_frame: false,
-        gamma: None,
-        allow_overlap: false,
-    };
+    let args = |demos| infer_args(demos, dir.path().join("out"));
     let err = rmi::cli::infer::run(args(dir.path().to_path_buf()))
         .unwrap_err()
         .to_string();

@@ -52,6 +52,68 @@ fn run(
     (loss, grads)
 }
 
+/// The gradient model of `loss` over `wrt`, checked by onnx.checker and loaded (one thread),
+/// and the current values of `wrt`.
+fn load_gradient_model(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> (Model, Vec<Vec<f32>>) {
+    let bytes = gradient_model(g, loss, wrt).unwrap().to_bytes();
+    nn_util::onnx_check(&bytes);
+    let m = Model::load(
+        &bytes,
+        &SessionOptions {
+            threads: 1,
+            optimize: true,
+            kernels: None,
+        },
+    )
+    .unwrap();
+    let base = wrt
+        .iter()
+        .map(|&p| g.value(p).unwrap().data.clone())
+        .collect();
+    (m, base)
+}
+
+/// Unit-norm check directions: for each tensor in `which`, a random direction plus twice its
+/// own gradient (so the directional derivative is well above float32 round-off; 2 g + r never
+/// cancels, even for a one-element tensor), then all tensors along the whole gradient (`None`).
+fn directions(
+    grads: &[Vec<f32>],
+    which: impl Iterator<Item = usize>,
+) -> Vec<(Option<usize>, Vec<Vec<f64>>)> {
+    let unit = |v: Vec<f64>| -> Vec<f64> {
+        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
+        v.into_iter().map(|x| x / n).collect()
+    };
+    let zero: Vec<Vec<f64>> = grads.iter().map(|g| vec![0.0; g.len()]).collect();
+    let mut dirs = Vec::new();
+    for i in which {
+        let mut d = zero.clone();
+        let r = unit(
+            nn_util::rand_vec(100 + i as u64, grads[i].len())
+                .into_iter()
+                .map(f64::from)
+                .collect(),
+        );
+        let gi = unit(grads[i].iter().map(|&x| x as f64).collect());
+        d[i] = unit(r.iter().zip(&gi).map(|(a, b)| a + 2.0 * b).collect());
+        dirs.push((Some(i), d));
+    }
+    let all = unit(grads.iter().flatten().map(|&x| x as f64).collect());
+    let mut off = 0;
+    dirs.push((
+        None,
+        grads
+            .iter()
+            .map(|gv| {
+                let s = all[off..off + gv.len()].to_vec();
+                off += gv.len();
+                s
+            })
+            .collect(),
+    ));
+    dirs
+}
+
 /// Directional checks: for each wrt tensor alone along a random direction, and for all of them
 /// along the gradient. Returns the largest relative error.
 fn check(
@@ -62,70 +124,17 @@ fn check(
     steps: &[f64],
     label: &str,
 ) -> f64 {
-    let proto = gradient_model(g, loss, wrt).unwrap();
-    let bytes = proto.to_bytes();
-    nn_util::onnx_check(&bytes);
-    let mut m = Model::load(
-        &bytes,
-        &SessionOptions {
-            threads: 1,
-            optimize: true,
-            kernels: None,
-        },
-    )
-    .unwrap();
-    let base: Vec<Vec<f32>> = wrt
-        .iter()
-        .map(|&p| g.value(p).unwrap().data.clone())
-        .collect();
+    let (mut m, base) = load_gradient_model(g, loss, wrt);
     let (_, grads) = run(&mut m, g, wrt, &base, feeds);
     let mut worst: f64 = 0.0;
-    // Unit-norm directions: per tensor, half random and half along its own gradient (so the
-    // directional derivative is well above float32 round-off); then all along the gradient.
-    let unit = |v: Vec<f64>| -> Vec<f32> {
-        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-30);
-        v.into_iter().map(|x| (x / n) as f32).collect()
-    };
-    let mut directions: Vec<Vec<Vec<f32>>> = Vec::new();
-    for i in 0..wrt.len() {
-        let mut d: Vec<Vec<f32>> = base.iter().map(|b| vec![0.0; b.len()]).collect();
-        let r = unit(
-            nn_util::rand_vec(100 + i as u64, base[i].len())
-                .into_iter()
-                .map(f64::from)
-                .collect(),
-        );
-        let gi = unit(grads[i].iter().map(|&x| x as f64).collect());
-        let has_grad = grads[i].iter().any(|&x| x != 0.0);
-        d[i] = unit(
-            r.iter()
-                .zip(&gi)
-                .map(|(&a, &b)| a as f64 + if has_grad { 2.0 * b as f64 } else { 0.0 })
-                .collect(),
-        );
-        directions.push(d);
-    }
-    let all: Vec<f64> = grads.iter().flatten().map(|&x| x as f64).collect();
-    let all = unit(all);
-    let mut off = 0;
-    directions.push(
-        grads
-            .iter()
-            .map(|gv| {
-                let s = all[off..off + gv.len()].to_vec();
-                off += gv.len();
-                s
-            })
-            .collect(),
-    );
-    for (k, d) in directions.iter().enumerate() {
+    for (which, d) in directions(&grads, 0..wrt.len()) {
         let shifted = |s: f64| -> Vec<Vec<f32>> {
             base.iter()
-                .zip(d)
+                .zip(&d)
                 .map(|(b, dv)| {
                     b.iter()
                         .zip(dv)
-                        .map(|(&x, &v)| (x as f64 + s * v as f64) as f32)
+                        .map(|(&x, &v)| (x as f64 + s * v) as f32)
                         .collect()
                 })
                 .collect()
@@ -134,7 +143,7 @@ fn check(
             .iter()
             .flatten()
             .zip(d.iter().flatten())
-            .map(|(&a, &b)| a as f64 * b as f64)
+            .map(|(&a, &b)| a as f64 * b)
             .sum();
         // Central differences at each given step size (the op tests use one); the best counts.
         let (mut fd, mut rel) = (0.0, f64::INFINITY);
@@ -147,12 +156,11 @@ fn check(
                 (fd, rel) = (f, r);
             }
         }
-        let what = if k < wrt.len() {
-            g.name(wrt[k]).to_string()
-        } else {
-            "all, along the gradient".into()
+        let what = match which {
+            Some(k) => g.name(wrt[k]).to_string(),
+            None => "all, along the gradient".into(),
         };
-        if k < wrt.len() && grads[k].iter().all(|&x| x == 0.0) {
+        if which.is_some_and(|k| grads[k].iter().all(|&x| x == 0.0)) {
             // A tensor the loss does not reach: the finite difference must vanish too.
             assert!(
                 fd.abs() < 1e-4,
@@ -371,21 +379,7 @@ fn check_against_reference(
     every: usize,
     label: &str,
 ) -> f64 {
-    let bytes = gradient_model(g, loss, wrt).unwrap().to_bytes();
-    nn_util::onnx_check(&bytes);
-    let mut m = Model::load(
-        &bytes,
-        &SessionOptions {
-            threads: 1,
-            optimize: true,
-            kernels: None,
-        },
-    )
-    .unwrap();
-    let base: Vec<Vec<f32>> = wrt
-        .iter()
-        .map(|&p| g.value(p).unwrap().data.clone())
-        .collect();
+    let (mut m, base) = load_gradient_model(g, loss, wrt);
     let (l32, grads) = run(&mut m, g, wrt, &base, feeds);
     let ref_loss = |d: &[Vec<f64>], s: f64| -> f64 {
         let ov: HashMap<Tensor, Vec<f64>> = wrt
@@ -411,38 +405,17 @@ fn check_against_reference(
         (l64 - l32).abs() <= 1e-4 * l64.abs().max(1.0),
         "{label}: ONNX Runtime loss {l32} vs reference {l64}"
     );
-    let unit = |v: Vec<f64>| -> Vec<f64> {
-        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
-        v.into_iter().map(|x| x / n).collect()
-    };
-    let mut dirs: Vec<(String, Vec<Vec<f64>>)> = Vec::new();
     // Every `every`-th tensor (the reference interpreter is slow), then the whole gradient.
-    for i in (0..wrt.len()).step_by(every) {
-        let mut d = zero.clone();
-        let r = unit(
-            nn_util::rand_vec(100 + i as u64, base[i].len())
-                .into_iter()
-                .map(f64::from)
-                .collect(),
-        );
-        let gi = unit(grads[i].iter().map(|&x| x as f64).collect());
-        // 2 g + r never cancels, even for a one-element tensor.
-        d[i] = unit(r.iter().zip(&gi).map(|(a, b)| a + 2.0 * b).collect());
-        dirs.push((g.name(wrt[i]).to_string(), d));
-    }
-    let all = unit(grads.iter().flatten().map(|&x| x as f64).collect());
-    let mut off = 0;
-    dirs.push((
-        "all, along the gradient".into(),
-        grads
-            .iter()
-            .map(|gv| {
-                let s = all[off..off + gv.len()].to_vec();
-                off += gv.len();
-                s
-            })
-            .collect(),
-    ));
+    let dirs: Vec<(String, Vec<Vec<f64>>)> = directions(&grads, (0..wrt.len()).step_by(every))
+        .into_iter()
+        .map(|(which, d)| {
+            let what = match which {
+                Some(i) => g.name(wrt[i]).to_string(),
+                None => "all, along the gradient".into(),
+            };
+            (what, d)
+        })
+        .collect();
     let h = 1e-5;
     let mut worst: f64 = 0.0;
     for (what, d) in &dirs {

@@ -98,6 +98,15 @@ fn grads(net: &QNetwork, kernels: Kernels) -> (f32, Vec<(String, Vec<f32>)>) {
     (loss, gs)
 }
 
+/// The Euclidean distance of two vectors (`|a|` when `b` is empty).
+fn dist(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .enumerate()
+        .map(|(i, &x)| ((x - b.get(i).copied().unwrap_or(0.0)) as f64).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
 fn compare(net: &QNetwork, label: &str) {
     let Some(b) = block() else { return };
     let (lp, gp) = grads(net, Kernels::Portable);
@@ -110,13 +119,7 @@ fn compare(net: &QNetwork, label: &str) {
     let mut nonzero = 0;
     for ((n, p), (_, q)) in gp.iter().zip(&gb) {
         assert_eq!(p.len(), q.len(), "{label}: {n}");
-        let norm = p.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
-        let diff = p
-            .iter()
-            .zip(q)
-            .map(|(a, b)| ((a - b) as f64).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let (norm, diff) = (dist(p, &[]), dist(p, q));
         if norm > 0.0 {
             nonzero += 1;
         }
@@ -237,18 +240,7 @@ fn lowered_and_portable_trainers_take_the_same_steps() {
         .value(net.graph().find("head.conv1.weight").unwrap())
         .unwrap()
         .data;
-    let moved: f64 = wp
-        .iter()
-        .zip(w0)
-        .map(|(a, b)| ((a - b) as f64).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    let diff: f64 = wp
-        .iter()
-        .zip(&wb)
-        .map(|(a, b)| ((a - b) as f64).powi(2))
-        .sum::<f64>()
-        .sqrt();
+    let (moved, diff) = (dist(&wp, w0), dist(&wp, &wb));
     assert!(
         moved > 0.0 && diff <= 1e-2 * moved,
         "weights moved {moved:.3e}, differ by {diff:.3e}"
@@ -374,13 +366,7 @@ fn odd_channels_strides_and_fallbacks_match_the_portable_graph() {
     let names = ["loss", "x", "w0", "b0", "wd", "wp", "bp", "wq", "ws"];
     assert_eq!(gp.len(), names.len());
     for ((p, q), n) in gp.iter().zip(&gb).zip(names) {
-        let norm = p.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
-        let diff = p
-            .iter()
-            .zip(q)
-            .map(|(a, b)| ((a - b) as f64).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let (norm, diff) = (dist(p, &[]), dist(p, q));
         assert!(norm > 0.0, "{n}: zero gradient, nothing is compared");
         assert!(
             diff <= 1e-4 * norm,
