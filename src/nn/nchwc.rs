@@ -184,8 +184,13 @@ fn channels(g: &Graph, t: Tensor) -> i64 {
 }
 
 impl Emitter<'_> {
+    /// The layout bookkeeping. Only the blocked emission ([`emit_forward_blocked`], which sets
+    /// it up, and the backward rules of the nodes it emitted) calls this: anything else is a
+    /// broken invariant.
     fn layout(&mut self) -> &mut Layout {
-        self.blocked.get_or_insert_with(Layout::default)
+        self.blocked
+            .as_mut()
+            .expect("NCHWc layout used outside a blocked emission")
     }
 
     /// A node of the NCHWc domain with fresh output; returns its name.
