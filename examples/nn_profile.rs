@@ -60,11 +60,9 @@ fn main() -> rmi::Result<()> {
         std::fs::write(&path, proto.to_bytes())
             .map_err(|e| rmi::Error::io("saving the model", e))?;
     }
-    let env = rmi::nn::runtime::environment()?;
     let dir = tempfile::tempdir().map_err(|e| rmi::Error::io("tempdir", e))?;
     let prof = dir.path().join("prof");
-    let mut sess = ort::session::Session::builder(env)
-        .unwrap()
+    let mut sess = rmi::nn::runtime::session_builder(&Default::default())?
         .with_profiling(&prof)
         .unwrap()
         .commit_from_memory(&proto.to_bytes())
@@ -123,10 +121,18 @@ fn main() -> rmi::Result<()> {
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     // Per node, the median over the runs (the first run of a session is much slower).
     let mut runs: HashMap<String, (String, Vec<f64>)> = HashMap::new();
+    let mut shapes: HashMap<String, String> = HashMap::new();
     for e in v.as_array().unwrap() {
         if e["cat"] == "Node" && e["name"].as_str().unwrap_or("").ends_with("_kernel_time") {
             let op = e["args"]["op_name"].as_str().unwrap_or("?").to_string();
             let d = e["dur"].as_f64().unwrap_or(0.0) / 1000.0;
+            shapes.insert(
+                e["name"].as_str().unwrap().to_string(),
+                format!(
+                    "{} -> {}",
+                    e["args"]["input_type_shape"], e["args"]["output_type_shape"]
+                ),
+            );
             runs.entry(e["name"].as_str().unwrap().to_string())
                 .or_insert_with(|| (op, Vec::new()))
                 .1
@@ -166,8 +172,19 @@ fn main() -> rmi::Result<()> {
     }
     let mut nodes: Vec<_> = by_node.into_iter().collect();
     nodes.sort_by(|a, b| b.1.total_cmp(&a.1));
-    for (o, t) in nodes.iter().take(15) {
-        println!("{o:>50} {t:8.1} ms");
+    let top = std::env::var("RMI_PROFILE_TOP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(15);
+    for (o, t) in nodes.iter().take(top) {
+        if top > 15 {
+            println!(
+                "{o:>50} {t:8.1} ms {}",
+                shapes.get(o).map_or("", |s| s.as_str())
+            );
+        } else {
+            println!("{o:>50} {t:8.1} ms");
+        }
     }
     Ok(())
 }

@@ -838,7 +838,7 @@ fn backward_folded(
         (false, _) => None,
         (true, Some(_)) => {
             let k = ConvGeometry::of(g, conv)?;
-            Some(em.blocked_channel_sum(dy, k.o, k.ho, k.wo))
+            Some(em.blocked_channel_sum(dy, k.o))
         }
         (true, None) => {
             let axes = em.const_i64(&[0, 2, 3], &[3]);

@@ -47,6 +47,7 @@
 pub mod autodiff;
 pub mod backbone;
 pub mod embedder;
+pub mod fused;
 pub mod graph;
 pub mod imagenet;
 pub mod nchwc;

@@ -120,17 +120,20 @@ fn probe() -> Result<Option<i64>> {
     Ok(ok.then_some(b as i64))
 }
 
-/// Adds the NCHWc opset import when a model uses its ops.
+/// Adds the opset imports of the NCHWc and rmi's fused-kernel domains when a model uses
+/// their ops.
 pub(crate) fn add_domain(m: &mut ModelProto) {
-    let uses = m
-        .graph
-        .as_ref()
-        .is_some_and(|g| g.node.iter().any(|n| n.domain == DOMAIN));
-    if uses && !m.opset_import.iter().any(|o| o.domain == DOMAIN) {
-        m.opset_import.push(super::onnx::OperatorSetIdProto {
-            domain: DOMAIN.into(),
-            version: 1,
-        });
+    for domain in [DOMAIN, super::fused::DOMAIN] {
+        let uses = m
+            .graph
+            .as_ref()
+            .is_some_and(|g| g.node.iter().any(|n| n.domain == domain));
+        if uses && !m.opset_import.iter().any(|o| o.domain == domain) {
+            m.opset_import.push(super::onnx::OperatorSetIdProto {
+                domain: domain.into(),
+                version: 1,
+            });
+        }
     }
 }
 
@@ -216,6 +219,20 @@ impl Emitter<'_> {
         if let Some(n) = self.nodes.last_mut() {
             n.domain = DOMAIN.into();
         }
+    }
+
+    /// A node of rmi's fused-kernel domain ([`super::fused`]) with fresh output.
+    pub(crate) fn fused_op(
+        &mut self,
+        op: &str,
+        inputs: &[&str],
+        attrs: Vec<AttributeProto>,
+    ) -> String {
+        let out = self.op(op, inputs, attrs);
+        if let Some(n) = self.nodes.last_mut() {
+            n.domain = super::fused::DOMAIN.into();
+        }
+        out
     }
 
     /// NCHW (N, c, H, W) to blocked; channels are zero-padded to a multiple of 4 first
@@ -329,28 +346,16 @@ impl Emitter<'_> {
 
     /// The per-channel sum over N, H, W of a blocked (N, Cp, H, W) tensor, cut to `c`
     /// channels: a bias gradient.
-    pub(crate) fn blocked_channel_sum(&mut self, dy: &str, c: i64, h: i64, w: i64) -> String {
+    pub(crate) fn blocked_channel_sum(&mut self, dy: &str, c: i64) -> String {
         let b = self.layout().b;
-        let cp = round_up(c, b);
-        // Two single-axis sums (the spatial one over contiguous rows) run far faster in ONNX
-        // Runtime than one ReduceSum over axes (0, 2, 3) of the 5-D view.
-        let s4 = self.const_i64(&[0, cp / b, h * w, b], &[4]);
-        let v = self.op("Reshape", &[dy, &s4], vec![]);
-        let a2 = self.const_i64(&[2], &[1]);
-        let r = self.op(
-            "ReduceSum",
-            &[&v, &a2],
-            vec![AttributeProto::int("keepdims", 0)],
-        );
-        let a0 = self.const_i64(&[0], &[1]);
-        let r = self.op(
-            "ReduceSum",
-            &[&r, &a0],
-            vec![AttributeProto::int("keepdims", 0)],
-        );
-        let s1 = self.const_i64(&[cp], &[1]);
-        let r = self.op("Reshape", &[&r, &s1], vec![]);
-        self.cut(&r, &[c], &[0])
+        self.fused_op(
+            "ChannelSum",
+            &[dy],
+            vec![
+                AttributeProto::int("block", b),
+                AttributeProto::int("channels", c),
+            ],
+        )
     }
 
     /// Slices the first `len[k]` entries of axes `axes[k]` (nothing when already that size is
@@ -614,7 +619,7 @@ pub(crate) fn conv_backward_blocked(
     };
     let mut out: Vec<Option<String>> = vec![None; node.inputs.len()];
     if out.len() == 3 && need[2] {
-        out[2] = Some(em.blocked_channel_sum(dy, k.o, k.ho, k.wo));
+        out[2] = Some(em.blocked_channel_sum(dy, k.o));
     }
     if need[1] {
         em.tag = "bw.nchwc.dW.";
@@ -864,20 +869,14 @@ pub(crate) fn elementwise_backward_blocked(
 ) -> Result<Vec<Option<String>>> {
     em.tag = "bw.nchwc.";
     let y = blk_name(g, node.output);
-    let zero = em.scalar(0.0);
     Ok(match node.op {
-        // The masks multiply as floats: ONNX Runtime's Cast + Mul beats its broadcasting Where.
-        Op::Relu => {
-            let m = em.op("Greater", &[&y, &zero], vec![]);
-            vec![Some(mask_mul(em, &m, dy))]
-        }
-        Op::Relu6 => {
-            let six = em.scalar(6.0);
-            let a = em.op("Greater", &[&y, &zero], vec![]);
-            let c = em.op("Less", &[&y, &six], vec![]);
-            let m = em.op("And", &[&a, &c], vec![]);
-            vec![Some(mask_mul(em, &m, dy))]
-        }
+        // One pass each (rmi's fused kernels) instead of Greater, Less, And, Cast and Mul.
+        Op::Relu => vec![Some(em.fused_op("ReluGrad", &[dy, &y], vec![]))],
+        Op::Relu6 => vec![Some(em.fused_op(
+            "ReluGrad",
+            &[dy, &y],
+            vec![AttributeProto::float("max", 6.0)],
+        ))],
         Op::Add => vec![Some(dy.to_string()), Some(dy.to_string())],
         _ => {
             return Err(super::graph_err(
@@ -887,18 +886,6 @@ pub(crate) fn elementwise_backward_blocked(
             .into())
         }
     })
-}
-
-fn mask_mul(em: &mut Emitter, m: &str, dy: &str) -> String {
-    let mf = em.op(
-        "Cast",
-        &[m],
-        vec![AttributeProto::int(
-            "to",
-            super::onnx::data_type::FLOAT as i64,
-        )],
-    );
-    em.op("Mul", &[dy, &mf], vec![])
 }
 
 /// Converts a gradient of `t` computed in one layout (`blocked`) to `t`'s primary layout.

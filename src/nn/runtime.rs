@@ -9,7 +9,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use ort::session::builder::GraphOptimizationLevel;
+use ort::session::builder::{GraphOptimizationLevel, SessionBuilder};
 use ort::session::Session;
 use ort::value::DynValue;
 
@@ -148,24 +148,34 @@ impl std::fmt::Debug for Model {
     }
 }
 
+/// A session builder with `opts` applied and rmi's fused kernels ([`super::fused`])
+/// registered: what [`Model::load`] commits (tools that need more options, such as
+/// ONNX Runtime's profiler, start from it).
+pub fn session_builder(opts: &SessionOptions) -> Result<SessionBuilder> {
+    let env = environment()?;
+    let mut b = Session::builder(env).map_err(ort_err("creating a session builder"))?;
+    if opts.threads > 0 {
+        b = b
+            .with_intra_threads(opts.threads)
+            .map_err(ort_err("setting threads"))?;
+    }
+    let level = if opts.optimize {
+        GraphOptimizationLevel::All
+    } else {
+        GraphOptimizationLevel::Disable
+    };
+    let kernels = super::fused::domain().map_err(ort_err("creating rmi's fused kernels"))?;
+    b.with_optimization_level(level)
+        .map_err(ort_err("setting the optimization level"))?
+        .with_operators(kernels)
+        .map_err(ort_err("registering rmi's fused kernels"))
+        .map_err(Into::into)
+}
+
 impl Model {
     /// Creates a session from an encoded ONNX model.
     pub fn load(bytes: &[u8], opts: &SessionOptions) -> Result<Self> {
-        let env = environment()?;
-        let mut b = Session::builder(env).map_err(ort_err("creating a session builder"))?;
-        if opts.threads > 0 {
-            b = b
-                .with_intra_threads(opts.threads)
-                .map_err(ort_err("setting threads"))?;
-        }
-        let level = if opts.optimize {
-            GraphOptimizationLevel::All
-        } else {
-            GraphOptimizationLevel::Disable
-        };
-        b = b
-            .with_optimization_level(level)
-            .map_err(ort_err("setting the optimization level"))?;
+        let mut b = session_builder(opts)?;
         let session = b
             .commit_from_memory(bytes)
             .map_err(ort_err("loading an ONNX model"))?;
