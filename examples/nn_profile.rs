@@ -62,11 +62,10 @@ fn main() -> rmi::Result<()> {
     }
     let dir = tempfile::tempdir().map_err(|e| rmi::Error::io("tempdir", e))?;
     let prof = dir.path().join("prof");
-    let mut sess = rmi::nn::runtime::session_builder(&Default::default())?
+    let sess = rmi::nn::runtime::session_builder(&Default::default())?
         .with_profiling(&prof)
-        .unwrap()
-        .commit_from_memory(&proto.to_bytes())
         .unwrap();
+    let mut sess = rmi::nn::runtime::commit(sess, &proto.to_bytes())?;
     // Feed zeros for params? Use real values: build inputs by name.
     let frames: Vec<ndarray::Array3<u8>> = (0..n)
         .map(|i| {

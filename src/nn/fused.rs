@@ -8,9 +8,10 @@
 //! lowering ([`super::nchwc`]) of the graphs a [`super::train::Trainer`] runs; exported
 //! training graphs stay standard ONNX.
 //!
-//! - `ai.rmi.ReluGrad(dy, y) -> dx`, attribute `max` (optional): dx = dy * [y > 0] (ReLU), or
-//!   dy * [0 < y < max] (ReLU6 with `max` = 6): the mask multiplies, so a NaN in dy stays NaN
-//!   as in the standard-op rule.
+//! - `ai.rmi.ReluGrad(dy, y) -> dx [, s]`, attribute `max` (optional): dx = dy * [y > 0]
+//!   (ReLU), or dy * [0 < y < max] (ReLU6 with `max` = 6): the mask multiplies, so a NaN in dy
+//!   stays NaN as in the standard-op rule. With a second output and attributes `block` and
+//!   `channels`, also dx's channel sums as `ChannelSum` gives them (a bias gradient).
 //! - `ai.rmi.ChannelSum(x) -> s`, attributes `block` B and `channels` c: for x of shape
 //!   (N, Cp, H, W) in the blocked memory order [N][Cp/B][H][W][B], s[k] = sum over n, h, w of
 //!   channel k < c.
@@ -49,6 +50,8 @@ struct ReluGradOp;
 
 struct ReluGrad {
     max: Option<f32>,
+    /// (block, channels) of the optional second output, dx's blocked channel sums.
+    sums: Option<(usize, usize)>,
 }
 
 impl Operator for ReluGradOp {
@@ -66,12 +69,28 @@ impl Operator for ReluGradOp {
     }
 
     fn outputs(&self) -> impl IntoIterator<Item = OperatorOutput> {
-        [OperatorOutput::required(TensorElementType::Float32)]
+        [
+            OperatorOutput::required(TensorElementType::Float32),
+            OperatorOutput::optional(TensorElementType::Float32),
+        ]
     }
 
     fn create_kernel<'a>(&self, k: &KernelContext<'a>) -> ort::Result<ReluGrad> {
+        let sums = match (k.get::<i64>("block"), k.get::<i64>("channels")) {
+            (None, None) => None,
+            (Some(b), Some(c)) => Some((
+                positive(b, "ReluGrad", "block")?,
+                positive(c, "ReluGrad", "channels")?,
+            )),
+            _ => {
+                return Err(ort::Error::new(format!(
+                    "{DOMAIN}.ReluGrad: attributes block and channels go together"
+                )))
+            }
+        };
         Ok(ReluGrad {
             max: k.get::<f32>("max"),
+            sums,
         })
     }
 
@@ -93,21 +112,109 @@ impl Kernel for ReluGrad {
                 "{DOMAIN}.ReluGrad: dy has shape {shape:?} but y has {yshape:?}"
             )));
         }
+        let with_sums = ctx.num_outputs()? > 1;
+        let blocks = match (with_sums, self.sums) {
+            (false, _) => None,
+            (true, Some((b, c))) => Some((Blocks::of(shape, b, c, "ReluGrad")?, b, c)),
+            (true, None) => {
+                return Err(ort::Error::new(format!(
+                    "{DOMAIN}.ReluGrad: the channel sums need attributes block and channels"
+                )))
+            }
+        };
         let mut out = ctx
             .output(0, shape.to_vec())?
             .ok_or_else(|| ort::Error::new(format!("{DOMAIN}.ReluGrad: no output")))?;
         let (_, dx) = out.try_extract_tensor_mut::<f32>()?;
-        let parts: Vec<Mutex<&mut [f32]>> = dx.chunks_mut(CHUNK).map(Mutex::new).collect();
         let max = self.max;
-        ctx.par_for(parts.len(), 0, |i| {
-            let mut d = lock(&parts[i]);
-            let (g, v) = (&dy[i * CHUNK..], &y[i * CHUNK..]);
+        let apply = |d: &mut [f32], at: usize| {
+            let (g, v) = (&dy[at..], &y[at..]);
             match max {
-                Some(hi) => mask(&mut d, g, v, |v| v > 0.0 && v < hi),
-                None => mask(&mut d, g, v, |v| v > 0.0),
+                Some(hi) => mask(d, g, v, |v| v > 0.0 && v < hi),
+                None => mask(d, g, v, |v| v > 0.0),
             }
+        };
+        let Some((blk, b, c)) = blocks else {
+            let parts: Vec<Mutex<&mut [f32]>> = dx.chunks_mut(CHUNK).map(Mutex::new).collect();
+            return ctx.par_for(parts.len(), 0, |i| apply(&mut lock(&parts[i]), i * CHUNK));
+        };
+        // One task per (sample, channel block) plane: masked, then summed while in cache.
+        let mut partial = vec![0f32; blk.n * blk.cp];
+        {
+            let parts: Vec<Mutex<(&mut [f32], &mut [f32])>> = dx
+                .chunks_mut(blk.plane)
+                .zip(partial.chunks_mut(b))
+                .map(Mutex::new)
+                .collect();
+            ctx.par_for(parts.len(), 0, |t| {
+                let mut guard = lock(&parts[t]);
+                let (d, p) = &mut *guard;
+                apply(d, t * blk.plane);
+                lane_sums(d, p);
+            })?;
+        }
+        write_sums(ctx, 1, &partial, blk.cp, c, "ReluGrad")
+    }
+}
+
+/// The blocked geometry of an (N, Cp, H, W) tensor.
+#[derive(Clone, Copy)]
+struct Blocks {
+    n: usize,
+    cp: usize,
+    /// Elements of one (sample, channel block) plane: H W B.
+    plane: usize,
+}
+
+impl Blocks {
+    fn of(shape: &[i64], b: usize, c: usize, op: &str) -> ort::Result<Blocks> {
+        let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
+        let [n, cp, h, w] = dims[..] else {
+            return Err(ort::Error::new(format!(
+                "{DOMAIN}.{op}: input must be 4-D (N, Cp, H, W), got {shape:?}"
+            )));
+        };
+        if cp % b != 0 || c > cp {
+            return Err(ort::Error::new(format!(
+                "{DOMAIN}.{op}: {cp} channels are not whole blocks of {b} holding {c}"
+            )));
+        }
+        Ok(Blocks {
+            n,
+            cp,
+            plane: h * w * b,
         })
     }
+}
+
+fn positive(v: i64, op: &str, name: &str) -> ort::Result<usize> {
+    usize::try_from(v).ok().filter(|&v| v > 0).ok_or_else(|| {
+        ort::Error::new(format!(
+            "{DOMAIN}.{op}: attribute {name} must be a positive integer"
+        ))
+    })
+}
+
+/// Output `idx` = the first `c` channels of the per-sample partial sums (N rows of Cp).
+fn write_sums(
+    ctx: &ComputeContext,
+    idx: usize,
+    partial: &[f32],
+    cp: usize,
+    c: usize,
+    op: &str,
+) -> ort::Result<()> {
+    let mut out = ctx
+        .output(idx, vec![c as i64])?
+        .ok_or_else(|| ort::Error::new(format!("{DOMAIN}.{op}: no output {idx}")))?;
+    let (_, s) = out.try_extract_tensor_mut::<f32>()?;
+    s.fill(0.0);
+    for row in partial.chunks_exact(cp) {
+        for (o, v) in s.iter_mut().zip(row) {
+            *o += v;
+        }
+    }
+    Ok(())
 }
 
 #[inline(always)]
@@ -142,13 +249,12 @@ impl Operator for ChannelSumOp {
     fn create_kernel<'a>(&self, k: &KernelContext<'a>) -> ort::Result<ChannelSum> {
         let attr = |name: &str| {
             k.get::<i64>(name)
-                .and_then(|v| usize::try_from(v).ok())
-                .filter(|&v| v > 0)
                 .ok_or_else(|| {
                     ort::Error::new(format!(
                         "{DOMAIN}.ChannelSum: attribute {name} must be a positive integer"
                     ))
                 })
+                .and_then(|v| positive(v, "ChannelSum", name))
         };
         Ok(ChannelSum {
             block: attr("block")?,
@@ -161,49 +267,32 @@ impl Kernel for ChannelSum {
     fn compute(&mut self, ctx: &ComputeContext) -> ort::Result<()> {
         let x = input(ctx, 0, "ChannelSum")?;
         let (shape, x) = x.try_extract_tensor::<f32>()?;
-        let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
         let (b, c) = (self.block, self.channels);
-        let [n, cp, h, w] = dims[..] else {
-            return Err(ort::Error::new(format!(
-                "{DOMAIN}.ChannelSum: input must be 4-D (N, Cp, H, W), got {shape:?}"
-            )));
-        };
-        if cp % b != 0 || c > cp {
-            return Err(ort::Error::new(format!(
-                "{DOMAIN}.ChannelSum: {cp} channels are not whole blocks of {b} holding {c}"
-            )));
-        }
-        let plane = h * w * b;
+        let blk = Blocks::of(shape, b, c, "ChannelSum")?;
         // One task per (sample, channel block): a contiguous H W B run of memory.
-        let mut partial = vec![0f32; n * cp];
+        let mut partial = vec![0f32; blk.n * blk.cp];
         {
             let parts: Vec<Mutex<&mut [f32]>> = partial.chunks_mut(b).map(Mutex::new).collect();
             ctx.par_for(parts.len(), 0, |t| {
-                let src = &x[t * plane..(t + 1) * plane];
-                let mut p = lock(&parts[t]);
-                match b {
-                    16 => lane_sums::<16>(src, &mut p),
-                    8 => lane_sums::<8>(src, &mut p),
-                    _ => lane_sums_dyn(src, &mut p),
-                }
+                let src = &x[t * blk.plane..(t + 1) * blk.plane];
+                lane_sums(src, &mut lock(&parts[t]));
             })?;
         }
-        let mut out = ctx
-            .output(0, vec![c as i64])?
-            .ok_or_else(|| ort::Error::new(format!("{DOMAIN}.ChannelSum: no output")))?;
-        let (_, s) = out.try_extract_tensor_mut::<f32>()?;
-        s.fill(0.0);
-        for row in partial.chunks_exact(cp) {
-            for (o, v) in s.iter_mut().zip(row) {
-                *o += v;
-            }
-        }
-        Ok(())
+        write_sums(ctx, 0, &partial, blk.cp, c, "ChannelSum")
+    }
+}
+
+/// Rows of `out.len()` lanes summed per lane.
+fn lane_sums(src: &[f32], out: &mut [f32]) {
+    match out.len() {
+        16 => lane_sums_n::<16>(src, out),
+        8 => lane_sums_n::<8>(src, out),
+        _ => lane_sums_dyn(src, out),
     }
 }
 
 /// Rows of B lanes summed per lane, in groups of 64 rows (a shorter chain of f32 additions).
-fn lane_sums<const B: usize>(src: &[f32], out: &mut [f32]) {
+fn lane_sums_n<const B: usize>(src: &[f32], out: &mut [f32]) {
     let mut total = [0f32; B];
     for group in src.chunks(64 * B) {
         let mut acc = [0f32; B];

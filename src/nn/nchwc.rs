@@ -348,6 +348,17 @@ impl Emitter<'_> {
     /// channels: a bias gradient.
     pub(crate) fn blocked_channel_sum(&mut self, dy: &str, c: i64) -> String {
         let b = self.layout().b;
+        // When dy is a ReluGrad's output, that kernel sums it while it is in cache.
+        let fused = super::fused::DOMAIN;
+        if let Some(n) = self.nodes.iter_mut().rev().find(|n| {
+            n.domain == fused && n.op_type == "ReluGrad" && n.output.len() == 1 && n.output[0] == dy
+        }) {
+            let sums = format!("{dy}_sums");
+            n.output.push(sums.clone());
+            n.attribute.push(AttributeProto::int("block", b));
+            n.attribute.push(AttributeProto::int("channels", c));
+            return sums;
+        }
         self.fused_op(
             "ChannelSum",
             &[dy],

@@ -150,7 +150,7 @@ impl std::fmt::Debug for Model {
 
 /// A session builder with `opts` applied and rmi's fused kernels ([`super::fused`])
 /// registered: what [`Model::load`] commits (tools that need more options, such as
-/// ONNX Runtime's profiler, start from it).
+/// ONNX Runtime's profiler, start from it and [`commit`] it).
 pub fn session_builder(opts: &SessionOptions) -> Result<SessionBuilder> {
     let env = environment()?;
     let mut b = Session::builder(env).map_err(ort_err("creating a session builder"))?;
@@ -172,13 +172,22 @@ pub fn session_builder(opts: &SessionOptions) -> Result<SessionBuilder> {
         .map_err(Into::into)
 }
 
+/// Commits a builder from [`session_builder`] to a session of an encoded model. Sessions are
+/// created one at a time: ONNX Runtime registers a session's custom-op domain in a
+/// process-wide table without a lock, and two sessions created at once then fail with "the
+/// domain is already exist".
+pub fn commit(mut b: SessionBuilder, bytes: &[u8]) -> Result<Session> {
+    static CREATING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = CREATING.lock().unwrap_or_else(|p| p.into_inner());
+    b.commit_from_memory(bytes)
+        .map_err(ort_err("loading an ONNX model"))
+        .map_err(Into::into)
+}
+
 impl Model {
     /// Creates a session from an encoded ONNX model.
     pub fn load(bytes: &[u8], opts: &SessionOptions) -> Result<Self> {
-        let mut b = session_builder(opts)?;
-        let session = b
-            .commit_from_memory(bytes)
-            .map_err(ort_err("loading an ONNX model"))?;
+        let session = commit(session_builder(opts)?, bytes)?;
         let inputs = session
             .inputs()
             .iter()
