@@ -294,10 +294,14 @@ fn graph_grads(
         .unwrap()
         .node
         .iter()
-        .filter(|n| n.domain == DOMAIN && n.op_type == "Conv")
+        .filter(|n| {
+            n.domain == DOMAIN && n.op_type == "Conv"
+                || n.domain == rmi::nn::fused::DOMAIN && n.op_type == "DepthwiseGradX"
+        })
         .count();
     if let Kernels::Blocked(_) = kernels {
-        // 6 forward convs, their blocked input and weight gradients.
+        // 6 forward convs, their blocked input and weight gradients (the strided depthwise
+        // conv's input gradient on rmi's kernel).
         assert!(blocked_convs >= 10, "only {blocked_convs} blocked convs");
     }
     let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();

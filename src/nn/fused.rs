@@ -15,13 +15,20 @@
 //! - `ai.rmi.ChannelSum(x) -> s`, attributes `block` B and `channels` c: for x of shape
 //!   (N, Cp, H, W) in the blocked memory order [N][Cp/B][H][W][B], s[k] = sum over n, h, w of
 //!   channel k < c.
+//! - `ai.rmi.DepthwiseGradX(dy, w) -> dx`: the input gradient of a strided depthwise conv
+//!   (attributes `kernel_shape`, `strides`, `pads` as the forward conv's, `block`, `channels`
+//!   and the input's `size` [H, W]) from blocked dy to blocked dx, w in its logical
+//!   (C, 1, kh, kw) layout. In ONNX Runtime's kernels it is a stride-1 conv over dy
+//!   zero-inserted by a single-threaded Pad: s^2 times the multiply-adds and a pass over an
+//!   s^2-size tensor. (Stride-1 input gradients and all depthwise weight gradients stay on
+//!   ONNX Runtime's blocked convs, which measured faster than this portable Rust.)
 use std::sync::{Mutex, MutexGuard};
 
 use ort::operator::{
     ComputeContext, Kernel, KernelContext, Operator, OperatorDomain, OperatorInput, OperatorOutput,
     ShapeInferenceContext,
 };
-use ort::value::{TensorElementType, ValueRef};
+use ort::value::{Shape, SymbolicDimensions, TensorElementType, ValueRef, ValueType};
 
 /// The operator domain of rmi's fused kernels.
 pub const DOMAIN: &str = "ai.rmi";
@@ -33,7 +40,29 @@ const CHUNK: usize = 1 << 15;
 pub(crate) fn domain() -> ort::Result<OperatorDomain> {
     OperatorDomain::new(DOMAIN)?
         .add(ReluGradOp)?
-        .add(ChannelSumOp)
+        .add(ChannelSumOp)?
+        .add(DepthwiseGradXOp)
+}
+
+/// Block sizes the depthwise kernel is compiled for (those ONNX Runtime's NCHWc uses).
+pub(crate) const DEPTHWISE_BLOCKS: [i64; 2] = [8, 16];
+
+/// A float tensor type of the given dims (-1: unknown) for shape inference.
+fn f32_type(dims: Vec<i64>) -> ValueType {
+    let rank = dims.len();
+    ValueType::Tensor {
+        ty: TensorElementType::Float32,
+        shape: Shape::new(dims),
+        dimension_symbols: SymbolicDimensions::empty(rank),
+    }
+}
+
+/// The dims of input `i` when ONNX Runtime knows its rank (an unknown shape reads as rank 0).
+fn known_dims(ctx: &ShapeInferenceContext, i: usize) -> Option<Vec<i64>> {
+    match ctx.inputs().get(i) {
+        Some(ValueType::Tensor { shape, .. }) if !shape.is_empty() => Some(shape.to_vec()),
+        _ => None,
+    }
 }
 
 fn lock<'a, T>(m: &'a Mutex<T>) -> MutexGuard<'a, T> {
@@ -95,8 +124,11 @@ impl Operator for ReluGradOp {
     }
 
     fn infer_shape(&self, ctx: &mut ShapeInferenceContext) -> ort::Result<()> {
-        if let Some(t) = ctx.inputs().first() {
-            ctx.set_output(0, t)?;
+        if let Some(d) = known_dims(ctx, 0) {
+            ctx.set_output(0, &f32_type(d))?;
+        }
+        if let Ok(c) = ctx.attr::<i64>("channels") {
+            ctx.set_output(1, &f32_type(vec![c]))?;
         }
         Ok(())
     }
@@ -142,7 +174,7 @@ impl Kernel for ReluGrad {
         let mut partial = vec![0f32; blk.n * blk.cp];
         {
             let parts: Vec<Mutex<(&mut [f32], &mut [f32])>> = dx
-                .chunks_mut(blk.plane)
+                .chunks_mut(blk.plane.max(1))
                 .zip(partial.chunks_mut(b))
                 .map(Mutex::new)
                 .collect();
@@ -246,6 +278,13 @@ impl Operator for ChannelSumOp {
         [OperatorOutput::required(TensorElementType::Float32)]
     }
 
+    fn infer_shape(&self, ctx: &mut ShapeInferenceContext) -> ort::Result<()> {
+        if let Ok(c) = ctx.attr::<i64>("channels") {
+            ctx.set_output(0, &f32_type(vec![c]))?;
+        }
+        Ok(())
+    }
+
     fn create_kernel<'a>(&self, k: &KernelContext<'a>) -> ort::Result<ChannelSum> {
         let attr = |name: &str| {
             k.get::<i64>(name)
@@ -321,6 +360,250 @@ fn lane_sums_dyn(src: &[f32], out: &mut [f32]) {
         }
         for (t, a) in out.iter_mut().zip(&acc) {
             *t += a;
+        }
+    }
+}
+
+/// Geometry of a depthwise conv for its input-gradient kernel.
+#[derive(Clone, Copy, Debug)]
+struct Depthwise {
+    k: [usize; 2],
+    s: [usize; 2],
+    /// Padding before and after rows and columns: top, left, bottom, right.
+    pads: [usize; 4],
+    block: usize,
+    channels: usize,
+    /// The forward conv's input size.
+    size: [usize; 2],
+}
+
+impl Depthwise {
+    fn taps(&self) -> usize {
+        self.k[0] * self.k[1]
+    }
+
+    /// The output size of the forward conv.
+    fn out_size(&self) -> Option<[usize; 2]> {
+        let [h, w] = self.size;
+        let (ph, pw) = (
+            h + self.pads[0] + self.pads[2],
+            w + self.pads[1] + self.pads[3],
+        );
+        (ph >= self.k[0] && pw >= self.k[1]).then(|| {
+            [
+                (ph - self.k[0]) / self.s[0] + 1,
+                (pw - self.k[1]) / self.s[1] + 1,
+            ]
+        })
+    }
+
+    /// For kernel column `kx`, the output columns ox whose input column ox s + kx - pad lies
+    /// in 0..w, as a range lo..hi, and the input column of ox = lo.
+    fn cols(&self, kx: usize, wo: usize) -> (usize, usize, usize) {
+        let (s, p) = (self.s[1] as i64, self.pads[1] as i64);
+        let (kx, w, wo) = (kx as i64, self.size[1] as i64, wo as i64);
+        let lo = if p > kx { (p - kx + s - 1) / s } else { 0 };
+        let last = w - 1 + p - kx;
+        let hi = if last < 0 { 0 } else { (last / s + 1).min(wo) };
+        let lo = lo.min(hi);
+        (lo as usize, hi as usize, (lo * s + kx - p).max(0) as usize)
+    }
+}
+
+struct DepthwiseGradXOp;
+
+struct DepthwiseGradX {
+    g: Depthwise,
+}
+
+impl Operator for DepthwiseGradXOp {
+    type Kernel<'a> = DepthwiseGradX;
+
+    fn name(&self) -> &str {
+        "DepthwiseGradX"
+    }
+
+    fn inputs(&self) -> impl IntoIterator<Item = OperatorInput> {
+        [
+            OperatorInput::required(TensorElementType::Float32),
+            OperatorInput::required(TensorElementType::Float32),
+        ]
+    }
+
+    fn outputs(&self) -> impl IntoIterator<Item = OperatorOutput> {
+        [OperatorOutput::required(TensorElementType::Float32)]
+    }
+
+    fn infer_shape(&self, ctx: &mut ShapeInferenceContext) -> ort::Result<()> {
+        let size = ctx.attr::<Vec<i64>>("size").unwrap_or_default();
+        if let (Some(d), &[h, w]) = (known_dims(ctx, 0), &size[..]) {
+            if d.len() == 4 {
+                ctx.set_output(0, &f32_type(vec![d[0], d[1], h, w]))?;
+            }
+        }
+        Ok(())
+    }
+
+    fn create_kernel<'a>(&self, k: &KernelContext<'a>) -> ort::Result<DepthwiseGradX> {
+        let op = "DepthwiseGradX";
+        let ints = |name: &str, len: usize| -> ort::Result<Vec<usize>> {
+            let v = k.get::<Vec<i64>>(name).unwrap_or_default();
+            let v: Vec<usize> = v.iter().filter_map(|&x| usize::try_from(x).ok()).collect();
+            if v.len() != len {
+                return Err(ort::Error::new(format!(
+                    "{DOMAIN}.{op}: attribute {name} must be {len} non-negative integers"
+                )));
+            }
+            Ok(v)
+        };
+        let int = |name: &str| {
+            k.get::<i64>(name)
+                .ok_or_else(|| {
+                    ort::Error::new(format!("{DOMAIN}.{op}: attribute {name} is missing"))
+                })
+                .and_then(|v| positive(v, op, name))
+        };
+        let (kk, st, pads, size) = (
+            ints("kernel_shape", 2)?,
+            ints("strides", 2)?,
+            ints("pads", 4)?,
+            ints("size", 2)?,
+        );
+        let block = int("block")?;
+        if !DEPTHWISE_BLOCKS.contains(&(block as i64)) {
+            return Err(ort::Error::new(format!(
+                "{DOMAIN}.{op}: block {block} is not one of {DEPTHWISE_BLOCKS:?}"
+            )));
+        }
+        if kk.contains(&0) || st.contains(&0) {
+            return Err(ort::Error::new(format!(
+                "{DOMAIN}.{op}: kernel_shape and strides must be positive"
+            )));
+        }
+        Ok(DepthwiseGradX {
+            g: Depthwise {
+                k: [kk[0], kk[1]],
+                s: [st[0], st[1]],
+                pads: [pads[0], pads[1], pads[2], pads[3]],
+                block,
+                channels: int("channels")?,
+                size: [size[0], size[1]],
+            },
+        })
+    }
+}
+
+impl Kernel for DepthwiseGradX {
+    fn compute(&mut self, ctx: &ComputeContext) -> ort::Result<()> {
+        let g = self.g;
+        let err = |m: String| ort::Error::new(format!("{DOMAIN}.DepthwiseGradX: {m}"));
+        let (dy, w) = (
+            input(ctx, 0, "DepthwiseGradX")?,
+            input(ctx, 1, "DepthwiseGradX")?,
+        );
+        let (dshape, dy) = dy.try_extract_tensor::<f32>()?;
+        let (wshape, w) = w.try_extract_tensor::<f32>()?;
+        let dims: Vec<usize> = dshape.iter().map(|&d| d.max(0) as usize).collect();
+        let [n, cp, ho, wo] = dims[..] else {
+            return Err(err(format!("dy must be 4-D, got {dshape:?}")));
+        };
+        if cp % g.block != 0 || g.channels > cp {
+            return Err(err(format!(
+                "dy's {cp} channels are not whole blocks of {} holding {}",
+                g.block, g.channels
+            )));
+        }
+        if g.out_size() != Some([ho, wo]) {
+            return Err(err(format!(
+                "dy is {ho}x{wo} but the conv of a {:?} input gives {:?}",
+                g.size,
+                g.out_size()
+            )));
+        }
+        let want = [g.channels as i64, 1, g.k[0] as i64, g.k[1] as i64];
+        if wshape[..] != want[..] {
+            return Err(err(format!("w has shape {wshape:?}, expected {want:?}")));
+        }
+        let wt = lane_weights(w, g, cp);
+        let [h, wd] = g.size;
+        let mut out = ctx
+            .output(0, vec![n as i64, cp as i64, h as i64, wd as i64])?
+            .ok_or_else(|| err("no output".into()))?;
+        let (_, dx) = out.try_extract_tensor_mut::<f32>()?;
+        let (plane, dplane, cb) = (h * wd * g.block, ho * wo * g.block, cp / g.block);
+        // One task per (sample, channel block) plane.
+        let parts: Vec<Mutex<&mut [f32]>> = dx.chunks_mut(plane.max(1)).map(Mutex::new).collect();
+        ctx.par_for(parts.len(), 0, |t| {
+            let ds = &dy[t * dplane..(t + 1) * dplane];
+            let wl = &wt[(t % cb) * g.taps() * g.block..][..g.taps() * g.block];
+            let mut o = lock(&parts[t]);
+            match g.block {
+                16 => dx_plane::<16>(&mut o, ds, wl, &g, [ho, wo]),
+                _ => dx_plane::<8>(&mut o, ds, wl, &g, [ho, wo]),
+            }
+        })
+    }
+}
+
+/// w (C, 1, kh, kw) as [C/B blocks][taps][B lanes], lanes past C zero.
+fn lane_weights(w: &[f32], g: Depthwise, cp: usize) -> Vec<f32> {
+    let (taps, b) = (g.taps(), g.block);
+    let mut out = vec![0f32; cp * taps];
+    for (c, wc) in w.chunks_exact(taps).enumerate().take(g.channels) {
+        let (cb, l) = (c / b, c % b);
+        for (tap, v) in wc.iter().enumerate() {
+            out[(cb * taps + tap) * b + l] = *v;
+        }
+    }
+    out
+}
+
+/// One (sample, channel block) plane of a depthwise input gradient: each dy position adds
+/// dy w to the input positions its taps read (dx = the transposed conv of dy), row by row of
+/// dx so that a row stays in cache while its taps accumulate.
+fn dx_plane<const B: usize>(
+    out: &mut [f32],
+    ds: &[f32],
+    wl: &[f32],
+    g: &Depthwise,
+    [ho, wo]: [usize; 2],
+) {
+    let [h, w] = g.size;
+    out.fill(0.0);
+    let (kh, kw) = (g.k[0], g.k[1]);
+    let (o, _) = out.as_chunks_mut::<B>();
+    let (d, _) = ds.as_chunks::<B>();
+    let (wv, _) = wl.as_chunks::<B>();
+    let sw = g.s[1];
+    for iy in 0..h {
+        let orow = &mut o[iy * w..(iy + 1) * w];
+        for ky in 0..kh {
+            let num = iy + g.pads[0];
+            if num < ky || (num - ky) % g.s[0] != 0 || (num - ky) / g.s[0] >= ho {
+                continue;
+            }
+            let oy = (num - ky) / g.s[0];
+            let drow = &d[oy * wo..(oy + 1) * wo];
+            for kx in 0..kw {
+                let wt = wv[ky * kw + kx];
+                let (lo, hi, ix) = g.cols(kx, wo);
+                if lo >= hi {
+                    continue;
+                }
+                let n = hi - lo;
+                let dd = &drow[lo..hi];
+                let oo = &mut orow[ix..];
+                if oo.len() < (n - 1) * sw + 1 {
+                    continue; // cannot happen: cols keeps every input column below w
+                }
+                for t in 0..n {
+                    let a = &dd[t];
+                    let r = &mut oo[t * sw];
+                    for l in 0..B {
+                        r[l] += wt[l] * a[l];
+                    }
+                }
+            }
         }
     }
 }

@@ -628,6 +628,7 @@ pub(crate) fn conv_backward_blocked(
         w_override,
         dy_nchw: None,
     };
+    let fused_dx = k.stride != [1, 1] && super::fused::DEPTHWISE_BLOCKS.contains(&em.layout().b);
     let mut out: Vec<Option<String>> = vec![None; node.inputs.len()];
     if out.len() == 3 && need[2] {
         out[2] = Some(em.blocked_channel_sum(dy, k.o));
@@ -660,7 +661,7 @@ pub(crate) fn conv_backward_blocked(
             );
             let wb = em.filter_bibo(&wt, k.c, k.o, 1, 1);
             Some(em.nchwc_op("Conv", &[dy, &wb], vec![]))
-        } else if k.depthwise() && m[0] >= 0 && m[1] >= 0 {
+        } else if k.depthwise() && (fused_dx || m[0] >= 0 && m[1] >= 0) {
             Some(depthwise_dx(em, &wname, dy, &k))
         } else if k.groups == 1 && k.stride == [1, 1] && m.iter().all(|&p| p >= 0) {
             let wt = em.op(
@@ -755,6 +756,20 @@ fn depthwise_dw(em: &mut Emitter, x: &str, dy: &str, k: &ConvGeometry) -> String
 /// with a stride, of dy zero-inserted in the 7-D view of its blocked memory.
 fn depthwise_dx(em: &mut Emitter, w: &str, dy: &str, k: &ConvGeometry) -> String {
     let b = em.layout().b;
+    if k.stride != [1, 1] && super::fused::DEPTHWISE_BLOCKS.contains(&b) {
+        return em.fused_op(
+            "DepthwiseGradX",
+            &[dy, w],
+            vec![
+                AttributeProto::ints("kernel_shape", &[k.kh, k.kw]),
+                AttributeProto::ints("strides", &k.stride),
+                AttributeProto::ints("pads", &k.pads),
+                AttributeProto::int("block", b),
+                AttributeProto::int("channels", k.c),
+                AttributeProto::ints("size", &[k.h, k.w]),
+            ],
+        );
+    }
     let cp = round_up(k.c, b);
     let m = k.mirrored();
     let wf = flip(em, w, k.kh, k.kw);
