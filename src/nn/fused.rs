@@ -18,7 +18,9 @@
 //! - `ai.rmi.DepthwiseGradX(dy, w) -> dx`: the input gradient of a strided depthwise conv
 //!   (attributes `kernel_shape`, `strides`, `pads` as the forward conv's, `block`, `channels`
 //!   and the input's `size` [H, W]) from blocked dy to blocked dx, w in its logical
-//!   (C, 1, kh, kw) layout. In ONNX Runtime's kernels it is a stride-1 conv over dy
+//!   (C, 1, kh, kw) layout. With a third input y and a second output it also applies the
+//!   mask of the ReLU (attribute `max`: ReLU6) that produced the conv's input and sums the
+//!   result per channel, as `ReluGrad` would. In ONNX Runtime's kernels it is a stride-1 conv over dy
 //!   zero-inserted by a single-threaded Pad: s^2 times the multiply-adds and a pass over an
 //!   s^2-size tensor. (Stride-1 input gradients and all depthwise weight gradients stay on
 //!   ONNX Runtime's blocked convs, which measured faster than this portable Rust.)
@@ -414,6 +416,8 @@ struct DepthwiseGradXOp;
 
 struct DepthwiseGradX {
     g: Depthwise,
+    /// `max` of the fused ReLU mask (with input y).
+    max: Option<f32>,
 }
 
 impl Operator for DepthwiseGradXOp {
@@ -427,11 +431,15 @@ impl Operator for DepthwiseGradXOp {
         [
             OperatorInput::required(TensorElementType::Float32),
             OperatorInput::required(TensorElementType::Float32),
+            OperatorInput::optional(TensorElementType::Float32),
         ]
     }
 
     fn outputs(&self) -> impl IntoIterator<Item = OperatorOutput> {
-        [OperatorOutput::required(TensorElementType::Float32)]
+        [
+            OperatorOutput::required(TensorElementType::Float32),
+            OperatorOutput::optional(TensorElementType::Float32),
+        ]
     }
 
     fn infer_shape(&self, ctx: &mut ShapeInferenceContext) -> ort::Result<()> {
@@ -440,6 +448,9 @@ impl Operator for DepthwiseGradXOp {
             if d.len() == 4 {
                 ctx.set_output(0, &f32_type(vec![d[0], d[1], h, w]))?;
             }
+        }
+        if let Ok(c) = ctx.attr::<i64>("channels") {
+            ctx.set_output(1, &f32_type(vec![c]))?;
         }
         Ok(())
     }
@@ -489,6 +500,7 @@ impl Operator for DepthwiseGradXOp {
                 channels: int("channels")?,
                 size: [size[0], size[1]],
             },
+            max: k.get::<f32>("max"),
         })
     }
 }
@@ -531,17 +543,47 @@ impl Kernel for DepthwiseGradX {
             .ok_or_else(|| err("no output".into()))?;
         let (_, dx) = out.try_extract_tensor_mut::<f32>()?;
         let (plane, dplane, cb) = (h * wd * g.block, ho * wo * g.block, cp / g.block);
-        // One task per (sample, channel block) plane.
-        let parts: Vec<Mutex<&mut [f32]>> = dx.chunks_mut(plane.max(1)).map(Mutex::new).collect();
-        ctx.par_for(parts.len(), 0, |t| {
-            let ds = &dy[t * dplane..(t + 1) * dplane];
-            let wl = &wt[(t % cb) * g.taps() * g.block..][..g.taps() * g.block];
-            let mut o = lock(&parts[t]);
-            match g.block {
-                16 => dx_plane::<16>(&mut o, ds, wl, &g, [ho, wo]),
-                _ => dx_plane::<8>(&mut o, ds, wl, &g, [ho, wo]),
+        let y = ctx.input(2)?;
+        let y = match &y {
+            Some(v) => {
+                let (yshape, y) = v.try_extract_tensor::<f32>()?;
+                let want = [n as i64, cp as i64, h as i64, wd as i64];
+                if yshape[..] != want[..] {
+                    return Err(err(format!("y has shape {yshape:?}, expected {want:?}")));
+                }
+                Some(y)
             }
-        })
+            None => None,
+        };
+        let with_sums = ctx.num_outputs()? > 1;
+        let mut partial = vec![0f32; if with_sums { n * cp } else { 0 }];
+        {
+            // One task per (sample, channel block) plane.
+            let mut sum_parts = partial.chunks_mut(g.block);
+            let parts: Vec<Mutex<(&mut [f32], Option<&mut [f32]>)>> = dx
+                .chunks_mut(plane.max(1))
+                .map(|d| Mutex::new((d, sum_parts.next())))
+                .collect();
+            let max = self.max;
+            ctx.par_for(parts.len(), 0, |t| {
+                let ds = &dy[t * dplane..(t + 1) * dplane];
+                let wl = &wt[(t % cb) * g.taps() * g.block..][..g.taps() * g.block];
+                let mut guard = lock(&parts[t]);
+                let (o, sums) = &mut *guard;
+                let post = Post {
+                    mask: y.map(|y| (&y[t * plane..(t + 1) * plane], max)),
+                    sums: sums.as_deref_mut(),
+                };
+                match g.block {
+                    16 => dx_plane::<16>(o, ds, wl, &g, [ho, wo], post),
+                    _ => dx_plane::<8>(o, ds, wl, &g, [ho, wo], post),
+                }
+            })?;
+        }
+        if with_sums {
+            write_sums(ctx, 1, &partial, cp, g.channels, "DepthwiseGradX")?;
+        }
+        Ok(())
     }
 }
 
@@ -567,6 +609,7 @@ fn dx_plane<const B: usize>(
     wl: &[f32],
     g: &Depthwise,
     [ho, wo]: [usize; 2],
+    post: Post<'_>,
 ) {
     let [h, w] = g.size;
     out.fill(0.0);
@@ -575,6 +618,8 @@ fn dx_plane<const B: usize>(
     let (d, _) = ds.as_chunks::<B>();
     let (wv, _) = wl.as_chunks::<B>();
     let sw = g.s[1];
+    let mut sums = [0f32; B];
+    let want_sums = post.sums.is_some();
     for iy in 0..h {
         let orow = &mut o[iy * w..(iy + 1) * w];
         for ky in 0..kh {
@@ -605,5 +650,39 @@ fn dx_plane<const B: usize>(
                 }
             }
         }
+        // The row is complete: the following ReLU's mask and the bias sums, while in cache.
+        let flat = orow.as_flattened_mut();
+        if let Some((y, max)) = post.mask {
+            let v = &y[iy * w * B..(iy + 1) * w * B];
+            match max {
+                Some(hi) => mask_in_place(flat, v, |v| v > 0.0 && v < hi),
+                None => mask_in_place(flat, v, |v| v > 0.0),
+            }
+        }
+        if want_sums {
+            for r in orow.iter() {
+                for l in 0..B {
+                    sums[l] += r[l];
+                }
+            }
+        }
+    }
+    if let Some(out) = post.sums {
+        out.copy_from_slice(&sums);
+    }
+}
+
+/// What [`dx_plane`] applies to each finished row.
+struct Post<'a> {
+    /// The plane of the following ReLU's output and its `max`.
+    mask: Option<(&'a [f32], Option<f32>)>,
+    /// Where the plane's per-lane sums go.
+    sums: Option<&'a mut [f32]>,
+}
+
+#[inline(always)]
+fn mask_in_place(d: &mut [f32], v: &[f32], pass: impl Fn(f32) -> bool) {
+    for (o, &v) in d.iter_mut().zip(v) {
+        *o *= f32::from(u8::from(pass(v)));
     }
 }

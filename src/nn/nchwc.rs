@@ -348,15 +348,21 @@ impl Emitter<'_> {
     /// channels: a bias gradient.
     pub(crate) fn blocked_channel_sum(&mut self, dy: &str, c: i64) -> String {
         let b = self.layout().b;
-        // When dy is a ReluGrad's output, that kernel sums it while it is in cache.
+        // When dy is the masked output of a fused kernel, that kernel sums it while it is in
+        // cache (a DepthwiseGradX holds `block` and `channels` already).
         let fused = super::fused::DOMAIN;
         if let Some(n) = self.nodes.iter_mut().rev().find(|n| {
-            n.domain == fused && n.op_type == "ReluGrad" && n.output.len() == 1 && n.output[0] == dy
+            n.domain == fused
+                && n.output.len() == 1
+                && n.output[0] == dy
+                && (n.op_type == "ReluGrad" || n.op_type == "DepthwiseGradX" && n.input.len() == 3)
         }) {
             let sums = format!("{dy}_sums");
             n.output.push(sums.clone());
-            n.attribute.push(AttributeProto::int("block", b));
-            n.attribute.push(AttributeProto::int("channels", c));
+            if n.op_type == "ReluGrad" {
+                n.attribute.push(AttributeProto::int("block", b));
+                n.attribute.push(AttributeProto::int("channels", c));
+            }
             return sums;
         }
         self.fused_op(
@@ -367,6 +373,27 @@ impl Emitter<'_> {
                 AttributeProto::int("channels", c),
             ],
         )
+    }
+
+    /// Folds a ReLU mask (`y`, `attrs`) into the DepthwiseGradX that produced `dy`, when
+    /// nothing else reads `dy`; returns the masked gradient's name.
+    fn fuse_mask(&mut self, dy: &str, y: &str, attrs: &[AttributeProto]) -> Option<String> {
+        let fused = super::fused::DOMAIN;
+        let p = self.nodes.iter().rposition(|n| {
+            n.domain == fused
+                && n.op_type == "DepthwiseGradX"
+                && n.input.len() == 2
+                && n.output == [dy]
+        })?;
+        if self.nodes.iter().any(|n| n.input.iter().any(|i| i == dy)) {
+            return None;
+        }
+        let masked = self.fresh("masked");
+        let n = &mut self.nodes[p];
+        n.input.push(y.to_string());
+        n.attribute.extend(attrs.iter().cloned());
+        n.output[0] = masked.clone();
+        Some(masked)
     }
 
     /// Slices the first `len[k]` entries of axes `axes[k]` (nothing when already that size is
@@ -896,13 +923,19 @@ pub(crate) fn elementwise_backward_blocked(
     em.tag = "bw.nchwc.";
     let y = blk_name(g, node.output);
     Ok(match node.op {
-        // One pass each (rmi's fused kernels) instead of Greater, Less, And, Cast and Mul.
-        Op::Relu => vec![Some(em.fused_op("ReluGrad", &[dy, &y], vec![]))],
-        Op::Relu6 => vec![Some(em.fused_op(
-            "ReluGrad",
-            &[dy, &y],
-            vec![AttributeProto::float("max", 6.0)],
-        ))],
+        // One pass each (rmi's fused kernels) instead of Greater, Less, And, Cast and Mul;
+        // none when dy comes from a strided depthwise input gradient, which masks its rows.
+        Op::Relu | Op::Relu6 => {
+            let attrs = match node.op {
+                Op::Relu6 => vec![AttributeProto::float("max", 6.0)],
+                _ => vec![],
+            };
+            let d = match em.fuse_mask(dy, &y, &attrs) {
+                Some(d) => d,
+                None => em.fused_op("ReluGrad", &[dy, &y], attrs),
+            };
+            vec![Some(d)]
+        }
         Op::Add => vec![Some(dy.to_string()), Some(dy.to_string())],
         _ => {
             return Err(super::graph_err(
