@@ -105,6 +105,10 @@ pub fn run(args: Args) -> Result<()> {
         ));
     }
     let mut tr = net.trainer(1e-4, &opts)?;
+    // The step a Q-network trains with: crops around each action (the same loss and
+    // gradients), cropping included in the time.
+    let mut wt = net.windowed_trainer(1e-4, &opts)?;
+    let window = wt.window().map(|w| w.size);
     let mut run_fwd = || fwd.run(vec![(IMAGE.to_string(), image)]).map(|_| ());
     let mut run_fwd_dyn = || {
         // (The training-form forward also computes the cheap TD loss: feed the whole batch.)
@@ -117,17 +121,25 @@ pub fn run(args: Args) -> Result<()> {
     // of back-to-back runs (warm, as each runs in a loop); machine noise that drifts between
     // blocks is evened out by taking the median of the per-round figures and ratios.
     let (mut tf, mut td, mut ts, mut ratios) = (vec![], vec![], vec![], vec![]);
+    let (mut tw, mut wratios) = (vec![], vec![]);
     for _ in 0..3 {
         let f = time(args.reps, &mut run_fwd)?;
         let d = time(args.reps, &mut run_fwd_dyn)?;
         let st = time(args.reps, || tr.step(&feeds).map(|_| ()))?;
+        let w = time(args.reps, || {
+            wt.step(&net, &views, None, &actions, &targets).map(|_| ())
+        })?;
         tf.push(f);
         td.push(d);
         ts.push(st);
+        tw.push(w);
         ratios.push(st / f);
+        wratios.push(w / f);
     }
     let (t_fwd, t_fwd_dyn, t_step, ratio) = (median(tf), median(td), median(ts), median(ratios));
+    let (t_win, wratio) = (median(tw), median(wratios));
     drop(tr);
+    drop(wt);
     // The same step as the portable standard-op graph (what `training_model` exports).
     let t_portable = if kernels == Kernels::Portable || args.skip_portable {
         None
@@ -157,8 +169,15 @@ pub fn run(args: Args) -> Result<()> {
         t_fwd_dyn * 1e3
     );
     println!(
-        "  training step          {:>7.1} ms  (forward + backward + Adam, all parameters trainable)",
+        "  training step          {:>7.1} ms  (whole frames: forward + backward + Adam, all parameters trainable)",
         t_step * 1e3
+    );
+    let wname = window.map_or("whole frames: no smaller window".to_string(), |[h, w]| {
+        format!("{h}x{w} training windows: the same loss and gradients")
+    });
+    println!(
+        "  training step, windows {:>7.1} ms  ({wname}; cropping included)",
+        t_win * 1e3
     );
     if let Some(tp) = t_portable {
         println!(
@@ -168,8 +187,12 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     println!(
-        "  step / forward         {:>7.2}  (goal <= 3.5; median of the 3 rounds' ratios)",
+        "  step / forward         {:>7.2}  (whole frames; median of the 3 rounds' ratios)",
         ratio
+    );
+    println!(
+        "  windowed step / forward {:>6.2}  (goal <= 3.5: the step QNetwork::windowed_trainer runs)",
+        wratio
     );
     println!("  step / training-form forward {:>5.2}", t_step / t_fwd_dyn);
 

@@ -57,6 +57,7 @@ pub mod reference;
 pub mod runtime;
 pub mod torch;
 pub mod train;
+pub mod window;
 
 pub use embedder::CnnEmbedder;
 pub use graph::{DType, Graph, Tensor};

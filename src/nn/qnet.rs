@@ -11,9 +11,10 @@ use ort::value::DynValue;
 
 use super::autodiff::Adam;
 use super::backbone::{BackboneKind, Cut, Init, Weights};
-use super::graph::{DType, Graph, Padding, Tensor};
+use super::graph::{DType, Graph, Op, Padding, Tensor};
 use super::runtime::{read_f32, tensor_f32, tensor_i64, tensor_u8, Model, SessionOptions};
 use super::train::Trainer;
+use super::window::{receptive_field, Window};
 use super::Error;
 use crate::Result;
 
@@ -73,6 +74,9 @@ pub struct QNetwork {
     graph: Graph,
     loss: Tensor,
     trainable: Vec<Tensor>,
+    /// The frame inputs and the upsampled Q map (N, 1, H, W): the span of the receptive field.
+    frames: Vec<Tensor>,
+    upsampled: Tensor,
 }
 
 impl QNetwork {
@@ -109,8 +113,10 @@ impl QNetwork {
             cfg.backbone.build(g, x, &mut wts, Cut::Stride8)
         })?;
         wts.finish(false)?;
+        let mut frames = vec![image];
         if cfg.place {
             let goal = g.input(GOAL, DType::U8, &shape)?;
+            frames.push(goal);
             let gx = g.preprocess(goal, mean, std)?;
             let gf = g.scoped("goal_trunk", |g| share_trunk(g, &cfg, gx))?;
             feats = g.concat(&[feats, gf], 1)?;
@@ -139,8 +145,8 @@ impl QNetwork {
         let y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
         let y = g.relu(y)?;
         let y = g.conv(y, w2, Some(b2), 1, Padding::Symmetric, 1)?;
-        let y = g.upsample_bilinear(y, h, w)?;
-        let q = g.reshape(y, &[h, w])?;
+        let upsampled = g.upsample_bilinear(y, h, w)?;
+        let q = g.reshape(upsampled, &[h, w])?;
         g.output(Q, q);
         let action = g.input(ACTION, DType::I64, &[n, Some(2)])?;
         let target = g.input(TARGET, DType::F32, &[n])?;
@@ -161,6 +167,8 @@ impl QNetwork {
             graph: g,
             loss,
             trainable,
+            frames,
+            upsampled,
         })
     }
 
@@ -206,6 +214,60 @@ impl QNetwork {
             lr,
             opts,
         )
+    }
+
+    /// The training window of this network: the crop around each executed action that
+    /// determines its TD loss exactly (see [`super::window`]); `None` when only the whole
+    /// frame does.
+    pub fn window(&self) -> Option<Window> {
+        let field = receptive_field(&self.graph, &self.frames, self.upsampled)?;
+        Window::plan(field, [self.cfg.height, self.cfg.width])
+    }
+
+    /// A trainer whose steps run on training windows ([`QNetwork::window`]) instead of whole
+    /// frames: the same loss and gradients (to float rounding) for a fraction of the cost.
+    /// Without a window it trains on whole frames.
+    pub fn windowed_trainer(&self, lr: f32, opts: &SessionOptions) -> Result<WindowedTrainer> {
+        let Some(window) = self.window() else {
+            return Ok(WindowedTrainer {
+                trainer: self.trainer(lr, opts)?,
+                crop: None,
+            });
+        };
+        let cfg = QNetConfig {
+            height: window.size[0],
+            width: window.size[1],
+            pretrained: false,
+            ..self.cfg.clone()
+        };
+        let mut crop = QNetwork::new(cfg, None)?;
+        for &p in &crop.graph.params().to_vec() {
+            let name = crop.graph.name(p).to_string();
+            let v = self
+                .graph
+                .find(&name)
+                .and_then(|t| self.graph.value(t))
+                .ok_or_else(|| super::graph_err("windowed_trainer", format!("{name} missing")))?;
+            crop.graph.set_value(p, v.clone())?;
+        }
+        // The crop network must pad and stride like the frame network, op by op.
+        let geometry = |g: &Graph| -> Vec<Op> {
+            g.nodes
+                .iter()
+                .filter(|n| matches!(n.op, Op::Conv { .. } | Op::MaxPool { .. }))
+                .map(|n| n.op.clone())
+                .collect()
+        };
+        if geometry(&crop.graph) != geometry(&self.graph) {
+            return Ok(WindowedTrainer {
+                trainer: self.trainer(lr, opts)?,
+                crop: None,
+            });
+        }
+        Ok(WindowedTrainer {
+            trainer: crop.trainer(lr, opts)?,
+            crop: Some((crop, window)),
+        })
     }
 
     /// Frames (each (H, W, 3)) as the u8 image tensor, checking count and size.
@@ -304,4 +366,78 @@ pub fn q_map(out: &std::collections::HashMap<String, DynValue>) -> Result<(Vec<u
         .get(Q)
         .ok_or_else(|| super::graph_err("QNetwork", "no q output"))?;
     read_f32(v)
+}
+
+/// Training steps of a Q-network on training windows: each sample's frames are cropped around
+/// its executed action (the crop network shares the frame network's parameters by name).
+#[derive(Debug)]
+pub struct WindowedTrainer {
+    trainer: Trainer,
+    /// The crop network and its window (`None`: steps on whole frames).
+    crop: Option<(QNetwork, Window)>,
+}
+
+impl WindowedTrainer {
+    /// The window steps run on (`None`: whole frames).
+    pub fn window(&self) -> Option<&Window> {
+        self.crop.as_ref().map(|(_, w)| w)
+    }
+
+    /// The underlying trainer (its parameters are the frame network's, by name).
+    pub fn trainer(&self) -> &Trainer {
+        &self.trainer
+    }
+
+    /// One Adam step on whole frames (as [`QNetwork::batch`] takes them); returns the loss.
+    pub fn step(
+        &mut self,
+        net: &QNetwork,
+        images: &[ArrayView3<'_, u8>],
+        goals: Option<&[ArrayView3<'_, u8>]>,
+        actions: &[(usize, usize)],
+        targets: &[f32],
+    ) -> Result<f32> {
+        let batch = self.batch(net, images, goals, actions, targets)?;
+        let refs: Vec<(&str, &DynValue)> = batch.iter().map(|(k, v)| (k.as_str(), v)).collect();
+        self.trainer.step(&refs)
+    }
+
+    /// The named inputs of one step: the whole-frame batch of `net`, or its crops.
+    pub fn batch(
+        &self,
+        net: &QNetwork,
+        images: &[ArrayView3<'_, u8>],
+        goals: Option<&[ArrayView3<'_, u8>]>,
+        actions: &[(usize, usize)],
+        targets: &[f32],
+    ) -> Result<Vec<(String, DynValue)>> {
+        let Some((crop, w)) = &self.crop else {
+            return net.batch(images, goals, actions, targets);
+        };
+        // Validate against the frame network first (sizes, counts, pixels inside).
+        net.batch(images, goals, actions, targets)?;
+        let offsets: Vec<(usize, usize)> = actions.iter().map(|&a| w.offset(a)).collect();
+        let [sh, sw] = w.size;
+        let cut = |frames: &[ArrayView3<'_, u8>]| -> Vec<ndarray::Array3<u8>> {
+            frames
+                .iter()
+                .zip(&offsets)
+                .map(|(f, &(oy, ox))| {
+                    f.slice(ndarray::s![oy..oy + sh, ox..ox + sw, ..])
+                        .to_owned()
+                })
+                .collect()
+        };
+        let ci = cut(images);
+        let cg = goals.map(cut);
+        let iv: Vec<ArrayView3<'_, u8>> = ci.iter().map(|a| a.view()).collect();
+        let gv: Option<Vec<ArrayView3<'_, u8>>> =
+            cg.as_ref().map(|g| g.iter().map(|a| a.view()).collect());
+        let local: Vec<(usize, usize)> = actions
+            .iter()
+            .zip(&offsets)
+            .map(|(&(r, c), &(oy, ox))| (r - oy, c - ox))
+            .collect();
+        crop.batch(&iv, gv.as_deref(), &local, targets)
+    }
 }

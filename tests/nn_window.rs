@@ -1,0 +1,164 @@
+//! Training windows: the Q-network's TD loss and every gradient computed on the crops a
+//! `WindowedTrainer` feeds equal those computed on whole 256x256 frames, for actions at the
+//! frame's corners, edges and inside, for the pick and the place networks.
+
+use ndarray::Array3;
+use ort::value::DynValue;
+use rmi::nn::autodiff::{grad_name, gradient_model_with, LOSS};
+use rmi::nn::nchwc::Kernels;
+use rmi::nn::qnet::{QNetConfig, QNetwork};
+use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
+
+fn frames(n: usize, h: usize, w: usize, seed: usize) -> Vec<Array3<u8>> {
+    (0..n)
+        .map(|i| {
+            Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+                ((y * 7 + x * 13 + c * 50 + i * 31 + seed + (x * y) % 17) % 256) as u8
+            })
+        })
+        .collect()
+}
+
+/// Loss and gradients by parameter name of `net`'s gradient model on named inputs.
+fn grads(net: &QNetwork, batch: &[(String, DynValue)]) -> (f32, Vec<(String, Vec<f32>)>) {
+    let g = net.graph();
+    let proto = gradient_model_with(g, net.loss(), net.trainable(), Kernels::auto()).unwrap();
+    let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();
+    let params: Vec<(String, DynValue)> = net
+        .trainable()
+        .iter()
+        .map(|&p| {
+            let v = g.value(p).unwrap();
+            (
+                g.name(p).to_string(),
+                tensor_f32(&v.shape, v.data.clone()).unwrap(),
+            )
+        })
+        .collect();
+    let mut ins: Vec<(String, &DynValue)> = batch.iter().map(|(k, v)| (k.clone(), v)).collect();
+    ins.extend(params.iter().map(|(k, v)| (k.clone(), v)));
+    let out = m.run(ins).unwrap();
+    let loss = read_f32(&out[LOSS]).unwrap().1[0];
+    let gs = net
+        .trainable()
+        .iter()
+        .map(|&p| {
+            let n = g.name(p).to_string();
+            (n.clone(), read_f32(&out[&grad_name(&n)]).unwrap().1)
+        })
+        .collect();
+    (loss, gs)
+}
+
+fn norm(a: &[f32]) -> f64 {
+    a.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt()
+}
+
+fn windowed_equals_whole(place: bool) {
+    let cfg = QNetConfig {
+        batch: 8,
+        place,
+        ..QNetConfig::default()
+    };
+    let (h, w) = (cfg.height, cfg.width);
+    let net = QNetwork::new(cfg.clone(), None).unwrap();
+    let window = net
+        .window()
+        .expect("the Lite0 Q-network has a training window");
+    assert!(
+        window.size[0] <= h / 2 && window.size[1] <= w / 2,
+        "window {:?} of {h}x{w}",
+        window.size
+    );
+    let trainer = net
+        .windowed_trainer(1e-3, &SessionOptions::default())
+        .unwrap();
+    assert_eq!(trainer.window(), Some(&window));
+    let imgs = frames(cfg.batch, h, w, 0);
+    let goals = frames(cfg.batch, h, w, 99);
+    let iv: Vec<_> = imgs.iter().map(|f| f.view()).collect();
+    let gv: Vec<_> = goals.iter().map(|f| f.view()).collect();
+    // Corners, edges, the centre and two pixels near the crop-size boundaries.
+    let actions = [
+        (0, 0),
+        (h - 1, w - 1),
+        (0, w / 2),
+        (h / 2, w - 1),
+        (h / 2, w / 2),
+        (window.size[0] - 1, 3),
+        (h - window.size[0], w - window.size[1] + 1),
+        (77, 190),
+    ];
+    let targets: Vec<f32> = (0..cfg.batch).map(|i| 0.4 - 0.15 * i as f32).collect();
+    let goals = place.then_some(&gv[..]);
+    let whole = net.batch(&iv, goals, &actions, &targets).unwrap();
+    let crops = trainer.batch(&net, &iv, goals, &actions, &targets).unwrap();
+    let crop_net = QNetwork::new(
+        QNetConfig {
+            height: window.size[0],
+            width: window.size[1],
+            ..cfg
+        },
+        None,
+    )
+    .unwrap();
+    let (lw, gw) = grads(&net, &whole);
+    let (lc, gc) = grads(&crop_net, &crops);
+    assert!(
+        (lw - lc).abs() <= 1e-5 * lw.abs().max(1.0),
+        "loss {lw} (whole frames) vs {lc} (windows)"
+    );
+    let mut worst = 0f64;
+    for ((n, a), (m, b)) in gw.iter().zip(&gc) {
+        assert_eq!(n, m);
+        let d: Vec<f32> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+        let (na, nd) = (norm(a), norm(&d));
+        assert!(na > 0.0, "gradient of {n} is zero");
+        worst = worst.max(nd / na);
+        assert!(
+            nd <= 1e-4 * na,
+            "gradient of {n}: |whole - window| = {nd:.3e}, |whole| = {na:.3e}"
+        );
+    }
+    eprintln!(
+        "window {:?} of {h}x{w}: loss {lw}, worst relative gradient difference {worst:.2e}",
+        window.size
+    );
+}
+
+#[test]
+fn pick_network_windows_give_the_whole_frame_loss_and_gradients() {
+    windowed_equals_whole(false);
+}
+
+#[test]
+fn place_network_windows_give_the_whole_frame_loss_and_gradients() {
+    windowed_equals_whole(true);
+}
+
+#[test]
+fn windowed_trainer_validates_the_whole_frames() {
+    let net = QNetwork::new(
+        QNetConfig {
+            batch: 2,
+            ..QNetConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    let tr = net
+        .windowed_trainer(1e-3, &SessionOptions::default())
+        .unwrap();
+    let small = frames(2, 64, 64, 0);
+    let v: Vec<_> = small.iter().map(|f| f.view()).collect();
+    let e = tr
+        .batch(&net, &v, None, &[(0, 0), (1, 1)], &[0.0, 0.0])
+        .unwrap_err();
+    assert!(e.to_string().contains("(256, 256, 3)"), "{e}");
+    let ok = frames(2, 256, 256, 0);
+    let v: Vec<_> = ok.iter().map(|f| f.view()).collect();
+    let e = tr
+        .batch(&net, &v, None, &[(0, 0), (256, 1)], &[0.0, 0.0])
+        .unwrap_err();
+    assert!(e.to_string().contains("(256, 1)"), "{e}");
+}
