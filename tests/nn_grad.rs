@@ -438,7 +438,10 @@ fn check_against_reference(
     worst
 }
 
-fn q_feeds(net: &QNetwork, place: bool) -> (Vec<(String, DynValue)>, HashMap<String, ArrayD<f64>>) {
+/// ONNX Runtime feeds and the same inputs in float64 for the reference interpreter.
+type Feeds = (Vec<(String, DynValue)>, HashMap<String, ArrayD<f64>>);
+
+fn q_feeds(net: &QNetwork, place: bool) -> Feeds {
     let mut img = Array3::<u8>::zeros((32, 32, 3));
     for ((y, x, c), v) in img.indexed_iter_mut() {
         *v = ((y * 7 + x * 13 + c * 50) % 256) as u8;

@@ -41,42 +41,6 @@ impl PixelBox {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use ndarray::Array3;
-
-    #[test]
-    fn crop_takes_the_box_and_rejects_boxes_outside() {
-        let frame = Array3::from_shape_fn((10, 20, 3), |(r, c, k)| (r * 20 + c + k) as u8);
-        let b = PixelBox {
-            x: 5,
-            y: 2,
-            width: 4,
-            height: 3,
-        };
-        let v = b.apply(frame.view()).unwrap();
-        assert_eq!(v.dim(), (3, 4, 3));
-        assert_eq!(v[[0, 0, 0]], frame[[2, 5, 0]]);
-        assert!(PixelBox {
-            x: 18,
-            y: 0,
-            width: 4,
-            height: 3
-        }
-        .apply(frame.view())
-        .is_err());
-        assert!(PixelBox {
-            x: 0,
-            y: 0,
-            width: 0,
-            height: 3
-        }
-        .apply(frame.view())
-        .is_err());
-    }
-}
-
 /// The default crop of the paper ("the tabletop area where task-relevant objects are
 /// located"): the bounding box, in the image of `camera`, of the workspace above the table
 /// (`scene::WORKSPACE_MIN..WORKSPACE_MAX`, widened by a block's width, from the table top to
@@ -124,5 +88,41 @@ pub fn table_box(camera: &crate::render::CameraModel) -> PixelBox {
         y: y0,
         width: x1 - x0,
         height: y1 - y0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array3;
+
+    #[test]
+    fn crop_takes_the_box_and_rejects_boxes_outside() {
+        let frame = Array3::from_shape_fn((10, 20, 3), |(r, c, k)| (r * 20 + c + k) as u8);
+        let b = PixelBox {
+            x: 5,
+            y: 2,
+            width: 4,
+            height: 3,
+        };
+        let v = b.apply(frame.view()).unwrap();
+        assert_eq!(v.dim(), (3, 4, 3));
+        assert_eq!(v[[0, 0, 0]], frame[[2, 5, 0]]);
+        assert!(PixelBox {
+            x: 18,
+            y: 0,
+            width: 4,
+            height: 3
+        }
+        .apply(frame.view())
+        .is_err());
+        assert!(PixelBox {
+            x: 0,
+            y: 0,
+            width: 0,
+            height: 3
+        }
+        .apply(frame.view())
+        .is_err());
     }
 }

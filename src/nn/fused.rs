@@ -560,7 +560,7 @@ impl Kernel for DepthwiseGradX {
         {
             // One task per (sample, channel block) plane.
             let mut sum_parts = partial.chunks_mut(g.block);
-            let parts: Vec<Mutex<(&mut [f32], Option<&mut [f32]>)>> = dx
+            let parts: Vec<Mutex<PlaneTask<'_>>> = dx
                 .chunks_mut(plane.max(1))
                 .map(|d| Mutex::new((d, sum_parts.next())))
                 .collect();
@@ -624,7 +624,7 @@ fn dx_plane<const B: usize>(
         let orow = &mut o[iy * w..(iy + 1) * w];
         for ky in 0..kh {
             let num = iy + g.pads[0];
-            if num < ky || (num - ky) % g.s[0] != 0 || (num - ky) / g.s[0] >= ho {
+            if num < ky || !(num - ky).is_multiple_of(g.s[0]) || (num - ky) / g.s[0] >= ho {
                 continue;
             }
             let oy = (num - ky) / g.s[0];
@@ -671,6 +671,9 @@ fn dx_plane<const B: usize>(
         out.copy_from_slice(&sums);
     }
 }
+
+/// One task's dx plane and where its channel sums go.
+type PlaneTask<'a> = (&'a mut [f32], Option<&'a mut [f32]>);
 
 /// What [`dx_plane`] applies to each finished row.
 struct Post<'a> {

@@ -83,8 +83,8 @@ impl QNetwork {
     /// Builds the network; `weights` overrides the backbone's default trunk weights
     /// (`Some` of a missing file is an error; ResNet-50 without weights is random).
     pub fn new(cfg: QNetConfig, weights: Option<&Path>) -> Result<Self> {
-        if cfg.height % 8 != 0
-            || cfg.width % 8 != 0
+        if !cfg.height.is_multiple_of(8)
+            || !cfg.width.is_multiple_of(8)
             || cfg.height < 32
             || cfg.width < 32
             || cfg.batch == 0

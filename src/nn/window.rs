@@ -213,7 +213,7 @@ impl Window {
         let mut size = [0; 2];
         for a in 0..2 {
             let e = field.axes[a];
-            if e.jump != 1 || full[a] % align != 0 {
+            if e.jump != 1 || !full[a].is_multiple_of(align) {
                 return None;
             }
             size[a] = (align..full[a])

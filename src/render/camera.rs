@@ -97,7 +97,7 @@ impl CameraModel {
         let (p, _) = self.project(world)?;
         let (u, v) = (p.x.floor(), p.y.floor());
         (u >= 0.0 && v >= 0.0 && (u as usize) < self.width && (v as usize) < self.height)
-            .then(|| (u as usize, v as usize))
+            .then_some((u as usize, v as usize))
     }
 
     /// The world point at continuous pixel coordinates `(u, v)` and optical-axis depth.
