@@ -124,6 +124,60 @@ fn windowed_equals_whole(place: bool) {
         "window {:?} of {h}x{w}: loss {lw}, worst relative gradient difference {worst:.2e}",
         window.size
     );
+    if place {
+        return;
+    }
+    // Control: the same crops moved by 4 pixels (off the stride-8 grid, the receptive field no
+    // longer inside) give a different loss or gradients, so the check above can fail.
+    let [sh, sw] = window.size;
+    let moved: Vec<(usize, usize)> = actions
+        .iter()
+        .map(|&a| {
+            let (oy, ox) = window.offset(a);
+            let shift = |o: usize, u: usize, s: usize, full: usize| {
+                if o >= 4 && u >= o - 4 && u < o - 4 + s {
+                    o - 4
+                } else if o + 4 + s <= full && u >= o + 4 {
+                    o + 4
+                } else {
+                    o
+                }
+            };
+            (shift(oy, a.0, sh, h), shift(ox, a.1, sw, w))
+        })
+        .collect();
+    assert!(moved
+        .iter()
+        .zip(&actions)
+        .any(|(&m, &a)| m != window.offset(a)));
+    let ci: Vec<Array3<u8>> = imgs
+        .iter()
+        .zip(&moved)
+        .map(|(f, &(oy, ox))| {
+            f.slice(ndarray::s![oy..oy + sh, ox..ox + sw, ..])
+                .to_owned()
+        })
+        .collect();
+    let cv: Vec<_> = ci.iter().map(|f| f.view()).collect();
+    let local: Vec<(usize, usize)> = actions
+        .iter()
+        .zip(&moved)
+        .map(|(&(r, c), &(oy, ox))| (r - oy, c - ox))
+        .collect();
+    let bad = crop_net.batch(&cv, None, &local, &targets).unwrap();
+    let (lb, gb) = grads(&crop_net, &bad);
+    let off = gw
+        .iter()
+        .zip(&gb)
+        .map(|((_, a), (_, b))| {
+            let d: Vec<f32> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+            norm(&d) / norm(a)
+        })
+        .fold(0f64, f64::max);
+    assert!(
+        off > 1e-3 || (lw - lb).abs() > 1e-3,
+        "moved crops should not match: loss {lb} vs {lw}, worst gradient difference {off:.2e}"
+    );
 }
 
 #[test]
