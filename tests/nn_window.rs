@@ -54,10 +54,13 @@ fn norm(a: &[f32]) -> f64 {
     a.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt()
 }
 
-fn windowed_equals_whole(place: bool) {
+fn windowed_equals_whole(place: bool, backbone: rmi::nn::backbone::BackboneKind) {
+    use rmi::nn::backbone::BackboneKind;
     let cfg = QNetConfig {
         batch: 8,
         place,
+        backbone,
+        pretrained: backbone == BackboneKind::EfficientNetLite0,
         ..QNetConfig::default()
     };
     let (h, w) = (cfg.height, cfg.width);
@@ -65,8 +68,14 @@ fn windowed_equals_whole(place: bool) {
     let window = net
         .window()
         .expect("the Lite0 Q-network has a training window");
+    // Lite0's field (46 + 56 pixels) fits 112x112 crops; ResNet-50's (65 + 58) 136x136.
+    let most = if backbone == BackboneKind::EfficientNetLite0 {
+        h / 2
+    } else {
+        3 * h / 4
+    };
     assert!(
-        window.size[0] <= h / 2 && window.size[1] <= w / 2,
+        window.size[0] <= most && window.size[1] <= most,
         "window {:?} of {h}x{w}",
         window.size
     );
@@ -124,7 +133,7 @@ fn windowed_equals_whole(place: bool) {
         "window {:?} of {h}x{w}: loss {lw}, worst relative gradient difference {worst:.2e}",
         window.size
     );
-    if place {
+    if place || backbone != BackboneKind::EfficientNetLite0 {
         return;
     }
     // Control: the same crops moved by 4 pixels (off the stride-8 grid, the receptive field no
@@ -182,12 +191,17 @@ fn windowed_equals_whole(place: bool) {
 
 #[test]
 fn pick_network_windows_give_the_whole_frame_loss_and_gradients() {
-    windowed_equals_whole(false);
+    windowed_equals_whole(false, rmi::nn::backbone::BackboneKind::EfficientNetLite0);
+}
+
+#[test]
+fn resnet50_pick_network_windows_give_the_whole_frame_loss_and_gradients() {
+    windowed_equals_whole(false, rmi::nn::backbone::BackboneKind::ResNet50);
 }
 
 #[test]
 fn place_network_windows_give_the_whole_frame_loss_and_gradients() {
-    windowed_equals_whole(true);
+    windowed_equals_whole(true, rmi::nn::backbone::BackboneKind::EfficientNetLite0);
 }
 
 #[test]
@@ -215,4 +229,40 @@ fn windowed_trainer_validates_the_whole_frames() {
         .batch(&net, &v, None, &[(0, 0), (256, 1)], &[0.0, 0.0])
         .unwrap_err();
     assert!(e.to_string().contains("(256, 1)"), "{e}");
+}
+
+#[test]
+fn resnet50_and_small_frames_plan_their_windows() {
+    use rmi::nn::backbone::BackboneKind;
+    let resnet = QNetwork::new(
+        QNetConfig {
+            backbone: BackboneKind::ResNet50,
+            batch: 1,
+            pretrained: false,
+            ..QNetConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    let w = resnet
+        .window()
+        .expect("ResNet-50 to stride 8 has a window at 256x256");
+    eprintln!("ResNet-50 window {:?}, field {:?}", w.size, w.field);
+    assert!(w.size[0] < 256 && w.size[0] % 8 == 0, "{w:?}");
+    // The Lite0 field is wider than a 64x64 frame allows a crop of: whole frames.
+    let small = QNetwork::new(
+        QNetConfig {
+            height: 64,
+            width: 64,
+            batch: 1,
+            ..QNetConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    assert_eq!(small.window(), None);
+    let tr = small
+        .windowed_trainer(1e-3, &SessionOptions::default())
+        .unwrap();
+    assert!(tr.window().is_none());
 }
