@@ -168,3 +168,144 @@ fn bad_attributes_and_shapes_are_refused_by_name() {
         .unwrap_err();
     assert!(e.to_string().contains("ReluGrad"), "{e}");
 }
+
+#[test]
+fn depthwise_input_gradient_refuses_inconsistent_sizes_by_name() {
+    // A 3x3 stride-2 conv of a 10x10 input gives 5x5, not the 4x4 dy fed here.
+    let attrs = |size: i64| {
+        vec![
+            AttributeProto::ints("kernel_shape", &[3, 3]),
+            AttributeProto::ints("strides", &[2, 2]),
+            AttributeProto::ints("pads", &[0, 0, 1, 1]),
+            AttributeProto::int("block", 8),
+            AttributeProto::int("channels", 5),
+            AttributeProto::ints("size", &[size, size]),
+        ]
+    };
+    let bytes = model(
+        "DepthwiseGradX",
+        &[("dy", &[1, 8, 4, 4]), ("w", &[5, 1, 3, 3])],
+        attrs(10),
+    );
+    let mut m = Model::load(&bytes, &SessionOptions::default()).unwrap();
+    let dy = tensor_f32(&[1, 8, 4, 4], vec![1.0; 128]).unwrap();
+    let w = tensor_f32(&[5, 1, 3, 3], vec![1.0; 45]).unwrap();
+    let e = m
+        .run(vec![("dy".into(), &dy), ("w".into(), &w)])
+        .unwrap_err();
+    assert!(e.to_string().contains("DepthwiseGradX: dy is 4x4"), "{e}");
+    // With the size that gives 4x4 it runs; a weight of the wrong shape is named.
+    let bytes = model(
+        "DepthwiseGradX",
+        &[("dy", &[1, 8, 4, 4]), ("w", &[4, 1, 3, 3])],
+        attrs(8),
+    );
+    let mut m = Model::load(&bytes, &SessionOptions::default()).unwrap();
+    let w4 = tensor_f32(&[4, 1, 3, 3], vec![1.0; 36]).unwrap();
+    let e = m
+        .run(vec![("dy".into(), &dy), ("w".into(), &w4)])
+        .unwrap_err();
+    assert!(e.to_string().contains("w has shape"), "{e}");
+    // A block size the kernel is not compiled for is refused when the session is made.
+    let mut bad = attrs(8);
+    bad[3] = AttributeProto::int("block", 4);
+    let bytes = model(
+        "DepthwiseGradX",
+        &[("dy", &[1, 8, 4, 4]), ("w", &[5, 1, 3, 3])],
+        bad,
+    );
+    let e = Model::load(&bytes, &SessionOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("block 4"), "{e}");
+}
+
+#[test]
+fn depthwise_input_gradient_matches_its_definition() {
+    // dx[c, iy, ix] = sum over taps with iy = 2 oy + ky - pt, ix = 2 ox + kx - pl of
+    // dy[c, oy, ox] w[c, ky, kx]; 5 logical channels in one block of 8, 5x5 kernel, pads
+    // (1, 1, 2, 2) on a 8x8 input (TF-same), then masked by a ReLU6 output y.
+    let (b, c, k, s, h) = (8usize, 5usize, 5usize, 2usize, 8usize);
+    let (pt, pl) = (1usize, 1usize);
+    let ho = 4;
+    let dyv: Vec<f32> = (0..b * ho * ho)
+        .map(|i| ((i * 7) % 11) as f32 - 5.0)
+        .collect();
+    let wv: Vec<f32> = (0..c * k * k)
+        .map(|i| ((i * 5) % 9) as f32 * 0.25 - 1.0)
+        .collect();
+    let yv: Vec<f32> = (0..b * h * h).map(|i| ((i * 3) % 8) as f32).collect();
+    let mut want = vec![0f32; b * h * h];
+    for ch in 0..c {
+        for oy in 0..ho {
+            for ox in 0..ho {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        let (iy, ix) = (
+                            (s * oy + ky) as i64 - pt as i64,
+                            (s * ox + kx) as i64 - pl as i64,
+                        );
+                        if iy < 0 || ix < 0 || iy >= h as i64 || ix >= h as i64 {
+                            continue;
+                        }
+                        let (iy, ix) = (iy as usize, ix as usize);
+                        want[(iy * h + ix) * b + ch] +=
+                            dyv[(oy * ho + ox) * b + ch] * wv[(ch * k + ky) * k + kx];
+                    }
+                }
+            }
+        }
+    }
+    for (o, y) in want.iter_mut().zip(&yv) {
+        *o *= if *y > 0.0 && *y < 6.0 { 1.0 } else { 0.0 };
+    }
+    let mut sums = vec![0f32; c];
+    for (i, v) in want.iter().enumerate() {
+        if i % b < c {
+            sums[i % b] += v;
+        }
+    }
+    let attrs = vec![
+        AttributeProto::ints("kernel_shape", &[k as i64, k as i64]),
+        AttributeProto::ints("strides", &[s as i64, s as i64]),
+        AttributeProto::ints("pads", &[1, 1, 2, 2]),
+        AttributeProto::int("block", b as i64),
+        AttributeProto::int("channels", c as i64),
+        AttributeProto::ints("size", &[h as i64, h as i64]),
+        AttributeProto::float("max", 6.0),
+    ];
+    let mut proto = ModelProto::from_bytes(&model(
+        "DepthwiseGradX",
+        &[
+            ("dy", &[1, 8, 4, 4]),
+            ("w", &[5, 1, 5, 5]),
+            ("y", &[1, 8, 8, 8]),
+        ],
+        attrs,
+    ))
+    .unwrap();
+    let g = proto.graph.as_mut().unwrap();
+    g.output[0] = ValueInfoProto::tensor("out", data_type::FLOAT, &[Ok(1), Ok(8), Ok(8), Ok(8)]);
+    g.node[0].output.push("sums".into());
+    g.output.push(ValueInfoProto::tensor(
+        "sums",
+        data_type::FLOAT,
+        &[Ok(c as i64)],
+    ));
+    let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();
+    let (dy, w, y) = (
+        tensor_f32(&[1, 8, 4, 4], dyv).unwrap(),
+        tensor_f32(&[5, 1, 5, 5], wv).unwrap(),
+        tensor_f32(&[1, 8, 8, 8], yv).unwrap(),
+    );
+    let out = m
+        .run(vec![("dy".into(), &dy), ("w".into(), &w), ("y".into(), &y)])
+        .unwrap();
+    let (shape, got) = read_f32(&out["out"]).unwrap();
+    assert_eq!(shape, [1, 8, 8, 8]);
+    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+        assert!((g - w).abs() < 1e-4, "dx[{i}] = {g}, want {w}");
+    }
+    let (_, s) = read_f32(&out["sums"]).unwrap();
+    for (g, w) in s.iter().zip(&sums) {
+        assert!((g - w).abs() < 1e-3, "sums {s:?} vs {sums:?}");
+    }
+}

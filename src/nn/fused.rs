@@ -3,10 +3,12 @@
 //! ONNX has no op for "the gradient where 0 < y < 6": in standard ops a ReLU6 backward mask is
 //! Greater, Less, And, Cast and Mul, five passes over an activation-sized tensor (ONNX Runtime's
 //! Cast is single-threaded), and a bias gradient over a blocked tensor is two ReduceSums and
-//! three reshapes. These kernels, registered with every session rmi opens, do each in one multi-threaded pass (ONNX Runtime's own
-//! intra-op thread pool, through `KernelContext_ParallelFor`). They are used only by the NCHWc
-//! lowering ([`super::nchwc`]) of the graphs a [`super::train::Trainer`] runs; exported
-//! training graphs stay standard ONNX.
+//! three reshapes. These kernels, registered with every session rmi opens, do each in one
+//! multi-threaded pass (ONNX Runtime's own intra-op thread pool, through
+//! `KernelContext_ParallelFor`). They are used only by the NCHWc lowering ([`super::nchwc`])
+//! of the graphs a [`super::train::Trainer`] runs; exported training graphs stay standard ONNX.
+//! Written here rather than taken from a crate: no crate offers ONNX Runtime kernels, and each
+//! is a loop over the blocked layout that the compiler vectorises (no `unsafe`).
 //!
 //! - `ai.rmi.ReluGrad(dy, y) -> dx [, s]`, attribute `max` (optional): dx = dy * [y > 0]
 //!   (ReLU), or dy * [0 < y < max] (ReLU6 with `max` = 6): the mask multiplies, so a NaN in dy
@@ -15,13 +17,13 @@
 //! - `ai.rmi.ChannelSum(x) -> s`, attributes `block` B and `channels` c: for x of shape
 //!   (N, Cp, H, W) in the blocked memory order [N][Cp/B][H][W][B], s[k] = sum over n, h, w of
 //!   channel k < c.
-//! - `ai.rmi.DepthwiseGradX(dy, w) -> dx`: the input gradient of a strided depthwise conv
-//!   (attributes `kernel_shape`, `strides`, `pads` as the forward conv's, `block`, `channels`
-//!   and the input's `size` [H, W]) from blocked dy to blocked dx, w in its logical
-//!   (C, 1, kh, kw) layout. With a third input y and a second output it also applies the
-//!   mask of the ReLU (attribute `max`: ReLU6) that produced the conv's input and sums the
-//!   result per channel, as `ReluGrad` would. In ONNX Runtime's kernels it is a stride-1 conv over dy
-//!   zero-inserted by a single-threaded Pad: s^2 times the multiply-adds and a pass over an
+//! - `ai.rmi.DepthwiseGradX(dy, w [, y]) -> dx [, s]`: the input gradient of a strided
+//!   depthwise conv (attributes `kernel_shape`, `strides`, `pads` as the forward conv's,
+//!   `block`, `channels` and the input's `size` [H, W]) from blocked dy to blocked dx, w in
+//!   its logical (C, 1, kh, kw) layout. With y it also applies the mask of the ReLU (attribute
+//!   `max`: ReLU6) that produced the conv's input, and with a second output sums the result
+//!   per channel, as `ReluGrad` would. In ONNX Runtime's kernels it is a stride-1 conv over
+//!   dy zero-inserted by a single-threaded Pad: s^2 times the multiply-adds and a pass over an
 //!   s^2-size tensor. (Stride-1 input gradients and all depthwise weight gradients stay on
 //!   ONNX Runtime's blocked convs, which measured faster than this portable Rust.)
 use std::sync::{Mutex, MutexGuard};
@@ -129,9 +131,8 @@ impl Operator for ReluGradOp {
         if let Some(d) = known_dims(ctx, 0) {
             ctx.set_output(0, &f32_type(d))?;
         }
-        if let Ok(c) = ctx.attr::<i64>("channels") {
-            ctx.set_output(1, &f32_type(vec![c]))?;
-        }
+        // (The optional sums output is left to the kernel: the shape-inference context does not
+        // say whether a node has it, and typing a missing output aborts ONNX Runtime.)
         Ok(())
     }
 }
@@ -449,10 +450,7 @@ impl Operator for DepthwiseGradXOp {
                 ctx.set_output(0, &f32_type(vec![d[0], d[1], h, w]))?;
             }
         }
-        if let Ok(c) = ctx.attr::<i64>("channels") {
-            ctx.set_output(1, &f32_type(vec![c]))?;
-        }
-        Ok(())
+        Ok(()) // (the optional sums output as in ReluGrad)
     }
 
     fn create_kernel<'a>(&self, k: &KernelContext<'a>) -> ort::Result<DepthwiseGradX> {
@@ -526,10 +524,12 @@ impl Kernel for DepthwiseGradX {
             )));
         }
         if g.out_size() != Some([ho, wo]) {
+            let gives = g
+                .out_size()
+                .map_or("no output".to_string(), |[a, b]| format!("{a}x{b}"));
             return Err(err(format!(
-                "dy is {ho}x{wo} but the conv of a {:?} input gives {:?}",
-                g.size,
-                g.out_size()
+                "dy is {ho}x{wo} but the conv of a {}x{} input gives {gives}",
+                g.size[0], g.size[1]
             )));
         }
         let want = [g.channels as i64, 1, g.k[0] as i64, g.k[1] as i64];

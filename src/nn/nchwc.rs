@@ -355,7 +355,10 @@ impl Emitter<'_> {
             n.domain == fused
                 && n.output.len() == 1
                 && n.output[0] == dy
-                && (n.op_type == "ReluGrad" || n.op_type == "DepthwiseGradX" && n.input.len() == 3)
+                && (n.op_type == "ReluGrad"
+                    || n.op_type == "DepthwiseGradX"
+                        && n.input.len() == 3
+                        && n.attribute.iter().any(|a| a.name == "channels" && a.i == c))
         }) {
             let sums = format!("{dy}_sums");
             n.output.push(sums.clone());
