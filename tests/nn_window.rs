@@ -266,3 +266,63 @@ fn resnet50_and_small_frames_plan_their_windows() {
         .unwrap();
     assert!(tr.window().is_none());
 }
+
+#[test]
+fn windowed_training_fits_a_batch_and_the_whole_frame_network_sees_it() {
+    let cfg = QNetConfig {
+        batch: 4,
+        hidden: 32,
+        ..QNetConfig::default()
+    };
+    let (h, w) = (cfg.height, cfg.width);
+    let mut net = QNetwork::new(cfg, None).unwrap();
+    let imgs = frames(4, h, w, 5);
+    let views: Vec<_> = imgs.iter().map(|a| a.view()).collect();
+    let actions = [(5, 9), (140, 250), (255, 0), (90, 133)];
+    let targets = [1.5f32, -0.5, 0.25, 2.0];
+    let mut tr = net
+        .windowed_trainer(1e-3, &SessionOptions::default())
+        .unwrap();
+    assert!(tr.window().is_some());
+    let first = tr.step(&net, &views, None, &actions, &targets).unwrap();
+    let mut last = first;
+    for _ in 0..300 {
+        last = tr.step(&net, &views, None, &actions, &targets).unwrap();
+        if last < first / 100.0 {
+            break;
+        }
+    }
+    let steps = tr.trainer().steps();
+    eprintln!("windowed TD loss {first:.4} -> {last:.6} in {steps} steps");
+    assert!(
+        last < first / 100.0,
+        "loss fell only from {first} to {last} in {steps} steps"
+    );
+    // The trained parameters, written back into the whole-frame network, give its Q map the
+    // trained values at the actions' pixels.
+    tr.trainer().write_back(net.graph_mut()).unwrap();
+    let mut fwd = net.forward_model(&SessionOptions::default()).unwrap();
+    let batch = net.batch(&views, None, &actions, &targets).unwrap();
+    let image = &batch
+        .iter()
+        .find(|(k, _)| k == rmi::nn::qnet::IMAGE)
+        .unwrap()
+        .1;
+    let out = fwd
+        .run(vec![(rmi::nn::qnet::IMAGE.to_string(), image)])
+        .unwrap();
+    let (shape, q) = rmi::nn::qnet::q_map(&out).unwrap();
+    assert_eq!(shape, [4, h, w]);
+    let mut mse = 0.0;
+    for (i, (&(r, c), &t)) in actions.iter().zip(&targets).enumerate() {
+        let v = q[(i * h + r) * w + c];
+        mse += ((v - t) as f64).powi(2) / 4.0;
+    }
+    // Huber below 1 is half the squared error; the written-back parameters are one step past
+    // the last loss reported, so the frame network's loss is at most about that.
+    let whole = 0.5 * mse;
+    assert!(
+        whole < first as f64 / 50.0 && whole <= last as f64 + 1e-3,
+        "whole-frame loss {whole:.6} after windowed losses {first:.4} -> {last:.6}"
+    );
+}
