@@ -318,12 +318,17 @@ fn windowed_training_fits_a_batch_and_the_whole_frame_network_sees_it() {
         let v = q[(i * h + r) * w + c];
         mse += ((v - t) as f64).powi(2) / 4.0;
     }
-    // Huber below 1 is half the squared error. (The written-back parameters are one Adam
-    // step past the last loss reported, which can move it either way by some percent.)
+    // Huber below 1 is half the squared error: the whole-frame loss at the written-back
+    // parameters is the loss the next windowed step reports (before it updates them).
     let whole = 0.5 * mse;
-    eprintln!("whole-frame TD loss after write-back {whole:.6}");
+    let windowed = tr.step(&net, &views, None, &actions, &targets).unwrap() as f64;
+    eprintln!("at the trained parameters: whole-frame TD loss {whole:.6}, windowed {windowed:.6}");
     assert!(
         whole < first as f64 / 50.0,
-        "whole-frame loss {whole:.6} after windowed losses {first:.4} -> {last:.6}"
+        "whole-frame loss {whole:.6} (first {first:.4})"
+    );
+    assert!(
+        (whole - windowed).abs() <= 1e-4 * windowed + 1e-7,
+        "whole-frame loss {whole:.7} vs windowed {windowed:.7}"
     );
 }
