@@ -7,11 +7,14 @@
 //! - [`autodiff`]: reverse-mode differentiation over a builder graph plus Adam, emitted as
 //!   ordinary ONNX ops, so that one training step is one plain ONNX model ([`train`] runs it);
 //! - [`nchwc`]: the same step lowered to ONNX Runtime's blocked-channel CPU kernels (what a
-//!   [`train::Trainer`] runs where they exist);
+//!   [`train::Trainer`] runs where they exist), with [`fused`], rmi's own kernels for what
+//!   ONNX has no op for (ReLU masks with bias sums, strided depthwise input gradients);
 //! - [`torch`]: PyTorch checkpoints (legacy and zip formats) read without torch;
 //! - [`backbone`]: EfficientNet-Lite0 (ImageNet weights) and ResNet-50 (torchvision layout);
 //! - [`embedder`]: the image embedder phi(s) used by reward machine inference;
 //! - [`qnet`]: the fully-convolutional Q-network of the paper and its training graph;
+//! - [`window`]: receptive fields through a graph and the training windows they allow (the
+//!   Q-network's one-pixel TD loss trained exactly on crops around each action);
 //! - [`reference`]: a float64 interpreter of builder graphs, the oracle of gradient checks.
 //!
 //! A training step is one ONNX model run by the ordinary inference library:

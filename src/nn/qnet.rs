@@ -204,7 +204,8 @@ impl QNetwork {
         Model::load(&g.to_onnx()?.to_bytes(), opts)
     }
 
-    /// A trainer of all trainable parameters with Adam.
+    /// A trainer of all trainable parameters with Adam, on whole frames (the same steps cost
+    /// a quarter or less on training windows: [`QNetwork::windowed_trainer`]).
     pub fn trainer(&self, lr: f32, opts: &SessionOptions) -> Result<Trainer> {
         Trainer::new(
             &self.graph,
