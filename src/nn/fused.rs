@@ -10,12 +10,12 @@
 //! Written here rather than taken from a crate: no crate offers ONNX Runtime kernels, and each
 //! is a loop over the blocked layout that the compiler vectorises (no `unsafe`).
 //!
-//! - `ai.rmi.ReluGrad(dy, y) -> dx [, s]`, attribute `max` (optional): dx = dy * [y > 0]
-//!   (ReLU), or dy * [0 < y < max] (ReLU6 with `max` = 6): the mask multiplies, so a NaN in dy
+//! - `ai.rmi.ReluGrad(dy, y) -> dx [, s]`, attribute `max` (optional): dx = dy * (y > 0)
+//!   (ReLU), or dy * (0 < y < max) (ReLU6 with `max` = 6): the mask multiplies, so a NaN in dy
 //!   stays NaN as in the standard-op rule. With a second output and attributes `block` and
 //!   `channels`, also dx's channel sums as `ChannelSum` gives them (a bias gradient).
 //! - `ai.rmi.ChannelSum(x) -> s`, attributes `block` B and `channels` c: for x of shape
-//!   (N, Cp, H, W) in the blocked memory order [N][Cp/B][H][W][B], s[k] = sum over n, h, w of
+//!   (N, Cp, H, W) in the blocked memory order `[N][Cp/B][H][W][B]`, `s[k]` = sum over n, h, w of
 //!   channel k < c.
 //! - `ai.rmi.DepthwiseGradX(dy, w [, y]) -> dx [, s]`: the input gradient of a strided
 //!   depthwise conv (attributes `kernel_shape`, `strides`, `pads` as the forward conv's,
@@ -587,7 +587,7 @@ impl Kernel for DepthwiseGradX {
     }
 }
 
-/// w (C, 1, kh, kw) as [C/B blocks][taps][B lanes], lanes past C zero.
+/// w (C, 1, kh, kw) as `[C/B blocks][taps][B lanes]`, lanes past C zero.
 fn lane_weights(w: &[f32], g: Depthwise, cp: usize) -> Vec<f32> {
     let (taps, b) = (g.taps(), g.block);
     let mut out = vec![0f32; cp * taps];

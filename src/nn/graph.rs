@@ -120,7 +120,7 @@ pub enum Op {
     Reshape { shape: Vec<i64> },
     /// `Transpose`.
     Transpose { perm: Vec<i64> },
-    /// Per-sample `GatherND`: data (N, ...), indices (N, k) int64 index data[n][idx[n]].
+    /// Per-sample `GatherND`: data (N, ...), indices (N, k) int64 index `data[n][idx[n]]`.
     GatherNd,
     /// Mean Huber loss of pred (N) against target (N).
     Huber { delta: f32 },

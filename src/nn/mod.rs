@@ -15,7 +15,7 @@
 //! - [`qnet`]: the fully-convolutional Q-network of the paper and its training graph;
 //! - [`window`]: receptive fields through a graph and the training windows they allow (the
 //!   Q-network's one-pixel TD loss trained exactly on crops around each action);
-//! - [`reference`]: a float64 interpreter of builder graphs, the oracle of gradient checks.
+//! - [`reference`](mod@reference): a float64 interpreter of builder graphs, the oracle of gradient checks.
 //!
 //! A training step is one ONNX model run by the ordinary inference library:
 //!

@@ -8,7 +8,7 @@
 //! the graph every step, and the backward pass in the blocked layout too:
 //! - activations of the trunk stay blocked: a tensor of logical shape (N, C, H, W) is stored as
 //!   (N, Cp, H, W) with Cp = C rounded up to the block size B and memory order
-//!   [N][Cp/B][H][W][B]; padded channels hold zeros. Reshaping it to (N, Cp/B, H, W, B) gives
+//!   `[N][Cp/B][H][W][B]`; padded channels hold zeros. Reshaping it to (N, Cp/B, H, W, B) gives
 //!   the same memory a standard 5-D view, which is how spatial ops are written on it.
 //! - filters: OIHWBo for depthwise convs and convs with a plain NCHW input (the stem),
 //!   OIHWBiBo otherwise (the layouts of ONNX Runtime's NCHWc transformer, `mlas/lib/reorder.cpp`).
