@@ -57,7 +57,6 @@ fn grads(net: &QNetwork, kernels: Kernels) -> (f32, Vec<(String, Vec<f32>)>) {
         Kernels::Portable => assert_eq!(uses_nchwc, 0),
         Kernels::Blocked(_) => assert!(uses_nchwc > 10, "only {uses_nchwc} NCHWc nodes"),
     }
-    let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();
     let cfg = net.config();
     let (h, w) = (cfg.height, cfg.width);
     let imgs = frames(cfg.batch, h, w, 0);
@@ -71,31 +70,7 @@ fn grads(net: &QNetwork, kernels: Kernels) -> (f32, Vec<(String, Vec<f32>)>) {
     let batch = net
         .batch(&iv, cfg.place.then_some(&gv[..]), &actions, &targets)
         .unwrap();
-    let params: Vec<(String, DynValue)> = net
-        .trainable()
-        .iter()
-        .map(|&p| {
-            let v = g.value(p).unwrap();
-            (
-                g.name(p).to_string(),
-                tensor_f32(&v.shape, v.data.clone()).unwrap(),
-            )
-        })
-        .collect();
-    let mut ins: Vec<(String, &DynValue)> = batch.iter().map(|(k, v)| (k.clone(), v)).collect();
-    ins.extend(params.iter().map(|(k, v)| (k.clone(), v)));
-    let out = m.run(ins).unwrap();
-    let loss = read_f32(&out[LOSS]).unwrap().1[0];
-    let gs = net
-        .trainable()
-        .iter()
-        .map(|&p| {
-            let n = g.name(p).to_string();
-            let d = read_f32(&out[&grad_name(&n)]).unwrap().1;
-            (n, d)
-        })
-        .collect();
-    (loss, gs)
+    nn_util::q_loss_and_grads(net, &proto, &batch)
 }
 
 /// The Euclidean distance of two vectors (`|a|` when `b` is empty).

@@ -2,12 +2,14 @@
 //! `WindowedTrainer` feeds equal those computed on whole 256x256 frames, for actions at the
 //! frame's corners, edges and inside, for the pick and the place networks.
 
+mod nn_util;
+
 use ndarray::Array3;
 use ort::value::DynValue;
-use rmi::nn::autodiff::{grad_name, gradient_model_with, LOSS};
+use rmi::nn::autodiff::gradient_model_with;
 use rmi::nn::nchwc::Kernels;
 use rmi::nn::qnet::{QNetConfig, QNetwork};
-use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
+use rmi::nn::runtime::SessionOptions;
 
 fn frames(n: usize, h: usize, w: usize, seed: usize) -> Vec<Array3<u8>> {
     (0..n)
@@ -21,33 +23,9 @@ fn frames(n: usize, h: usize, w: usize, seed: usize) -> Vec<Array3<u8>> {
 
 /// Loss and gradients by parameter name of `net`'s gradient model on named inputs.
 fn grads(net: &QNetwork, batch: &[(String, DynValue)]) -> (f32, Vec<(String, Vec<f32>)>) {
-    let g = net.graph();
-    let proto = gradient_model_with(g, net.loss(), net.trainable(), Kernels::auto()).unwrap();
-    let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();
-    let params: Vec<(String, DynValue)> = net
-        .trainable()
-        .iter()
-        .map(|&p| {
-            let v = g.value(p).unwrap();
-            (
-                g.name(p).to_string(),
-                tensor_f32(&v.shape, v.data.clone()).unwrap(),
-            )
-        })
-        .collect();
-    let mut ins: Vec<(String, &DynValue)> = batch.iter().map(|(k, v)| (k.clone(), v)).collect();
-    ins.extend(params.iter().map(|(k, v)| (k.clone(), v)));
-    let out = m.run(ins).unwrap();
-    let loss = read_f32(&out[LOSS]).unwrap().1[0];
-    let gs = net
-        .trainable()
-        .iter()
-        .map(|&p| {
-            let n = g.name(p).to_string();
-            (n.clone(), read_f32(&out[&grad_name(&n)]).unwrap().1)
-        })
-        .collect();
-    (loss, gs)
+    let proto =
+        gradient_model_with(net.graph(), net.loss(), net.trainable(), Kernels::auto()).unwrap();
+    nn_util::q_loss_and_grads(net, &proto, batch)
 }
 
 fn norm(a: &[f32]) -> f64 {

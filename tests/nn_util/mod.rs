@@ -37,3 +37,42 @@ pub fn rand_vec(seed: u64, n: usize) -> Vec<f32> {
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (0..n).map(|_| r.random_range(-1.0f32..1.0)).collect()
 }
+
+/// Loss and gradients (by parameter name, in `net.trainable()` order) of the Q-network's
+/// gradient model on `kernels`, fed `batch` and the parameters' current values.
+pub fn q_loss_and_grads(
+    net: &rmi::nn::qnet::QNetwork,
+    proto: &rmi::nn::onnx::ModelProto,
+    batch: &[(String, ort::value::DynValue)],
+) -> (f32, Vec<(String, Vec<f32>)>) {
+    use rmi::nn::autodiff::{grad_name, LOSS};
+    use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
+    let g = net.graph();
+    let mut m = Model::load(&proto.to_bytes(), &SessionOptions::default()).unwrap();
+    let params: Vec<(String, ort::value::DynValue)> = net
+        .trainable()
+        .iter()
+        .map(|&p| {
+            let v = g.value(p).unwrap();
+            (
+                g.name(p).to_string(),
+                tensor_f32(&v.shape, v.data.clone()).unwrap(),
+            )
+        })
+        .collect();
+    let mut ins: Vec<(String, &ort::value::DynValue)> =
+        batch.iter().map(|(k, v)| (k.clone(), v)).collect();
+    ins.extend(params.iter().map(|(k, v)| (k.clone(), v)));
+    let out = m.run(ins).unwrap();
+    let loss = read_f32(&out[LOSS]).unwrap().1[0];
+    let grads = net
+        .trainable()
+        .iter()
+        .map(|&p| {
+            let n = g.name(p).to_string();
+            let d = read_f32(&out[&grad_name(&n)]).unwrap().1;
+            (n, d)
+        })
+        .collect();
+    (loss, grads)
+}
