@@ -228,6 +228,25 @@ impl QNetwork {
     /// A trainer whose steps run on training windows ([`QNetwork::window`]) instead of whole
     /// frames: the same loss and gradients (to float rounding) for a fraction of the cost.
     /// Without a window it trains on whole frames.
+    ///
+    /// ```no_run
+    /// use ndarray::Array3;
+    /// use rmi::nn::qnet::{QNetConfig, QNetwork};
+    /// use rmi::nn::runtime::SessionOptions;
+    ///
+    /// # fn main() -> rmi::Result<()> {
+    /// let cfg = QNetConfig { batch: 2, ..QNetConfig::default() }; // 256x256, Lite0
+    /// let mut net = QNetwork::new(cfg, None)?;
+    /// let mut tr = net.windowed_trainer(1e-4, &SessionOptions::default())?;
+    /// let frames = vec![Array3::<u8>::zeros((256, 256, 3)); 2];
+    /// let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+    /// // Executed pick pixels (row, column) and their TD targets r + gamma max Q'.
+    /// let loss = tr.step(&net, &views, None, &[(10, 200), (128, 5)], &[1.0, 0.0])?;
+    /// println!("TD loss {loss}, window {:?}", tr.window().map(|w| w.size));
+    /// tr.trainer().write_back(net.graph_mut())?; // the frame network for acting
+    /// # Ok(())
+    /// # }
+    /// ```
     pub fn windowed_trainer(&self, lr: f32, opts: &SessionOptions) -> Result<WindowedTrainer> {
         let Some(window) = self.window() else {
             return Ok(WindowedTrainer {
