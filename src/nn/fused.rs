@@ -48,8 +48,10 @@ pub(crate) fn domain() -> ort::Result<OperatorDomain> {
         .add(DepthwiseGradXOp)
 }
 
-/// Block sizes the depthwise kernel is compiled for (those ONNX Runtime's NCHWc uses).
-pub(crate) const DEPTHWISE_BLOCKS: [i64; 2] = [8, 16];
+/// The channel block sizes these kernels are compiled for: those of ONNX Runtime's NCHWc
+/// kernels (8 with AVX2, 16 with AVX-512); the lowering runs only on these
+/// ([`super::nchwc::block_size`]).
+pub(crate) const BLOCKS: [i64; 2] = [8, 16];
 
 /// A float tensor type of the given dims (-1: unknown) for shape inference.
 fn f32_type(dims: Vec<i64>) -> ValueType {
@@ -197,6 +199,8 @@ impl Kernel for ReluGrad {
 struct Blocks {
     n: usize,
     cp: usize,
+    h: usize,
+    w: usize,
     /// Elements of one (sample, channel block) plane: H W B.
     plane: usize,
 }
@@ -217,6 +221,8 @@ impl Blocks {
         Ok(Blocks {
             n,
             cp,
+            h,
+            w,
             plane: h * w * b,
         })
     }
@@ -228,6 +234,16 @@ fn positive(v: i64, op: &str, name: &str) -> ort::Result<usize> {
             "{DOMAIN}.{op}: attribute {name} must be a positive integer"
         ))
     })
+}
+
+/// A required positive integer attribute of node `op`.
+fn positive_attr(k: &KernelContext<'_>, op: &str, name: &str) -> ort::Result<usize> {
+    let v = k.get::<i64>(name).ok_or_else(|| {
+        ort::Error::new(format!(
+            "{DOMAIN}.{op}: attribute {name} must be a positive integer"
+        ))
+    })?;
+    positive(v, op, name)
 }
 
 /// Output `idx` = the first `c` channels of the per-sample partial sums (N rows of Cp).
@@ -289,18 +305,9 @@ impl Operator for ChannelSumOp {
     }
 
     fn create_kernel<'a>(&self, k: &KernelContext<'a>) -> ort::Result<ChannelSum> {
-        let attr = |name: &str| {
-            k.get::<i64>(name)
-                .ok_or_else(|| {
-                    ort::Error::new(format!(
-                        "{DOMAIN}.ChannelSum: attribute {name} must be a positive integer"
-                    ))
-                })
-                .and_then(|v| positive(v, "ChannelSum", name))
-        };
         Ok(ChannelSum {
-            block: attr("block")?,
-            channels: attr("channels")?,
+            block: positive_attr(k, "ChannelSum", "block")?,
+            channels: positive_attr(k, "ChannelSum", "channels")?,
         })
     }
 }
@@ -465,23 +472,16 @@ impl Operator for DepthwiseGradXOp {
             }
             Ok(v)
         };
-        let int = |name: &str| {
-            k.get::<i64>(name)
-                .ok_or_else(|| {
-                    ort::Error::new(format!("{DOMAIN}.{op}: attribute {name} is missing"))
-                })
-                .and_then(|v| positive(v, op, name))
-        };
         let (kk, st, pads, size) = (
             ints("kernel_shape", 2)?,
             ints("strides", 2)?,
             ints("pads", 4)?,
             ints("size", 2)?,
         );
-        let block = int("block")?;
-        if !DEPTHWISE_BLOCKS.contains(&(block as i64)) {
+        let block = positive_attr(k, op, "block")?;
+        if !BLOCKS.contains(&(block as i64)) {
             return Err(ort::Error::new(format!(
-                "{DOMAIN}.{op}: block {block} is not one of {DEPTHWISE_BLOCKS:?}"
+                "{DOMAIN}.{op}: block {block} is not one of {BLOCKS:?}"
             )));
         }
         if kk.contains(&0) || st.contains(&0) {
@@ -495,7 +495,7 @@ impl Operator for DepthwiseGradXOp {
                 s: [st[0], st[1]],
                 pads: [pads[0], pads[1], pads[2], pads[3]],
                 block,
-                channels: int("channels")?,
+                channels: positive_attr(k, op, "channels")?,
                 size: [size[0], size[1]],
             },
             max: k.get::<f32>("max"),
@@ -513,16 +513,13 @@ impl Kernel for DepthwiseGradX {
         );
         let (dshape, dy) = dy.try_extract_tensor::<f32>()?;
         let (wshape, w) = w.try_extract_tensor::<f32>()?;
-        let dims: Vec<usize> = dshape.iter().map(|&d| d.max(0) as usize).collect();
-        let [n, cp, ho, wo] = dims[..] else {
-            return Err(err(format!("dy must be 4-D, got {dshape:?}")));
-        };
-        if cp % g.block != 0 || g.channels > cp {
-            return Err(err(format!(
-                "dy's {cp} channels are not whole blocks of {} holding {}",
-                g.block, g.channels
-            )));
-        }
+        let Blocks {
+            n,
+            cp,
+            h: ho,
+            w: wo,
+            plane: dplane,
+        } = Blocks::of(dshape, g.block, g.channels, "DepthwiseGradX")?;
         if g.out_size() != Some([ho, wo]) {
             let gives = g
                 .out_size()
@@ -542,7 +539,7 @@ impl Kernel for DepthwiseGradX {
             .output(0, vec![n as i64, cp as i64, h as i64, wd as i64])?
             .ok_or_else(|| err("no output".into()))?;
         let (_, dx) = out.try_extract_tensor_mut::<f32>()?;
-        let (plane, dplane, cb) = (h * wd * g.block, ho * wo * g.block, cp / g.block);
+        let (plane, cb) = (h * wd * g.block, cp / g.block);
         let y = ctx.input(2)?;
         let y = match &y {
             Some(v) => {

@@ -78,7 +78,8 @@ impl Kernels {
 static BLOCK: OnceLock<Option<i64>> = OnceLock::new();
 
 /// The NCHWc block size of this process's ONNX Runtime (8 with AVX2, 16 with AVX-512), or
-/// `None` when its CPU provider has no NCHWc kernels. Measured, not guessed: a `ReorderInput`
+/// `None` when its CPU provider has no NCHWc kernels (or a block size rmi's fused kernels
+/// are not compiled for, [`super::fused::BLOCKS`]). Measured, not guessed: a `ReorderInput`
 /// of a 4-channel tensor pads the channels to one block.
 pub fn block_size() -> Option<i64> {
     *BLOCK.get_or_init(|| probe().ok().flatten())
@@ -117,7 +118,7 @@ fn probe() -> Result<Option<i64>> {
     let b = shape.get(1).copied().unwrap_or(0);
     // The layout must be the documented one: the 4 channels first, then zeros.
     let ok = b >= 4 && data.len() == b && data[..4] == [1.0, 2.0, 3.0, 4.0];
-    Ok(ok.then_some(b as i64))
+    Ok(Some(b as i64).filter(|b| ok && super::fused::BLOCKS.contains(b)))
 }
 
 /// Adds the opset imports of the NCHWc and rmi's fused-kernel domains when a model uses
@@ -658,7 +659,6 @@ pub(crate) fn conv_backward_blocked(
         w_override,
         dy_nchw: None,
     };
-    let fused_dx = k.stride != [1, 1] && super::fused::DEPTHWISE_BLOCKS.contains(&em.layout().b);
     let mut out: Vec<Option<String>> = vec![None; node.inputs.len()];
     if out.len() == 3 && need[2] {
         out[2] = Some(em.blocked_channel_sum(dy, k.o));
@@ -691,7 +691,7 @@ pub(crate) fn conv_backward_blocked(
             );
             let wb = em.filter_bibo(&wt, k.c, k.o, 1, 1);
             Some(em.nchwc_op("Conv", &[dy, &wb], vec![]))
-        } else if k.depthwise() && (fused_dx || m[0] >= 0 && m[1] >= 0) {
+        } else if k.depthwise() && (k.stride != [1, 1] || m[0] >= 0 && m[1] >= 0) {
             Some(depthwise_dx(em, &wname, dy, &k))
         } else if k.groups == 1 && k.stride == [1, 1] && m.iter().all(|&p| p >= 0) {
             let wt = em.op(
@@ -783,10 +783,10 @@ fn depthwise_dw(em: &mut Emitter, x: &str, dy: &str, k: &ConvGeometry) -> String
 }
 
 /// Input gradient of a depthwise conv: the stride-1 blocked conv of dy with the flipped kernel;
-/// with a stride, of dy zero-inserted in the 7-D view of its blocked memory.
+/// with a stride, rmi's `DepthwiseGradX` kernel ([`super::fused`]).
 fn depthwise_dx(em: &mut Emitter, w: &str, dy: &str, k: &ConvGeometry) -> String {
     let b = em.layout().b;
-    if k.stride != [1, 1] && super::fused::DEPTHWISE_BLOCKS.contains(&b) {
+    if k.stride != [1, 1] {
         return em.fused_op(
             "DepthwiseGradX",
             &[dy, w],
@@ -800,43 +800,14 @@ fn depthwise_dx(em: &mut Emitter, w: &str, dy: &str, k: &ConvGeometry) -> String
             ],
         );
     }
-    let cp = round_up(k.c, b);
-    let m = k.mirrored();
     let wf = flip(em, w, k.kh, k.kw);
     let wb = em.filter_bo(&wf, k.c, 1, k.kh, k.kw);
-    let (src, pads) = if k.stride == [1, 1] {
-        (dy.to_string(), m.to_vec())
-    } else {
-        let [sh, sw] = k.stride;
-        let cb = cp / b;
-        let s7 = em.const_i64(&[0, cb, k.ho, 1, k.wo, 1, b], &[7]);
-        let d7 = em.op("Reshape", &[dy, &s7], vec![]);
-        let p = em.const_i64(&[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, sh - 1, 0, sw - 1, 0], &[14]);
-        let d7 = em.op("Pad", &[&d7, &p], vec![]);
-        // The zero-inserted dy is s Ho long; the conv's far padding makes the output H long
-        // (a negative one is a cut of trailing zeros instead).
-        let (far_h, far_w) = (
-            k.h - k.ho * sh - m[0] + k.kh - 1,
-            k.w - k.wo * sw - m[1] + k.kw - 1,
-        );
-        let (lh, lw) = (k.ho * sh + far_h.min(0), k.wo * sw + far_w.min(0));
-        let z = if far_h < 0 || far_w < 0 {
-            let s5 = em.const_i64(&[0, cb, k.ho * sh, k.wo * sw, b], &[5]);
-            let z5 = em.op("Reshape", &[&d7, &s5], vec![]);
-            em.cut(&z5, &[lh, lw], &[2, 3])
-        } else {
-            d7
-        };
-        let s4 = em.const_i64(&[0, cp, lh, lw], &[4]);
-        let z = em.op("Reshape", &[&z, &s4], vec![]);
-        (z, vec![m[0], m[1], far_h.max(0), far_w.max(0)])
-    };
     em.nchwc_op(
         "Conv",
-        &[&src, &wb],
+        &[dy, &wb],
         vec![
-            AttributeProto::ints("pads", &pads),
-            AttributeProto::int("group", cp),
+            AttributeProto::ints("pads", &k.mirrored()),
+            AttributeProto::int("group", round_up(k.c, b)),
         ],
     )
 }

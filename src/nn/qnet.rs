@@ -248,11 +248,20 @@ impl QNetwork {
     /// # }
     /// ```
     pub fn windowed_trainer(&self, lr: f32, opts: &SessionOptions) -> Result<WindowedTrainer> {
+        let crop = self.crop_network()?;
+        let trainer = match &crop {
+            Some((c, _)) => c.trainer(lr, opts)?,
+            None => self.trainer(lr, opts)?,
+        };
+        Ok(WindowedTrainer { trainer, crop })
+    }
+
+    /// The network at the window's size with this one's parameters (by name), and the
+    /// window; `None` without a window or when the crop network would pad or stride
+    /// differently, op by op.
+    fn crop_network(&self) -> Result<Option<(QNetwork, Window)>> {
         let Some(window) = self.window() else {
-            return Ok(WindowedTrainer {
-                trainer: self.trainer(lr, opts)?,
-                crop: None,
-            });
+            return Ok(None);
         };
         let cfg = QNetConfig {
             height: window.size[0],
@@ -270,7 +279,6 @@ impl QNetwork {
                 .ok_or_else(|| super::graph_err("windowed_trainer", format!("{name} missing")))?;
             crop.graph.set_value(p, v.clone())?;
         }
-        // The crop network must pad and stride like the frame network, op by op.
         let geometry = |g: &Graph| -> Vec<Op> {
             g.nodes
                 .iter()
@@ -278,20 +286,21 @@ impl QNetwork {
                 .map(|n| n.op.clone())
                 .collect()
         };
-        if geometry(&crop.graph) != geometry(&self.graph) {
-            return Ok(WindowedTrainer {
-                trainer: self.trainer(lr, opts)?,
-                crop: None,
-            });
-        }
-        Ok(WindowedTrainer {
-            trainer: crop.trainer(lr, opts)?,
-            crop: Some((crop, window)),
-        })
+        Ok((geometry(&crop.graph) == geometry(&self.graph)).then_some((crop, window)))
     }
 
     /// Frames (each (H, W, 3)) as the u8 image tensor, checking count and size.
     pub fn frames_tensor(&self, name: &str, frames: &[ArrayView3<'_, u8>]) -> Result<DynValue> {
+        self.check_frames(name, frames)?;
+        let (h, w, n) = (self.cfg.height, self.cfg.width, self.cfg.batch);
+        let mut data = Vec::with_capacity(n * h * w * 3);
+        for f in frames {
+            data.extend(f.iter().copied());
+        }
+        tensor_u8(&[n, h, w, 3], data)
+    }
+
+    fn check_frames(&self, name: &str, frames: &[ArrayView3<'_, u8>]) -> Result<()> {
         let (h, w, n) = (self.cfg.height, self.cfg.width, self.cfg.batch);
         if frames.len() != n {
             return Err(Error::InputShape {
@@ -301,7 +310,6 @@ impl QNetwork {
             }
             .into());
         }
-        let mut data = Vec::with_capacity(n * h * w * 3);
         for (i, f) in frames.iter().enumerate() {
             if f.dim() != (h, w, 3) {
                 return Err(Error::InputShape {
@@ -311,24 +319,22 @@ impl QNetwork {
                 }
                 .into());
             }
-            data.extend(f.iter().copied());
         }
-        tensor_u8(&[n, h, w, 3], data)
+        Ok(())
     }
 
-    /// The named inputs of a training step: images (and goals for the place variant),
-    /// executed actions (row, column) and TD targets.
-    pub fn batch(
+    /// Checks a training step's inputs (what [`QNetwork::batch`] takes) without copying them.
+    fn check_batch(
         &self,
         images: &[ArrayView3<'_, u8>],
         goals: Option<&[ArrayView3<'_, u8>]>,
         actions: &[(usize, usize)],
         targets: &[f32],
-    ) -> Result<Vec<(String, DynValue)>> {
+    ) -> Result<()> {
         let n = self.cfg.batch;
-        let mut out = vec![(IMAGE.to_string(), self.frames_tensor(IMAGE, images)?)];
+        self.check_frames(IMAGE, images)?;
         match (self.cfg.place, goals) {
-            (true, Some(gs)) => out.push((GOAL.to_string(), self.frames_tensor(GOAL, gs)?)),
+            (true, Some(gs)) => self.check_frames(GOAL, gs)?,
             (true, None) => {
                 return Err(Error::InputShape {
                     name: GOAL.into(),
@@ -355,7 +361,6 @@ impl QNetwork {
             }
             .into());
         }
-        let mut a = Vec::with_capacity(2 * n);
         for &(r, c) in actions {
             if r >= self.cfg.height || c >= self.cfg.width {
                 return Err(Error::InputShape {
@@ -365,8 +370,29 @@ impl QNetwork {
                 }
                 .into());
             }
-            a.extend([r as i64, c as i64]);
         }
+        Ok(())
+    }
+
+    /// The named inputs of a training step: images (and goals for the place variant),
+    /// executed actions (row, column) and TD targets.
+    pub fn batch(
+        &self,
+        images: &[ArrayView3<'_, u8>],
+        goals: Option<&[ArrayView3<'_, u8>]>,
+        actions: &[(usize, usize)],
+        targets: &[f32],
+    ) -> Result<Vec<(String, DynValue)>> {
+        self.check_batch(images, goals, actions, targets)?;
+        let n = self.cfg.batch;
+        let mut out = vec![(IMAGE.to_string(), self.frames_tensor(IMAGE, images)?)];
+        if let Some(gs) = goals {
+            out.push((GOAL.to_string(), self.frames_tensor(GOAL, gs)?));
+        }
+        let a: Vec<i64> = actions
+            .iter()
+            .flat_map(|&(r, c)| [r as i64, c as i64])
+            .collect();
         out.push((ACTION.to_string(), tensor_i64(&[n, 2], a)?));
         out.push((TARGET.to_string(), tensor_f32(&[n], targets.to_vec())?));
         Ok(out)
@@ -435,7 +461,7 @@ impl WindowedTrainer {
             return net.batch(images, goals, actions, targets);
         };
         // Validate against the frame network first (sizes, counts, pixels inside).
-        net.batch(images, goals, actions, targets)?;
+        net.check_batch(images, goals, actions, targets)?;
         let offsets: Vec<(usize, usize)> = actions.iter().map(|&a| w.offset(a)).collect();
         let [sh, sw] = w.size;
         let cut = |frames: &[ArrayView3<'_, u8>]| -> Vec<ndarray::Array3<u8>> {
