@@ -226,7 +226,7 @@ fn resnet50_and_small_frames_plan_their_windows() {
         .window()
         .expect("ResNet-50 to stride 8 has a window at 256x256");
     eprintln!("ResNet-50 window {:?}, field {:?}", w.size, w.field);
-    assert!(w.size[0] < 256 && w.size[0] % 8 == 0, "{w:?}");
+    assert!(w.size[0] < 256 && w.size[0].is_multiple_of(8), "{w:?}");
     // The Lite0 field is wider than a 64x64 frame allows a crop of: whole frames.
     let small = QNetwork::new(
         QNetConfig {
