@@ -14,6 +14,7 @@ APT_PKGS=(
   libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libegl-dev # headless EGL (surfaceless Mesa)
   libosmesa6 libosmesa6-dev                               # OSMesa fallback
   graphviz                                                # pictures of reward machines (dot)
+  pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core # text in the learning-curve PNGs (plotters)
   python3-venv
 )
 missing=()

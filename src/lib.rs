@@ -8,6 +8,7 @@
 //! It follows Baert, Leroux and Simoens, *Reward Machine Inference for Robotic
 //! Manipulation* (the paper in `shared/paper`), and uses its names throughout.
 
+pub mod agent;
 pub mod cli;
 pub mod demo;
 pub mod env;

@@ -12,6 +12,7 @@ pub mod infer;
 mod render;
 mod run;
 mod task;
+mod train;
 
 /// rmi: reward machines inferred from robot demonstrations.
 #[derive(Debug, Parser)]
@@ -39,6 +40,8 @@ enum Command {
     Infer(infer::Args),
     /// Compare an inferred reward machine with the ground truth of its demonstrations.
     Compare(compare::Args),
+    /// Train the DQRM agent on an inferred reward machine (or the ground truth).
+    Train(train::Args),
 }
 
 /// Entry point of the `rmi` binary: runs the subcommand, prints errors with their causes.
@@ -60,6 +63,7 @@ pub fn main() -> ExitCode {
         Command::Classify(a) => classify::run(a),
         Command::Infer(a) => infer::run(a),
         Command::Compare(a) => compare::run(a),
+        Command::Train(a) => train::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

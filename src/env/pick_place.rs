@@ -46,6 +46,16 @@ pub struct EnvConfig {
     pub control: ControlConfig,
     /// Pick and place heights.
     pub skills: SkillConfig,
+    /// End the episode when the simulator's poses say the task is done (the bare
+    /// environment's own termination). An agent on an inferred reward machine turns it off:
+    /// its episodes end only on the RM's goal state or the time limit, and poses stay in
+    /// `info`, for evaluation only.
+    #[serde(default = "yes")]
+    pub end_on_success: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for EnvConfig {
@@ -55,6 +65,7 @@ impl Default for EnvConfig {
             jitter: 0.0,
             control: ControlConfig::default(),
             skills: SkillConfig::default(),
+            end_on_success: true,
         }
     }
 }
@@ -177,6 +188,33 @@ impl Workcell {
             front_rgb: Array3::from_shape_vec((s, s, 3), front.rgb).expect("renderer size"),
             rm_state,
         })
+    }
+
+    /// The top-down RGB image of the scene with the blocks at `positions` (upright) and the
+    /// arm at its rest pose, rendered from a scratch copy (the episode's state is untouched):
+    /// the goal image of a ground-truth RM state's configuration.
+    pub fn render_top_configuration(
+        &mut self,
+        positions: &[Vector3<f64>],
+    ) -> crate::Result<Array3<u8>> {
+        if positions.len() != self.block_qpos.len() {
+            return Err(crate::Error::Usage(format!(
+                "a configuration of {} blocks for a task with {}",
+                positions.len(),
+                self.block_qpos.len()
+            )));
+        }
+        let mut scratch = Data::new(&self.model)?;
+        scratch.reset_keyframe(self.home)?;
+        for (p, &adr) in positions.iter().zip(&self.block_qpos) {
+            let q = scratch.qpos_mut();
+            q[adr..adr + 3].copy_from_slice(&[p.x, p.y, p.z]);
+            q[adr + 3..adr + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        }
+        scratch.forward()?;
+        let s = self.cfg.size;
+        let top = self.renderer.render(&mut scratch, self.top)?;
+        Ok(Array3::from_shape_vec((s, s, 3), top.rgb).expect("renderer size"))
     }
 
     /// The top camera's depth map alone (what the primitive needs), without the RGB
@@ -350,6 +388,11 @@ impl PickPlaceEnv {
     pub fn task(&self) -> &Task {
         &self.cell.task
     }
+
+    /// The workcell, mutable (e.g. to render goal images from a scratch state).
+    pub fn workcell_mut(&mut self) -> &mut Workcell {
+        &mut self.cell
+    }
 }
 
 impl Env for PickPlaceEnv {
@@ -384,8 +427,8 @@ impl Env for PickPlaceEnv {
         let obs = self.cell.observe(0)?;
         self.depth = obs.top_depth.clone();
         let mut info = self.cell.info(Some(outcome), 0.0);
-        let terminated = info.success;
-        let reward = if terminated { 1.0 } else { 0.0 };
+        let reward = if info.success { 1.0 } else { 0.0 };
+        let terminated = info.success && self.cell.cfg.end_on_success;
         info.env_reward = reward;
         self.done = terminated;
         Ok(Step {

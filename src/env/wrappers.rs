@@ -14,6 +14,12 @@ pub trait Labeler {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct GroundTruthLabeler;
 
+impl<L: Labeler + ?Sized> Labeler for Box<L> {
+    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::Result<Vec<PropositionId>> {
+        (**self).labels(obs, info)
+    }
+}
+
 impl Labeler for GroundTruthLabeler {
     fn labels(&mut self, _obs: &Observation, info: &Info) -> crate::Result<Vec<PropositionId>> {
         Ok(info.true_propositions.clone())
@@ -76,7 +82,10 @@ impl<E: Env> Env for TimeLimit<E> {
 /// Replaces the environment's reward with a reward machine's: after every step the
 /// labeling function gives `L(s')`, the RM moves to `u' = delta_u(u, L(s'))` and pays
 /// `delta_r(u, u')` (shaped when the machine has shaping on). The RM state is put in the
-/// observation; reaching an RM goal state terminates the episode.
+/// observation. Only the RM ends an episode: reaching an RM goal state terminates it;
+/// the inner environment's own termination (a pose-based success) is not looked at, so
+/// an agent on an inferred RM is never ended by the simulator's poses (configure the inner
+/// environment with `end_on_success: false` so that it accepts steps after a success).
 pub struct RewardMachineEnv<E, L> {
     pub inner: E,
     rm: RewardMachine,
@@ -127,7 +136,7 @@ impl<E: Env, L: Labeler> Env for RewardMachineEnv<E, L> {
         s.info.labels = labels;
         s.info.rm_reward = Some(out.reward);
         s.reward = out.reward;
-        s.terminated = s.terminated || out.done;
+        s.terminated = out.done;
         Ok(s)
     }
     fn observation_space(&self) -> Space {

@@ -256,6 +256,33 @@ impl QNetwork {
         Ok(WindowedTrainer { trainer, crop })
     }
 
+    /// The same network for frames of `height` x `width` and a batch of `batch`, with this
+    /// one's current parameter values (by name): e.g. a batch-1 network for acting.
+    pub fn resized(&self, height: usize, width: usize, batch: usize) -> Result<QNetwork> {
+        let cfg = QNetConfig {
+            height,
+            width,
+            batch,
+            pretrained: false,
+            ..self.cfg.clone()
+        };
+        let mut other = QNetwork::new(cfg, None)?;
+        other.copy_params_from(&self.graph)?;
+        Ok(other)
+    }
+
+    /// Sets every parameter to the value of the parameter of the same name in `g`.
+    pub fn copy_params_from(&mut self, g: &Graph) -> Result<()> {
+        for &p in &self.graph.params().to_vec() {
+            let name = self.graph.name(p).to_string();
+            let v = g.find(&name).and_then(|t| g.value(t)).ok_or_else(|| {
+                super::graph_err("QNetwork::copy_params_from", format!("{name} missing"))
+            })?;
+            self.graph.set_value(p, v.clone())?;
+        }
+        Ok(())
+    }
+
     /// The network at the window's size with this one's parameters (by name), and the
     /// window; `None` without a window or when the crop network would pad or stride
     /// differently, op by op.
@@ -263,22 +290,7 @@ impl QNetwork {
         let Some(window) = self.window() else {
             return Ok(None);
         };
-        let cfg = QNetConfig {
-            height: window.size[0],
-            width: window.size[1],
-            pretrained: false,
-            ..self.cfg.clone()
-        };
-        let mut crop = QNetwork::new(cfg, None)?;
-        for &p in &crop.graph.params().to_vec() {
-            let name = crop.graph.name(p).to_string();
-            let v = self
-                .graph
-                .find(&name)
-                .and_then(|t| self.graph.value(t))
-                .ok_or_else(|| super::graph_err("windowed_trainer", format!("{name} missing")))?;
-            crop.graph.set_value(p, v.clone())?;
-        }
+        let crop = self.resized(window.size[0], window.size[1], self.cfg.batch)?;
         let geometry = |g: &Graph| -> Vec<Op> {
             g.nodes
                 .iter()
@@ -432,6 +444,11 @@ impl WindowedTrainer {
     /// The underlying trainer (its parameters are the frame network's, by name).
     pub fn trainer(&self) -> &Trainer {
         &self.trainer
+    }
+
+    /// The underlying trainer, mutable (to restore a checkpoint's optimiser state).
+    pub fn trainer_mut(&mut self) -> &mut Trainer {
+        &mut self.trainer
     }
 
     /// One Adam step on whole frames (as [`QNetwork::batch`] takes them); returns the loss.

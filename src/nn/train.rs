@@ -129,6 +129,60 @@ impl Trainer {
         Ok(ParamValue { shape, data })
     }
 
+    /// The whole optimiser state, for a checkpoint: every trainable parameter and its Adam
+    /// moments, by the training model's input names (`NAME`, `adam_m.NAME`, `adam_v.NAME`),
+    /// in a fixed order, and the number of steps taken.
+    pub fn export_state(&self) -> Result<(Vec<(String, ParamValue)>, u64)> {
+        let mut out = Vec::with_capacity(3 * self.trainable.len());
+        for name in &self.trainable {
+            let [m, v, ..] = adam_names(name);
+            for key in [name.clone(), m, v] {
+                let val = self.state.get(&key).ok_or_else(|| {
+                    super::graph_err("Trainer::export_state", format!("{key} missing"))
+                })?;
+                let (shape, data) = read_f32(val)?;
+                out.push((key, ParamValue { shape, data }));
+            }
+        }
+        Ok((out, self.step))
+    }
+
+    /// Restores what [`Trainer::export_state`] gave: every tensor must be present with the
+    /// shape this trainer has (a state of another architecture is refused, naming the tensor).
+    pub fn import_state(
+        &mut self,
+        tensors: &HashMap<String, ParamValue>,
+        steps: u64,
+    ) -> Result<()> {
+        let mut fresh = HashMap::with_capacity(self.state.len());
+        for name in &self.trainable {
+            let [m, v, ..] = adam_names(name);
+            for key in [name.clone(), m, v] {
+                let cur = self.state.get(&key).ok_or_else(|| {
+                    super::graph_err("Trainer::import_state", format!("{key} missing"))
+                })?;
+                let (shape, _) = read_f32(cur)?;
+                let t = tensors.get(&key).ok_or_else(|| Error::UnknownName {
+                    what: "optimiser state tensor".into(),
+                    name: key.clone(),
+                    known: "the checkpoint's tensors (it was written for another network)".into(),
+                })?;
+                if t.shape != shape || t.data.len() != shape.iter().product::<usize>() {
+                    return Err(Error::InputShape {
+                        name: key.clone(),
+                        expected: format!("{shape:?} (this network)"),
+                        got: format!("{:?} (the checkpoint's)", t.shape),
+                    }
+                    .into());
+                }
+                fresh.insert(key, tensor_f32(&t.shape, t.data.clone())?);
+            }
+        }
+        self.state = fresh;
+        self.step = steps;
+        Ok(())
+    }
+
     /// Copies the trained values back into the graph's parameters.
     pub fn write_back(&self, g: &mut Graph) -> Result<()> {
         for name in &self.trainable {

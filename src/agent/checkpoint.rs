@@ -1,0 +1,220 @@
+//! Checkpoints of a training run: the networks and their Adam state (safetensors), the agent's part of the replay buffers (frames by id), the episode count; and the fingerprint that refuses a checkpoint of another architecture, task or RM.
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+
+use super::replay::StoredTransition;
+use crate::nn::graph::ParamValue;
+use crate::{Error, Result};
+
+pub const CHECKPOINT_FORMAT: &str = "rmi-dqrm-checkpoint";
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// Everything that must match for a checkpoint to continue a run to the result an
+/// uninterrupted run gives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fingerprint {
+    pub task: String,
+    /// SHA-256 of the task's full spec (JSON).
+    pub task_spec: String,
+    /// `inferred` or `ground-truth`, and the machine's fingerprint (RM, labeling, goal images).
+    pub agent: String,
+    pub rm: String,
+    pub rm_states: usize,
+    pub backbone: String,
+    /// SHA-256 of the trunk's weights file (`None`: random initialisation).
+    pub weights: Option<String>,
+    pub image_size: usize,
+    pub batch: usize,
+    pub hidden: usize,
+    pub lr: f32,
+    pub gamma: f64,
+    pub seed: u64,
+    pub episodes: usize,
+    pub updates_per_episode: usize,
+    pub buffer_capacity: usize,
+    pub demo_fraction: f64,
+    pub counterfactual: bool,
+    pub jitter: f64,
+    /// SHA-256 of the demonstration transitions (frames, actions, labels).
+    pub demos: String,
+}
+
+impl Fingerprint {
+    /// The fields that differ, as `name: checkpoint value != this run's value`.
+    pub fn differences(&self, current: &Fingerprint) -> Vec<String> {
+        let a = serde_json::to_value(self).expect("plain data");
+        let b = serde_json::to_value(current).expect("plain data");
+        let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+            return vec![];
+        };
+        a.iter()
+            .filter(|(k, v)| b.get(*k) != Some(v))
+            .map(|(k, v)| {
+                format!(
+                    "{k}: checkpoint {v} != this run {}",
+                    b.get(k).cloned().unwrap_or_default()
+                )
+            })
+            .collect()
+    }
+}
+
+/// `state.json` of a checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    pub format: String,
+    pub version: u32,
+    pub fingerprint: Fingerprint,
+    /// Training episodes completed.
+    pub episodes_done: usize,
+    /// Agent frames written to `frames/` so far (ids `0 .. agent_frames`).
+    pub agent_frames: usize,
+    /// The agent transitions of each RM state's buffer, oldest first.
+    pub buffers: Vec<Vec<StoredTransition>>,
+    /// Adam step counts of each state's (pick, place) heads; `None` for goal states.
+    pub steps: Vec<Option<[u64; 2]>>,
+}
+
+/// A checkpoint in memory.
+#[derive(Debug)]
+pub struct Checkpoint {
+    pub meta: CheckpointMeta,
+    /// Network and optimiser tensors, named `u{state}.{pick|place}.{tensor}`.
+    pub tensors: HashMap<String, ParamValue>,
+}
+
+/// The checkpoint folder of a run.
+pub fn checkpoint_dir(run: &Path) -> PathBuf {
+    run.join("checkpoint")
+}
+
+impl Checkpoint {
+    /// Writes `run/checkpoint/` (state.json, networks.safetensors) atomically: a new
+    /// checkpoint replaces the old one only once it is complete.
+    pub fn save(&self, run: &Path) -> Result<()> {
+        let dir = checkpoint_dir(run);
+        let tmp = run.join("checkpoint.tmp");
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp)
+                .map_err(|e| Error::io(format!("removing {}", tmp.display()), e))?;
+        }
+        std::fs::create_dir_all(&tmp)
+            .map_err(|e| Error::io(format!("creating {}", tmp.display()), e))?;
+        let mut names: Vec<&String> = self.tensors.keys().collect();
+        names.sort();
+        let bytes: Vec<Vec<u8>> = names
+            .iter()
+            .map(|n| {
+                self.tensors[*n]
+                    .data
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect()
+            })
+            .collect();
+        let views = names
+            .iter()
+            .zip(&bytes)
+            .map(|(n, b)| {
+                TensorView::new(Dtype::F32, self.tensors[*n].shape.clone(), b)
+                    .map(|v| (n.to_string(), v))
+                    .map_err(|e| Error::Usage(format!("checkpoint tensor {n}: {e}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let nets = tmp.join("networks.safetensors");
+        safetensors::serialize_to_file(views, None, &nets)
+            .map_err(|e| Error::Usage(format!("writing {}: {e}", nets.display())))?;
+        let state = serde_json::to_string(&self.meta).expect("plain data");
+        std::fs::write(tmp.join("state.json"), state)
+            .map_err(|e| Error::io(format!("writing {}", tmp.join("state.json").display()), e))?;
+        let old = run.join("checkpoint.old");
+        if dir.exists() {
+            if old.exists() {
+                std::fs::remove_dir_all(&old)
+                    .map_err(|e| Error::io(format!("removing {}", old.display()), e))?;
+            }
+            std::fs::rename(&dir, &old)
+                .map_err(|e| Error::io(format!("renaming {}", dir.display()), e))?;
+        }
+        std::fs::rename(&tmp, &dir).map_err(|e| {
+            Error::io(
+                format!("renaming {} to {}", tmp.display(), dir.display()),
+                e,
+            )
+        })?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old)
+                .map_err(|e| Error::io(format!("removing {}", old.display()), e))?;
+        }
+        Ok(())
+    }
+
+    /// Reads `run/checkpoint/` (or the previous one, when a save was interrupted between its
+    /// two renames) and checks it belongs to a run with `expected`'s fingerprint.
+    pub fn load(run: &Path, expected: &Fingerprint) -> Result<Checkpoint> {
+        let mut dir = checkpoint_dir(run);
+        if !dir.join("state.json").is_file() && run.join("checkpoint.old/state.json").is_file() {
+            dir = run.join("checkpoint.old");
+        }
+        let sp = dir.join("state.json");
+        let text = std::fs::read_to_string(&sp).map_err(|e| {
+            Error::Usage(format!(
+                "{}: cannot read the checkpoint ({e}); --resume needs a run folder written by `rmi train`",
+                sp.display()
+            ))
+        })?;
+        let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| {
+            Error::Usage(format!(
+                "{}: not an rmi training checkpoint ({e})",
+                sp.display()
+            ))
+        })?;
+        if meta.format != CHECKPOINT_FORMAT || meta.version != CHECKPOINT_VERSION {
+            return Err(Error::Usage(format!(
+                "{}: format {:?} version {}, this rmi reads {CHECKPOINT_FORMAT} version {CHECKPOINT_VERSION}",
+                sp.display(),
+                meta.format,
+                meta.version
+            )));
+        }
+        let diff = meta.fingerprint.differences(expected);
+        if !diff.is_empty() {
+            return Err(Error::Usage(format!(
+                "{}: this checkpoint is from another run and cannot be resumed by this one: {}; resume with the run's own settings (see config.json) or train into another --out",
+                sp.display(),
+                diff.join("; ")
+            )));
+        }
+        let np = dir.join("networks.safetensors");
+        let bytes =
+            std::fs::read(&np).map_err(|e| Error::io(format!("reading {}", np.display()), e))?;
+        let st = SafeTensors::deserialize(&bytes)
+            .map_err(|e| Error::Usage(format!("{}: damaged checkpoint ({e})", np.display())))?;
+        let mut tensors = HashMap::new();
+        for (name, v) in st.tensors() {
+            if v.dtype() != Dtype::F32 {
+                return Err(Error::Usage(format!(
+                    "{}: tensor {name} is {:?}, expected F32",
+                    np.display(),
+                    v.dtype()
+                )));
+            }
+            let data: Vec<f32> = v
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            tensors.insert(
+                name,
+                ParamValue {
+                    shape: v.shape().to_vec(),
+                    data,
+                },
+            );
+        }
+        Ok(Checkpoint { meta, tensors })
+    }
+}

@@ -1,0 +1,298 @@
+//! Training logs: `eval.csv` (one row per greedy evaluation), `train.csv` (one row per training episode), and learning curves drawn with plotters (mean ± std over runs, the paper's Fig. 4 layout).
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+use crate::{Error, Result};
+
+/// The header of `eval.csv`, exactly.
+pub const EVAL_HEADER: &str = "episode,total_reward,placement_error,success,steps";
+/// The header of `train.csv`.
+pub const TRAIN_HEADER: &str = "episode,epsilon,steps,total_reward,placement_error,success,outcomes_done,loss_pick,loss_place,updates,env_s,label_s,act_s,update_s,refresh_s,episode_s";
+
+/// One greedy evaluation episode.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EvalRow {
+    /// Training episodes done before it.
+    pub episode: usize,
+    /// The RM's shaped rewards summed (1 is optimal).
+    pub total_reward: f64,
+    /// Mean distance of the blocks to their goals at the end (m): evaluation only.
+    pub placement_error: f64,
+    /// Every block within the task's tolerance at the end (poses): evaluation only.
+    pub success: bool,
+    pub steps: usize,
+}
+
+impl EvalRow {
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{:.6},{:.6},{},{}",
+            self.episode, self.total_reward, self.placement_error, self.success as u8, self.steps
+        )
+    }
+
+    fn parse(line: &str, path: &Path) -> Result<Self> {
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = || {
+            Error::Usage(format!(
+                "{}: the row {line:?} is not `{EVAL_HEADER}`; the file is damaged (remove it to start the run over)",
+                path.display()
+            ))
+        };
+        if f.len() != 5 {
+            return Err(bad());
+        }
+        Ok(EvalRow {
+            episode: f[0].parse().map_err(|_| bad())?,
+            total_reward: f[1].parse().map_err(|_| bad())?,
+            placement_error: f[2].parse().map_err(|_| bad())?,
+            success: f[3] == "1" || f[3] == "true",
+            steps: f[4].parse().map_err(|_| bad())?,
+        })
+    }
+}
+
+/// One training episode.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct TrainRow {
+    pub episode: usize,
+    pub epsilon: f64,
+    pub steps: usize,
+    pub total_reward: f64,
+    pub placement_error: f64,
+    pub success: bool,
+    /// Primitives that ended in `done`.
+    pub outcomes_done: usize,
+    /// Mean losses of this episode's updates (NaN without updates).
+    pub loss_pick: f64,
+    pub loss_place: f64,
+    pub updates: usize,
+    /// Wall seconds: environment steps (primitives and rendering, labeling excluded),
+    /// labeling, action selection, updates, refreshing the acting networks, the whole episode.
+    pub env_s: f64,
+    pub label_s: f64,
+    pub act_s: f64,
+    pub update_s: f64,
+    pub refresh_s: f64,
+    pub episode_s: f64,
+}
+
+impl TrainRow {
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{:.6},{},{:.6},{:.6},{},{},{:.6},{:.6},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            self.episode,
+            self.epsilon,
+            self.steps,
+            self.total_reward,
+            self.placement_error,
+            self.success as u8,
+            self.outcomes_done,
+            self.loss_pick,
+            self.loss_place,
+            self.updates,
+            self.env_s,
+            self.label_s,
+            self.act_s,
+            self.update_s,
+            self.refresh_s,
+            self.episode_s
+        )
+    }
+}
+
+/// A CSV file that rows are appended to (and flushed) one at a time.
+#[derive(Debug)]
+pub struct CsvLog {
+    path: PathBuf,
+}
+
+impl CsvLog {
+    /// Starts `path` with `header`, or, when resuming, keeps its header and the rows of
+    /// episodes `<= keep_through` (rows a crashed run wrote after its last checkpoint go: the
+    /// resumed run writes them again), rewriting the file atomically.
+    pub fn open(path: &Path, header: &str, keep_through: Option<usize>) -> Result<Self> {
+        let mut text = format!("{header}\n");
+        if let Some(keep) = keep_through {
+            let old = std::fs::read_to_string(path)
+                .map_err(|e| Error::io(format!("reading {} to resume", path.display()), e))?;
+            let mut lines = old.lines();
+            if lines.next() != Some(header) {
+                return Err(Error::Usage(format!(
+                    "{}: its header is not `{header}`; it was not written by this rmi (remove the run folder or pass another --out)",
+                    path.display()
+                )));
+            }
+            for l in lines {
+                let ep: Option<usize> = l.split(',').next().and_then(|x| x.parse().ok());
+                if ep.is_some_and(|e| e <= keep) {
+                    text.push_str(l);
+                    text.push('\n');
+                }
+            }
+        }
+        write_atomic(path, text.as_bytes())?;
+        Ok(CsvLog {
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Appends one row.
+    pub fn append(&mut self, row: &str) -> Result<()> {
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&self.path)
+            .map_err(|e| Error::io(format!("opening {}", self.path.display()), e))?;
+        writeln!(f, "{row}")
+            .and_then(|_| f.flush())
+            .map_err(|e| Error::io(format!("writing {}", self.path.display()), e))
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename (never a half file).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        Error::io(
+            format!("renaming {} to {}", tmp.display(), path.display()),
+            e,
+        )
+    })
+}
+
+/// Reads an `eval.csv`.
+pub fn read_eval(path: &Path) -> Result<Vec<EvalRow>> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    let mut lines = text.lines();
+    if lines.next() != Some(EVAL_HEADER) {
+        return Err(Error::Usage(format!(
+            "{}: not an eval.csv (its first line is not `{EVAL_HEADER}`)",
+            path.display()
+        )));
+    }
+    lines
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| EvalRow::parse(l, path))
+        .collect()
+}
+
+/// Mean and standard deviation over runs at each evaluation episode present in every run.
+fn mean_std(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Vec<(f64, f64, f64)> {
+    let Some(first) = runs.first() else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for row in first {
+        let vals: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| r.iter().find(|x| x.episode == row.episode).map(&value))
+            .collect();
+        if vals.len() != runs.len() {
+            continue;
+        }
+        let n = vals.len() as f64;
+        let m = vals.iter().sum::<f64>() / n;
+        let sd = (vals.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt();
+        out.push((row.episode as f64, m, sd));
+    }
+    out
+}
+
+/// Draws total reward (top) and placement error (bottom) against episode: for each series
+/// (an agent), the mean over its runs with a ± std band.
+pub fn plot_curves(path: &Path, title: &str, series: &[(String, Vec<Vec<EvalRow>>)]) -> Result<()> {
+    let err = |e: String| Error::Usage(format!("drawing {}: {e}", path.display()));
+    let colours = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+    ];
+    let root = BitMapBackend::new(path, (640, 720)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let root = root
+        .titled(title, ("sans-serif", 22))
+        .map_err(|e| err(e.to_string()))?;
+    let panels = root.split_evenly((2, 1));
+    let max_ep = series
+        .iter()
+        .flat_map(|(_, runs)| runs.iter().flatten().map(|r| r.episode))
+        .max()
+        .unwrap_or(1)
+        .max(1) as f64;
+    type Pick = fn(&EvalRow) -> f64;
+    let metrics: [(&str, Pick); 2] = [
+        ("total reward", |r| r.total_reward),
+        ("placement error (m)", |r| r.placement_error),
+    ];
+    for (panel, (label, value)) in panels.iter().zip(metrics) {
+        let curves: Vec<(usize, Vec<(f64, f64, f64)>)> = series
+            .iter()
+            .enumerate()
+            .map(|(i, (_, runs))| (i, mean_std(runs, value)))
+            .collect();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (_, c) in &curves {
+            for &(_, m, s) in c {
+                lo = lo.min(m - s);
+                hi = hi.max(m + s);
+            }
+        }
+        if !lo.is_finite() {
+            (lo, hi) = (0.0, 1.0);
+        }
+        if hi - lo < 1e-6 {
+            hi = lo + 1.0;
+        }
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0f64..max_ep, (lo - pad)..(hi + pad))
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("episode")
+            .y_desc(label)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        for (i, c) in curves {
+            let col = colours[i % colours.len()];
+            let band: Vec<(f64, f64)> = c
+                .iter()
+                .map(|&(x, m, s)| (x, m + s))
+                .chain(c.iter().rev().map(|&(x, m, s)| (x, m - s)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))
+                .map_err(|e| err(e.to_string()))?;
+            let name = series[i].0.clone();
+            chart
+                .draw_series(LineSeries::new(
+                    c.iter().map(|&(x, m, _)| (x, m)),
+                    col.stroke_width(2),
+                ))
+                .map_err(|e| err(e.to_string()))?
+                .label(format!("{name} ({} runs)", series[i].1.len()))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}

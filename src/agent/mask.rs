@@ -1,0 +1,96 @@
+//! The action mask: the pixels of the top-down image that see the table's workspace (Q-values count only there; random actions fall there).
+use rand::Rng;
+
+use crate::render::CameraModel;
+use crate::scene::{TABLE_TOP_Z, WORKSPACE_MAX, WORKSPACE_MIN};
+
+/// The table region of the top image: pixel `(row, col)` is inside when the ray through its
+/// centre meets the table plane inside the workspace rectangle (`scene::WORKSPACE_MIN ..
+/// WORKSPACE_MAX` in x and y). Derived from the camera model, not from fixed pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActionMask {
+    height: usize,
+    width: usize,
+    inside: Vec<bool>,
+    /// The inside pixels as (row, col), row-major.
+    pixels: Vec<(usize, usize)>,
+}
+
+impl ActionMask {
+    /// The table region seen by `camera`; an error when no pixel sees it.
+    pub fn table_region(camera: &CameraModel) -> crate::Result<Self> {
+        let (h, w) = (camera.height, camera.width);
+        let mut inside = vec![false; h * w];
+        let mut pixels = Vec::new();
+        for row in 0..h {
+            for col in 0..w {
+                // The ray p(d) = a + (d - 1) (b - a) through the pixel centre, meeting z = table.
+                let a = camera.pixel_to_world(col, row, 1.0);
+                let b = camera.pixel_to_world(col, row, 2.0);
+                let dz = b.z - a.z;
+                if dz.abs() < 1e-12 {
+                    continue;
+                }
+                let t = (TABLE_TOP_Z - a.z) / dz;
+                if t < -1.0 {
+                    continue; // behind the camera
+                }
+                let p = a + (b - a) * t;
+                if (0..2).all(|k| p[k] >= WORKSPACE_MIN[k] && p[k] <= WORKSPACE_MAX[k]) {
+                    inside[row * w + col] = true;
+                    pixels.push((row, col));
+                }
+            }
+        }
+        if pixels.is_empty() {
+            return Err(crate::Error::Usage(
+                "the top camera sees none of the table's workspace: no action can be chosen (check the camera in the scene)".into(),
+            ));
+        }
+        Ok(ActionMask {
+            height: h,
+            width: w,
+            inside,
+            pixels,
+        })
+    }
+
+    /// Image height and width.
+    pub fn shape(&self) -> (usize, usize) {
+        (self.height, self.width)
+    }
+
+    /// Number of pixels inside.
+    pub fn len(&self) -> usize {
+        self.pixels.len()
+    }
+
+    /// Whether no pixel is inside (never, for a mask from [`ActionMask::table_region`]).
+    pub fn is_empty(&self) -> bool {
+        self.pixels.is_empty()
+    }
+
+    /// Whether pixel `(row, col)` is inside.
+    pub fn contains(&self, row: usize, col: usize) -> bool {
+        row < self.height && col < self.width && self.inside[row * self.width + col]
+    }
+
+    /// The inside pixel of the largest value of a row-major (H, W) map and that value (the
+    /// first one on ties). NaN values never win.
+    pub fn argmax(&self, q: &[f32]) -> ((usize, usize), f32) {
+        debug_assert_eq!(q.len(), self.height * self.width);
+        let mut best = (self.pixels[0], f32::NEG_INFINITY);
+        for &(r, c) in &self.pixels {
+            let v = q[r * self.width + c];
+            if v > best.1 {
+                best = ((r, c), v);
+            }
+        }
+        best
+    }
+
+    /// A uniformly random inside pixel.
+    pub fn sample(&self, rng: &mut impl Rng) -> (usize, usize) {
+        self.pixels[rng.random_range(0..self.pixels.len())]
+    }
+}

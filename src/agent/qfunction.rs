@@ -1,0 +1,259 @@
+//! The Q-functions of one RM state: a pick and a place fully-convolutional Q-network, their training steps on windows, and the batch-1 networks that act and give TD targets.
+//!
+//! How the two-part action's value is formed: both heads regress the same TD target `y` at
+//! their executed pixel, `Q_pick^u(s, a_pick) <- y` and `Q_place^u(s, g, a_place) <- y`, where
+//! `g` is the goal image the place was chosen for. The value of a state is the best pick,
+//! `V^u(s) = max over masked pixels of Q_pick^u(s, .)` (the pick is chosen first and its
+//! value already accounts for the best place that follows it).
+use std::path::Path;
+
+use ndarray::{Array3, ArrayView3};
+
+use super::mask::ActionMask;
+use crate::nn::graph::ParamValue;
+use crate::nn::qnet::{q_map, QNetConfig, QNetwork, WindowedTrainer, GOAL, IMAGE};
+use crate::nn::runtime::{Model, SessionOptions};
+use crate::Result;
+
+/// `y = r + gamma * V^{u'}(s')`, with nothing bootstrapped past termination (a goal state of
+/// the RM). Truncation by the time limit is not termination: its transitions bootstrap.
+/// `next_value` is `V^{u'}(s')` of the next RM state's network (cross-state bootstrapping).
+pub fn td_target(reward: f64, gamma: f64, terminated: bool, next_value: f64) -> f64 {
+    if terminated {
+        reward
+    } else {
+        reward + gamma * next_value
+    }
+}
+
+/// The pick and place Q-networks of one non-terminal RM state.
+pub struct StateQ {
+    /// The frame networks at the training batch size (the windowed trainers' reference
+    /// shapes; their parameter values are not kept current, the trainers' are).
+    pick: QNetwork,
+    place: QNetwork,
+    pick_trainer: WindowedTrainer,
+    place_trainer: WindowedTrainer,
+    /// The acting networks (batch 1 pick, batch `candidates` place) with the parameters of
+    /// the last [`StateQ::refresh`], and their sessions. They are also the target network:
+    /// TD targets use them, so targets come from the parameters as they were before the
+    /// current round of updates.
+    pick_act: QNetwork,
+    place_act: QNetwork,
+    pick_model: Model,
+    place_model: Model,
+    candidates: usize,
+    opts: SessionOptions,
+}
+
+impl std::fmt::Debug for StateQ {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StateQ")
+            .field("candidates", &self.candidates)
+            .finish()
+    }
+}
+
+/// Losses of one update step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Losses {
+    pub pick: f32,
+    pub place: f32,
+}
+
+impl StateQ {
+    /// Builds the two networks (the backbone's pretrained trunk unless `cfg.pretrained` is
+    /// off; `weights` overrides its file) for a state with `candidates` goal candidates.
+    pub fn new(
+        cfg: &QNetConfig,
+        weights: Option<&Path>,
+        candidates: usize,
+        lr: f32,
+        opts: &SessionOptions,
+    ) -> Result<Self> {
+        let pick = QNetwork::new(
+            QNetConfig {
+                place: false,
+                ..cfg.clone()
+            },
+            weights,
+        )?;
+        let place = QNetwork::new(
+            QNetConfig {
+                place: true,
+                seed: cfg.seed ^ 0x9_1ace,
+                ..cfg.clone()
+            },
+            weights,
+        )?;
+        let pick_trainer = pick.windowed_trainer(lr, opts)?;
+        let place_trainer = place.windowed_trainer(lr, opts)?;
+        let pick_act = pick.resized(cfg.height, cfg.width, 1)?;
+        let place_act = place.resized(cfg.height, cfg.width, candidates.max(1))?;
+        let pick_model = pick_act.forward_model(opts)?;
+        let place_model = place_act.forward_model(opts)?;
+        Ok(StateQ {
+            pick,
+            place,
+            pick_trainer,
+            place_trainer,
+            pick_act,
+            place_act,
+            pick_model,
+            place_model,
+            candidates: candidates.max(1),
+            opts: opts.clone(),
+        })
+    }
+
+    /// Number of goal candidates of the place network.
+    pub fn candidates(&self) -> usize {
+        self.candidates
+    }
+
+    /// Copies the trained parameters into the acting (and target) networks.
+    pub fn refresh(&mut self) -> Result<()> {
+        self.pick_trainer
+            .trainer()
+            .write_back(self.pick_act.graph_mut())?;
+        self.place_trainer
+            .trainer()
+            .write_back(self.place_act.graph_mut())?;
+        self.pick_model = self.pick_act.forward_model(&self.opts)?;
+        self.place_model = self.place_act.forward_model(&self.opts)?;
+        Ok(())
+    }
+
+    /// The pick Q map of `frame`, row-major (H, W).
+    pub fn pick_q(&mut self, frame: ArrayView3<'_, u8>) -> Result<Vec<f32>> {
+        let x = self.pick_act.frames_tensor(IMAGE, &[frame])?;
+        let out = self.pick_model.run(vec![(IMAGE.to_string(), &x)])?;
+        Ok(q_map(&out)?.1)
+    }
+
+    /// The place Q maps of `frame` for each goal candidate image, one batched forward pass.
+    pub fn place_q(
+        &mut self,
+        frame: ArrayView3<'_, u8>,
+        goals: &[&Array3<u8>],
+    ) -> Result<Vec<Vec<f32>>> {
+        if goals.len() != self.candidates {
+            return Err(crate::Error::Usage(format!(
+                "{} goal images for a place network of {} candidates",
+                goals.len(),
+                self.candidates
+            )));
+        }
+        let frames = vec![frame; self.candidates];
+        let gv: Vec<ArrayView3<'_, u8>> = goals.iter().map(|g| g.view()).collect();
+        let x = self.place_act.frames_tensor(IMAGE, &frames)?;
+        let g = self.place_act.frames_tensor(GOAL, &gv)?;
+        let out = self
+            .place_model
+            .run(vec![(IMAGE.to_string(), &x), (GOAL.to_string(), &g)])?;
+        let (_, q) = q_map(&out)?;
+        let n = q.len() / self.candidates;
+        Ok(q.chunks(n).map(|c| c.to_vec()).collect())
+    }
+
+    /// `V^u(s)`: the best masked pick value.
+    pub fn value(&mut self, frame: ArrayView3<'_, u8>, mask: &ActionMask) -> Result<f32> {
+        let q = self.pick_q(frame)?;
+        Ok(mask.argmax(&q).1)
+    }
+
+    /// The greedy action: the best masked pick pixel, then the best place pixel over every
+    /// candidate (two forward passes). Returns `((pick row, col), (place row, col), candidate)`.
+    pub fn greedy(
+        &mut self,
+        frame: ArrayView3<'_, u8>,
+        goals: &[&Array3<u8>],
+        mask: &ActionMask,
+    ) -> Result<((usize, usize), (usize, usize), usize)> {
+        let (pick, _) = mask.argmax(&self.pick_q(frame)?);
+        let mut best: Option<((usize, usize), f32, usize)> = None;
+        for (k, q) in self.place_q(frame, goals)?.iter().enumerate() {
+            let (px, v) = mask.argmax(q);
+            if best.is_none_or(|b| v > b.1) {
+                best = Some((px, v, k));
+            }
+        }
+        let best = best.expect("at least one candidate");
+        Ok((pick, best.0, best.2))
+    }
+
+    /// One Adam step of each head on a batch: frames, goal images of the chosen candidates,
+    /// executed pick and place pixels (row, col) and the TD targets.
+    pub fn update(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+        goals: &[ArrayView3<'_, u8>],
+        picks: &[(usize, usize)],
+        places: &[(usize, usize)],
+        targets: &[f32],
+    ) -> Result<Losses> {
+        let pick = self
+            .pick_trainer
+            .step(&self.pick, frames, None, picks, targets)?;
+        let place = self
+            .place_trainer
+            .step(&self.place, frames, Some(goals), places, targets)?;
+        Ok(Losses { pick, place })
+    }
+
+    /// The optimiser state of both heads (tensors prefixed `pick.` / `place.`) and their
+    /// step counts.
+    pub fn export_state(&self) -> Result<(Vec<(String, ParamValue)>, [u64; 2])> {
+        let (mut a, sa) = self.pick_trainer.trainer().export_state()?;
+        let (b, sb) = self.place_trainer.trainer().export_state()?;
+        for (k, _) in a.iter_mut() {
+            *k = format!("pick.{k}");
+        }
+        a.extend(b.into_iter().map(|(k, v)| (format!("place.{k}"), v)));
+        Ok((a, [sa, sb]))
+    }
+
+    /// Restores [`StateQ::export_state`]'s tensors (`take` removes a prefixed tensor from the
+    /// checkpoint) and refreshes the acting networks.
+    pub fn import_state(
+        &mut self,
+        tensors: &mut std::collections::HashMap<String, ParamValue>,
+        prefix: &str,
+        steps: [u64; 2],
+    ) -> Result<()> {
+        for (head, steps) in [("pick", steps[0]), ("place", steps[1])] {
+            let p = format!("{prefix}{head}.");
+            let keys: Vec<String> = tensors
+                .keys()
+                .filter(|k| k.starts_with(&p))
+                .cloned()
+                .collect();
+            let mut mine = std::collections::HashMap::new();
+            for k in keys {
+                let v = tensors.remove(&k).expect("listed key");
+                mine.insert(k[p.len()..].to_string(), v);
+            }
+            let tr = if head == "pick" {
+                &mut self.pick_trainer
+            } else {
+                &mut self.place_trainer
+            };
+            tr.trainer_mut().import_state(&mine, steps)?;
+        }
+        self.refresh()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn td_target_bootstraps_except_past_termination() {
+        // Termination: the reward alone.
+        assert_eq!(td_target(1.0, 0.9, true, 5.0), 1.0);
+        // Not terminated (a plain step, or a truncated one): r + gamma V(s').
+        assert!((td_target(-0.081, 0.9, false, 0.9) - (-0.081 + 0.81)).abs() < 1e-12);
+        assert!((td_target(0.0, 0.9, false, -1.0) + 0.9).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,857 @@
+//! The DQRM training loop: episodes on the MDPRM with epsilon-greedy pick-and-place actions, per-state replay, K updates of every Q-function after each episode, greedy evaluations every few episodes, checkpoints.
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::sync::Arc;
+use std::time::Instant;
+
+use ndarray::{Array3, ArrayView3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sha2::{Digest, Sha256};
+
+use super::checkpoint::{
+    checkpoint_dir, Checkpoint, CheckpointMeta, Fingerprint, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
+};
+use super::demonstrations::{check_dataset, demo_transitions};
+use super::log::{plot_curves, write_atomic, CsvLog, EvalRow, TrainRow, EVAL_HEADER, TRAIN_HEADER};
+use super::mask::ActionMask;
+use super::qfunction::{td_target, Losses, StateQ};
+use super::replay::{counterfactuals, goal_candidates, Frame, ReplayBuffer, Transition};
+use super::rm_source::{AgentLabeler, AgentRm, RmChoice};
+use super::schedule::EpsilonSchedule;
+use crate::demo::Dataset;
+use crate::env::{
+    max_steps, Env, EnvConfig, Info, Labeler, Observation, Outcome, PickPlace, PickPlaceEnv,
+    RewardMachineEnv, TimeLimit,
+};
+use crate::nn::backbone::BackboneKind;
+use crate::nn::qnet::QNetConfig;
+use crate::nn::runtime::SessionOptions;
+use crate::rm::{PropositionId, RewardMachine, StateId};
+use crate::task::Task;
+use crate::{Error, Result};
+
+/// Settings of a training run (`rmi train`'s flags). Defaults are the paper's where it
+/// gives them (Adam, lr 1e-4, batch 16, gamma 0.9, epsilon 0.7 -> 0.1, evaluation every 5
+/// episodes).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DqrmConfig {
+    /// Built-in task name or task file.
+    pub task: String,
+    pub rm: RmChoice,
+    /// An `rmi demos` dataset of the task.
+    pub demos: PathBuf,
+    pub episodes: usize,
+    pub seed: u64,
+    /// `efficientnet-lite0` (pretrained, default) or `resnet50` (needs `weights`).
+    pub backbone: String,
+    pub weights: Option<PathBuf>,
+    /// Random trunk initialisation instead of pretrained weights (tests).
+    pub random_weights: bool,
+    pub lr: f32,
+    pub batch: usize,
+    /// Channels of the Q head's 3x3 convolution.
+    pub hidden: usize,
+    /// The RM's discount (shaping and TD targets).
+    pub gamma: f64,
+    pub epsilon_start: f64,
+    pub epsilon_end: f64,
+    /// K: update steps of every Q-function after each episode.
+    pub updates_per_episode: usize,
+    /// Agent transitions kept per RM state (demonstrations are never evicted).
+    pub buffer_capacity: usize,
+    /// The fraction of each update batch drawn from the state's demonstration transitions.
+    pub demo_fraction: f64,
+    /// Counterfactual experiences (CRM): every transition also goes to every other state's buffer.
+    pub counterfactual: bool,
+    pub eval_every: usize,
+    pub checkpoint_every: usize,
+    /// Block start jitter of training and evaluation episodes (metres).
+    pub jitter: f64,
+    /// ONNX Runtime intra-op threads (0: one per core).
+    pub threads: usize,
+}
+
+impl Default for DqrmConfig {
+    fn default() -> Self {
+        DqrmConfig {
+            task: "stack2".into(),
+            rm: RmChoice::GroundTruth,
+            demos: PathBuf::new(),
+            episodes: 100,
+            seed: 0,
+            backbone: BackboneKind::EfficientNetLite0.name().into(),
+            weights: None,
+            random_weights: false,
+            lr: 1e-4,
+            batch: 16,
+            hidden: 64,
+            gamma: crate::env::DEFAULT_GAMMA,
+            epsilon_start: 0.7,
+            epsilon_end: 0.1,
+            updates_per_episode: 4,
+            buffer_capacity: 2000,
+            demo_fraction: 0.25,
+            counterfactual: false,
+            eval_every: 5,
+            checkpoint_every: 10,
+            jitter: 0.0,
+            threads: 0,
+        }
+    }
+}
+
+/// What a run achieved.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    pub episodes: usize,
+    pub evaluations: usize,
+    /// Mean over the last 3 evaluations (fewer when there are fewer).
+    pub last3_total_reward: f64,
+    pub last3_placement_error: f64,
+    pub wall_seconds: f64,
+}
+
+/// Times the labeling function inside the environment wrapper.
+struct TimedLabeler {
+    inner: AgentLabeler,
+    seconds: Rc<Cell<f64>>,
+}
+
+impl Labeler for TimedLabeler {
+    fn labels(&mut self, obs: &Observation, info: &Info) -> Result<Vec<PropositionId>> {
+        let t = Instant::now();
+        let l = self.inner.labels(obs, info);
+        self.seconds
+            .set(self.seconds.get() + t.elapsed().as_secs_f64());
+        l
+    }
+}
+
+type AgentEnv = TimeLimit<RewardMachineEnv<PickPlaceEnv, TimedLabeler>>;
+
+/// A seed derived from the run's seed, a stream and an index (SplitMix64's finaliser): the
+/// RNG of training episode `e`, its environment seed and the evaluation seeds are separate
+/// streams, so a resumed run draws exactly what an uninterrupted one does.
+pub fn derive_seed(seed: u64, stream: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_add(stream.wrapping_mul(0xD1B5_4A32_D192_ED03))
+        .wrapping_add(index.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+const RNG_STREAM: u64 = 0;
+const TRAIN_ENV_STREAM: u64 = 1;
+const EVAL_ENV_STREAM: u64 = 2;
+
+/// A DQRM agent and its run folder.
+pub struct Dqrm {
+    cfg: DqrmConfig,
+    out: PathBuf,
+    env: AgentEnv,
+    rm: RewardMachine,
+    goal_images: Vec<Arc<Array3<u8>>>,
+    candidates: Vec<Vec<StateId>>,
+    /// Q-functions of every non-goal state.
+    qs: Vec<Option<StateQ>>,
+    buffers: Vec<ReplayBuffer>,
+    mask: ActionMask,
+    schedule: EpsilonSchedule,
+    fingerprint: Fingerprint,
+    episodes_done: usize,
+    agent_frames: usize,
+    train_log: CsvLog,
+    eval_log: CsvLog,
+    evals: Vec<EvalRow>,
+    label_seconds: Rc<Cell<f64>>,
+    task_name: String,
+}
+
+fn sha256_file(p: &Path) -> Result<String> {
+    let bytes = std::fs::read(p).map_err(|e| Error::io(format!("reading {}", p.display()), e))?;
+    Ok(format!("{:x}", Sha256::digest(&bytes)))
+}
+
+fn frame_path(out: &Path, id: usize) -> PathBuf {
+    out.join("frames").join(format!("{id:07}.png"))
+}
+
+fn read_frame(p: &Path) -> Result<Array3<u8>> {
+    let img = image::open(p)
+        .map_err(|e| {
+            Error::Usage(format!(
+                "{}: cannot read a replay frame ({e}); the run folder is damaged, train into a new --out",
+                p.display()
+            ))
+        })?
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    Ok(Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw()).expect("RGB buffer"))
+}
+
+fn pixel(rc: (usize, usize)) -> [i64; 2] {
+    [rc.1 as i64, rc.0 as i64]
+}
+
+fn row_col(px: [i64; 2]) -> (usize, usize) {
+    (px[1].max(0) as usize, px[0].max(0) as usize)
+}
+
+impl Dqrm {
+    /// Sets up a run in `out`: checks every input before any training (task, RM folder,
+    /// demonstrations, weights), loads the demonstrations into the buffers, builds the
+    /// networks, and with `resume` continues from `out`'s checkpoint.
+    pub fn new(cfg: DqrmConfig, out: &Path, resume: bool) -> Result<Self> {
+        let task = Task::load(&cfg.task)?;
+        let schedule = EpsilonSchedule::new(cfg.epsilon_start, cfg.epsilon_end, cfg.episodes)?;
+        if cfg.batch == 0 {
+            return Err(Error::Usage("--batch must be at least 1".into()));
+        }
+        if cfg.eval_every == 0 || cfg.checkpoint_every == 0 {
+            return Err(Error::Usage(
+                "--eval-every and --checkpoint-every must be at least 1".into(),
+            ));
+        }
+        if !(cfg.gamma > 0.0 && cfg.gamma <= 1.0) || !(cfg.lr > 0.0 && cfg.lr.is_finite()) {
+            return Err(Error::Usage(format!(
+                "gamma {} must be in (0, 1] and the learning rate {} positive",
+                cfg.gamma, cfg.lr
+            )));
+        }
+        let backbone = BackboneKind::parse(&cfg.backbone)?;
+        let weights = match (&cfg.weights, cfg.random_weights) {
+            (Some(w), false) => Some(w.clone()),
+            (None, false) => Some(backbone.default_weights().ok_or_else(|| {
+                Error::Usage(format!(
+                    "--backbone {} has no bundled pretrained weights: pass --weights FILE (an ImageNet checkpoint of it), or --random-weights to train from a random initialisation on purpose",
+                    backbone.name()
+                ))
+            })?),
+            (Some(_), true) => {
+                return Err(Error::Usage(
+                    "--weights and --random-weights exclude each other".into(),
+                ))
+            }
+            (None, true) => None,
+        };
+        let weights_sha = weights.as_deref().map(sha256_file).transpose()?;
+
+        // The environment: episodes end only on the RM's goal or the time limit.
+        let data = Dataset::open(&cfg.demos)?;
+        let size = data.demos[0].meta.image_size;
+        let env_cfg = EnvConfig {
+            size,
+            jitter: cfg.jitter,
+            end_on_success: false,
+            ..EnvConfig::default()
+        };
+        check_dataset(&data, &task, size)?;
+        let mut inner = PickPlaceEnv::new(task.clone(), env_cfg)?;
+        let AgentRm {
+            rm,
+            goal_images,
+            fingerprint: rm_fingerprint,
+            mut labeler,
+            ..
+        } = AgentRm::load(&cfg.rm, &task, cfg.gamma, inner.workcell_mut())?;
+        let mask = ActionMask::table_region(&inner.workcell().top_camera())?;
+
+        // Demonstration transitions, labelled by the agent's own labeling function.
+        let demos = demo_transitions(&data, &task, &rm, &mut labeler)?;
+        let mut dh = Sha256::new();
+        for (u, t) in &demos {
+            dh.update(format!(
+                "{} {:?} {} {:?} {}",
+                u.0, t.action, t.next_state.0, t.labels, t.reward
+            ));
+            dh.update(t.s.rgb.as_slice().unwrap_or_default());
+            dh.update(t.next.rgb.as_slice().unwrap_or_default());
+        }
+        let n = rm.num_states();
+        let mut buffers = vec![ReplayBuffer::new(cfg.buffer_capacity); n];
+        let candidates: Vec<Vec<StateId>> = (0..n)
+            .map(|u| goal_candidates(&rm, StateId(u)))
+            .collect::<Result<_>>()?;
+        for (u, t) in demos {
+            if cfg.counterfactual {
+                for (v, c) in counterfactuals(&rm, u, &t)? {
+                    buffers[v.0].push(c);
+                }
+            }
+            buffers[u.0].push(t);
+        }
+
+        let fingerprint = Fingerprint {
+            task: task.id.clone(),
+            task_spec: format!(
+                "{:x}",
+                Sha256::digest(serde_json::to_string(&task.spec).expect("plain data"))
+            ),
+            agent: cfg.rm.agent_name().into(),
+            rm: rm_fingerprint,
+            rm_states: n,
+            backbone: backbone.name().into(),
+            weights: weights_sha,
+            image_size: size,
+            batch: cfg.batch,
+            hidden: cfg.hidden,
+            lr: cfg.lr,
+            gamma: cfg.gamma,
+            seed: cfg.seed,
+            episodes: cfg.episodes,
+            updates_per_episode: cfg.updates_per_episode,
+            buffer_capacity: cfg.buffer_capacity,
+            demo_fraction: cfg.demo_fraction,
+            counterfactual: cfg.counterfactual,
+            jitter: cfg.jitter,
+            demos: format!("{:x}", dh.finalize()),
+        };
+
+        // The run folder: a new run never overwrites one; --resume needs its checkpoint.
+        let checkpoint = if resume {
+            Some(Checkpoint::load(out, &fingerprint)?)
+        } else {
+            if checkpoint_dir(out).exists() || out.join("eval.csv").exists() {
+                return Err(Error::Usage(format!(
+                    "{} holds a training run already: pass --resume to continue it, or another --out",
+                    out.display()
+                )));
+            }
+            None
+        };
+        std::fs::create_dir_all(out.join("frames"))
+            .map_err(|e| Error::io(format!("creating {}", out.join("frames").display()), e))?;
+
+        // The networks.
+        let opts = SessionOptions {
+            threads: cfg.threads,
+            ..SessionOptions::default()
+        };
+        let mut qs = Vec::with_capacity(n);
+        for u in 0..n {
+            if rm.is_goal(StateId(u)) {
+                qs.push(None);
+                continue;
+            }
+            let qcfg = QNetConfig {
+                backbone,
+                height: size,
+                width: size,
+                batch: cfg.batch,
+                place: false,
+                hidden: cfg.hidden,
+                huber_delta: 1.0,
+                seed: derive_seed(cfg.seed, 10, u as u64),
+                pretrained: !cfg.random_weights,
+            };
+            qs.push(Some(StateQ::new(
+                &qcfg,
+                weights.as_deref(),
+                candidates[u].len(),
+                cfg.lr,
+                &opts,
+            )?));
+        }
+
+        let label_seconds = Rc::new(Cell::new(0.0));
+        let env = TimeLimit::new(
+            RewardMachineEnv::new(
+                inner,
+                rm.clone(),
+                TimedLabeler {
+                    inner: labeler,
+                    seconds: label_seconds.clone(),
+                },
+            ),
+            max_steps(task.num_blocks()),
+        )?;
+
+        let keep = checkpoint.as_ref().map(|c| c.meta.episodes_done);
+        let train_log = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
+        let eval_log = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
+        let config = serde_json::json!({ "config": &cfg, "fingerprint": &fingerprint });
+        write_atomic(
+            &out.join("config.json"),
+            serde_json::to_string_pretty(&config)
+                .expect("plain data")
+                .as_bytes(),
+        )?;
+        let mut agent = Dqrm {
+            cfg,
+            out: out.to_path_buf(),
+            env,
+            rm,
+            goal_images: goal_images.into_iter().map(Arc::new).collect(),
+            candidates,
+            qs,
+            buffers,
+            mask,
+            schedule,
+            fingerprint,
+            episodes_done: 0,
+            agent_frames: 0,
+            train_log,
+            eval_log,
+            evals: Vec::new(),
+            label_seconds,
+            task_name: task.spec.name.clone(),
+        };
+        if let Some(c) = checkpoint {
+            agent.restore(c)?;
+        }
+        Ok(agent)
+    }
+
+    /// The reward machine (shaped).
+    pub fn reward_machine(&self) -> &RewardMachine {
+        &self.rm
+    }
+
+    /// Training episodes done.
+    pub fn episodes_done(&self) -> usize {
+        self.episodes_done
+    }
+
+    /// Transitions held by each state's buffer (demonstrations included).
+    pub fn buffer_sizes(&self) -> Vec<usize> {
+        self.buffers.iter().map(|b| b.len()).collect()
+    }
+
+    /// Demonstration transitions held by each state's buffer.
+    pub fn demo_sizes(&self) -> Vec<usize> {
+        self.buffers.iter().map(|b| b.demo_len()).collect()
+    }
+
+    /// The evaluations so far.
+    pub fn evaluations(&self) -> &[EvalRow] {
+        &self.evals
+    }
+
+    /// The action mask.
+    pub fn mask(&self) -> &ActionMask {
+        &self.mask
+    }
+
+    /// Trains the remaining episodes (all of them, or up to `stop_after` episodes done),
+    /// calling `on_episode` after each with its row and the evaluation it ran, if any.
+    pub fn train(
+        &mut self,
+        stop_after: Option<usize>,
+        on_episode: &mut dyn FnMut(&TrainRow, Option<&EvalRow>),
+    ) -> Result<Summary> {
+        let t0 = Instant::now();
+        let end = stop_after
+            .unwrap_or(self.cfg.episodes)
+            .min(self.cfg.episodes);
+        while self.episodes_done < end {
+            let e = self.episodes_done;
+            let row = self.episode(e)?;
+            self.train_log.append(&row.csv())?;
+            self.episodes_done += 1;
+            let eval = if self.episodes_done % self.cfg.eval_every == 0 {
+                let ev = self.evaluate()?;
+                self.eval_log.append(&ev.csv())?;
+                self.evals.push(ev.clone());
+                Some(ev)
+            } else {
+                None
+            };
+            if self.episodes_done % self.cfg.checkpoint_every == 0
+                || self.episodes_done == self.cfg.episodes
+            {
+                self.checkpoint()?;
+                self.plot()?;
+            }
+            on_episode(&row, eval.as_ref());
+        }
+        Ok(self.summary(t0.elapsed().as_secs_f64()))
+    }
+
+    fn summary(&self, wall_seconds: f64) -> Summary {
+        let last: Vec<&EvalRow> = self.evals.iter().rev().take(3).collect();
+        let mean = |f: fn(&EvalRow) -> f64| {
+            if last.is_empty() {
+                f64::NAN
+            } else {
+                last.iter().map(|r| f(r)).sum::<f64>() / last.len() as f64
+            }
+        };
+        Summary {
+            episodes: self.episodes_done,
+            evaluations: self.evals.len(),
+            last3_total_reward: mean(|r| r.total_reward),
+            last3_placement_error: mean(|r| r.placement_error),
+            wall_seconds,
+        }
+    }
+
+    /// Draws `curves.png` from this run's evaluations.
+    pub fn plot(&self) -> Result<()> {
+        if self.evals.is_empty() {
+            return Ok(());
+        }
+        let title = format!(
+            "{} — {} RM, seed {}",
+            self.task_name,
+            self.cfg.rm.agent_name(),
+            self.cfg.seed
+        );
+        plot_curves(
+            &self.out.join("curves.png"),
+            &title,
+            &[(
+                self.cfg.rm.agent_name().to_string(),
+                vec![self.evals.clone()],
+            )],
+        )
+    }
+
+    /// A new agent frame: kept in memory and written once to `frames/` (checkpoints refer to it).
+    fn new_frame(&mut self, rgb: Array3<u8>) -> Result<Frame> {
+        let id = self.agent_frames;
+        let p = frame_path(&self.out, id);
+        let (h, w, _) = rgb.dim();
+        image::RgbImage::from_raw(w as u32, h as u32, rgb.iter().copied().collect())
+            .expect("RGB buffer")
+            .save_with_format(&p, image::ImageFormat::Png)
+            .map_err(|e| Error::Usage(format!("cannot write {}: {e}", p.display())))?;
+        self.agent_frames += 1;
+        Ok(Frame {
+            id: Some(id),
+            rgb: Arc::new(rgb),
+        })
+    }
+
+    fn goals_of(&self, u: StateId) -> Vec<Arc<Array3<u8>>> {
+        self.candidates[u.0]
+            .iter()
+            .map(|v| self.goal_images[v.0].clone())
+            .collect()
+    }
+
+    /// Epsilon-greedy: with probability `eps` a random pick and place inside the mask (and a
+    /// random goal candidate), else the greedy action. Returns the action and its candidate.
+    fn act(
+        &mut self,
+        u: StateId,
+        frame: ArrayView3<'_, u8>,
+        eps: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(PickPlace, usize)> {
+        let goals = self.goals_of(u);
+        if eps > 0.0 && rng.random::<f64>() < eps {
+            let pick = self.mask.sample(rng);
+            let place = self.mask.sample(rng);
+            let goal = rng.random_range(0..goals.len());
+            return Ok((
+                PickPlace {
+                    pick: pixel(pick),
+                    place: pixel(place),
+                },
+                goal,
+            ));
+        }
+        let gref: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
+        let q = self.qs[u.0].as_mut().ok_or_else(|| {
+            Error::Usage(format!(
+                "state u{} is a goal state: no action to choose",
+                u.0
+            ))
+        })?;
+        let (pick, place, goal) = q.greedy(frame, &gref, &self.mask)?;
+        Ok((
+            PickPlace {
+                pick: pixel(pick),
+                place: pixel(place),
+            },
+            goal,
+        ))
+    }
+
+    fn store(&mut self, u: StateId, t: Transition) -> Result<()> {
+        if self.cfg.counterfactual {
+            for (v, c) in counterfactuals(&self.rm, u, &t)? {
+                self.buffers[v.0].push(c);
+            }
+        }
+        self.buffers[u.0].push(t);
+        Ok(())
+    }
+
+    /// One training episode, then the updates.
+    fn episode(&mut self, e: usize) -> Result<TrainRow> {
+        let t_ep = Instant::now();
+        let seed = self.cfg.seed;
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, RNG_STREAM, e as u64));
+        let eps = self.schedule.at(e);
+        let mut row = TrainRow {
+            episode: e + 1,
+            epsilon: eps,
+            ..TrainRow::default()
+        };
+        let lab0 = self.label_seconds.get();
+        let t = Instant::now();
+        let (obs, _) = self
+            .env
+            .reset(Some(derive_seed(seed, TRAIN_ENV_STREAM, e as u64)))?;
+        row.env_s += t.elapsed().as_secs_f64();
+        let mut s = self.new_frame(obs.top_rgb)?;
+        let mut u = StateId(obs.rm_state);
+        loop {
+            let t = Instant::now();
+            let (action, goal) = self.act(u, s.rgb.view(), eps, &mut rng)?;
+            row.act_s += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let step = self.env.step(&action)?;
+            row.env_s += t.elapsed().as_secs_f64();
+            let next = self.new_frame(step.obs.top_rgb)?;
+            let u2 = StateId(step.obs.rm_state);
+            row.steps += 1;
+            row.total_reward += step.reward;
+            if step.info.outcome == Some(Outcome::Done) {
+                row.outcomes_done += 1;
+            }
+            self.store(
+                u,
+                Transition {
+                    s,
+                    action,
+                    goal,
+                    reward: step.reward,
+                    next: next.clone(),
+                    next_state: u2,
+                    terminated: step.terminated,
+                    labels: step.info.labels.clone(),
+                    demo: false,
+                },
+            )?;
+            if step.terminated || step.truncated {
+                row.placement_error = step.info.placement_error;
+                row.success = step.info.success;
+                break;
+            }
+            s = next;
+            u = u2;
+        }
+        row.label_s = self.label_seconds.get() - lab0;
+        row.env_s -= row.label_s;
+
+        let t = Instant::now();
+        let (losses, n) = self.update_all(&mut rng)?;
+        row.update_s = t.elapsed().as_secs_f64();
+        row.updates = n;
+        row.loss_pick = if n > 0 {
+            losses.pick as f64 / n as f64
+        } else {
+            f64::NAN
+        };
+        row.loss_place = if n > 0 {
+            losses.place as f64 / n as f64
+        } else {
+            f64::NAN
+        };
+        let t = Instant::now();
+        for q in self.qs.iter_mut().flatten() {
+            q.refresh()?;
+        }
+        row.refresh_s = t.elapsed().as_secs_f64();
+        row.episode_s = t_ep.elapsed().as_secs_f64();
+        Ok(row)
+    }
+
+    /// K update steps of every non-goal state's Q-functions from its own buffer. TD targets
+    /// come from the acting networks, which hold the parameters as they were before this
+    /// round (a target network synchronised once per episode).
+    fn update_all(&mut self, rng: &mut ChaCha8Rng) -> Result<(Losses, usize)> {
+        let mut total = Losses::default();
+        let mut count = 0;
+        let mut cache: std::collections::HashMap<(usize, *const Array3<u8>), f32> =
+            std::collections::HashMap::new();
+        for u in 0..self.qs.len() {
+            if self.qs[u].is_none() || self.buffers[u].is_empty() {
+                continue;
+            }
+            for _ in 0..self.cfg.updates_per_episode {
+                let batch: Vec<Transition> = self.buffers[u]
+                    .sample(self.cfg.batch, self.cfg.demo_fraction, rng)
+                    .into_iter()
+                    .cloned()
+                    .collect();
+                let mut targets = Vec::with_capacity(batch.len());
+                for t in &batch {
+                    let v = if t.terminated {
+                        0.0
+                    } else {
+                        let key = (t.next_state.0, Arc::as_ptr(&t.next.rgb));
+                        match cache.get(&key) {
+                            Some(&v) => v,
+                            None => {
+                                let q = self.qs[t.next_state.0].as_mut().ok_or_else(|| {
+                                    Error::Usage(format!(
+                                        "a transition into u{} is not terminal but u{} has no Q-function",
+                                        t.next_state.0, t.next_state.0
+                                    ))
+                                })?;
+                                let v = q.value(t.next.rgb.view(), &self.mask)?;
+                                cache.insert(key, v);
+                                v
+                            }
+                        }
+                    };
+                    targets
+                        .push(td_target(t.reward, self.cfg.gamma, t.terminated, v as f64) as f32);
+                }
+                let frames: Vec<ArrayView3<'_, u8>> =
+                    batch.iter().map(|t| t.s.rgb.view()).collect();
+                let goals: Vec<ArrayView3<'_, u8>> = batch
+                    .iter()
+                    .map(|t| {
+                        let c = self.candidates[u][t.goal.min(self.candidates[u].len() - 1)];
+                        self.goal_images[c.0].view()
+                    })
+                    .collect();
+                let picks: Vec<(usize, usize)> =
+                    batch.iter().map(|t| row_col(t.action.pick)).collect();
+                let places: Vec<(usize, usize)> =
+                    batch.iter().map(|t| row_col(t.action.place)).collect();
+                let q = self.qs[u].as_mut().expect("checked above");
+                let l = q.update(&frames, &goals, &picks, &places, &targets)?;
+                if !(l.pick.is_finite() && l.place.is_finite()) {
+                    return Err(Error::Usage(format!(
+                        "the TD loss of state u{u} is not finite (pick {}, place {}): training diverged; lower --lr",
+                        l.pick, l.place
+                    )));
+                }
+                total.pick += l.pick;
+                total.place += l.place;
+                count += 1;
+            }
+        }
+        Ok((total, count))
+    }
+
+    /// One greedy episode (epsilon = 0) on the evaluation seed stream.
+    pub fn evaluate(&mut self) -> Result<EvalRow> {
+        let j = self.evals.len() as u64;
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let (obs, _) = self
+            .env
+            .reset(Some(derive_seed(self.cfg.seed, EVAL_ENV_STREAM, j)))?;
+        let mut frame = obs.top_rgb;
+        let mut u = StateId(obs.rm_state);
+        let mut row = EvalRow {
+            episode: self.episodes_done,
+            total_reward: 0.0,
+            placement_error: f64::NAN,
+            success: false,
+            steps: 0,
+        };
+        loop {
+            let (action, _) = self.act(u, frame.view(), 0.0, &mut rng)?;
+            let step = self.env.step(&action)?;
+            row.steps += 1;
+            row.total_reward += step.reward;
+            if step.terminated || step.truncated {
+                row.placement_error = step.info.placement_error;
+                row.success = step.info.success;
+                break;
+            }
+            frame = step.obs.top_rgb;
+            u = StateId(step.obs.rm_state);
+        }
+        Ok(row)
+    }
+
+    /// Writes the checkpoint of the episodes done so far.
+    pub fn checkpoint(&self) -> Result<()> {
+        let mut tensors = std::collections::HashMap::new();
+        let mut steps = Vec::new();
+        for (u, q) in self.qs.iter().enumerate() {
+            match q {
+                Some(q) => {
+                    let (ts, st) = q.export_state()?;
+                    for (k, v) in ts {
+                        tensors.insert(format!("u{u}.{k}"), v);
+                    }
+                    steps.push(Some(st));
+                }
+                None => steps.push(None),
+            }
+        }
+        let meta = CheckpointMeta {
+            format: CHECKPOINT_FORMAT.into(),
+            version: CHECKPOINT_VERSION,
+            fingerprint: self.fingerprint.clone(),
+            episodes_done: self.episodes_done,
+            agent_frames: self.agent_frames,
+            buffers: self
+                .buffers
+                .iter()
+                .map(|b| b.agent().filter_map(|t| t.stored()).collect())
+                .collect(),
+            steps,
+        };
+        Checkpoint { meta, tensors }.save(&self.out)
+    }
+
+    fn restore(&mut self, mut c: Checkpoint) -> Result<()> {
+        let m = &c.meta;
+        if m.buffers.len() != self.buffers.len() || m.steps.len() != self.qs.len() {
+            return Err(Error::Usage(format!(
+                "{}: the checkpoint has {} state buffers, this RM has {} states",
+                checkpoint_dir(&self.out).display(),
+                m.buffers.len(),
+                self.buffers.len()
+            )));
+        }
+        let mut frames: std::collections::HashMap<usize, Arc<Array3<u8>>> =
+            std::collections::HashMap::new();
+        let mut frame = |id: usize| -> Result<Frame> {
+            if id >= m.agent_frames {
+                return Err(Error::Usage(format!(
+                    "{}: a buffer refers to frame {id}, beyond the {} frames it recorded; the checkpoint is damaged",
+                    checkpoint_dir(&self.out).display(),
+                    m.agent_frames
+                )));
+            }
+            let rgb = match frames.get(&id) {
+                Some(f) => f.clone(),
+                None => {
+                    let f = Arc::new(read_frame(&frame_path(&self.out, id))?);
+                    frames.insert(id, f.clone());
+                    f
+                }
+            };
+            Ok(Frame { id: Some(id), rgb })
+        };
+        for (u, stored) in m.buffers.iter().enumerate() {
+            for st in stored {
+                let t = Transition {
+                    s: frame(st.s)?,
+                    action: st.action,
+                    goal: st.goal,
+                    reward: st.reward,
+                    next: frame(st.next)?,
+                    next_state: StateId(st.next_state),
+                    terminated: st.terminated,
+                    labels: st.labels.iter().map(|&p| PropositionId(p)).collect(),
+                    demo: false,
+                };
+                self.buffers[u].push(t);
+            }
+        }
+        self.episodes_done = m.episodes_done;
+        self.agent_frames = m.agent_frames;
+        let steps = m.steps.clone();
+        for (u, q) in self.qs.iter_mut().enumerate() {
+            if let (Some(q), Some(st)) = (q.as_mut(), steps[u]) {
+                q.import_state(&mut c.tensors, &format!("u{u}."), st)?;
+            }
+        }
+        self.evals = super::log::read_eval(&self.out.join("eval.csv"))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,135 @@
+//! `rmi train`: DQRM on an inferred reward machine (or the ground truth) with a progress bar; a thin layer over `agent::Dqrm`.
+use std::path::PathBuf;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::agent::{Dqrm, DqrmConfig, RmChoice};
+use crate::Result;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Task (built-in name or task file).
+    #[arg(long)]
+    pub task: String,
+    /// The reward machine: a folder written by `rmi infer`, or `ground-truth`.
+    #[arg(long)]
+    pub rm: String,
+    /// Demonstrations of the task (an `rmi demos` folder) for the replay buffers.
+    #[arg(long)]
+    pub demos: PathBuf,
+    /// Training episodes.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run folder (eval.csv, train.csv, config.json, checkpoint/, frames/, curves.png).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Q-network trunk: efficientnet-lite0 (pretrained, bundled) or resnet50 (needs --weights).
+    #[arg(long, default_value = "efficientnet-lite0")]
+    pub backbone: String,
+    /// Pretrained trunk weights (a torch checkpoint of the backbone).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Start from a random trunk instead of pretrained weights.
+    #[arg(long)]
+    pub random_weights: bool,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// K: update steps of every Q-function after each episode.
+    #[arg(long, default_value_t = 4)]
+    pub updates: usize,
+    /// Batch size of the updates.
+    #[arg(long, default_value_t = 16)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f32,
+    /// Agent transitions kept per RM state (demonstrations are never evicted).
+    #[arg(long, default_value_t = 2000)]
+    pub buffer: usize,
+    /// Fraction of each update batch drawn from the demonstrations.
+    #[arg(long, default_value_t = 0.25)]
+    pub demo_fraction: f64,
+    /// Counterfactual experiences (CRM): every transition also trains every other RM state.
+    #[arg(long)]
+    pub crm: bool,
+    /// A greedy evaluation episode every this many training episodes.
+    #[arg(long, default_value_t = 5)]
+    pub eval_every: usize,
+    /// A checkpoint every this many episodes (and at the end).
+    #[arg(long, default_value_t = 10)]
+    pub checkpoint_every: usize,
+    /// Block start jitter of the episodes (metres).
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter: f64,
+    /// ONNX Runtime threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+impl Args {
+    /// The library configuration these flags give.
+    pub fn config(&self) -> DqrmConfig {
+        DqrmConfig {
+            task: self.task.clone(),
+            rm: RmChoice::parse(&self.rm),
+            demos: self.demos.clone(),
+            episodes: self.episodes,
+            seed: self.seed,
+            backbone: self.backbone.clone(),
+            weights: self.weights.clone(),
+            random_weights: self.random_weights,
+            lr: self.lr,
+            batch: self.batch,
+            updates_per_episode: self.updates,
+            buffer_capacity: self.buffer,
+            demo_fraction: self.demo_fraction,
+            counterfactual: self.crm,
+            eval_every: self.eval_every,
+            checkpoint_every: self.checkpoint_every,
+            jitter: self.jitter,
+            threads: self.threads,
+            ..DqrmConfig::default()
+        }
+    }
+}
+
+/// Runs `rmi train`.
+pub fn run(a: Args) -> Result<()> {
+    let cfg = a.config();
+    let episodes = cfg.episodes;
+    let mut agent = Dqrm::new(cfg, &a.out, a.resume)?;
+    let bar = ProgressBar::new(episodes as u64).with_style(
+        ProgressStyle::with_template(
+            "[{bar:25}] {pos}/{len} episodes {msg} ({elapsed}, {eta} left)",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(agent.episodes_done() as u64);
+    let mut last = String::from("no evaluation yet");
+    if let Some(e) = agent.evaluations().last() {
+        last = format!(
+            "eval reward {:.3}, error {:.3} m",
+            e.total_reward, e.placement_error
+        );
+    }
+    let summary = agent.train(None, &mut |row, eval| {
+        if let Some(e) = eval {
+            last = format!(
+                "eval reward {:.3}, error {:.3} m",
+                e.total_reward, e.placement_error
+            );
+        }
+        bar.set_message(format!(
+            "eps {:.2} | {last} | {:.1} s/episode",
+            row.epsilon, row.episode_s
+        ));
+        bar.inc(1);
+    })?;
+    bar.finish();
+    println!("{}", serde_json::to_string(&summary).expect("plain data"));
+    println!("wrote {}", a.out.display());
+    Ok(())
+}

@@ -1,0 +1,246 @@
+//! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv is written, a resumed run equals an uninterrupted one, and bad inputs are refused before training. Learning itself is shown by the runs in the README, not here.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rmi::agent::{Dqrm, DqrmConfig, RmChoice};
+
+fn rmi(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
+        .args(args)
+        .output()
+        .expect("rmi runs");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(
+        out.status.success(),
+        "rmi {args:?} failed:\n{stdout}\n{stderr}"
+    );
+    stdout.into_owned()
+}
+
+/// Stack-2 demonstrations and the RM inferred from them, recorded once per test binary.
+fn stack2() -> &'static (tempfile::TempDir, PathBuf, PathBuf) {
+    static DATA: std::sync::OnceLock<(tempfile::TempDir, PathBuf, PathBuf)> =
+        std::sync::OnceLock::new();
+    DATA.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let demos = dir.path().join("demos");
+        let rm = dir.path().join("rm");
+        rmi(&[
+            "demos",
+            "--task",
+            "stack2",
+            "--out",
+            demos.to_str().unwrap(),
+        ]);
+        rmi(&[
+            "infer",
+            "--demos",
+            demos.to_str().unwrap(),
+            "--out",
+            rm.to_str().unwrap(),
+            "--gamma",
+            "0.9",
+        ]);
+        (dir, demos, rm)
+    })
+}
+
+/// A few-episode configuration: small batches, one update per state, one thread (so that
+/// the run is reproducible bit for bit).
+fn small(demos: &Path, rm: RmChoice) -> DqrmConfig {
+    DqrmConfig {
+        task: "stack2".into(),
+        rm,
+        demos: demos.to_path_buf(),
+        episodes: 4,
+        seed: 3,
+        batch: 2,
+        updates_per_episode: 1,
+        eval_every: 2,
+        checkpoint_every: 2,
+        threads: 1,
+        ..DqrmConfig::default()
+    }
+}
+
+/// `train.csv` without its wall-time columns.
+fn train_rows(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("train.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').take(10).collect::<Vec<_>>().join(","))
+        .collect()
+}
+
+#[test]
+fn training_fills_buffers_logs_finite_losses_and_a_resumed_run_equals_an_uninterrupted_one() {
+    let (_keep, demos, rm) = stack2();
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = small(demos, RmChoice::Inferred(rm.clone()));
+
+    // Uninterrupted.
+    let a = tmp.path().join("a");
+    let mut agent = Dqrm::new(cfg.clone(), &a, false).unwrap();
+    let n = agent.reward_machine().num_states();
+    assert_eq!(n, 3, "the inferred Stack-2 RM");
+    let demo_sizes = agent.demo_sizes();
+    let u0 = agent.reward_machine().initial().0;
+    assert!(
+        demo_sizes[u0] >= 1,
+        "demonstrations in u0's buffer: {demo_sizes:?}"
+    );
+    assert_eq!(
+        demo_sizes.iter().sum::<usize>(),
+        2,
+        "Stack-2's demonstration has two primitives"
+    );
+    let summary = agent.train(None, &mut |_, _| {}).unwrap();
+    assert_eq!(summary.episodes, 4);
+    assert_eq!(summary.evaluations, 2);
+    let sizes = agent.buffer_sizes();
+    assert!(
+        sizes[u0] > demo_sizes[u0],
+        "agent transitions in u0's buffer: {sizes:?}"
+    );
+    drop(agent);
+
+    let eval = std::fs::read_to_string(a.join("eval.csv")).unwrap();
+    let mut lines = eval.lines();
+    assert_eq!(
+        lines.next(),
+        Some("episode,total_reward,placement_error,success,steps")
+    );
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 2, "{eval}");
+    assert!(
+        rows[0].starts_with("2,") && rows[1].starts_with("4,"),
+        "{eval}"
+    );
+    let train = train_rows(&a);
+    assert_eq!(train.len(), 5);
+    for row in &train[1..] {
+        let f: Vec<&str> = row.split(',').collect();
+        let (lp, lq): (f64, f64) = (f[7].parse().unwrap(), f[8].parse().unwrap());
+        assert!(
+            lp.is_finite() && lq.is_finite() && lp >= 0.0,
+            "losses of {row}"
+        );
+        assert!(f[9].parse::<usize>().unwrap() >= 1, "updates ran: {row}");
+    }
+    for f in [
+        "config.json",
+        "checkpoint/state.json",
+        "checkpoint/networks.safetensors",
+        "curves.png",
+    ] {
+        assert!(a.join(f).is_file(), "{f} written");
+    }
+
+    // Interrupted after 2 episodes (the checkpoint), then resumed.
+    let b = tmp.path().join("b");
+    let mut first = Dqrm::new(cfg.clone(), &b, false).unwrap();
+    first.train(Some(2), &mut |_, _| {}).unwrap();
+    drop(first);
+    // A new run may not overwrite it.
+    let err = Dqrm::new(cfg.clone(), &b, false)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("--resume"), "{err}");
+    // A checkpoint of another run is refused, saying why.
+    let other = DqrmConfig {
+        seed: 4,
+        ..cfg.clone()
+    };
+    let err = Dqrm::new(other, &b, true)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("seed"), "{err}");
+    let mut resumed = Dqrm::new(cfg.clone(), &b, true).unwrap();
+    assert_eq!(resumed.episodes_done(), 2);
+    resumed.train(None, &mut |_, _| {}).unwrap();
+    drop(resumed);
+    assert_eq!(
+        std::fs::read_to_string(b.join("eval.csv")).unwrap(),
+        eval,
+        "evaluations of the resumed run"
+    );
+    assert_eq!(
+        train_rows(&b),
+        train,
+        "training episodes of the resumed run"
+    );
+}
+
+#[test]
+fn bad_inputs_are_refused_before_training() {
+    let (_keep, demos, rm) = stack2();
+    let tmp = tempfile::tempdir().unwrap();
+    // An RM inferred for Stack-2 used on Place-2.
+    let cfg = DqrmConfig {
+        task: "place2".into(),
+        ..small(demos, RmChoice::Inferred(rm.clone()))
+    };
+    let err = Dqrm::new(cfg, &tmp.path().join("x"), false)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("stack2") || err.contains("Stack-2"), "{err}");
+    // Stack-2 demonstrations for a Place-2 agent on the ground truth.
+    let cfg = DqrmConfig {
+        task: "place2".into(),
+        ..small(demos, RmChoice::GroundTruth)
+    };
+    let err = Dqrm::new(cfg, &tmp.path().join("y"), false)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        err.contains("demonstration of task") && err.contains("meta.json"),
+        "{err}"
+    );
+    // ResNet-50 has no bundled weights: no silent random trunk.
+    let cfg = DqrmConfig {
+        backbone: "resnet50".into(),
+        ..small(demos, RmChoice::GroundTruth)
+    };
+    let err = Dqrm::new(cfg, &tmp.path().join("z"), false)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("--weights"), "{err}");
+    // Nothing was written for the refused runs.
+    for d in ["x", "y", "z"] {
+        assert!(!tmp.path().join(d).join("eval.csv").exists());
+    }
+}
+
+#[test]
+fn an_rm_without_a_reachable_goal_is_refused() {
+    use rmi::rm::{Guard, PropositionId, State, StateId};
+    let st = |n: &str| State {
+        name: n.into(),
+        proposition: None,
+        prototype: None,
+    };
+    let mut rm = rmi::rm::RewardMachine::new(st("u0"));
+    let p = rm.add_proposition("p");
+    let u1 = rm.add_state(st("u1")).unwrap();
+    let u2 = rm.add_state(st("u2")).unwrap();
+    rm.add_transition(StateId(0), u1, Guard::proposition(p), 0.0)
+        .unwrap();
+    rm.add_goal(u2).unwrap();
+    let err = rmi::agent::rm_source::check_goal_reachable(&rm, &RmChoice::GroundTruth)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("no goal state is reachable"), "{err}");
+    // The control: with an edge into the goal it is accepted.
+    rm.add_transition(u1, u2, Guard::proposition(PropositionId(0)), 1.0)
+        .unwrap();
+    rmi::agent::rm_source::check_goal_reachable(&rm, &RmChoice::GroundTruth).unwrap();
+}
