@@ -9,7 +9,9 @@
 //! ([`infer_delta_u`]), and assemble the [`RewardMachine`](crate::rm::RewardMachine).
 //! [`infer_reward_machine`] runs it all with parameters chosen from the
 //! demonstrations alone ([`choose_parameters`]); [`compare()`] checks the result
-//! against a ground-truth machine.
+//! against a ground-truth machine. [`infer_dataset_dir`] runs it on a dataset folder and
+//! returns the [`Inference`] that `rmi infer` saves and an agent loads, whose
+//! [`InferredLabeler`] labels new frames exactly as inference did.
 
 pub mod algorithm;
 pub mod compare;
@@ -17,6 +19,7 @@ pub mod crop;
 pub mod dbscan;
 pub mod embed;
 pub mod ground_truth;
+pub mod inference;
 pub mod labeling;
 pub mod params;
 pub mod pca;
@@ -32,6 +35,9 @@ pub use dbscan::{
     dbscan, k_distances, radius_neighbours, Clustering, DbscanParams, NeighbourSearch,
 };
 pub use embed::Embedder;
+pub use inference::{
+    infer_dataset_dir, EmbedderSpec, InferConfig, Inference, InferredLabeler, PrototypeImages,
+};
 pub use labeling::LabelingFunction;
 pub use params::{choose_parameters, ChosenParameters, InferenceParams};
 pub use pca::Pca;
@@ -151,4 +157,30 @@ pub enum Error {
     MappingLength { got: usize, expected: usize },
     #[error("state mapping names ground-truth state {state}, but the ground-truth machine has {count} states")]
     MappingTarget { state: usize, count: usize },
+    /// A file of an inference folder (`rmi infer --out`) is missing, corrupt or disagrees with the others.
+    #[error("{}: {problem}; {fix}", path.display())]
+    Artifact {
+        path: std::path::PathBuf,
+        problem: String,
+        fix: String,
+    },
+    #[error("the weights file {} has SHA-256 {found}, but inference recorded {recorded}: restore the file inference used, or re-run rmi infer to infer again with this one", path.display())]
+    WeightsChecksum {
+        path: std::path::PathBuf,
+        recorded: String,
+        found: String,
+    },
+    #[error("the weights file {} that inference used cannot be read ({reason}): restore it, or re-run rmi infer", path.display())]
+    WeightsUnreadable {
+        path: std::path::PathBuf,
+        reason: String,
+    },
+    #[error("frame {frame} has shape {got:?}; the inferred labeling function was computed on frames of shape {expected:?}: label frames of that size, or re-run rmi infer on demonstrations of this size")]
+    LabelFrameShape {
+        frame: usize,
+        got: Vec<usize>,
+        expected: Vec<usize>,
+    },
+    #[error("the embedder gives {embedder}-dimensional phi(s), the labeling function takes {labeling}: build the labeler from one Inference")]
+    LabelerDim { embedder: usize, labeling: usize },
 }

@@ -1,0 +1,1077 @@
+//! The folder `rmi infer` writes as one loadable artefact ([`Inference`]), and [`InferredLabeler`], which labels new frames exactly as inference did.
+//!
+//! A folder holds `inference.json` (format, version, task, the embedder phi with its
+//! weights' SHA-256, the crop, the prototype image files), `rm.json`, `labeling.json`
+//! (prototypes in clustering space, kappa, PCA) and `prototypes/u{i}_front.png`
+//! (`u{i}_top.png` when the recording has a top camera). [`Inference::save`] writes each
+//! file atomically and `inference.json` last, so a folder with an `inference.json` is
+//! complete; [`Inference::load`] validates everything and names the file of every problem.
+//! [`infer_dataset_dir`] runs inference on a dataset folder and returns the artefact.
+
+use std::path::{Path, PathBuf};
+
+use ndarray::{Array3, ArrayView3};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use super::labeling::LabelingFunction;
+use super::pipeline::{embed_demo, infer_from_features, InferenceResult, MIN_FRAMES};
+use super::{Embedder, Error, InferenceParams, PixelBox, ThumbnailEmbedder};
+use crate::nn::backbone::BackboneKind;
+use crate::nn::embedder::CnnEmbedder;
+use crate::rm::{PropositionId, RewardMachine, StateId};
+
+/// The `format` field of `inference.json`.
+pub const INFERENCE_FORMAT: &str = "rmi.inference";
+/// The `inference.json` version this build writes and reads.
+pub const INFERENCE_VERSION: u32 = 1;
+/// The artefact's index file.
+pub const INFERENCE_FILE: &str = "inference.json";
+/// The reward machine ([`RewardMachine::to_json`]).
+pub const RM_FILE: &str = "rm.json";
+/// The labeling function ([`LabelingFunction`] as JSON).
+pub const LABELING_FILE: &str = "labeling.json";
+/// Frames per embedder call when labeling (inference's default batch).
+const LABEL_BATCH: usize = 32;
+/// What to do about a broken artefact.
+const RERUN: &str = "re-run rmi infer --demos DIR --out FOLDER to write the folder again";
+
+/// How phi was computed, enough to rebuild it exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum EmbedderSpec {
+    /// [`ThumbnailEmbedder`] with `grid x grid` cells.
+    Thumbnail { grid: usize },
+    /// A CNN backbone (`efficientnet-lite0`, `resnet50`) with the weights file it used and that file's SHA-256 (hex).
+    Cnn {
+        backbone: String,
+        weights: PathBuf,
+        sha256: String,
+    },
+    /// A CNN backbone with no weights file: its seeded random initialisation (seed 0, what
+    /// [`CnnEmbedder`] uses without weights; ResNet-50 without `--weights`).
+    RandomCnn { backbone: String },
+}
+
+impl EmbedderSpec {
+    /// The spec of the embedder `rmi infer --embedder NAME [--weights F] [--grid G]` uses
+    /// (resolving the backbone's default pretrained weights path and hashing the file).
+    pub fn resolve(name: &str, weights: Option<&Path>, grid: usize) -> crate::Result<Self> {
+        if name == "thumbnail" {
+            ThumbnailEmbedder::new(grid)?;
+            return Ok(EmbedderSpec::Thumbnail { grid });
+        }
+        let kind = BackboneKind::parse(name)?;
+        let file = match weights {
+            Some(p) => p.to_path_buf(),
+            None => match kind.default_weights() {
+                Some(p) if p.exists() => p,
+                Some(p) => {
+                    return Err(crate::nn::Error::WeightsMissing {
+                        backbone: kind.name().into(),
+                        path: p,
+                    }
+                    .into())
+                }
+                None => {
+                    return Ok(EmbedderSpec::RandomCnn {
+                        backbone: kind.name().into(),
+                    })
+                }
+            },
+        };
+        let sha256 = sha256_file(&file)
+            .map_err(|e| crate::Error::io(format!("reading checkpoint {}", file.display()), e))?;
+        let weights = std::path::absolute(&file)
+            .map_err(|e| crate::Error::io(format!("resolving {}", file.display()), e))?;
+        Ok(EmbedderSpec::Cnn {
+            backbone: kind.name().into(),
+            weights,
+            sha256,
+        })
+    }
+
+    /// Checks what can be checked without building the network: the backbone name and, for
+    /// a CNN with weights, that the file exists and has the recorded checksum.
+    pub fn verify(&self) -> crate::Result<()> {
+        match self {
+            EmbedderSpec::Thumbnail { grid } => {
+                ThumbnailEmbedder::new(*grid)?;
+            }
+            EmbedderSpec::Cnn {
+                backbone,
+                weights,
+                sha256,
+            } => {
+                BackboneKind::parse(backbone)?;
+                let found = sha256_file(weights).map_err(|e| Error::WeightsUnreadable {
+                    path: weights.clone(),
+                    reason: e.to_string(),
+                })?;
+                if !found.eq_ignore_ascii_case(sha256) {
+                    return Err(Error::WeightsChecksum {
+                        path: weights.clone(),
+                        recorded: sha256.clone(),
+                        found,
+                    }
+                    .into());
+                }
+            }
+            EmbedderSpec::RandomCnn { backbone } => {
+                let kind = BackboneKind::parse(backbone)?;
+                if let Some(p) = kind.default_weights() {
+                    return Err(Error::InvalidParameter {
+                        name: "embedder",
+                        value: format!("random-cnn {backbone}"),
+                        reason: format!(
+                            "{backbone} is always built from its weights file ({}), never randomly",
+                            p.display()
+                        ),
+                    }
+                    .into());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Rebuilds the embedder; a CNN's weights file must exist and have the recorded
+    /// checksum, else an error naming the file, both checksums and what to do.
+    pub fn build(&self) -> crate::Result<Box<dyn Embedder>> {
+        self.verify()?;
+        Ok(match self {
+            EmbedderSpec::Thumbnail { grid } => Box::new(ThumbnailEmbedder::new(*grid)?),
+            EmbedderSpec::Cnn {
+                backbone, weights, ..
+            } => Box::new(CnnEmbedder::new(
+                BackboneKind::parse(backbone)?,
+                Some(weights),
+            )?),
+            EmbedderSpec::RandomCnn { backbone } => {
+                Box::new(CnnEmbedder::new(BackboneKind::parse(backbone)?, None)?)
+            }
+        })
+    }
+
+    /// Length of phi(s), known without building the embedder.
+    pub fn dim(&self) -> crate::Result<usize> {
+        Ok(match self {
+            EmbedderSpec::Thumbnail { grid } => 3 * grid * grid,
+            EmbedderSpec::Cnn { backbone, .. } | EmbedderSpec::RandomCnn { backbone } => {
+                BackboneKind::parse(backbone)?.feature_dim()
+            }
+        })
+    }
+
+    /// A short description, e.g. `thumbnail 16x16`.
+    pub fn describe(&self) -> String {
+        match self {
+            EmbedderSpec::Thumbnail { grid } => format!("thumbnail {grid}x{grid}"),
+            EmbedderSpec::Cnn {
+                backbone, weights, ..
+            } => format!("{backbone} ({})", weights.display()),
+            EmbedderSpec::RandomCnn { backbone } => format!("{backbone} (random initialisation)"),
+        }
+    }
+}
+
+/// SHA-256 of a file's contents, lower-case hex.
+fn sha256_file(path: &Path) -> std::io::Result<String> {
+    use sha2::{Digest, Sha256};
+    use std::io::Read;
+    let mut f = std::fs::File::open(path)?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// The prototype frame of one state: the front camera's (what phi saw, uncropped) and the
+/// top-down camera's at the same instant, when recorded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PrototypeImages {
+    pub front: Array3<u8>,
+    pub top: Option<Array3<u8>>,
+}
+
+/// Everything inference produced that an agent needs to label new frames exactly as inference did.
+#[derive(Clone, Debug)]
+pub struct Inference {
+    pub format_version: u32,
+    /// Task id and spec of the demonstrations (from their meta.json), when recorded by rmi.
+    pub task: Option<String>,
+    pub task_spec: Option<crate::task::TaskSpec>,
+    pub rm: RewardMachine,
+    pub labeling: LabelingFunction,
+    pub embedder: EmbedderSpec,
+    pub crop: Option<PixelBox>,
+    /// In state order: prototype i is state u_i's (proposition p_i).
+    pub prototypes: Vec<PrototypeImages>,
+}
+
+/// `inference.json`.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IndexFile {
+    format: String,
+    version: u32,
+    task: Option<String>,
+    task_spec: Option<crate::task::TaskSpec>,
+    embedder: EmbedderSpec,
+    crop: Option<PixelBox>,
+    rm: String,
+    labeling: String,
+    /// In state order.
+    prototypes: Vec<PrototypeFiles>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PrototypeFiles {
+    front: String,
+    top: Option<String>,
+}
+
+fn front_file(i: usize) -> String {
+    format!("prototypes/u{i}_front.png")
+}
+
+fn top_file(i: usize) -> String {
+    format!("prototypes/u{i}_top.png")
+}
+
+fn artifact(path: PathBuf, problem: impl Into<String>, fix: impl Into<String>) -> crate::Error {
+    Error::Artifact {
+        path,
+        problem: problem.into(),
+        fix: fix.into(),
+    }
+    .into()
+}
+
+impl Inference {
+    /// Writes `inference.json`, `rm.json`, `labeling.json` and `prototypes/*.png` into `dir`
+    /// (created if missing). Each file is written to a temporary name and renamed;
+    /// `inference.json` comes last, so it is present only once the rest is complete.
+    pub fn save(&self, dir: &Path) -> crate::Result<()> {
+        if self.format_version != INFERENCE_VERSION {
+            return Err(artifact(
+                dir.join(INFERENCE_FILE),
+                format!(
+                    "refusing to write version {}: this rmi writes version {INFERENCE_VERSION}",
+                    self.format_version
+                ),
+                "set format_version to INFERENCE_VERSION",
+            ));
+        }
+        if let Some((file, problem)) = self.problem() {
+            return Err(artifact(
+                dir.join(file),
+                format!("refusing to write an inconsistent inference: {problem}"),
+                "build the Inference from one InferenceResult",
+            ));
+        }
+        let protos = dir.join("prototypes");
+        std::fs::create_dir_all(&protos)
+            .map_err(|e| crate::Error::io(format!("creating {}", protos.display()), e))?;
+        write_atomic(&dir.join(RM_FILE), self.rm.to_json().as_bytes())?;
+        write_atomic(
+            &dir.join(LABELING_FILE),
+            serde_json::to_string(&self.labeling)
+                .expect("plain data")
+                .as_bytes(),
+        )?;
+        let mut files = Vec::with_capacity(self.prototypes.len());
+        for (i, p) in self.prototypes.iter().enumerate() {
+            let front = front_file(i);
+            write_atomic(&dir.join(&front), &png_bytes(&p.front, &dir.join(&front))?)?;
+            let top = match &p.top {
+                Some(t) => {
+                    let name = top_file(i);
+                    write_atomic(&dir.join(&name), &png_bytes(t, &dir.join(&name))?)?;
+                    Some(name)
+                }
+                None => None,
+            };
+            files.push(PrototypeFiles { front, top });
+        }
+        let index = IndexFile {
+            format: INFERENCE_FORMAT.into(),
+            version: self.format_version,
+            task: self.task.clone(),
+            task_spec: self.task_spec.clone(),
+            embedder: self.embedder.clone(),
+            crop: self.crop,
+            rm: RM_FILE.into(),
+            labeling: LABELING_FILE.into(),
+            prototypes: files,
+        };
+        write_atomic(
+            &dir.join(INFERENCE_FILE),
+            serde_json::to_string_pretty(&index)
+                .expect("plain data")
+                .as_bytes(),
+        )
+    }
+
+    /// Reads and validates a folder written by [`save`](Self::save): format and version,
+    /// the embedder's weights and checksum, rm.json and labeling.json and their agreement
+    /// (one prototype per state, state u_i with proposition p_i, dimensions matching the
+    /// PCA and the embedder), and the prototype PNGs (present, of one size, holding the
+    /// crop). Every problem is an error naming the file and what to do. Numbers are read
+    /// correctly rounded, so the labeling function is the saved one bit for bit.
+    pub fn load(dir: &Path) -> crate::Result<Self> {
+        let index_path = dir.join(INFERENCE_FILE);
+        let text = std::fs::read_to_string(&index_path).map_err(|e| {
+            let fix = if dir.join(RM_FILE).is_file() {
+                "the folder was written by an older rmi infer without it; re-run rmi infer --demos DIR --out FOLDER"
+            } else {
+                "write the folder with rmi infer --demos DIR --out FOLDER"
+            };
+            artifact(index_path.clone(), format!("cannot read it ({e})"), fix)
+        })?;
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| artifact(index_path.clone(), format!("not valid JSON ({e})"), RERUN))?;
+        let format = value.get("format").and_then(|v| v.as_str()).unwrap_or("");
+        let version = value.get("version").and_then(|v| v.as_u64()).unwrap_or(0);
+        if format != INFERENCE_FORMAT || version != u64::from(INFERENCE_VERSION) {
+            return Err(artifact(
+                index_path,
+                format!(
+                    "format {format:?} version {version}; this rmi reads {INFERENCE_FORMAT:?} version {INFERENCE_VERSION}"
+                ),
+                "re-run rmi infer with this rmi",
+            ));
+        }
+        let index: IndexFile = from_json_exact(&text)
+            .map_err(|e| artifact(index_path.clone(), format!("bad field: {e}"), RERUN))?;
+        for name in [&index.rm, &index.labeling]
+            .into_iter()
+            .chain(index.prototypes.iter().map(|p| &p.front))
+            .chain(index.prototypes.iter().filter_map(|p| p.top.as_ref()))
+        {
+            check_relative(name).map_err(|problem| artifact(index_path.clone(), problem, RERUN))?;
+        }
+        index.embedder.verify().map_err(|e| match e {
+            // These name the weights file, both checksums and what to do.
+            crate::Error::Infer(
+                Error::WeightsChecksum { .. } | Error::WeightsUnreadable { .. },
+            ) => e,
+            other => artifact(
+                index_path.clone(),
+                format!("its embedder cannot be rebuilt ({other})"),
+                RERUN,
+            ),
+        })?;
+
+        let rm_path = dir.join(&index.rm);
+        let rm_text = std::fs::read_to_string(&rm_path)
+            .map_err(|e| artifact(rm_path.clone(), format!("cannot read it ({e})"), RERUN))?;
+        let rm = RewardMachine::from_json(&rm_text)
+            .map_err(|e| artifact(rm_path.clone(), e.to_string(), RERUN))?;
+        let lab_path = dir.join(&index.labeling);
+        let lab_text = std::fs::read_to_string(&lab_path)
+            .map_err(|e| artifact(lab_path.clone(), format!("cannot read it ({e})"), RERUN))?;
+        let labeling: LabelingFunction = from_json_exact(&lab_text).map_err(|e| {
+            artifact(
+                lab_path.clone(),
+                format!("not a labeling function ({e})"),
+                RERUN,
+            )
+        })?;
+
+        let mut prototypes = Vec::with_capacity(index.prototypes.len());
+        for p in &index.prototypes {
+            prototypes.push(PrototypeImages {
+                front: read_prototype(&dir.join(&p.front))?,
+                top: match &p.top {
+                    Some(t) => Some(read_prototype(&dir.join(t))?),
+                    None => None,
+                },
+            });
+        }
+        let inference = Inference {
+            format_version: index.version,
+            task: index.task,
+            task_spec: index.task_spec,
+            rm,
+            labeling,
+            embedder: index.embedder,
+            crop: index.crop,
+            prototypes,
+        };
+        if let Some((file, problem)) = inference.problem() {
+            let path = match file.as_str() {
+                RM_FILE => rm_path,
+                LABELING_FILE => lab_path,
+                INFERENCE_FILE => index_path,
+                other => dir.join(other),
+            };
+            return Err(artifact(path, problem, RERUN));
+        }
+        Ok(inference)
+    }
+
+    /// The first disagreement between the parts, as (file it shows in, problem).
+    fn problem(&self) -> Option<(String, String)> {
+        let n = self.rm.num_states();
+        if self.prototypes.len() != n {
+            return Some((
+                INFERENCE_FILE.into(),
+                format!(
+                    "it lists {} prototype images, but rm.json has {n} states (one per state)",
+                    self.prototypes.len()
+                ),
+            ));
+        }
+        if self.rm.propositions().len() != n {
+            return Some((
+                RM_FILE.into(),
+                format!(
+                    "{} propositions for {n} states; an inferred machine has one proposition per state",
+                    self.rm.propositions().len()
+                ),
+            ));
+        }
+        for (u, s) in self.rm.states() {
+            if s.proposition != Some(PropositionId(u.0)) {
+                return Some((
+                    RM_FILE.into(),
+                    format!(
+                        "state u{} has proposition {:?}; in an inferred machine state u_i has p_i",
+                        u.0,
+                        s.proposition.map(|p| p.0)
+                    ),
+                ));
+            }
+        }
+        let l = &self.labeling;
+        if l.prototypes.len() != n {
+            return Some((
+                LABELING_FILE.into(),
+                format!(
+                    "it has {} prototypes, but rm.json has {n} states (one per state)",
+                    l.prototypes.len()
+                ),
+            ));
+        }
+        if !(l.kappa.is_finite() && l.kappa > 0.0) {
+            return Some((
+                LABELING_FILE.into(),
+                format!("kappa = {} is not a positive finite number", l.kappa),
+            ));
+        }
+        let dim = match self.embedder.dim() {
+            Ok(d) => d,
+            Err(e) => return Some((INFERENCE_FILE.into(), format!("its embedder: {e}"))),
+        };
+        let space = match &l.pca {
+            Some(p) if p.input_dim() != dim => {
+                return Some((
+                    LABELING_FILE.into(),
+                    format!(
+                        "its PCA takes {}-dimensional input, but the embedder {} gives {dim}",
+                        p.input_dim(),
+                        self.embedder.describe()
+                    ),
+                ))
+            }
+            Some(p) => p.dim(),
+            None => dim,
+        };
+        for (i, p) in l.prototypes.iter().enumerate() {
+            if p.len() != space {
+                return Some((
+                    LABELING_FILE.into(),
+                    format!(
+                        "prototype {i} has {} values; the clustering space has {space} ({})",
+                        p.len(),
+                        match &l.pca {
+                            Some(_) => "the PCA's output".to_string(),
+                            None => format!("phi of {}", self.embedder.describe()),
+                        }
+                    ),
+                ));
+            }
+            if p.iter().any(|v| !v.is_finite()) {
+                return Some((
+                    LABELING_FILE.into(),
+                    format!("prototype {i} has a non-finite value"),
+                ));
+            }
+        }
+        let first = &self.prototypes[0];
+        for (i, p) in self.prototypes.iter().enumerate() {
+            if p.front.dim() != first.front.dim() {
+                return Some((
+                    front_file(i),
+                    format!(
+                        "it is {}x{} pixels, prototypes/u0_front.png {}x{}; the prototypes are frames of one size",
+                        p.front.dim().1,
+                        p.front.dim().0,
+                        first.front.dim().1,
+                        first.front.dim().0
+                    ),
+                ));
+            }
+        }
+        let tops: Vec<(usize, &Array3<u8>)> = self
+            .prototypes
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| p.top.as_ref().map(|t| (i, t)))
+            .collect();
+        if let Some(&(i0, t0)) = tops.first() {
+            for &(i, t) in &tops {
+                if t.dim() != t0.dim() {
+                    return Some((
+                        top_file(i),
+                        format!(
+                            "it is {}x{} pixels, prototypes/u{i0}_top.png {}x{}; the prototypes are frames of one size",
+                            t.dim().1,
+                            t.dim().0,
+                            t0.dim().1,
+                            t0.dim().0
+                        ),
+                    ));
+                }
+            }
+        }
+        if let Some(c) = self.crop {
+            if let Err(e) = c.apply(first.front.view()) {
+                return Some((
+                    INFERENCE_FILE.into(),
+                    format!("its crop does not fit the prototype frames: {e}"),
+                ));
+            }
+        }
+        None
+    }
+
+    /// The labeling function L(s) of eq. 5 on front frames, with the embedder rebuilt from
+    /// its spec (a CNN's weights checked against the recorded checksum), accepting frames
+    /// of the prototypes' size only.
+    pub fn labeler(&self) -> crate::Result<InferredLabeler> {
+        let frame_shape = self.prototypes.first().map(|p| {
+            let (h, w, _) = p.front.dim();
+            (h, w)
+        });
+        InferredLabeler::new(
+            self.embedder.build()?,
+            self.crop,
+            self.labeling.clone(),
+            frame_shape,
+        )
+    }
+
+    /// The front-camera prototype image of state u (the uncropped frame).
+    pub fn front_prototype(&self, u: StateId) -> Option<&Array3<u8>> {
+        self.prototypes.get(u.0).map(|p| &p.front)
+    }
+
+    /// The top-down prototype image of state u (None when the recording had no top camera).
+    pub fn top_prototype(&self, u: StateId) -> Option<&Array3<u8>> {
+        self.prototypes.get(u.0).and_then(|p| p.top.as_ref())
+    }
+}
+
+/// File names inside the artefact are relative and stay inside it.
+fn check_relative(name: &str) -> Result<(), String> {
+    let p = Path::new(name);
+    if name.is_empty()
+        || p.is_absolute()
+        || p.components()
+            .any(|c| !matches!(c, std::path::Component::Normal(_)))
+    {
+        return Err(format!(
+            "file name {name:?} is not a plain path inside the folder"
+        ));
+    }
+    Ok(())
+}
+
+fn read_prototype(path: &Path) -> crate::Result<Array3<u8>> {
+    let img = image::open(path)
+        .map_err(|e| {
+            artifact(
+                path.to_path_buf(),
+                format!("cannot read the prototype image ({e})"),
+                RERUN,
+            )
+        })?
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    Ok(Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw()).expect("RGB buffer"))
+}
+
+fn png_bytes(frame: &Array3<u8>, path: &Path) -> crate::Result<Vec<u8>> {
+    let (h, w, c) = frame.dim();
+    let img = (c == 3)
+        .then(|| image::RgbImage::from_raw(w as u32, h as u32, frame.iter().copied().collect()))
+        .flatten()
+        .ok_or_else(|| {
+            crate::Error::Usage(format!(
+                "{}: a prototype image has shape ({h}, {w}, {c}); expected (H, W, 3)",
+                path.display()
+            ))
+        })?;
+    let mut buf = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+        .map_err(|e| crate::Error::Usage(format!("encoding {}: {e}", path.display())))?;
+    Ok(buf)
+}
+
+/// Writes `bytes` to a temporary file next to `path` and renames it over `path`.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes)
+        .map_err(|e| crate::Error::io(format!("writing {}", tmp.display()), e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        crate::Error::io(
+            format!("renaming {} to {}", tmp.display(), path.display()),
+            e,
+        )
+    })
+}
+
+/// Parses JSON reading every fractional or exponent number with Rust's correctly rounded
+/// `f64` parser. serde_json's own (without its `float_roundtrip` feature, which rmi does not
+/// turn on) is one ulp off for about one number in eight, so the labeling function read back
+/// would not be the one inference used.
+fn from_json_exact<T: DeserializeOwned>(text: &str) -> Result<T, String> {
+    const MARK: &str = "\u{1}f64:";
+    let b = text.as_bytes();
+    let mut out = Vec::with_capacity(b.len() + b.len() / 4);
+    let (mut i, mut in_string) = (0, false);
+    while i < b.len() {
+        let c = b[i];
+        if in_string {
+            out.push(c);
+            if c == b'\\' && i + 1 < b.len() {
+                out.push(b[i + 1]);
+                i += 1;
+            } else if c == b'"' {
+                in_string = false;
+            }
+            i += 1;
+        } else if c == b'"' {
+            in_string = true;
+            out.push(c);
+            i += 1;
+        } else if c == b'-' || c.is_ascii_digit() {
+            let start = i;
+            while i < b.len() && matches!(b[i], b'0'..=b'9' | b'-' | b'+' | b'.' | b'e' | b'E') {
+                i += 1;
+            }
+            let token = &b[start..i];
+            if token.iter().any(|t| matches!(t, b'.' | b'e' | b'E')) {
+                out.extend_from_slice(b"\"\\u0001f64:");
+                out.extend_from_slice(token);
+                out.push(b'"');
+            } else {
+                out.extend_from_slice(token);
+            }
+        } else {
+            out.push(c);
+            i += 1;
+        }
+    }
+    fn restore(v: &mut serde_json::Value) -> Result<(), String> {
+        match v {
+            serde_json::Value::String(s) if s.starts_with(MARK) => {
+                let t = &s[MARK.len()..];
+                let x: f64 = t.parse().map_err(|_| format!("{t:?} is not a number"))?;
+                *v = serde_json::Number::from_f64(x)
+                    .ok_or_else(|| format!("{t:?} is not a finite number"))?
+                    .into();
+            }
+            serde_json::Value::Array(a) => a.iter_mut().try_for_each(restore)?,
+            serde_json::Value::Object(o) => o.values_mut().try_for_each(restore)?,
+            _ => {}
+        }
+        Ok(())
+    }
+    // Syntax errors with positions in the file as written.
+    serde_json::from_str::<serde_json::Value>(text).map_err(|e| e.to_string())?;
+    let mut value: serde_json::Value = serde_json::from_slice(&out).map_err(|e| e.to_string())?;
+    restore(&mut value)?;
+    serde_json::from_value(value).map_err(|e| e.to_string())
+}
+
+/// L(s) of eq. 5 on the environment's front frame: crop, phi, (PCA), distances to the prototypes, kappa.
+pub struct InferredLabeler {
+    embedder: Box<dyn Embedder>,
+    crop: Option<PixelBox>,
+    labeling: LabelingFunction,
+    frame_shape: Option<(usize, usize)>,
+}
+
+impl std::fmt::Debug for InferredLabeler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InferredLabeler")
+            .field("dim", &self.embedder.dim())
+            .field("crop", &self.crop)
+            .field("states", &self.labeling.prototypes.len())
+            .field("kappa", &self.labeling.kappa)
+            .field("frame_shape", &self.frame_shape)
+            .finish()
+    }
+}
+
+impl InferredLabeler {
+    /// A labeler from its parts; `frame_shape` (height, width), when given, is the only
+    /// frame size accepted (the size inference ran on). The embedder's dimension must be
+    /// the labeling function's input dimension.
+    pub fn new(
+        embedder: Box<dyn Embedder>,
+        crop: Option<PixelBox>,
+        labeling: LabelingFunction,
+        frame_shape: Option<(usize, usize)>,
+    ) -> crate::Result<Self> {
+        let dim = embedder.dim();
+        let input = match &labeling.pca {
+            Some(p) => p.input_dim(),
+            None => labeling.prototypes.first().map_or(dim, Vec::len),
+        };
+        if input != dim {
+            return Err(Error::LabelerDim {
+                embedder: dim,
+                labeling: input,
+            }
+            .into());
+        }
+        Ok(InferredLabeler {
+            embedder,
+            crop,
+            labeling,
+            frame_shape,
+        })
+    }
+
+    /// The labeling function applied to phi(s).
+    pub fn labeling(&self) -> &LabelingFunction {
+        &self.labeling
+    }
+
+    /// `L(s)` of one front frame (H, W, 3), rows top-down.
+    pub fn label_frame(&mut self, front: ArrayView3<'_, u8>) -> crate::Result<Vec<PropositionId>> {
+        Ok(self
+            .label_frames(&[front])?
+            .pop()
+            .expect("one frame in, one label set out"))
+    }
+
+    /// Batched version for many frames (demonstrations), same results. Frames go to the
+    /// embedder 32 at a time, as inference embedded each demonstration, so one call per
+    /// demonstration reproduces inference's phi(s) bit for bit for every embedder; the
+    /// thumbnail's phi does not depend on batching at all, a CNN's only to float rounding.
+    pub fn label_frames(
+        &mut self,
+        fronts: &[ArrayView3<'_, u8>],
+    ) -> crate::Result<Vec<Vec<PropositionId>>> {
+        let mut out = Vec::with_capacity(fronts.len());
+        let labeling = &self.labeling;
+        embed_frames(
+            self.embedder.as_mut(),
+            self.crop,
+            self.frame_shape,
+            fronts,
+            |phi| out.push(labeling.label_embedding(phi)),
+        )?;
+        Ok(out)
+    }
+
+    /// `||phi(s) - phi(s_i*)||` (in the clustering space) of one front frame, for every proposition.
+    pub fn distances(&mut self, front: ArrayView3<'_, u8>) -> crate::Result<Vec<f64>> {
+        let mut out = Vec::new();
+        let labeling = &self.labeling;
+        embed_frames(
+            self.embedder.as_mut(),
+            self.crop,
+            self.frame_shape,
+            &[front],
+            |phi| out = labeling.distances(labeling.project(phi.mapv(f64::from).view()).view()),
+        )?;
+        Ok(out)
+    }
+}
+
+/// Checks, crops and embeds frames in batches, handing each embedding row to `each`.
+fn embed_frames(
+    embedder: &mut dyn Embedder,
+    crop: Option<PixelBox>,
+    frame_shape: Option<(usize, usize)>,
+    fronts: &[ArrayView3<'_, u8>],
+    mut each: impl FnMut(ndarray::ArrayView1<'_, f32>),
+) -> crate::Result<()> {
+    for (i, f) in fronts.iter().enumerate() {
+        let (h, w, c) = f.dim();
+        if c != 3 || frame_shape.is_some_and(|s| s != (h, w)) {
+            let (eh, ew) = frame_shape.unwrap_or((h, w));
+            return Err(Error::LabelFrameShape {
+                frame: i,
+                got: vec![h, w, c],
+                expected: vec![eh, ew, 3],
+            }
+            .into());
+        }
+    }
+    let dim = embedder.dim();
+    for chunk in fronts.chunks(LABEL_BATCH) {
+        let cropped: Vec<ArrayView3<'_, u8>> = match crop {
+            Some(c) => chunk
+                .iter()
+                .map(|f| c.apply(f.view()))
+                .collect::<crate::Result<_>>()?,
+            None => chunk.iter().map(|f| f.view()).collect(),
+        };
+        let e = embedder.embed(&cropped)?;
+        if e.dim() != (chunk.len(), dim) {
+            return Err(Error::EmbeddingShape {
+                frames: chunk.len(),
+                dim,
+                got: e.shape().to_vec(),
+            }
+            .into());
+        }
+        e.rows().into_iter().for_each(&mut each);
+    }
+    Ok(())
+}
+
+impl crate::env::Labeler for InferredLabeler {
+    /// `L(s)` of `obs.front_rgb`; `info` (poses, evaluation only) is never read.
+    fn labels(
+        &mut self,
+        obs: &crate::env::Observation,
+        _info: &crate::env::Info,
+    ) -> crate::Result<Vec<PropositionId>> {
+        self.label_frame(obs.front_rgb.view())
+    }
+}
+
+/// What [`infer_dataset_dir`] runs: `rmi infer`'s options without the command line.
+#[derive(Clone, Debug)]
+pub struct InferConfig {
+    /// phi: `thumbnail`, `efficientnet-lite0` or `resnet50`.
+    pub embedder: String,
+    /// Weights of a CNN embedder (default: the backbone's pretrained file).
+    pub weights: Option<PathBuf>,
+    /// Cells per side of the thumbnail embedder.
+    pub grid: usize,
+    /// The inference parameters. `params.crop: None` means the default crop: for datasets
+    /// recorded by `rmi demos`, the table region seen by the front camera; otherwise (or
+    /// with `full_frame`) the whole frame.
+    pub params: InferenceParams,
+    /// Whole frames, no default table crop (ignored when `params.crop` is given).
+    pub full_frame: bool,
+}
+
+impl Default for InferConfig {
+    fn default() -> Self {
+        InferConfig {
+            embedder: "thumbnail".into(),
+            weights: None,
+            grid: 16,
+            params: InferenceParams::default(),
+            full_frame: false,
+        }
+    }
+}
+
+fn sorted_entries(dir: &Path, want_dirs: bool) -> crate::Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir)
+        .map_err(|e| crate::Error::io(format!("reading {}", dir.display()), e))?;
+    let mut v = Vec::new();
+    for entry in rd {
+        let p = entry
+            .map_err(|e| crate::Error::io(format!("reading {}", dir.display()), e))?
+            .path();
+        let is_png = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
+        if (want_dirs && p.is_dir()) || (!want_dirs && p.is_file() && is_png) {
+            v.push(p);
+        }
+    }
+    v.sort();
+    Ok(v)
+}
+
+fn frame_dir(demo: &Path) -> PathBuf {
+    let front = demo.join("front");
+    if front.is_dir() {
+        front
+    } else {
+        demo.to_path_buf()
+    }
+}
+
+/// Reads a PNG as an (H, W, 3) RGB array, rows top-down.
+pub fn read_png(path: &Path) -> crate::Result<Array3<u8>> {
+    let img = image::open(path)
+        .map_err(|e| {
+            crate::Error::Usage(format!(
+                "{}: not a readable image ({e}); re-record this demonstration",
+                path.display()
+            ))
+        })?
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw())
+        .map_err(|e| crate::Error::Usage(format!("{}: bad image buffer ({e})", path.display())))
+}
+
+/// Opens (and so validates) every demonstration written by `rmi demos` (those with a
+/// meta.json; plain folders of PNGs have none) and returns the first one's metadata: the
+/// default crop comes from its front camera. A broken demonstration is an error naming the
+/// file, never a silent fall-back to the full frame.
+fn first_recorded_meta(demo_dirs: &[PathBuf]) -> crate::Result<Option<crate::demo::DemoMeta>> {
+    let mut meta = None;
+    for d in demo_dirs {
+        if d.join("meta.json").exists() {
+            let demo = crate::demo::Demo::open(d)?;
+            meta.get_or_insert(demo.meta);
+        }
+    }
+    Ok(meta)
+}
+
+/// Infers the reward machine from a folder of demonstrations, as `rmi infer --demos DIR`
+/// does, and returns the result with the artefact an agent needs ([`Inference`]).
+///
+/// DIR holds one sub-directory per demonstration (sorted by name), each with its frames as
+/// PNG files in `front/` (or directly inside it), sorted by name; a `top/` folder with the
+/// same file names, if present, gives the top-view prototypes. Demonstrations recorded by
+/// `rmi demos` (with a meta.json) are validated first and give the default crop and the task.
+pub fn infer_dataset_dir(
+    demos: &Path,
+    cfg: &InferConfig,
+) -> crate::Result<(InferenceResult, Inference)> {
+    let demo_dirs = sorted_entries(demos, true)?;
+    if demo_dirs.is_empty() {
+        return Err(Error::EmptyDataset.into());
+    }
+    let meta = first_recorded_meta(&demo_dirs)?;
+    let params = InferenceParams {
+        crop: match (cfg.params.crop, cfg.full_frame) {
+            (Some(b), _) => Some(b),
+            (None, true) => None,
+            (None, false) => meta
+                .as_ref()
+                .map(|m| super::crop::table_box(&m.cameras.front)),
+        },
+        ..cfg.params.clone()
+    };
+    let spec = EmbedderSpec::resolve(&cfg.embedder, cfg.weights.as_deref(), cfg.grid)?;
+    let mut embedder = spec.build()?;
+    let mut features = Vec::new();
+    let mut frame_files = Vec::new();
+    for (d, dir) in demo_dirs.iter().enumerate() {
+        let files = sorted_entries(&frame_dir(dir), false)?;
+        let frames: Vec<Array3<u8>> = files
+            .iter()
+            .map(|f| read_png(f))
+            .collect::<crate::Result<_>>()?;
+        if frames.len() < MIN_FRAMES {
+            return Err(Error::TooFewFrames {
+                demo: d,
+                frames: frames.len(),
+                needed: MIN_FRAMES,
+            }
+            .into());
+        }
+        let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+        features.push(embed_demo(
+            d,
+            &views,
+            embedder.as_mut(),
+            params.crop,
+            params.batch_size,
+        )?);
+        frame_files.push(files);
+    }
+    let result = infer_from_features(&features, &params)?;
+    let mut prototypes = Vec::with_capacity(result.prototypes.len());
+    for p in &result.prototypes {
+        let front = &frame_files[p.demo][p.frame];
+        let top = front
+            .file_name()
+            .map(|name| demo_dirs[p.demo].join("top").join(name))
+            .filter(|t| t.is_file());
+        prototypes.push(PrototypeImages {
+            front: read_png(front)?,
+            top: match top {
+                Some(t) => Some(read_png(&t)?),
+                None => None,
+            },
+        });
+    }
+    let inference = Inference {
+        format_version: INFERENCE_VERSION,
+        task: meta.as_ref().map(|m| m.task.clone()),
+        task_spec: meta.map(|m| m.task_spec),
+        rm: result.rm.clone(),
+        labeling: result.labeling.clone(),
+        embedder: spec,
+        crop: params.crop,
+        prototypes,
+    };
+    Ok((result, inference))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_json_reads_every_float_bit_for_bit() {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let values: Vec<f64> = (0..4000)
+            .map(|k| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                let v = (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                v * 10f64.powi(k % 9 - 4)
+            })
+            .chain([0.0, -0.0, 1.0, 1e-300, 5e-324, f64::MAX, -2.5e10])
+            .collect();
+        let text = serde_json::to_string(&serde_json::json!({
+            "values": values, "n": 3, "s": "a \"1.5\" \\ 2e3", "nested": [[0.1, -7.25e-8]]
+        }))
+        .unwrap();
+        #[derive(Deserialize)]
+        struct T {
+            values: Vec<f64>,
+            n: u32,
+            s: String,
+            nested: Vec<Vec<f64>>,
+        }
+        let t: T = from_json_exact(&text).unwrap();
+        assert_eq!(t.values.len(), values.len());
+        for (a, b) in t.values.iter().zip(&values) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{b:e}");
+        }
+        assert_eq!((t.n, t.s.as_str()), (3, "a \"1.5\" \\ 2e3"));
+        assert_eq!(t.nested, vec![vec![0.1, -7.25e-8]]);
+        assert!(from_json_exact::<T>("{\"values\": [1.0,]}").is_err());
+    }
+
+    #[test]
+    fn file_names_stay_inside_the_folder() {
+        assert!(check_relative("prototypes/u0_front.png").is_ok());
+        for bad in ["", "/etc/passwd", "../x.png", "prototypes/../../x"] {
+            assert!(check_relative(bad).is_err(), "{bad}");
+        }
+    }
+}
