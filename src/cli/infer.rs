@@ -1,14 +1,13 @@
-//! `rmi infer`: infer a reward machine from a directory of demonstrations and write it with its prototypes and report.
+//! `rmi infer`: infer a reward machine from a directory of demonstrations and write it with its prototypes and report (the loadable [`Inference`] folder).
 
 use std::path::{Path, PathBuf};
 
-use ndarray::Array3;
-
+use crate::infer::inference::write_atomic;
 use crate::infer::{
-    embed_demo, infer_from_features, InferenceParams, NeighbourSearch, PixelBox, ThumbnailEmbedder,
+    infer_dataset_dir, InferConfig, Inference, InferenceParams, InferenceResult, NeighbourSearch,
+    PixelBox,
 };
 use crate::rm::DotOptions;
-use crate::Error;
 
 /// Infer a reward machine from recorded demonstrations.
 ///
@@ -85,186 +84,74 @@ fn parse_box(s: &str) -> Result<PixelBox, String> {
     }
 }
 
-fn sorted_entries(dir: &Path, want_dirs: bool) -> crate::Result<Vec<PathBuf>> {
-    let rd =
-        std::fs::read_dir(dir).map_err(|e| Error::io(format!("reading {}", dir.display()), e))?;
-    let mut v = Vec::new();
-    for entry in rd {
-        let p = entry
-            .map_err(|e| Error::io(format!("reading {}", dir.display()), e))?
-            .path();
-        let is_png = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
-        if (want_dirs && p.is_dir()) || (!want_dirs && p.is_file() && is_png) {
-            v.push(p);
-        }
-    }
-    v.sort();
-    Ok(v)
-}
-
-fn frame_dir(demo: &Path) -> PathBuf {
-    let front = demo.join("front");
-    if front.is_dir() {
-        front
-    } else {
-        demo.to_path_buf()
-    }
-}
-
 /// Reads a PNG as an (H, W, 3) RGB array, rows top-down.
-pub fn read_png(path: &Path) -> crate::Result<Array3<u8>> {
-    let img = image::open(path)
-        .map_err(|e| {
-            Error::Usage(format!(
-                "{}: not a readable image ({e}); re-record this demonstration",
-                path.display()
-            ))
-        })?
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw())
-        .map_err(|e| Error::Usage(format!("{}: bad image buffer ({e})", path.display())))
-}
-
-fn write(path: &Path, text: &str) -> crate::Result<()> {
-    std::fs::write(path, text).map_err(|e| Error::io(format!("writing {}", path.display()), e))
-}
-
-fn save_png(frame: &Array3<u8>, path: &Path) -> crate::Result<()> {
-    let (h, w, _) = frame.dim();
-    let img = image::RgbImage::from_raw(w as u32, h as u32, frame.iter().copied().collect())
-        .ok_or_else(|| {
-            Error::Usage(format!(
-                "{}: frame buffer has the wrong size",
-                path.display()
-            ))
-        })?;
-    img.save(path)
-        .map_err(|e| Error::Usage(format!("writing {}: {e}", path.display())))
-}
-
-/// Opens (and so validates) every demonstration written by `rmi demos` (those with a
-/// meta.json; plain folders of PNGs have none) and returns the first one's front camera: the
-/// default crop comes from it. A broken demonstration is an error naming the file, never a
-/// silent fall-back to the full frame.
-fn recorded_front_camera(
-    demo_dirs: &[PathBuf],
-) -> crate::Result<Option<crate::render::CameraModel>> {
-    let mut camera = None;
-    for d in demo_dirs {
-        if d.join("meta.json").exists() {
-            let demo = crate::demo::Demo::open(d)?;
-            camera.get_or_insert(demo.meta.cameras.front);
-        }
-    }
-    Ok(camera)
-}
+pub use crate::infer::inference::read_png;
 
 /// Runs `rmi infer`.
 pub fn run(args: Args) -> crate::Result<()> {
-    let demo_dirs = sorted_entries(&args.demos, true)?;
-    if demo_dirs.is_empty() {
-        return Err(crate::infer::Error::EmptyDataset.into());
-    }
-    let camera = recorded_front_camera(&demo_dirs)?;
-    let params = InferenceParams {
-        eps: args.eps,
-        min_points: args.min_points,
-        kappa: args.kappa,
-        pca_dim: args.pca,
-        search: NeighbourSearch::Auto,
-        gamma: args.gamma,
-        allow_overlap: args.allow_overlap,
-        crop: match (args.crop, args.full_frame) {
-            (Some(b), _) => Some(b),
-            (None, true) => None,
-            (None, false) => camera.as_ref().map(crate::infer::crop::table_box),
+    let cfg = InferConfig {
+        embedder: args.embedder.clone(),
+        weights: args.weights.clone(),
+        grid: args.grid,
+        params: InferenceParams {
+            eps: args.eps,
+            min_points: args.min_points,
+            kappa: args.kappa,
+            pca_dim: args.pca,
+            search: NeighbourSearch::Auto,
+            gamma: args.gamma,
+            allow_overlap: args.allow_overlap,
+            crop: args.crop,
+            batch_size: 32,
         },
-        batch_size: 32,
+        full_frame: args.full_frame,
     };
-    let mut embedder: Box<dyn crate::infer::Embedder> = match args.embedder.as_str() {
-        "thumbnail" => Box::new(ThumbnailEmbedder::new(args.grid)?),
-        name => Box::new(crate::nn::embedder::CnnEmbedder::new(
-            crate::nn::backbone::BackboneKind::parse(name)?,
-            args.weights.as_deref(),
-        )?),
+    let (result, inference) = infer_dataset_dir(&args.demos, &cfg)?;
+    let requested = InferenceParams {
+        crop: inference.crop,
+        ..cfg.params
     };
-    let mut features = Vec::new();
-    let mut frame_files = Vec::new();
-    for (d, dir) in demo_dirs.iter().enumerate() {
-        let files = sorted_entries(&frame_dir(dir), false)?;
-        let frames: Vec<Array3<u8>> = files
-            .iter()
-            .map(|f| read_png(f))
-            .collect::<crate::Result<_>>()?;
-        let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
-        if frames.len() < crate::infer::pipeline::MIN_FRAMES {
-            return Err(crate::infer::Error::TooFewFrames {
-                demo: d,
-                frames: frames.len(),
-                needed: crate::infer::pipeline::MIN_FRAMES,
-            }
-            .into());
-        }
-        features.push(embed_demo(
-            d,
-            &views,
-            embedder.as_mut(),
-            params.crop,
-            params.batch_size,
-        )?);
-        frame_files.push(files);
-    }
-    let result = infer_from_features(&features, &params)?;
+    write_outputs(&args.out, &result, &inference, &requested)?;
+    print!("{}", result.report());
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
 
-    std::fs::create_dir_all(args.out.join("prototypes"))
-        .map_err(|e| Error::io(format!("creating {}", args.out.display()), e))?;
-    write(&args.out.join("rm.json"), &result.rm.to_json())?;
-    write(
-        &args.out.join("rm.txt"),
-        &result.rm.to_reward_machines_text()?,
+/// Writes everything `rmi infer --out DIR` writes: the [`Inference`] (inference.json,
+/// rm.json, labeling.json, prototypes/) and rm.txt, rm.dot, rm.png (when Graphviz is
+/// installed), params.json (`requested`: the parameters as given, with the crop used) and
+/// report.txt.
+pub fn write_outputs(
+    out: &Path,
+    result: &InferenceResult,
+    inference: &Inference,
+    requested: &InferenceParams,
+) -> crate::Result<()> {
+    let rm_text = result.rm.to_reward_machines_text()?;
+    inference.save(out)?;
+    write_atomic(&out.join("rm.txt"), rm_text.as_bytes())?;
+    let dot_path = out.join("rm.dot");
+    write_atomic(
+        &dot_path,
+        result.rm.to_dot(DotOptions::default()).as_bytes(),
     )?;
-    let dot_path = args.out.join("rm.dot");
-    write(&dot_path, &result.rm.to_dot(DotOptions::default()))?;
     let picture = std::process::Command::new("dot")
         .arg("-Tpng")
         .arg(&dot_path)
         .arg("-o")
-        .arg(args.out.join("rm.png"))
+        .arg(out.join("rm.png"))
         .status();
     if !picture.is_ok_and(|s| s.success()) {
         eprintln!(
             "note: Graphviz `dot` is not available; rm.png was not drawn (rm.dot is written)"
         );
     }
-    for (i, p) in result.prototypes.iter().enumerate() {
-        let front = &frame_files[p.demo][p.frame];
-        save_png(
-            &read_png(front)?,
-            &args.out.join(format!("prototypes/u{i}_front.png")),
-        )?;
-        if let Some(name) = front.file_name() {
-            let top = demo_dirs[p.demo].join("top").join(name);
-            if top.is_file() {
-                save_png(
-                    &read_png(&top)?,
-                    &args.out.join(format!("prototypes/u{i}_top.png")),
-                )?;
-            }
-        }
-    }
-    let params_json = serde_json::json!({ "requested": params, "chosen": result.params });
-    write(
-        &args.out.join("params.json"),
-        &serde_json::to_string_pretty(&params_json).expect("plain data"),
+    let params_json = serde_json::json!({ "requested": requested, "chosen": result.params });
+    write_atomic(
+        &out.join("params.json"),
+        serde_json::to_string_pretty(&params_json)
+            .expect("plain data")
+            .as_bytes(),
     )?;
-    write(
-        &args.out.join("labeling.json"),
-        &serde_json::to_string(&result.labeling).expect("plain data"),
-    )?;
-    let report = result.report();
-    write(&args.out.join("report.txt"), &report)?;
-    print!("{report}");
-    println!("wrote {}", args.out.display());
-    Ok(())
+    write_atomic(&out.join("report.txt"), result.report().as_bytes())
 }
