@@ -151,6 +151,26 @@ impl CsvLog {
     }
 }
 
+/// Starts a JSON-lines log, or when resuming keeps its lines whose `"episode"` is at most
+/// `keep_through` (atomically).
+pub fn open_jsonl(path: &Path, keep_through: Option<usize>) -> Result<()> {
+    let mut text = String::new();
+    if let (Some(keep), true) = (keep_through, path.exists()) {
+        let old = std::fs::read_to_string(path)
+            .map_err(|e| Error::io(format!("reading {} to resume", path.display()), e))?;
+        for l in old.lines() {
+            let ep = serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v.get("episode").and_then(|e| e.as_u64()));
+            if ep.is_some_and(|e| e as usize <= keep) {
+                text.push_str(l);
+                text.push('\n');
+            }
+        }
+    }
+    write_atomic(path, text.as_bytes())
+}
+
 /// Writes `bytes` to `path` through a temporary file and a rename (never a half file).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension(format!(

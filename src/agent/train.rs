@@ -372,6 +372,7 @@ impl Dqrm {
         let keep = checkpoint.as_ref().map(|c| c.meta.episodes_done);
         let train_log = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
         let eval_log = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
+        super::log::open_jsonl(&out.join("eval_actions.jsonl"), keep)?;
         let config = serde_json::json!({ "config": &cfg, "fingerprint": &fingerprint });
         write_atomic(
             &out.join("config.json"),
@@ -749,9 +750,14 @@ impl Dqrm {
             success: false,
             steps: 0,
         };
+        let mut trace = Vec::new();
         loop {
-            let (action, _) = self.act(u, frame.view(), 0.0, &mut rng)?;
+            let (action, goal) = self.act(u, frame.view(), 0.0, &mut rng)?;
             let step = self.env.step(&action)?;
+            trace.push(serde_json::json!({
+                "u": u.0, "action": action, "goal": goal, "outcome": step.info.outcome,
+                "u_next": step.obs.rm_state, "reward": step.reward,
+            }));
             row.steps += 1;
             row.total_reward += step.reward;
             if step.terminated || step.truncated {
@@ -762,6 +768,16 @@ impl Dqrm {
             frame = step.obs.top_rgb;
             u = StateId(step.obs.rm_state);
         }
+        // What the greedy policy did, step by step (for reading a run, not for training).
+        let line = serde_json::json!({ "episode": row.episode, "steps": trace });
+        let p = self.out.join("eval_actions.jsonl");
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&p)
+            .map_err(|e| Error::io(format!("opening {}", p.display()), e))?;
+        std::io::Write::write_all(&mut f, format!("{line}\n").as_bytes())
+            .map_err(|e| Error::io(format!("writing {}", p.display()), e))?;
         Ok(row)
     }
 
