@@ -235,8 +235,7 @@ fn an_rm_without_a_reachable_goal_is_refused() {
         .unwrap();
     rm.add_goal(u2).unwrap();
     let err = rmi::agent::rm_source::check_goal_reachable(&rm, &RmChoice::GroundTruth)
-        .err()
-        .expect("refused")
+        .expect_err("refused")
         .to_string();
     assert!(err.contains("no goal state is reachable"), "{err}");
     // The control: with an edge into the goal it is accepted.

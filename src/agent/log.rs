@@ -203,8 +203,11 @@ pub fn read_eval(path: &Path) -> Result<Vec<EvalRow>> {
         .collect()
 }
 
+/// `(episode, mean, std)` points of a curve.
+type Curve = Vec<(f64, f64, f64)>;
+
 /// Mean and standard deviation over runs at each evaluation episode present in every run.
-fn mean_std(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Vec<(f64, f64, f64)> {
+fn mean_std(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Curve {
     let Some(first) = runs.first() else {
         return Vec::new();
     };
@@ -253,7 +256,7 @@ pub fn plot_curves(path: &Path, title: &str, series: &[(String, Vec<Vec<EvalRow>
         ("placement error (m)", |r| r.placement_error),
     ];
     for (panel, (label, value)) in panels.iter().zip(metrics) {
-        let curves: Vec<(usize, Vec<(f64, f64, f64)>)> = series
+        let curves: Vec<(usize, Curve)> = series
             .iter()
             .enumerate()
             .map(|(i, (_, runs))| (i, mean_std(runs, value)))

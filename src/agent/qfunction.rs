@@ -54,6 +54,12 @@ impl std::fmt::Debug for StateQ {
     }
 }
 
+/// A pixel as (row, column).
+pub type Pixel = (usize, usize);
+
+/// A head's optimiser state for a checkpoint: named tensors and the step count of each head.
+pub type HeadStates = (Vec<(String, ParamValue)>, [u64; 2]);
+
 /// Losses of one update step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Losses {
@@ -169,9 +175,9 @@ impl StateQ {
         frame: ArrayView3<'_, u8>,
         goals: &[&Array3<u8>],
         mask: &ActionMask,
-    ) -> Result<((usize, usize), (usize, usize), usize)> {
+    ) -> Result<(Pixel, Pixel, usize)> {
         let (pick, _) = mask.argmax(&self.pick_q(frame)?);
-        let mut best: Option<((usize, usize), f32, usize)> = None;
+        let mut best: Option<(Pixel, f32, usize)> = None;
         for (k, q) in self.place_q(frame, goals)?.iter().enumerate() {
             let (px, v) = mask.argmax(q);
             if best.is_none_or(|b| v > b.1) {
@@ -203,7 +209,7 @@ impl StateQ {
 
     /// The optimiser state of both heads (tensors prefixed `pick.` / `place.`) and their
     /// step counts.
-    pub fn export_state(&self) -> Result<(Vec<(String, ParamValue)>, [u64; 2])> {
+    pub fn export_state(&self) -> Result<HeadStates> {
         let (mut a, sa) = self.pick_trainer.trainer().export_state()?;
         let (b, sb) = self.place_trainer.trainer().export_state()?;
         for (k, _) in a.iter_mut() {

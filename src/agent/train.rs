@@ -215,7 +215,7 @@ impl Dqrm {
                 "--eval-every and --checkpoint-every must be at least 1".into(),
             ));
         }
-        if !(cfg.gamma > 0.0 && cfg.gamma <= 1.0) || !(cfg.lr > 0.0 && cfg.lr.is_finite()) {
+        if !(cfg.gamma > 0.0 && cfg.gamma <= 1.0 && cfg.lr > 0.0 && cfg.lr.is_finite()) {
             return Err(Error::Usage(format!(
                 "gamma {} must be in (0, 1] and the learning rate {} positive",
                 cfg.gamma, cfg.lr
@@ -331,7 +331,7 @@ impl Dqrm {
             ..SessionOptions::default()
         };
         let mut qs = Vec::with_capacity(n);
-        for u in 0..n {
+        for (u, cands) in candidates.iter().enumerate() {
             if rm.is_goal(StateId(u)) {
                 qs.push(None);
                 continue;
@@ -350,7 +350,7 @@ impl Dqrm {
             qs.push(Some(StateQ::new(
                 &qcfg,
                 weights.as_deref(),
-                candidates[u].len(),
+                cands.len(),
                 cfg.lr,
                 &opts,
             )?));
@@ -452,7 +452,7 @@ impl Dqrm {
             let row = self.episode(e)?;
             self.train_log.append(&row.csv())?;
             self.episodes_done += 1;
-            let eval = if self.episodes_done % self.cfg.eval_every == 0 {
+            let eval = if self.episodes_done.is_multiple_of(self.cfg.eval_every) {
                 let ev = self.evaluate()?;
                 self.eval_log.append(&ev.csv())?;
                 self.evals.push(ev.clone());
@@ -460,7 +460,7 @@ impl Dqrm {
             } else {
                 None
             };
-            if self.episodes_done % self.cfg.checkpoint_every == 0
+            if self.episodes_done.is_multiple_of(self.cfg.checkpoint_every)
                 || self.episodes_done == self.cfg.episodes
             {
                 self.checkpoint()?;
