@@ -91,6 +91,7 @@ pub fn demo_transitions(
                 next_state: step.next,
                 terminated: step.done,
                 labels: l,
+                place_executed: true,
                 demo: true,
             };
             out.push((u, t));

@@ -2,7 +2,9 @@
 //!
 //! How the two-part action's value is formed: both heads regress the same TD target `y` at
 //! their executed pixel, `Q_pick^u(s, a_pick) <- y` and `Q_place^u(s, g, a_place) <- y`, where
-//! `g` is the goal image the place was chosen for. The value of a state is the best pick,
+//! `g` is the goal image the place was chosen for; the place head only on transitions whose
+//! pick grasped a block (after a failed grasp no place happened, so `y` says nothing of it).
+//! The value of a state is the best pick,
 //! `V^u(s) = max over masked pixels of Q_pick^u(s, .)` (the pick is chosen first and its
 //! value already accounts for the best place that follows it).
 use std::path::Path;
@@ -60,11 +62,13 @@ pub type Pixel = (usize, usize);
 /// A head's optimiser state for a checkpoint: named tensors and the step count of each head.
 pub type HeadStates = (Vec<(String, ParamValue)>, [u64; 2]);
 
-/// Losses of one update step.
+/// Summed losses and step counts of a round of updates.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Losses {
-    pub pick: f32,
-    pub place: f32,
+    pub pick: f64,
+    pub place: f64,
+    pub pick_steps: usize,
+    pub place_steps: usize,
 }
 
 impl StateQ {
@@ -188,23 +192,28 @@ impl StateQ {
         Ok((pick, best.0, best.2))
     }
 
-    /// One Adam step of each head on a batch: frames, goal images of the chosen candidates,
-    /// executed pick and place pixels (row, col) and the TD targets.
-    pub fn update(
+    /// One Adam step of the pick head: frames, executed pick pixels (row, col), TD targets.
+    pub fn update_pick(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+        picks: &[Pixel],
+        targets: &[f32],
+    ) -> Result<f32> {
+        self.pick_trainer
+            .step(&self.pick, frames, None, picks, targets)
+    }
+
+    /// One Adam step of the place head: frames, the goal images of the candidates the
+    /// places were chosen for, executed place pixels (row, col), TD targets.
+    pub fn update_place(
         &mut self,
         frames: &[ArrayView3<'_, u8>],
         goals: &[ArrayView3<'_, u8>],
-        picks: &[(usize, usize)],
-        places: &[(usize, usize)],
+        places: &[Pixel],
         targets: &[f32],
-    ) -> Result<Losses> {
-        let pick = self
-            .pick_trainer
-            .step(&self.pick, frames, None, picks, targets)?;
-        let place = self
-            .place_trainer
-            .step(&self.place, frames, Some(goals), places, targets)?;
-        Ok(Losses { pick, place })
+    ) -> Result<f32> {
+        self.place_trainer
+            .step(&self.place, frames, Some(goals), places, targets)
     }
 
     /// The optimiser state of both heads (tensors prefixed `pick.` / `place.`) and their

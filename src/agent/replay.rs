@@ -36,6 +36,10 @@ pub struct Transition {
     pub terminated: bool,
     /// `L(s')`, kept for counterfactual copies.
     pub labels: Vec<PropositionId>,
+    /// Whether the place was executed: the pick grasped a block (the robot's own grasp
+    /// detection, no pose). A failed grasp says nothing about the place pixel, so only
+    /// these transitions train the place network.
+    pub place_executed: bool,
     /// Whether it comes from a demonstration (never evicted, never checkpointed).
     pub demo: bool,
 }
@@ -51,6 +55,7 @@ pub struct StoredTransition {
     pub next_state: usize,
     pub terminated: bool,
     pub labels: Vec<usize>,
+    pub place_executed: bool,
 }
 
 impl Transition {
@@ -68,6 +73,7 @@ impl Transition {
             next_state: self.next_state.0,
             terminated: self.terminated,
             labels: self.labels.iter().map(|p| p.0).collect(),
+            place_executed: self.place_executed,
         })
     }
 }
@@ -137,18 +143,35 @@ impl ReplayBuffer {
     /// agent's own transitions as the buffer grows, as in DQfD), the rest uniformly from the
     /// whole buffer. Empty for an empty buffer.
     pub fn sample(&self, n: usize, demo_fraction: f64, rng: &mut impl Rng) -> Vec<&Transition> {
-        if self.is_empty() {
+        self.sample_where(n, demo_fraction, rng, |_| true)
+    }
+
+    /// As [`ReplayBuffer::sample`], among the transitions `keep` accepts (empty when none is).
+    pub fn sample_where(
+        &self,
+        n: usize,
+        demo_fraction: f64,
+        rng: &mut impl Rng,
+        keep: impl Fn(&Transition) -> bool,
+    ) -> Vec<&Transition> {
+        let demos: Vec<&Transition> = self.demos.iter().filter(|t| keep(t)).collect();
+        let all: Vec<&Transition> = demos
+            .iter()
+            .copied()
+            .chain(self.agent.iter().filter(|t| keep(t)))
+            .collect();
+        if all.is_empty() {
             return Vec::new();
         }
-        let k = if self.demos.is_empty() {
+        let k = if demos.is_empty() {
             0
         } else {
             ((n as f64 * demo_fraction.clamp(0.0, 1.0)).round() as usize).min(n)
         };
         let mut out: Vec<&Transition> = (0..k)
-            .map(|_| &self.demos[rng.random_range(0..self.demos.len())])
+            .map(|_| demos[rng.random_range(0..demos.len())])
             .collect();
-        out.extend((k..n).map(|_| self.get(rng.random_range(0..self.len()))));
+        out.extend((k..n).map(|_| all[rng.random_range(0..all.len())]));
         out
     }
 }
@@ -235,6 +258,7 @@ mod tests {
             next_state: StateId(0),
             terminated: false,
             labels: vec![],
+            place_executed: true,
             demo,
         }
     }
@@ -277,6 +301,15 @@ mod tests {
         // A quarter of the batch comes from the demonstrations, the rest from everything.
         let s = b.sample(16, 0.25, &mut rng);
         assert!(s[..4].iter().all(|t| t.demo));
+        // Filtered: only what the predicate keeps.
+        let mut mixed = ReplayBuffer::new(8);
+        let mut failed = transition(false, -1.0);
+        failed.place_executed = false;
+        mixed.push(failed);
+        mixed.push(transition(false, 2.0));
+        let s = mixed.sample_where(8, 0.25, &mut rng, |t| t.place_executed);
+        assert!(s.len() == 8 && s.iter().all(|t| t.reward == 2.0));
+        assert!(mixed.sample_where(8, 0.25, &mut rng, |_| false).is_empty());
         let mut only_agent = ReplayBuffer::new(8);
         only_agent.push(transition(false, 0.0));
         assert_eq!(only_agent.sample(4, 0.5, &mut rng).len(), 4);

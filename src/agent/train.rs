@@ -147,6 +147,15 @@ const RNG_STREAM: u64 = 0;
 const TRAIN_ENV_STREAM: u64 = 1;
 const EVAL_ENV_STREAM: u64 = 2;
 
+fn check_loss(u: usize, head: &str, l: f32) -> Result<()> {
+    if l.is_finite() {
+        return Ok(());
+    }
+    Err(Error::Usage(format!(
+        "the TD loss of state u{u}'s {head} network is {l}: training diverged; lower --lr"
+    )))
+}
+
 /// A DQRM agent and its run folder.
 pub struct Dqrm {
     cfg: DqrmConfig,
@@ -626,6 +635,7 @@ impl Dqrm {
                     next_state: u2,
                     terminated: step.terminated,
                     labels: step.info.labels.clone(),
+                    place_executed: step.info.outcome != Some(Outcome::NothingGrasped),
                     demo: false,
                 },
             )?;
@@ -641,19 +651,12 @@ impl Dqrm {
         row.env_s -= row.label_s;
 
         let t = Instant::now();
-        let (losses, n) = self.update_all(&mut rng)?;
+        let l = self.update_all(&mut rng)?;
         row.update_s = t.elapsed().as_secs_f64();
-        row.updates = n;
-        row.loss_pick = if n > 0 {
-            losses.pick as f64 / n as f64
-        } else {
-            f64::NAN
-        };
-        row.loss_place = if n > 0 {
-            losses.place as f64 / n as f64
-        } else {
-            f64::NAN
-        };
+        row.updates = l.pick_steps + l.place_steps;
+        let mean = |sum: f64, n: usize| if n > 0 { sum / n as f64 } else { f64::NAN };
+        row.loss_pick = mean(l.pick, l.pick_steps);
+        row.loss_place = mean(l.place, l.place_steps);
         let t = Instant::now();
         for q in self.qs.iter_mut().flatten() {
             q.refresh()?;
@@ -663,75 +666,96 @@ impl Dqrm {
         Ok(row)
     }
 
-    /// K update steps of every non-goal state's Q-functions from its own buffer. TD targets
-    /// come from the acting networks, which hold the parameters as they were before this
-    /// round (a target network synchronised once per episode).
-    fn update_all(&mut self, rng: &mut ChaCha8Rng) -> Result<(Losses, usize)> {
+    /// TD targets of a batch (eq. 2 with cross-state bootstrapping): `V^{u'}(s')` from the
+    /// acting networks of each transition's own next RM state, cached per round.
+    fn targets(
+        &mut self,
+        batch: &[Transition],
+        cache: &mut std::collections::HashMap<(usize, *const Array3<u8>), f32>,
+    ) -> Result<Vec<f32>> {
+        let mut targets = Vec::with_capacity(batch.len());
+        for t in batch {
+            let v = if t.terminated {
+                0.0
+            } else {
+                let key = (t.next_state.0, Arc::as_ptr(&t.next.rgb));
+                match cache.get(&key) {
+                    Some(&v) => v,
+                    None => {
+                        let q = self.qs[t.next_state.0].as_mut().ok_or_else(|| {
+                            Error::Usage(format!(
+                                "a transition into u{} is not terminal but u{} has no Q-function",
+                                t.next_state.0, t.next_state.0
+                            ))
+                        })?;
+                        let v = q.value(t.next.rgb.view(), &self.mask)?;
+                        cache.insert(key, v);
+                        v
+                    }
+                }
+            };
+            targets.push(td_target(t.reward, self.cfg.gamma, t.terminated, v as f64) as f32);
+        }
+        Ok(targets)
+    }
+
+    /// K update steps of every non-goal state's Q-functions from its own buffer: the pick
+    /// head on a batch of all its transitions, the place head on a batch of those whose
+    /// place was executed. TD targets come from the acting networks, which hold the
+    /// parameters as they were before this round (a target network synchronised once per
+    /// episode).
+    fn update_all(&mut self, rng: &mut ChaCha8Rng) -> Result<Losses> {
         let mut total = Losses::default();
-        let mut count = 0;
-        let mut cache: std::collections::HashMap<(usize, *const Array3<u8>), f32> =
-            std::collections::HashMap::new();
+        let mut cache = std::collections::HashMap::new();
+        let (n, frac) = (self.cfg.batch, self.cfg.demo_fraction);
         for u in 0..self.qs.len() {
             if self.qs[u].is_none() || self.buffers[u].is_empty() {
                 continue;
             }
             for _ in 0..self.cfg.updates_per_episode {
-                let batch: Vec<Transition> = self.buffers[u]
-                    .sample(self.cfg.batch, self.cfg.demo_fraction, rng)
+                let picks: Vec<Transition> = self.buffers[u]
+                    .sample(n, frac, rng)
                     .into_iter()
                     .cloned()
                     .collect();
-                let mut targets = Vec::with_capacity(batch.len());
-                for t in &batch {
-                    let v = if t.terminated {
-                        0.0
-                    } else {
-                        let key = (t.next_state.0, Arc::as_ptr(&t.next.rgb));
-                        match cache.get(&key) {
-                            Some(&v) => v,
-                            None => {
-                                let q = self.qs[t.next_state.0].as_mut().ok_or_else(|| {
-                                    Error::Usage(format!(
-                                        "a transition into u{} is not terminal but u{} has no Q-function",
-                                        t.next_state.0, t.next_state.0
-                                    ))
-                                })?;
-                                let v = q.value(t.next.rgb.view(), &self.mask)?;
-                                cache.insert(key, v);
-                                v
-                            }
-                        }
-                    };
-                    targets
-                        .push(td_target(t.reward, self.cfg.gamma, t.terminated, v as f64) as f32);
-                }
+                let places: Vec<Transition> = self.buffers[u]
+                    .sample_where(n, frac, rng, |t| t.place_executed)
+                    .into_iter()
+                    .cloned()
+                    .collect();
+                let y = self.targets(&picks, &mut cache)?;
                 let frames: Vec<ArrayView3<'_, u8>> =
-                    batch.iter().map(|t| t.s.rgb.view()).collect();
-                let goals: Vec<ArrayView3<'_, u8>> = batch
+                    picks.iter().map(|t| t.s.rgb.view()).collect();
+                let px: Vec<(usize, usize)> =
+                    picks.iter().map(|t| row_col(t.action.pick)).collect();
+                let q = self.qs[u].as_mut().expect("checked above");
+                let l = q.update_pick(&frames, &px, &y)?;
+                check_loss(u, "pick", l)?;
+                total.pick += l as f64;
+                total.pick_steps += 1;
+                if places.is_empty() {
+                    continue;
+                }
+                let y = self.targets(&places, &mut cache)?;
+                let frames: Vec<ArrayView3<'_, u8>> =
+                    places.iter().map(|t| t.s.rgb.view()).collect();
+                let goals: Vec<ArrayView3<'_, u8>> = places
                     .iter()
                     .map(|t| {
                         let c = self.candidates[u][t.goal.min(self.candidates[u].len() - 1)];
                         self.goal_images[c.0].view()
                     })
                     .collect();
-                let picks: Vec<(usize, usize)> =
-                    batch.iter().map(|t| row_col(t.action.pick)).collect();
-                let places: Vec<(usize, usize)> =
-                    batch.iter().map(|t| row_col(t.action.place)).collect();
+                let px: Vec<(usize, usize)> =
+                    places.iter().map(|t| row_col(t.action.place)).collect();
                 let q = self.qs[u].as_mut().expect("checked above");
-                let l = q.update(&frames, &goals, &picks, &places, &targets)?;
-                if !(l.pick.is_finite() && l.place.is_finite()) {
-                    return Err(Error::Usage(format!(
-                        "the TD loss of state u{u} is not finite (pick {}, place {}): training diverged; lower --lr",
-                        l.pick, l.place
-                    )));
-                }
-                total.pick += l.pick;
-                total.place += l.place;
-                count += 1;
+                let l = q.update_place(&frames, &goals, &px, &y)?;
+                check_loss(u, "place", l)?;
+                total.place += l as f64;
+                total.place_steps += 1;
             }
         }
-        Ok((total, count))
+        Ok(total)
     }
 
     /// One greedy episode (epsilon = 0) on the evaluation seed stream.
@@ -854,6 +878,7 @@ impl Dqrm {
                     next_state: StateId(st.next_state),
                     terminated: st.terminated,
                     labels: st.labels.iter().map(|&p| PropositionId(p)).collect(),
+                    place_executed: st.place_executed,
                     demo: false,
                 };
                 self.buffers[u].push(t);

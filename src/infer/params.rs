@@ -32,13 +32,19 @@
 //!    same grasp from the same configuration) can be dense too; a DBSCAN cluster is a
 //!    sub-goal only if at least min points of its frames lie in dwells. Other clusters
 //!    are dropped (their frames become noise) and reported.
-//! 5. **kappa** is the largest value keeping the propositions mutually exclusive on
-//!    every demonstration frame: at most one `p_i` is true at frame `s` exactly when
-//!    kappa does not exceed the distance `d_2(s)` from `phi(s)` to its second-nearest
-//!    prototype, so kappa = `min_s d_2(s)` (times `1 - 1e-9` to stay strictly below it).
-//!    The largest admissible kappa is the most tolerant one for the agent's states,
-//!    which never match a prototype exactly. A diagnostic reports clusters whose own
-//!    frames are not all within that kappa of their prototype.
+//! 5. **kappa** keeps the propositions mutually exclusive on every frame, including the
+//!    frames an agent will see that no demonstration showed. Half the smallest distance
+//!    `D` between two prototypes does that for any frame: `||phi(s) - phi(s_i*)|| < D/2`
+//!    and `||phi(s) - phi(s_j*)|| < D/2` would put the prototypes closer than `D` (the
+//!    triangle inequality). On the demonstration frames, exclusivity holds exactly when
+//!    kappa does not exceed `min_s d_2(s)`, the distance from `phi(s)` to its
+//!    second-nearest prototype; kappa = `min(D/2, min_s d_2(s))` (times `1 - 1e-9` to stay
+//!    strictly below). The demonstration bound alone is usually close to `D` and so
+//!    tolerant that states the demonstrations never showed match a sub-goal (in Stack-2,
+//!    the red block put on the blue one at the blue block's start lies within it of the
+//!    "red at its goal" prototype); an agent on the inferred RM finds such states. A
+//!    diagnostic reports clusters whose own frames are not all within kappa of their
+//!    prototype.
 //!
 //! Every value can be overridden (`--eps`, `--min-points`, `--kappa`); the chosen
 //! values, and where each came from, are reported in [`ChosenParameters`].
@@ -115,8 +121,12 @@ pub struct ChosenParameters {
     /// Largest k-distance of a dwell frame and smallest of a moving frame (k = min points).
     pub dwell_k_distance_max: f64,
     pub moving_k_distance_min: f64,
-    /// `min_s d_2(s)`: the largest kappa keeping propositions exclusive.
+    /// `min_s d_2(s)`: the largest kappa keeping propositions exclusive on the demonstrations.
     pub kappa_exclusive_max: f64,
+    /// Half the smallest distance between two prototypes: the largest kappa keeping
+    /// propositions exclusive on every possible frame.
+    #[serde(default)]
+    pub kappa_separation: f64,
     /// Largest distance from a cluster member to its own prototype.
     pub cluster_radius_max: f64,
     pub pca_dim: Option<usize>,
@@ -347,10 +357,28 @@ pub fn choose_parameters(
         dwell_k_distance_max: dwell_max,
         moving_k_distance_min: moving_min,
         kappa_exclusive_max: f64::NAN,
+        kappa_separation: f64::NAN,
         cluster_radius_max: f64::NAN,
         pca_dim: params.pca_dim,
     };
     Ok((chosen, dwells))
+}
+
+/// Step 5: half the smallest distance between two prototypes (infinite for one prototype).
+pub fn separation_kappa(prototypes: &[Vec<f64>]) -> f64 {
+    let mut best = f64::INFINITY;
+    for (i, a) in prototypes.iter().enumerate() {
+        for b in &prototypes[i + 1..] {
+            let d = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y) * (x - y))
+                .sum::<f64>()
+                .sqrt();
+            best = best.min(d);
+        }
+    }
+    0.5 * best
 }
 
 /// Step 5: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on
@@ -429,6 +457,13 @@ mod tests {
             (c.eps, c.min_points, c.eps_source),
             (0.5, 4, Source::Override)
         );
+    }
+
+    #[test]
+    fn separation_kappa_is_half_the_closest_prototype_pair() {
+        let p = [vec![0.0, 0.0], vec![3.0, 4.0], vec![0.0, 8.0]];
+        assert_eq!(separation_kappa(&p), 2.5);
+        assert_eq!(separation_kappa(&p[..1]), f64::INFINITY);
     }
 
     #[test]

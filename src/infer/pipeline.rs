@@ -8,7 +8,7 @@ use super::crop::PixelBox;
 use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
 use super::params::{
-    choose_parameters, exclusive_kappa, ChosenParameters, InferenceParams, Source,
+    choose_parameters, exclusive_kappa, separation_kappa, ChosenParameters, InferenceParams, Source,
 };
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
@@ -129,8 +129,8 @@ impl InferenceResult {
             src(p.kappa_source)
         ));
         out.push_str(&format!(
-            "still threshold {:.6}; dwells per demo {:?}; shortest dwell {} frames; dwell k-distance <= {:.6}, moving k-distance >= {:.6}; exclusive kappa bound {:.6}; largest cluster radius {:.6}\n",
-            p.still_threshold, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.cluster_radius_max
+            "still threshold {:.6}; dwells per demo {:?}; shortest dwell {} frames; dwell k-distance <= {:.6}, moving k-distance >= {:.6}; exclusive kappa bound {:.6}, prototype separation / 2 {:.6}; largest cluster radius {:.6}\n",
+            p.still_threshold, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.kappa_separation, p.cluster_radius_max
         ));
         out.push_str(&format!(
             "DBSCAN: {} clusters, {} noise frames of {}\n",
@@ -360,6 +360,7 @@ pub fn infer_from_features(
     let protos = prototypes(y.view(), &clustering, &frame_of);
     let feats: Vec<Vec<f64>> = protos.iter().map(|p| p.feature.clone()).collect();
     chosen.kappa_exclusive_max = exclusive_kappa(y.view(), &feats);
+    chosen.kappa_separation = separation_kappa(&feats);
     let (kappa, kappa_source) = match params.kappa {
         Some(k) if k.is_finite() && k > 0.0 => (k, Source::Override),
         Some(k) => {
@@ -370,7 +371,10 @@ pub fn infer_from_features(
             }
             .into())
         }
-        None => (chosen.kappa_exclusive_max * (1.0 - 1e-9), Source::Automatic),
+        None => (
+            chosen.kappa_exclusive_max.min(chosen.kappa_separation) * (1.0 - 1e-9),
+            Source::Automatic,
+        ),
     };
     chosen.kappa = kappa;
     chosen.kappa_source = kappa_source;
