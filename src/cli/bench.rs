@@ -25,6 +25,8 @@ enum Target {
     Nn(super::bench_nn::Args),
     /// Wall time per pick-and-place environment step and recorded demonstration frames/s.
     Env(EnvArgs),
+    /// Cost of a DQRM training episode: environment, labeling, action selection, updates.
+    Train(super::bench_train::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -64,6 +66,7 @@ pub fn run(args: Args) -> Result<()> {
         Target::Sim(a) => sim(a),
         Target::Nn(a) => super::bench_nn::run(a),
         Target::Env(a) => env(a),
+        Target::Train(a) => super::bench_train::run(a),
     }
 }
 

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod bench_nn;
+mod bench_train;
 mod classify;
 pub mod compare;
 mod demos;

@@ -1,6 +1,7 @@
 //! `rmi run`: the main job. For a task (Pyramid-3 by default): render the scene from both
 //! cameras, record the paper's demonstration set with the expert, infer the reward machine
-//! from the front-camera frames alone, and compare it with the ground truth.
+//! from the front-camera frames alone, compare it with the ground truth, and train the DQRM
+//! agent on the inferred machine for a few episodes.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -25,6 +26,12 @@ pub struct Args {
     /// Feature extractor for inference (thumbnail, efficientnet-lite0, resnet50).
     #[arg(long, default_value = "thumbnail")]
     embedder: String,
+    /// Training episodes of the DQRM agent on the inferred RM (0: no training).
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Update steps of every Q-function after each episode.
+    #[arg(long, default_value_t = 4)]
+    updates: usize,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -87,9 +94,45 @@ pub fn run(args: Args) -> Result<()> {
 
     super::compare::run(super::compare::Args {
         rm: rm.join("rm.json"),
-        demos: Some(demos),
+        demos: Some(demos.clone()),
         ground_truth: None,
         mapping: None,
         ignore_self_loops: false,
-    })
+    })?;
+    if args.episodes == 0 {
+        return Ok(());
+    }
+
+    let t = Instant::now();
+    let out = root.join("train");
+    let cfg = crate::agent::DqrmConfig {
+        task: args.task.clone(),
+        rm: crate::agent::RmChoice::Inferred(rm),
+        demos,
+        episodes: args.episodes,
+        seed: args.seed,
+        updates_per_episode: args.updates,
+        ..crate::agent::DqrmConfig::default()
+    };
+    let mut agent = crate::agent::Dqrm::new(cfg, &out, false)?;
+    let summary = agent.train(None, &mut |row, eval| {
+        let e = eval.map_or(String::new(), |e| {
+            format!(
+                ", greedy evaluation: total reward {:.3}, placement error {:.3} m",
+                e.total_reward, e.placement_error
+            )
+        });
+        println!(
+            "episode {}: epsilon {:.2}, total reward {:.3}, {:.1} s{e}",
+            row.episode, row.epsilon, row.total_reward, row.episode_s
+        );
+    })?;
+    println!(
+        "trained {} episodes in {:.1} s: {} (curves: {})",
+        summary.episodes,
+        t.elapsed().as_secs_f64(),
+        out.join("eval.csv").display(),
+        out.join("curves.png").display()
+    );
+    Ok(())
 }

@@ -1,0 +1,132 @@
+//! `rmi bench train`: the cost of a DQRM training episode from one run, split into environment steps (the primitive), labeling, action selection, updates and refreshing the acting networks, beside one Q-network forward pass measured in the same run.
+use std::time::Instant;
+
+use super::median;
+use crate::agent::log::TrainRow;
+use crate::agent::{Dqrm, DqrmConfig, RmChoice};
+use crate::demo::{record_demo, RecordConfig};
+use crate::env::{EnvConfig, Workcell};
+use crate::infer::{infer_dataset_dir, InferConfig};
+use crate::nn::qnet::{QNetConfig, QNetwork, IMAGE};
+use crate::nn::runtime::SessionOptions;
+use crate::task::Task;
+use crate::{Error, Result};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Task (its demonstrations are recorded and its RM inferred first, in a temporary folder).
+    #[arg(long, default_value = "stack2")]
+    task: String,
+    /// Training episodes timed.
+    #[arg(long, default_value_t = 5)]
+    episodes: usize,
+    /// Update steps of every Q-function after each episode.
+    #[arg(long, default_value_t = 16)]
+    updates: usize,
+    /// Train on the ground-truth RM instead of the inferred one.
+    #[arg(long)]
+    ground_truth: bool,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    if a.episodes == 0 {
+        return Err(Error::Usage("--episodes must be positive".into()));
+    }
+    let task = Task::load(&a.task)?;
+    let dir = std::env::temp_dir().join(format!("rmi-bench-train-{}", std::process::id()));
+    let demos = dir.join("demos");
+    std::fs::create_dir_all(&demos)
+        .map_err(|e| Error::io(format!("creating {}", demos.display()), e))?;
+    let mut cell = Workcell::new(task.clone(), EnvConfig::default())?;
+    for (k, order) in task.orders().iter().enumerate() {
+        record_demo(
+            &mut cell,
+            order,
+            0,
+            &RecordConfig::default(),
+            &demos.join(format!("demo_{k:03}")),
+        )?;
+    }
+    drop(cell);
+    let rm_dir = dir.join("rm");
+    let infer_cfg = InferConfig {
+        params: crate::infer::InferenceParams {
+            gamma: Some(crate::env::DEFAULT_GAMMA),
+            ..Default::default()
+        },
+        ..InferConfig::default()
+    };
+    let (_, inference) = infer_dataset_dir(&demos, &infer_cfg)?;
+    inference.save(&rm_dir)?;
+
+    let cfg = DqrmConfig {
+        task: a.task.clone(),
+        rm: if a.ground_truth {
+            RmChoice::GroundTruth
+        } else {
+            RmChoice::Inferred(rm_dir)
+        },
+        demos,
+        episodes: a.episodes,
+        updates_per_episode: a.updates,
+        eval_every: a.episodes + 1,
+        checkpoint_every: a.episodes + 1,
+        ..DqrmConfig::default()
+    };
+    let t = Instant::now();
+    let mut agent = Dqrm::new(cfg.clone(), &dir.join("run"), false)?;
+    let setup = t.elapsed().as_secs_f64();
+    let mut rows: Vec<TrainRow> = Vec::new();
+    agent.train(Some(a.episodes), &mut |r, _| rows.push(r.clone()))?;
+    let states = agent.reward_machine().num_states();
+    drop(agent);
+
+    // One pick forward pass (batch 1, 256x256): the unit of action selection.
+    let size = 256;
+    let net = QNetwork::new(
+        QNetConfig {
+            batch: 1,
+            height: size,
+            width: size,
+            ..QNetConfig::default()
+        },
+        None,
+    )?;
+    let mut model = net.forward_model(&SessionOptions::default())?;
+    let frame = ndarray::Array3::<u8>::zeros((size, size, 3));
+    let x = net.frames_tensor(IMAGE, &[frame.view()])?;
+    let mut fwd = Vec::new();
+    for _ in 0..10 {
+        let t = Instant::now();
+        model.run(vec![(IMAGE.to_string(), &x)])?;
+        fwd.push(t.elapsed().as_secs_f64());
+    }
+    let fwd = median(fwd);
+    let _ = std::fs::remove_dir_all(&dir);
+
+    let col = |f: fn(&TrainRow) -> f64| median(rows.iter().map(f).collect());
+    let steps = col(|r| r.steps as f64).max(1.0);
+    let updates = col(|r| r.updates as f64).max(1.0);
+    println!(
+        "{}: {} RM states, {} episodes of {} steps (median), K = {}, batch {}; set-up {setup:.1} s",
+        task.spec.name,
+        states,
+        rows.len(),
+        steps,
+        a.updates,
+        cfg.batch
+    );
+    println!("per episode (median s): environment {:.3}, labeling {:.4}, action selection {:.3}, updates {:.3}, refresh {:.3}, total {:.3}",
+        col(|r| r.env_s), col(|r| r.label_s), col(|r| r.act_s), col(|r| r.update_s), col(|r| r.refresh_s), col(|r| r.episode_s));
+    println!("per step: environment {:.4} s, labeling {:.5} s, action selection {:.4} s = {:.2} forward passes ({:.4} s each, same run; goal <= 2)",
+        col(|r| r.env_s) / steps, col(|r| r.label_s) / steps, col(|r| r.act_s) / steps, col(|r| r.act_s) / steps / fwd, fwd);
+    println!(
+        "per update step (pick or place head, targets included): {:.4} s",
+        col(|r| r.update_s) / updates
+    );
+    println!(
+        "training episodes per hour at this cost: {:.0}",
+        3600.0 / col(|r| r.episode_s)
+    );
+    Ok(())
+}
