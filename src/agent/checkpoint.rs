@@ -34,6 +34,7 @@ pub struct Fingerprint {
     pub seed: u64,
     pub episodes: usize,
     pub updates_per_episode: usize,
+    pub target_sync: usize,
     pub buffer_capacity: usize,
     pub demo_fraction: f64,
     pub counterfactual: bool,

@@ -44,6 +44,10 @@ pub struct StateQ {
     place_act: QNetwork,
     pick_model: Model,
     place_model: Model,
+    /// The target pick network: the acting pick network as it was at the last
+    /// [`StateQ::sync_target`] (double DQN evaluates the online argmax with it).
+    pick_target: QNetwork,
+    target_model: Model,
     candidates: usize,
     opts: SessionOptions,
 }
@@ -102,6 +106,8 @@ impl StateQ {
         let place_act = place.resized(cfg.height, cfg.width, candidates.max(1))?;
         let pick_model = pick_act.forward_model(opts)?;
         let place_model = place_act.forward_model(opts)?;
+        let pick_target = pick.resized(cfg.height, cfg.width, 1)?;
+        let target_model = pick_target.forward_model(opts)?;
         Ok(StateQ {
             pick,
             place,
@@ -111,6 +117,8 @@ impl StateQ {
             place_act,
             pick_model,
             place_model,
+            pick_target,
+            target_model,
             candidates: candidates.max(1),
             opts: opts.clone(),
         })
@@ -166,10 +174,51 @@ impl StateQ {
         Ok(q.chunks(n).map(|c| c.to_vec()).collect())
     }
 
-    /// `V^u(s)`: the best masked pick value.
+    /// The target network takes the acting network's current parameters.
+    pub fn sync_target(&mut self) -> Result<()> {
+        self.pick_target.copy_params_from(self.pick_act.graph())?;
+        self.target_model = self.pick_target.forward_model(&self.opts)?;
+        Ok(())
+    }
+
+    /// `V^u(s)` for a TD target, as double DQN forms it: the online (acting) pick network
+    /// chooses the best masked pixel, the target network values it (one forward pass each).
+    /// Evaluating the maximum of one noisy map over thousands of pixels with that same map
+    /// overestimates it, and the overestimate feeds back through every target.
     pub fn value(&mut self, frame: ArrayView3<'_, u8>, mask: &ActionMask) -> Result<f32> {
-        let q = self.pick_q(frame)?;
-        Ok(mask.argmax(&q).1)
+        let ((r, c), _) = mask.argmax(&self.pick_q(frame)?);
+        let x = self.pick_target.frames_tensor(IMAGE, &[frame])?;
+        let out = self.target_model.run(vec![(IMAGE.to_string(), &x)])?;
+        let (_, q) = q_map(&out)?;
+        Ok(q[r * mask.shape().1 + c])
+    }
+
+    /// The target network's parameters (for a checkpoint).
+    pub fn target_params(&self) -> Vec<(String, ParamValue)> {
+        let g = self.pick_target.graph();
+        g.params()
+            .iter()
+            .filter_map(|&p| g.value(p).map(|v| (g.name(p).to_string(), v.clone())))
+            .collect()
+    }
+
+    /// Restores [`StateQ::target_params`].
+    pub fn set_target_params(
+        &mut self,
+        tensors: &std::collections::HashMap<String, ParamValue>,
+    ) -> Result<()> {
+        let g = self.pick_target.graph_mut();
+        for p in g.params().to_vec() {
+            let name = g.name(p).to_string();
+            let v = tensors.get(&name).ok_or_else(|| {
+                crate::Error::Usage(format!(
+                    "the checkpoint has no target-network tensor {name}: it was written for another network"
+                ))
+            })?;
+            g.set_value(p, v.clone())?;
+        }
+        self.target_model = self.pick_target.forward_model(&self.opts)?;
+        Ok(())
     }
 
     /// The greedy action: the best masked pick pixel, then the best place pixel over every

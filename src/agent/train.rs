@@ -26,6 +26,7 @@ use crate::env::{
     RewardMachineEnv, TimeLimit,
 };
 use crate::nn::backbone::BackboneKind;
+use crate::nn::graph::ParamValue;
 use crate::nn::qnet::QNetConfig;
 use crate::nn::runtime::SessionOptions;
 use crate::rm::{PropositionId, RewardMachine, StateId};
@@ -59,6 +60,8 @@ pub struct DqrmConfig {
     pub epsilon_end: f64,
     /// K: update steps of every Q-function after each episode.
     pub updates_per_episode: usize,
+    /// The target networks take the acting networks' parameters every this many episodes.
+    pub target_sync: usize,
     /// Agent transitions kept per RM state (demonstrations are never evicted).
     pub buffer_capacity: usize,
     /// The fraction of each update batch drawn from the state's demonstration transitions.
@@ -90,7 +93,8 @@ impl Default for DqrmConfig {
             gamma: crate::env::DEFAULT_GAMMA,
             epsilon_start: 0.7,
             epsilon_end: 0.1,
-            updates_per_episode: 4,
+            updates_per_episode: 16,
+            target_sync: 2,
             buffer_capacity: 2000,
             demo_fraction: 0.25,
             counterfactual: false,
@@ -219,9 +223,9 @@ impl Dqrm {
         if cfg.batch == 0 {
             return Err(Error::Usage("--batch must be at least 1".into()));
         }
-        if cfg.eval_every == 0 || cfg.checkpoint_every == 0 {
+        if cfg.eval_every == 0 || cfg.checkpoint_every == 0 || cfg.target_sync == 0 {
             return Err(Error::Usage(
-                "--eval-every and --checkpoint-every must be at least 1".into(),
+                "--eval-every, --checkpoint-every and --target-sync must be at least 1".into(),
             ));
         }
         if !(cfg.gamma > 0.0 && cfg.gamma <= 1.0 && cfg.lr > 0.0 && cfg.lr.is_finite()) {
@@ -312,6 +316,7 @@ impl Dqrm {
             seed: cfg.seed,
             episodes: cfg.episodes,
             updates_per_episode: cfg.updates_per_episode,
+            target_sync: cfg.target_sync,
             buffer_capacity: cfg.buffer_capacity,
             demo_fraction: cfg.demo_fraction,
             counterfactual: cfg.counterfactual,
@@ -658,8 +663,12 @@ impl Dqrm {
         row.loss_pick = mean(l.pick, l.pick_steps);
         row.loss_place = mean(l.place, l.place_steps);
         let t = Instant::now();
+        let sync = (e + 1).is_multiple_of(self.cfg.target_sync);
         for q in self.qs.iter_mut().flatten() {
             q.refresh()?;
+            if sync {
+                q.sync_target()?;
+            }
         }
         row.refresh_s = t.elapsed().as_secs_f64();
         row.episode_s = t_ep.elapsed().as_secs_f64();
@@ -816,6 +825,9 @@ impl Dqrm {
                     for (k, v) in ts {
                         tensors.insert(format!("u{u}.{k}"), v);
                     }
+                    for (k, v) in q.target_params() {
+                        tensors.insert(format!("u{u}.target.{k}"), v);
+                    }
                     steps.push(Some(st));
                 }
                 None => steps.push(None),
@@ -889,7 +901,16 @@ impl Dqrm {
         let steps = m.steps.clone();
         for (u, q) in self.qs.iter_mut().enumerate() {
             if let (Some(q), Some(st)) = (q.as_mut(), steps[u]) {
+                let prefix = format!("u{u}.target.");
+                let target: std::collections::HashMap<String, ParamValue> = c
+                    .tensors
+                    .iter()
+                    .filter_map(|(k, v)| {
+                        k.strip_prefix(&prefix).map(|n| (n.to_string(), v.clone()))
+                    })
+                    .collect();
                 q.import_state(&mut c.tensors, &format!("u{u}."), st)?;
+                q.set_target_params(&target)?;
             }
         }
         self.evals = super::log::read_eval(&self.out.join("eval.csv"))?;

@@ -38,8 +38,11 @@ pub struct Args {
     #[arg(long)]
     pub resume: bool,
     /// K: update steps of every Q-function after each episode.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 16)]
     pub updates: usize,
+    /// The target networks take the acting networks' parameters every this many episodes.
+    #[arg(long, default_value_t = 2)]
+    pub target_sync: usize,
     /// Batch size of the updates.
     #[arg(long, default_value_t = 16)]
     pub batch: usize,
@@ -83,6 +86,7 @@ impl Args {
             lr: self.lr,
             batch: self.batch,
             updates_per_episode: self.updates,
+            target_sync: self.target_sync,
             buffer_capacity: self.buffer,
             demo_fraction: self.demo_fraction,
             counterfactual: self.crm,
