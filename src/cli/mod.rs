@@ -10,6 +10,7 @@ mod classify;
 pub mod compare;
 mod demos;
 pub mod infer;
+mod plot;
 mod render;
 mod run;
 mod task;
@@ -43,6 +44,8 @@ enum Command {
     Compare(compare::Args),
     /// Train the DQRM agent on an inferred reward machine (or the ground truth).
     Train(train::Args),
+    /// Learning curves of several runs (mean ± std per agent), the paper's Fig. 4 layout.
+    Plot(plot::Args),
 }
 
 /// Entry point of the `rmi` binary: runs the subcommand, prints errors with their causes.
@@ -65,6 +68,7 @@ pub fn main() -> ExitCode {
         Command::Infer(a) => infer::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Train(a) => train::run(a),
+        Command::Plot(a) => plot::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
