@@ -28,6 +28,46 @@ pub fn td_target(reward: f64, gamma: f64, terminated: bool, next_value: f64) -> 
     }
 }
 
+/// The range of returns the shaped RM can pay from each state, `[lo(u), hi(u)]`, for
+/// clipping bootstrapped values. With potential-based shaping (eq. 6-7) a return telescopes:
+/// `G = sum_t gamma^t delta_r'(u_t, u_t+1) + gamma^T Psi(u_T) - Psi(u)`, with `0 <= Psi <= 1`.
+/// When the only positive sparse rewards are paid on entering a (terminal) goal state, at
+/// most one is collected, so `G <= r'_goal + 1 - Psi(u)`; without negative sparse rewards
+/// `G >= -Psi(u)` (negative ones lower it by at most `|r'_min| / (1 - gamma)`). A machine
+/// paying positive rewards elsewhere has no finite upper bound here (`hi = +inf`).
+///
+/// Why clip: `V(s')` maximises a pixel-wise map over thousands of pixels, most of them never
+/// tried, and its overestimate feeds every target; on Stack-2 unclipped values drifted to 7-9
+/// against true values at most 1.
+pub fn value_bounds(rm: &crate::rm::RewardMachine, gamma: f64) -> crate::Result<Vec<(f64, f64)>> {
+    let psi = rm.potentials(gamma)?;
+    let (mut goal_max, mut other_max, mut min) = (0.0f64, 0.0f64, 0.0f64);
+    for (_, v, t) in rm.transitions() {
+        min = min.min(t.reward);
+        if rm.is_goal(v) {
+            goal_max = goal_max.max(t.reward);
+        } else {
+            other_max = other_max.max(t.reward);
+        }
+    }
+    let neg = if min < 0.0 {
+        min / (1.0 - gamma).max(1e-9)
+    } else {
+        0.0
+    };
+    Ok(psi
+        .iter()
+        .map(|&p| {
+            let hi = if other_max > 0.0 {
+                f64::INFINITY
+            } else {
+                goal_max + 1.0 - p
+            };
+            (neg - p, hi)
+        })
+        .collect())
+}
+
 /// The pick and place Q-networks of one non-terminal RM state.
 pub struct StateQ {
     /// The frame networks at the training batch size (the windowed trainers' reference
@@ -311,6 +351,42 @@ impl StateQ {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn value_bounds_follow_the_potentials() {
+        use crate::rm::{Guard, PropositionId, RewardMachine, State, StateId};
+        let st = |n: &str| State {
+            name: n.into(),
+            proposition: None,
+            prototype: None,
+        };
+        let mut rm = RewardMachine::new(st("u0"));
+        let p = rm.add_proposition("p");
+        let q = rm.add_proposition("q");
+        let u1 = rm.add_state(st("u1")).unwrap();
+        let u2 = rm.add_state(st("u2")).unwrap();
+        rm.add_transition(StateId(0), u1, Guard::proposition(p), 0.0)
+            .unwrap();
+        rm.add_transition(u1, u2, Guard::proposition(q), 1.0)
+            .unwrap();
+        rm.add_goal(u2).unwrap();
+        let b = value_bounds(&rm, 0.9).unwrap();
+        // Psi = 0.81, 0.9, 1.
+        assert!(
+            (b[0].0 + 0.81).abs() < 1e-12 && (b[0].1 - 1.19).abs() < 1e-12,
+            "{b:?}"
+        );
+        assert!(
+            (b[1].0 + 0.9).abs() < 1e-12 && (b[1].1 - 1.1).abs() < 1e-12,
+            "{b:?}"
+        );
+        // The optimal returns (gamma^(d - 1): 0.9 from u0, 1 from u1) lie inside.
+        assert!(b[0].0 < 0.9 && 0.9 <= b[0].1 && b[1].0 < 1.0 && 1.0 <= b[1].1);
+        // A positive reward that does not enter a goal leaves no finite upper bound.
+        rm.add_transition(u1, StateId(0), Guard::proposition(PropositionId(0)), 0.5)
+            .unwrap();
+        assert!(value_bounds(&rm, 0.9).unwrap()[0].1.is_infinite());
+    }
 
     #[test]
     fn td_target_bootstraps_except_past_termination() {

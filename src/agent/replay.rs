@@ -124,6 +124,11 @@ impl ReplayBuffer {
         self.demos.len()
     }
 
+    /// The demonstration transitions.
+    pub fn demos(&self) -> &[Transition] {
+        &self.demos
+    }
+
     /// The agent's transitions, oldest first.
     pub fn agent(&self) -> impl Iterator<Item = &Transition> {
         self.agent.iter()

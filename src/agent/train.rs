@@ -16,7 +16,7 @@ use super::checkpoint::{
 use super::demonstrations::{check_dataset, demo_transitions};
 use super::log::{plot_curves, write_atomic, CsvLog, EvalRow, TrainRow, EVAL_HEADER, TRAIN_HEADER};
 use super::mask::ActionMask;
-use super::qfunction::{td_target, Losses, StateQ};
+use super::qfunction::{td_target, value_bounds, Losses, StateQ};
 use super::replay::{counterfactuals, goal_candidates, Frame, ReplayBuffer, Transition};
 use super::rm_source::{AgentLabeler, AgentRm, RmChoice};
 use super::schedule::EpsilonSchedule;
@@ -168,6 +168,8 @@ pub struct Dqrm {
     rm: RewardMachine,
     goal_images: Vec<Arc<Array3<u8>>>,
     candidates: Vec<Vec<StateId>>,
+    /// The range of returns from each state (bootstrapped values are clipped to it).
+    bounds: Vec<(f64, f64)>,
     /// Q-functions of every non-goal state.
     qs: Vec<Option<StateQ>>,
     buffers: Vec<ReplayBuffer>,
@@ -394,12 +396,14 @@ impl Dqrm {
                 .expect("plain data")
                 .as_bytes(),
         )?;
+        let bounds = value_bounds(&rm, cfg.gamma)?;
         let mut agent = Dqrm {
             cfg,
             out: out.to_path_buf(),
             env,
             rm,
             goal_images: goal_images.into_iter().map(Arc::new).collect(),
+            bounds,
             candidates,
             qs,
             buffers,
@@ -448,6 +452,20 @@ impl Dqrm {
     /// The action mask.
     pub fn mask(&self) -> &ActionMask {
         &self.mask
+    }
+
+    /// The buffer of RM state `u`.
+    pub fn buffer(&self, u: StateId) -> &ReplayBuffer {
+        &self.buffers[u.0]
+    }
+
+    /// The pick Q map (row-major H x W) of state `u` on a top frame, from the acting network
+    /// (to look at what a run learned; `None` for goal states).
+    pub fn pick_q(&mut self, u: StateId, frame: ArrayView3<'_, u8>) -> Result<Option<Vec<f32>>> {
+        match self.qs.get_mut(u.0).and_then(|q| q.as_mut()) {
+            Some(q) => q.pick_q(frame).map(Some),
+            None => Ok(None),
+        }
     }
 
     /// Trains the remaining episodes (all of them, or up to `stop_after` episodes done),
@@ -676,7 +694,8 @@ impl Dqrm {
     }
 
     /// TD targets of a batch (eq. 2 with cross-state bootstrapping): `V^{u'}(s')` from the
-    /// acting networks of each transition's own next RM state, cached per round.
+    /// networks of each transition's own next RM state (double DQN), clipped to the returns
+    /// the RM can pay from `u'` ([`value_bounds`]), cached per round.
     fn targets(
         &mut self,
         batch: &[Transition],
@@ -703,7 +722,9 @@ impl Dqrm {
                     }
                 }
             };
-            targets.push(td_target(t.reward, self.cfg.gamma, t.terminated, v as f64) as f32);
+            let (lo, hi) = self.bounds[t.next_state.0];
+            let v = (v as f64).clamp(lo, hi);
+            targets.push(td_target(t.reward, self.cfg.gamma, t.terminated, v) as f32);
         }
         Ok(targets)
     }
