@@ -30,15 +30,18 @@ pub fn td_target(reward: f64, gamma: f64, terminated: bool, next_value: f64) -> 
 
 /// The range of returns the shaped RM can pay from each state, `[lo(u), hi(u)]`, for
 /// clipping bootstrapped values. With potential-based shaping (eq. 6-7) a return telescopes:
-/// `G = sum_t gamma^t delta_r'(u_t, u_t+1) + gamma^T Psi(u_T) - Psi(u)`, with `0 <= Psi <= 1`.
+/// `G = sum_t gamma^t delta_r'(u_t, u_t+1) + gamma^T Psi(u_T) - Psi(u)`, `Psi(u) = gamma^d(u)`.
 /// When the only positive sparse rewards are paid on entering a (terminal) goal state, at
-/// most one is collected, so `G <= r'_goal + 1 - Psi(u)`; without negative sparse rewards
-/// `G >= -Psi(u)` (negative ones lower it by at most `|r'_min| / (1 - gamma)`). A machine
-/// paying positive rewards elsewhere has no finite upper bound here (`hi = +inf`).
+/// most one `R <= R_max` is collected, at a step `T - 1 >= d(u) - 1`, and then
+/// `G = gamma^(T-1) R + gamma^T - gamma^d(u) <= gamma^(d(u) - 1) R_max`: the shortest path is the
+/// best return, `hi(u)`. Never reaching a goal gives `G >= -Psi(u)` (negative sparse rewards
+/// lower it by at most `|r'_min| / (1 - gamma)`): `lo(u)`. A state with no path to a goal has
+/// `hi = 0`; a machine paying positive rewards elsewhere has no finite `hi` here.
 ///
 /// Why clip: `V(s')` maximises a pixel-wise map over thousands of pixels, most of them never
 /// tried, and its overestimate feeds every target; on Stack-2 unclipped values drifted to 7-9
-/// against true values at most 1.
+/// against true values of at most 1. The bound must be tight: a loose one (`R_max + 1 -
+/// Psi(u)`, tried first) binds everywhere and gives a failed pick the target of a good one.
 pub fn value_bounds(rm: &crate::rm::RewardMachine, gamma: f64) -> crate::Result<Vec<(f64, f64)>> {
     let psi = rm.potentials(gamma)?;
     let (mut goal_max, mut other_max, mut min) = (0.0f64, 0.0f64, 0.0f64);
@@ -55,13 +58,16 @@ pub fn value_bounds(rm: &crate::rm::RewardMachine, gamma: f64) -> crate::Result<
     } else {
         0.0
     };
-    Ok(psi
+    Ok(rm
+        .goal_distances()
         .iter()
-        .map(|&p| {
-            let hi = if other_max > 0.0 {
-                f64::INFINITY
-            } else {
-                goal_max + 1.0 - p
+        .zip(&psi)
+        .map(|(d, &p)| {
+            let hi = match d {
+                _ if other_max > 0.0 => f64::INFINITY,
+                Some(d) if *d >= 1 => gamma.powi(*d as i32 - 1) * goal_max,
+                Some(_) => 0.0, // a goal state: nothing follows it
+                None => 0.0,
             };
             (neg - p, hi)
         })
@@ -370,18 +376,21 @@ mod tests {
         rm.add_transition(u1, u2, Guard::proposition(q), 1.0)
             .unwrap();
         rm.add_goal(u2).unwrap();
+        let mut rm = rm.with_shaping(0.9).unwrap();
         let b = value_bounds(&rm, 0.9).unwrap();
-        // Psi = 0.81, 0.9, 1.
+        // Psi = 0.81, 0.9, 1; the best returns are the shortest paths': 0.9 from u0, 1 from u1.
         assert!(
-            (b[0].0 + 0.81).abs() < 1e-12 && (b[0].1 - 1.19).abs() < 1e-12,
+            (b[0].0 + 0.81).abs() < 1e-12 && (b[0].1 - 0.9).abs() < 1e-12,
             "{b:?}"
         );
         assert!(
-            (b[1].0 + 0.9).abs() < 1e-12 && (b[1].1 - 1.1).abs() < 1e-12,
+            (b[1].0 + 0.9).abs() < 1e-12 && (b[1].1 - 1.0).abs() < 1e-12,
             "{b:?}"
         );
-        // The optimal returns (gamma^(d - 1): 0.9 from u0, 1 from u1) lie inside.
-        assert!(b[0].0 < 0.9 && 0.9 <= b[0].1 && b[1].0 < 1.0 && 1.0 <= b[1].1);
+        // They are the returns of the shaped rewards along the shortest path.
+        let r01 = rm.step(StateId(0), &[p]).unwrap().reward;
+        let r12 = rm.step(u1, &[q]).unwrap().reward;
+        assert!((r01 + 0.9 * r12 - b[0].1).abs() < 1e-12 && (r12 - b[1].1).abs() < 1e-12);
         // A positive reward that does not enter a goal leaves no finite upper bound.
         rm.add_transition(u1, StateId(0), Guard::proposition(PropositionId(0)), 0.5)
             .unwrap();
