@@ -37,6 +37,7 @@ pub struct Fingerprint {
     pub target_sync: usize,
     pub buffer_capacity: usize,
     pub demo_fraction: f64,
+    pub demo_margin: f64,
     pub counterfactual: bool,
     pub jitter: f64,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).

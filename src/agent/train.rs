@@ -66,6 +66,8 @@ pub struct DqrmConfig {
     pub buffer_capacity: usize,
     /// The fraction of each update batch drawn from the state's demonstration transitions.
     pub demo_fraction: f64,
+    /// The margin `l` of DQfD's large-margin loss on demonstration frames (0: off).
+    pub demo_margin: f64,
     /// Counterfactual experiences (CRM): every transition also goes to every other state's buffer.
     pub counterfactual: bool,
     pub eval_every: usize,
@@ -97,6 +99,7 @@ impl Default for DqrmConfig {
             target_sync: 2,
             buffer_capacity: 2000,
             demo_fraction: 0.25,
+            demo_margin: 0.1,
             counterfactual: false,
             eval_every: 5,
             checkpoint_every: 10,
@@ -158,6 +161,20 @@ fn check_loss(u: usize, head: &str, l: f32) -> Result<()> {
     Err(Error::Usage(format!(
         "the TD loss of state u{u}'s {head} network is {l}: training diverged; lower --lr"
     )))
+}
+
+/// Pixels (Chebyshev distance) around a demonstrated action that the large-margin samples
+/// leave alone: a pick or place that close is as good as the demonstrator's (a block's top
+/// face is about 16 pixels wide in a 256-pixel top image).
+pub const MARGIN_RADIUS: usize = 4;
+
+/// One sample of an update batch.
+struct Sample {
+    frame: Arc<Array3<u8>>,
+    /// The goal candidate (place head).
+    goal: usize,
+    px: (usize, usize),
+    y: f32,
 }
 
 /// A DQRM agent and its run folder.
@@ -321,6 +338,7 @@ impl Dqrm {
             target_sync: cfg.target_sync,
             buffer_capacity: cfg.buffer_capacity,
             demo_fraction: cfg.demo_fraction,
+            demo_margin: cfg.demo_margin,
             counterfactual: cfg.counterfactual,
             jitter: cfg.jitter,
             demos: format!("{:x}", dh.finalize()),
@@ -729,11 +747,61 @@ impl Dqrm {
         Ok(targets)
     }
 
+    /// The large-margin samples of DQfD (Hester et al. 2018) for a batch: on each
+    /// demonstration frame of the batch, when the acting network's best masked pixel `a*`
+    /// lies more than [`MARGIN_RADIUS`] pixels from the demonstrated `a_E` and
+    /// `Q(s, a*) + l > Q(s, a_E)` (margin `l` = `--demo-margin`), a sample regresses `Q(s, a*)`
+    /// to `Q(s, a_E) - l`: the subgradient of `max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)` at `a*`,
+    /// through the same one-pixel loss. It replaces one of the batch's agent samples. The
+    /// TD loss alone only lowers pixels the agent has tried; this lowers, on the frames a
+    /// demonstrator showed, whatever pixel the network wrongly prefers.
+    fn apply_margin(
+        &mut self,
+        u: usize,
+        place: bool,
+        batch: &[Transition],
+        samples: &mut [Sample],
+    ) -> Result<()> {
+        let l = self.cfg.demo_margin as f32;
+        if l <= 0.0 {
+            return Ok(());
+        }
+        let mut slots = (0..batch.len()).rev().filter(|&k| !batch[k].demo);
+        let goals = self.goals_of(StateId(u));
+        for (i, t) in batch.iter().enumerate() {
+            if !t.demo {
+                continue;
+            }
+            let q = self.qs[u].as_mut().expect("a non-goal state");
+            let map = if place {
+                let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
+                q.place_q(t.s.rgb.view(), &g)?
+                    .swap_remove(t.goal.min(goals.len() - 1))
+            } else {
+                q.pick_q(t.s.rgb.view())?
+            };
+            let ((r, c), best) = self.mask.argmax(&map);
+            let (er, ec) = samples[i].px;
+            let w = self.mask.shape().1;
+            let demo_q = map[er * w + ec];
+            let far = r.abs_diff(er).max(c.abs_diff(ec)) > MARGIN_RADIUS;
+            if far && best + l > demo_q {
+                let Some(k) = slots.next() else { break };
+                samples[k] = Sample {
+                    frame: t.s.rgb.clone(),
+                    goal: samples[i].goal,
+                    px: (r, c),
+                    y: demo_q - l,
+                };
+            }
+        }
+        Ok(())
+    }
+
     /// K update steps of every non-goal state's Q-functions from its own buffer: the pick
     /// head on a batch of all its transitions, the place head on a batch of those whose
-    /// place was executed. TD targets come from the acting networks, which hold the
-    /// parameters as they were before this round (a target network synchronised once per
-    /// episode).
+    /// place was executed, each with its large-margin samples. TD targets come from the
+    /// acting networks, which hold the parameters as they were before this round.
     fn update_all(&mut self, rng: &mut ChaCha8Rng) -> Result<Losses> {
         let mut total = Losses::default();
         let mut cache = std::collections::HashMap::new();
@@ -753,36 +821,43 @@ impl Dqrm {
                     .into_iter()
                     .cloned()
                     .collect();
-                let y = self.targets(&picks, &mut cache)?;
-                let frames: Vec<ArrayView3<'_, u8>> =
-                    picks.iter().map(|t| t.s.rgb.view()).collect();
-                let px: Vec<(usize, usize)> =
-                    picks.iter().map(|t| row_col(t.action.pick)).collect();
-                let q = self.qs[u].as_mut().expect("checked above");
-                let l = q.update_pick(&frames, &px, &y)?;
-                check_loss(u, "pick", l)?;
-                total.pick += l as f64;
-                total.pick_steps += 1;
-                if places.is_empty() {
-                    continue;
+                for (place, batch) in [(false, &picks), (true, &places)] {
+                    if batch.is_empty() {
+                        continue;
+                    }
+                    let y = self.targets(batch, &mut cache)?;
+                    let mut samples: Vec<Sample> = batch
+                        .iter()
+                        .zip(y)
+                        .map(|(t, y)| Sample {
+                            frame: t.s.rgb.clone(),
+                            goal: t.goal.min(self.candidates[u].len() - 1),
+                            px: row_col(if place { t.action.place } else { t.action.pick }),
+                            y,
+                        })
+                        .collect();
+                    self.apply_margin(u, place, batch, &mut samples)?;
+                    let frames: Vec<ArrayView3<'_, u8>> =
+                        samples.iter().map(|s| s.frame.view()).collect();
+                    let px: Vec<(usize, usize)> = samples.iter().map(|s| s.px).collect();
+                    let y: Vec<f32> = samples.iter().map(|s| s.y).collect();
+                    let goals: Vec<ArrayView3<'_, u8>> = samples
+                        .iter()
+                        .map(|s| self.goal_images[self.candidates[u][s.goal].0].view())
+                        .collect();
+                    let q = self.qs[u].as_mut().expect("checked above");
+                    if place {
+                        let l = q.update_place(&frames, &goals, &px, &y)?;
+                        check_loss(u, "place", l)?;
+                        total.place += l as f64;
+                        total.place_steps += 1;
+                    } else {
+                        let l = q.update_pick(&frames, &px, &y)?;
+                        check_loss(u, "pick", l)?;
+                        total.pick += l as f64;
+                        total.pick_steps += 1;
+                    }
                 }
-                let y = self.targets(&places, &mut cache)?;
-                let frames: Vec<ArrayView3<'_, u8>> =
-                    places.iter().map(|t| t.s.rgb.view()).collect();
-                let goals: Vec<ArrayView3<'_, u8>> = places
-                    .iter()
-                    .map(|t| {
-                        let c = self.candidates[u][t.goal.min(self.candidates[u].len() - 1)];
-                        self.goal_images[c.0].view()
-                    })
-                    .collect();
-                let px: Vec<(usize, usize)> =
-                    places.iter().map(|t| row_col(t.action.place)).collect();
-                let q = self.qs[u].as_mut().expect("checked above");
-                let l = q.update_place(&frames, &goals, &px, &y)?;
-                check_loss(u, "place", l)?;
-                total.place += l as f64;
-                total.place_steps += 1;
             }
         }
         Ok(total)

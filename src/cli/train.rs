@@ -54,6 +54,9 @@ pub struct Args {
     /// Fraction of each update batch drawn from the demonstrations.
     #[arg(long, default_value_t = 0.25)]
     pub demo_fraction: f64,
+    /// DQfD's large margin on demonstration frames (0: plain TD loss).
+    #[arg(long, default_value_t = 0.1)]
+    pub demo_margin: f64,
     /// Counterfactual experiences (CRM): every transition also trains every other RM state.
     #[arg(long)]
     pub crm: bool,
@@ -89,6 +92,7 @@ impl Args {
             target_sync: self.target_sync,
             buffer_capacity: self.buffer,
             demo_fraction: self.demo_fraction,
+            demo_margin: self.demo_margin,
             counterfactual: self.crm,
             eval_every: self.eval_every,
             checkpoint_every: self.checkpoint_every,
