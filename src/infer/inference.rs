@@ -829,22 +829,7 @@ fn embed_frames(
     }
     let dim = embedder.dim();
     for chunk in fronts.chunks(LABEL_BATCH) {
-        let cropped: Vec<ArrayView3<'_, u8>> = match crop {
-            Some(c) => chunk
-                .iter()
-                .map(|f| c.apply(f.view()))
-                .collect::<crate::Result<_>>()?,
-            None => chunk.iter().map(|f| f.view()).collect(),
-        };
-        let e = embedder.embed(&cropped)?;
-        if e.dim() != (chunk.len(), dim) {
-            return Err(Error::EmbeddingShape {
-                frames: chunk.len(),
-                dim,
-                got: e.shape().to_vec(),
-            }
-            .into());
-        }
+        let e = super::pipeline::embed_batch(chunk, embedder, crop, dim)?;
         e.rows().into_iter().for_each(&mut each);
     }
     Ok(())

@@ -151,6 +151,32 @@ impl InferenceResult {
     }
 }
 
+/// Crops and embeds one batch of frames into a (frames, `dim`) array, checking its shape.
+pub(crate) fn embed_batch(
+    chunk: &[ArrayView3<'_, u8>],
+    embedder: &mut dyn Embedder,
+    crop: Option<PixelBox>,
+    dim: usize,
+) -> crate::Result<Array2<f32>> {
+    let cropped: Vec<ArrayView3<'_, u8>> = match crop {
+        Some(c) => chunk
+            .iter()
+            .map(|f| c.apply(f.view()))
+            .collect::<crate::Result<_>>()?,
+        None => chunk.to_vec(),
+    };
+    let e = embedder.embed(&cropped)?;
+    if e.dim() != (chunk.len(), dim) {
+        return Err(Error::EmbeddingShape {
+            frames: chunk.len(),
+            dim,
+            got: e.shape().to_vec(),
+        }
+        .into());
+    }
+    Ok(e)
+}
+
 /// Crops and embeds one demonstration's frames, in batches, checking every shape.
 pub fn embed_demo(
     demo: usize,
@@ -182,22 +208,7 @@ pub fn embed_demo(
     let dim = embedder.dim();
     let mut out = Array2::<f32>::zeros((frames.len(), dim));
     for (b, chunk) in frames.chunks(batch_size.max(1)).enumerate() {
-        let cropped: Vec<ArrayView3<'_, u8>> = match crop {
-            Some(c) => chunk
-                .iter()
-                .map(|f| c.apply(f.view()))
-                .collect::<crate::Result<_>>()?,
-            None => chunk.iter().map(|f| f.view()).collect(),
-        };
-        let e = embedder.embed(&cropped)?;
-        if e.dim() != (chunk.len(), dim) {
-            return Err(Error::EmbeddingShape {
-                frames: chunk.len(),
-                dim,
-                got: e.shape().to_vec(),
-            }
-            .into());
-        }
+        let e = embed_batch(chunk, embedder, crop, dim)?;
         let lo = b * batch_size.max(1);
         out.slice_mut(ndarray::s![lo..lo + chunk.len(), ..])
             .assign(&e);
