@@ -168,6 +168,10 @@ fn check_loss(u: usize, head: &str, l: f32) -> Result<()> {
 /// face is about 16 pixels wide in a 256-pixel top image).
 pub const MARGIN_RADIUS: usize = 4;
 
+/// Q maps of demonstration frames within one round of updates, by (state, place head,
+/// frame, candidate).
+type MarginMaps = std::collections::HashMap<(usize, bool, *const Array3<u8>, usize), Vec<f32>>;
+
 /// One sample of an update batch.
 struct Sample {
     frame: Arc<Array3<u8>>,
@@ -761,6 +765,7 @@ impl Dqrm {
         place: bool,
         batch: &[Transition],
         samples: &mut [Sample],
+        maps: &mut MarginMaps,
     ) -> Result<()> {
         let l = self.cfg.demo_margin as f32;
         if l <= 0.0 {
@@ -772,15 +777,22 @@ impl Dqrm {
             if !t.demo {
                 continue;
             }
-            let q = self.qs[u].as_mut().expect("a non-goal state");
-            let map = if place {
-                let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
-                q.place_q(t.s.rgb.view(), &g)?
-                    .swap_remove(t.goal.min(goals.len() - 1))
-            } else {
-                q.pick_q(t.s.rgb.view())?
-            };
-            let ((r, c), best) = self.mask.argmax(&map);
+            // The acting networks do not change within a round: one map per demonstration
+            // frame, head and candidate (a batch holds the same demonstration many times).
+            let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal);
+            if let std::collections::hash_map::Entry::Vacant(slot) = maps.entry(key) {
+                let q = self.qs[u].as_mut().expect("a non-goal state");
+                let map = if place {
+                    let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
+                    q.place_q(t.s.rgb.view(), &g)?
+                        .swap_remove(t.goal.min(goals.len() - 1))
+                } else {
+                    q.pick_q(t.s.rgb.view())?
+                };
+                slot.insert(map);
+            }
+            let map = &maps[&key];
+            let ((r, c), best) = self.mask.argmax(map);
             let (er, ec) = samples[i].px;
             let w = self.mask.shape().1;
             let demo_q = map[er * w + ec];
@@ -805,6 +817,7 @@ impl Dqrm {
     fn update_all(&mut self, rng: &mut ChaCha8Rng) -> Result<Losses> {
         let mut total = Losses::default();
         let mut cache = std::collections::HashMap::new();
+        let mut maps = MarginMaps::new();
         let (n, frac) = (self.cfg.batch, self.cfg.demo_fraction);
         for u in 0..self.qs.len() {
             if self.qs[u].is_none() || self.buffers[u].is_empty() {
@@ -836,7 +849,7 @@ impl Dqrm {
                             y,
                         })
                         .collect();
-                    self.apply_margin(u, place, batch, &mut samples)?;
+                    self.apply_margin(u, place, batch, &mut samples, &mut maps)?;
                     let frames: Vec<ArrayView3<'_, u8>> =
                         samples.iter().map(|s| s.frame.view()).collect();
                     let px: Vec<(usize, usize)> = samples.iter().map(|s| s.px).collect();
