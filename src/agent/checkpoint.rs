@@ -38,6 +38,8 @@ pub struct Fingerprint {
     pub buffer_capacity: usize,
     pub demo_fraction: f64,
     pub demo_margin: f64,
+    #[serde(default)]
+    pub pretrain_updates: usize,
     pub counterfactual: bool,
     pub jitter: f64,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).

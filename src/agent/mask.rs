@@ -89,6 +89,40 @@ impl ActionMask {
         best
     }
 
+    /// The inside pixels whose value exceeds `floor`, more than `radius` pixels (Chebyshev)
+    /// from `avoid` and from each other, best first, at most `max` of them (a greedy
+    /// non-maximum suppression over the map). NaN values never count.
+    pub fn violators(
+        &self,
+        q: &[f32],
+        avoid: (usize, usize),
+        floor: f32,
+        radius: usize,
+        max: usize,
+    ) -> Vec<(usize, usize)> {
+        debug_assert_eq!(q.len(), self.height * self.width);
+        let far = |a: (usize, usize), b: (usize, usize)| a.0.abs_diff(b.0).max(a.1.abs_diff(b.1)) > radius;
+        let mut above: Vec<(usize, usize)> = self
+            .pixels
+            .iter()
+            .copied()
+            .filter(|&(r, c)| q[r * self.width + c] > floor && far((r, c), avoid))
+            .collect();
+        above.sort_by(|a, b| {
+            q[b.0 * self.width + b.1].total_cmp(&q[a.0 * self.width + a.1])
+        });
+        let mut out: Vec<(usize, usize)> = Vec::new();
+        for p in above {
+            if out.len() >= max {
+                break;
+            }
+            if out.iter().all(|&o| far(o, p)) {
+                out.push(p);
+            }
+        }
+        out
+    }
+
     /// A uniformly random inside pixel.
     pub fn sample(&self, rng: &mut impl Rng) -> (usize, usize) {
         self.pixels[rng.random_range(0..self.pixels.len())]

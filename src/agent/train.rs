@@ -68,6 +68,10 @@ pub struct DqrmConfig {
     pub demo_fraction: f64,
     /// The margin `l` of DQfD's large-margin loss on demonstration frames (0: off).
     pub demo_margin: f64,
+    /// DQfD's pre-training phase: update steps of every Q-function on its demonstration
+    /// transitions alone (with their large-margin samples), before episode 1.
+    #[serde(default)]
+    pub pretrain_updates: usize,
     /// Counterfactual experiences (CRM): every transition also goes to every other state's buffer.
     pub counterfactual: bool,
     pub eval_every: usize,
@@ -100,6 +104,7 @@ impl Default for DqrmConfig {
             buffer_capacity: 2000,
             demo_fraction: 0.25,
             demo_margin: 0.1,
+            pretrain_updates: 0,
             counterfactual: false,
             eval_every: 5,
             checkpoint_every: 10,
@@ -153,6 +158,10 @@ pub fn derive_seed(seed: u64, stream: u64, index: u64) -> u64 {
 const RNG_STREAM: u64 = 0;
 const TRAIN_ENV_STREAM: u64 = 1;
 const EVAL_ENV_STREAM: u64 = 2;
+const PRETRAIN_STREAM: u64 = 3;
+
+/// Update steps between refreshes of the acting networks during DQfD pre-training.
+pub const PRETRAIN_ROUND: usize = 2;
 
 fn check_loss(u: usize, head: &str, l: f32) -> Result<()> {
     if l.is_finite() {
@@ -170,7 +179,14 @@ pub const MARGIN_RADIUS: usize = 4;
 
 /// Q maps of demonstration frames within one round of updates, by (state, place head,
 /// frame, candidate).
-type MarginMaps = std::collections::HashMap<(usize, bool, *const Array3<u8>, usize), Vec<f32>>;
+/// The most large-margin samples one demonstration frame gives per batch.
+pub const MARGIN_SAMPLES: usize = 8;
+
+/// Per round: (state, head, frame, candidate, demonstrated pixel) -> (`Q(s, a_E)`, violators).
+type MarginMaps = std::collections::HashMap<
+    (usize, bool, *const Array3<u8>, usize, (usize, usize)),
+    (f32, Vec<(usize, usize)>),
+>;
 
 /// One sample of an update batch.
 struct Sample {
@@ -343,6 +359,7 @@ impl Dqrm {
             buffer_capacity: cfg.buffer_capacity,
             demo_fraction: cfg.demo_fraction,
             demo_margin: cfg.demo_margin,
+            pretrain_updates: cfg.pretrain_updates,
             counterfactual: cfg.counterfactual,
             jitter: cfg.jitter,
             demos: format!("{:x}", dh.finalize()),
@@ -384,6 +401,7 @@ impl Dqrm {
                 huber_delta: 1.0,
                 seed: derive_seed(cfg.seed, 10, u as u64),
                 pretrained: !cfg.random_weights,
+                zero_output: true,
             };
             qs.push(Some(StateQ::new(
                 &qcfg,
@@ -501,6 +519,9 @@ impl Dqrm {
         let end = stop_after
             .unwrap_or(self.cfg.episodes)
             .min(self.cfg.episodes);
+        if self.episodes_done == 0 && end > 0 {
+            self.pretrain()?;
+        }
         while self.episodes_done < end {
             let e = self.episodes_done;
             let row = self.episode(e)?;
@@ -696,23 +717,54 @@ impl Dqrm {
         row.env_s -= row.label_s;
 
         let t = Instant::now();
-        let l = self.update_all(&mut rng)?;
+        let l = self.update_all(&mut rng, self.cfg.updates_per_episode, self.cfg.demo_fraction)?;
         row.update_s = t.elapsed().as_secs_f64();
         row.updates = l.pick_steps + l.place_steps;
         let mean = |sum: f64, n: usize| if n > 0 { sum / n as f64 } else { f64::NAN };
         row.loss_pick = mean(l.pick, l.pick_steps);
         row.loss_place = mean(l.place, l.place_steps);
         let t = Instant::now();
-        let sync = (e + 1).is_multiple_of(self.cfg.target_sync);
+        self.end_round((e + 1).is_multiple_of(self.cfg.target_sync))?;
+        row.refresh_s = t.elapsed().as_secs_f64();
+        row.episode_s = t_ep.elapsed().as_secs_f64();
+        Ok(row)
+    }
+
+    /// The acting networks take the trained parameters after a round of updates; the target
+    /// networks too when `sync`.
+    fn end_round(&mut self, sync: bool) -> Result<()> {
         for q in self.qs.iter_mut().flatten() {
             q.refresh()?;
             if sync {
                 q.sync_target()?;
             }
         }
-        row.refresh_s = t.elapsed().as_secs_f64();
-        row.episode_s = t_ep.elapsed().as_secs_f64();
-        Ok(row)
+        Ok(())
+    }
+
+    /// DQfD's pre-training phase (Hester et al. 2018, section 3): before the first episode,
+    /// `pretrain_updates` update steps of every Q-function on batches of its demonstration
+    /// transitions alone, half of each batch TD samples and half large-margin samples, in
+    /// rounds of [`PRETRAIN_ROUND`] steps after which the acting networks take the trained
+    /// parameters (so the margin samples follow the pixels the network now prefers), the
+    /// target networks every `target_sync` rounds; on its own seed stream. It only runs from
+    /// episode 0, so a resumed run (whose checkpoint holds the pre-trained parameters) never
+    /// repeats it.
+    fn pretrain(&mut self) -> Result<()> {
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.cfg.seed, PRETRAIN_STREAM, 0));
+        let rounds = self.cfg.pretrain_updates.div_ceil(PRETRAIN_ROUND);
+        for round in 0..rounds {
+            let steps = PRETRAIN_ROUND.min(self.cfg.pretrain_updates - round * PRETRAIN_ROUND);
+            let l = self.update_all(&mut rng, steps, 1.0)?;
+            self.end_round((round + 1).is_multiple_of(self.cfg.target_sync))?;
+            tracing::debug!(
+                round = round + 1,
+                loss_pick = l.pick / l.pick_steps.max(1) as f64,
+                loss_place = l.place / l.place_steps.max(1) as f64,
+                "DQfD pre-training"
+            );
+        }
+        Ok(())
     }
 
     /// TD targets of a batch (eq. 2 with cross-state bootstrapping): `V^{u'}(s')` from the
@@ -752,13 +804,16 @@ impl Dqrm {
     }
 
     /// The large-margin samples of DQfD (Hester et al. 2018) for a batch: on each
-    /// demonstration frame of the batch, when the acting network's best masked pixel `a*`
-    /// lies more than [`MARGIN_RADIUS`] pixels from the demonstrated `a_E` and
-    /// `Q(s, a*) + l > Q(s, a_E)` (margin `l` = `--demo-margin`), a sample regresses `Q(s, a*)`
-    /// to `Q(s, a_E) - l`: the subgradient of `max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)` at `a*`,
-    /// through the same one-pixel loss. It replaces one of the batch's agent samples. The
-    /// TD loss alone only lowers pixels the agent has tried; this lowers, on the frames a
-    /// demonstrator showed, whatever pixel the network wrongly prefers.
+    /// demonstration frame of the batch, the acting network's masked pixels `a` that lie more
+    /// than [`MARGIN_RADIUS`] pixels from the demonstrated `a_E` and violate the margin,
+    /// `Q(s, a) + l > Q(s, a_E)` (margin `l` = `--demo-margin`), best first and each more than
+    /// [`MARGIN_RADIUS`] from the ones before: the k-th occurrence of a demonstration in the
+    /// batch gives a sample that regresses its k-th violator to `Q(s, a_E) - l`, the
+    /// subgradient of `max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)` there, through the same
+    /// one-pixel loss. Each replaces one of the batch's agent samples (in a demonstrations-only
+    /// batch of pre-training, one of its second half). The TD loss alone only lowers pixels
+    /// the agent has tried; this lowers, on the frames a demonstrator showed, whatever pixels
+    /// the network wrongly prefers.
     fn apply_margin(
         &mut self,
         u: usize,
@@ -771,15 +826,28 @@ impl Dqrm {
         if l <= 0.0 {
             return Ok(());
         }
-        let mut slots = (0..batch.len()).rev().filter(|&k| !batch[k].demo);
+        // The samples a margin sample may replace (taken from the back) and the
+        // demonstration samples that give them.
+        let agent: Vec<usize> = (0..batch.len()).filter(|&k| !batch[k].demo).collect();
+        let mut slots: Vec<usize> = if agent.is_empty() {
+            (batch.len() / 2..batch.len()).collect()
+        } else {
+            agent
+        };
+        let sources: Vec<usize> = (0..batch.len())
+            .filter(|&k| batch[k].demo && !slots.contains(&k))
+            .collect();
         let goals = self.goals_of(StateId(u));
-        for (i, t) in batch.iter().enumerate() {
-            if !t.demo {
-                continue;
+        let mut seen: std::collections::HashMap<_, usize> = std::collections::HashMap::new();
+        for i in sources {
+            let t = &batch[i];
+            if slots.is_empty() {
+                break;
             }
-            // The acting networks do not change within a round: one map per demonstration
-            // frame, head and candidate (a batch holds the same demonstration many times).
-            let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal);
+            // The acting networks do not change within a round: one list of violators per
+            // demonstration frame, head, candidate and demonstrated pixel.
+            let (er, ec) = samples[i].px;
+            let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal, (er, ec));
             if let std::collections::hash_map::Entry::Vacant(slot) = maps.entry(key) {
                 let q = self.qs[u].as_mut().expect("a non-goal state");
                 let map = if place {
@@ -789,20 +857,21 @@ impl Dqrm {
                 } else {
                     q.pick_q(t.s.rgb.view())?
                 };
-                slot.insert(map);
+                let w = self.mask.shape().1;
+                let demo_q = map[er * w + ec];
+                let vs = self.mask.violators(&map, (er, ec), demo_q - l, MARGIN_RADIUS, MARGIN_SAMPLES);
+                tracing::trace!(u, place, demo = ?(er, ec), demo_q, best = ?self.mask.argmax(&map), violators = vs.len(), "margin samples");
+                slot.insert((demo_q, vs));
             }
-            let map = &maps[&key];
-            let ((r, c), best) = self.mask.argmax(map);
-            let (er, ec) = samples[i].px;
-            let w = self.mask.shape().1;
-            let demo_q = map[er * w + ec];
-            let far = r.abs_diff(er).max(c.abs_diff(ec)) > MARGIN_RADIUS;
-            if far && best + l > demo_q {
-                let Some(k) = slots.next() else { break };
-                samples[k] = Sample {
+            let (demo_q, violators) = &maps[&key];
+            let k = seen.entry((Arc::as_ptr(&t.s.rgb), t.goal)).or_insert(0);
+            if let Some(&px) = violators.get(*k) {
+                *k += 1;
+                let j = slots.pop().expect("checked above");
+                samples[j] = Sample {
                     frame: t.s.rgb.clone(),
                     goal: samples[i].goal,
-                    px: (r, c),
+                    px,
                     y: demo_q - l,
                 };
             }
@@ -814,16 +883,16 @@ impl Dqrm {
     /// head on a batch of all its transitions, the place head on a batch of those whose
     /// place was executed, each with its large-margin samples. TD targets come from the
     /// acting networks, which hold the parameters as they were before this round.
-    fn update_all(&mut self, rng: &mut ChaCha8Rng) -> Result<Losses> {
+    fn update_all(&mut self, rng: &mut ChaCha8Rng, steps: usize, frac: f64) -> Result<Losses> {
         let mut total = Losses::default();
         let mut cache = std::collections::HashMap::new();
         let mut maps = MarginMaps::new();
-        let (n, frac) = (self.cfg.batch, self.cfg.demo_fraction);
+        let n = self.cfg.batch;
         for u in 0..self.qs.len() {
             if self.qs[u].is_none() || self.buffers[u].is_empty() {
                 continue;
             }
-            for _ in 0..self.cfg.updates_per_episode {
+            for _ in 0..steps {
                 let picks: Vec<Transition> = self.buffers[u]
                     .sample(n, frac, rng)
                     .into_iter()

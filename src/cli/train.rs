@@ -57,6 +57,9 @@ pub struct Args {
     /// DQfD's large margin on demonstration frames (0: plain TD loss).
     #[arg(long, default_value_t = 0.1)]
     pub demo_margin: f64,
+    /// DQfD pre-training: update steps of every Q-function on the demonstrations alone before episode 1.
+    #[arg(long, default_value_t = 0)]
+    pub pretrain_updates: usize,
     /// Counterfactual experiences (CRM): every transition also trains every other RM state.
     #[arg(long)]
     pub crm: bool,
@@ -93,6 +96,7 @@ impl Args {
             buffer_capacity: self.buffer,
             demo_fraction: self.demo_fraction,
             demo_margin: self.demo_margin,
+            pretrain_updates: self.pretrain_updates,
             counterfactual: self.crm,
             eval_every: self.eval_every,
             checkpoint_every: self.checkpoint_every,

@@ -49,6 +49,11 @@ pub struct QNetConfig {
     pub seed: u64,
     /// Load the backbone's pretrained trunk weights (else seeded random initialisation).
     pub pretrained: bool,
+    /// Start the head's last (1x1) convolution at zero, so the Q map is 0 everywhere on every
+    /// frame until training moves it (the agent's choice: a randomly initialised output
+    /// layer on pretrained features starts at values of several units, far outside the
+    /// RM's returns, and a one-pixel loss corrects them only where it is taken).
+    pub zero_output: bool,
 }
 
 impl Default for QNetConfig {
@@ -63,6 +68,7 @@ impl Default for QNetConfig {
             huber_delta: 1.0,
             seed: 0,
             pretrained: true,
+            zero_output: false,
         }
     }
 }
@@ -135,13 +141,13 @@ impl QNetwork {
             &[cfg.hidden],
             Init::Uniform(c * 9),
         )?;
-        let w2 = hw.param(
-            &mut g,
-            "head.conv2.weight",
-            &[1, cfg.hidden, 1, 1],
-            Init::Uniform(cfg.hidden),
-        )?;
-        let b2 = hw.param(&mut g, "head.conv2.bias", &[1], Init::Uniform(cfg.hidden))?;
+        let out_init = if cfg.zero_output {
+            Init::Const(0.0)
+        } else {
+            Init::Uniform(cfg.hidden)
+        };
+        let w2 = hw.param(&mut g, "head.conv2.weight", &[1, cfg.hidden, 1, 1], out_init)?;
+        let b2 = hw.param(&mut g, "head.conv2.bias", &[1], out_init)?;
         let y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
         let y = g.relu(y)?;
         let y = g.conv(y, w2, Some(b2), 1, Padding::Symmetric, 1)?;
