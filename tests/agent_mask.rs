@@ -46,3 +46,45 @@ fn the_mask_holds_every_expert_pixel_and_excludes_what_is_off_the_workspace() {
         assert_eq!(mask.argmax(&q), ((v, u), 1.0));
     }
 }
+
+#[test]
+fn margin_violators_are_the_best_pixels_above_their_floor_apart_from_each_other() {
+    let task = Task::load("stack2").unwrap();
+    let cell = Workcell::new(task, EnvConfig::default()).unwrap();
+    let mask = ActionMask::table_region(&cell.top_camera()).unwrap();
+    let (h, w) = mask.shape();
+    let (cr, cc) = (h / 2, w / 2);
+    assert!(mask.contains(cr, cc) && mask.contains(cr, cc + 20) && mask.contains(cr + 2, cc + 21));
+    let mut q = vec![0.0f32; h * w];
+    q[cr * w + cc] = 5.0; // the excluded (demonstrated) pixel
+    q[cr * w + cc + 20] = 3.0; // a violator
+    q[(cr + 2) * w + cc + 21] = 2.5; // within the spacing of the one above: suppressed
+    q[(cr + 30) * w + cc] = 1.0; // a second violator
+    q[(cr + 40) * w + cc] = 0.5; // below the floor
+    q[5] = 9.0; // outside the mask
+    let floor = |r: usize, c: usize| ((r, c) != (cr, cc)).then_some(0.8);
+    let v = mask.violators(&q, floor, 4, 8);
+    assert_eq!(v, vec![(cr, cc + 20), (cr + 30, cc)]);
+    // At most `max` of them, best first.
+    assert_eq!(mask.violators(&q, floor, 4, 1), vec![(cr, cc + 20)]);
+    // With a spacing of 0 the suppressed pixel counts.
+    assert_eq!(mask.violators(&q, floor, 0, 8).len(), 3);
+    // A floor per pixel: the demonstrated pixel counts once it is not left out.
+    let v = mask.violators(&q, |_, _| Some(0.8), 4, 8);
+    assert_eq!(v[0], (cr, cc));
+}
+
+#[test]
+fn the_large_margin_grows_with_the_distance_to_the_demonstration_up_to_its_radius() {
+    use rmi::agent::train::{margin, MARGIN_RADIUS};
+    let e = (100, 100);
+    assert_eq!(margin(0.1, e, e), 0.0);
+    let near = margin(0.1, e, (101, 99));
+    assert!(near > 0.0 && near < 0.1, "{near}");
+    assert!((margin(0.1, e, (100, 100 + MARGIN_RADIUS)) - 0.1).abs() < 1e-7);
+    assert_eq!(
+        margin(0.1, e, (40, 200)),
+        margin(0.1, e, (100, 100 + MARGIN_RADIUS))
+    );
+    assert!(margin(0.1, e, (102, 100)) > near);
+}

@@ -2,7 +2,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use rmi::agent::{Dqrm, DqrmConfig, RmChoice};
+use rmi::agent::{Dqrm, DqrmConfig, RmChoice, MARGIN_RADIUS};
+use rmi::rm::StateId;
 
 fn rmi(args: &[&str]) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
@@ -59,6 +60,7 @@ fn small(demos: &Path, rm: RmChoice) -> DqrmConfig {
         seed: 3,
         batch: 2,
         updates_per_episode: 1,
+        pretrain_updates: 3,
         eval_every: 2,
         checkpoint_every: 2,
         threads: 1,
@@ -242,4 +244,46 @@ fn an_rm_without_a_reachable_goal_is_refused() {
     rm.add_transition(u1, u2, Guard::proposition(PropositionId(0)), 1.0)
         .unwrap();
     rmi::agent::rm_source::check_goal_reachable(&rm, &RmChoice::GroundTruth).unwrap();
+}
+
+#[test]
+fn pre_training_on_the_demonstrations_makes_the_greedy_pick_the_demonstrated_one() {
+    // DQfD's pre-training (TD + large-margin samples on the demonstrations alone) must move
+    // the greedy pick of each demonstrated frame to within the margin radius of the
+    // demonstrated pixel. The control: before it, the zero-initialised head is flat, and its
+    // argmax (the first masked pixel) is far from every demonstrated pick.
+    let (_keep, demos, rm) = stack2();
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = DqrmConfig {
+        batch: 8,
+        pretrain_updates: 40,
+        ..small(demos, RmChoice::Inferred(rm.clone()))
+    };
+    let mut agent = Dqrm::new(cfg, tmp.path(), false).unwrap();
+    let distances = |agent: &mut Dqrm| -> Vec<usize> {
+        let n = agent.reward_machine().num_states();
+        let mut out = Vec::new();
+        for u in 0..n {
+            let demos: Vec<_> = agent.buffer(StateId(u)).demos().to_vec();
+            for t in demos {
+                let q = agent.pick_q(StateId(u), t.s.rgb.view()).unwrap().unwrap();
+                let ((r, c), _) = agent.mask().argmax(&q);
+                let (er, ec) = (t.action.pick[1] as usize, t.action.pick[0] as usize);
+                out.push(r.abs_diff(er).max(c.abs_diff(ec)));
+            }
+        }
+        out
+    };
+    let before = distances(&mut agent);
+    assert_eq!(before.len(), 2, "Stack-2's two demonstrated picks");
+    assert!(
+        before.iter().all(|&d| d > MARGIN_RADIUS),
+        "the untrained head already prefers the demonstrated picks: {before:?}"
+    );
+    agent.pretrain().unwrap();
+    let after = distances(&mut agent);
+    assert!(
+        after.iter().all(|&d| d <= MARGIN_RADIUS),
+        "greedy picks {after:?} pixels from the demonstrated ones after pre-training"
+    );
 }

@@ -32,13 +32,18 @@ fn norm(a: &[f32]) -> f64 {
     a.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt()
 }
 
-fn windowed_equals_whole(place: bool, backbone: rmi::nn::backbone::BackboneKind) {
+fn windowed_equals_whole(
+    place: bool,
+    backbone: rmi::nn::backbone::BackboneKind,
+    head_stride: usize,
+) {
     use rmi::nn::backbone::BackboneKind;
     let cfg = QNetConfig {
         batch: 8,
         place,
         backbone,
         pretrained: backbone == BackboneKind::EfficientNetLite0,
+        head_stride,
         ..QNetConfig::default()
     };
     let (h, w) = (cfg.height, cfg.width);
@@ -169,17 +174,22 @@ fn windowed_equals_whole(place: bool, backbone: rmi::nn::backbone::BackboneKind)
 
 #[test]
 fn pick_network_windows_give_the_whole_frame_loss_and_gradients() {
-    windowed_equals_whole(false, rmi::nn::backbone::BackboneKind::EfficientNetLite0);
+    windowed_equals_whole(false, rmi::nn::backbone::BackboneKind::EfficientNetLite0, 8);
 }
 
 #[test]
 fn resnet50_pick_network_windows_give_the_whole_frame_loss_and_gradients() {
-    windowed_equals_whole(false, rmi::nn::backbone::BackboneKind::ResNet50);
+    windowed_equals_whole(false, rmi::nn::backbone::BackboneKind::ResNet50, 8);
 }
 
 #[test]
 fn place_network_windows_give_the_whole_frame_loss_and_gradients() {
-    windowed_equals_whole(true, rmi::nn::backbone::BackboneKind::EfficientNetLite0);
+    windowed_equals_whole(true, rmi::nn::backbone::BackboneKind::EfficientNetLite0, 8);
+}
+
+#[test]
+fn the_agents_fine_head_stride_2_windows_give_the_whole_frame_loss_and_gradients() {
+    windowed_equals_whole(true, rmi::nn::backbone::BackboneKind::EfficientNetLite0, 2);
 }
 
 #[test]

@@ -29,6 +29,9 @@ pub struct Fingerprint {
     pub image_size: usize,
     pub batch: usize,
     pub hidden: usize,
+    /// The Q head's stride (checkpoints before it was a setting had 8).
+    #[serde(default = "trunk_stride")]
+    pub head_stride: usize,
     pub lr: f32,
     pub gamma: f64,
     pub seed: u64,
@@ -44,6 +47,10 @@ pub struct Fingerprint {
     pub jitter: f64,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).
     pub demos: String,
+}
+
+fn trunk_stride() -> usize {
+    8
 }
 
 impl Fingerprint {

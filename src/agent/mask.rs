@@ -89,34 +89,35 @@ impl ActionMask {
         best
     }
 
-    /// The inside pixels whose value exceeds `floor`, more than `radius` pixels (Chebyshev)
-    /// from `avoid` and from each other, best first, at most `max` of them (a greedy
-    /// non-maximum suppression over the map). NaN values never count.
+    /// The inside pixels whose value exceeds their floor (`floor(row, col)`; `None` leaves a
+    /// pixel out), more than `spacing` pixels (Chebyshev) from each other, best first, at
+    /// most `max` of them (a greedy non-maximum suppression over the map). NaN values never
+    /// count.
     pub fn violators(
         &self,
         q: &[f32],
-        avoid: (usize, usize),
-        floor: f32,
-        radius: usize,
+        floor: impl Fn(usize, usize) -> Option<f32>,
+        spacing: usize,
         max: usize,
     ) -> Vec<(usize, usize)> {
         debug_assert_eq!(q.len(), self.height * self.width);
-        let far = |a: (usize, usize), b: (usize, usize)| a.0.abs_diff(b.0).max(a.1.abs_diff(b.1)) > radius;
+        let at = |(r, c): (usize, usize)| q[r * self.width + c];
         let mut above: Vec<(usize, usize)> = self
             .pixels
             .iter()
             .copied()
-            .filter(|&(r, c)| q[r * self.width + c] > floor && far((r, c), avoid))
+            .filter(|&(r, c)| floor(r, c).is_some_and(|f| at((r, c)) > f))
             .collect();
-        above.sort_by(|a, b| {
-            q[b.0 * self.width + b.1].total_cmp(&q[a.0 * self.width + a.1])
-        });
+        above.sort_by(|&a, &b| at(b).total_cmp(&at(a)));
         let mut out: Vec<(usize, usize)> = Vec::new();
         for p in above {
             if out.len() >= max {
                 break;
             }
-            if out.iter().all(|&o| far(o, p)) {
+            if out
+                .iter()
+                .all(|&o| o.0.abs_diff(p.0).max(o.1.abs_diff(p.1)) > spacing)
+            {
                 out.push(p);
             }
         }

@@ -20,4 +20,4 @@ pub mod schedule;
 pub mod train;
 
 pub use rm_source::RmChoice;
-pub use train::{derive_seed, Dqrm, DqrmConfig, Summary};
+pub use train::{derive_seed, Dqrm, DqrmConfig, Summary, MARGIN_RADIUS};

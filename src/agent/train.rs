@@ -104,7 +104,7 @@ impl Default for DqrmConfig {
             buffer_capacity: 2000,
             demo_fraction: 0.25,
             demo_margin: 0.1,
-            pretrain_updates: 0,
+            pretrain_updates: 160,
             counterfactual: false,
             eval_every: 5,
             checkpoint_every: 10,
@@ -172,15 +172,33 @@ fn check_loss(u: usize, head: &str, l: f32) -> Result<()> {
     )))
 }
 
-/// Pixels (Chebyshev distance) around a demonstrated action that the large-margin samples
-/// leave alone: a pick or place that close is as good as the demonstrator's (a block's top
-/// face is about 16 pixels wide in a 256-pixel top image).
+/// The distance (Chebyshev, pixels) from a demonstrated action beyond which the large
+/// margin is whole: [`margin`] grows linearly up to it (a pixel is about 2.7 mm on the table,
+/// a block's top face about 18 pixels wide in a 256-pixel top image).
 pub const MARGIN_RADIUS: usize = 4;
 
-/// Q maps of demonstration frames within one round of updates, by (state, place head,
-/// frame, candidate).
+/// The stride of the Q head's last convolution ([`QNetConfig::head_stride`]): at 2 the
+/// greedy pixel can be any but one in two of a 256-pixel map; at the trunk's 8 a demonstrated
+/// place between two cells could not be the greedy one, and Stack-2's greedy place stayed 3
+/// pixels (8 mm) from the demonstrated one.
+pub const HEAD_STRIDE: usize = 2;
+
 /// The most large-margin samples one demonstration frame gives per batch.
 pub const MARGIN_SAMPLES: usize = 8;
+
+/// The least distance (Chebyshev, pixels) between the margin samples of one frame.
+pub const MARGIN_SPACING: usize = 2;
+
+/// DQfD's margin `l(a_E, a)` for pixel actions: 0 at the demonstrated pixel, `l * d / R`
+/// at Chebyshev distance `d` up to `R` = [`MARGIN_RADIUS`], `l` beyond. Graded rather than
+/// DQfD's constant `l` for every other action because neighbouring pixels are nearly the same
+/// action: a constant margin one pixel away would ask a smooth map for a step it cannot
+/// make, and none within a radius would leave the greedy action anywhere in it (placements
+/// up to a centimetre off).
+pub fn margin(l: f32, demo: (usize, usize), a: (usize, usize)) -> f32 {
+    let d = demo.0.abs_diff(a.0).max(demo.1.abs_diff(a.1));
+    l * (d.min(MARGIN_RADIUS) as f32 / MARGIN_RADIUS as f32)
+}
 
 /// Per round: (state, head, frame, candidate, demonstrated pixel) -> (`Q(s, a_E)`, violators).
 type MarginMaps = std::collections::HashMap<
@@ -214,6 +232,8 @@ pub struct Dqrm {
     schedule: EpsilonSchedule,
     fingerprint: Fingerprint,
     episodes_done: usize,
+    /// DQfD pre-training has run in this process (a resumed run never needs it).
+    pretrained: bool,
     agent_frames: usize,
     train_log: CsvLog,
     eval_log: CsvLog,
@@ -350,6 +370,7 @@ impl Dqrm {
             image_size: size,
             batch: cfg.batch,
             hidden: cfg.hidden,
+            head_stride: HEAD_STRIDE,
             lr: cfg.lr,
             gamma: cfg.gamma,
             seed: cfg.seed,
@@ -402,6 +423,7 @@ impl Dqrm {
                 seed: derive_seed(cfg.seed, 10, u as u64),
                 pretrained: !cfg.random_weights,
                 zero_output: true,
+                head_stride: HEAD_STRIDE,
             };
             qs.push(Some(StateQ::new(
                 &qcfg,
@@ -451,6 +473,7 @@ impl Dqrm {
             schedule,
             fingerprint,
             episodes_done: 0,
+            pretrained: false,
             agent_frames: 0,
             train_log,
             eval_log,
@@ -519,7 +542,7 @@ impl Dqrm {
         let end = stop_after
             .unwrap_or(self.cfg.episodes)
             .min(self.cfg.episodes);
-        if self.episodes_done == 0 && end > 0 {
+        if end > 0 {
             self.pretrain()?;
         }
         while self.episodes_done < end {
@@ -717,7 +740,11 @@ impl Dqrm {
         row.env_s -= row.label_s;
 
         let t = Instant::now();
-        let l = self.update_all(&mut rng, self.cfg.updates_per_episode, self.cfg.demo_fraction)?;
+        let l = self.update_all(
+            &mut rng,
+            self.cfg.updates_per_episode,
+            self.cfg.demo_fraction,
+        )?;
         row.update_s = t.elapsed().as_secs_f64();
         row.updates = l.pick_steps + l.place_steps;
         let mean = |sum: f64, n: usize| if n > 0 { sum / n as f64 } else { f64::NAN };
@@ -748,9 +775,13 @@ impl Dqrm {
     /// rounds of [`PRETRAIN_ROUND`] steps after which the acting networks take the trained
     /// parameters (so the margin samples follow the pixels the network now prefers), the
     /// target networks every `target_sync` rounds; on its own seed stream. It only runs from
-    /// episode 0, so a resumed run (whose checkpoint holds the pre-trained parameters) never
-    /// repeats it.
-    fn pretrain(&mut self) -> Result<()> {
+    /// episode 0 and once, so a resumed run (whose checkpoint holds the pre-trained
+    /// parameters) never repeats it; [`Dqrm::train`] calls it.
+    pub fn pretrain(&mut self) -> Result<()> {
+        if self.pretrained || self.episodes_done > 0 {
+            return Ok(());
+        }
+        self.pretrained = true;
         let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.cfg.seed, PRETRAIN_STREAM, 0));
         let rounds = self.cfg.pretrain_updates.div_ceil(PRETRAIN_ROUND);
         for round in 0..rounds {
@@ -804,16 +835,16 @@ impl Dqrm {
     }
 
     /// The large-margin samples of DQfD (Hester et al. 2018) for a batch: on each
-    /// demonstration frame of the batch, the acting network's masked pixels `a` that lie more
-    /// than [`MARGIN_RADIUS`] pixels from the demonstrated `a_E` and violate the margin,
-    /// `Q(s, a) + l > Q(s, a_E)` (margin `l` = `--demo-margin`), best first and each more than
-    /// [`MARGIN_RADIUS`] from the ones before: the k-th occurrence of a demonstration in the
-    /// batch gives a sample that regresses its k-th violator to `Q(s, a_E) - l`, the
-    /// subgradient of `max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)` there, through the same
-    /// one-pixel loss. Each replaces one of the batch's agent samples (in a demonstrations-only
-    /// batch of pre-training, one of its second half). The TD loss alone only lowers pixels
-    /// the agent has tried; this lowers, on the frames a demonstrator showed, whatever pixels
-    /// the network wrongly prefers.
+    /// demonstration frame of the batch, the acting network's masked pixels `a != a_E` that
+    /// violate the margin, `Q(s, a) + l(a_E, a) > Q(s, a_E)` ([`margin`], `l` =
+    /// `--demo-margin`), best first and each more than [`MARGIN_SPACING`] from the ones
+    /// before: the k-th occurrence of a demonstration in the batch gives a sample that
+    /// regresses its k-th violator to `Q(s, a_E) - l(a_E, a)`, the subgradient of
+    /// `max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)` there, through the same one-pixel loss. Each
+    /// replaces one of the batch's agent samples (in a demonstrations-only batch of
+    /// pre-training, one of its second half). The TD loss alone only lowers pixels the agent
+    /// has tried; this lowers, on the frames a demonstrator showed, whatever pixels the
+    /// network wrongly prefers.
     fn apply_margin(
         &mut self,
         u: usize,
@@ -859,7 +890,13 @@ impl Dqrm {
                 };
                 let w = self.mask.shape().1;
                 let demo_q = map[er * w + ec];
-                let vs = self.mask.violators(&map, (er, ec), demo_q - l, MARGIN_RADIUS, MARGIN_SAMPLES);
+                let e = (er, ec);
+                let vs = self.mask.violators(
+                    &map,
+                    |r, c| ((r, c) != e).then(|| demo_q - margin(l, e, (r, c))),
+                    MARGIN_SPACING,
+                    MARGIN_SAMPLES,
+                );
                 tracing::trace!(u, place, demo = ?(er, ec), demo_q, best = ?self.mask.argmax(&map), violators = vs.len(), "margin samples");
                 slot.insert((demo_q, vs));
             }
@@ -872,7 +909,7 @@ impl Dqrm {
                     frame: t.s.rgb.clone(),
                     goal: samples[i].goal,
                     px,
-                    y: demo_q - l,
+                    y: demo_q - margin(l, (er, ec), px),
                 };
             }
         }

@@ -88,6 +88,7 @@ pub fn run(a: Args) -> Result<()> {
             batch: 1,
             height: size,
             width: size,
+            head_stride: crate::agent::train::HEAD_STRIDE,
             ..QNetConfig::default()
         },
         None,

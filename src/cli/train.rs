@@ -58,7 +58,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.1)]
     pub demo_margin: f64,
     /// DQfD pre-training: update steps of every Q-function on the demonstrations alone before episode 1.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 160)]
     pub pretrain_updates: usize,
     /// Counterfactual experiences (CRM): every transition also trains every other RM state.
     #[arg(long)]

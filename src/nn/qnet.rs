@@ -54,6 +54,12 @@ pub struct QNetConfig {
     /// layer on pretrained features starts at values of several units, far outside the
     /// RM's returns, and a one-pixel loss corrects them only where it is taken).
     pub zero_output: bool,
+    /// The stride of the map the head's last (1x1) convolution computes: 8, the trunk's
+    /// stage; 4, 2 or 1: the first convolution's output is upsampled bilinearly to that
+    /// stride before its ReLU. The Q map is that map upsampled bilinearly to the input, so
+    /// its maxima lie on that grid: at stride 8 the greedy pixel can be up to 4 pixels
+    /// (about 1 cm on the table) from any pixel the network prefers.
+    pub head_stride: usize,
 }
 
 impl Default for QNetConfig {
@@ -69,6 +75,7 @@ impl Default for QNetConfig {
             seed: 0,
             pretrained: true,
             zero_output: false,
+            head_stride: 8,
         }
     }
 }
@@ -94,11 +101,17 @@ impl QNetwork {
             || cfg.height < 32
             || cfg.width < 32
             || cfg.batch == 0
+            || ![1, 2, 4, 8].contains(&cfg.head_stride)
         {
             return Err(Error::InputShape {
                 name: "Q-network config".into(),
-                expected: "height and width multiples of 8, at least 32; batch >= 1".into(),
-                got: format!("{}x{}, batch {}", cfg.height, cfg.width, cfg.batch),
+                expected:
+                    "height and width multiples of 8, at least 32; batch >= 1; head stride 1, 2, 4 or 8"
+                        .into(),
+                got: format!(
+                    "{}x{}, batch {}, head stride {}",
+                    cfg.height, cfg.width, cfg.batch, cfg.head_stride
+                ),
             }
             .into());
         }
@@ -146,9 +159,19 @@ impl QNetwork {
         } else {
             Init::Uniform(cfg.hidden)
         };
-        let w2 = hw.param(&mut g, "head.conv2.weight", &[1, cfg.hidden, 1, 1], out_init)?;
+        let w2 = hw.param(
+            &mut g,
+            "head.conv2.weight",
+            &[1, cfg.hidden, 1, 1],
+            out_init,
+        )?;
         let b2 = hw.param(&mut g, "head.conv2.bias", &[1], out_init)?;
-        let y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
+        let mut y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
+        if cfg.head_stride < 8 {
+            let f = (8 / cfg.head_stride) as i64;
+            let (fh, fw) = (g.shape(y)[2].unwrap_or(0), g.shape(y)[3].unwrap_or(0));
+            y = g.upsample_bilinear(y, fh * f, fw * f)?;
+        }
         let y = g.relu(y)?;
         let y = g.conv(y, w2, Some(b2), 1, Padding::Symmetric, 1)?;
         let upsampled = g.upsample_bilinear(y, h, w)?;
