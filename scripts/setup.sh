@@ -16,6 +16,8 @@ APT_PKGS=(
   graphviz                                                # pictures of reward machines (dot)
   pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core # text in the learning-curve PNGs (plotters)
   python3-venv
+  ffmpeg                                                  # video recordings from other tools (rmi infer --demos VIDEO)
+  libhdf5-dev                                             # robomimic HDF5 recordings (the hdf5-metno crate links libhdf5)
 )
 missing=()
 for p in "${APT_PKGS[@]}"; do
@@ -28,14 +30,14 @@ if [ "${#missing[@]}" -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-# --- Python tools (checks against scikit-learn / onnx.checker, sample photos; the gymnasium bindings) ---
+# --- Python tools (checks against scikit-learn / onnx.checker, sample photos, robomimic-style HDF5 files; the gymnasium bindings) ---
 VENV="$CACHE/venv"
-PY_STAMP="$VENV/.rmi-py-v2"
+PY_STAMP="$VENV/.rmi-py-v3"
 if [ ! -f "$PY_STAMP" ]; then
   log "creating Python environment in $VENV"
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install -q --upgrade pip
-  "$VENV/bin/pip" install -q numpy scikit-learn onnx scikit-image maturin gymnasium pytest
+  "$VENV/bin/pip" install -q numpy scikit-learn onnx scikit-image maturin gymnasium pytest h5py
   touch "$PY_STAMP"
 fi
 

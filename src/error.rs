@@ -19,6 +19,8 @@ pub enum Error {
     Nn(#[from] crate::nn::Error),
     #[error(transparent)]
     Task(#[from] crate::task::Error),
+    #[error(transparent)]
+    Recording(#[from] crate::recording::Error),
     #[error("{context}: {source}")]
     Io {
         context: String,

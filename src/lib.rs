@@ -17,6 +17,7 @@ pub mod infer;
 pub mod nn;
 #[cfg(feature = "python")]
 pub mod python;
+pub mod recording;
 pub mod render;
 pub mod rm;
 pub mod robot;

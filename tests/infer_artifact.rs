@@ -46,6 +46,7 @@ fn cli_args(demos: PathBuf, out: PathBuf) -> rmi::cli::infer::Args {
         weights: None,
         crop: None,
         full_frame: false,
+        image_key: None,
         gamma: Some(0.9),
         allow_overlap: false,
     }

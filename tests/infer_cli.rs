@@ -25,6 +25,7 @@ fn infer_args(demos: std::path::PathBuf, out: std::path::PathBuf) -> rmi::cli::i
         weights: None,
         crop: None,
         full_frame: false,
+        image_key: None,
         gamma: None,
         allow_overlap: false,
     }

@@ -11,15 +11,22 @@ use crate::rm::DotOptions;
 
 /// Infer a reward machine from recorded demonstrations.
 ///
-/// Until the dataset reader of the demonstration recorder is wired in, DIR holds one
-/// sub-directory per demonstration (sorted by name), each with its frames as PNG files
-/// in `front/` (or directly inside it), sorted by name; a `top/` folder with the same
-/// file names, if present, gives the top-view prototypes.
+/// PATH is a dataset of `rmi demos`, or a recording from another tool
+/// ([`crate::recording`]): a folder with one sub-folder of PNG/JPEG frames per
+/// demonstration (in `front/` or directly inside it, in name order; a `top/` folder with
+/// the same file names gives the top-view prototypes), a video file or a folder of video
+/// files (one per demonstration, decoded by ffmpeg), or a robomimic-style HDF5 file
+/// (`data/demo_<k>/obs/<camera>_image`, the camera picked by `--image-key`).
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Directory of demonstrations.
+    /// The demonstrations: a dataset folder, a folder of frame folders, a video file or a
+    /// folder of videos, or an HDF5 file.
     #[arg(long)]
     pub demos: PathBuf,
+    /// The camera of an HDF5 recording: the dataset `obs/KEY` of each demonstration
+    /// (`agentview_image`, or `agentview`); by default the only `*_image` there is.
+    #[arg(long)]
+    pub image_key: Option<String>,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -45,9 +52,10 @@ pub struct Args {
     /// Weights of the CNN embedder (default: the backbone's pretrained file).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Crop box applied to every frame, as x,y,width,height in pixels. By default, for
-    /// datasets recorded by `rmi demos`, the table region seen by the front camera
-    /// (from the camera model in meta.json); otherwise the whole frame.
+    /// Crop box applied to every frame, as x,y,width,height in pixels (of the recording's
+    /// frames). By default, for datasets recorded by `rmi demos`, the table region seen by
+    /// the front camera (from the camera model in meta.json); for recordings from other
+    /// tools (no camera metadata), the whole frame.
     #[arg(long, value_parser = parse_box, conflicts_with = "full_frame")]
     pub crop: Option<PixelBox>,
     /// Use whole frames (no default table crop).
@@ -84,8 +92,8 @@ fn parse_box(s: &str) -> Result<PixelBox, String> {
     }
 }
 
-/// Reads a PNG as an (H, W, 3) RGB array, rows top-down.
-pub use crate::infer::inference::read_png;
+/// Reads a PNG or JPEG as an (H, W, 3) RGB array, rows top-down.
+pub use crate::recording::read_image as read_png;
 
 /// Runs `rmi infer`.
 pub fn run(args: Args) -> crate::Result<()> {
@@ -105,6 +113,7 @@ pub fn run(args: Args) -> crate::Result<()> {
             batch_size: 32,
         },
         full_frame: args.full_frame,
+        image_key: args.image_key.clone(),
     };
     let (result, inference) = infer_dataset_dir(&args.demos, &cfg)?;
     let requested = InferenceParams {

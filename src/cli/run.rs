@@ -87,6 +87,7 @@ pub fn run(args: Args) -> Result<()> {
         weights: None,
         crop: None,
         full_frame: false,
+        image_key: None,
         gamma: Some(crate::env::DEFAULT_GAMMA),
         allow_overlap: false,
     })?;

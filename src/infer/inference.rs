@@ -6,7 +6,7 @@
 //! (`u{i}_top.png` when the recording has a top camera). [`Inference::save`] writes each
 //! file atomically and `inference.json` last, so a folder with an `inference.json` is
 //! complete; [`Inference::load`] validates everything and names the file of every problem.
-//! [`infer_dataset_dir`] runs inference on a dataset folder and returns the artefact.
+//! [`infer_dataset_dir`] runs inference on a recording (any [`Recording`]) and returns the artefact.
 
 use std::path::{Path, PathBuf};
 
@@ -19,6 +19,7 @@ use super::pipeline::{embed_demo, infer_from_features, InferenceResult, MIN_FRAM
 use super::{Embedder, Error, InferenceParams, PixelBox, ThumbnailEmbedder};
 use crate::nn::backbone::BackboneKind;
 use crate::nn::embedder::CnnEmbedder;
+use crate::recording::{OpenOptions, Recording};
 use crate::rm::{PropositionId, RewardMachine, StateId};
 
 /// The `format` field of `inference.json`.
@@ -861,6 +862,8 @@ pub struct InferConfig {
     pub params: InferenceParams,
     /// Whole frames, no default table crop (ignored when `params.crop` is given).
     pub full_frame: bool,
+    /// The camera of an HDF5 recording (`obs/<key>`); see [`OpenOptions::image_key`].
+    pub image_key: Option<String>,
 }
 
 impl Default for InferConfig {
@@ -871,109 +874,50 @@ impl Default for InferConfig {
             grid: 16,
             params: InferenceParams::default(),
             full_frame: false,
+            image_key: None,
         }
     }
 }
 
-fn sorted_entries(dir: &Path, want_dirs: bool) -> crate::Result<Vec<PathBuf>> {
-    let rd = std::fs::read_dir(dir)
-        .map_err(|e| crate::Error::io(format!("reading {}", dir.display()), e))?;
-    let mut v = Vec::new();
-    for entry in rd {
-        let p = entry
-            .map_err(|e| crate::Error::io(format!("reading {}", dir.display()), e))?
-            .path();
-        let is_png = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
-        if (want_dirs && p.is_dir()) || (!want_dirs && p.is_file() && is_png) {
-            v.push(p);
-        }
-    }
-    v.sort();
-    Ok(v)
-}
-
-fn frame_dir(demo: &Path) -> PathBuf {
-    let front = demo.join("front");
-    if front.is_dir() {
-        front
-    } else {
-        demo.to_path_buf()
-    }
-}
-
-/// Reads a PNG as an (H, W, 3) RGB array, rows top-down.
-pub fn read_png(path: &Path) -> crate::Result<Array3<u8>> {
-    let img = image::open(path)
-        .map_err(|e| {
-            crate::Error::Usage(format!(
-                "{}: not a readable image ({e}); re-record this demonstration",
-                path.display()
-            ))
-        })?
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw())
-        .map_err(|e| crate::Error::Usage(format!("{}: bad image buffer ({e})", path.display())))
-}
-
-/// Opens (and so validates) every demonstration written by `rmi demos` (those with a
-/// meta.json; plain folders of PNGs have none) and returns the first one's metadata: the
-/// default crop comes from its front camera. A broken demonstration is an error naming the
-/// file, never a silent fall-back to the full frame.
-fn first_recorded_meta(demo_dirs: &[PathBuf]) -> crate::Result<Option<crate::demo::DemoMeta>> {
-    let mut meta = None;
-    for d in demo_dirs {
-        if d.join("meta.json").exists() {
-            let demo = crate::demo::Demo::open(d)?;
-            meta.get_or_insert(demo.meta);
-        }
-    }
-    Ok(meta)
-}
-
-/// Infers the reward machine from a folder of demonstrations, as `rmi infer --demos DIR`
-/// does, and returns the result with the artefact an agent needs ([`Inference`]).
+/// Infers the reward machine from a recording, as `rmi infer --demos PATH` does, and
+/// returns the result with the artefact an agent needs ([`Inference`]).
 ///
-/// DIR holds one sub-directory per demonstration (sorted by name), each with its frames as
-/// PNG files in `front/` (or directly inside it), sorted by name; a `top/` folder with the
-/// same file names, if present, gives the top-view prototypes. Demonstrations recorded by
-/// `rmi demos` (with a meta.json) are validated first and give the default crop and the task.
+/// PATH is anything [`Recording::open`] reads: a dataset of `rmi demos` (validated first;
+/// it gives the task and the default crop, the table seen by its front camera), folders
+/// of PNG/JPEG frames, video files or a robomimic-style HDF5 file (`cfg.image_key`). A
+/// recording without rmi's camera metadata is cropped by `params.crop` or not at all.
+/// Each demonstration's frames are decoded, cropped and embedded in turn; the prototype
+/// frames are read again at the end (with the top-view frame of the same name, when the
+/// recording has a `top/` folder).
 pub fn infer_dataset_dir(
     demos: &Path,
     cfg: &InferConfig,
 ) -> crate::Result<(InferenceResult, Inference)> {
-    let demo_dirs = sorted_entries(demos, true)?;
-    if demo_dirs.is_empty() {
+    let recording = Recording::open(
+        demos,
+        &OpenOptions {
+            image_key: cfg.image_key.clone(),
+        },
+    )?;
+    if recording.is_empty() {
         return Err(Error::EmptyDataset.into());
     }
-    let meta = first_recorded_meta(&demo_dirs)?;
+    let meta = recording.meta();
     let params = InferenceParams {
         crop: match (cfg.params.crop, cfg.full_frame) {
             (Some(b), _) => Some(b),
             (None, true) => None,
-            (None, false) => meta
-                .as_ref()
-                .map(|m| super::crop::table_box(&m.cameras.front)),
+            (None, false) => meta.map(|m| super::crop::table_box(&m.cameras.front)),
         },
         ..cfg.params.clone()
     };
     let spec = EmbedderSpec::resolve(&cfg.embedder, cfg.weights.as_deref(), cfg.grid)?;
     let mut embedder = spec.build()?;
-    let mut features = Vec::new();
-    let mut frame_files = Vec::new();
-    for (d, dir) in demo_dirs.iter().enumerate() {
-        let files = sorted_entries(&frame_dir(dir), false)?;
-        let frames: Vec<Array3<u8>> = files
-            .iter()
-            .map(|f| read_png(f))
-            .collect::<crate::Result<_>>()?;
+    let mut features = Vec::with_capacity(recording.len());
+    for (d, frames) in recording.demos().enumerate() {
+        let frames = frames?;
         if frames.len() < MIN_FRAMES {
-            return Err(Error::TooFewFrames {
-                demo: d,
-                frames: frames.len(),
-                needed: MIN_FRAMES,
-            }
-            .into());
+            return Err(recording.too_few_frames(d, frames.len(), MIN_FRAMES));
         }
         let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
         features.push(embed_demo(
@@ -983,28 +927,19 @@ pub fn infer_dataset_dir(
             params.crop,
             params.batch_size,
         )?);
-        frame_files.push(files);
     }
     let result = infer_from_features(&features, &params)?;
     let mut prototypes = Vec::with_capacity(result.prototypes.len());
     for p in &result.prototypes {
-        let front = &frame_files[p.demo][p.frame];
-        let top = front
-            .file_name()
-            .map(|name| demo_dirs[p.demo].join("top").join(name))
-            .filter(|t| t.is_file());
         prototypes.push(PrototypeImages {
-            front: read_png(front)?,
-            top: match top {
-                Some(t) => Some(read_png(&t)?),
-                None => None,
-            },
+            front: recording.frame(p.demo, p.frame)?,
+            top: recording.top_frame(p.demo, p.frame)?,
         });
     }
     let inference = Inference {
         format_version: INFERENCE_VERSION,
-        task: meta.as_ref().map(|m| m.task.clone()),
-        task_spec: meta.map(|m| m.task_spec),
+        task: meta.map(|m| m.task.clone()),
+        task_spec: meta.map(|m| m.task_spec.clone()),
         rm: result.rm.clone(),
         labeling: result.labeling.clone(),
         embedder: spec,
