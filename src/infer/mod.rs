@@ -9,8 +9,8 @@
 //! ([`infer_delta_u`]), and assemble the [`RewardMachine`](crate::rm::RewardMachine).
 //! [`infer_reward_machine`] runs it all with parameters chosen from the
 //! demonstrations alone ([`choose_parameters`]); [`compare()`] checks the result
-//! against a ground-truth machine. [`infer_dataset_dir`] runs it on a dataset folder and
-//! returns the [`Inference`] that `rmi infer` saves and an agent loads, whose
+//! against a ground-truth machine. [`infer_dataset_dir`] runs it on a recording (an rmi
+//! dataset or another tool's, [`crate::recording`]) and returns the [`Inference`] that `rmi infer` saves and an agent loads, whose
 //! [`InferredLabeler`] labels new frames exactly as inference did.
 
 pub mod algorithm;
