@@ -411,6 +411,17 @@ fn frames_downscaled_to_84x84_and_to_the_thumbnail_grid_infer_the_same_rm() {
         "84x84 frames, table crop",
     );
     infer_same_rm(&s84, &o.join("r2"), &[], "84x84 whole frames");
+    // The artefact an agent loads labels 84x84 frames: each prototype has its own proposition.
+    let inference = rmi::infer::Inference::load(&o.join("r1")).unwrap();
+    assert_eq!(inference.crop, Some(crop84));
+    let mut labeler = inference.labeler().unwrap();
+    for (i, p) in inference.prototypes.iter().enumerate() {
+        assert_eq!(p.front.dim(), (84, 84, 3));
+        assert_eq!(
+            labeler.label_frame(p.front.view()).unwrap(),
+            vec![rmi::rm::PropositionId(i)]
+        );
+    }
     // The smallest size the README states: the default thumbnail's 16x16 grid, one pixel a cell.
     let (s16, _) = downscaled(dir.path(), 16);
     infer_same_rm(&s16, &o.join("r3"), &[], "16x16 whole frames");
