@@ -38,13 +38,17 @@ pub fn check_dataset(data: &Dataset, task: &Task, size: usize) -> Result<()> {
 fn primitive_frames(demo: &Demo, k: usize) -> (usize, usize) {
     let m = &demo.meta;
     let last = m.num_frames.saturating_sub(1);
-    let rest_end = |start: usize| (start + m.rest_frames).saturating_sub(1).min(last);
+    // Rest r (0: the opening one, r: after sub-goal r) starts at `start`.
+    let rest_end = |start: usize, r: usize| (start + m.rest_length(r)).saturating_sub(1).min(last);
     let before = if k == 0 {
-        rest_end(0)
+        rest_end(0, 0)
     } else {
-        rest_end(m.subgoal_frames[k - 1])
+        rest_end(m.subgoal_frames[k - 1], k)
     };
-    let after = m.subgoal_frames.get(k).map_or(last, |&s| rest_end(s));
+    let after = m
+        .subgoal_frames
+        .get(k)
+        .map_or(last, |&s| rest_end(s, k + 1));
     (before, after)
 }
 

@@ -101,16 +101,16 @@ impl ActionMask {
         max: usize,
     ) -> Vec<(usize, usize)> {
         debug_assert_eq!(q.len(), self.height * self.width);
-        let far = |a: (usize, usize), b: (usize, usize)| a.0.abs_diff(b.0).max(a.1.abs_diff(b.1)) > radius;
+        let far = |a: (usize, usize), b: (usize, usize)| {
+            a.0.abs_diff(b.0).max(a.1.abs_diff(b.1)) > radius
+        };
         let mut above: Vec<(usize, usize)> = self
             .pixels
             .iter()
             .copied()
             .filter(|&(r, c)| q[r * self.width + c] > floor && far((r, c), avoid))
             .collect();
-        above.sort_by(|a, b| {
-            q[b.0 * self.width + b.1].total_cmp(&q[a.0 * self.width + a.1])
-        });
+        above.sort_by(|a, b| q[b.0 * self.width + b.1].total_cmp(&q[a.0 * self.width + a.1]));
         let mut out: Vec<(usize, usize)> = Vec::new();
         for p in above {
             if out.len() >= max {

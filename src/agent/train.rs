@@ -717,7 +717,11 @@ impl Dqrm {
         row.env_s -= row.label_s;
 
         let t = Instant::now();
-        let l = self.update_all(&mut rng, self.cfg.updates_per_episode, self.cfg.demo_fraction)?;
+        let l = self.update_all(
+            &mut rng,
+            self.cfg.updates_per_episode,
+            self.cfg.demo_fraction,
+        )?;
         row.update_s = t.elapsed().as_secs_f64();
         row.updates = l.pick_steps + l.place_steps;
         let mean = |sum: f64, n: usize| if n > 0 { sum / n as f64 } else { f64::NAN };
@@ -859,7 +863,9 @@ impl Dqrm {
                 };
                 let w = self.mask.shape().1;
                 let demo_q = map[er * w + ec];
-                let vs = self.mask.violators(&map, (er, ec), demo_q - l, MARGIN_RADIUS, MARGIN_SAMPLES);
+                let vs =
+                    self.mask
+                        .violators(&map, (er, ec), demo_q - l, MARGIN_RADIUS, MARGIN_SAMPLES);
                 tracing::trace!(u, place, demo = ?(er, ec), demo_q, best = ?self.mask.argmax(&map), violators = vs.len(), "margin samples");
                 slot.insert((demo_q, vs));
             }

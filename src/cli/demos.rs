@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::median;
-use crate::demo::{record_demo, run_order, RecordConfig};
+use crate::demo::{record_take, run_order, RecordConfig, Variation};
 use crate::env::{EnvConfig, Outcome, Workcell};
 use crate::robot::NoObserver;
 use crate::task::Task;
@@ -31,17 +31,95 @@ pub struct DemosArgs {
     /// Frames per second of simulated time.
     #[arg(long, default_value_t = 10.0)]
     pub(crate) fps: f64,
-    /// Frames of rest at the start and after each sub-goal.
-    #[arg(long, default_value_t = 30)]
-    pub(crate) rest_frames: usize,
+    /// Frames of rest at the start and after each sub-goal: `K`, or `A..B` for a length
+    /// drawn per rest (inclusive) [default: 30; --human: 15..45].
+    #[arg(long)]
+    pub(crate) rest_frames: Option<Span<usize>>,
+    /// Each take (recorded demonstration) lays the blocks out anew: every block moves from
+    /// the set's layout by up to M metres in x and y, drawn from the take's seed (<= 0.03)
+    /// [default: 0, every take the same layout; --human: 0.01].
+    #[arg(long, value_name = "M")]
+    pub(crate) take_jitter: Option<f64>,
+    /// Motion-speed factor drawn per primitive from `A..B` (or fixed `F`); 1 is the
+    /// expert's nominal speed, 0.25..2 the allowed range [default: 1; --human: 0.7..1.3].
+    #[arg(long)]
+    pub(crate) speed: Option<Span<f64>>,
+    /// Probability per primitive of a hesitation: a pause between two of its motions of
+    /// 0.2-0.4 times the shortest rest [default: 0; --human: 0.3].
+    #[arg(long, value_name = "P")]
+    pub(crate) hesitation: Option<f64>,
+    /// Gaussian camera noise added to every recorded pixel, sigma in 0-255 levels
+    /// [default: 0; --human: 2].
+    #[arg(long, value_name = "SIGMA")]
+    pub(crate) pixel_noise: Option<f64>,
+    /// Demonstrations as a person records them: --take-jitter 0.01 --rest-frames 15..45
+    /// --speed 0.7..1.3 --hesitation 0.3 --pixel-noise 2 (flags given as well override these).
+    #[arg(long)]
+    pub(crate) human: bool,
+}
+
+/// `A..B` (inclusive) or a single value `A` (= `A..A`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Span<T>(pub T, pub T);
+
+impl<T: std::str::FromStr + Copy> std::str::FromStr for Span<T> {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let parse = |x: &str| {
+            x.trim().parse::<T>().map_err(|_| {
+                format!("{x:?} is not a number: write A..B (e.g. 15..45) or one value")
+            })
+        };
+        match s.split_once("..") {
+            Some((a, b)) => Ok(Span(parse(a)?, parse(b.trim_start_matches('='))?)),
+            None => {
+                let v = parse(s)?;
+                Ok(Span(v, v))
+            }
+        }
+    }
+}
+
+impl DemosArgs {
+    /// The recording's variation: the flags given, else `--human`'s values, else none.
+    pub fn variation(&self) -> Result<(usize, Variation)> {
+        let base = if self.human {
+            Variation::human()
+        } else {
+            Variation::none()
+        };
+        let rest = match self.rest_frames {
+            Some(Span(a, b)) => Some((a, b)),
+            None => base.rest_frames,
+        };
+        let v = Variation {
+            take_jitter: self.take_jitter.unwrap_or(base.take_jitter),
+            rest_frames: rest.filter(|(a, b)| a != b),
+            speed: self.speed.map_or(base.speed, |Span(a, b)| (a, b)),
+            hesitation: self.hesitation.unwrap_or(base.hesitation),
+            pixel_noise: self.pixel_noise.unwrap_or(base.pixel_noise),
+        };
+        let fixed = rest.map_or(30, |(a, _)| a);
+        if let Some((a, b)) = rest {
+            // A fixed length goes through the same check as a range.
+            Variation {
+                rest_frames: Some((a, b)),
+                ..Variation::none()
+            }
+            .validate()?;
+        }
+        v.validate()?;
+        Ok((fixed, v))
+    }
 }
 
 pub fn demos(a: DemosArgs) -> Result<()> {
     let task = Task::load(&a.task)?;
     let orders = task.orders();
+    let (rest_frames, variation) = a.variation()?;
     let cfg = RecordConfig {
         frame_rate: a.fps,
-        rest_frames: a.rest_frames,
+        rest_frames,
     };
     let mut cell = Workcell::new(
         task.clone(),
@@ -63,7 +141,7 @@ pub fn demos(a: DemosArgs) -> Result<()> {
     for order in &orders {
         for _ in 0..a.per_order {
             let dir = a.out.join(format!("demo_{k:03}"));
-            let meta = record_demo(&mut cell, order, a.seed, &cfg, &dir)?;
+            let meta = record_take(&mut cell, order, a.seed, k, &cfg, &variation, &dir)?;
             if !meta.success {
                 bar.println(format!(
                     "warning: {} did not complete the task: {:?}",

@@ -69,7 +69,12 @@ pub fn run(args: Args) -> Result<()> {
         per_order: 1,
         jitter: args.jitter,
         fps: 10.0,
-        rest_frames: 30,
+        rest_frames: None,
+        take_jitter: None,
+        speed: None,
+        hesitation: None,
+        pixel_noise: None,
+        human: false,
     })?;
     println!("recorded in {:.1} s", t.elapsed().as_secs_f64());
 

@@ -26,9 +26,145 @@ use crate::sim::Data;
 use crate::task::TaskSpec;
 use crate::{Error, Result};
 
-/// Format tag and version of `meta.json`.
+/// Format tag and version of `meta.json`. Version 2 adds the take's variation (per-rest
+/// lengths, speed factors, hesitations, layout offsets, pixel noise); version 1 files (one
+/// fixed rest length, no variation) still load, with those fields at their neutral values.
 pub const DEMO_FORMAT: &str = "rmi-demo";
-pub const DEMO_VERSION: u32 = 1;
+pub const DEMO_VERSION: u32 = 2;
+/// The oldest `meta.json` version this rmi reads.
+pub const DEMO_VERSION_MIN: u32 = 1;
+
+/// Human-like variation of a recording (`rmi demos --take-jitter --rest-frames A..B
+/// --speed A..B --hesitation P --pixel-noise SIGMA`, or `--human`). Every draw comes from
+/// the take's seed ([`take_seed`]), so a recording is reproducible. [`Variation::none`]
+/// (the default) records as rmi always did: one layout, fixed rests, one speed, no
+/// pauses, noise-free frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Variation {
+    /// Each take's blocks are moved from the set's layout by up to this much in x and in y
+    /// (uniform, metres; at most [`MAX_TAKE_JITTER`]).
+    pub take_jitter: f64,
+    /// Each rest lasts a uniform draw from this range of frames (inclusive); `None`:
+    /// [`RecordConfig::rest_frames`] for every rest.
+    pub rest_frames: Option<(usize, usize)>,
+    /// Each primitive's motion-speed factor is a uniform draw from this range
+    /// ([`crate::robot::SPEED_FACTOR_RANGE`] bounds it).
+    pub speed: (f64, f64),
+    /// Probability per primitive of a hesitation: a pause between two of its motions, of
+    /// [`HESITATION_FRACTION`] of the shortest rest.
+    pub hesitation: f64,
+    /// Standard deviation of the Gaussian noise added to every recorded pixel (0-255
+    /// levels, independently per channel; clamped to 0..255).
+    pub pixel_noise: f64,
+}
+
+/// Largest `--take-jitter` (m): blocks start 14 cm apart, so with the 2 cm of `--jitter`
+/// they cannot touch.
+pub const MAX_TAKE_JITTER: f64 = 0.03;
+/// A hesitation lasts a uniform draw from this range of fractions of the shortest rest
+/// (at least one frame), well below the shortest rest.
+pub const HESITATION_FRACTION: (f64, f64) = (0.2, 0.4);
+/// Largest `--pixel-noise` sigma (levels).
+pub const MAX_PIXEL_NOISE: f64 = 64.0;
+
+impl Default for Variation {
+    fn default() -> Self {
+        Variation::none()
+    }
+}
+
+impl Variation {
+    /// No variation: every take identical up to the set's layout.
+    pub fn none() -> Self {
+        Variation {
+            take_jitter: 0.0,
+            rest_frames: None,
+            speed: (1.0, 1.0),
+            hesitation: 0.0,
+            pixel_noise: 0.0,
+        }
+    }
+
+    /// `--human`: a person re-laying blocks by hand within 1 cm, resting 1.5-4.5 s at
+    /// 10 frames/s, moving 30 % slower to 30 % faster, hesitating in 30 % of the motions,
+    /// behind a camera with sensor noise of sigma 2 levels.
+    pub fn human() -> Self {
+        Variation {
+            take_jitter: 0.01,
+            rest_frames: Some((15, 45)),
+            speed: (0.7, 1.3),
+            hesitation: 0.3,
+            pixel_noise: 2.0,
+        }
+    }
+
+    /// Whether any variation is on.
+    pub fn is_none(&self) -> bool {
+        self == &Variation::none()
+    }
+
+    /// Checks every setting; the message names the `rmi demos` flag and what to give.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Usage(m));
+        if !(self.take_jitter.is_finite() && (0.0..=MAX_TAKE_JITTER).contains(&self.take_jitter)) {
+            return bad(format!(
+                "--take-jitter {}: give a distance in metres in 0..={MAX_TAKE_JITTER}",
+                self.take_jitter
+            ));
+        }
+        if let Some((a, b)) = self.rest_frames {
+            if a == 0 || a > b {
+                return bad(format!(
+                    "--rest-frames {a}..{b}: give a range A..B of frames with 1 <= A <= B, e.g. 15..45"
+                ));
+            }
+        }
+        let (lo, hi) = crate::robot::SPEED_FACTOR_RANGE;
+        let (a, b) = self.speed;
+        if !(a.is_finite() && b.is_finite() && lo <= a && a <= b && b <= hi) {
+            return bad(format!(
+                "--speed {a}..{b}: give a range A..B of speed factors with {lo} <= A <= B <= {hi} (1 is the expert's nominal speed; the upper bound keeps the joints below the Panda's speed limit)"
+            ));
+        }
+        if !(self.hesitation.is_finite() && (0.0..=1.0).contains(&self.hesitation)) {
+            return bad(format!(
+                "--hesitation {}: give a probability per primitive in 0..=1",
+                self.hesitation
+            ));
+        }
+        if !(self.pixel_noise.is_finite() && (0.0..=MAX_PIXEL_NOISE).contains(&self.pixel_noise)) {
+            return bad(format!(
+                "--pixel-noise {}: give a standard deviation in pixel levels in 0..={MAX_PIXEL_NOISE}",
+                self.pixel_noise
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The seed of take `take` of a set recorded with `seed`: every per-take draw comes from it.
+pub fn take_seed(seed: u64, take: usize) -> u64 {
+    // SplitMix64 of the pair: neighbouring seeds and takes give unrelated streams.
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add((take as u64 + 1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A hesitation of one primitive: a pause of `frames` frames before its motion `before_motion`
+/// (0: the approach above the block, ..., 6: the way home).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Hesitation {
+    pub before_motion: usize,
+    pub frames: usize,
+}
+
+/// Motions of the pick-and-place primitive: approach, descend, lift, carry, lower,
+/// retreat, home. A hesitation comes before one of motions 1..=6 (before motion 0 it
+/// would only lengthen the rest).
+const PRIMITIVE_MOTIONS: usize = 7;
 
 /// Settings of a recording.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -71,6 +207,7 @@ pub struct DemoMeta {
     pub frame_rate: f64,
     pub num_frames: usize,
     pub image_size: usize,
+    /// Frames of the shortest rest (of every rest when the length is fixed; see `rest_lengths`).
     pub rest_frames: usize,
     /// Index of the first frame after each reached sub-goal (start of its rest).
     pub subgoal_frames: Vec<usize>,
@@ -78,6 +215,37 @@ pub struct DemoMeta {
     pub results: Vec<SubgoalResult>,
     /// Whether every block ended within the task's tolerance of its goal.
     pub success: bool,
+    /// Index of this take in its set and the seed of its draws ([`take_seed`]).
+    #[serde(default)]
+    pub take: usize,
+    #[serde(default)]
+    pub take_seed: u64,
+    /// The variation settings the take was recorded with.
+    #[serde(default)]
+    pub variation: Variation,
+    /// Frames of each rest: the opening rest, then the rest after each reached sub-goal
+    /// (empty in version 1 files: every rest has `rest_frames`; see [`DemoMeta::rest_length`]).
+    #[serde(default)]
+    pub rest_lengths: Vec<usize>,
+    /// The take's layout offset of each block from the set's layout (x, y metres).
+    #[serde(default)]
+    pub take_offsets: Vec<[f64; 2]>,
+    /// Motion-speed factor of each executed primitive.
+    #[serde(default)]
+    pub speed_factors: Vec<f64>,
+    /// Hesitation of each executed primitive, if any.
+    #[serde(default)]
+    pub hesitations: Vec<Option<Hesitation>>,
+}
+
+impl DemoMeta {
+    /// Frames of rest `k` (0: the opening rest, `k`: the rest after sub-goal `k`).
+    pub fn rest_length(&self, k: usize) -> usize {
+        self.rest_lengths
+            .get(k)
+            .copied()
+            .unwrap_or(self.rest_frames)
+    }
 }
 
 /// Records the simulation state at a fixed frame rate of simulated time.
@@ -104,7 +272,7 @@ fn io(what: String) -> impl FnOnce(std::io::Error) -> Error {
 }
 
 /// Records one demonstration of `order` from the episode `seed` into `dir` (which must
-/// not exist yet), atomically.
+/// not exist yet), atomically, with no variation.
 pub fn record_demo(
     cell: &mut Workcell,
     order: &[usize],
@@ -112,6 +280,50 @@ pub fn record_demo(
     cfg: &RecordConfig,
     dir: &Path,
 ) -> Result<DemoMeta> {
+    record_take(cell, order, seed, 0, cfg, &Variation::none(), dir)
+}
+
+/// Gaussian pixel noise of one take, drawn in frame order from the take's stream.
+struct PixelNoise {
+    sigma: f64,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl PixelNoise {
+    fn apply(&mut self, img: &mut image::RgbImage) {
+        use rand::Rng;
+        if self.sigma <= 0.0 {
+            return;
+        }
+        let buf: &mut [u8] = img.as_mut();
+        for pair in buf.chunks_mut(2) {
+            // Box-Muller: two independent standard normals per draw.
+            let u1: f64 = 1.0 - self.rng.random::<f64>();
+            let u2: f64 = self.rng.random::<f64>();
+            let r = (-2.0 * u1.ln()).sqrt() * self.sigma;
+            let a = std::f64::consts::TAU * u2;
+            for (v, z) in pair.iter_mut().zip([r * a.cos(), r * a.sin()]) {
+                *v = (*v as f64 + z).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+}
+
+/// Records take `take` of a set recorded with `seed` (the set's layout) into `dir`, with
+/// `variation` drawn from [`take_seed`]`(seed, take)`: the take's own layout offsets, rest
+/// lengths, a speed factor and maybe a hesitation per primitive, pixel noise. With
+/// [`Variation::none`] every take is the same recording as [`record_demo`]'s.
+pub fn record_take(
+    cell: &mut Workcell,
+    order: &[usize],
+    seed: u64,
+    take: usize,
+    cfg: &RecordConfig,
+    variation: &Variation,
+    dir: &Path,
+) -> Result<DemoMeta> {
+    use rand::{Rng, SeedableRng};
+    variation.validate()?;
     if !(cfg.frame_rate > 0.0 && cfg.frame_rate <= 100.0) {
         return Err(Error::Usage(format!(
             "frame rate {} is out of range: use (0, 100] frames/s",
@@ -124,7 +336,44 @@ pub fn record_demo(
             dir.display()
         )));
     }
-    cell.reset(seed)?;
+    let tseed = take_seed(seed, take);
+    // Separate streams, so turning one variation on does not change another's draws.
+    let stream = |k: u64| {
+        rand_chacha::ChaCha8Rng::seed_from_u64(tseed ^ k.wrapping_mul(0xA076_1D64_78BD_642F))
+    };
+    let mut layout_rng = stream(1);
+    let mut rest_rng = stream(2);
+    let mut speed_rng = stream(3);
+    let mut pause_rng = stream(4);
+    let mut noise = PixelNoise {
+        sigma: variation.pixel_noise,
+        rng: stream(5),
+    };
+    let n = cell.task.num_blocks();
+    let take_offsets: Vec<[f64; 2]> = (0..n)
+        .map(|_| {
+            let j = variation.take_jitter;
+            if j > 0.0 {
+                [
+                    layout_rng.random_range(-j..=j),
+                    layout_rng.random_range(-j..=j),
+                ]
+            } else {
+                [0.0, 0.0]
+            }
+        })
+        .collect();
+    cell.reset_layout(seed, cell.cfg.jitter, &take_offsets)?;
+    let (rest_lo, rest_hi) = variation
+        .rest_frames
+        .unwrap_or((cfg.rest_frames, cfg.rest_frames));
+    let mut draw_rest = || -> usize {
+        if rest_lo == rest_hi {
+            rest_lo
+        } else {
+            rest_rng.random_range(rest_lo..=rest_hi)
+        }
+    };
     let period = 1.0 / cfg.frame_rate;
     let mut rec = Recorder {
         period,
@@ -132,19 +381,53 @@ pub fn record_demo(
         qpos: Vec::new(),
         time: Vec::new(),
     };
-    let rest = cfg.rest_frames as f64 * period;
-    cell.panda.hold(&mut cell.data, rest, &mut rec)?;
+    let mut rest_lengths = vec![draw_rest()];
+    cell.panda
+        .hold(&mut cell.data, rest_lengths[0] as f64 * period, &mut rec)?;
     let mut subgoal_frames = Vec::new();
     let mut results = Vec::new();
+    let mut speed_factors = Vec::new();
+    let mut hesitations = Vec::new();
     for &block in order {
-        let r = run_order(cell, &[block], rest, &mut rec)?;
+        let (a, b) = variation.speed;
+        let factor = if a == b {
+            a
+        } else {
+            speed_rng.random_range(a..=b)
+        };
+        cell.panda.set_speed_factor(factor)?;
+        let hesitation = (variation.hesitation > 0.0
+            && pause_rng.random_bool(variation.hesitation))
+        .then(|| {
+            let (f0, f1) = HESITATION_FRACTION;
+            let frames = (pause_rng.random_range(f0..=f1) * rest_lo as f64)
+                .round()
+                .max(1.0);
+            Hesitation {
+                before_motion: pause_rng.random_range(1..PRIMITIVE_MOTIONS),
+                frames: frames as usize,
+            }
+        });
+        match hesitation {
+            Some(h) => cell
+                .panda
+                .plan_pause(h.before_motion, h.frames as f64 * period),
+            None => cell.panda.clear_pause(),
+        }
+        speed_factors.push(factor);
+        hesitations.push(hesitation);
+        let rest = draw_rest();
+        let r = run_order(cell, &[block], rest as f64 * period, &mut rec)?;
+        cell.panda.clear_pause();
+        cell.panda.set_speed_factor(1.0)?;
         let ok = r.iter().all(|x| x.outcome == Outcome::Done);
         results.extend(r);
         if !ok {
             break;
         }
-        // The rest just recorded started rest_frames frames before the end.
-        subgoal_frames.push(rec.qpos.len().saturating_sub(cfg.rest_frames));
+        // The rest just recorded started `rest` frames before the end.
+        rest_lengths.push(rest);
+        subgoal_frames.push(rec.qpos.len().saturating_sub(rest));
     }
     let positions = cell.positions();
     let success = cell.task.success(&positions);
@@ -159,7 +442,6 @@ pub fn record_demo(
             .map_err(io(format!("creating {}", part.join(sub).display())))?;
     }
     let mut scratch = Data::new(&cell.model)?;
-    let n = cell.task.num_blocks();
     let t = rec.qpos.len();
     let mut poses = Array3::<f64>::zeros((t, n, 7));
     let mut robot = Array2::<f64>::zeros((t, 9));
@@ -181,9 +463,9 @@ pub fn record_demo(
         for (cam, sub) in [(cell.front, "front"), (cell.top, "top")] {
             let frame = cell.renderer.render(&mut scratch, cam)?;
             let path = part.join(sub).join(format!("{f:06}.png"));
-            frame
-                .to_image()
-                .save_with_format(&path, image::ImageFormat::Png)
+            let mut img = frame.to_image();
+            noise.apply(&mut img);
+            img.save_with_format(&path, image::ImageFormat::Png)
                 .map_err(|e| Error::Usage(format!("cannot write {}: {e}", path.display())))?;
         }
         for (i, &b) in blocks.iter().enumerate() {
@@ -221,7 +503,11 @@ pub fn record_demo(
         frame_rate: cfg.frame_rate,
         num_frames: t,
         image_size: cell.cfg.size,
-        rest_frames: cfg.rest_frames,
+        rest_frames: rest_lengths
+            .iter()
+            .copied()
+            .min()
+            .unwrap_or(cfg.rest_frames),
         subgoal_frames,
         cameras: Cameras {
             front: cell.front_camera(),
@@ -229,6 +515,13 @@ pub fn record_demo(
         },
         results,
         success,
+        take,
+        take_seed: tseed,
+        variation: variation.clone(),
+        rest_lengths,
+        take_offsets,
+        speed_factors,
+        hesitations,
     };
     let text = serde_json::to_string_pretty(&meta)
         .map_err(|e| Error::Usage(format!("serialising meta.json: {e}")))?;
@@ -287,11 +580,12 @@ impl Demo {
             std::fs::read_to_string(&mp).map_err(|e| corrupt(&mp, format!("cannot read: {e}")))?;
         let meta: DemoMeta =
             serde_json::from_str(&text).map_err(|e| corrupt(&mp, format!("invalid JSON: {e}")))?;
-        if meta.format != DEMO_FORMAT || meta.version != DEMO_VERSION {
+        if meta.format != DEMO_FORMAT || !(DEMO_VERSION_MIN..=DEMO_VERSION).contains(&meta.version)
+        {
             return Err(corrupt(
                 &mp,
                 format!(
-                    "format {:?} version {} (this rmi reads {DEMO_FORMAT} version {DEMO_VERSION})",
+                    "format {:?} version {} (this rmi reads {DEMO_FORMAT} versions {DEMO_VERSION_MIN} to {DEMO_VERSION})",
                     meta.format, meta.version
                 ),
             ));

@@ -4,7 +4,8 @@ mod dataset;
 mod expert;
 
 pub use dataset::{
-    record_demo, Cameras, Dataset, DatasetError, Demo, DemoMeta, RecordConfig, DEMO_FORMAT,
-    DEMO_VERSION,
+    record_demo, record_take, take_seed, Cameras, Dataset, DatasetError, Demo, DemoMeta,
+    Hesitation, RecordConfig, Variation, DEMO_FORMAT, DEMO_VERSION, DEMO_VERSION_MIN,
+    HESITATION_FRACTION, MAX_PIXEL_NOISE, MAX_TAKE_JITTER,
 };
 pub use expert::{action_for, run_order, SubgoalResult};

@@ -134,8 +134,28 @@ impl Workcell {
 
     /// As [`Workcell::reset`] with a given start jitter (metres).
     pub fn reset_jittered(&mut self, seed: u64, jitter: f64) -> crate::Result<()> {
+        self.reset_layout(seed, jitter, &[])
+    }
+
+    /// As [`Workcell::reset_jittered`], with block `i` moved further by `offsets[i]`
+    /// (x, y metres; missing entries are zero): one take of a demonstrator who lays the
+    /// blocks out again by hand. The moved layout must still pass the scene's checks
+    /// (inside the workspace, no two blocks overlapping).
+    pub fn reset_layout(
+        &mut self,
+        seed: u64,
+        jitter: f64,
+        offsets: &[[f64; 2]],
+    ) -> crate::Result<()> {
         self.data.reset_keyframe(self.home)?;
-        let spec = self.task.scene(seed, jitter)?;
+        let mut spec = self.task.scene(seed, jitter)?;
+        if offsets.iter().any(|o| o != &[0.0, 0.0]) {
+            for (b, o) in spec.blocks.iter_mut().zip(offsets) {
+                b.pos[0] += o[0];
+                b.pos[1] += o[1];
+            }
+            spec.validate()?;
+        }
         for (b, &adr) in spec.blocks.iter().zip(&self.block_qpos) {
             let q = self.data.qpos_mut();
             q[adr..adr + 3].copy_from_slice(&b.pos);

@@ -32,6 +32,27 @@
 //!    same grasp from the same configuration) can be dense too; a DBSCAN cluster is a
 //!    sub-goal only if at least min points of its frames lie in dwells. Other clusters
 //!    are dropped (their frames become noise) and reported.
+//! 4b. **One state per sub-goal across takes.** DBSCAN's eps is set by how still a
+//!    dwell is (step 3), which with a noise-free camera is far finer than the scene's
+//!    differences between two takes: blocks laid out a centimetre apart, a rest seen
+//!    through different sensor noise. Each take's dwell at the same sub-goal then forms
+//!    a cluster of its own (three Stack-2 takes 1 cm apart gave 7 states instead of 3).
+//!    The demonstrations themselves say which clusters are different sub-goals: two
+//!    clusters that both hold a dwell of the same demonstration are two of its successive
+//!    sub-goals. The smallest distance `D` between the means of two such clusters is the
+//!    scale of a sub-goal change; clusters whose dwells come from disjoint sets of
+//!    demonstrations are merged, closest pair first (centroid linkage), while their means
+//!    are closer than `3/4 D`. Two different sub-goals shown by disjoint sets of
+//!    demonstrations differ by at least two sub-goals whenever the set holds every valid
+//!    order (the paper's set): two states one sub-goal apart are consecutive in some
+//!    demonstration, which links them. So a wrong merge needs a two-sub-goal difference
+//!    closer than 3/4 of the smallest one-sub-goal difference, while a take's layout
+//!    change (measured: about D / 2 for 1 cm with thumbnails) stays below it. A group
+//!    joins another only if their demonstrations are disjoint, so no demonstration ever
+//!    has two of its dwells in one state, and closest-first order lets each take's dwell
+//!    join its own sub-goal before a farther one. (A demonstration "has a dwell" in a cluster when min points of that
+//!    demonstration's dwell frames are members.) With one layout for every take nothing is
+//!    merged: the clusters of different takes share the demonstrations of their orders.
 //! 5. **kappa** keeps the propositions mutually exclusive on every frame, including the
 //!    frames an agent will see that no demonstration showed. Half the smallest distance
 //!    `D` between two prototypes does that for any frame: `||phi(s) - phi(s_i*)|| < D/2`
@@ -53,7 +74,7 @@ use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
 use super::crop::PixelBox;
-use super::dbscan::{k_distances, NeighbourSearch};
+use super::dbscan::{k_distances, Clustering, NeighbourSearch};
 use super::Error;
 
 /// What the caller fixes; `None` means "choose automatically".
@@ -130,6 +151,128 @@ pub struct ChosenParameters {
     /// Largest distance from a cluster member to its own prototype.
     pub cluster_radius_max: f64,
     pub pca_dim: Option<usize>,
+    /// Step 4b: the smallest distance between the means of two clusters holding dwells of
+    /// the same demonstration (infinite when no two do), and the DBSCAN clusters merged
+    /// into each state's cluster (one list per merged group, DBSCAN ids after step 4).
+    #[serde(default = "infinite")]
+    pub subgoal_separation: f64,
+    #[serde(default)]
+    pub merged_clusters: Vec<Vec<usize>>,
+}
+
+/// Step 4b merges clusters whose means are closer than this fraction of the sub-goal separation.
+pub const MERGE_FRACTION: f64 = 0.75;
+
+fn infinite() -> f64 {
+    f64::INFINITY
+}
+
+/// Step 4b: merges the clusters of the same sub-goal seen in different takes (see the
+/// module documentation); relabels `clustering` in place (groups numbered by their first
+/// cluster) and returns `(D, merged groups of two or more clusters)`.
+pub fn merge_across_takes(
+    points: ArrayView2<'_, f64>,
+    clustering: &mut Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    min_points: usize,
+) -> (f64, Vec<Vec<usize>>) {
+    let k = clustering.num_clusters;
+    let dim = points.ncols();
+    let mut sums = vec![vec![0.0; dim]; k];
+    let mut counts = vec![0usize; k];
+    let mut dwell_of: Vec<std::collections::BTreeMap<usize, usize>> = vec![Default::default(); k];
+    for (r, l) in clustering.labels.iter().enumerate() {
+        if let Some(c) = *l {
+            counts[c] += 1;
+            for (s, v) in sums[c].iter_mut().zip(points.row(r)) {
+                *s += v;
+            }
+            if in_dwell[r] {
+                *dwell_of[c].entry(frame_of[r].0).or_default() += 1;
+            }
+        }
+    }
+    let demos: Vec<std::collections::BTreeSet<usize>> = dwell_of
+        .iter()
+        .map(|m| {
+            m.iter()
+                .filter(|(_, &n)| n >= min_points)
+                .map(|(&d, _)| d)
+                .collect()
+        })
+        .collect();
+    let dist = |a: &[f64], na: usize, b: &[f64], nb: usize| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| {
+                let d = x / na as f64 - y / nb as f64;
+                d * d
+            })
+            .sum::<f64>()
+            .sqrt()
+    };
+    let mut sep = f64::INFINITY;
+    for a in 0..k {
+        for b in a + 1..k {
+            if !demos[a].is_disjoint(&demos[b]) {
+                sep = sep.min(dist(&sums[a], counts[a], &sums[b], counts[b]));
+            }
+        }
+    }
+    // Groups: (clusters, feature sum, frame count, demonstrations with a dwell).
+    let mut groups: Vec<(
+        Vec<usize>,
+        Vec<f64>,
+        usize,
+        std::collections::BTreeSet<usize>,
+    )> = (0..k)
+        .map(|c| (vec![c], sums[c].clone(), counts[c], demos[c].clone()))
+        .collect();
+    if sep.is_finite() {
+        loop {
+            let mut best: Option<(f64, usize, usize)> = None;
+            for a in 0..groups.len() {
+                for b in a + 1..groups.len() {
+                    let (ga, gb) = (&groups[a], &groups[b]);
+                    if ga.3.is_empty() || gb.3.is_empty() || !ga.3.is_disjoint(&gb.3) {
+                        continue;
+                    }
+                    let d = dist(&ga.1, ga.2, &gb.1, gb.2);
+                    if d < MERGE_FRACTION * sep && best.is_none_or(|(bd, _, _)| d < bd) {
+                        best = Some((d, a, b));
+                    }
+                }
+            }
+            let Some((_, a, b)) = best else { break };
+            let gb = groups.remove(b);
+            let ga = &mut groups[a];
+            ga.0.extend(gb.0);
+            ga.0.sort_unstable();
+            for (s, v) in ga.1.iter_mut().zip(&gb.1) {
+                *s += v;
+            }
+            ga.2 += gb.2;
+            ga.3.extend(gb.3);
+        }
+    }
+    groups.sort_by_key(|g| g.0[0]);
+    let mut group_of = vec![0; k];
+    for (g, grp) in groups.iter().enumerate() {
+        for &c in &grp.0 {
+            group_of[c] = g;
+        }
+    }
+    for l in clustering.labels.iter_mut() {
+        *l = l.map(|c| group_of[c]);
+    }
+    clustering.num_clusters = groups.len();
+    let merged = groups
+        .into_iter()
+        .filter(|g| g.0.len() > 1)
+        .map(|g| g.0)
+        .collect();
+    (sep, merged)
 }
 
 /// Otsu's threshold on `values`: the cut maximising the between-class variance.
@@ -360,6 +503,8 @@ pub fn choose_parameters(
         kappa_separation: f64::NAN,
         cluster_radius_max: f64::NAN,
         pca_dim: params.pca_dim,
+        subgoal_separation: f64::INFINITY,
+        merged_clusters: Vec::new(),
     };
     Ok((chosen, dwells))
 }

@@ -8,7 +8,8 @@ use super::crop::PixelBox;
 use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
 use super::params::{
-    choose_parameters, exclusive_kappa, separation_kappa, ChosenParameters, InferenceParams, Source,
+    choose_parameters, exclusive_kappa, merge_across_takes, separation_kappa, ChosenParameters,
+    InferenceParams, Source,
 };
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
@@ -132,6 +133,12 @@ impl InferenceResult {
             "still threshold {:.6}; dwells per demo {:?}; shortest dwell {} frames; dwell k-distance <= {:.6}, moving k-distance >= {:.6}; exclusive kappa bound {:.6}, prototype separation / 2 {:.6}; largest cluster radius {:.6}\n",
             p.still_threshold, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.kappa_separation, p.cluster_radius_max
         ));
+        if !p.merged_clusters.is_empty() {
+            out.push_str(&format!(
+                "merged across takes (means closer than 3/4 of the sub-goal separation {:.6}): {:?}\n",
+                p.subgoal_separation, p.merged_clusters
+            ));
+        }
         out.push_str(&format!(
             "DBSCAN: {} clusters, {} noise frames of {}\n",
             self.clustering.num_clusters,
@@ -356,6 +363,16 @@ pub fn infer_from_features(
             *l = l.and_then(|c| renumber[c]);
         }
         clustering.num_clusters = kept;
+        // Step 4b: one cluster per sub-goal, whatever take showed it.
+        let (sep, merged) = merge_across_takes(
+            y.view(),
+            &mut clustering,
+            &in_dwell,
+            &frame_of,
+            chosen.min_points,
+        );
+        chosen.subgoal_separation = sep;
+        chosen.merged_clusters = merged;
     }
     if clustering.num_clusters < 2 {
         return Err(Error::TooFewClusters {

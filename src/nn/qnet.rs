@@ -146,7 +146,12 @@ impl QNetwork {
         } else {
             Init::Uniform(cfg.hidden)
         };
-        let w2 = hw.param(&mut g, "head.conv2.weight", &[1, cfg.hidden, 1, 1], out_init)?;
+        let w2 = hw.param(
+            &mut g,
+            "head.conv2.weight",
+            &[1, cfg.hidden, 1, 1],
+            out_init,
+        )?;
         let b2 = hw.param(&mut g, "head.conv2.bias", &[1], out_init)?;
         let y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
         let y = g.relu(y)?;

@@ -157,7 +157,19 @@ pub struct Panda {
     blocks: Vec<GeomId>,
     q_des: ArmQ,
     gripper_cmd: f64,
+    /// The speeds the controller was built with; [`Panda::set_speed_factor`] scales them.
+    nominal: ControlConfig,
+    /// A planned pause: before the motion with this index (counted from
+    /// [`Panda::plan_pause`]), hold still for this many seconds.
+    pause: Option<(usize, f64)>,
+    /// Motions (`move_to`, `move_joints`) started since the last [`Panda::plan_pause`].
+    motions: usize,
 }
+
+/// Slowest and fastest motion-speed factors [`Panda::set_speed_factor`] accepts. At 2 the
+/// fastest joint move peaks at 2 rad/s, below the Panda's 2.175 rad/s joint limit, and a
+/// Cartesian move at 0.5 m/s, below its 1.7 m/s; below 0.25 a primitive is a crawl.
+pub const SPEED_FACTOR_RANGE: (f64, f64) = (0.25, 2.0);
 
 impl Panda {
     /// Binds a controller to the arm of a workcell scene (from
@@ -205,7 +217,10 @@ impl Panda {
             blocks,
             q_des: ArmQ::zeros(),
             gripper_cmd: 0.0,
+            nominal: cfg.clone(),
             cfg,
+            pause: None,
+            motions: 0,
         };
         panda.sync(data);
         let twin = panda.kin.fk(&panda.q_des)?;
@@ -226,6 +241,53 @@ impl Panda {
     /// The settings in use.
     pub fn config(&self) -> &ControlConfig {
         &self.cfg
+    }
+
+    /// Scales the arm's motion speeds (`max_linear_speed`, `max_angular_speed`,
+    /// `max_joint_speed`) of the configuration the controller was built with by `factor`,
+    /// as a person moves faster or slower from one motion to the next. Every move keeps its
+    /// smooth-step profile, so a faster move is a shorter one of the same shape; the
+    /// gripper (a mechanism, not the demonstrator) keeps its speed. `factor` must lie in
+    /// [`SPEED_FACTOR_RANGE`].
+    pub fn set_speed_factor(&mut self, factor: f64) -> Result<(), Error> {
+        let (lo, hi) = SPEED_FACTOR_RANGE;
+        if !(factor.is_finite() && (lo..=hi).contains(&factor)) {
+            return Err(Error::BadConfig {
+                field: "speed factor",
+                value: factor,
+                need: "a factor in 0.25..=2 (the Panda's joint speed limit)",
+            });
+        }
+        self.cfg.max_linear_speed = self.nominal.max_linear_speed * factor;
+        self.cfg.max_angular_speed = self.nominal.max_angular_speed * factor;
+        self.cfg.max_joint_speed = self.nominal.max_joint_speed * factor;
+        Ok(())
+    }
+
+    /// Plans a pause of `seconds` (held still at the commanded pose) before the motion
+    /// with index `before_motion` among the motions (`move_to`, `move_joints`) started from
+    /// now on: a hesitation between two motions of a primitive. Replaces any planned pause;
+    /// [`Panda::clear_pause`] cancels it.
+    pub fn plan_pause(&mut self, before_motion: usize, seconds: f64) {
+        self.pause = Some((before_motion, seconds.max(0.0)));
+        self.motions = 0;
+    }
+
+    /// Cancels a planned pause that has not happened.
+    pub fn clear_pause(&mut self) {
+        self.pause = None;
+    }
+
+    /// Called at the start of every motion: holds still first if the pause is due.
+    fn begin_motion(&mut self, data: &mut Data, obs: &mut impl Observer) -> crate::Result<()> {
+        if let Some((k, seconds)) = self.pause {
+            if k == self.motions {
+                self.pause = None;
+                self.hold(data, seconds, obs)?;
+            }
+        }
+        self.motions += 1;
+        Ok(())
     }
 
     /// The kinematic twin of the arm (FK, Jacobians, IK).
@@ -337,10 +399,11 @@ impl Panda {
         if !(t.iter().chain(r.iter()).all(|v| v.is_finite())) {
             return Err(Error::NonFiniteTarget(format!("{target}")).into());
         }
-        let t0 = data.time();
         let ik = self.cfg.ik.clone();
         // Reachability first: nothing moves if the target has no IK solution.
         self.kin.solve(target, &self.q_des, &ik)?;
+        self.begin_motion(data, obs)?;
+        let t0 = data.time();
         let start = self.kin.fk(&self.q_des)?;
         let (dist, angle) = pose_distance(&start, target);
         let duration =
@@ -417,6 +480,7 @@ impl Panda {
         if !q.iter().all(|v| v.is_finite()) {
             return Err(Error::NonFiniteTarget(format!("joint angles {:?}", q.as_slice())).into());
         }
+        self.begin_motion(data, obs)?;
         let t0 = data.time();
         let mut goal = *q;
         self.kin.clamp(&mut goal, 0.0);

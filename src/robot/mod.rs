@@ -32,7 +32,9 @@ mod controller;
 mod kinematics;
 mod skills;
 
-pub use controller::{ControlConfig, Grasp, MoveReport, NoObserver, Observer, Panda};
+pub use controller::{
+    ControlConfig, Grasp, MoveReport, NoObserver, Observer, Panda, SPEED_FACTOR_RANGE,
+};
 pub use kinematics::{
     hand_yaw, nearest_grasp_yaw, pose_distance, pose_error, site_pose, top_down, ArmJacobian, ArmQ,
     IkConfig, Kinematics,
