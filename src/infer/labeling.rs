@@ -1,4 +1,8 @@
 //! The labeling function L(s) = { p_i : ||phi(s) - phi(s_i*)|| < kappa } (eq. 5).
+//!
+//! A state merged from the clusters of several takes (step 4b of the parameter choice)
+//! keeps the prototype of each of them: `p_i` is true within kappa of any of its
+//! prototypes, the distance to `p_i` being the distance to the nearest one.
 
 use ndarray::{Array1, ArrayView1};
 use serde::{Deserialize, Serialize};
@@ -16,6 +20,10 @@ pub struct LabelingFunction {
     pub kappa: f64,
     /// The PCA applied to `phi(s)` before comparing, if any.
     pub pca: Option<Pca>,
+    /// Further prototypes `(i, phi)` of proposition `p_i`: those of the takes' clusters
+    /// merged into state `u_i` (none when every take shares one layout).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub take_prototypes: Vec<(usize, Vec<f64>)>,
 }
 
 impl LabelingFunction {
@@ -27,18 +35,48 @@ impl LabelingFunction {
         }
     }
 
-    /// `||x - phi(s_i*)||` for every proposition, `x` already projected.
+    /// `||x - phi(s_i*)||` for every proposition (to its nearest prototype), `x` already projected.
     pub fn distances(&self, x: ArrayView1<'_, f64>) -> Vec<f64> {
-        self.prototypes
+        let d = |p: &Vec<f64>| {
+            p.iter()
+                .zip(x.iter())
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let mut out: Vec<f64> = self.prototypes.iter().map(d).collect();
+        for (i, p) in &self.take_prototypes {
+            if let Some(o) = out.get_mut(*i) {
+                *o = o.min(d(p));
+            }
+        }
+        out
+    }
+
+    /// Half the smallest distance between two prototypes of different propositions
+    /// (infinite for one proposition): the largest kappa keeping the propositions
+    /// exclusive on every possible frame.
+    pub fn separation(&self) -> f64 {
+        let all: Vec<(usize, &Vec<f64>)> = self
+            .prototypes
             .iter()
-            .map(|p| {
-                p.iter()
-                    .zip(x.iter())
-                    .map(|(a, b)| (a - b) * (a - b))
-                    .sum::<f64>()
-                    .sqrt()
-            })
-            .collect()
+            .enumerate()
+            .chain(self.take_prototypes.iter().map(|(i, p)| (*i, p)))
+            .collect();
+        let mut best = f64::INFINITY;
+        for (k, (i, a)) in all.iter().enumerate() {
+            for (j, b) in &all[k + 1..] {
+                if i != j {
+                    let d = a
+                        .iter()
+                        .zip(b.iter())
+                        .map(|(x, y)| (x - y) * (x - y))
+                        .sum::<f64>();
+                    best = best.min(d.sqrt());
+                }
+            }
+        }
+        0.5 * best
     }
 
     /// `L(s)` for a projected feature `x`: the propositions strictly within kappa.
@@ -73,6 +111,7 @@ mod tests {
             prototypes: vec![vec![0.0, 0.0], vec![2.0, 0.0]],
             kappa: 1.0,
             pca: None,
+            take_prototypes: Vec::new(),
         };
         assert_eq!(l.label(array![0.5, 0.0].view()), vec![PropositionId(0)]);
         assert!(l.label(array![1.0, 0.0].view()).is_empty());
@@ -82,5 +121,18 @@ mod tests {
             wide.label(array![1.0, 0.0].view()),
             vec![PropositionId(0), PropositionId(1)]
         );
+    }
+
+    #[test]
+    fn take_prototypes_widen_their_proposition_and_its_separation() {
+        let l = LabelingFunction {
+            prototypes: vec![vec![0.0, 0.0], vec![10.0, 0.0]],
+            kappa: 1.0,
+            pca: None,
+            take_prototypes: vec![(0, vec![4.0, 0.0])],
+        };
+        assert_eq!(l.distances(array![3.5, 0.0].view()), vec![0.5, 6.5]);
+        assert_eq!(l.label(array![3.5, 0.0].view()), vec![PropositionId(0)]);
+        assert_eq!(l.separation(), 3.0);
     }
 }

@@ -75,6 +75,7 @@ use serde::{Deserialize, Serialize};
 
 use super::crop::PixelBox;
 use super::dbscan::{k_distances, Clustering, NeighbourSearch};
+use super::labeling::LabelingFunction;
 use super::Error;
 
 /// What the caller fixes; `None` means "choose automatically".
@@ -169,14 +170,14 @@ fn infinite() -> f64 {
 
 /// Step 4b: merges the clusters of the same sub-goal seen in different takes (see the
 /// module documentation); relabels `clustering` in place (groups numbered by their first
-/// cluster) and returns `(D, merged groups of two or more clusters)`.
+/// cluster) and returns `(D, the group of each cluster)`.
 pub fn merge_across_takes(
     points: ArrayView2<'_, f64>,
     clustering: &mut Clustering,
     in_dwell: &[bool],
     frame_of: &[(usize, usize)],
     min_points: usize,
-) -> (f64, Vec<Vec<usize>>) {
+) -> (f64, Vec<usize>) {
     let k = clustering.num_clusters;
     let dim = points.ncols();
     let mut sums = vec![vec![0.0; dim]; k];
@@ -267,12 +268,7 @@ pub fn merge_across_takes(
         *l = l.map(|c| group_of[c]);
     }
     clustering.num_clusters = groups.len();
-    let merged = groups
-        .into_iter()
-        .filter(|g| g.0.len() > 1)
-        .map(|g| g.0)
-        .collect();
-    (sep, merged)
+    (sep, group_of)
 }
 
 /// Otsu's threshold on `values`: the cut maximising the between-class variance.
@@ -509,36 +505,14 @@ pub fn choose_parameters(
     Ok((chosen, dwells))
 }
 
-/// Step 5: half the smallest distance between two prototypes (infinite for one prototype).
-pub fn separation_kappa(prototypes: &[Vec<f64>]) -> f64 {
-    let mut best = f64::INFINITY;
-    for (i, a) in prototypes.iter().enumerate() {
-        for b in &prototypes[i + 1..] {
-            let d = a
-                .iter()
-                .zip(b)
-                .map(|(x, y)| (x - y) * (x - y))
-                .sum::<f64>()
-                .sqrt();
-            best = best.min(d);
-        }
-    }
-    0.5 * best
-}
-
 /// Step 5: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on
-/// every row of `points`, given the prototypes' features.
-pub fn exclusive_kappa(points: ArrayView2<'_, f64>, prototypes: &[Vec<f64>]) -> f64 {
+/// every row of `points`: the smallest distance of a row to its second-nearest
+/// proposition (the distance to a proposition is to its nearest prototype).
+pub fn exclusive_kappa(points: ArrayView2<'_, f64>, labeling: &LabelingFunction) -> f64 {
     let mut best = f64::INFINITY;
     for row in points.rows() {
         let (mut d1, mut d2) = (f64::INFINITY, f64::INFINITY);
-        for p in prototypes {
-            let d = p
-                .iter()
-                .zip(row.iter())
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
+        for d in labeling.distances(row) {
             if d < d1 {
                 d2 = d1;
                 d1 = d;
@@ -606,14 +580,29 @@ mod tests {
 
     #[test]
     fn separation_kappa_is_half_the_closest_prototype_pair() {
-        let p = [vec![0.0, 0.0], vec![3.0, 4.0], vec![0.0, 8.0]];
-        assert_eq!(separation_kappa(&p), 2.5);
-        assert_eq!(separation_kappa(&p[..1]), f64::INFINITY);
+        let l = LabelingFunction {
+            prototypes: vec![vec![0.0, 0.0], vec![3.0, 4.0], vec![0.0, 8.0]],
+            kappa: 1.0,
+            pca: None,
+            take_prototypes: Vec::new(),
+        };
+        assert_eq!(l.separation(), 2.5);
+        let one = LabelingFunction {
+            prototypes: vec![vec![0.0, 0.0]],
+            ..l
+        };
+        assert_eq!(one.separation(), f64::INFINITY);
     }
 
     #[test]
     fn exclusive_kappa_is_the_smallest_second_distance() {
         let x = Array2::from_shape_vec((3, 1), vec![0.0, 1.0, 4.0]).unwrap();
-        assert_eq!(exclusive_kappa(x.view(), &[vec![0.0], vec![4.0]]), 3.0);
+        let l = LabelingFunction {
+            prototypes: vec![vec![0.0], vec![4.0]],
+            kappa: 1.0,
+            pca: None,
+            take_prototypes: Vec::new(),
+        };
+        assert_eq!(exclusive_kappa(x.view(), &l), 3.0);
     }
 }

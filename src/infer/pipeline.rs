@@ -8,8 +8,8 @@ use super::crop::PixelBox;
 use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
 use super::params::{
-    choose_parameters, exclusive_kappa, merge_across_takes, separation_kappa, ChosenParameters,
-    InferenceParams, Source,
+    choose_parameters, exclusive_kappa, merge_across_takes, ChosenParameters, InferenceParams,
+    Source,
 };
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
@@ -338,6 +338,7 @@ pub fn infer_from_features(
         DbscanParams::new(chosen.eps, chosen.min_points)?,
         params.search,
     )?;
+    let mut take_protos: Vec<(usize, Vec<f64>)> = Vec::new();
     // Step 4 of the parameter choice: a cluster is a sub-goal only if min points of its frames are dwell frames.
     if let Some(d) = &dwells {
         let (in_dwell, _) = d.masks(&ranges, y.nrows());
@@ -364,7 +365,8 @@ pub fn infer_from_features(
         }
         clustering.num_clusters = kept;
         // Step 4b: one cluster per sub-goal, whatever take showed it.
-        let (sep, merged) = merge_across_takes(
+        let takes = clustering.clone();
+        let (sep, group_of) = merge_across_takes(
             y.view(),
             &mut clustering,
             &in_dwell,
@@ -372,7 +374,20 @@ pub fn infer_from_features(
             chosen.min_points,
         );
         chosen.subgoal_separation = sep;
-        chosen.merged_clusters = merged;
+        chosen.merged_clusters = (0..clustering.num_clusters)
+            .map(|g| {
+                (0..group_of.len())
+                    .filter(|&c| group_of[c] == g)
+                    .collect::<Vec<_>>()
+            })
+            .filter(|m| m.len() > 1)
+            .collect();
+        // Each merged take cluster keeps its prototype (eq. 3-4 within the take).
+        if !chosen.merged_clusters.is_empty() {
+            for p in prototypes(y.view(), &takes, &frame_of) {
+                take_protos.push((group_of[p.cluster], p.feature));
+            }
+        }
     }
     if clustering.num_clusters < 2 {
         return Err(Error::TooFewClusters {
@@ -387,8 +402,14 @@ pub fn infer_from_features(
     // eq. 3-4, then kappa (step 5) and eq. 5 on every frame.
     let protos = prototypes(y.view(), &clustering, &frame_of);
     let feats: Vec<Vec<f64>> = protos.iter().map(|p| p.feature.clone()).collect();
-    chosen.kappa_exclusive_max = exclusive_kappa(y.view(), &feats);
-    chosen.kappa_separation = separation_kappa(&feats);
+    let mut cluster_labeling = LabelingFunction {
+        prototypes: feats,
+        kappa: f64::NAN,
+        pca: pca.clone(),
+        take_prototypes: take_protos,
+    };
+    chosen.kappa_exclusive_max = exclusive_kappa(y.view(), &cluster_labeling);
+    chosen.kappa_separation = cluster_labeling.separation();
     let (kappa, kappa_source) = match params.kappa {
         Some(k) if k.is_finite() && k > 0.0 => (k, Source::Override),
         Some(k) => {
@@ -406,11 +427,7 @@ pub fn infer_from_features(
     };
     chosen.kappa = kappa;
     chosen.kappa_source = kappa_source;
-    let cluster_labeling = LabelingFunction {
-        prototypes: feats,
-        kappa,
-        pca: pca.clone(),
-    };
+    cluster_labeling.kappa = kappa;
 
     let mut labels: Vec<Vec<PropositionId>> = Vec::with_capacity(y.nrows());
     let mut overlaps = Vec::new();
@@ -481,6 +498,11 @@ pub fn infer_from_features(
         prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
         kappa,
         pca,
+        take_prototypes: cluster_labeling
+            .take_prototypes
+            .iter()
+            .map(|(c, f)| (state_of_cluster[*c], f.clone()))
+            .collect(),
     };
 
     // How well L covers each cluster.
