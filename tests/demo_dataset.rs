@@ -106,7 +106,7 @@ fn corrupt_datasets_name_the_file_and_the_problem() {
     let meta = std::fs::read_to_string(&m).unwrap();
     std::fs::write(&m, &meta[..meta.len() / 3]).unwrap();
     check("broken meta.json", "meta.json");
-    std::fs::write(&m, meta.replace("\"version\": 1", "\"version\": 99")).unwrap();
+    std::fs::write(&m, meta.replace("\"version\": 2", "\"version\": 99")).unwrap();
     check("future version", "version 99");
     std::fs::write(&m, &meta).unwrap();
     assert!(Dataset::open(dir.path()).is_ok());

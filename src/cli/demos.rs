@@ -33,24 +33,24 @@ pub struct DemosArgs {
     pub(crate) fps: f64,
     /// Frames of rest at the start and after each sub-goal: `K`, or `A..B` for a length
     /// drawn per rest (inclusive) [default: 30; --human: 15..45].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub(crate) rest_frames: Option<Span<usize>>,
     /// Each take (recorded demonstration) lays the blocks out anew: every block moves from
     /// the set's layout by up to M metres in x and y, drawn from the take's seed (<= 0.03)
     /// [default: 0, every take the same layout; --human: 0.01].
-    #[arg(long, value_name = "M")]
+    #[arg(long, allow_hyphen_values = true, value_name = "M")]
     pub(crate) take_jitter: Option<f64>,
     /// Motion-speed factor drawn per primitive from `A..B` (or fixed `F`); 1 is the
     /// expert's nominal speed, 0.25..2 the allowed range [default: 1; --human: 0.7..1.3].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub(crate) speed: Option<Span<f64>>,
     /// Probability per primitive of a hesitation: a pause between two of its motions of
     /// 0.2-0.4 times the shortest rest [default: 0; --human: 0.3].
-    #[arg(long, value_name = "P")]
+    #[arg(long, allow_hyphen_values = true, value_name = "P")]
     pub(crate) hesitation: Option<f64>,
     /// Gaussian camera noise added to every recorded pixel, sigma in 0-255 levels
     /// [default: 0; --human: 2].
-    #[arg(long, value_name = "SIGMA")]
+    #[arg(long, allow_hyphen_values = true, value_name = "SIGMA")]
     pub(crate) pixel_noise: Option<f64>,
     /// Demonstrations as a person records them: --take-jitter 0.01 --rest-frames 15..45
     /// --speed 0.7..1.3 --hesitation 0.3 --pixel-noise 2 (flags given as well override these).

@@ -578,6 +578,60 @@ mod tests {
         );
     }
 
+    /// Clusters of 2 frames each; `spec[c] = (demo, x, y)`.
+    fn clusters(spec: &[(usize, f64, f64)]) -> (Array2<f64>, Clustering, Vec<(usize, usize)>) {
+        let mut v = Vec::new();
+        let mut labels = Vec::new();
+        let mut frames = Vec::new();
+        for (c, &(d, x, y)) in spec.iter().enumerate() {
+            for k in 0..2 {
+                v.extend([x, y + 0.01 * k as f64]);
+                labels.push(Some(c));
+                frames.push((d, 2 * c + k));
+            }
+        }
+        let n = labels.len();
+        let c = Clustering {
+            labels,
+            core: vec![true; n],
+            num_clusters: spec.len(),
+        };
+        (Array2::from_shape_vec((n, 2), v).unwrap(), c, frames)
+    }
+
+    #[test]
+    fn each_sub_goal_merges_across_takes_and_nothing_else() {
+        // Three takes of a two-dwell task, layouts up to ~1.4 apart, sub-goal change ~10.
+        let (x, mut c, f) = clusters(&[
+            (0, 0.0, 0.0),
+            (0, 10.0, 0.0),
+            (1, 1.0, 0.0),
+            (1, 10.0, 1.0),
+            (2, 0.0, 1.0),
+            (2, 11.0, 0.0),
+        ]);
+        let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1);
+        assert!((sep - 82f64.sqrt()).abs() < 1e-9, "{sep}");
+        assert_eq!(group_of, vec![0, 1, 0, 1, 0, 1]);
+        assert_eq!(c.num_clusters, 2);
+        // One layout, two orders: start and goal shared, the two middle states apart by
+        // two sub-goal changes, never merged.
+        let mut shared = clusters(&[
+            (0, 0.0, 0.0),
+            (0, 10.0, 0.0),
+            (1, 0.0, 10.0),
+            (0, 10.0, 10.0),
+        ]);
+        for (r, l) in shared.1.labels.iter().enumerate() {
+            if matches!(l, Some(0) | Some(3)) && r % 2 == 1 {
+                shared.2[r].0 = 1;
+            }
+        }
+        let (x, mut c, f) = shared;
+        let (_, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        assert_eq!(group_of, vec![0, 1, 2, 3]);
+    }
+
     #[test]
     fn separation_kappa_is_half_the_closest_prototype_pair() {
         let l = LabelingFunction {

@@ -1,0 +1,161 @@
+//! Human-like variation of `rmi demos` (`--take-jitter`, `--rest-frames A..B`, `--speed`, `--hesitation`, `--pixel-noise`, `--human`): reproducible takes, a truthful meta.json, version 1 datasets still load, bad flags named.
+use std::path::Path;
+use std::process::Command;
+
+use rmi::demo::{record_take, Dataset, RecordConfig, Variation};
+use rmi::env::{EnvConfig, Workcell};
+use rmi::task::Task;
+
+fn human_take(
+    cell: &mut Workcell,
+    order: &[usize],
+    take: usize,
+    dir: &Path,
+) -> rmi::demo::DemoMeta {
+    let cfg = RecordConfig {
+        frame_rate: 5.0,
+        rest_frames: 8,
+    };
+    let v = Variation {
+        rest_frames: Some((8, 14)),
+        hesitation: 1.0,
+        ..Variation::human()
+    };
+    record_take(cell, order, 3, take, &cfg, &v, dir).unwrap()
+}
+
+#[test]
+fn human_takes_are_reproducible_and_their_meta_is_truthful() {
+    let dir = tempfile::tempdir().unwrap();
+    let task = Task::load("stack2").unwrap();
+    let order = task.orders()[0].clone();
+    let mut cell = Workcell::new(task.clone(), EnvConfig::default()).unwrap();
+    let a = human_take(&mut cell, &order, 0, &dir.path().join("demo_000"));
+    let b = human_take(&mut cell, &order, 1, &dir.path().join("demo_001"));
+    let again = human_take(
+        &mut cell,
+        &order,
+        1,
+        &dir.path().join("again").join("demo_001"),
+    );
+    assert!(a.success && b.success, "{a:?}\n{b:?}");
+    // The same take of the same set is the same recording; another take differs.
+    for (x, y) in [(&b, &again)] {
+        assert_eq!(
+            (
+                &x.rest_lengths,
+                &x.speed_factors,
+                &x.hesitations,
+                &x.take_offsets,
+                x.num_frames
+            ),
+            (
+                &y.rest_lengths,
+                &y.speed_factors,
+                &y.hesitations,
+                &y.take_offsets,
+                y.num_frames
+            )
+        );
+    }
+    let frame = |d: &str, f: usize| {
+        std::fs::read(dir.path().join(d).join(format!("front/{f:06}.png"))).unwrap()
+    };
+    assert_eq!(frame("demo_001", 5), frame("again/demo_001", 5));
+    assert_ne!(a.take_offsets, b.take_offsets);
+    for m in [&a, &b] {
+        assert_eq!(m.version, rmi::demo::DEMO_VERSION);
+        // One rest length per rest, each in the range; rest_frames is the shortest.
+        assert_eq!(m.rest_lengths.len(), order.len() + 1);
+        assert!(
+            m.rest_lengths.iter().all(|r| (8..=14).contains(r)),
+            "{:?}",
+            m.rest_lengths
+        );
+        assert_eq!(m.rest_frames, *m.rest_lengths.iter().min().unwrap());
+        assert!(m.speed_factors.iter().all(|f| (0.7..=1.3).contains(f)));
+        // --hesitation 1: every primitive hesitates, for 0.2-0.4 of the shortest rest.
+        for h in &m.hesitations {
+            let h = h.expect("a hesitation per primitive");
+            assert!(
+                (1..=6).contains(&h.before_motion) && (2..=3).contains(&h.frames),
+                "{h:?}"
+            );
+        }
+        for o in &m.take_offsets {
+            assert!(o.iter().all(|v| v.abs() <= 0.01));
+        }
+    }
+    // subgoal_frames[k] starts the rest after sub-goal k, rest_lengths[k + 1] frames long:
+    // the robot and the blocks are still over it.
+    let data = Dataset::open(dir.path()).unwrap();
+    for d in &data.demos {
+        for (k, &s) in d.meta.subgoal_frames.iter().enumerate() {
+            let end = s + d.meta.rest_length(k + 1) - 1;
+            assert!(end < d.meta.num_frames);
+            for i in 0..9 {
+                assert!(
+                    (d.robot[(end, i)] - d.robot[(s, i)]).abs() < 2e-3,
+                    "demo {:?} rest {k}",
+                    d.dir
+                );
+            }
+            assert!((d.positions(end)[1] - d.positions(s)[1]).norm() < 1e-3);
+        }
+        // Pixel noise: a rest's consecutive frames differ (noise-free ones would be equal).
+        let s = d.meta.subgoal_frames[0];
+        assert_ne!(
+            d.frame("front", s).unwrap(),
+            d.frame("front", s + 1).unwrap()
+        );
+    }
+    // A version 1 meta.json (no variation fields) still loads, every rest rest_frames long.
+    let meta = dir.path().join("demo_000/meta.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta).unwrap()).unwrap();
+    let o = v.as_object_mut().unwrap();
+    for k in [
+        "take",
+        "take_seed",
+        "variation",
+        "rest_lengths",
+        "take_offsets",
+        "speed_factors",
+        "hesitations",
+    ] {
+        o.remove(k);
+    }
+    o.insert("version".into(), 1.into());
+    std::fs::write(&meta, serde_json::to_string(&v).unwrap()).unwrap();
+    let old = Dataset::open(dir.path()).unwrap();
+    assert_eq!(old.demos[0].meta.version, 1);
+    assert!(old.demos[0].meta.variation.is_none());
+    assert_eq!(
+        old.demos[0].meta.rest_length(2),
+        old.demos[0].meta.rest_frames
+    );
+}
+
+#[test]
+fn bad_variation_flags_are_named_with_what_to_give() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d");
+    for (flags, want) in [
+        (&["--speed", "0..1"][..], "--speed 0..1"),
+        (&["--rest-frames", "45..15"][..], "--rest-frames 45..15"),
+        (&["--pixel-noise", "-1"][..], "--pixel-noise -1"),
+        (&["--hesitation", "1.5"][..], "--hesitation 1.5"),
+        (&["--take-jitter", "0.5"][..], "--take-jitter 0.5"),
+        (&["--speed", "fast"][..], "--speed"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_rmi"))
+            .args(["demos", "--task", "stack2", "--out", out.to_str().unwrap()])
+            .args(flags)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{flags:?} was accepted");
+        assert!(err.contains(want), "{flags:?}: {err}");
+        assert!(!out.exists(), "{flags:?} recorded something");
+    }
+}
