@@ -40,24 +40,16 @@ fn human_takes_are_reproducible_and_their_meta_is_truthful() {
     );
     assert!(a.success && b.success, "{a:?}\n{b:?}");
     // The same take of the same set is the same recording; another take differs.
-    for (x, y) in [(&b, &again)] {
-        assert_eq!(
-            (
-                &x.rest_lengths,
-                &x.speed_factors,
-                &x.hesitations,
-                &x.take_offsets,
-                x.num_frames
-            ),
-            (
-                &y.rest_lengths,
-                &y.speed_factors,
-                &y.hesitations,
-                &y.take_offsets,
-                y.num_frames
-            )
-        );
-    }
+    let draws = |m: &rmi::demo::DemoMeta| {
+        (
+            m.rest_lengths.clone(),
+            m.speed_factors.clone(),
+            m.hesitations.clone(),
+            m.take_offsets.clone(),
+            m.num_frames,
+        )
+    };
+    assert_eq!(draws(&b), draws(&again));
     let frame = |d: &str, f: usize| {
         std::fs::read(dir.path().join(d).join(format!("front/{f:06}.png"))).unwrap()
     };

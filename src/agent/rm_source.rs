@@ -40,6 +40,8 @@ impl RmChoice {
 }
 
 /// The labeling function in the loop.
+// One labeler per agent, never stored in bulk: the size gap costs nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum AgentLabeler {
     /// Eq. 5 on the front frame (never reads poses).
     Inferred(InferredLabeler),

@@ -32,7 +32,8 @@
 //!    same grasp from the same configuration) can be dense too; a DBSCAN cluster is a
 //!    sub-goal only if at least min points of its frames lie in dwells. Other clusters
 //!    are dropped (their frames become noise) and reported.
-//! 4b. **One state per sub-goal across takes.** DBSCAN's eps is set by how still a
+//!
+//!    4b. **One state per sub-goal across takes.** DBSCAN's eps is set by how still a
 //!    dwell is (step 3), which with a noise-free camera is far finer than the scene's
 //!    differences between two takes: blocks laid out a centimetre apart, a rest seen
 //!    through different sensor noise. Each take's dwell at the same sub-goal then forms
@@ -161,6 +162,14 @@ pub struct ChosenParameters {
     pub merged_clusters: Vec<Vec<usize>>,
 }
 
+/// A group of merged clusters: its clusters, feature sum, frame count, demonstrations with a dwell.
+type Group = (
+    Vec<usize>,
+    Vec<f64>,
+    usize,
+    std::collections::BTreeSet<usize>,
+);
+
 /// Step 4b merges clusters whose means are closer than this fraction of the sub-goal separation.
 pub const MERGE_FRACTION: f64 = 0.75;
 
@@ -222,12 +231,7 @@ pub fn merge_across_takes(
         }
     }
     // Groups: (clusters, feature sum, frame count, demonstrations with a dwell).
-    let mut groups: Vec<(
-        Vec<usize>,
-        Vec<f64>,
-        usize,
-        std::collections::BTreeSet<usize>,
-    )> = (0..k)
+    let mut groups: Vec<Group> = (0..k)
         .map(|c| (vec![c], sums[c].clone(), counts[c], demos[c].clone()))
         .collect();
     if sep.is_finite() {
