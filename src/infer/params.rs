@@ -32,6 +32,28 @@
 //!    same grasp from the same configuration) can be dense too; a DBSCAN cluster is a
 //!    sub-goal only if at least min points of its frames lie in dwells. Other clusters
 //!    are dropped (their frames become noise) and reported.
+//!
+//!    4b. **One state per sub-goal across takes.** DBSCAN's eps is set by how still a
+//!    dwell is (step 3), which with a noise-free camera is far finer than the scene's
+//!    differences between two takes: blocks laid out a centimetre apart, a rest seen
+//!    through different sensor noise. Each take's dwell at the same sub-goal then forms
+//!    a cluster of its own (three Stack-2 takes 1 cm apart gave 7 states instead of 3).
+//!    The demonstrations themselves say which clusters are different sub-goals: two
+//!    clusters that both hold a dwell of the same demonstration are two of its successive
+//!    sub-goals. The smallest distance `D` between the means of two such clusters is the
+//!    scale of a sub-goal change; clusters whose dwells come from disjoint sets of
+//!    demonstrations are merged, closest pair first (centroid linkage), while their means
+//!    are closer than `3/4 D`. Two different sub-goals shown by disjoint sets of
+//!    demonstrations differ by at least two sub-goals whenever the set holds every valid
+//!    order (the paper's set): two states one sub-goal apart are consecutive in some
+//!    demonstration, which links them. So a wrong merge needs a two-sub-goal difference
+//!    closer than 3/4 of the smallest one-sub-goal difference, while a take's layout
+//!    change (measured: about D / 2 for 1 cm with thumbnails) stays below it. A group
+//!    joins another only if their demonstrations are disjoint, so no demonstration ever
+//!    has two of its dwells in one state, and closest-first order lets each take's dwell
+//!    join its own sub-goal before a farther one. (A demonstration "has a dwell" in a cluster when min points of that
+//!    demonstration's dwell frames are members.) With one layout for every take nothing is
+//!    merged: the clusters of different takes share the demonstrations of their orders.
 //! 5. **kappa** keeps the propositions mutually exclusive on every frame, including the
 //!    frames an agent will see that no demonstration showed. Half the smallest distance
 //!    `D` between two prototypes does that for any frame: `||phi(s) - phi(s_i*)|| < D/2`
@@ -53,7 +75,8 @@ use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
 use super::crop::PixelBox;
-use super::dbscan::{k_distances, NeighbourSearch};
+use super::dbscan::{k_distances, Clustering, NeighbourSearch};
+use super::labeling::LabelingFunction;
 use super::Error;
 
 /// What the caller fixes; `None` means "choose automatically".
@@ -130,6 +153,126 @@ pub struct ChosenParameters {
     /// Largest distance from a cluster member to its own prototype.
     pub cluster_radius_max: f64,
     pub pca_dim: Option<usize>,
+    /// Step 4b: the smallest distance between the means of two clusters holding dwells of
+    /// the same demonstration (infinite when no two do), and the DBSCAN clusters merged
+    /// into each state's cluster (one list per merged group, DBSCAN ids after step 4).
+    #[serde(default = "infinite")]
+    pub subgoal_separation: f64,
+    #[serde(default)]
+    pub merged_clusters: Vec<Vec<usize>>,
+}
+
+/// A group of merged clusters: its clusters, feature sum, frame count, demonstrations with a dwell.
+type Group = (
+    Vec<usize>,
+    Vec<f64>,
+    usize,
+    std::collections::BTreeSet<usize>,
+);
+
+/// Step 4b merges clusters whose means are closer than this fraction of the sub-goal separation.
+pub const MERGE_FRACTION: f64 = 0.75;
+
+fn infinite() -> f64 {
+    f64::INFINITY
+}
+
+/// Step 4b: merges the clusters of the same sub-goal seen in different takes (see the
+/// module documentation); relabels `clustering` in place (groups numbered by their first
+/// cluster) and returns `(D, the group of each cluster)`.
+pub fn merge_across_takes(
+    points: ArrayView2<'_, f64>,
+    clustering: &mut Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    min_points: usize,
+) -> (f64, Vec<usize>) {
+    let k = clustering.num_clusters;
+    let dim = points.ncols();
+    let mut sums = vec![vec![0.0; dim]; k];
+    let mut counts = vec![0usize; k];
+    let mut dwell_of: Vec<std::collections::BTreeMap<usize, usize>> = vec![Default::default(); k];
+    for (r, l) in clustering.labels.iter().enumerate() {
+        if let Some(c) = *l {
+            counts[c] += 1;
+            for (s, v) in sums[c].iter_mut().zip(points.row(r)) {
+                *s += v;
+            }
+            if in_dwell[r] {
+                *dwell_of[c].entry(frame_of[r].0).or_default() += 1;
+            }
+        }
+    }
+    let demos: Vec<std::collections::BTreeSet<usize>> = dwell_of
+        .iter()
+        .map(|m| {
+            m.iter()
+                .filter(|(_, &n)| n >= min_points)
+                .map(|(&d, _)| d)
+                .collect()
+        })
+        .collect();
+    let dist = |a: &[f64], na: usize, b: &[f64], nb: usize| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| {
+                let d = x / na as f64 - y / nb as f64;
+                d * d
+            })
+            .sum::<f64>()
+            .sqrt()
+    };
+    let mut sep = f64::INFINITY;
+    for a in 0..k {
+        for b in a + 1..k {
+            if !demos[a].is_disjoint(&demos[b]) {
+                sep = sep.min(dist(&sums[a], counts[a], &sums[b], counts[b]));
+            }
+        }
+    }
+    // Groups: (clusters, feature sum, frame count, demonstrations with a dwell).
+    let mut groups: Vec<Group> = (0..k)
+        .map(|c| (vec![c], sums[c].clone(), counts[c], demos[c].clone()))
+        .collect();
+    if sep.is_finite() {
+        loop {
+            let mut best: Option<(f64, usize, usize)> = None;
+            for a in 0..groups.len() {
+                for b in a + 1..groups.len() {
+                    let (ga, gb) = (&groups[a], &groups[b]);
+                    if ga.3.is_empty() || gb.3.is_empty() || !ga.3.is_disjoint(&gb.3) {
+                        continue;
+                    }
+                    let d = dist(&ga.1, ga.2, &gb.1, gb.2);
+                    if d < MERGE_FRACTION * sep && best.is_none_or(|(bd, _, _)| d < bd) {
+                        best = Some((d, a, b));
+                    }
+                }
+            }
+            let Some((_, a, b)) = best else { break };
+            let gb = groups.remove(b);
+            let ga = &mut groups[a];
+            ga.0.extend(gb.0);
+            ga.0.sort_unstable();
+            for (s, v) in ga.1.iter_mut().zip(&gb.1) {
+                *s += v;
+            }
+            ga.2 += gb.2;
+            ga.3.extend(gb.3);
+        }
+    }
+    groups.sort_by_key(|g| g.0[0]);
+    let mut group_of = vec![0; k];
+    for (g, grp) in groups.iter().enumerate() {
+        for &c in &grp.0 {
+            group_of[c] = g;
+        }
+    }
+    for l in clustering.labels.iter_mut() {
+        *l = l.map(|c| group_of[c]);
+    }
+    clustering.num_clusters = groups.len();
+    (sep, group_of)
 }
 
 /// Otsu's threshold on `values`: the cut maximising the between-class variance.
@@ -360,40 +503,20 @@ pub fn choose_parameters(
         kappa_separation: f64::NAN,
         cluster_radius_max: f64::NAN,
         pca_dim: params.pca_dim,
+        subgoal_separation: f64::INFINITY,
+        merged_clusters: Vec::new(),
     };
     Ok((chosen, dwells))
 }
 
-/// Step 5: half the smallest distance between two prototypes (infinite for one prototype).
-pub fn separation_kappa(prototypes: &[Vec<f64>]) -> f64 {
-    let mut best = f64::INFINITY;
-    for (i, a) in prototypes.iter().enumerate() {
-        for b in &prototypes[i + 1..] {
-            let d = a
-                .iter()
-                .zip(b)
-                .map(|(x, y)| (x - y) * (x - y))
-                .sum::<f64>()
-                .sqrt();
-            best = best.min(d);
-        }
-    }
-    0.5 * best
-}
-
 /// Step 5: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on
-/// every row of `points`, given the prototypes' features.
-pub fn exclusive_kappa(points: ArrayView2<'_, f64>, prototypes: &[Vec<f64>]) -> f64 {
+/// every row of `points`: the smallest distance of a row to its second-nearest
+/// proposition (the distance to a proposition is to its nearest prototype).
+pub fn exclusive_kappa(points: ArrayView2<'_, f64>, labeling: &LabelingFunction) -> f64 {
     let mut best = f64::INFINITY;
     for row in points.rows() {
         let (mut d1, mut d2) = (f64::INFINITY, f64::INFINITY);
-        for p in prototypes {
-            let d = p
-                .iter()
-                .zip(row.iter())
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
+        for d in labeling.distances(row) {
             if d < d1 {
                 d2 = d1;
                 d1 = d;
@@ -459,16 +582,85 @@ mod tests {
         );
     }
 
+    /// Clusters of 2 frames each; `spec[c] = (demo, x, y)`.
+    fn clusters(spec: &[(usize, f64, f64)]) -> (Array2<f64>, Clustering, Vec<(usize, usize)>) {
+        let mut v = Vec::new();
+        let mut labels = Vec::new();
+        let mut frames = Vec::new();
+        for (c, &(d, x, y)) in spec.iter().enumerate() {
+            for k in 0..2 {
+                v.extend([x, y + 0.01 * k as f64]);
+                labels.push(Some(c));
+                frames.push((d, 2 * c + k));
+            }
+        }
+        let n = labels.len();
+        let c = Clustering {
+            labels,
+            core: vec![true; n],
+            num_clusters: spec.len(),
+        };
+        (Array2::from_shape_vec((n, 2), v).unwrap(), c, frames)
+    }
+
+    #[test]
+    fn each_sub_goal_merges_across_takes_and_nothing_else() {
+        // Three takes of a two-dwell task, layouts up to ~1.4 apart, sub-goal change ~10.
+        let (x, mut c, f) = clusters(&[
+            (0, 0.0, 0.0),
+            (0, 10.0, 0.0),
+            (1, 1.0, 0.0),
+            (1, 10.0, 1.0),
+            (2, 0.0, 1.0),
+            (2, 11.0, 0.0),
+        ]);
+        let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1);
+        assert!((sep - 82f64.sqrt()).abs() < 1e-9, "{sep}");
+        assert_eq!(group_of, vec![0, 1, 0, 1, 0, 1]);
+        assert_eq!(c.num_clusters, 2);
+        // One layout, two orders: start and goal shared, the two middle states apart by
+        // two sub-goal changes, never merged.
+        let mut shared = clusters(&[
+            (0, 0.0, 0.0),
+            (0, 10.0, 0.0),
+            (1, 0.0, 10.0),
+            (0, 10.0, 10.0),
+        ]);
+        for (r, l) in shared.1.labels.iter().enumerate() {
+            if matches!(l, Some(0) | Some(3)) && r % 2 == 1 {
+                shared.2[r].0 = 1;
+            }
+        }
+        let (x, mut c, f) = shared;
+        let (_, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        assert_eq!(group_of, vec![0, 1, 2, 3]);
+    }
+
     #[test]
     fn separation_kappa_is_half_the_closest_prototype_pair() {
-        let p = [vec![0.0, 0.0], vec![3.0, 4.0], vec![0.0, 8.0]];
-        assert_eq!(separation_kappa(&p), 2.5);
-        assert_eq!(separation_kappa(&p[..1]), f64::INFINITY);
+        let l = LabelingFunction {
+            prototypes: vec![vec![0.0, 0.0], vec![3.0, 4.0], vec![0.0, 8.0]],
+            kappa: 1.0,
+            pca: None,
+            take_prototypes: Vec::new(),
+        };
+        assert_eq!(l.separation(), 2.5);
+        let one = LabelingFunction {
+            prototypes: vec![vec![0.0, 0.0]],
+            ..l
+        };
+        assert_eq!(one.separation(), f64::INFINITY);
     }
 
     #[test]
     fn exclusive_kappa_is_the_smallest_second_distance() {
         let x = Array2::from_shape_vec((3, 1), vec![0.0, 1.0, 4.0]).unwrap();
-        assert_eq!(exclusive_kappa(x.view(), &[vec![0.0], vec![4.0]]), 3.0);
+        let l = LabelingFunction {
+            prototypes: vec![vec![0.0], vec![4.0]],
+            kappa: 1.0,
+            pca: None,
+            take_prototypes: Vec::new(),
+        };
+        assert_eq!(exclusive_kappa(x.view(), &l), 3.0);
     }
 }
