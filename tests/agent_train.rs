@@ -1,25 +1,11 @@
 //! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv is written, a resumed run equals an uninterrupted one, and bad inputs are refused before training. Learning itself is shown by the runs in the README, not here.
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use rmi::agent::{Dqrm, DqrmConfig, RmChoice, MARGIN_RADIUS};
 use rmi::rm::StateId;
 
-fn rmi(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
-        .args(args)
-        .output()
-        .expect("rmi runs");
-    let (stdout, stderr) = (
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr),
-    );
-    assert!(
-        out.status.success(),
-        "rmi {args:?} failed:\n{stdout}\n{stderr}"
-    );
-    stdout.into_owned()
-}
+mod cli_util;
+use cli_util::rmi;
 
 /// Stack-2 demonstrations and the RM inferred from them, recorded once per test binary.
 fn stack2() -> &'static (tempfile::TempDir, PathBuf, PathBuf) {

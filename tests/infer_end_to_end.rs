@@ -1,22 +1,8 @@
 //! Regression tests of the whole method on simulator demonstrations: record the paper's demonstration sets with the expert, infer the RM with automatic parameters, and require isomorphism with the ground truth.
 use std::path::Path;
-use std::process::Command;
 
-fn rmi(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
-        .args(args)
-        .output()
-        .expect("rmi runs");
-    let (stdout, stderr) = (
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr),
-    );
-    assert!(
-        out.status.success(),
-        "rmi {args:?} failed:\n{stdout}\n{stderr}"
-    );
-    stdout.into_owned()
-}
+mod cli_util;
+use cli_util::rmi;
 
 /// Records, infers and compares; returns the number of demonstrations recorded.
 fn infer_and_compare(task: &str, seed: u64, jitter: f64) -> usize {

@@ -8,6 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+mod cli_util;
+use cli_util::rmi;
+
 use ndarray::Array3;
 use rmi::infer::{structurally_isomorphic, PixelBox};
 use rmi::recording::{OpenOptions, Recording};
@@ -20,20 +23,6 @@ fn run_rmi(args: &[&str], path_env: Option<&str>) -> Output {
         cmd.env("PATH", p);
     }
     cmd.output().expect("rmi runs")
-}
-
-/// Runs rmi (as tests/infer_end_to_end.rs does) and returns its stdout; panics on failure.
-fn rmi(args: &[&str]) -> String {
-    let out = run_rmi(args, None);
-    let (stdout, stderr) = (
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr),
-    );
-    assert!(
-        out.status.success(),
-        "rmi {args:?} failed:\n{stdout}\n{stderr}"
-    );
-    stdout.into_owned()
 }
 
 /// Runs rmi expecting a clean failure (an error message, exit code 1, no panic); returns stderr.

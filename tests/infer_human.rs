@@ -1,21 +1,7 @@
 //! `rmi demos --human` (take jitter, rest lengths, speeds, hesitations, pixel noise) on every built-in task infers the exact reward machine with automatic parameters (one seed each; `scripts/human_robustness.sh` measures more).
-use std::process::Command;
 
-fn rmi(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
-        .args(args)
-        .output()
-        .expect("rmi runs");
-    let (stdout, stderr) = (
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr),
-    );
-    assert!(
-        out.status.success(),
-        "rmi {args:?} failed:\n{stdout}\n{stderr}"
-    );
-    stdout.into_owned()
-}
+mod cli_util;
+use cli_util::rmi;
 
 #[test]
 fn human_demonstrations_of_every_builtin_task_infer_the_exact_machine() {
