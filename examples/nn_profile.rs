@@ -76,7 +76,7 @@ fn main() -> rmi::Result<()> {
         .collect();
     let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
     let acts: Vec<(usize, usize)> = (0..n).map(|i| (i % s, (i * 7) % s)).collect();
-    let batch = net.batch(&views, None, &acts, &vec![0.5; n])?;
+    let batch = net.batch(&views, None, None, &acts, &vec![0.5; n])?;
     let mut vals: Vec<(String, ort::value::DynValue)> = batch;
     let g = net.graph();
     for &p in net.trainable() {

@@ -451,10 +451,14 @@ fn q_feeds(net: &QNetwork, place: bool) -> Feeds {
     let goals = [img2.view(), img.view()];
     let actions = [(3usize, 5usize), (30, 17)];
     let targets = [0.7f32, -0.4];
+    // A pick-conditioned place network also sees what was picked (its descriptor, f32).
+    let picks = [(9usize, 20usize), (25, 2)];
+    let pick = net.takes_picks().then_some(&picks[..]);
     let feeds = net
         .batch(
             &imgs,
             if place { Some(&goals) } else { None },
+            pick,
             &actions,
             &targets,
         )
@@ -472,6 +476,18 @@ fn q_feeds(net: &QNetwork, place: bool) -> Feeds {
     r.insert(qnet::IMAGE.to_string(), stack(&imgs));
     if place {
         r.insert(qnet::GOAL.to_string(), stack(&goals));
+    }
+    if let Some(ps) = pick {
+        let d: Vec<f64> = imgs
+            .iter()
+            .zip(ps)
+            .flat_map(|(f, &p)| qnet::pick_descriptor(f.view(), p))
+            .map(|v| v as f64)
+            .collect();
+        r.insert(
+            qnet::PICK.to_string(),
+            ArrayD::from_shape_vec(IxDyn(&[2, qnet::PICK_FEATURES]), d).unwrap(),
+        );
     }
     r.insert(
         qnet::ACTION.to_string(),
@@ -516,9 +532,16 @@ fn place_q_network_gradient_matches_finite_differences() {
         hidden: 8,
         huber_delta: 10.0,
         place: true,
+        pick_conditioned: true,
         ..QNetConfig::default()
     };
     let net = QNetwork::new(cfg, None).unwrap();
+    assert!(
+        net.trainable()
+            .iter()
+            .any(|&p| net.graph().name(p) == "head.pick.weight"),
+        "the pick-conditioned head has its pick weights among the trained parameters"
+    );
     let (feeds, rf) = q_feeds(&net, true);
     check_against_reference(
         net.graph(),
@@ -527,7 +550,7 @@ fn place_q_network_gradient_matches_finite_differences() {
         &feeds,
         &rf,
         3,
-        "place Q-network (shared trunk, 32x32)",
+        "pick-conditioned place Q-network (shared trunk, 32x32)",
     );
 }
 

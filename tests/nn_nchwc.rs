@@ -68,7 +68,7 @@ fn grads(net: &QNetwork, kernels: Kernels) -> (f32, Vec<(String, Vec<f32>)>) {
         .collect();
     let targets: Vec<f32> = (0..cfg.batch).map(|i| 0.3 - 0.2 * i as f32).collect();
     let batch = net
-        .batch(&iv, cfg.place.then_some(&gv[..]), &actions, &targets)
+        .batch(&iv, cfg.place.then_some(&gv[..]), None, &actions, &targets)
         .unwrap();
     nn_util::q_loss_and_grads(net, &proto, &batch)
 }
@@ -187,7 +187,7 @@ fn lowered_and_portable_trainers_take_the_same_steps() {
     let imgs = frames(2, 32, 32, 5);
     let iv: Vec<_> = imgs.iter().map(|f| f.view()).collect();
     let batch = net
-        .batch(&iv, None, &[(3, 4), (30, 9)], &[0.8, -0.3])
+        .batch(&iv, None, None, &[(3, 4), (30, 9)], &[0.8, -0.3])
         .unwrap();
     let feeds: Vec<(&str, &DynValue)> = batch.iter().map(|(k, v)| (k.as_str(), v)).collect();
     let run = |kernels: Kernels| {

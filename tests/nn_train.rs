@@ -37,7 +37,7 @@ fn q_network_fits_a_fixed_batch() {
     let views: Vec<_> = imgs.iter().map(|a| a.view()).collect();
     let actions = [(5, 9), (40, 60), (63, 0), (20, 33)];
     let targets = [1.5f32, -0.5, 0.25, 2.0];
-    let batch = net.batch(&views, None, &actions, &targets).unwrap();
+    let batch = net.batch(&views, None, None, &actions, &targets).unwrap();
     let feeds: Vec<(&str, &ort::value::DynValue)> =
         batch.iter().map(|(n, v)| (n.as_str(), v)).collect();
     // The whole training model (every parameter trainable) is a valid ONNX file.
@@ -117,7 +117,7 @@ fn frozen_trunk_trains_only_the_head_and_the_model_passes_checker() {
     let imgs = frames(2, 32, 32, 7);
     let views: Vec<_> = imgs.iter().map(|a| a.view()).collect();
     let batch = net
-        .batch(&views, None, &[(1, 2), (3, 4)], &[1.0, -1.0])
+        .batch(&views, None, None, &[(1, 2), (3, 4)], &[1.0, -1.0])
         .unwrap();
     let feeds: Vec<(&str, &ort::value::DynValue)> =
         batch.iter().map(|(n, v)| (n.as_str(), v)).collect();
@@ -147,7 +147,7 @@ fn wrong_input_sizes_and_checkpoints_give_clear_errors() {
     let small = frames(2, 16, 32, 1);
     let views: Vec<_> = small.iter().map(|a| a.view()).collect();
     let e = net
-        .batch(&views, None, &[(0, 0), (0, 0)], &[0.0, 0.0])
+        .batch(&views, None, None, &[(0, 0), (0, 0)], &[0.0, 0.0])
         .unwrap_err()
         .to_string();
     assert!(
@@ -157,7 +157,7 @@ fn wrong_input_sizes_and_checkpoints_give_clear_errors() {
     let ok = frames(2, 32, 32, 1);
     let views: Vec<_> = ok.iter().map(|a| a.view()).collect();
     let e = net
-        .batch(&views, None, &[(0, 0), (40, 0)], &[0.0, 0.0])
+        .batch(&views, None, None, &[(0, 0), (40, 0)], &[0.0, 0.0])
         .unwrap_err()
         .to_string();
     assert!(e.contains("action") && e.contains("(40, 0)"), "{e}");

@@ -44,6 +44,7 @@ fn windowed_equals_whole(
         backbone,
         pretrained: backbone == BackboneKind::EfficientNetLite0,
         head_stride,
+        pick_conditioned: place,
         ..QNetConfig::default()
     };
     let (h, w) = (cfg.height, cfg.width);
@@ -83,8 +84,17 @@ fn windowed_equals_whole(
     ];
     let targets: Vec<f32> = (0..cfg.batch).map(|i| 0.4 - 0.15 * i as f32).collect();
     let goals = place.then_some(&gv[..]);
-    let whole = net.batch(&iv, goals, &actions, &targets).unwrap();
-    let crops = trainer.batch(&net, &iv, goals, &actions, &targets).unwrap();
+    // The picks lie across the frame from the places, outside their windows: what was picked
+    // must still be read from the whole frame.
+    let picks: Vec<(usize, usize)> = actions
+        .iter()
+        .map(|&(r, c)| (h - 1 - r, w - 1 - c))
+        .collect();
+    let picks = place.then_some(&picks[..]);
+    let whole = net.batch(&iv, goals, picks, &actions, &targets).unwrap();
+    let crops = trainer
+        .batch(&net, &iv, goals, picks, &actions, &targets)
+        .unwrap();
     let crop_net = QNetwork::new(
         QNetConfig {
             height: window.size[0],
@@ -156,7 +166,7 @@ fn windowed_equals_whole(
         .zip(&moved)
         .map(|(&(r, c), &(oy, ox))| (r - oy, c - ox))
         .collect();
-    let bad = crop_net.batch(&cv, None, &local, &targets).unwrap();
+    let bad = crop_net.batch(&cv, None, None, &local, &targets).unwrap();
     let (lb, gb) = grads(&crop_net, &bad);
     let off = gw
         .iter()
@@ -208,13 +218,13 @@ fn windowed_trainer_validates_the_whole_frames() {
     let small = frames(2, 64, 64, 0);
     let v: Vec<_> = small.iter().map(|f| f.view()).collect();
     let e = tr
-        .batch(&net, &v, None, &[(0, 0), (1, 1)], &[0.0, 0.0])
+        .batch(&net, &v, None, None, &[(0, 0), (1, 1)], &[0.0, 0.0])
         .unwrap_err();
     assert!(e.to_string().contains("(256, 256, 3)"), "{e}");
     let ok = frames(2, 256, 256, 0);
     let v: Vec<_> = ok.iter().map(|f| f.view()).collect();
     let e = tr
-        .batch(&net, &v, None, &[(0, 0), (256, 1)], &[0.0, 0.0])
+        .batch(&net, &v, None, None, &[(0, 0), (256, 1)], &[0.0, 0.0])
         .unwrap_err();
     assert!(e.to_string().contains("(256, 1)"), "{e}");
 }
@@ -272,10 +282,14 @@ fn windowed_training_fits_a_batch_and_the_whole_frame_network_sees_it() {
         .windowed_trainer(1e-3, &SessionOptions::default())
         .unwrap();
     assert!(tr.window().is_some());
-    let first = tr.step(&net, &views, None, &actions, &targets).unwrap();
+    let first = tr
+        .step(&net, &views, None, None, &actions, &targets)
+        .unwrap();
     let mut last = first;
     for _ in 0..300 {
-        last = tr.step(&net, &views, None, &actions, &targets).unwrap();
+        last = tr
+            .step(&net, &views, None, None, &actions, &targets)
+            .unwrap();
         if last < first / 100.0 {
             break;
         }
@@ -290,7 +304,7 @@ fn windowed_training_fits_a_batch_and_the_whole_frame_network_sees_it() {
     // trained values at the actions' pixels.
     tr.trainer().write_back(net.graph_mut()).unwrap();
     let mut fwd = net.forward_model(&SessionOptions::default()).unwrap();
-    let batch = net.batch(&views, None, &actions, &targets).unwrap();
+    let batch = net.batch(&views, None, None, &actions, &targets).unwrap();
     let image = &batch
         .iter()
         .find(|(k, _)| k == rmi::nn::qnet::IMAGE)
@@ -309,7 +323,9 @@ fn windowed_training_fits_a_batch_and_the_whole_frame_network_sees_it() {
     // Huber below 1 is half the squared error: the whole-frame loss at the written-back
     // parameters is the loss the next windowed step reports (before it updates them).
     let whole = 0.5 * mse;
-    let windowed = tr.step(&net, &views, None, &actions, &targets).unwrap() as f64;
+    let windowed = tr
+        .step(&net, &views, None, None, &actions, &targets)
+        .unwrap() as f64;
     eprintln!("at the trained parameters: whole-frame TD loss {whole:.6}, windowed {windowed:.6}");
     assert!(
         whole < first as f64 / 50.0,

@@ -44,6 +44,9 @@ pub struct Fingerprint {
     #[serde(default)]
     pub pretrain_updates: usize,
     pub counterfactual: bool,
+    /// Pick-conditioned place networks (checkpoints before it was a setting had none).
+    #[serde(default)]
+    pub pick_conditioned: bool,
     pub jitter: f64,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).
     pub demos: String,

@@ -2,7 +2,8 @@
 //!
 //! How the two-part action's value is formed: both heads regress the same TD target `y` at
 //! their executed pixel, `Q_pick^u(s, a_pick) <- y` and `Q_place^u(s, g, a_place) <- y`, where
-//! `g` is the goal image the place was chosen for; the place head only on transitions whose
+//! `g` is the goal image the place was chosen for (and, pick-conditioned, `p` what the pick
+//! took: `Q_place^u(s, g, p, a_place)`); the place head only on transitions whose
 //! pick grasped a block (after a failed grasp no place happened, so `y` says nothing of it).
 //! The value of a state is the best pick,
 //! `V^u(s) = max over masked pixels of Q_pick^u(s, .)` (the pick is chosen first and its
@@ -13,7 +14,7 @@ use ndarray::{Array3, ArrayView3};
 
 use super::mask::ActionMask;
 use crate::nn::graph::ParamValue;
-use crate::nn::qnet::{q_map, QNetConfig, QNetwork, WindowedTrainer, GOAL, IMAGE};
+use crate::nn::qnet::{q_map, QNetConfig, QNetwork, WindowedTrainer, GOAL, IMAGE, PICK};
 use crate::nn::runtime::{Model, SessionOptions};
 use crate::Result;
 
@@ -195,11 +196,13 @@ impl StateQ {
         Ok(q_map(&out)?.1)
     }
 
-    /// The place Q maps of `frame` for each goal candidate image, one batched forward pass.
+    /// The place Q maps of `frame` after a pick at `pick` for each goal candidate image, one
+    /// batched forward pass.
     pub fn place_q(
         &mut self,
         frame: ArrayView3<'_, u8>,
         goals: &[&Array3<u8>],
+        pick: Pixel,
     ) -> Result<Vec<Vec<f32>>> {
         if goals.len() != self.candidates {
             return Err(crate::Error::Usage(format!(
@@ -212,9 +215,18 @@ impl StateQ {
         let gv: Vec<ArrayView3<'_, u8>> = goals.iter().map(|g| g.view()).collect();
         let x = self.place_act.frames_tensor(IMAGE, &frames)?;
         let g = self.place_act.frames_tensor(GOAL, &gv)?;
-        let out = self
-            .place_model
-            .run(vec![(IMAGE.to_string(), &x), (GOAL.to_string(), &g)])?;
+        let p = match self.place_act.takes_picks() {
+            true => Some(
+                self.place_act
+                    .picks_tensor(&frames, &vec![pick; self.candidates])?,
+            ),
+            false => None,
+        };
+        let mut inputs = vec![(IMAGE.to_string(), &x), (GOAL.to_string(), &g)];
+        if let Some(p) = &p {
+            inputs.push((PICK.to_string(), p));
+        }
+        let out = self.place_model.run(inputs)?;
         let (_, q) = q_map(&out)?;
         let n = q.len() / self.candidates;
         Ok(q.chunks(n).map(|c| c.to_vec()).collect())
@@ -267,8 +279,9 @@ impl StateQ {
         Ok(())
     }
 
-    /// The greedy action: the best masked pick pixel, then the best place pixel over every
-    /// candidate (two forward passes). Returns `((pick row, col), (place row, col), candidate)`.
+    /// The greedy action: the best masked pick pixel, then, for that pick, the best place
+    /// pixel over every candidate (two forward passes, the second batched over the
+    /// candidates). Returns `((pick row, col), (place row, col), candidate)`.
     pub fn greedy(
         &mut self,
         frame: ArrayView3<'_, u8>,
@@ -277,7 +290,7 @@ impl StateQ {
     ) -> Result<(Pixel, Pixel, usize)> {
         let (pick, _) = mask.argmax(&self.pick_q(frame)?);
         let mut best: Option<(Pixel, f32, usize)> = None;
-        for (k, q) in self.place_q(frame, goals)?.iter().enumerate() {
+        for (k, q) in self.place_q(frame, goals, pick)?.iter().enumerate() {
             let (px, v) = mask.argmax(q);
             if best.is_none_or(|b| v > b.1) {
                 best = Some((px, v, k));
@@ -295,20 +308,22 @@ impl StateQ {
         targets: &[f32],
     ) -> Result<f32> {
         self.pick_trainer
-            .step(&self.pick, frames, None, picks, targets)
+            .step(&self.pick, frames, None, None, picks, targets)
     }
 
     /// One Adam step of the place head: frames, the goal images of the candidates the
-    /// places were chosen for, executed place pixels (row, col), TD targets.
+    /// places were chosen for, the executed pick and place pixels (row, col), TD targets.
     pub fn update_place(
         &mut self,
         frames: &[ArrayView3<'_, u8>],
         goals: &[ArrayView3<'_, u8>],
+        picks: &[Pixel],
         places: &[Pixel],
         targets: &[f32],
     ) -> Result<f32> {
+        let picks = self.place.takes_picks().then_some(picks);
         self.place_trainer
-            .step(&self.place, frames, Some(goals), places, targets)
+            .step(&self.place, frames, Some(goals), picks, places, targets)
     }
 
     /// The optimiser state of both heads (tensors prefixed `pick.` / `place.`) and their

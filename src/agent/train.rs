@@ -74,6 +74,10 @@ pub struct DqrmConfig {
     pub pretrain_updates: usize,
     /// Counterfactual experiences (CRM): every transition also goes to every other state's buffer.
     pub counterfactual: bool,
+    /// The place networks see what the pick took ([`QNetConfig::pick_conditioned`]); off,
+    /// they are the paper's (observation and goal prototype only).
+    #[serde(default)]
+    pub pick_conditioned: bool,
     pub eval_every: usize,
     pub checkpoint_every: usize,
     /// Block start jitter of training and evaluation episodes (metres).
@@ -106,6 +110,7 @@ impl Default for DqrmConfig {
             demo_margin: 0.1,
             pretrain_updates: 160,
             counterfactual: false,
+            pick_conditioned: true,
             eval_every: 5,
             checkpoint_every: 10,
             jitter: 0.0,
@@ -200,9 +205,17 @@ pub fn margin(l: f32, demo: (usize, usize), a: (usize, usize)) -> f32 {
     l * (d.min(MARGIN_RADIUS) as f32 / MARGIN_RADIUS as f32)
 }
 
-/// Per round: (state, head, frame, candidate, demonstrated pixel) -> (`Q(s, a_E)`, violators).
+/// Per round: (state, head, frame, candidate, pick, demonstrated pixel) -> (`Q(s, a_E)`,
+/// violators).
 type MarginMaps = std::collections::HashMap<
-    (usize, bool, *const Array3<u8>, usize, (usize, usize)),
+    (
+        usize,
+        bool,
+        *const Array3<u8>,
+        usize,
+        (usize, usize),
+        (usize, usize),
+    ),
     (f32, Vec<(usize, usize)>),
 >;
 
@@ -211,6 +224,8 @@ struct Sample {
     frame: Arc<Array3<u8>>,
     /// The goal candidate (place head).
     goal: usize,
+    /// The executed pick (what a pick-conditioned place head sees).
+    pick: (usize, usize),
     px: (usize, usize),
     y: f32,
 }
@@ -382,6 +397,7 @@ impl Dqrm {
             demo_margin: cfg.demo_margin,
             pretrain_updates: cfg.pretrain_updates,
             counterfactual: cfg.counterfactual,
+            pick_conditioned: cfg.pick_conditioned,
             jitter: cfg.jitter,
             demos: format!("{:x}", dh.finalize()),
         };
@@ -424,6 +440,7 @@ impl Dqrm {
                 pretrained: !cfg.random_weights,
                 zero_output: true,
                 head_stride: HEAD_STRIDE,
+                pick_conditioned: cfg.pick_conditioned,
             };
             qs.push(Some(StateQ::new(
                 &qcfg,
@@ -878,12 +895,13 @@ impl Dqrm {
             // The acting networks do not change within a round: one list of violators per
             // demonstration frame, head, candidate and demonstrated pixel.
             let (er, ec) = samples[i].px;
-            let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal, (er, ec));
+            let pick = row_col(t.action.pick);
+            let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal, pick, (er, ec));
             if let std::collections::hash_map::Entry::Vacant(slot) = maps.entry(key) {
                 let q = self.qs[u].as_mut().expect("a non-goal state");
                 let map = if place {
                     let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
-                    q.place_q(t.s.rgb.view(), &g)?
+                    q.place_q(t.s.rgb.view(), &g, pick)?
                         .swap_remove(t.goal.min(goals.len() - 1))
                 } else {
                     q.pick_q(t.s.rgb.view())?
@@ -908,6 +926,7 @@ impl Dqrm {
                 samples[j] = Sample {
                     frame: t.s.rgb.clone(),
                     goal: samples[i].goal,
+                    pick,
                     px,
                     y: demo_q - margin(l, (er, ec), px),
                 };
@@ -951,6 +970,7 @@ impl Dqrm {
                         .map(|(t, y)| Sample {
                             frame: t.s.rgb.clone(),
                             goal: t.goal.min(self.candidates[u].len() - 1),
+                            pick: row_col(t.action.pick),
                             px: row_col(if place { t.action.place } else { t.action.pick }),
                             y,
                         })
@@ -966,7 +986,8 @@ impl Dqrm {
                         .collect();
                     let q = self.qs[u].as_mut().expect("checked above");
                     if place {
-                        let l = q.update_place(&frames, &goals, &px, &y)?;
+                        let picks: Vec<(usize, usize)> = samples.iter().map(|s| s.pick).collect();
+                        let l = q.update_place(&frames, &goals, &picks, &px, &y)?;
                         check_loss(u, "place", l)?;
                         total.place += l as f64;
                         total.place_steps += 1;

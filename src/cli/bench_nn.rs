@@ -77,7 +77,7 @@ pub fn run(args: Args) -> Result<()> {
     let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
     let actions: Vec<(usize, usize)> = (0..n).map(|i| ((i * 37) % s, (i * 91) % s)).collect();
     let targets: Vec<f32> = (0..n).map(|i| (i as f32 * 0.1).sin()).collect();
-    let batch = net.batch(&views, None, &actions, &targets)?;
+    let batch = net.batch(&views, None, None, &actions, &targets)?;
     let feeds: Vec<(&str, &ort::value::DynValue)> =
         batch.iter().map(|(k, v)| (k.as_str(), v)).collect();
 
@@ -127,7 +127,8 @@ pub fn run(args: Args) -> Result<()> {
         let d = time(args.reps, &mut run_fwd_dyn)?;
         let st = time(args.reps, || tr.step(&feeds).map(|_| ()))?;
         let w = time(args.reps, || {
-            wt.step(&net, &views, None, &actions, &targets).map(|_| ())
+            wt.step(&net, &views, None, None, &actions, &targets)
+                .map(|_| ())
         })?;
         tf.push(f);
         td.push(d);

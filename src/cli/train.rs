@@ -63,6 +63,10 @@ pub struct Args {
     /// Counterfactual experiences (CRM): every transition also trains every other RM state.
     #[arg(long)]
     pub crm: bool,
+    /// The paper's place networks: observation and goal prototype only, without what the
+    /// pick took (pick-conditioned is the default).
+    #[arg(long)]
+    pub no_pick_conditioning: bool,
     /// A greedy evaluation episode every this many training episodes.
     #[arg(long, default_value_t = 5)]
     pub eval_every: usize,
@@ -98,6 +102,7 @@ impl Args {
             demo_margin: self.demo_margin,
             pretrain_updates: self.pretrain_updates,
             counterfactual: self.crm,
+            pick_conditioned: !self.no_pick_conditioning,
             eval_every: self.eval_every,
             checkpoint_every: self.checkpoint_every,
             jitter: self.jitter,

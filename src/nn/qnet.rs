@@ -2,7 +2,8 @@
 //! backbone to its stride-8 stage, two convolutions down to one channel, bilinear upsampling
 //! to the input size; the TD loss (Huber) only at the executed action's pixel. The place
 //! variant also sees the goal prototype image: both images go through the shared trunk and
-//! their feature maps are concatenated before the head.
+//! their feature maps are concatenated before the head; pick-conditioned, it also sees what
+//! was picked ([`pick_descriptor`]), as a per-sample bias of the head's first convolution.
 
 use std::path::Path;
 
@@ -22,6 +23,14 @@ use crate::Result;
 pub const IMAGE: &str = "image";
 /// The goal prototype image of the place variant.
 pub const GOAL: &str = "goal";
+/// The picked patch of a pick-conditioned place network, float (N, [`PICK_FEATURES`]).
+pub const PICK: &str = "pick";
+/// Side in pixels of the square patch around the pick pixel that [`pick_descriptor`] reads.
+pub const PICK_PATCH: usize = 16;
+/// [`pick_descriptor`] averages the patch over `PICK_CELLS` x `PICK_CELLS` cells.
+pub const PICK_CELLS: usize = 4;
+/// Length of a [`pick_descriptor`]: an RGB mean per cell.
+pub const PICK_FEATURES: usize = PICK_CELLS * PICK_CELLS * 3;
 /// Executed actions as (row, column) pixels, int64 (N, 2).
 pub const ACTION: &str = "action";
 /// TD targets r + gamma max Q', float (N).
@@ -60,6 +69,14 @@ pub struct QNetConfig {
     /// its maxima lie on that grid: at stride 8 the greedy pixel can be up to 4 pixels
     /// (about 1 cm on the table) from any pixel the network prefers.
     pub head_stride: usize,
+    /// The place variant also sees what the pick took: the [`pick_descriptor`] of the pick
+    /// pixel, through a learned linear map, added to every cell of the head's first
+    /// convolution (before its ReLU). Without it the place map cannot tell which block is
+    /// in the gripper: the receptive field of a place pixel (about 100 pixels) rarely holds
+    /// the pick, and where one state has several goal candidates (Place-2's two blocks)
+    /// the same frame, goal and place pixel are good after one pick and useless after the
+    /// other. Off, the network is the paper's.
+    pub pick_conditioned: bool,
 }
 
 impl Default for QNetConfig {
@@ -76,8 +93,40 @@ impl Default for QNetConfig {
             pretrained: true,
             zero_output: false,
             head_stride: 8,
+            pick_conditioned: false,
         }
     }
+}
+
+/// What a pick at `pick` (row, column) takes from `frame` (H, W, 3): the mean colour of each
+/// of [`PICK_CELLS`]^2 cells of the [`PICK_PATCH`]-pixel square centred on it (shifted to
+/// stay inside the frame), scaled to [-0.5, 0.5], cell by cell, channels last.
+///
+/// It is computed on the host from the whole frame, not from the trunk's features, because
+/// training steps run on windows around the place pixel ([`QNetwork::windowed_trainer`]),
+/// which need not contain the pick; a block's top face is about 16 pixels wide at 256x256.
+pub fn pick_descriptor(frame: ArrayView3<'_, u8>, pick: (usize, usize)) -> Vec<f32> {
+    let (h, w, _) = frame.dim();
+    let side = PICK_PATCH.min(h).min(w);
+    let origin = |p: usize, n: usize| p.saturating_sub(side / 2).min(n - side);
+    let (r0, c0) = (origin(pick.0, h), origin(pick.1, w));
+    let mut out = vec![0f32; PICK_FEATURES];
+    let mut counts = [0usize; PICK_CELLS * PICK_CELLS];
+    for r in 0..side {
+        for c in 0..side {
+            let cell = (r * PICK_CELLS / side) * PICK_CELLS + c * PICK_CELLS / side;
+            counts[cell] += 1;
+            for ch in 0..3 {
+                out[cell * 3 + ch] += frame[[r0 + r, c0 + c, ch]] as f32;
+            }
+        }
+    }
+    for (cell, &n) in counts.iter().enumerate() {
+        for ch in 0..3 {
+            out[cell * 3 + ch] = out[cell * 3 + ch] / (255.0 * n.max(1) as f32) - 0.5;
+        }
+    }
+    out
 }
 
 /// A Q-network graph with its loss, ready to export forward and training models.
@@ -167,6 +216,23 @@ impl QNetwork {
         )?;
         let b2 = hw.param(&mut g, "head.conv2.bias", &[1], out_init)?;
         let mut y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
+        if cfg.place && cfg.pick_conditioned {
+            // The same bias on every cell: (N, D) -> (N, hidden) -> (N, hidden, 1, 1),
+            // spread over the map by upsampling its single cell.
+            let pick = g.input(PICK, DType::F32, &[n, Some(PICK_FEATURES as i64)])?;
+            let wp = hw.param(
+                &mut g,
+                "head.pick.weight",
+                &[cfg.hidden, PICK_FEATURES],
+                Init::Uniform(PICK_FEATURES),
+            )?;
+            let bp = hw.param(&mut g, "head.pick.bias", &[cfg.hidden], Init::Const(0.0))?;
+            let p = g.linear(pick, wp, bp)?;
+            let p = g.reshape(p, &[cfg.hidden as i64, 1, 1])?;
+            let (fh, fw) = (g.shape(y)[2].unwrap_or(0), g.shape(y)[3].unwrap_or(0));
+            let p = g.upsample_bilinear(p, fh, fw)?;
+            y = g.add(y, p)?;
+        }
         if cfg.head_stride < 8 {
             let f = (8 / cfg.head_stride) as i64;
             let (fh, fw) = (g.shape(y)[2].unwrap_or(0), g.shape(y)[3].unwrap_or(0));
@@ -270,7 +336,7 @@ impl QNetwork {
     /// let frames = vec![Array3::<u8>::zeros((256, 256, 3)); 2];
     /// let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
     /// // Executed pick pixels (row, column) and their TD targets r + gamma max Q'.
-    /// let loss = tr.step(&net, &views, None, &[(10, 200), (128, 5)], &[1.0, 0.0])?;
+    /// let loss = tr.step(&net, &views, None, None, &[(10, 200), (128, 5)], &[1.0, 0.0])?;
     /// println!("TD loss {loss}, window {:?}", tr.window().map(|w| w.size));
     /// tr.trainer().write_back(net.graph_mut())?; // the frame network for acting
     /// # Ok(())
@@ -369,11 +435,13 @@ impl QNetwork {
         &self,
         images: &[ArrayView3<'_, u8>],
         goals: Option<&[ArrayView3<'_, u8>]>,
+        picks: Option<&[(usize, usize)]>,
         actions: &[(usize, usize)],
         targets: &[f32],
     ) -> Result<()> {
         let n = self.cfg.batch;
         self.check_frames(IMAGE, images)?;
+        self.check_picks(picks)?;
         match (self.cfg.place, goals) {
             (true, Some(gs)) => self.check_frames(GOAL, gs)?,
             (true, None) => {
@@ -415,20 +483,81 @@ impl QNetwork {
         Ok(())
     }
 
-    /// The named inputs of a training step: images (and goals for the place variant),
-    /// executed actions (row, column) and TD targets.
+    /// The named inputs of a training step: images (and goals for the place variant, pick
+    /// pixels for a pick-conditioned one), executed actions (row, column) and TD targets.
     pub fn batch(
         &self,
         images: &[ArrayView3<'_, u8>],
         goals: Option<&[ArrayView3<'_, u8>]>,
+        picks: Option<&[(usize, usize)]>,
         actions: &[(usize, usize)],
         targets: &[f32],
     ) -> Result<Vec<(String, DynValue)>> {
-        self.check_batch(images, goals, actions, targets)?;
+        self.check_batch(images, goals, picks, actions, targets)?;
+        let p = match picks {
+            Some(ps) => Some(self.picks_tensor(images, ps)?),
+            None => None,
+        };
+        self.assemble(images, goals, p, actions, targets)
+    }
+
+    /// Whether this network takes [`PICK`] descriptors (a pick-conditioned place network).
+    pub fn takes_picks(&self) -> bool {
+        self.cfg.place && self.cfg.pick_conditioned
+    }
+
+    fn check_picks(&self, picks: Option<&[(usize, usize)]>) -> Result<()> {
+        match (self.takes_picks(), picks) {
+            (true, Some(ps)) if ps.len() == self.cfg.batch => Ok(()),
+            (false, None) => Ok(()),
+            (want, got) => Err(Error::InputShape {
+                name: PICK.into(),
+                expected: if want {
+                    format!(
+                        "{} pick pixels (a pick-conditioned place network)",
+                        self.cfg.batch
+                    )
+                } else {
+                    "no pick pixels (not a pick-conditioned place network)".into()
+                },
+                got: got.map_or("none".into(), |p| format!("{} pick pixels", p.len())),
+            }
+            .into()),
+        }
+    }
+
+    /// The [`PICK`] tensor of picks at `picks` (row, column) on `frames`: one
+    /// [`pick_descriptor`] per sample.
+    pub fn picks_tensor(
+        &self,
+        frames: &[ArrayView3<'_, u8>],
+        picks: &[(usize, usize)],
+    ) -> Result<DynValue> {
+        self.check_picks(Some(picks))?;
+        let data: Vec<f32> = frames
+            .iter()
+            .zip(picks)
+            .flat_map(|(f, &p)| pick_descriptor(f.view(), p))
+            .collect();
+        tensor_f32(&[picks.len(), PICK_FEATURES], data)
+    }
+
+    /// The named inputs of a step from checked parts.
+    fn assemble(
+        &self,
+        images: &[ArrayView3<'_, u8>],
+        goals: Option<&[ArrayView3<'_, u8>]>,
+        picks: Option<DynValue>,
+        actions: &[(usize, usize)],
+        targets: &[f32],
+    ) -> Result<Vec<(String, DynValue)>> {
         let n = self.cfg.batch;
         let mut out = vec![(IMAGE.to_string(), self.frames_tensor(IMAGE, images)?)];
         if let Some(gs) = goals {
             out.push((GOAL.to_string(), self.frames_tensor(GOAL, gs)?));
+        }
+        if let Some(p) = picks {
+            out.push((PICK.to_string(), p));
         }
         let a: Vec<i64> = actions
             .iter()
@@ -486,10 +615,11 @@ impl WindowedTrainer {
         net: &QNetwork,
         images: &[ArrayView3<'_, u8>],
         goals: Option<&[ArrayView3<'_, u8>]>,
+        picks: Option<&[(usize, usize)]>,
         actions: &[(usize, usize)],
         targets: &[f32],
     ) -> Result<f32> {
-        let batch = self.batch(net, images, goals, actions, targets)?;
+        let batch = self.batch(net, images, goals, picks, actions, targets)?;
         let refs: Vec<(&str, &DynValue)> = batch.iter().map(|(k, v)| (k.as_str(), v)).collect();
         self.trainer.step(&refs)
     }
@@ -500,14 +630,20 @@ impl WindowedTrainer {
         net: &QNetwork,
         images: &[ArrayView3<'_, u8>],
         goals: Option<&[ArrayView3<'_, u8>]>,
+        picks: Option<&[(usize, usize)]>,
         actions: &[(usize, usize)],
         targets: &[f32],
     ) -> Result<Vec<(String, DynValue)>> {
         let Some((crop, w)) = &self.crop else {
-            return net.batch(images, goals, actions, targets);
+            return net.batch(images, goals, picks, actions, targets);
         };
         // Validate against the frame network first (sizes, counts, pixels inside).
-        net.check_batch(images, goals, actions, targets)?;
+        net.check_batch(images, goals, picks, actions, targets)?;
+        // What was picked is read from the whole frame: the pick need not lie in the window.
+        let pick = match picks {
+            Some(ps) => Some(net.picks_tensor(images, ps)?),
+            None => None,
+        };
         let offsets: Vec<(usize, usize)> = actions.iter().map(|&a| w.offset(a)).collect();
         let [sh, sw] = w.size;
         let cut = |frames: &[ArrayView3<'_, u8>]| -> Vec<ndarray::Array3<u8>> {
@@ -530,6 +666,52 @@ impl WindowedTrainer {
             .zip(&offsets)
             .map(|(&(r, c), &(oy, ox))| (r - oy, c - ox))
             .collect();
-        crop.batch(&iv, gv.as_deref(), &local, targets)
+        crop.assemble(&iv, gv.as_deref(), pick, &local, targets)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array3;
+
+    #[test]
+    fn the_pick_descriptor_tells_what_lies_under_the_pick() {
+        // A grey table with a red and a blue 16-pixel block.
+        let mut f = Array3::<u8>::from_elem((64, 64, 3), 128);
+        for (r0, c0, rgb) in [(8usize, 8usize, [220u8, 30, 30]), (40, 40, [30, 30, 220])] {
+            for r in r0..r0 + 16 {
+                for c in c0..c0 + 16 {
+                    for ch in 0..3 {
+                        f[[r, c, ch]] = rgb[ch];
+                    }
+                }
+            }
+        }
+        let red = pick_descriptor(f.view(), (16, 16));
+        let blue = pick_descriptor(f.view(), (48, 48));
+        assert_eq!(red.len(), PICK_FEATURES);
+        let v = |x: u8| x as f32 / 255.0 - 0.5;
+        assert!(
+            red.chunks(3).all(|c| c == [v(220), v(30), v(30)]),
+            "{red:?}"
+        );
+        assert!(
+            blue.chunks(3).all(|c| c == [v(30), v(30), v(220)]),
+            "{blue:?}"
+        );
+        // Half on the block: the cells on it are red, the others table grey.
+        let half = pick_descriptor(f.view(), (16, 24));
+        assert_eq!(&half[0..3], &[v(220), v(30), v(30)]);
+        assert_eq!(&half[9..12], &[v(128); 3]);
+        // At a corner the patch shifts inside the frame instead of reading outside it.
+        assert_eq!(
+            pick_descriptor(f.view(), (0, 0)),
+            pick_descriptor(f.view(), (8, 8))
+        );
+        assert_eq!(
+            pick_descriptor(f.view(), (63, 63)),
+            pick_descriptor(f.view(), (56, 56))
+        );
     }
 }

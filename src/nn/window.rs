@@ -76,6 +76,11 @@ pub fn receptive_field(g: &Graph, inputs: &[Tensor], out: Tensor) -> Option<Fiel
             )
         })
         .collect();
+    // Tensors that do not depend on the frames and are the same at every pixel: a 1x1 map
+    // upsampled (a per-sample bias, as the pick-conditioned place network adds). Adding one
+    // to a spatial map leaves its field as it is (concatenating one would not: a convolution's
+    // zero padding makes it differ at the borders). The spatial input must come first.
+    let mut uniform: std::collections::HashSet<Tensor> = std::collections::HashSet::new();
     for node in &g.nodes {
         let ins: Vec<Option<Field>> = node
             .inputs
@@ -83,6 +88,12 @@ pub fn receptive_field(g: &Graph, inputs: &[Tensor], out: Tensor) -> Option<Fiel
             .filter_map(|t| reach.get(t).copied())
             .collect();
         if ins.is_empty() {
+            if let Op::UpsampleBilinear { .. } = node.op {
+                let s = g.shape(node.inputs[0]);
+                if s.len() == 4 && s[2] == Some(1) && s[3] == Some(1) {
+                    uniform.insert(node.output);
+                }
+            }
             continue;
         }
         let first = node.inputs.first().and_then(|t| reach.get(t).copied());
@@ -128,10 +139,11 @@ pub fn receptive_field(g: &Graph, inputs: &[Tensor], out: Tensor) -> Option<Fiel
                 [*stride; 2],
             ),
             (Op::Add, _) | (Op::Concat { axis: 1 }, _) => {
-                // Every input must be spatial, on the same grid.
+                // Every input must be spatial, on the same grid (an Add's may also be uniform).
                 let all: Option<Vec<Field>> = node
                     .inputs
                     .iter()
+                    .filter(|t| !(node.op == Op::Add && uniform.contains(t)))
                     .map(|t| reach.get(t).copied().flatten())
                     .collect();
                 all.and_then(|fs| {
