@@ -44,6 +44,7 @@ fn cli_args(demos: PathBuf, out: PathBuf) -> rmi::cli::infer::Args {
         grid: 16,
         embedder: "thumbnail".into(),
         weights: None,
+        random_weights: false,
         crop: None,
         full_frame: false,
         image_key: None,
@@ -348,7 +349,7 @@ fn broken_folders_are_errors_naming_the_file() {
     let d = copy("weights");
     let weights = f.dir.path().join("fake-weights.pth");
     std::fs::write(&weights, b"not really a checkpoint").unwrap();
-    let spec = EmbedderSpec::resolve("efficientnet-lite0", Some(&weights), 16).unwrap();
+    let spec = EmbedderSpec::resolve("efficientnet-lite0", Some(&weights), false, 16).unwrap();
     let EmbedderSpec::Cnn {
         sha256: recorded, ..
     } = &spec

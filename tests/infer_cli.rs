@@ -23,6 +23,7 @@ fn infer_args(demos: std::path::PathBuf, out: std::path::PathBuf) -> rmi::cli::i
         grid: 16,
         embedder: "thumbnail".into(),
         weights: None,
+        random_weights: false,
         crop: None,
         full_frame: false,
         image_key: None,

@@ -60,3 +60,92 @@ fn lite0_classifies_cat_and_coffee_photos() {
         show(&top[0])
     );
 }
+
+/// A backbone without bundled weights is never silently random: without --weights it is an
+/// error that says where to get weights, and random weights come only on request.
+#[test]
+fn resnet50_without_weights_is_an_error_unless_random_weights_are_asked_for() {
+    use rmi::infer::EmbedderSpec;
+    use rmi::nn::embedder::CnnEmbedder;
+    use rmi::nn::qnet::{QNetConfig, QNetwork};
+    let says_what_to_do = |e: String| {
+        assert!(
+            e.contains("resnet50") && e.contains("--weights") && e.contains("--random-weights"),
+            "{e}"
+        );
+    };
+    let kind = BackboneKind::ResNet50;
+    says_what_to_do(Classifier::new(kind, None).unwrap_err().to_string());
+    says_what_to_do(CnnEmbedder::new(kind, None).unwrap_err().to_string());
+    says_what_to_do(
+        EmbedderSpec::resolve("resnet50", None, false, 16)
+            .unwrap_err()
+            .to_string(),
+    );
+    let qcfg = QNetConfig {
+        backbone: kind,
+        height: 32,
+        width: 32,
+        batch: 1,
+        ..QNetConfig::default()
+    };
+    says_what_to_do(QNetwork::new(qcfg.clone(), None).unwrap_err().to_string());
+    // On purpose: all of them build.
+    assert_eq!(
+        EmbedderSpec::resolve("resnet50", None, true, 16).unwrap(),
+        EmbedderSpec::RandomCnn {
+            backbone: "resnet50".into()
+        }
+    );
+    CnnEmbedder::random(kind).unwrap();
+    QNetwork::new(
+        QNetConfig {
+            pretrained: false,
+            ..qcfg
+        },
+        None,
+    )
+    .unwrap();
+    // A weights file and a random initialisation exclude each other; the thumbnail has none.
+    let f = std::path::Path::new("w.pth");
+    assert!(EmbedderSpec::resolve("resnet50", Some(f), true, 16).is_err());
+    assert!(EmbedderSpec::resolve("thumbnail", None, true, 16).is_err());
+}
+
+#[test]
+fn rmi_classify_resnet50_needs_weights_or_random_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir.path().join("grey.png");
+    image::RgbImage::from_pixel(64, 64, image::Rgb([120, 120, 120]))
+        .save(&img)
+        .unwrap();
+    let rmi = env!("CARGO_BIN_EXE_rmi");
+    let out = Command::new(rmi)
+        .args(["classify", "--backbone", "resnet50"])
+        .arg(&img)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--random-weights"),
+        "{err}"
+    );
+    let out = Command::new(rmi)
+        .args([
+            "classify",
+            "--backbone",
+            "resnet50",
+            "--random-weights",
+            "--top",
+            "2",
+        ])
+        .arg(&img)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 3);
+}

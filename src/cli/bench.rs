@@ -34,9 +34,12 @@ struct EnvArgs {
     /// Task.
     #[arg(long, default_value = "place3")]
     task: String,
-    /// Episodes of expert actions through the environment.
+    /// Episodes of expert actions through the environment, per control profile.
     #[arg(long, default_value_t = 5)]
     episodes: usize,
+    /// Block start jitter of the episodes (metres), so they differ.
+    #[arg(long, default_value_t = 0.01)]
+    jitter: f64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -68,6 +71,70 @@ pub fn run(args: Args) -> Result<()> {
         Target::Env(a) => env(a),
         Target::Train(a) => super::bench_train::run(a),
     }
+}
+
+/// What expert episodes through the environment under one control profile gave.
+struct ProfileRun {
+    wall: f64,
+    simulated: f64,
+    steps: usize,
+    done: usize,
+    episodes: usize,
+    successes: usize,
+    error_median: f64,
+    error_max: f64,
+}
+
+/// `episodes` expert episodes (every valid sub-goal order in turn), one primitive per
+/// sub-goal, with the controller's `control`; judged by the simulator's poses.
+fn expert_episodes(
+    task: &crate::task::Task,
+    control: crate::robot::ControlConfig,
+    jitter: f64,
+    episodes: usize,
+) -> Result<ProfileRun> {
+    use crate::env::{Env, EnvConfig, Outcome, PickPlaceEnv};
+    let cfg = EnvConfig {
+        control,
+        jitter,
+        ..EnvConfig::default()
+    };
+    let mut env = PickPlaceEnv::new(task.clone(), cfg)?;
+    let orders = task.orders();
+    let (mut wall, mut sim, mut errors) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut done, mut successes) = (0, 0);
+    for e in 0..episodes {
+        env.reset(Some(e as u64))?;
+        let mut last = None;
+        for &b in &orders[e % orders.len()] {
+            let action = crate::demo::action_for(env.workcell(), b)?;
+            let t0 = env.workcell().data.time();
+            let t = Instant::now();
+            let s = env.step(&action)?;
+            wall.push(t.elapsed().as_secs_f64());
+            sim.push(env.workcell().data.time() - t0);
+            done += usize::from(s.info.outcome == Some(Outcome::Done));
+            let end = s.terminated || s.truncated;
+            last = Some(s);
+            if end {
+                break;
+            }
+        }
+        if let Some(s) = last {
+            successes += usize::from(s.info.success);
+            errors.push(s.info.placement_error);
+        }
+    }
+    Ok(ProfileRun {
+        steps: wall.len(),
+        wall: median(wall),
+        simulated: median(sim),
+        done,
+        episodes,
+        successes,
+        error_max: errors.iter().copied().fold(0.0, f64::max),
+        error_median: median(errors),
+    })
 }
 
 /// Runs mujoco-testspeed once and parses its "Steps per second" line.
@@ -193,39 +260,37 @@ fn sim(a: SimArgs) -> Result<()> {
 }
 
 fn env(a: EnvArgs) -> Result<()> {
-    use crate::env::{Env, EnvConfig, Outcome, PickPlaceEnv};
+    use crate::robot::ControlConfig;
     let task = crate::task::Task::load(&a.task)?;
-    let mut env = PickPlaceEnv::new(task.clone(), EnvConfig::default())?;
-    let orders = task.orders();
-    let (mut step_wall, mut sim_per_step) = (Vec::new(), Vec::new());
-    for e in 0..a.episodes.max(1) {
-        env.reset(Some(e as u64))?;
-        for &b in &orders[e % orders.len()] {
-            let action = crate::demo::action_for(env.workcell(), b)?;
-            let t0 = env.workcell().data.time();
-            let t = Instant::now();
-            let s = env.step(&action)?;
-            step_wall.push(t.elapsed().as_secs_f64());
-            sim_per_step.push(env.workcell().data.time() - t0);
-            if s.info.outcome != Some(Outcome::Done) {
-                return Err(Error::Usage(format!(
-                    "the expert's primitive failed: {:?}",
-                    s.info.outcome
-                )));
-            }
-        }
-    }
-    let (w, sim) = (median(step_wall.clone()), median(sim_per_step));
     println!(
-        "environment: task {}, {} expert steps (pick-and-place primitives)",
+        "environment: task {}, {} expert episodes per control profile, jitter {} m",
         task.id,
-        step_wall.len()
+        a.episodes.max(1),
+        a.jitter
     );
-    println!("  wall time per step   median {:.3} s ({:.1} s simulated, {:.0}x real time, incl. rendering the observation)", w, sim, sim / w);
+    let mut walls = Vec::new();
+    for (name, control) in [
+        ("demonstrator (default)", ControlConfig::default()),
+        ("agent", ControlConfig::agent()),
+    ] {
+        let p = expert_episodes(&task, control, a.jitter, a.episodes.max(1))?;
+        println!(
+            "  {name:<24} wall per step median {:.3} s, {:.1} s simulated ({:.0}x real time, incl. rendering the observation); \
+             primitives done {}/{}, episodes successful {}/{}, final placement error median {:.1} mm, max {:.1} mm",
+            p.wall, p.simulated, p.simulated / p.wall, p.done, p.steps, p.successes, p.episodes,
+            1e3 * p.error_median, 1e3 * p.error_max
+        );
+        walls.push(p.wall);
+    }
+    println!(
+        "  agent / demonstrator wall time per step: {:.2} (goal: a primitive in at most 0.1 s)",
+        walls[1] / walls[0]
+    );
 
     let dir = std::env::temp_dir().join(format!("rmi-bench-env-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut cell = crate::env::Workcell::new(task.clone(), EnvConfig::default())?;
+    let orders = task.orders();
+    let mut cell = crate::env::Workcell::new(task.clone(), crate::env::EnvConfig::default())?;
     let cfg = crate::demo::RecordConfig::default();
     let mut fps = Vec::new();
     for (k, order) in orders.iter().enumerate().take(3) {

@@ -197,7 +197,11 @@ pub fn run(args: Args) -> Result<()> {
     );
     println!("  step / training-form forward {:>5.2}", t_step / t_fwd_dyn);
 
-    let mut emb = CnnEmbedder::new(kind, None)?;
+    // Timing only: a backbone without bundled weights (ResNet-50) runs randomly initialised.
+    let mut emb = match kind {
+        BackboneKind::EfficientNetLite0 => CnnEmbedder::new(kind, None)?,
+        _ => CnnEmbedder::random(kind)?,
+    };
     emb.batch = n;
     let t_emb = time(args.reps, || emb.embed(&views).map(|_| ()))?;
     println!(

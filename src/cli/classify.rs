@@ -19,6 +19,10 @@ pub struct Args {
     /// A PyTorch checkpoint (legacy or zip format) to use instead of the default weights.
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// Use a random initialisation of the backbone on purpose (a backbone without bundled
+    /// weights, ResNet-50, otherwise needs --weights).
+    #[arg(long, conflicts_with = "weights")]
+    pub random_weights: bool,
     /// How many classes to print per image.
     #[arg(long, default_value_t = 5)]
     pub top: usize,
@@ -27,10 +31,15 @@ pub struct Args {
 /// Prints the top classes of each image with their probabilities.
 pub fn run(args: Args) -> Result<()> {
     let kind = BackboneKind::parse(&args.backbone)?;
-    if kind == BackboneKind::ResNet50 && args.weights.is_none() {
-        eprintln!("note: resnet50 has no bundled weights; pass --weights FILE (torchvision checkpoint), classes below are from a random network");
-    }
-    let mut c = Classifier::new(kind, args.weights.as_deref())?;
+    let mut c = if args.random_weights {
+        eprintln!(
+            "note: --random-weights: the classes below are from a randomly initialised {}",
+            kind.name()
+        );
+        Classifier::random(kind)?
+    } else {
+        Classifier::new(kind, args.weights.as_deref())?
+    };
     let names = labels();
     for path in &args.images {
         let img = load_image(path)?;

@@ -49,9 +49,13 @@ pub struct Args {
     /// or a pretrained CNN through ONNX Runtime: `efficientnet-lite0`, `resnet50`.
     #[arg(long, default_value = "thumbnail")]
     pub embedder: String,
-    /// Weights of the CNN embedder (default: the backbone's pretrained file).
+    /// Weights of the CNN embedder (default: the backbone's pretrained file; resnet50 has
+    /// none bundled and needs this, or --random-weights).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// A randomly initialised CNN embedder, on purpose (instead of pretrained weights).
+    #[arg(long, conflicts_with = "weights")]
+    pub random_weights: bool,
     /// Crop box applied to every frame, as x,y,width,height in pixels (of the recording's
     /// frames). By default, for datasets recorded by `rmi demos`, the table region seen by
     /// the front camera (from the camera model in meta.json); for recordings from other
@@ -100,6 +104,7 @@ pub fn run(args: Args) -> crate::Result<()> {
     let cfg = InferConfig {
         embedder: args.embedder.clone(),
         weights: args.weights.clone(),
+        random_weights: args.random_weights,
         grid: args.grid,
         params: InferenceParams {
             eps: args.eps,

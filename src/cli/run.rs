@@ -90,6 +90,7 @@ pub fn run(args: Args) -> Result<()> {
         grid: 16,
         embedder: args.embedder.clone(),
         weights: None,
+        random_weights: false,
         crop: None,
         full_frame: false,
         image_key: None,

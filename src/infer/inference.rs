@@ -49,20 +49,48 @@ pub enum EmbedderSpec {
         weights: PathBuf,
         sha256: String,
     },
-    /// A CNN backbone with no weights file: its seeded random initialisation (seed 0, what
-    /// [`CnnEmbedder`] uses without weights; ResNet-50 without `--weights`).
+    /// A CNN backbone with no weights file: its seeded random initialisation (seed 0,
+    /// [`CnnEmbedder::random`]), asked for with `--random-weights`.
     RandomCnn { backbone: String },
 }
 
 impl EmbedderSpec {
-    /// The spec of the embedder `rmi infer --embedder NAME [--weights F] [--grid G]` uses
-    /// (resolving the backbone's default pretrained weights path and hashing the file).
-    pub fn resolve(name: &str, weights: Option<&Path>, grid: usize) -> crate::Result<Self> {
+    /// The spec of the embedder `rmi infer --embedder NAME [--weights F | --random-weights]
+    /// [--grid G]` uses (resolving the backbone's default pretrained weights path and
+    /// hashing the file). A backbone without bundled weights needs `weights`, or `random`
+    /// on purpose.
+    pub fn resolve(
+        name: &str,
+        weights: Option<&Path>,
+        random: bool,
+        grid: usize,
+    ) -> crate::Result<Self> {
         if name == "thumbnail" {
             ThumbnailEmbedder::new(grid)?;
+            if weights.is_some() || random {
+                return Err(Error::InvalidParameter {
+                    name: "embedder",
+                    value: "thumbnail".into(),
+                    reason: "the thumbnail embedder has no weights: --weights and --random-weights are for a CNN embedder".into(),
+                }
+                .into());
+            }
             return Ok(EmbedderSpec::Thumbnail { grid });
         }
         let kind = BackboneKind::parse(name)?;
+        if random {
+            if weights.is_some() {
+                return Err(Error::InvalidParameter {
+                    name: "weights",
+                    value: "--weights with --random-weights".into(),
+                    reason: "a weights file and a random initialisation exclude each other".into(),
+                }
+                .into());
+            }
+            return Ok(EmbedderSpec::RandomCnn {
+                backbone: kind.name().into(),
+            });
+        }
         let file = match weights {
             Some(p) => p.to_path_buf(),
             None => match kind.default_weights() {
@@ -75,9 +103,10 @@ impl EmbedderSpec {
                     .into())
                 }
                 None => {
-                    return Ok(EmbedderSpec::RandomCnn {
+                    return Err(crate::nn::Error::NoPretrainedWeights {
                         backbone: kind.name().into(),
-                    })
+                    }
+                    .into())
                 }
             },
         };
@@ -119,18 +148,7 @@ impl EmbedderSpec {
                 }
             }
             EmbedderSpec::RandomCnn { backbone } => {
-                let kind = BackboneKind::parse(backbone)?;
-                if let Some(p) = kind.default_weights() {
-                    return Err(Error::InvalidParameter {
-                        name: "embedder",
-                        value: format!("random-cnn {backbone}"),
-                        reason: format!(
-                            "{backbone} is always built from its weights file ({}), never randomly",
-                            p.display()
-                        ),
-                    }
-                    .into());
-                }
+                BackboneKind::parse(backbone)?;
             }
         }
         Ok(())
@@ -149,7 +167,7 @@ impl EmbedderSpec {
                 Some(weights),
             )?),
             EmbedderSpec::RandomCnn { backbone } => {
-                Box::new(CnnEmbedder::new(BackboneKind::parse(backbone)?, None)?)
+                Box::new(CnnEmbedder::random(BackboneKind::parse(backbone)?)?)
             }
         })
     }
@@ -854,6 +872,8 @@ pub struct InferConfig {
     pub embedder: String,
     /// Weights of a CNN embedder (default: the backbone's pretrained file).
     pub weights: Option<PathBuf>,
+    /// A CNN embedder randomly initialised, on purpose (excludes `weights`).
+    pub random_weights: bool,
     /// Cells per side of the thumbnail embedder.
     pub grid: usize,
     /// The inference parameters. `params.crop: None` means the default crop: for datasets
@@ -871,6 +891,7 @@ impl Default for InferConfig {
         InferConfig {
             embedder: "thumbnail".into(),
             weights: None,
+            random_weights: false,
             grid: 16,
             params: InferenceParams::default(),
             full_frame: false,
@@ -911,7 +932,12 @@ pub fn infer_dataset_dir(
         },
         ..cfg.params.clone()
     };
-    let spec = EmbedderSpec::resolve(&cfg.embedder, cfg.weights.as_deref(), cfg.grid)?;
+    let spec = EmbedderSpec::resolve(
+        &cfg.embedder,
+        cfg.weights.as_deref(),
+        cfg.random_weights,
+        cfg.grid,
+    )?;
     let mut embedder = spec.build()?;
     let mut features = Vec::with_capacity(recording.len());
     for (d, frames) in recording.demos().enumerate() {

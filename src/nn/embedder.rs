@@ -20,6 +20,8 @@ pub const MIN_SIDE: usize = 32;
 pub struct CnnEmbedder {
     kind: BackboneKind,
     weights: Option<PathBuf>,
+    /// Seeded random initialisation instead of weights, asked for on purpose.
+    random: bool,
     models: HashMap<(usize, usize), Model>,
     /// Frames per ONNX Runtime call.
     pub batch: usize,
@@ -39,9 +41,20 @@ impl CnnEmbedder {
     /// An embedder over `kind` with `weights` (default: the backbone's pretrained file).
     /// The weights are checked now, so a bad file fails here rather than at the first frame.
     pub fn new(kind: BackboneKind, weights: Option<&Path>) -> Result<Self> {
+        Self::build(kind, weights, false)
+    }
+
+    /// An embedder over `kind` with seeded random weights (seed 0), on purpose
+    /// (`--random-weights`): never what a missing weights file silently gives.
+    pub fn random(kind: BackboneKind) -> Result<Self> {
+        Self::build(kind, None, true)
+    }
+
+    fn build(kind: BackboneKind, weights: Option<&Path>, random: bool) -> Result<Self> {
         let e = CnnEmbedder {
             kind,
             weights: weights.map(Path::to_path_buf),
+            random,
             models: HashMap::new(),
             batch: 16,
             opts: SessionOptions::default(),
@@ -65,7 +78,11 @@ impl CnnEmbedder {
         )?;
         let (mean, std) = self.kind.normalization();
         let x = g.preprocess(frames, mean, std)?;
-        let mut wts = self.kind.weights(self.weights.as_deref(), 0)?;
+        let mut wts = if self.random {
+            self.kind.random_weights(0)
+        } else {
+            self.kind.weights(self.weights.as_deref(), 0)?
+        };
         let f = self.kind.build(&mut g, x, &mut wts, Cut::Pooled)?;
         wts.finish(false)?;
         g.output("features", f);

@@ -88,7 +88,8 @@ impl std::fmt::Debug for Classifier {
 
 impl Classifier {
     /// The classifier graph of `kind`: u8 frames (N, size, size, 3) to probabilities (N, 1000).
-    pub fn graph(kind: BackboneKind, weights: Option<&Path>) -> Result<Graph> {
+    /// `random`: seeded random weights on purpose (`--random-weights`) instead of `weights`.
+    pub fn graph(kind: BackboneKind, weights: Option<&Path>, random: bool) -> Result<Graph> {
         let size = kind.input_size() as i64;
         let mut g = Graph::new();
         let frames = g.input(
@@ -98,7 +99,11 @@ impl Classifier {
         )?;
         let (mean, std) = kind.normalization();
         let x = g.preprocess(frames, mean, std)?;
-        let mut w = kind.weights(weights, 0)?;
+        let mut w = if random {
+            kind.random_weights(0)
+        } else {
+            kind.weights(weights, 0)?
+        };
         let logits = kind.build(&mut g, x, &mut w, Cut::Logits)?;
         w.finish(true)?;
         let probs = g.softmax(logits)?;
@@ -108,7 +113,15 @@ impl Classifier {
 
     /// Loads the classifier of `kind` with `weights` (default: the backbone's own).
     pub fn new(kind: BackboneKind, weights: Option<&Path>) -> Result<Self> {
-        let g = Self::graph(kind, weights)?;
+        Self::load(Self::graph(kind, weights, false)?, kind)
+    }
+
+    /// The classifier of `kind` with seeded random weights, on purpose (`--random-weights`).
+    pub fn random(kind: BackboneKind) -> Result<Self> {
+        Self::load(Self::graph(kind, None, true)?, kind)
+    }
+
+    fn load(g: Graph, kind: BackboneKind) -> Result<Self> {
         let model = Model::load(&g.to_onnx()?.to_bytes(), &SessionOptions::default())?;
         Ok(Classifier {
             model,

@@ -126,6 +126,11 @@ pub enum Error {
         "weights for {backbone} not found at {path}; run scripts/setup.sh or pass --weights FILE"
     )]
     WeightsMissing { backbone: String, path: PathBuf },
+    /// A backbone without bundled pretrained weights was asked for without a weights file.
+    #[error(
+        "{backbone} has no bundled pretrained weights: pass --weights FILE (an ImageNet checkpoint of it, e.g. torchvision's {backbone} file from download.pytorch.org/models), or --random-weights to use a random initialisation on purpose"
+    )]
+    NoPretrainedWeights { backbone: String },
     /// An image file could not be read.
     #[error("image {path}: {detail}")]
     Image { path: PathBuf, detail: String },

@@ -80,6 +80,23 @@ impl Default for ControlConfig {
 }
 
 impl ControlConfig {
+    /// The agent's primitive: the demonstrator's pace ([`ControlConfig::default`]) doubled
+    /// for every motion of the arm, inside the Panda's limits (2 rad/s per joint against
+    /// its 2.175 rad/s, 0.5 m/s of the hand against 1.7 m/s, 2.5 rad/s of rotation, its
+    /// limit); tolerances, gripper and the physics stay as they are, so a primitive ends
+    /// where the default one does, sooner. Demonstrations keep the default pace: it is the
+    /// resting frames before and after each primitive that the agent and the labeling
+    /// function see, not the motion.
+    pub fn agent() -> Self {
+        let d = Self::default();
+        Self {
+            max_linear_speed: 2.0 * d.max_linear_speed,
+            max_angular_speed: 2.5,
+            max_joint_speed: 2.0 * d.max_joint_speed,
+            ..d
+        }
+    }
+
     /// Rejects settings that cannot run (non-positive speeds, a period shorter than a step ...).
     pub fn validate(&self) -> Result<(), Error> {
         for (field, v) in [

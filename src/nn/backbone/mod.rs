@@ -122,13 +122,14 @@ impl BackboneKind {
         }
     }
 
-    /// Weights for this backbone: `path` if given, else the default file (which must exist
-    /// for EfficientNet-Lite0), else seeded random initialisation.
+    /// Weights for this backbone: `path` if given, else the default file (which must exist);
+    /// a backbone without one (ResNet-50) needs `path`: random weights are never a silent
+    /// stand-in, only [`BackboneKind::random_weights`] on purpose.
     pub fn weights(self, path: Option<&Path>, seed: u64) -> Result<Weights> {
         let file = match path {
-            Some(p) => Some(p.to_path_buf()),
+            Some(p) => p.to_path_buf(),
             None => match self.default_weights() {
-                Some(p) if p.exists() => Some(p),
+                Some(p) if p.exists() => p,
                 Some(p) => {
                     return Err(Error::WeightsMissing {
                         backbone: self.name().into(),
@@ -136,17 +137,24 @@ impl BackboneKind {
                     }
                     .into())
                 }
-                None => None,
+                None => {
+                    return Err(Error::NoPretrainedWeights {
+                        backbone: self.name().into(),
+                    }
+                    .into())
+                }
             },
         };
-        match file {
-            Some(f) => Ok(Weights::from_checkpoint(
-                self.name(),
-                StateDict::load(&f)?,
-                seed,
-            )),
-            None => Ok(Weights::random(self.name(), seed)),
-        }
+        Ok(Weights::from_checkpoint(
+            self.name(),
+            StateDict::load(&file)?,
+            seed,
+        ))
+    }
+
+    /// Seeded random initialisation of this backbone, asked for on purpose (`--random-weights`).
+    pub fn random_weights(self, seed: u64) -> Weights {
+        Weights::random(self.name(), seed)
     }
 
     /// Adds the backbone on a preprocessed (N, 3, H, W) input, cut at `cut`.
