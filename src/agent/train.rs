@@ -216,8 +216,12 @@ type MarginMaps = std::collections::HashMap<
         (usize, usize),
         (usize, usize),
     ),
-    (f32, Vec<(usize, usize)>),
+    (f32, Vec<Violator>),
 >;
+
+/// A margin violator: its candidate (always the demonstration's own for the pick head) and
+/// pixel.
+type Violator = (usize, (usize, usize));
 
 /// One sample of an update batch.
 struct Sample {
@@ -862,6 +866,14 @@ impl Dqrm {
     /// pre-training, one of its second half). The TD loss alone only lowers pixels the agent
     /// has tried; this lowers, on the frames a demonstrator showed, whatever pixels the
     /// network wrongly prefers.
+    ///
+    /// The place head's actions are (goal candidate, pixel) pairs, so its violators come from
+    /// every candidate's map after the demonstrated pick: the greedy place maximises over
+    /// candidates too, and the margin of DQfD is over the whole action set. A pixel of
+    /// another candidate's map is the same physical place as on the demonstration's, so its
+    /// margin is graded by the pixel distance alone. Without this a candidate never shown
+    /// after a pick (Place-2: the first block's goal after the second block's pick) is never
+    /// lowered there, and the greedy place sends the block to the other block's goal.
     fn apply_margin(
         &mut self,
         u: usize,
@@ -899,33 +911,46 @@ impl Dqrm {
             let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal, pick, (er, ec));
             if let std::collections::hash_map::Entry::Vacant(slot) = maps.entry(key) {
                 let q = self.qs[u].as_mut().expect("a non-goal state");
-                let map = if place {
+                let own = t.goal.min(goals.len() - 1);
+                let all: Vec<Vec<f32>> = if place {
                     let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
                     q.place_q(t.s.rgb.view(), &g, pick)?
-                        .swap_remove(t.goal.min(goals.len() - 1))
                 } else {
-                    q.pick_q(t.s.rgb.view())?
+                    vec![q.pick_q(t.s.rgb.view())?]
                 };
                 let w = self.mask.shape().1;
-                let demo_q = map[er * w + ec];
+                let mine = if place { own } else { 0 };
+                let demo_q = all[mine][er * w + ec];
                 let e = (er, ec);
-                let vs = self.mask.violators(
-                    &map,
-                    |r, c| ((r, c) != e).then(|| demo_q - margin(l, e, (r, c))),
-                    MARGIN_SPACING,
-                    MARGIN_SAMPLES,
-                );
-                tracing::trace!(u, place, demo = ?(er, ec), demo_q, best = ?self.mask.argmax(&map), violators = vs.len(), "margin samples");
+                // Per map, its violators; then the worst over all maps, by how far each
+                // exceeds its floor.
+                let mut vs: Vec<(f32, Violator)> = Vec::new();
+                for (k, map) in all.iter().enumerate() {
+                    let floor = |r: usize, c: usize| {
+                        ((k, (r, c)) != (mine, e)).then(|| demo_q - margin(l, e, (r, c)))
+                    };
+                    for px in self
+                        .mask
+                        .violators(map, floor, MARGIN_SPACING, MARGIN_SAMPLES)
+                    {
+                        let excess = map[px.0 * w + px.1] - floor(px.0, px.1).unwrap_or(demo_q);
+                        vs.push((excess, (if place { k } else { own }, px)));
+                    }
+                }
+                vs.sort_by(|a, b| b.0.total_cmp(&a.0));
+                vs.truncate(MARGIN_SAMPLES);
+                let vs: Vec<Violator> = vs.into_iter().map(|(_, v)| v).collect();
+                tracing::trace!(u, place, demo = ?(er, ec), demo_q, violators = vs.len(), "margin samples");
                 slot.insert((demo_q, vs));
             }
             let (demo_q, violators) = &maps[&key];
             let k = seen.entry((Arc::as_ptr(&t.s.rgb), t.goal)).or_insert(0);
-            if let Some(&px) = violators.get(*k) {
+            if let Some(&(goal, px)) = violators.get(*k) {
                 *k += 1;
                 let j = slots.pop().expect("checked above");
                 samples[j] = Sample {
                     frame: t.s.rgb.clone(),
-                    goal: samples[i].goal,
+                    goal,
                     pick,
                     px,
                     y: demo_q - margin(l, (er, ec), px),
