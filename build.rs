@@ -1,9 +1,10 @@
-//! Build script: links Debian's MuJoCo 2.2.2, compiles the headless GL context code in
-//! `vendor/`, and (only with the `regen-bindings` feature) regenerates `bindings/mujoco.rs`.
+//! Build script: links Debian's MuJoCo 2.2.2, compiles the headless GL context code and the
+//! guarded MuJoCo calls in `vendor/`, and (only with the `regen-bindings` feature) regenerates `bindings/mujoco.rs`.
 
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed=vendor/glctx.c");
+    println!("cargo:rerun-if-changed=vendor/mjguard.c");
     println!("cargo:rerun-if-env-changed=MUJOCO_LIB_DIR");
 
     // Debian ships no pkg-config file for MuJoCo; the library lives in the multiarch dir.
@@ -19,6 +20,12 @@ fn main() {
         .warnings(true)
         .extra_warnings(true)
         .compile("rmi_glctx");
+    // MuJoCo calls behind setjmp, so its error handler never returns into MuJoCo.
+    cc::Build::new()
+        .file("vendor/mjguard.c")
+        .warnings(true)
+        .extra_warnings(true)
+        .compile("rmi_mjguard");
     println!("cargo:rustc-link-lib=dylib=dl");
 
     #[cfg(feature = "regen-bindings")]

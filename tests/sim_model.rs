@@ -152,7 +152,7 @@ fn contacts_and_jacobians() {
     assert!(d.contact_force(99).is_err());
     // Tip Jacobian: the tip moves along the arc, |dp/dq| = 0.3 m.
     let tip = m.site("tip").unwrap();
-    let (jp, _) = d.jac_site(tip);
+    let (jp, _) = d.jac_site(tip).unwrap();
     assert_eq!(jp.shape(), (3, 7));
     let col = jp.column(0);
     assert!((col.norm() - 0.3).abs() < 1e-9, "{col}");

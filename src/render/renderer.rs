@@ -101,20 +101,22 @@ impl Renderer {
         let mut option = ffi::mjvOption::default();
         let mut perturb = ffi::mjvPerturb::default();
         // SAFETY: the structs are valid (zeroed then defaulted by MuJoCo); the GL context is
-        // current on this thread, as mjr_makeContext requires.
-        unsafe {
+        // current on this thread, as mjr_makeContext requires. The scene, context and
+        // offscreen buffer are made by one guarded call that returns on a MuJoCo error.
+        let rc = unsafe {
             ffi::mjv_defaultScene(&mut *scene);
-            ffi::mjv_makeScene(model.as_ptr(), &mut *scene, 2000);
             ffi::mjv_defaultOption(&mut option);
             ffi::mjv_defaultPerturb(&mut perturb);
             ffi::mjr_defaultContext(&mut *context);
-            ffi::mjr_makeContext(
+            crate::sim::rmi_mjr_setup(
                 model.as_ptr(),
+                &mut *scene,
+                2000,
                 &mut *context,
                 ffi::mjtFontScale__mjFONTSCALE_50 as i32,
-            );
-            ffi::mjr_setBuffer(ffi::mjtFramebuffer__mjFB_OFFSCREEN as i32, &mut *context);
-        }
+            )
+        };
+        let setup = crate::sim::guarded(rc);
         // Sites (e.g. the grasp point) are markers, not scene objects: hide them.
         option.sitegroup = [0; 6];
         let r = Renderer {
@@ -129,7 +131,7 @@ impl Renderer {
             depth_raw: vec![0.0; width * height],
             gl,
         };
-        if let Some(message) = crate::sim::take_error() {
+        if let Err(message) = setup {
             return Err(Error::Mujoco { message });
         }
         if r.context.currentBuffer != ffi::mjtFramebuffer__mjFB_OFFSCREEN as i32 {
@@ -197,29 +199,22 @@ impl Renderer {
         // SAFETY: model and data belong together (checked above), all structs were made
         // for this model, the context is current, and the buffers hold width*height
         // pixels (3 bytes RGB, one f32 depth) as mjr_readPixels writes for this viewport.
-        unsafe {
-            ffi::mjv_updateScene(
+        // The four calls run as one guarded call that returns on a MuJoCo error.
+        let rc = unsafe {
+            crate::sim::rmi_mjr_frame(
                 self.model.as_ptr(),
                 data.as_mut_ptr(),
                 &self.option,
                 &self.perturb,
                 &mut camera,
-                ffi::mjtCatBit__mjCAT_ALL as i32,
                 &mut *self.scene,
-            );
-            ffi::mjr_setBuffer(
-                ffi::mjtFramebuffer__mjFB_OFFSCREEN as i32,
                 &mut *self.context,
-            );
-            ffi::mjr_render(viewport, &mut *self.scene, &*self.context);
-            ffi::mjr_readPixels(
+                viewport,
                 self.rgb.as_mut_ptr(),
                 self.depth_raw.as_mut_ptr(),
-                viewport,
-                &*self.context,
-            );
-        }
-        if let Some(message) = crate::sim::take_error() {
+            )
+        };
+        if let Err(message) = crate::sim::guarded(rc) {
             return Err(Error::Mujoco { message });
         }
         // SAFETY: plain GL error query on the current context.

@@ -210,7 +210,7 @@ impl Kinematics {
     pub fn fk_jacobian(&mut self, q: &ArmQ) -> crate::Result<(Isometry3<f64>, ArmJacobian)> {
         self.set_q(q)?;
         let pose = site_pose(&self.data, self.tcp);
-        let (jp, jr) = self.data.jac_site(self.tcp);
+        let (jp, jr) = self.data.jac_site(self.tcp)?;
         let mut j = ArmJacobian::zeros();
         for (col, &d) in self.dof_adr.iter().enumerate() {
             for r in 0..3 {

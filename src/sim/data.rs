@@ -68,6 +68,8 @@ pub struct Data {
     model: Arc<Model>,
     /// Warning counters seen after the last step, to detect new warnings.
     seen: [i32; ffi::mjtWarning__mjNWARNING as usize],
+    /// The call and message of a MuJoCo error this state saw since its last reset.
+    poisoned: Option<(&'static str, String)>,
 }
 
 // SAFETY: an mjData is an owned heap block with no thread affinity; `Data` gives access
@@ -85,15 +87,21 @@ impl Drop for Data {
 impl Clone for Data {
     fn clone(&self) -> Self {
         handler::install();
-        // SAFETY: mj_copyData allocates a new mjData (dest null) holding a full copy.
-        let p = unsafe {
-            ffi::mj_copyData(std::ptr::null_mut(), self.model.as_ptr(), self.ptr.as_ptr())
+        let mut p = std::ptr::null_mut();
+        // SAFETY: a guarded mj_copyData allocates a new mjData (dest null) holding a full
+        // copy of this one, made for the same model.
+        let rc =
+            unsafe { handler::rmi_mj_copyData(self.model.as_ptr(), self.ptr.as_ptr(), &mut p) };
+        let ptr = match (handler::guarded(rc), std::ptr::NonNull::new(p)) {
+            (Ok(()), Some(ptr)) => ptr,
+            // MuJoCo's only error here is an allocation failure, which Rust treats as fatal.
+            (e, _) => panic!("mj_copyData failed (out of memory): {e:?}"),
         };
-        let ptr = std::ptr::NonNull::new(p).expect("mj_copyData failed: out of memory");
         Data {
             ptr,
             model: Arc::clone(&self.model),
             seen: self.seen,
+            poisoned: self.poisoned.clone(),
         }
     }
 }
@@ -103,13 +111,11 @@ impl Data {
     /// positions computed (`mj_forward`).
     pub fn new(model: &Arc<Model>) -> Result<Self> {
         handler::install();
-        // SAFETY: valid model pointer; mj_makeData returns null on allocation failure.
-        let p = unsafe { ffi::mj_makeData(model.as_ptr()) };
-        if let Some(e) = handler::take_error() {
-            if !p.is_null() {
-                // SAFETY: free the partially made data we will not return.
-                unsafe { ffi::mj_deleteData(p) };
-            }
+        let mut p = std::ptr::null_mut();
+        // SAFETY: valid model pointer; the guarded mj_makeData writes the new data (or null
+        // on allocation failure) to `p`, or returns an error code without it.
+        let rc = unsafe { handler::rmi_mj_makeData(model.as_ptr(), &mut p) };
+        if let Err(e) = handler::guarded(rc) {
             return Err(Error::Mujoco {
                 call: "mj_makeData",
                 message: e,
@@ -123,6 +129,7 @@ impl Data {
             ptr,
             model: Arc::clone(model),
             seen: [0; ffi::mjtWarning__mjNWARNING as usize],
+            poisoned: None,
         };
         d.forward()?;
         Ok(d)
@@ -145,8 +152,22 @@ impl Data {
         self.ptr.as_ptr()
     }
 
-    fn check(&mut self, call: &'static str) -> Result<()> {
-        if let Some(message) = handler::take_error() {
+    /// Refuses a poisoned state.
+    fn usable(&self) -> Result<()> {
+        match &self.poisoned {
+            Some((call, message)) => Err(Error::Poisoned {
+                call,
+                message: message.clone(),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// After a guarded call that changes the state: its error poisons the state, a physics
+    /// warning is [`Error::Unstable`].
+    fn check(&mut self, call: &'static str, rc: std::os::raw::c_int) -> Result<()> {
+        if let Err(message) = handler::guarded(rc) {
+            self.poisoned = Some((call, message.clone()));
             return Err(Error::Mujoco { call, message });
         }
         let _ = handler::take_warnings();
@@ -181,10 +202,14 @@ impl Data {
     /// Advances the simulation by one time step (`mj_step`). A physics warning (bad
     /// accelerations, full contact buffer, ...) is returned as [`Error::Unstable`]; MuJoCo
     /// has then already reset the state, so the episode must be restarted.
+    /// After a MuJoCo error ([`Error::Mujoco`]) the state is unusable until [`Data::reset`]:
+    /// every call that reads or advances it returns [`Error::Poisoned`].
     pub fn step(&mut self) -> Result<()> {
-        // SAFETY: model and data pointers are valid and belong together (same `Arc<Model>`).
-        unsafe { ffi::mj_step(self.model.as_ptr(), self.as_mut_ptr()) };
-        self.check("mj_step")
+        self.usable()?;
+        // SAFETY: model and data pointers are valid and belong together (same `Arc<Model>`);
+        // the shim returns instead of continuing after an error.
+        let rc = unsafe { handler::rmi_mj_step(self.model.as_ptr(), self.as_mut_ptr()) };
+        self.check("mj_step", rc)
     }
 
     /// Advances `n` steps, stopping at the first error.
@@ -197,15 +222,19 @@ impl Data {
 
     /// Recomputes positions, velocities and forces without integrating (`mj_forward`).
     pub fn forward(&mut self) -> Result<()> {
+        self.usable()?;
         // SAFETY: as in `step`.
-        unsafe { ffi::mj_forward(self.model.as_ptr(), self.as_mut_ptr()) };
-        self.check("mj_forward")
+        let rc = unsafe { handler::rmi_mj_forward(self.model.as_ptr(), self.as_mut_ptr()) };
+        self.check("mj_forward", rc)
     }
 
-    /// Resets to the model's reference state (`mj_resetData`) and runs `forward`.
+    /// Resets to the model's reference state (`mj_resetData`) and runs `forward`. It also
+    /// makes a state poisoned by a MuJoCo error usable again.
     pub fn reset(&mut self) -> Result<()> {
-        // SAFETY: as in `step`.
-        unsafe { ffi::mj_resetData(self.model.as_ptr(), self.as_mut_ptr()) };
+        // SAFETY: as in `step`; resetting is valid whatever state the data is in.
+        let rc = unsafe { handler::rmi_mj_resetData(self.model.as_ptr(), self.as_mut_ptr()) };
+        self.check("mj_resetData", rc)?;
+        self.poisoned = None;
         self.sync_warnings();
         self.forward()
     }
@@ -218,8 +247,12 @@ impl Data {
                 key.0
             )));
         }
-        // SAFETY: as in `step`; the key index was checked above.
-        unsafe { ffi::mj_resetDataKeyframe(self.model.as_ptr(), self.as_mut_ptr(), key.0 as i32) };
+        // SAFETY: as in `reset`; the key index was checked above.
+        let rc = unsafe {
+            handler::rmi_mj_resetDataKeyframe(self.model.as_ptr(), self.as_mut_ptr(), key.0 as i32)
+        };
+        self.check("mj_resetDataKeyframe", rc)?;
+        self.poisoned = None;
         self.sync_warnings();
         self.forward()
     }
@@ -327,28 +360,34 @@ impl Data {
                 self.raw().ncon
             )));
         }
+        self.usable()?;
         let mut f = [0.0; 6];
         // SAFETY: index checked; `f` has the 6 entries MuJoCo writes.
-        unsafe {
-            ffi::mj_contactForce(
+        let rc = unsafe {
+            handler::rmi_mj_contactForce(
                 self.model.as_ptr(),
                 self.ptr.as_ptr(),
                 i as i32,
                 f.as_mut_ptr(),
             )
         };
+        handler::guarded(rc).map_err(|message| Error::Mujoco {
+            call: "mj_contactForce",
+            message,
+        })?;
         Ok(f)
     }
 
     /// Translational and rotational Jacobians (3 x nv each) of a site (`mj_jacSite`).
-    pub fn jac_site(&mut self, s: SiteId) -> (DMatrix<f64>, DMatrix<f64>) {
+    pub fn jac_site(&mut self, s: SiteId) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+        self.usable()?;
         let nv = self.model.nv();
         let mut jp = vec![0.0; 3 * nv];
         let mut jr = vec![0.0; 3 * nv];
         // SAFETY: buffers hold 3*nv values as MuJoCo requires; the site id is typed and
         // came from this model.
-        unsafe {
-            ffi::mj_jacSite(
+        let rc = unsafe {
+            handler::rmi_mj_jacSite(
                 self.model.as_ptr(),
                 self.ptr.as_ptr(),
                 jp.as_mut_ptr(),
@@ -356,20 +395,22 @@ impl Data {
                 s.0 as i32,
             )
         };
-        (
+        self.check("mj_jacSite", rc)?;
+        Ok((
             DMatrix::from_row_slice(3, nv, &jp),
             DMatrix::from_row_slice(3, nv, &jr),
-        )
+        ))
     }
 
     /// Translational and rotational Jacobians (3 x nv each) of a body's origin (`mj_jacBody`).
-    pub fn jac_body(&mut self, b: BodyId) -> (DMatrix<f64>, DMatrix<f64>) {
+    pub fn jac_body(&mut self, b: BodyId) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+        self.usable()?;
         let nv = self.model.nv();
         let mut jp = vec![0.0; 3 * nv];
         let mut jr = vec![0.0; 3 * nv];
         // SAFETY: as in `jac_site`.
-        unsafe {
-            ffi::mj_jacBody(
+        let rc = unsafe {
+            handler::rmi_mj_jacBody(
                 self.model.as_ptr(),
                 self.ptr.as_ptr(),
                 jp.as_mut_ptr(),
@@ -377,10 +418,11 @@ impl Data {
                 b.0 as i32,
             )
         };
-        (
+        self.check("mj_jacBody", rc)?;
+        Ok((
             DMatrix::from_row_slice(3, nv, &jp),
             DMatrix::from_row_slice(3, nv, &jr),
-        )
+        ))
     }
 
     /// A copy of the full integration state.

@@ -10,7 +10,8 @@ mod handler;
 mod model;
 
 pub use data::{Contact, Data, SimState};
-pub(crate) use handler::{install as install_handlers, take_error};
+pub(crate) use handler::{guarded, install as install_handlers};
+pub(crate) use handler::{rmi_mjr_frame, rmi_mjr_setup};
 pub use model::{ActuatorId, BodyId, CameraId, GeomId, JointId, KeyId, Model, SiteId};
 
 /// `Result` with this module's [`Error`].
@@ -102,6 +103,10 @@ pub enum Error {
     /// MuJoCo raised an error inside a call.
     #[error("MuJoCo error in {call}: {message}")]
     Mujoco { call: &'static str, message: String },
+    /// A state whose earlier MuJoCo call raised an error: MuJoCo left the call's bookkeeping
+    /// (its scratch stack, partial results) as it was, so the state is unusable until reset.
+    #[error("the simulation state is unusable after MuJoCo's error in {call} ({message}): reset it (Data::reset, or the environment's reset) before stepping it again")]
+    Poisoned { call: &'static str, message: String },
     /// The simulation diverged or overflowed a buffer; MuJoCo reset the state.
     #[error("simulation unstable at t = {time:.4} s: MuJoCo warning {warning:?} (info {info}); the state was reset: lower the time step, gains or velocities, or restart the episode")]
     Unstable {

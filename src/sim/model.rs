@@ -144,16 +144,25 @@ impl Model {
 
     fn load(source_name: &str, cpath: &CStr, vfs: *const ffi::mjVFS) -> Result<Self> {
         let mut err = vec![0 as c_char; ERR_LEN];
-        // SAFETY: `cpath` is NUL-terminated, `vfs` is null or a valid VFS, and `err` has
-        // ERR_LEN bytes as we tell MuJoCo.
-        let ptr =
-            unsafe { ffi::mj_loadXML(cpath.as_ptr(), vfs, err.as_mut_ptr(), ERR_LEN as c_int) };
+        let mut ptr = std::ptr::null_mut();
+        // SAFETY: `cpath` is NUL-terminated, `vfs` is null or a valid VFS, `err` has
+        // ERR_LEN bytes as we tell MuJoCo; the guarded call writes the model (or null) to
+        // `ptr`, or returns an error code without it.
+        let rc = unsafe {
+            handler::rmi_mj_loadXML(
+                cpath.as_ptr(),
+                vfs,
+                err.as_mut_ptr(),
+                ERR_LEN as c_int,
+                &mut ptr,
+            )
+        };
         // SAFETY: MuJoCo NUL-terminates the buffer (it was zeroed, and MuJoCo truncates).
         let msg = unsafe { CStr::from_ptr(err.as_ptr()) }
             .to_string_lossy()
             .trim()
             .to_string();
-        let raised = handler::take_error();
+        let raised = handler::guarded(rc).err();
         match NonNull::new(ptr) {
             Some(ptr) => {
                 let model = Model { ptr };
