@@ -22,7 +22,7 @@ use crate::task::Task;
 /// Hand yaw of the primitive: the fingers close along world x (across the robot's
 /// reach), so a block lowered onto two side-by-side blocks (a pyramid) is not dragged
 /// sideways when the fingers open.
-const GRASP_YAW: f64 = std::f64::consts::FRAC_PI_2;
+use crate::robot::GRASP_YAW;
 
 /// Seconds the arm holds still at a reset (and before an expert's rest): the servos'
 /// residual motion after a move decays within it.

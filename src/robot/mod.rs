@@ -39,7 +39,7 @@ pub use kinematics::{
     hand_yaw, nearest_grasp_yaw, pose_distance, pose_error, site_pose, top_down, ArmJacobian, ArmQ,
     IkConfig, Kinematics,
 };
-pub use skills::{Held, SkillConfig};
+pub use skills::{Held, SkillConfig, GRASP_YAW};
 
 /// Errors of robot control.
 #[derive(Debug, thiserror::Error)]

@@ -6,6 +6,10 @@ use super::Error;
 use crate::sim::Data;
 use nalgebra::Vector3;
 
+/// The hand's yaw of every top-down grasp and release of the environment's primitive (rad):
+/// the fingers close along the world y axis.
+pub const GRASP_YAW: f64 = std::f64::consts::FRAC_PI_2;
+
 /// Heights and clearances of the pick and place skills.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SkillConfig {

@@ -152,6 +152,28 @@ impl Task {
         if spec.blocks.is_empty() {
             return Err(invalid("a task needs at least one block".into()).into());
         }
+        for b in &spec.blocks {
+            let numbers = b
+                .start
+                .iter()
+                .chain(&b.goal)
+                .copied()
+                .chain([b.size])
+                .chain(b.rgba.iter().flatten().map(|&c| c as f64));
+            if numbers.into_iter().any(|v| !v.is_finite()) {
+                return Err(invalid(format!(
+                    "block {:?} has a number that is not finite (NaN or infinite) in its start, goal, size or rgba",
+                    b.name
+                ))
+                .into());
+            }
+        }
+        if !(spec.proposition_threshold.is_finite() && spec.success_tolerance.is_finite()) {
+            return Err(invalid(
+                "proposition_threshold and success_tolerance must be finite numbers".into(),
+            )
+            .into());
+        }
         for (i, b) in spec.blocks.iter().enumerate() {
             if spec.blocks[..i].iter().any(|o| o.name == b.name) {
                 return Err(invalid(format!("two blocks are named {:?}", b.name)).into());
@@ -204,7 +226,84 @@ impl Task {
         };
         // The start scene must be valid (inside the workspace, no overlaps).
         crate::scene::workcell_xml(&task.scene(0, 0.0)?)?;
+        task.check_configurations()?;
+        task.check_reachable()?;
         Ok(task)
+    }
+
+    /// Every RM state's configuration (the blocks of its achieved sub-goals at their goals,
+    /// the others at their starts) is a valid scene: inside the workspace, no two blocks in
+    /// one place (a goal on another block's start would be a place into an occupied spot).
+    fn check_configurations(&self) -> crate::Result<()> {
+        let starts = self.scene(0, 0.0)?;
+        let start_pos: Vec<Vector3<f64>> =
+            starts.blocks.iter().map(|b| Vector3::from(b.pos)).collect();
+        for u in 0..self.achieved.len() {
+            let mut spec = starts.clone();
+            for (b, p) in spec
+                .blocks
+                .iter_mut()
+                .zip(self.configuration(StateId(u), &start_pos))
+            {
+                b.pos = [p.x, p.y, p.z];
+            }
+            spec.validate().map_err(|e| Error::Invalid {
+                task: self.spec.name.clone(),
+                message: format!(
+                    "the configuration with {} at their goals is not a valid scene: {e}",
+                    self.names_of(&self.achieved[u])
+                ),
+            })?;
+        }
+        Ok(())
+    }
+
+    fn names_of(&self, blocks: &[usize]) -> String {
+        if blocks.is_empty() {
+            return "no block".into();
+        }
+        blocks
+            .iter()
+            .map(|&i| self.spec.blocks[i].name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// The arm can grasp every block at its start and release it at its goal: the inverse
+    /// kinematics of the kinematic twin solves the top-down hand poses at each point and
+    /// at the skills' approach height above it, from the home pose.
+    fn check_reachable(&self) -> crate::Result<()> {
+        self.check_reachable_with(&crate::robot::IkConfig::default())
+    }
+
+    fn check_reachable_with(&self, ik: &crate::robot::IkConfig) -> crate::Result<()> {
+        use crate::robot::{top_down, ArmQ, Kinematics, SkillConfig, GRASP_YAW};
+        let mut kin = Kinematics::new()?;
+        let home = ArmQ::from(crate::scene::HOME_ARM_QPOS);
+        let above = Vector3::new(0.0, 0.0, SkillConfig::default().approach_height);
+        let starts = self.scene(0, 0.0)?;
+        for (b, s) in self.spec.blocks.iter().zip(&starts.blocks) {
+            for (what, p) in [
+                ("start", Vector3::from(s.pos)),
+                ("goal", Vector3::from(b.goal)),
+            ] {
+                for target in [p, p + above] {
+                    if let Err(e) = kin.solve(&top_down(target, GRASP_YAW), &home, ik) {
+                        return Err(Error::Invalid {
+                            task: self.spec.name.clone(),
+                            message: format!(
+                                "the arm cannot reach block {:?}'s {what} ({:.3}, {:.3}, {:.3}) with the hand pointing down: {e}; move it closer to the robot base (the workspace is x {:.2}..{:.2}, y {:.2}..{:.2} m)",
+                                b.name, p.x, p.y, p.z,
+                                crate::scene::WORKSPACE_MIN[0], crate::scene::WORKSPACE_MAX[0],
+                                crate::scene::WORKSPACE_MIN[1], crate::scene::WORKSPACE_MAX[1],
+                            ),
+                        }
+                        .into());
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The ground-truth reward machine.
@@ -282,6 +381,15 @@ impl Task {
                 }
             })
             .collect();
+        if jitter > 0.0 {
+            // A jittered layout is checked as the task's own is (workspace, overlaps).
+            spec.validate().map_err(|e| Error::Invalid {
+                task: self.spec.name.clone(),
+                message: format!(
+                    "the start layout jittered by up to {jitter} m with seed {seed} is not valid: {e}; space the blocks further apart or lower the jitter"
+                ),
+            })?;
+        }
         Ok(spec)
     }
 
@@ -429,6 +537,80 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("place3"));
+    }
+
+    /// A two-block task file with `red`'s goal replaced.
+    fn with_red_goal(goal: &str) -> String {
+        format!(
+            "name = 'T'\n[[blocks]]\nname = 'red'\nstart = [0.62, 0.10]\ngoal = {goal}\n\
+             [[blocks]]\nname = 'green'\nstart = [0.62, -0.10]\ngoal = [0.40, 0.10, 0.025]\n"
+        )
+    }
+
+    #[test]
+    fn task_files_with_impossible_goals_are_refused() {
+        // The control: the same file with a reachable goal loads.
+        Task::from_toml("t", &with_red_goal("[0.40, -0.10, 0.025]"), "t.toml").unwrap();
+        let err = |goal: &str| {
+            Task::from_toml("t", &with_red_goal(goal), "t.toml")
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err("[nan, -0.10, 0.025]");
+        assert!(e.contains("not finite") && e.contains("red"), "{e}");
+        let e = err("[inf, -0.10, 0.025]");
+        assert!(e.contains("not finite"), "{e}");
+        // 3 m away: outside the workspace.
+        let e = err("[3.0, -0.10, 0.025]");
+        assert!(e.contains("workspace") && e.contains("red"), "{e}");
+        // On green's start: the configuration with red placed has two blocks in one spot.
+        let e = err("[0.62, -0.10, 0.025]");
+        assert!(
+            e.contains("overlap") && e.contains("red at their goals"),
+            "{e}"
+        );
+        // High above the table, inside the workspace's footprint, but out of the arm's reach
+        // (and above the workspace top).
+        let e = err("[0.40, -0.10, 0.29]");
+        assert!(e.contains("red"), "{e}");
+    }
+
+    #[test]
+    fn goals_the_arm_cannot_reach_are_refused_by_the_inverse_kinematics() {
+        // Every point of today's workspace is within the arm's reach (its corners at the
+        // workspace top plus the approach height solve), so the check guards task files
+        // against the IK itself: with a solver allowed a single iteration nothing is
+        // reachable, and the refusal names the block and the point.
+        let t = Task::load("stack2").unwrap();
+        t.check_reachable_with(&crate::robot::IkConfig::default())
+            .unwrap();
+        let hobbled = crate::robot::IkConfig {
+            max_iterations: 1,
+            ..Default::default()
+        };
+        let e = t.check_reachable_with(&hobbled).unwrap_err().to_string();
+        assert!(
+            e.contains("cannot reach block") && e.contains("start"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn jittered_layouts_are_checked_for_overlap() {
+        // Two blocks 5 cm apart (touching is 5 cm): any jitter can make them overlap.
+        let text = "name = 'T'\n[[blocks]]\nname = 'red'\nstart = [0.5, 0.025]\ngoal = [0.40, -0.10, 0.025]\n\
+                    [[blocks]]\nname = 'green'\nstart = [0.5, -0.025]\ngoal = [0.40, 0.10, 0.025]\n";
+        let t = Task::from_toml("t", text, "t.toml").unwrap();
+        let bad = (0..20).find_map(|seed| t.scene(seed, 0.02).err());
+        let e = bad.expect("some seed makes them overlap").to_string();
+        assert!(e.contains("jittered") && e.contains("overlap"), "{e}");
+        // The built-in tasks' layouts stay valid under the largest jitter.
+        for id in Task::builtin_ids() {
+            let t = Task::load(id).unwrap();
+            for seed in 0..20 {
+                t.scene(seed, 0.02).unwrap();
+            }
+        }
     }
 
     #[test]
