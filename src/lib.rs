@@ -13,6 +13,7 @@ pub mod cli;
 pub mod demo;
 pub mod env;
 pub mod error;
+pub mod experiment;
 pub mod infer;
 pub mod nn;
 #[cfg(feature = "python")]

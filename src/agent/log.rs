@@ -1,4 +1,4 @@
-//! Training logs: `eval.csv` (one row per greedy evaluation), `train.csv` (one row per training episode), and learning curves drawn with plotters (mean ± std over runs, the paper's Fig. 4 layout).
+//! Training logs: `eval.csv` (one row per greedy evaluation), `train.csv` (one row per training episode), and learning curves drawn with plotters (mean ± std over runs, the paper's Fig. 4 layout, one column per task).
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -231,6 +231,20 @@ fn mean_std(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Curve {
 /// Draws total reward (top) and placement error (bottom) against episode: for each series
 /// (an agent), the mean over its runs with a ± std band.
 pub fn plot_curves(path: &Path, title: &str, series: &[(String, Vec<Vec<EvalRow>>)]) -> Result<()> {
+    let names: Vec<String> = series.iter().map(|(n, _)| n.clone()).collect();
+    plot_grid(path, title, &names, &[(String::new(), series.to_vec())])
+}
+
+/// The paper's Fig. 4 layout: one column per `(title, series)` entry of `columns` (a task),
+/// total reward per evaluation on top and placement error below, each series (an agent) as
+/// its mean over runs with a ± std band. A series' colour is its name's place in `colour_order`,
+/// so an agent has the same colour in every column.
+pub fn plot_grid(
+    path: &Path,
+    title: &str,
+    colour_order: &[String],
+    columns: &[(String, Vec<(String, Vec<Vec<EvalRow>>)>)],
+) -> Result<()> {
     let err = |e: String| Error::Usage(format!("drawing {}: {e}", path.display()));
     let colours = [
         RGBColor(31, 119, 180),
@@ -238,83 +252,94 @@ pub fn plot_curves(path: &Path, title: &str, series: &[(String, Vec<Vec<EvalRow>
         RGBColor(44, 160, 44),
         RGBColor(214, 39, 40),
     ];
-    let root = BitMapBackend::new(path, (640, 720)).into_drawing_area();
+    let ncol = columns.len().max(1);
+    let width = if ncol == 1 { 640 } else { 480 * ncol as u32 };
+    let root = BitMapBackend::new(path, (width, 720)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let root = root
         .titled(title, ("sans-serif", 22))
         .map_err(|e| err(e.to_string()))?;
-    let panels = root.split_evenly((2, 1));
-    let max_ep = series
-        .iter()
-        .flat_map(|(_, runs)| runs.iter().flatten().map(|r| r.episode))
-        .max()
-        .unwrap_or(1)
-        .max(1) as f64;
+    let cells = root.split_evenly((2, ncol));
     type Pick = fn(&EvalRow) -> f64;
     let metrics: [(&str, Pick); 2] = [
         ("total reward", |r| r.total_reward),
         ("placement error (m)", |r| r.placement_error),
     ];
-    for (panel, (label, value)) in panels.iter().zip(metrics) {
-        let curves: Vec<(usize, Curve)> = series
+    for (c, (col_title, series)) in columns.iter().enumerate() {
+        let max_ep = series
             .iter()
-            .enumerate()
-            .map(|(i, (_, runs))| (i, mean_std(runs, value)))
-            .collect();
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for (_, c) in &curves {
-            for &(_, m, s) in c {
-                lo = lo.min(m - s);
-                hi = hi.max(m + s);
-            }
-        }
-        if !lo.is_finite() {
-            (lo, hi) = (0.0, 1.0);
-        }
-        if hi - lo < 1e-6 {
-            hi = lo + 1.0;
-        }
-        let pad = 0.05 * (hi - lo);
-        let mut chart = ChartBuilder::on(panel)
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(56)
-            .build_cartesian_2d(0f64..max_ep, (lo - pad)..(hi + pad))
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("episode")
-            .y_desc(label)
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
-        for (i, c) in curves {
-            let col = colours[i % colours.len()];
-            let band: Vec<(f64, f64)> = c
+            .flat_map(|(_, runs)| runs.iter().flatten().map(|r| r.episode))
+            .max()
+            .unwrap_or(1)
+            .max(1) as f64;
+        for (m, (label, value)) in metrics.into_iter().enumerate() {
+            let panel = &cells[m * ncol + c];
+            let curves: Vec<(usize, Curve)> = series
                 .iter()
-                .map(|&(x, m, s)| (x, m + s))
-                .chain(c.iter().rev().map(|&(x, m, s)| (x, m - s)))
+                .enumerate()
+                .map(|(i, (_, runs))| (i, mean_std(runs, value)))
                 .collect();
-            chart
-                .draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for (_, c) in &curves {
+                for &(_, m, s) in c {
+                    lo = lo.min(m - s);
+                    hi = hi.max(m + s);
+                }
+            }
+            if !lo.is_finite() {
+                (lo, hi) = (0.0, 1.0);
+            }
+            if hi - lo < 1e-6 {
+                hi = lo + 1.0;
+            }
+            let pad = 0.05 * (hi - lo);
+            let mut builder = ChartBuilder::on(panel);
+            builder
+                .margin(12)
+                .x_label_area_size(36)
+                .y_label_area_size(56);
+            if m == 0 && !col_title.is_empty() {
+                builder.caption(col_title, ("sans-serif", 18));
+            }
+            let mut chart = builder
+                .build_cartesian_2d(0f64..max_ep, (lo - pad)..(hi + pad))
                 .map_err(|e| err(e.to_string()))?;
-            let name = series[i].0.clone();
             chart
-                .draw_series(LineSeries::new(
-                    c.iter().map(|&(x, m, _)| (x, m)),
-                    col.stroke_width(2),
-                ))
-                .map_err(|e| err(e.to_string()))?
-                .label(format!("{name} ({} runs)", series[i].1.len()))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2))
-                });
+                .configure_mesh()
+                .x_desc("episode")
+                .y_desc(label)
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+            for (i, c) in curves {
+                let name = series[i].0.clone();
+                let k = colour_order.iter().position(|n| *n == name).unwrap_or(i);
+                let col = colours[k % colours.len()];
+                let band: Vec<(f64, f64)> = c
+                    .iter()
+                    .map(|&(x, m, s)| (x, m + s))
+                    .chain(c.iter().rev().map(|&(x, m, s)| (x, m - s)))
+                    .collect();
+                chart
+                    .draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))
+                    .map_err(|e| err(e.to_string()))?;
+                chart
+                    .draw_series(LineSeries::new(
+                        c.iter().map(|&(x, m, _)| (x, m)),
+                        col.stroke_width(2),
+                    ))
+                    .map_err(|e| err(e.to_string()))?
+                    .label(format!("{name} ({} runs)", series[i].1.len()))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
     }
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())

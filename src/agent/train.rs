@@ -86,6 +86,30 @@ pub struct DqrmConfig {
     pub threads: usize,
 }
 
+impl DqrmConfig {
+    /// Checks the settings that need no file (the schedule, batch, intervals, gamma, learning
+    /// rate, backbone name): what `Dqrm::new` checks first, and `rmi experiment` before
+    /// anything of its grid runs.
+    pub fn check(&self) -> Result<(EpsilonSchedule, BackboneKind)> {
+        let schedule = EpsilonSchedule::new(self.epsilon_start, self.epsilon_end, self.episodes)?;
+        if self.batch == 0 {
+            return Err(Error::Usage("--batch must be at least 1".into()));
+        }
+        if self.eval_every == 0 || self.checkpoint_every == 0 || self.target_sync == 0 {
+            return Err(Error::Usage(
+                "--eval-every, --checkpoint-every and --target-sync must be at least 1".into(),
+            ));
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0 && self.lr > 0.0 && self.lr.is_finite()) {
+            return Err(Error::Usage(format!(
+                "gamma {} must be in (0, 1] and the learning rate {} positive",
+                self.gamma, self.lr
+            )));
+        }
+        Ok((schedule, BackboneKind::parse(&self.backbone)?))
+    }
+}
+
 impl Default for DqrmConfig {
     fn default() -> Self {
         DqrmConfig {
@@ -293,22 +317,7 @@ impl Dqrm {
     /// networks, and with `resume` continues from `out`'s checkpoint.
     pub fn new(cfg: DqrmConfig, out: &Path, resume: bool) -> Result<Self> {
         let task = Task::load(&cfg.task)?;
-        let schedule = EpsilonSchedule::new(cfg.epsilon_start, cfg.epsilon_end, cfg.episodes)?;
-        if cfg.batch == 0 {
-            return Err(Error::Usage("--batch must be at least 1".into()));
-        }
-        if cfg.eval_every == 0 || cfg.checkpoint_every == 0 || cfg.target_sync == 0 {
-            return Err(Error::Usage(
-                "--eval-every, --checkpoint-every and --target-sync must be at least 1".into(),
-            ));
-        }
-        if !(cfg.gamma > 0.0 && cfg.gamma <= 1.0 && cfg.lr > 0.0 && cfg.lr.is_finite()) {
-            return Err(Error::Usage(format!(
-                "gamma {} must be in (0, 1] and the learning rate {} positive",
-                cfg.gamma, cfg.lr
-            )));
-        }
-        let backbone = BackboneKind::parse(&cfg.backbone)?;
+        let (schedule, backbone) = cfg.check()?;
         let weights = match (&cfg.weights, cfg.random_weights) {
             (Some(w), false) => Some(w.clone()),
             (None, false) => Some(backbone.default_weights().ok_or_else(|| {

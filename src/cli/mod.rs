@@ -9,12 +9,13 @@ mod bench_train;
 mod classify;
 pub mod compare;
 mod demos;
+mod experiment;
 pub mod infer;
 mod plot;
 mod render;
 mod run;
 mod task;
-mod train;
+pub mod train;
 
 /// rmi: reward machines inferred from robot demonstrations.
 #[derive(Debug, Parser)]
@@ -46,6 +47,9 @@ enum Command {
     Train(train::Args),
     /// Learning curves of several runs (mean ± std per agent), the paper's Fig. 4 layout.
     Plot(plot::Args),
+    /// The paper's experiment: every task x agent x seed trained (locally or on Ray), its
+    /// Fig. 4 figure and summary table.
+    Experiment(experiment::Args),
 }
 
 /// Entry point of the `rmi` binary: runs the subcommand, prints errors with their causes.
@@ -57,6 +61,7 @@ pub fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    crate::experiment::die_with_parent_if_asked();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(a) => render::run(a),
@@ -69,6 +74,7 @@ pub fn main() -> ExitCode {
         Command::Compare(a) => compare::run(a),
         Command::Train(a) => train::run(a),
         Command::Plot(a) => plot::run(a),
+        Command::Experiment(a) => experiment::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -150,3 +150,25 @@ pub fn run(a: Args) -> Result<()> {
     println!("wrote {}", a.out.display());
     Ok(())
 }
+
+/// The configuration `rmi train` runs with for these command-line words (everything after
+/// `rmi train`), or clap's own message for words it does not take: how `rmi experiment`
+/// checks the training flags it passes through before anything of its grid runs.
+pub fn config_from_words(words: &[String]) -> Result<DqrmConfig> {
+    use clap::Parser;
+    #[derive(Debug, Parser)]
+    #[command(name = "rmi train", no_binary_name = true)]
+    struct Words {
+        #[command(flatten)]
+        args: Args,
+    }
+    let w = Words::try_parse_from(words).map_err(|e| {
+        let text = e.render().to_string();
+        let first = text.lines().next().unwrap_or("").trim();
+        crate::Error::Usage(format!(
+            "{} (see rmi train --help)",
+            first.strip_prefix("error: ").unwrap_or(first)
+        ))
+    })?;
+    Ok(w.args.config())
+}
