@@ -41,6 +41,13 @@ if [ ! -f "$PY_STAMP" ]; then
   touch "$PY_STAMP"
 fi
 
+# --- Ray (rmi experiment --ray: the grid's runs as Ray tasks; every node of a cluster needs it) ---
+RAY_VERSION="2.55.1"   # keep in step with src/experiment/ray.rs (RAY_VERSION)
+if ! "$VENV/bin/python" -c "import ray, sys; sys.exit(ray.__version__ != '$RAY_VERSION')" 2>/dev/null; then
+  log "installing ray==$RAY_VERSION into $VENV"
+  "$VENV/bin/pip" install -q "ray==$RAY_VERSION"
+fi
+
 # --- ONNX Runtime (inference C library, from the PyPI wheel) ----------------
 ORT_VERSION="${RMI_ORT_VERSION:-1.24.3}"
 ORT_DIR="$CACHE/onnxruntime-$ORT_VERSION"

@@ -48,17 +48,21 @@ def has_checkpoint(run_dir):
 
 def begin_attempt(run_dir):
     """The Rust side's rule (``rmi::experiment::begin_attempt``): resume from a checkpoint,
-    else empty the folder; appends the attempt to ``attempts.log``. Returns (resume, attempt)."""
+    else empty the folder but for ``attempts.log``, which the attempt is appended to.
+    Returns (resume, attempt)."""
     resume = has_checkpoint(run_dir)
     log = os.path.join(run_dir, "attempts.log")
-    previous = 0
+    history = ""
     if os.path.isfile(log):
         with open(log) as f:
-            previous = sum(1 for _ in f)
+            history = f.read()
     if not resume and os.path.isdir(run_dir):
         shutil.rmtree(run_dir)
+        os.makedirs(run_dir)
+        with open(log, "w") as f:
+            f.write(history)  # the attempts' history stays
     os.makedirs(run_dir, exist_ok=True)
-    attempt = previous + 1
+    attempt = len(history.splitlines()) + 1
     with open(log, "a") as f:
         f.write(f"attempt {attempt}: ray on {socket.gethostname()} pid {os.getpid()} resume={str(resume).lower()}\n")
     return resume, attempt

@@ -144,21 +144,25 @@ pub fn has_checkpoint(dir: &Path) -> bool {
 
 /// Readies a run folder for an attempt: with a checkpoint, the attempt resumes (`true`);
 /// without one, whatever the folder holds is from an attempt killed before its first
-/// checkpoint (nothing finished) and goes. Appends the attempt to `attempts.log`.
+/// checkpoint (nothing finished) and goes, but for `attempts.log`, which the attempt is
+/// appended to.
 /// Returns (resume, attempt number).
 pub fn begin_attempt(run: &Run) -> Result<(bool, usize)> {
     let resume = has_checkpoint(&run.dir);
     let log = run.dir.join("attempts.log");
-    let previous = std::fs::read_to_string(&log)
-        .map(|t| t.lines().count())
-        .unwrap_or(0);
+    let history = std::fs::read_to_string(&log).unwrap_or_default();
     if !resume && run.dir.exists() {
         std::fs::remove_dir_all(&run.dir)
             .map_err(|e| Error::io(format!("emptying {}", run.dir.display()), e))?;
     }
     std::fs::create_dir_all(&run.dir)
         .map_err(|e| Error::io(format!("creating {}", run.dir.display()), e))?;
-    let attempt = previous + 1;
+    if !resume && !history.is_empty() {
+        // The attempts' history stays.
+        std::fs::write(&log, &history)
+            .map_err(|e| Error::io(format!("writing {}", log.display()), e))?;
+    }
+    let attempt = history.lines().count() + 1;
     let mut f = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
