@@ -230,10 +230,13 @@ fn mean_std(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Curve {
 
 /// Draws total reward (top) and placement error (bottom) against episode: for each series
 /// (an agent), the mean over its runs with a ± std band.
-pub fn plot_curves(path: &Path, title: &str, series: &[(String, Vec<Vec<EvalRow>>)]) -> Result<()> {
+pub fn plot_curves(path: &Path, title: &str, series: &[Series]) -> Result<()> {
     let names: Vec<String> = series.iter().map(|(n, _)| n.clone()).collect();
     plot_grid(path, title, &names, &[(String::new(), series.to_vec())])
 }
+
+/// A labelled set of runs (an agent's), each run its evaluations.
+pub type Series = (String, Vec<Vec<EvalRow>>);
 
 /// The paper's Fig. 4 layout: one column per `(title, series)` entry of `columns` (a task),
 /// total reward per evaluation on top and placement error below, each series (an agent) as
@@ -243,7 +246,7 @@ pub fn plot_grid(
     path: &Path,
     title: &str,
     colour_order: &[String],
-    columns: &[(String, Vec<(String, Vec<Vec<EvalRow>>)>)],
+    columns: &[(String, Vec<Series>)],
 ) -> Result<()> {
     let err = |e: String| Error::Usage(format!("drawing {}: {e}", path.display()));
     let colours = [

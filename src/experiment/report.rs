@@ -2,7 +2,7 @@
 use std::path::{Path, PathBuf};
 
 use super::{read_done, Agent, DONE};
-use crate::agent::log::{plot_grid, read_eval, EvalRow};
+use crate::agent::log::{plot_grid, read_eval, EvalRow, Series};
 use crate::task::Task;
 use crate::{Error, Result};
 
@@ -201,7 +201,7 @@ pub fn write_report(out: &Path) -> Result<Report> {
     let summary = out.join("summary.csv");
     crate::agent::log::write_atomic(&summary, text.as_bytes())?;
 
-    let columns: Vec<(String, Vec<(String, Vec<Vec<EvalRow>>)>)> = runs
+    let columns: Vec<(String, Vec<Series>)> = runs
         .iter()
         .map(|(task, agents)| {
             let title = Task::load(task).map_or(task.clone(), |t| t.spec.name.clone());
