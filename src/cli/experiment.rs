@@ -52,8 +52,8 @@ pub struct Args {
     pub max_retries: usize,
     /// Only redraw DIR/figure.png and DIR/summary.csv from the runs that have finished
     /// (`--report DIR`, or `--report --out DIR`).
-    #[arg(long, value_name = "DIR", num_args = 0..=1, default_missing_value = "")]
-    pub report: Option<PathBuf>,
+    #[arg(long, value_name = "DIR", num_args = 0..=1)]
+    pub report: Option<Option<PathBuf>>,
     /// Further `rmi train` flags for every run, after `--`.
     #[arg(last = true, value_name = "TRAIN_FLAGS")]
     pub train_flags: Vec<String>,
@@ -61,13 +61,9 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     if let Some(dir) = &a.report {
-        let dir = if dir.as_os_str().is_empty() {
-            a.out.clone().ok_or_else(|| {
-                Error::Usage("--report needs the experiment folder: --report DIR".into())
-            })?
-        } else {
-            dir.clone()
-        };
+        let dir = dir.clone().or_else(|| a.out.clone()).ok_or_else(|| {
+            Error::Usage("--report needs the experiment folder: --report DIR".into())
+        })?;
         let r = write_report(&dir)?;
         print_report(&r);
         return Ok(());
