@@ -9,6 +9,7 @@
 //! Manipulation* (the paper in `shared/paper`), and uses its names throughout.
 
 pub mod agent;
+pub mod atomic;
 pub mod cli;
 pub mod demo;
 pub mod env;

@@ -144,6 +144,9 @@ impl Checkpoint {
         let state = serde_json::to_string(&self.meta).expect("plain data");
         std::fs::write(tmp.join("state.json"), state)
             .map_err(|e| Error::io(format!("writing {}", tmp.join("state.json").display()), e))?;
+        // On disk before the renames: a crash after them never finds a checkpoint whose
+        // files are still in the page cache only.
+        crate::atomic::sync_tree(&tmp)?;
         let old = run.join("checkpoint.old");
         if dir.exists() {
             if old.exists() {
@@ -159,6 +162,7 @@ impl Checkpoint {
                 e,
             )
         })?;
+        crate::atomic::sync_dir(run)?;
         if old.exists() {
             std::fs::remove_dir_all(&old)
                 .map_err(|e| Error::io(format!("removing {}", old.display()), e))?;

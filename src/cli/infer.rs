@@ -134,8 +134,29 @@ pub fn run(args: Args) -> crate::Result<()> {
 /// Writes everything `rmi infer --out DIR` writes: the [`Inference`] (inference.json,
 /// rm.json, labeling.json, prototypes/) and rm.txt, rm.dot, rm.png (when Graphviz is
 /// installed), params.json (`requested`: the parameters as given, with the crop used) and
-/// report.txt.
+/// report.txt. The folder is written as `DIR.part` and renamed to `DIR` when complete, so
+/// an interrupted run never leaves a half-written folder under `DIR`, and a `DIR` from an
+/// earlier run stays whole until the new one replaces it.
 pub fn write_outputs(
+    out: &Path,
+    result: &InferenceResult,
+    inference: &Inference,
+    requested: &InferenceParams,
+) -> crate::Result<()> {
+    let name = out
+        .file_name()
+        .ok_or_else(|| crate::Error::Usage(format!("--out {} names no folder", out.display())))?;
+    let part = out.with_file_name(format!("{}.part", name.to_string_lossy()));
+    if part.exists() {
+        std::fs::remove_dir_all(&part).map_err(|e| {
+            crate::Error::io(format!("removing the unfinished {}", part.display()), e)
+        })?;
+    }
+    write_folder(&part, result, inference, requested)?;
+    crate::atomic::publish_dir(&part, out)
+}
+
+fn write_folder(
     out: &Path,
     result: &InferenceResult,
     inference: &Inference,
