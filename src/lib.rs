@@ -15,6 +15,7 @@ pub mod demo;
 pub mod env;
 pub mod error;
 pub mod experiment;
+pub mod frame_io;
 pub mod infer;
 pub mod nn;
 #[cfg(feature = "python")]

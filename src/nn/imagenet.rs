@@ -21,19 +21,12 @@ pub fn labels() -> Vec<&'static str> {
     LABELS.lines().collect()
 }
 
-/// Reads an image file (PNG) as RGB (H, W, 3).
+/// Reads a PNG or JPEG file as RGB (H, W, 3), as [`crate::frame_io::read_rgb`] converts it.
 pub fn load_image(path: &Path) -> Result<Array3<u8>> {
-    let img = image::open(path)
-        .map_err(|e| Error::Image {
-            path: path.to_path_buf(),
-            detail: format!("{e} (PNG files are supported)"),
-        })?
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw()).map_err(|e| {
+    crate::frame_io::read_rgb(path).map_err(|e| {
         Error::Image {
-            path: path.to_path_buf(),
-            detail: e.to_string(),
+            path: e.path,
+            detail: e.reason,
         }
         .into()
     })

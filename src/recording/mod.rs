@@ -510,20 +510,13 @@ fn check_sizes(
     Ok(())
 }
 
-/// Reads a PNG or JPEG file as an (H, W, 3) RGB array, rows top-down (grey and alpha
-/// images are converted).
+/// Reads a PNG or JPEG file as an (H, W, 3) RGB array, rows top-down, as
+/// [`crate::frame_io::read_rgb`] converts it (gray converted, transparency refused).
 pub fn read_image(path: &Path) -> crate::Result<Array3<u8>> {
-    let img = image::open(path)
-        .map_err(|e| Error::Image {
-            path: path.to_path_buf(),
-            reason: e.to_string(),
-        })?
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw()).map_err(|e| {
+    crate::frame_io::read_rgb(path).map_err(|e| {
         Error::Image {
-            path: path.to_path_buf(),
-            reason: format!("bad image buffer: {e}"),
+            path: e.path,
+            reason: e.reason,
         }
         .into()
     })
