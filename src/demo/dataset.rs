@@ -15,7 +15,7 @@
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array1, Array2, Array3};
-use ndarray_npy::{read_npy, write_npy};
+use ndarray_npy::write_npy;
 use serde::{Deserialize, Serialize};
 
 use super::expert::{run_order, SubgoalResult};
@@ -594,8 +594,7 @@ impl Demo {
         let n = meta.task_spec.blocks.len();
         let load3 = |name: &str| -> Result<Array3<f64>> {
             let p = dir.join(name);
-            read_npy(&p)
-                .map_err(|e| corrupt(&p, format!("cannot read as a float64 .npy array: {e}")))
+            read_npy_f64(&p).map_err(|e| corrupt(&p, e))
         };
         let poses = load3("poses.npy")?;
         if poses.dim() != (t, n, 7) {
@@ -605,8 +604,7 @@ impl Demo {
             ));
         }
         let rp = dir.join("robot.npy");
-        let robot: Array2<f64> = read_npy(&rp)
-            .map_err(|e| corrupt(&rp, format!("cannot read as a float64 .npy array: {e}")))?;
+        let robot: Array2<f64> = read_npy_f64(&rp).map_err(|e| corrupt(&rp, e))?;
         if robot.dim() != (t, 9) {
             return Err(corrupt(
                 &rp,
@@ -614,8 +612,7 @@ impl Demo {
             ));
         }
         let tp = dir.join("time.npy");
-        let time: Array1<f64> = read_npy(&tp)
-            .map_err(|e| corrupt(&tp, format!("cannot read as a float64 .npy array: {e}")))?;
+        let time: Array1<f64> = read_npy_f64(&tp).map_err(|e| corrupt(&tp, e))?;
         if time.len() != t {
             return Err(corrupt(
                 &tp,
@@ -729,4 +726,73 @@ impl Dataset {
             demos,
         })
     }
+}
+
+/// Reads a float64 `.npy` array, first checking that the size its header claims fits in the
+/// file: ndarray-npy allocates the claimed size before reading, so a corrupt header claiming
+/// 10^12 elements would abort the process on the allocation instead of being an error.
+fn read_npy_f64<D: ndarray::Dimension>(
+    path: &Path,
+) -> std::result::Result<ndarray::Array<f64, D>, String>
+where
+    ndarray::Array<f64, D>: ndarray_npy::ReadNpyExt,
+{
+    let bad = |e: String| format!("cannot read as a float64 .npy array: {e}");
+    let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    let claimed = npy_claimed_elements(&bytes).map_err(bad)?;
+    let payload = bytes
+        .len()
+        .saturating_sub(npy_header_len(&bytes).map_err(bad)?);
+    if claimed.checked_mul(8).is_none_or(|b| b > payload) {
+        return Err(bad(format!(
+            "its header claims {claimed} elements, more than the {payload} bytes after it hold"
+        )));
+    }
+    <ndarray::Array<f64, D> as ndarray_npy::ReadNpyExt>::read_npy(std::io::Cursor::new(bytes))
+        .map_err(|e| bad(e.to_string()))
+}
+
+/// Length of a `.npy` file's preamble and header (format versions 1 to 3).
+fn npy_header_len(b: &[u8]) -> std::result::Result<usize, String> {
+    if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
+        return Err("not a .npy file (no magic string)".into());
+    }
+    let (len, start) = match b[6] {
+        1 => (u16::from_le_bytes([b[8], b[9]]) as usize, 10),
+        2 | 3 if b.len() >= 12 => (
+            u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize,
+            12usize,
+        ),
+        v => return Err(format!("unknown .npy format version {v}")),
+    };
+    start
+        .checked_add(len)
+        .filter(|&e| e <= b.len())
+        .ok_or_else(|| "the .npy header is truncated".to_string())
+}
+
+/// The element count of the shape in a `.npy` header (`'shape': (a, b, ...)`).
+fn npy_claimed_elements(b: &[u8]) -> std::result::Result<usize, String> {
+    let end = npy_header_len(b)?;
+    let preamble = if b[6] == 1 { 10 } else { 12 };
+    let header =
+        std::str::from_utf8(&b[preamble..end]).map_err(|_| "the .npy header is not text")?;
+    let start = header
+        .find("'shape':")
+        .ok_or("the .npy header has no shape")?;
+    let rest = &header[start + "'shape':".len()..];
+    let open = rest.find('(').ok_or("the .npy shape is not a tuple")?;
+    let close = rest.find(')').ok_or("the .npy shape is not a tuple")?;
+    if close < open {
+        return Err("the .npy shape is not a tuple".into());
+    }
+    rest[open + 1..close]
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .try_fold(1usize, |acc, d| {
+            let d: usize = d.parse().map_err(|_| format!("bad .npy dimension {d:?}"))?;
+            acc.checked_mul(d)
+                .ok_or_else(|| "the .npy shape overflows".to_string())
+        })
 }

@@ -541,18 +541,41 @@ fn state_dict_entries(top: Val) -> std::result::Result<Vec<(String, TensorRef)>,
 
 /// Gathers a strided tensor into contiguous row-major f32 values.
 fn materialize(t: &TensorRef, storage: &[u8]) -> std::result::Result<ParamValue, String> {
-    let n: usize = t.size.iter().product();
     let es = t.elem.size();
     if t.size.len() != t.stride.len() {
         return Err("size and stride ranks differ".into());
     }
-    let max_index = t.offset
-        + t.size
-            .iter()
-            .zip(&t.stride)
-            .map(|(s, st)| s.saturating_sub(1) * st)
-            .sum::<usize>();
-    if n > 0 && (max_index + 1) * es > storage.len() {
+    // Sizes come from the file: checked arithmetic, and no tensor larger than its storage,
+    // so a header claiming 10^12 elements is refused before anything is allocated.
+    let too_big = || {
+        format!(
+            "tensor of size {:?} and stride {:?} overflows",
+            t.size, t.stride
+        )
+    };
+    let n = t
+        .size
+        .iter()
+        .try_fold(1usize, |a, &s| a.checked_mul(s))
+        .ok_or_else(too_big)?;
+    if n > storage.len() / es {
+        return Err(format!(
+            "tensor of {n} elements ({:?}) is larger than its storage of {} elements",
+            t.size,
+            storage.len() / es
+        ));
+    }
+    let mut max_index = t.offset;
+    for (s, st) in t.size.iter().zip(&t.stride) {
+        let reach = s.saturating_sub(1).checked_mul(*st).ok_or_else(too_big)?;
+        max_index = max_index.checked_add(reach).ok_or_else(too_big)?;
+    }
+    if n > 0
+        && max_index
+            .checked_add(1)
+            .and_then(|m| m.checked_mul(es))
+            .is_none_or(|b| b > storage.len())
+    {
         return Err(format!(
             "tensor reaches element {max_index} of a storage of {} elements",
             storage.len() / es

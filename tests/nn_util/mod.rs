@@ -76,3 +76,54 @@ pub fn q_loss_and_grads(
         .collect();
     (loss, grads)
 }
+
+/// Writes a zip-format checkpoint the way torch.save does (data.pkl with persistent storage
+/// ids, one file per storage), without torch: fake `torch` modules make pickle emit torch's
+/// globals. Tensor "t" has `size` and `stride` (Python tuples) over a storage of 7 floats,
+/// from offset 1 (`(3, 2)`, `(1, 3)`: the transpose of a 2x3 block).
+pub fn write_zip_checkpoint(path: &std::path::Path, size: &str, stride: &str) {
+    let script = r#"
+import sys, types, pickle, zipfile, struct, collections
+torch = types.ModuleType("torch"); utils = types.ModuleType("torch._utils")
+sys.modules["torch"] = torch; sys.modules["torch._utils"] = utils
+class FloatStorage: pass
+class LongStorage: pass
+FloatStorage.__module__ = "torch"; LongStorage.__module__ = "torch"
+torch.FloatStorage = FloatStorage; torch.LongStorage = LongStorage
+def _rebuild_tensor_v2(*a): pass
+_rebuild_tensor_v2.__module__ = "torch._utils"; utils._rebuild_tensor_v2 = _rebuild_tensor_v2
+torch._utils = utils
+class Storage:
+    def __init__(s, key, cls, n): s.key, s.cls, s.n = key, cls, n
+class T:
+    def __init__(s, st, off, size, stride): s.a = (st, off, size, stride, False, collections.OrderedDict())
+    def __reduce__(s): return (_rebuild_tensor_v2, s.a)
+class P(pickle.Pickler):
+    def persistent_id(s, o):
+        return ("storage", o.cls, o.key, "cpu", o.n) if isinstance(o, Storage) else None
+s0 = Storage("0", FloatStorage, 7); s1 = Storage("1", LongStorage, 1)
+sd = collections.OrderedDict()
+sd["t"] = T(s0, 1, SIZE, STRIDE)          # (3, 2), (1, 3): the transpose of the 2x3 block at element 1
+sd["v"] = T(s0, 0, (4,), (1,))
+sd["bn.num_batches_tracked"] = T(s1, 0, (), ())
+import io
+buf = io.BytesIO(); P(buf, protocol=2).dump({"state_dict": sd}); 
+with zipfile.ZipFile(sys.argv[1], "w") as z:
+    z.writestr("archive/data.pkl", buf.getvalue())
+    z.writestr("archive/data/0", struct.pack("<7f", 0, 1, 2, 3, 4, 5, 6))
+    z.writestr("archive/data/1", struct.pack("<q", 42))
+    z.writestr("archive/version", "3\n")
+"#;
+    let script = script.replace("SIZE", size).replace("STRIDE", stride);
+    let out = std::process::Command::new(python())
+        .arg("-c")
+        .arg(&script)
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
