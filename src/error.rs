@@ -21,6 +21,10 @@ pub enum Error {
     Task(#[from] crate::task::Error),
     #[error(transparent)]
     Recording(#[from] crate::recording::Error),
+    #[error(transparent)]
+    Env(#[from] crate::env::Error),
+    #[error(transparent)]
+    Demo(#[from] crate::demo::DatasetError),
     #[error("{context}: {source}")]
     Io {
         context: String,

@@ -10,9 +10,10 @@
 //!   caller holds ever aliases the simulator;
 //! - `info` is the [`Info`](crate::env::Info) struct through serde, as plain dicts, lists
 //!   and numbers;
-//! - every [`crate::Error`] becomes a Python exception carrying its message (`ValueError`
-//!   for bad input such as an action outside the action space, `rmi_gym.RmiError`
-//!   otherwise), and a panic inside the environment is caught here and raised as
+//! - every [`crate::Error`] becomes a Python exception carrying its message: `OSError`
+//!   for I/O, `ValueError` for bad input such as an action outside the action space,
+//!   `rmi_gym.MujocoError` and `rmi_gym.UnstableSimulation` for the simulator,
+//!   `rmi_gym.RmiError` (their base class) otherwise; and a panic inside the environment is caught here and raised as
 //!   `RmiError` rather than unwinding into the interpreter.
 //!
 //! Threads: the environment (MuJoCo model and data, the renderer with its own GL
@@ -28,7 +29,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList, PyTuple};
 use pyo3::IntoPyObjectExt;
@@ -40,6 +41,20 @@ pyo3::create_exception!(
     RmiError,
     PyRuntimeError,
     "An error of the rmi environment (simulation, rendering, task); the message says what and where."
+);
+
+pyo3::create_exception!(
+    _rmi,
+    MujocoError,
+    RmiError,
+    "MuJoCo or its renderer raised an error inside a call (the state is unusable until reset)."
+);
+
+pyo3::create_exception!(
+    _rmi,
+    UnstableSimulation,
+    RmiError,
+    "The simulation diverged (a MuJoCo physics warning); MuJoCo reset the state: restart the episode."
 );
 
 /// The environment registered as `id`, with its time limit.
@@ -64,11 +79,19 @@ fn message(e: &dyn std::error::Error) -> String {
     msg
 }
 
-/// The Python exception for an rmi error.
+/// The Python exception for an rmi error: `OSError` for I/O, `ValueError` for bad
+/// arguments (actions, ids, settings, task files), `MujocoError` and `UnstableSimulation`
+/// for the simulator, `RmiError` (their base) for the rest.
 fn to_py_err(e: crate::Error) -> PyErr {
-    match e {
-        crate::Error::Usage(msg) => PyValueError::new_err(msg),
-        other => RmiError::new_err(message(&other)),
+    use crate::Error as E;
+    let msg = message(&e);
+    match &e {
+        E::Io { .. } => PyOSError::new_err(msg),
+        E::Usage(_) | E::Env(_) | E::Task(_) | E::Scene(_) => PyValueError::new_err(msg),
+        E::Demo(crate::demo::DatasetError::InvalidSetting(_)) => PyValueError::new_err(msg),
+        E::Sim(crate::sim::Error::Unstable { .. }) => UnstableSimulation::new_err(msg),
+        E::Sim(_) | E::Render(_) => MujocoError::new_err(msg),
+        _ => RmiError::new_err(msg),
     }
 }
 
@@ -371,5 +394,10 @@ fn rmi_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEnv>()?;
     m.add_function(wrap_pyfunction!(ids, m)?)?;
     m.add("RmiError", m.py().get_type::<RmiError>())?;
+    m.add("MujocoError", m.py().get_type::<MujocoError>())?;
+    m.add(
+        "UnstableSimulation",
+        m.py().get_type::<UnstableSimulation>(),
+    )?;
     Ok(())
 }

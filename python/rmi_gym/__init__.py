@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import gymnasium
 
-from rmi_gym._rmi import RmiError, ids
+from rmi_gym._rmi import MujocoError, RmiError, UnstableSimulation, ids
 from rmi_gym.env import RmiEnv
 
-__all__ = ["RmiEnv", "RmiError", "ids", "register_envs"]
+__all__ = ["MujocoError", "RmiEnv", "RmiError", "UnstableSimulation", "ids", "register_envs"]
 
 
 def register_envs() -> list[str]:

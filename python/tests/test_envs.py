@@ -305,3 +305,19 @@ def test_reset_option_jitter_moves_the_layout_reproducibly():
     with pytest.raises(ValueError, match="jitter"):
         env.reset(seed=5, options={"jitter": 0.5})
     env.close()
+
+
+def test_exception_classes_tell_bad_input_from_simulator_failures():
+    # Bad input is ValueError (above); the simulator's failures have their own classes under
+    # RmiError, and I/O failures are OSError.
+    assert issubclass(rmi_gym.MujocoError, rmi_gym.RmiError)
+    assert issubclass(rmi_gym.UnstableSimulation, rmi_gym.RmiError)
+    assert issubclass(rmi_gym.RmiError, RuntimeError)
+    assert not issubclass(rmi_gym.RmiError, ValueError)
+    with pytest.raises(ValueError, match="call reset"):
+        env = rmi_gym.RmiEnv("rmi/Stack2-v0")
+        env.reset(seed=0)
+        u = env.unwrapped
+        env.step(u.expert_action(0))
+        env.step(u.expert_action(1))
+        u.step(u.expert_action(1))

@@ -105,7 +105,7 @@ impl Variation {
 
     /// Checks every setting; the message names the `rmi demos` flag and what to give.
     pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Usage(m));
+        let bad = |m: String| Err(DatasetError::InvalidSetting(m).into());
         if !(self.take_jitter.is_finite() && (0.0..=MAX_TAKE_JITTER).contains(&self.take_jitter)) {
             return bad(format!(
                 "--take-jitter {}: give a distance in metres in 0..={MAX_TAKE_JITTER}",
@@ -325,16 +325,17 @@ pub fn record_take(
     use rand::{Rng, SeedableRng};
     variation.validate()?;
     if !(cfg.frame_rate > 0.0 && cfg.frame_rate <= 100.0) {
-        return Err(Error::Usage(format!(
+        return Err(DatasetError::InvalidSetting(format!(
             "frame rate {} is out of range: use (0, 100] frames/s",
             cfg.frame_rate
-        )));
+        ))
+        .into());
     }
     if dir.exists() {
-        return Err(Error::Usage(format!(
-            "{} exists already: refusing to overwrite a recorded demonstration",
-            dir.display()
-        )));
+        return Err(DatasetError::Exists {
+            path: dir.to_path_buf(),
+        }
+        .into());
     }
     let tseed = take_seed(seed, take);
     // Separate streams, so turning one variation on does not change another's draws.
@@ -466,7 +467,12 @@ pub fn record_take(
             let mut img = frame.to_image();
             noise.apply(&mut img);
             img.save_with_format(&path, image::ImageFormat::Png)
-                .map_err(|e| Error::Usage(format!("cannot write {}: {e}", path.display())))?;
+                .map_err(|e| {
+                    Error::io(
+                        format!("writing {}", path.display()),
+                        std::io::Error::other(e),
+                    )
+                })?;
         }
         for (i, &b) in blocks.iter().enumerate() {
             let p = scratch.body_pos(b);
@@ -481,7 +487,7 @@ pub fn record_take(
     }
     let npy_err = |p: PathBuf| {
         move |e: ndarray_npy::WriteNpyError| {
-            Error::Usage(format!("cannot write {}: {e}", p.display()))
+            Error::io(format!("writing {}", p.display()), std::io::Error::other(e))
         }
     };
     write_npy(part.join("poses.npy"), &poses).map_err(npy_err(part.join("poses.npy")))?;
@@ -524,7 +530,7 @@ pub fn record_take(
         hesitations,
     };
     let text = serde_json::to_string_pretty(&meta)
-        .map_err(|e| Error::Usage(format!("serialising meta.json: {e}")))?;
+        .map_err(|e| Error::io("serialising meta.json", std::io::Error::other(e)))?;
     std::fs::write(part.join("meta.json"), text)
         .map_err(io(format!("writing {}", part.join("meta.json").display())))?;
     std::fs::rename(&part, dir).map_err(io(format!(
@@ -542,12 +548,15 @@ pub enum DatasetError {
     Corrupt { path: PathBuf, problem: String },
     #[error("{path}: no demonstrations found (expected demo_NNN folders; record some with `rmi demos --task TASK --out {path}`)")]
     Empty { path: PathBuf },
-}
-
-impl From<DatasetError> for Error {
-    fn from(e: DatasetError) -> Self {
-        Error::Usage(e.to_string())
-    }
+    /// A recording setting out of range; the message names the flag and what to give.
+    #[error("{0}")]
+    InvalidSetting(String),
+    /// A folder that would be overwritten.
+    #[error("{path} exists already: refusing to overwrite a recorded demonstration")]
+    Exists { path: PathBuf },
+    /// A point the expert needs that the top camera does not see.
+    #[error("the {what} of block {block} is outside the top camera's view")]
+    OutOfView { what: String, block: usize },
 }
 
 fn corrupt(path: &Path, problem: impl Into<String>) -> Error {

@@ -30,9 +30,10 @@ pub fn action_for(cell: &Workcell, block: usize) -> crate::Result<PickPlace> {
         cam.pixel_of(p)
             .map(|(u, v)| [u as i64, v as i64])
             .ok_or_else(|| {
-                crate::Error::Usage(format!(
-                    "the {what} of block {block} is outside the top camera's view"
-                ))
+                crate::Error::from(super::DatasetError::OutOfView {
+                    what: what.into(),
+                    block,
+                })
             })
     };
     Ok(PickPlace {
@@ -54,10 +55,11 @@ pub fn run_order(
     let mut results = Vec::new();
     for &block in order {
         if block >= cell.task.num_blocks() {
-            return Err(crate::Error::Usage(format!(
+            return Err(super::DatasetError::InvalidSetting(format!(
                 "order names block {block}, the task has {}",
                 cell.task.num_blocks()
-            )));
+            ))
+            .into());
         }
         let action = action_for(cell, block)?;
         let depth = cell.top_depth()?;

@@ -6,6 +6,23 @@
 //!   its goal, `truncated` when a time limit cut the episode. Truncation is not termination.
 //! - Observations own their memory: nothing aliases the simulator.
 
+/// Errors of the environments: bad actions and arguments, misuse of the episode protocol.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An action outside the action space.
+    #[error("action {action} is not in the action space ({space})")]
+    InvalidAction { action: String, space: String },
+    /// `step` after the episode ended.
+    #[error("step() after the episode terminated: call reset() first")]
+    NotReset,
+    /// An environment id that is not registered.
+    #[error("unknown environment id {id:?}: registered ids are {known}")]
+    UnknownId { id: String, known: String },
+    /// An argument out of its range.
+    #[error("{what}: {reason}")]
+    InvalidArgument { what: String, reason: String },
+}
+
 mod pick_place;
 mod registry;
 mod spaces;

@@ -218,11 +218,15 @@ impl Workcell {
         positions: &[Vector3<f64>],
     ) -> crate::Result<Array3<u8>> {
         if positions.len() != self.block_qpos.len() {
-            return Err(crate::Error::Usage(format!(
-                "a configuration of {} blocks for a task with {}",
-                positions.len(),
-                self.block_qpos.len()
-            )));
+            return Err(super::Error::InvalidArgument {
+                what: "configuration".into(),
+                reason: format!(
+                    "{} block positions for a task with {} blocks",
+                    positions.len(),
+                    self.block_qpos.len()
+                ),
+            }
+            .into());
         }
         let mut scratch = Data::new(&self.model)?;
         scratch.reset_keyframe(self.home)?;
@@ -438,9 +442,7 @@ impl Env for PickPlaceEnv {
 
     fn step(&mut self, action: &PickPlace) -> crate::Result<Step> {
         if self.done {
-            return Err(crate::Error::Usage(
-                "step() after the episode terminated: call reset() first".into(),
-            ));
+            return Err(super::Error::NotReset.into());
         }
         let depth = std::mem::take(&mut self.depth);
         let outcome = self.cell.pick_place(action, &depth, &mut NoObserver)?;
@@ -473,11 +475,18 @@ impl Env for PickPlaceEnv {
 
     fn action_from_value(&self, v: &Value) -> crate::Result<PickPlace> {
         match v {
-            Value::Ints(x) if self.action_space().contains(v) => Ok(PickPlace { pick: [x[0], x[1]], place: [x[2], x[3]] }),
-            other => Err(crate::Error::Usage(format!(
-                "action {other:?} is not in the action space (4 pixel coordinates u_pick, v_pick, u_place, v_place in 0..{})",
-                self.cell.cfg.size
-            ))),
+            Value::Ints(x) if self.action_space().contains(v) => Ok(PickPlace {
+                pick: [x[0], x[1]],
+                place: [x[2], x[3]],
+            }),
+            other => Err(super::Error::InvalidAction {
+                action: format!("{other:?}"),
+                space: format!(
+                    "4 pixel coordinates u_pick, v_pick, u_place, v_place in 0..{}",
+                    self.cell.cfg.size
+                ),
+            }
+            .into()),
         }
     }
 }

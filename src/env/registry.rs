@@ -32,10 +32,11 @@ pub fn task_of(id: &str) -> crate::Result<Task> {
             return Ok(task);
         }
     }
-    Err(crate::Error::Usage(format!(
-        "unknown environment id {id:?}: registered ids are {}",
-        ids().join(", ")
-    )))
+    Err(super::Error::UnknownId {
+        id: id.into(),
+        known: ids().join(", "),
+    }
+    .into())
 }
 
 /// Makes a registered environment with the default configuration.

@@ -38,9 +38,11 @@ impl<E> TimeLimit<E> {
     /// Wraps `inner`; `max_steps` must be positive.
     pub fn new(inner: E, max_steps: usize) -> crate::Result<Self> {
         if max_steps == 0 {
-            return Err(crate::Error::Usage(
-                "a time limit needs max_steps >= 1".into(),
-            ));
+            return Err(super::Error::InvalidArgument {
+                what: "max_steps".into(),
+                reason: "a time limit needs max_steps >= 1".into(),
+            }
+            .into());
         }
         Ok(TimeLimit {
             inner,
