@@ -2,7 +2,8 @@
 //! JSON and reward_machines text, a demonstration's meta.json and .npy files, torch
 //! checkpoints (legacy and zip), PNG/JPEG frames. The rules: no panic, no hang, no
 //! allocation driven by an unchecked size field. CI runs a short sample per reader;
-//! `cargo test --release --test fuzz_readers -- --ignored` runs 100,000 inputs per reader.
+//! `cargo test --release --test fuzz_readers -- --ignored` runs 100,000 inputs per reader
+//! (`RMI_FUZZ_ONLY=torch` runs only the readers whose name contains it).
 mod nn_util;
 
 use std::path::Path;
@@ -52,11 +53,27 @@ fn mutated(seed: Vec<u8>) -> impl Strategy<Value = Vec<u8>> {
 /// Runs `check` on `cases` mutations of `seed`: it must return (an error is fine) without
 /// panicking; proptest reports the smallest input that panics.
 fn fuzz(name: &str, seed: Vec<u8>, cases: u32, check: impl Fn(&[u8])) {
-    let mut runner = TestRunner::new(Config {
+    // RMI_FUZZ_ONLY=torch (a substring of the readers' names) runs only those.
+    if std::env::var("RMI_FUZZ_ONLY").is_ok_and(|only| !name.contains(only.as_str())) {
+        return;
+    }
+    let config = Config {
         cases,
         failure_persistence: None,
         ..Config::default()
-    });
+    };
+    // The short CI sample draws the same inputs on every run (a failure reproduces); the
+    // long mode draws new ones each time.
+    let mut runner = if cases == SHORT {
+        TestRunner::new_with_rng(
+            config,
+            proptest::test_runner::TestRng::deterministic_rng(
+                proptest::test_runner::RngAlgorithm::ChaCha,
+            ),
+        )
+    } else {
+        TestRunner::new(config)
+    };
     let result = runner.run(&mutated(seed), |bytes| {
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| check(&bytes)));
         prop_assert!(r.is_ok(), "{name}: the reader panicked");

@@ -205,12 +205,13 @@ impl<'a> Unpickler<'a> {
     }
     fn line(&mut self) -> std::result::Result<String, String> {
         let start = self.pos;
-        while self.pos < self.data.len() && self.data[self.pos] != b'\n' {
-            self.pos += 1;
-        }
-        let s = String::from_utf8_lossy(&self.data[start..self.pos]).into_owned();
-        self.pos += 1;
-        Ok(s)
+        let rest = self.data.get(start..).unwrap_or_default();
+        let len = rest
+            .iter()
+            .position(|&c| c == b'\n')
+            .ok_or("the pickle ends inside a text line (truncated file)")?;
+        self.pos = start + len + 1;
+        Ok(String::from_utf8_lossy(&rest[..len]).into_owned())
     }
     fn pop(&mut self) -> std::result::Result<Val, String> {
         self.stack
