@@ -179,7 +179,7 @@ impl<'a> Unpickler<'a> {
     }
 
     fn take(&mut self, n: usize) -> std::result::Result<&'a [u8], String> {
-        if self.pos + n > self.data.len() {
+        if n > self.data.len().saturating_sub(self.pos) {
             return Err(format!("pickle truncated at byte {}", self.pos));
         }
         let s = &self.data[self.pos..self.pos + n];
@@ -638,10 +638,12 @@ fn read_legacy(bytes: &[u8]) -> std::result::Result<StateDict, String> {
         let count = u64::from_le_bytes(a) as usize;
         pos += 8;
         let es = elem_of.get(key.as_str()).map(|e| e.size()).unwrap_or(4);
-        let len = count * es;
-        if pos + len > bytes.len() {
-            return Err(format!("storage {key} truncated"));
-        }
+        let len = count
+            .checked_mul(es)
+            .filter(|&l| l <= bytes.len() - pos)
+            .ok_or_else(|| {
+                format!("storage {key} claims {count} elements: truncated or corrupt")
+            })?;
         storages.insert(key.clone(), &bytes[pos..pos + len]);
         pos += len;
     }
