@@ -3,6 +3,24 @@ use std::path::Path;
 
 use crate::{Error, Result};
 
+/// Writes `bytes` to `path` through a temporary file beside it and a rename: readers see
+/// the old file or the new one, never a half-written one.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(
+            format!("renaming {} to {}", tmp.display(), path.display()),
+            e,
+        )
+    })
+}
+
 /// Flushes every file under `dir` and the folders themselves to disk (`fsync`), so a rename
 /// that follows publishes complete contents even across a power loss.
 pub fn sync_tree(dir: &Path) -> Result<()> {

@@ -4,6 +4,7 @@
 //! allocation driven by an unchecked size field. CI runs a short sample per reader;
 //! `cargo test --release --test fuzz_readers -- --ignored` runs 100,000 inputs per reader
 //! (`RMI_FUZZ_ONLY=torch` runs only the readers whose name contains it).
+mod cli_util;
 mod nn_util;
 
 use std::path::Path;
@@ -102,24 +103,22 @@ fn demo_dir() -> &'static Path {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
     DIR.get_or_init(|| {
         let d = tempfile::tempdir().unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
-            .args(["demos", "--task", "stack2", "--fps", "5", "--out"])
-            .arg(d.path().join("demos"))
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let out = d.path().join("demos");
+        cli_util::rmi(&[
+            "demos",
+            "--task",
+            "stack2",
+            "--fps",
+            "5",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         d
     })
     .path()
 }
-use std::process::Command;
-
-/// Opens a copy of the recorded demonstration whose `file` holds `bytes`.
-fn open_with(file: &str, bytes: &[u8]) {
+/// A copy of the recorded demonstration (in a temporary folder) whose `file` holds `bytes`.
+fn demo_copy_with(file: &str, bytes: &[u8]) -> (tempfile::TempDir, std::path::PathBuf) {
     let src = demo_dir().join("demos/demo_000");
     let t = tempfile::tempdir().unwrap();
     let dst = t.path().join("demo_000");
@@ -134,7 +133,13 @@ fn open_with(file: &str, bytes: &[u8]) {
         }
     }
     std::fs::write(dst.join(file), bytes).unwrap();
-    let _ = Demo::open(&dst);
+    (t, dst)
+}
+
+/// Opens a copy of the recorded demonstration whose `file` holds `bytes`.
+fn open_with(file: &str, bytes: &[u8]) {
+    let (_t, dir) = demo_copy_with(file, bytes);
+    let _ = Demo::open(&dir);
 }
 
 fn image_seed(format: image::ImageFormat) -> Vec<u8> {
@@ -238,19 +243,7 @@ fn size_fields_are_checked_before_allocating() {
     assert_eq!(bytes.len(), header_end);
     bytes.extend_from_slice(&npy[header_end..]);
     // Opened as a demonstration's poses: an error naming the file, not an abort.
-    let t = tempfile::tempdir().unwrap();
-    let src = demo_dir().join("demos/demo_000");
-    let dst = t.path().join("demo_000");
-    std::fs::create_dir_all(&dst).unwrap();
-    for e in std::fs::read_dir(&src).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_file() {
-            std::fs::copy(&p, dst.join(p.file_name().unwrap())).unwrap();
-        } else {
-            std::os::unix::fs::symlink(&p, dst.join(p.file_name().unwrap())).unwrap();
-        }
-    }
-    std::fs::write(dst.join("poses.npy"), &bytes).unwrap();
+    let (_t, dst) = demo_copy_with("poses.npy", &bytes);
     let e = Demo::open(&dst).unwrap_err().to_string();
     assert!(
         e.contains("poses.npy") && e.contains("header claims 14000000000000 elements"),

@@ -1,6 +1,7 @@
 //! EfficientNet-Lite0 with its ImageNet weights classifies real photos (scikit-image's samples)
 //! correctly: proves the legacy checkpoint reader, the architecture and the preprocessing.
 
+mod cli_util;
 mod nn_util;
 
 use std::process::Command;
@@ -130,22 +131,14 @@ fn rmi_classify_resnet50_needs_weights_or_random_weights() {
         !out.status.success() && err.contains("--random-weights"),
         "{err}"
     );
-    let out = Command::new(rmi)
-        .args([
-            "classify",
-            "--backbone",
-            "resnet50",
-            "--random-weights",
-            "--top",
-            "2",
-        ])
-        .arg(&img)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 3);
+    let stdout = cli_util::rmi(&[
+        "classify",
+        "--backbone",
+        "resnet50",
+        "--random-weights",
+        "--top",
+        "2",
+        img.to_str().unwrap(),
+    ]);
+    assert_eq!(stdout.lines().count(), 3);
 }

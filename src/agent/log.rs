@@ -171,20 +171,7 @@ pub fn open_jsonl(path: &Path, keep_through: Option<usize>) -> Result<()> {
     write_atomic(path, text.as_bytes())
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename (never a half file).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        Error::io(
-            format!("renaming {} to {}", tmp.display(), path.display()),
-            e,
-        )
-    })
-}
+pub use crate::atomic::write_file as write_atomic;
 
 /// Reads an `eval.csv`.
 pub fn read_eval(path: &Path) -> Result<Vec<EvalRow>> {

@@ -647,22 +647,7 @@ fn png_bytes(frame: &Array3<u8>, path: &Path) -> crate::Result<Vec<u8>> {
 }
 
 /// Writes `bytes` to a temporary file next to `path` and renames it over `path`.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes)
-        .map_err(|e| crate::Error::io(format!("writing {}", tmp.display()), e))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        crate::Error::io(
-            format!("renaming {} to {}", tmp.display(), path.display()),
-            e,
-        )
-    })
-}
+pub(crate) use crate::atomic::write_file as write_atomic;
 
 /// Parses JSON reading every fractional or exponent number with Rust's correctly rounded
 /// `f64` parser. serde_json's own (without its `float_roundtrip` feature, which rmi does not
