@@ -481,7 +481,7 @@ fn q_feeds(net: &QNetwork, place: bool) -> Feeds {
         let d: Vec<f64> = imgs
             .iter()
             .zip(ps)
-            .flat_map(|(f, &p)| qnet::pick_descriptor(f.view(), p))
+            .flat_map(|(f, &p)| qnet::pick_input(f.view(), p))
             .map(|v| v as f64)
             .collect();
         r.insert(

@@ -47,9 +47,16 @@ pub struct Fingerprint {
     /// Pick-conditioned place networks (checkpoints before it was a setting had none).
     #[serde(default)]
     pub pick_conditioned: bool,
+    /// The pick descriptor's gain ([`crate::nn::qnet::PICK_GAIN`]; 1 before it had one).
+    #[serde(default = "unit_gain")]
+    pub pick_gain: f32,
     pub jitter: f64,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).
     pub demos: String,
+}
+
+fn unit_gain() -> f32 {
+    1.0
 }
 
 fn trunk_stride() -> usize {
@@ -168,6 +175,12 @@ impl Checkpoint {
                 .map_err(|e| Error::io(format!("removing {}", old.display()), e))?;
         }
         Ok(())
+    }
+
+    /// Whether `run` holds a checkpoint ([`Checkpoint::load`] finds one to read).
+    pub fn exists(run: &Path) -> bool {
+        checkpoint_dir(run).join("state.json").is_file()
+            || run.join("checkpoint.old/state.json").is_file()
     }
 
     /// Reads `run/checkpoint/` (or the previous one, when a save was interrupted between its

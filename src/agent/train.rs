@@ -411,12 +411,42 @@ impl Dqrm {
             pretrain_updates: cfg.pretrain_updates,
             counterfactual: cfg.counterfactual,
             pick_conditioned: cfg.pick_conditioned,
+            pick_gain: crate::nn::qnet::PICK_GAIN,
             jitter: cfg.jitter,
             demos: format!("{:x}", dh.finalize()),
         };
 
         // The run folder: a new run never overwrites one; --resume needs its checkpoint.
-        let checkpoint = if resume {
+        let checkpoint = if resume && !Checkpoint::exists(out) && out.join("config.json").is_file()
+        {
+            // Stopped before its first checkpoint: nothing to continue from but its settings,
+            // which must be this run's; it starts again from episode 0.
+            let cp = out.join("config.json");
+            let text = std::fs::read_to_string(&cp)
+                .map_err(|e| Error::io(format!("reading {}", cp.display()), e))?;
+            let old: Fingerprint = serde_json::from_str::<serde_json::Value>(&text)
+                .ok()
+                .and_then(|v| serde_json::from_value(v["fingerprint"].clone()).ok())
+                .ok_or_else(|| {
+                    Error::Usage(format!(
+                        "{}: not the config.json of an rmi training run; --resume needs a run folder written by `rmi train`",
+                        cp.display()
+                    ))
+                })?;
+            let diff = old.differences(&fingerprint);
+            if !diff.is_empty() {
+                return Err(Error::Usage(format!(
+                    "{}: this run folder is another run's and cannot be resumed by this one: {}; resume with the run's own settings or train into another --out",
+                    out.display(),
+                    diff.join("; ")
+                )));
+            }
+            tracing::warn!(
+                "{} has no checkpoint yet (the run stopped before its first): training from episode 0",
+                out.display()
+            );
+            None
+        } else if resume {
             Some(Checkpoint::load(out, &fingerprint)?)
         } else {
             if checkpoint_dir(out).exists() || out.join("eval.csv").exists() {
@@ -557,6 +587,23 @@ impl Dqrm {
     pub fn pick_q(&mut self, u: StateId, frame: ArrayView3<'_, u8>) -> Result<Option<Vec<f32>>> {
         match self.qs.get_mut(u.0).and_then(|q| q.as_mut()) {
             Some(q) => q.pick_q(frame).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// The place Q maps (row-major H x W, one per goal candidate of `u`) of a top frame after a
+    /// pick at `pick`, from the acting network (to look at what a run learned; `None` for goal
+    /// states).
+    pub fn place_q(
+        &mut self,
+        u: StateId,
+        frame: ArrayView3<'_, u8>,
+        pick: (usize, usize),
+    ) -> Result<Option<Vec<Vec<f32>>>> {
+        let goals = self.goals_of(u);
+        let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
+        match self.qs.get_mut(u.0).and_then(|q| q.as_mut()) {
+            Some(q) => q.place_q(frame, &g, pick).map(Some),
             None => Ok(None),
         }
     }

@@ -4,7 +4,10 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::median;
-use crate::demo::{record_take, run_order, RecordConfig, Variation};
+use crate::demo::{
+    record_take, run_order, RecordConfig, Recording, RecordingManifest, Variation,
+    RECORDING_FORMAT, RECORDING_VERSION,
+};
 use crate::env::{EnvConfig, Outcome, Workcell};
 use crate::robot::NoObserver;
 use crate::task::Task;
@@ -121,6 +124,7 @@ pub fn demos(a: DemosArgs) -> Result<()> {
         frame_rate: a.fps,
         rest_frames,
     };
+    cfg.validate()?;
     let mut cell = Workcell::new(
         task.clone(),
         EnvConfig {
@@ -128,31 +132,57 @@ pub fn demos(a: DemosArgs) -> Result<()> {
             ..EnvConfig::default()
         },
     )?;
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| Error::io(format!("creating {}", a.out.display()), e))?;
-    let total = orders.len() * a.per_order;
-    let bar = ProgressBar::new(total as u64).with_style(
+    let takes: Vec<Vec<usize>> = orders
+        .iter()
+        .flat_map(|o| std::iter::repeat_n(o.clone(), a.per_order))
+        .collect();
+    let rec = Recording::open(
+        &a.out,
+        RecordingManifest {
+            format: RECORDING_FORMAT.into(),
+            version: RECORDING_VERSION,
+            task: task.id.clone(),
+            task_spec: task.spec.clone(),
+            seed: a.seed,
+            jitter: a.jitter,
+            per_order: a.per_order,
+            orders: takes.clone(),
+            frame_rate: a.fps,
+            rest_frames,
+            variation: variation.clone(),
+        },
+    )?;
+    let done = rec.complete.iter().filter(|&&c| c).count();
+    if done > 0 {
+        println!(
+            "resuming the recording in {}: {done} of {} demonstrations recorded already",
+            a.out.display(),
+            takes.len()
+        );
+    }
+    let bar = ProgressBar::new(takes.len() as u64).with_style(
         ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} demos, {elapsed} ({eta} left)")
             .expect("static template")
             .progress_chars("=> "),
     );
     bar.set_message(format!("recording {}", task.spec.name));
-    let mut k = 0;
-    for order in &orders {
-        for _ in 0..a.per_order {
-            let dir = a.out.join(format!("demo_{k:03}"));
-            let meta = record_take(&mut cell, order, a.seed, k, &cfg, &variation, &dir)?;
-            if !meta.success {
-                bar.println(format!(
-                    "warning: {} did not complete the task: {:?}",
-                    dir.display(),
-                    meta.results.last().map(|r| &r.outcome)
-                ));
-            }
-            k += 1;
-            bar.inc(1);
+    bar.inc(done as u64);
+    for (k, order) in takes.iter().enumerate() {
+        if rec.complete[k] {
+            continue;
         }
+        let dir = rec.take_dir(k);
+        let meta = record_take(&mut cell, order, a.seed, k, &cfg, &variation, &dir)?;
+        if !meta.success {
+            bar.println(format!(
+                "warning: {} did not complete the task: {:?}",
+                dir.display(),
+                meta.results.last().map(|r| &r.outcome)
+            ));
+        }
+        bar.inc(1);
     }
+    let k = takes.len();
     bar.finish();
     println!(
         "wrote {k} demonstrations of {} to {}",

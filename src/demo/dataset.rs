@@ -175,6 +175,26 @@ pub struct RecordConfig {
     pub rest_frames: usize,
 }
 
+impl RecordConfig {
+    /// Checks the settings; the message names the `rmi demos` flag and what to give.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.frame_rate > 0.0 && self.frame_rate <= 100.0) {
+            return Err(DatasetError::InvalidSetting(format!(
+                "--fps {}: the frame rate is out of range, use (0, 100] frames/s",
+                self.frame_rate
+            ))
+            .into());
+        }
+        if self.rest_frames == 0 {
+            return Err(DatasetError::InvalidSetting(
+                "--rest-frames 0: a rest needs at least one frame".into(),
+            )
+            .into());
+        }
+        Ok(())
+    }
+}
+
 impl Default for RecordConfig {
     fn default() -> Self {
         RecordConfig {
@@ -324,13 +344,7 @@ pub fn record_take(
 ) -> Result<DemoMeta> {
     use rand::{Rng, SeedableRng};
     variation.validate()?;
-    if !(cfg.frame_rate > 0.0 && cfg.frame_rate <= 100.0) {
-        return Err(DatasetError::InvalidSetting(format!(
-            "frame rate {} is out of range: use (0, 100] frames/s",
-            cfg.frame_rate
-        ))
-        .into());
-    }
+    cfg.validate()?;
     if dir.exists() {
         return Err(DatasetError::Exists {
             path: dir.to_path_buf(),
@@ -533,12 +547,169 @@ pub fn record_take(
         .map_err(|e| Error::io("serialising meta.json", std::io::Error::other(e)))?;
     std::fs::write(part.join("meta.json"), text)
         .map_err(io(format!("writing {}", part.join("meta.json").display())))?;
-    std::fs::rename(&part, dir).map_err(io(format!(
-        "renaming {} to {}",
-        part.display(),
-        dir.display()
-    )))?;
+    // Fsynced before the rename: a complete demonstration survives a crash of the machine too.
+    crate::atomic::publish_dir(&part, dir)?;
     Ok(meta)
+}
+
+/// Format tag and version of `recording.json`.
+pub const RECORDING_FORMAT: &str = "rmi-recording";
+pub const RECORDING_VERSION: u32 = 1;
+
+/// The settings of a whole recording (`DIR/recording.json`), written before its first take.
+/// Every take is a function of these settings and its index, so a rerun of the same
+/// `rmi demos` command on an interrupted recording keeps its complete takes and records
+/// only the missing ones ([`Recording::open`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordingManifest {
+    pub format: String,
+    pub version: u32,
+    pub task: String,
+    pub task_spec: TaskSpec,
+    pub seed: u64,
+    pub jitter: f64,
+    pub per_order: usize,
+    /// The sub-goal order of each take, in take order.
+    pub orders: Vec<Vec<usize>>,
+    pub frame_rate: f64,
+    pub rest_frames: usize,
+    pub variation: Variation,
+}
+
+impl RecordingManifest {
+    /// The differences of `other` from `self`, by setting name (empty: the same recording).
+    fn differences(&self, other: &RecordingManifest) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut cmp = |name: &str, a: String, b: String| {
+            if a != b {
+                out.push(format!("{name} {a} (this command: {b})"));
+            }
+        };
+        cmp("task", self.task.clone(), other.task.clone());
+        cmp("--seed", self.seed.to_string(), other.seed.to_string());
+        cmp(
+            "--jitter",
+            self.jitter.to_string(),
+            other.jitter.to_string(),
+        );
+        cmp(
+            "--per-order",
+            self.per_order.to_string(),
+            other.per_order.to_string(),
+        );
+        cmp(
+            "--fps",
+            self.frame_rate.to_string(),
+            other.frame_rate.to_string(),
+        );
+        cmp(
+            "--rest-frames",
+            self.rest_frames.to_string(),
+            other.rest_frames.to_string(),
+        );
+        cmp(
+            "the variation",
+            format!("{:?}", self.variation),
+            format!("{:?}", other.variation),
+        );
+        if self.task == other.task && self.task_spec != other.task_spec {
+            out.push("the task's definition (its file changed since)".into());
+        }
+        if out.is_empty() && self.orders != other.orders {
+            out.push("the sub-goal orders".into());
+        }
+        out
+    }
+}
+
+/// A recording in progress in a dataset folder: which of its takes are complete.
+#[derive(Debug)]
+pub struct Recording {
+    pub dir: PathBuf,
+    pub manifest: RecordingManifest,
+    /// Whether take `k` (`demo_k`) is recorded already (and valid).
+    pub complete: Vec<bool>,
+}
+
+impl Recording {
+    /// Starts the recording `manifest` in `dir`, or resumes it: a folder holding the same
+    /// recording (its `recording.json` equal to `manifest`) keeps each complete, valid take;
+    /// a folder with another recording, or with demonstrations but no `recording.json`, is
+    /// refused with what differs, so nothing recorded is ever overwritten.
+    pub fn open(dir: &Path, manifest: RecordingManifest) -> Result<Recording> {
+        let mpath = dir.join("recording.json");
+        let takes = manifest.orders.len();
+        if mpath.exists() {
+            let text = std::fs::read_to_string(&mpath)
+                .map_err(|e| Error::io(format!("reading {}", mpath.display()), e))?;
+            let old: RecordingManifest = serde_json::from_str(&text).map_err(|e| {
+                corrupt(
+                    &mpath,
+                    format!("not an rmi recording manifest ({e}); pass another --out"),
+                )
+            })?;
+            let diff = old.differences(&manifest);
+            if !diff.is_empty() {
+                return Err(DatasetError::OtherRecording {
+                    path: dir.to_path_buf(),
+                    differences: diff.join(", "),
+                }
+                .into());
+            }
+            let mut complete = vec![false; takes];
+            for (k, done) in complete.iter_mut().enumerate() {
+                let d = dir.join(format!("demo_{k:03}"));
+                if !d.exists() {
+                    continue;
+                }
+                let demo = Demo::open(&d).map_err(|e| {
+                    corrupt(
+                        &d,
+                        format!("a recorded take that does not read back ({e}); delete this folder and rerun to record it again"),
+                    )
+                })?;
+                if demo.meta.take != k
+                    || demo.meta.seed != manifest.seed
+                    || demo.meta.order != manifest.orders[k]
+                {
+                    return Err(corrupt(
+                        &d.join("meta.json"),
+                        format!("take {} of seed {} (order {:?}), where this recording has take {k} of seed {} (order {:?}); delete this folder and rerun", demo.meta.take, demo.meta.seed, demo.meta.order, manifest.seed, manifest.orders[k]),
+                    ));
+                }
+                *done = true;
+            }
+            return Ok(Recording {
+                dir: dir.to_path_buf(),
+                manifest,
+                complete,
+            });
+        }
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
+        let entries = std::fs::read_dir(dir)
+            .map_err(|e| Error::io(format!("listing {}", dir.display()), e))?;
+        for e in entries {
+            let e = e.map_err(|e| Error::io(format!("listing {}", dir.display()), e))?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with("demo_") && !name.ends_with(".part") {
+                return Err(DatasetError::Exists { path: e.path() }.into());
+            }
+        }
+        let text = serde_json::to_string_pretty(&manifest)
+            .map_err(|e| Error::io("serialising recording.json", std::io::Error::other(e)))?;
+        crate::atomic::write_file(&mpath, text.as_bytes())?;
+        Ok(Recording {
+            dir: dir.to_path_buf(),
+            complete: vec![false; takes],
+            manifest,
+        })
+    }
+
+    /// The folder of take `k`.
+    pub fn take_dir(&self, k: usize) -> PathBuf {
+        self.dir.join(format!("demo_{k:03}"))
+    }
 }
 
 /// Errors of datasets: always the exact file and what is wrong with it.
@@ -552,8 +723,11 @@ pub enum DatasetError {
     #[error("{0}")]
     InvalidSetting(String),
     /// A folder that would be overwritten.
-    #[error("{path} exists already: refusing to overwrite a recorded demonstration")]
+    #[error("{path} exists already: refusing to overwrite a recorded demonstration (a folder without rmi's recording.json cannot be resumed; pass another --out)")]
     Exists { path: PathBuf },
+    /// A dataset folder holding another recording than the command would make.
+    #[error("{path} holds another recording: {differences}; rerun with its settings to complete it, or pass another --out")]
+    OtherRecording { path: PathBuf, differences: String },
     /// A point the expert needs that the top camera does not see.
     #[error("the {what} of block {block} is outside the top camera's view")]
     OutOfView { what: String, block: usize },

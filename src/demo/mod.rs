@@ -5,7 +5,8 @@ mod expert;
 
 pub use dataset::{
     record_demo, record_take, take_seed, Cameras, Dataset, DatasetError, Demo, DemoMeta,
-    Hesitation, RecordConfig, Variation, DEMO_FORMAT, DEMO_VERSION, DEMO_VERSION_MIN,
-    HESITATION_FRACTION, MAX_PIXEL_NOISE, MAX_TAKE_JITTER,
+    Hesitation, RecordConfig, Recording, RecordingManifest, Variation, DEMO_FORMAT, DEMO_VERSION,
+    DEMO_VERSION_MIN, HESITATION_FRACTION, MAX_PIXEL_NOISE, MAX_TAKE_JITTER, RECORDING_FORMAT,
+    RECORDING_VERSION,
 };
 pub use expert::{action_for, run_order, SubgoalResult};

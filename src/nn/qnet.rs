@@ -29,6 +29,15 @@ pub const PICK: &str = "pick";
 pub const PICK_PATCH: usize = 16;
 /// [`pick_descriptor`] averages the patch over `PICK_CELLS` x `PICK_CELLS` cells.
 pub const PICK_CELLS: usize = 4;
+/// The gain on the [`pick_descriptor`] at the place network's input (its linear map starts
+/// scaled down by as much, so the network starts as on the raw descriptor). With Adam, whose
+/// steps do not depend on the gradient's scale, an input gain G moves that layer's output G
+/// times faster: it is the pick map's learning rate, 32 times the rest's. At gain 1 the
+/// Place-2 place maps after pre-training did not depend on the pick at all (the same
+/// candidate won after either block's pick, so the greedy place sent one block to the
+/// other's goal); at 32 each pick's own goal wins by about the DQfD margin
+/// (`examples/place_probe.rs`).
+pub const PICK_GAIN: f32 = 32.0;
 /// Length of a [`pick_descriptor`]: an RGB mean per cell.
 pub const PICK_FEATURES: usize = PICK_CELLS * PICK_CELLS * 3;
 /// Executed actions as (row, column) pixels, int64 (N, 2).
@@ -129,6 +138,13 @@ pub fn pick_descriptor(frame: ArrayView3<'_, u8>, pick: (usize, usize)) -> Vec<f
     out
 }
 
+/// The [`PICK`] input of one sample: its [`pick_descriptor`] times [`PICK_GAIN`].
+pub fn pick_input(frame: ArrayView3<'_, u8>, pick: (usize, usize)) -> Vec<f32> {
+    let mut d = pick_descriptor(frame, pick);
+    d.iter_mut().for_each(|x| *x *= PICK_GAIN);
+    d
+}
+
 /// A Q-network graph with its loss, ready to export forward and training models.
 #[derive(Debug)]
 pub struct QNetwork {
@@ -224,7 +240,8 @@ impl QNetwork {
                 &mut g,
                 "head.pick.weight",
                 &[cfg.hidden, PICK_FEATURES],
-                Init::Uniform(PICK_FEATURES),
+                // Scaled down by the gain: the map starts as it would on the raw descriptor.
+                Init::Uniform(PICK_FEATURES * (PICK_GAIN * PICK_GAIN) as usize),
             )?;
             let bp = hw.param(&mut g, "head.pick.bias", &[cfg.hidden], Init::Const(0.0))?;
             let p = g.linear(pick, wp, bp)?;
@@ -537,7 +554,7 @@ impl QNetwork {
         let data: Vec<f32> = frames
             .iter()
             .zip(picks)
-            .flat_map(|(f, &p)| pick_descriptor(f.view(), p))
+            .flat_map(|(f, &p)| pick_input(f.view(), p))
             .collect();
         tensor_f32(&[picks.len(), PICK_FEATURES], data)
     }
