@@ -2,6 +2,7 @@
 //!
 //! Layout of a dataset folder:
 //! ```text
+//! DIR/recording.json            the recording's settings (RecordingManifest)
 //! DIR/demo_000/meta.json        task, seed, order, frame rate, cameras, outcomes (DemoMeta)
 //! DIR/demo_000/front/000000.png front camera frames, RGB
 //! DIR/demo_000/top/000000.png   top-down camera frames, RGB
