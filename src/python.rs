@@ -4,10 +4,9 @@
 //! and registers every id of [`ids`] with gymnasium. This layer only moves data across
 //! the boundary:
 //!
-//! - arrays leave Rust as `(dtype, shape, bytes)` triples, copied out of the
-//!   [`Observation`](crate::env::Observation) (itself a copy of the renderer's buffers);
-//!   the Python side turns them into numpy arrays that own their memory, so nothing a
-//!   caller holds ever aliases the simulator;
+//! - arrays leave Rust as numpy arrays (rust-numpy) that take over the buffers of the
+//!   [`Observation`](crate::env::Observation)'s value (itself a copy of the renderer's
+//!   buffers) without another copy, so nothing a caller holds ever aliases the simulator;
 //! - `info` is the [`Info`](crate::env::Info) struct through serde, as plain dicts, lists
 //!   and numbers;
 //! - every [`crate::Error`] becomes a Python exception carrying its message: `OSError`
@@ -29,12 +28,19 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
+use numpy::PyArrayMethods;
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict, PyList, PyTuple};
+use pyo3::types::{PyDict, PyList, PyTuple};
 use pyo3::IntoPyObjectExt;
 
-use crate::env::{DType, Env, Info, Observation, RegisteredEnv, Space, Value};
+use crate::agent::rm_source::{AgentLabeler, AgentRm};
+use crate::agent::RmChoice;
+use crate::env::{
+    DType, Env, EnvConfig, Info, Observation, PickPlaceEnv, RewardMachineEnv, Space, TimeLimit,
+    Value, DEFAULT_GAMMA,
+};
+use crate::task::Task;
 
 pyo3::create_exception!(
     _rmi,
@@ -57,11 +63,38 @@ pyo3::create_exception!(
     "The simulation diverged (a MuJoCo physics warning); MuJoCo reset the state: restart the episode."
 );
 
-/// The environment registered as `id`, with its time limit.
-fn make_env(id: &str) -> crate::Result<(RegisteredEnv, usize)> {
-    let env = crate::env::make(id)?;
-    let max_steps = crate::env::max_steps(env.inner.inner.task().num_blocks());
-    Ok((env, max_steps))
+/// The environment `rmi_gym` builds: a task's pick-and-place environment under a reward
+/// machine (the ground truth, labelled from poses, or an `rmi infer` folder, labelled from
+/// the front camera by eq. 5), with potential-based shaping and no time limit of its own:
+/// gymnasium's `TimeLimit` (the spec's `max_episode_steps`) truncates.
+type PyInner = TimeLimit<RewardMachineEnv<PickPlaceEnv, AgentLabeler>>;
+
+/// Builds [`PyInner`]: `task` a built-in name or a task file, `rm` `ground-truth` or a
+/// folder written by `rmi infer` (from demonstrations of that task, at `image_size`).
+/// On an inferred machine the episode ends only on its goal state: the simulator's
+/// pose-based success never ends it.
+fn make_env(task: &str, rm: &str, image_size: usize, jitter: f64) -> crate::Result<PyInner> {
+    let task = Task::load(task)?;
+    let choice = RmChoice::parse(rm);
+    if let RmChoice::Inferred(dir) = &choice {
+        if !dir.is_dir() {
+            return Err(crate::Error::Usage(format!(
+                "rm={rm:?} is neither \"ground-truth\" nor a folder written by `rmi infer`"
+            )));
+        }
+    }
+    let cfg = EnvConfig {
+        size: image_size,
+        jitter,
+        end_on_success: choice == RmChoice::GroundTruth,
+        ..EnvConfig::default()
+    };
+    let mut inner = PickPlaceEnv::new(task.clone(), cfg)?;
+    let agent_rm = AgentRm::load(&choice, &task, DEFAULT_GAMMA, inner.workcell_mut())?;
+    TimeLimit::new(
+        RewardMachineEnv::new(inner, agent_rm.rm, agent_rm.labeler),
+        usize::MAX,
+    )
 }
 
 /// The message of `e` with every cause after it.
@@ -112,33 +145,30 @@ fn guarded<T>(what: &str, f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
     }
 }
 
-/// A [`Value`] as Python data: arrays as `(dtype, shape, bytes)` with numpy dtype strings
-/// (`"|u1"`, `"<f4"`, C order), integers as `int`, lists of integers as `list`, dicts as
-/// `dict` (in the space's key order).
-fn value_to_py(py: Python<'_>, v: &Value) -> PyResult<PyObject> {
-    fn array<'py>(
+/// A [`Value`] as Python data: arrays as numpy arrays that take over the Rust buffer
+/// (rust-numpy's `from_vec`, then a C-order reshape: no copy), integers as `int`, lists of
+/// integers as `list`, dicts as `dict` (in the space's key order).
+fn value_to_py(py: Python<'_>, v: Value) -> PyResult<PyObject> {
+    fn array<'py, T: numpy::Element + Clone>(
         py: Python<'py>,
-        dtype: &str,
-        shape: &[usize],
-        bytes: &[u8],
+        a: ndarray::ArrayD<T>,
     ) -> PyResult<PyObject> {
-        let shape = PyTuple::new(py, shape)?;
-        (dtype, shape, PyBytes::new(py, bytes)).into_py_any(py)
+        let shape = a.shape().to_vec();
+        // A standard-layout array hands over its buffer; any other is copied in C order.
+        let data = if a.is_standard_layout() {
+            let (v, offset) = a.into_raw_vec_and_offset();
+            debug_assert_eq!(offset.unwrap_or(0), 0);
+            v
+        } else {
+            a.iter().cloned().collect()
+        };
+        numpy::PyArray1::from_vec(py, data)
+            .reshape(shape)?
+            .into_py_any(py)
     }
     match v {
-        // A standard-layout array is copied as one slice; any other layout is walked in
-        // logical (C) order by `iter()`.
-        Value::U8(a) => match a.as_slice() {
-            Some(bytes) => array(py, "|u1", a.shape(), bytes),
-            None => array(py, "|u1", a.shape(), &a.iter().copied().collect::<Vec<_>>()),
-        },
-        Value::F32(a) => {
-            let mut bytes = Vec::with_capacity(4 * a.len());
-            for x in a.iter() {
-                bytes.extend_from_slice(&x.to_le_bytes());
-            }
-            array(py, "<f4", a.shape(), &bytes)
-        }
+        Value::U8(a) => array(py, a),
+        Value::F32(a) => array(py, a),
         Value::Int(x) => x.into_py_any(py),
         Value::Ints(xs) => PyList::new(py, xs)?.into_py_any(py),
         Value::Dict(items) => {
@@ -215,8 +245,8 @@ fn info_to_py(py: Python<'_>, info: &Info) -> PyResult<PyObject> {
     json_to_py(py, &v)
 }
 
-fn obs_to_py(py: Python<'_>, obs: &Observation) -> PyResult<PyObject> {
-    value_to_py(py, &obs.to_value())
+fn obs_to_py(py: Python<'_>, obs: Observation) -> PyResult<PyObject> {
+    value_to_py(py, obs.into_value())
 }
 
 /// One registered environment (`rmi/Place3-v0`, ...): the task's pick-and-place
@@ -230,7 +260,7 @@ pub struct PyEnv {
     reward_machine_json: String,
     observation_space: Space,
     action_space: Space,
-    env: Mutex<RegisteredEnv>,
+    env: Mutex<PyInner>,
     /// Wall seconds (f64 bits) of the last `reset`/`step` inside the Rust environment.
     last_seconds: AtomicU64,
 }
@@ -241,7 +271,7 @@ impl PyEnv {
         &self,
         py: Python<'_>,
         what: &str,
-        f: impl FnOnce(&mut RegisteredEnv) -> crate::Result<T> + Send,
+        f: impl FnOnce(&mut PyInner) -> crate::Result<T> + Send,
     ) -> PyResult<T> {
         let id = &self.id;
         py.allow_threads(|| {
@@ -263,17 +293,29 @@ impl PyEnv {
 
 #[pymethods]
 impl PyEnv {
-    /// Builds the environment registered as `id` (see `ids()`).
+    /// Builds the environment of `task` (a built-in name or a task file) under `rm`
+    /// (`"ground-truth"` or an `rmi infer` folder), rendering `image_size` pixels square,
+    /// with block starts jittered by up to `jitter` metres per episode (seeded by `reset`).
+    /// `id` names it in messages.
     #[new]
-    fn new(py: Python<'_>, id: &str) -> PyResult<Self> {
-        let (env, max_steps) = py.allow_threads(|| {
+    #[pyo3(signature = (task, rm="ground-truth", image_size=256, jitter=0.0, id=None))]
+    fn new(
+        py: Python<'_>,
+        task: &str,
+        rm: &str,
+        image_size: usize,
+        jitter: f64,
+        id: Option<String>,
+    ) -> PyResult<Self> {
+        let env = py.allow_threads(|| {
             guarded("environment construction", || {
-                make_env(id).map_err(to_py_err)
+                make_env(task, rm, image_size, jitter).map_err(to_py_err)
             })
         })?;
+        let max_steps = crate::env::max_steps(env.inner.inner.task().num_blocks());
         let rm = env.inner.reward_machine();
         Ok(PyEnv {
-            id: id.to_string(),
+            id: id.unwrap_or_else(|| task.to_string()),
             max_steps,
             num_rm_states: rm.num_states(),
             reward_machine_json: rm.to_json(),
@@ -290,7 +332,8 @@ impl PyEnv {
         &self.id
     }
 
-    /// Steps after which an episode is truncated.
+    /// The task's usual episode limit (three attempts per block): the registered specs'
+    /// `max_episode_steps`.
     #[getter]
     fn max_steps(&self) -> usize {
         self.max_steps
@@ -337,7 +380,7 @@ impl PyEnv {
     ) -> PyResult<(PyObject, PyObject)> {
         let options = crate::env::ResetOptions { jitter };
         let (obs, info) = self.with_env(py, "reset", |env| env.reset_with(seed, &options))?;
-        Ok((obs_to_py(py, &obs)?, info_to_py(py, &info)?))
+        Ok((obs_to_py(py, obs)?, info_to_py(py, &info)?))
     }
 
     /// Executes the pick-and-place action `(u_pick, v_pick, u_place, v_place)`:
@@ -352,7 +395,7 @@ impl PyEnv {
             env.step(&a)
         })?;
         Ok((
-            obs_to_py(py, &s.obs)?,
+            obs_to_py(py, s.obs)?,
             s.reward,
             s.terminated,
             s.truncated,
@@ -381,10 +424,24 @@ impl PyEnv {
     }
 }
 
-/// Every registered env id.
+/// Every built-in task's env id and task name (`("rmi/Place3-v0", "place3")`, ...).
 #[pyfunction]
-fn ids() -> Vec<String> {
-    crate::env::ids()
+fn presets() -> PyResult<Vec<(String, String)>> {
+    crate::task::Task::builtin_ids()
+        .iter()
+        .map(|t| {
+            let task = Task::load(t).map_err(to_py_err)?;
+            Ok((task.env_id(), t.to_string()))
+        })
+        .collect()
+}
+
+/// The usual episode limit of `task` (a built-in name or a task file): three attempts per
+/// block.
+#[pyfunction]
+fn default_max_episode_steps(task: &str) -> PyResult<usize> {
+    let task = Task::load(task).map_err(to_py_err)?;
+    Ok(crate::env::max_steps(task.num_blocks()))
 }
 
 /// The extension module `rmi_gym._rmi`.
@@ -392,7 +449,8 @@ fn ids() -> Vec<String> {
 #[pyo3(name = "_rmi")]
 fn rmi_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEnv>()?;
-    m.add_function(wrap_pyfunction!(ids, m)?)?;
+    m.add_function(wrap_pyfunction!(presets, m)?)?;
+    m.add_function(wrap_pyfunction!(default_max_episode_steps, m)?)?;
     m.add("RmiError", m.py().get_type::<RmiError>())?;
     m.add("MujocoError", m.py().get_type::<MujocoError>())?;
     m.add(

@@ -38,7 +38,7 @@ def main() -> None:
             obs, reward, terminated, truncated, info = env.step(action)
             rows["step"].append(time.perf_counter() - t0)
             inside["step"].append(rust.last_call_seconds)
-        # The observation decode alone (bytes -> owned numpy arrays), on a raw result.
+        # The observation conversion alone (the extension gives numpy arrays; ints -> np.int64).
         raw_obs, _ = rust.reset(ep)
         t0 = time.perf_counter()
         _value(raw_obs)

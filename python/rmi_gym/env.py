@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import gymnasium
@@ -27,16 +28,46 @@ def _space(desc: tuple) -> gymnasium.Space:
 
 
 def _value(v: Any) -> Any:
-    """An observation value: ``(dtype, shape, bytes)`` triples become numpy arrays that own
-    their memory (a copy of the bytes, never a view of anything the simulator holds)."""
+    """An observation value: arrays arrive as numpy arrays built by the extension (they hold
+    the Rust buffers, never a view of anything the simulator holds); ints become ``np.int64``."""
     if isinstance(v, dict):
         return {k: _value(x) for k, x in v.items()}
-    if isinstance(v, tuple):
-        dtype, shape, data = v
-        return np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape).copy()
     if isinstance(v, int):
         return np.int64(v)
     return v
+
+
+#: Default block start jitter (metres): each ``reset(seed=...)`` lays the blocks out anew
+#: within 1 cm of the task's layout, so a seed changes the start observably. ``jitter=0``
+#: gives the task's exact layout (that of ``rmi demos`` without ``--jitter``).
+DEFAULT_JITTER = 0.01
+
+# Processes that made an rmi environment hold a GL context (and maybe ONNX Runtime threads);
+# neither survives fork, so a child forked from such a process must not make one.
+_made_in_pid: int | None = None
+_forked_from_a_maker = False
+
+
+def _after_fork_in_child() -> None:
+    global _forked_from_a_maker
+    _forked_from_a_maker = _made_in_pid is not None
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def _resolve(task: str) -> tuple[str, str]:
+    """``(task, env id)``: a preset id's task (``rmi/Stack2-v0`` -> ``stack2``), a built-in
+    task's preset id, or a task file under the configurable id."""
+    for env_id, name in _rmi.presets():
+        if task in (env_id, name):
+            return name, env_id
+    if task.startswith("rmi/"):
+        known = ", ".join(i for i, _ in _rmi.presets())
+        raise ValueError(
+            f"unknown environment id {task!r}: registered ids are {known}, rmi/PickPlace-v0"
+        )
+    return task, f"rmi/PickPlace-v0({task})"
 
 
 def _info(info: dict) -> dict:
@@ -46,40 +77,84 @@ def _info(info: dict) -> dict:
 
 
 class RmiEnv(gymnasium.Env):
-    """One rmi environment (``rmi/Place3-v0``, ...) in gymnasium's API.
+    """A task's pick-and-place workcell under a reward machine, in gymnasium's API.
+
+    ``task``: a built-in task (``"place3"``), a preset id (``"rmi/Place3-v0"``) or a task
+    file. ``rm``: ``"ground-truth"`` (the task's machine, labelled from the simulator's
+    poses) or a folder written by ``rmi infer`` from demonstrations of that task (its
+    labeling function, eq. 5 of the paper, reads the front camera; the episode ends only
+    on the machine's goal state, never on the simulator's pose-based success).
+    ``image_size``: pixels of the square camera images (an inferred machine needs its
+    demonstrations' size). ``jitter``: metres by which each ``reset`` moves every block's
+    start (seeded; ``DEFAULT_JITTER``). ``render_camera``: what ``render()`` returns with
+    ``render_mode="rgb_array"``, ``"front"`` or ``"top"``.
 
     Observation (``Dict``): ``top_rgb`` (H, W, 3) uint8 and ``top_depth`` (H, W) float32
-    metres from the top-down camera the actions refer to, ``front_rgb`` (H, W, 3) uint8,
-    and ``rm_state``, the ground-truth reward machine's state (``Discrete``).
+    metres (at most the camera's far plane) from the top-down camera the actions refer to,
+    ``front_rgb`` (H, W, 3) uint8, and ``rm_state``, the reward machine's state
+    (``Discrete``).
 
     Action (``MultiDiscrete([W, H, W, H])``): ``(u_pick, v_pick, u_place, v_place)`` pixels
     of the current top-down image; the pick-and-place primitive executes it.
 
     Reward: the reward machine's (shaped) reward. ``terminated`` when the machine reaches a
-    goal state, ``truncated`` at the time limit. ``info`` holds the object poses
-    (``(n, 7)`` x, y, z, qw, qx, qy, qz), the placement error, the true propositions, the
-    labels the reward machine read, the primitive's outcome and the environment's own
-    sparse reward.
+    goal state. The environment has no time limit of its own: gymnasium's ``TimeLimit``
+    truncates (the presets' specs carry ``max_episode_steps``). ``info`` holds the object
+    poses (``(n, 7)`` x, y, z, qw, qx, qy, qz), the placement error, the true propositions,
+    the labels the reward machine read, the primitive's outcome and the environment's own
+    sparse reward: poses are for evaluation only.
+
+    Processes: the environment owns a GL context (and, with a CNN labeling function, ONNX
+    Runtime threads), which do not survive ``fork``. Async vector environments therefore
+    need the ``"spawn"`` or ``"forkserver"`` start method:
+    ``gymnasium.make_vec(id, num_envs=4, vectorization_mode="async",
+    vector_kwargs={"context": "spawn"})``; making an environment in a child forked from a
+    process that made one raises ``RmiError`` saying so.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
 
-    def __init__(self, env_id: str, render_mode: str | None = None):
+    def __init__(
+        self,
+        task: str = "stack2",
+        rm: str = "ground-truth",
+        image_size: int = 256,
+        jitter: float = DEFAULT_JITTER,
+        render_mode: str | None = None,
+        render_camera: str = "front",
+    ):
+        global _made_in_pid
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode {render_mode!r} is not supported: use one of "
                 f"{self.metadata['render_modes']} or None"
             )
+        if render_camera not in ("front", "top"):
+            raise ValueError(f"render_camera {render_camera!r}: use 'front' or 'top'")
+        if not isinstance(image_size, (int, np.integer)) or isinstance(image_size, bool):
+            raise ValueError(f"image_size must be an integer number of pixels, got {image_size!r}")
+        if _forked_from_a_maker:
+            raise _rmi.RmiError(
+                "this process was forked from one that had made an rmi environment: its GL "
+                "context and ONNX Runtime threads do not survive fork. Start worker processes "
+                "with 'spawn' or 'forkserver', e.g. gymnasium.make_vec(..., "
+                "vectorization_mode='async', vector_kwargs={'context': 'spawn'})"
+            )
         self.render_mode = render_mode
-        self._env: _rmi.Env | None = _rmi.Env(env_id)
-        self.env_id = env_id
+        self.render_camera = render_camera
+        self.task, self.env_id = _resolve(str(task))
+        self.rm = str(rm)
+        self._env: _rmi.Env | None = _rmi.Env(
+            self.task, self.rm, int(image_size), float(jitter), self.env_id
+        )
+        _made_in_pid = os.getpid()
         self.observation_space = _space(self._env.observation_space())
         self.action_space = _space(self._env.action_space())
-        self._front: np.ndarray | None = None
+        self._last: dict[str, np.ndarray] | None = None
 
     @property
     def max_steps(self) -> int:
-        """Steps after which an episode is truncated."""
+        """The task's usual episode limit (three attempts per block): the presets' ``max_episode_steps``."""
         return self._rust().max_steps
 
     @property
@@ -108,7 +183,7 @@ class RmiEnv(gymnasium.Env):
             None if seed is None else int(seed), None if jitter is None else float(jitter)
         )
         obs = _value(obs)
-        self._front = obs["front_rgb"]
+        self._last = obs
         return obs, _info(info)
 
     def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
@@ -120,7 +195,7 @@ class RmiEnv(gymnasium.Env):
             )
         obs, reward, terminated, truncated, info = self._rust().step([int(x) for x in a])
         obs = _value(obs)
-        self._front = obs["front_rgb"]
+        self._last = obs
         return obs, float(reward), bool(terminated), bool(truncated), _info(info)
 
     def expert_action(self, block: int) -> np.ndarray:
@@ -128,12 +203,13 @@ class RmiEnv(gymnasium.Env):
         return np.asarray(self._rust().expert_action(int(block)), dtype=np.int64)
 
     def render(self) -> np.ndarray | None:
-        """With ``render_mode="rgb_array"``: a copy of the last front camera image."""
+        """With ``render_mode="rgb_array"``: a copy of the last front image, or of the top-down
+        one with ``render_camera="top"`` (the view the actions' pixels refer to)."""
         if self.render_mode != "rgb_array":
             return None
-        if self._front is None:
+        if self._last is None:
             raise RuntimeError("render() before reset(): call reset() first")
-        return self._front.copy()
+        return self._last[f"{self.render_camera}_rgb"].copy()
 
     def close(self) -> None:
         # Drops the Rust environment (MuJoCo data, GL context); closing twice is allowed.

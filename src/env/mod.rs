@@ -54,6 +54,16 @@ pub struct Observation {
 }
 
 impl Observation {
+    /// The observation as a [`Value`], moving its arrays (no copy).
+    pub fn into_value(self) -> Value {
+        Value::Dict(vec![
+            ("top_rgb".into(), Value::U8(self.top_rgb.into_dyn())),
+            ("top_depth".into(), Value::F32(self.top_depth.into_dyn())),
+            ("front_rgb".into(), Value::U8(self.front_rgb.into_dyn())),
+            ("rm_state".into(), Value::Int(self.rm_state as i64)),
+        ])
+    }
+
     /// The observation as a [`Value`] of [`observation_space`] (a copy).
     pub fn to_value(&self) -> Value {
         Value::Dict(vec![
@@ -71,8 +81,9 @@ impl Observation {
     }
 }
 
-/// The observation space for images of `size` x `size` and an RM with `num_rm_states` states.
-pub fn observation_space(size: usize, num_rm_states: usize) -> Space {
+/// The observation space for images of `size` x `size`, depth up to `max_depth` metres (the
+/// camera's far clipping plane) and an RM with `num_rm_states` states.
+pub fn observation_space(size: usize, max_depth: f64, num_rm_states: usize) -> Space {
     let rgb = Space::Box {
         shape: vec![size, size, 3],
         low: 0.0,
@@ -86,7 +97,7 @@ pub fn observation_space(size: usize, num_rm_states: usize) -> Space {
             Space::Box {
                 shape: vec![size, size],
                 low: 0.0,
-                high: f64::INFINITY,
+                high: max_depth,
                 dtype: DType::F32,
             },
         ),

@@ -463,7 +463,9 @@ impl Env for PickPlaceEnv {
     }
 
     fn observation_space(&self) -> Space {
-        observation_space(self.cell.cfg.size, 1)
+        // The far plane as f32 (depth values are f32 and at most it).
+        let far = self.cell.model.clip_planes().1 as f32 as f64;
+        observation_space(self.cell.cfg.size, far, 1)
     }
 
     fn action_space(&self) -> Space {

@@ -93,6 +93,8 @@ pub struct RewardMachineEnv<E, L> {
     rm: RewardMachine,
     labeler: L,
     u: StateId,
+    /// The machine reached a goal state: `step` needs a `reset` first.
+    ended: bool,
 }
 
 impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
@@ -104,6 +106,7 @@ impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
             rm,
             labeler,
             u,
+            ended: false,
         }
     }
     /// The reward machine.
@@ -125,11 +128,15 @@ impl<E: Env, L: Labeler> Env for RewardMachineEnv<E, L> {
     ) -> crate::Result<(Observation, Info)> {
         let (mut obs, mut info) = self.inner.reset_with(seed, options)?;
         self.u = self.rm.initial();
+        self.ended = false;
         info.labels = self.labeler.labels(&obs, &info)?;
         obs.rm_state = self.u.0;
         Ok((obs, info))
     }
     fn step(&mut self, action: &E::Action) -> crate::Result<Step> {
+        if self.ended {
+            return Err(super::Error::NotReset.into());
+        }
         let mut s = self.inner.step(action)?;
         let labels = self.labeler.labels(&s.obs, &s.info)?;
         let out = self.rm.step(self.u, &labels)?;
@@ -139,6 +146,7 @@ impl<E: Env, L: Labeler> Env for RewardMachineEnv<E, L> {
         s.info.rm_reward = Some(out.reward);
         s.reward = out.reward;
         s.terminated = out.done;
+        self.ended = out.done;
         Ok(s)
     }
     fn observation_space(&self) -> Space {

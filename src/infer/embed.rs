@@ -1,7 +1,7 @@
 //! The embedding phi(s) of a frame: the `Embedder` trait every feature extractor implements.
 
 /// Maps RGB frames to feature vectors phi(s) (the paper's section "Extracting Feature Representations").
-pub trait Embedder {
+pub trait Embedder: Send {
     /// Length of each feature vector.
     fn dim(&self) -> usize;
     /// Embeds a batch of RGB u8 frames, each (H, W, 3) with rows top-down, into an (N, dim) array.

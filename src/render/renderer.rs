@@ -229,17 +229,18 @@ impl Renderer {
         frame.rgb.resize(w * h * 3, 0);
         frame.depth.resize(w * h, 0.0);
         // mjr_readPixels rows are bottom-up: flip to top-down while converting depth
-        // from the [0, 1] buffer to metric distance along the optical axis.
+        // from the [0, 1] buffer to metric distance along the optical axis (at most the far plane's).
         for row in 0..h {
             let src = h - 1 - row;
             frame.rgb[row * w * 3..(row + 1) * w * 3]
                 .copy_from_slice(&self.rgb[src * w * 3..(src + 1) * w * 3]);
             for col in 0..w {
                 let d = self.depth_raw[src * w + col] as f64;
+                // Nothing within the far clipping plane: its distance, so depth is bounded.
                 frame.depth[row * w + col] = if d >= 1.0 {
-                    f32::INFINITY
+                    far as f32
                 } else {
-                    (near * far / (far - d * (far - near))) as f32
+                    ((near * far / (far - d * (far - near))) as f32).min(far as f32)
                 };
             }
         }
