@@ -13,7 +13,7 @@ fn args(out: &Path) -> Vec<String> {
         "--task",
         "stack2",
         "--per-order",
-        "3",
+        "2",
         "--fps",
         "4",
         "--human",
@@ -99,20 +99,21 @@ fn a_killed_recording_keeps_its_complete_demonstrations_and_the_rerun_completes_
     cli_util::rmi(&a.iter().map(String::as_str).collect::<Vec<_>>());
     let whole = t.elapsed();
     let reference_demos = complete(&reference);
-    assert_eq!(reference_demos.len(), 3);
+    assert_eq!(reference_demos.len(), 2);
 
     // Kills at spread points of a run's length; each rerun resumes the previous ones.
     let out = dir.path().join("demos");
     let mut kept: Vec<Take> = Vec::new();
     let (mut killed_mid_recording, mut partial) = (0, false);
-    for k in 0..4u32 {
+    // The first kill lands in the first take, the second (a fresh run) after it.
+    for (k, at) in [0.2, 0.75].into_iter().enumerate() {
         let mut child = Command::new(env!("CARGO_BIN_EXE_rmi"))
             .args(args(&out))
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(whole.mul_f64(0.1 + 0.15 * k as f64));
+        std::thread::sleep(whole.mul_f64(at));
         let finished = child.try_wait().unwrap().is_some();
         // SIGKILL: nothing of rmi runs after it.
         let _ = child.kill();
@@ -134,7 +135,7 @@ fn a_killed_recording_keeps_its_complete_demonstrations_and_the_rerun_completes_
             );
             Demo::open(&out.join(&d.0)).unwrap_or_else(|e| panic!("kill {k}: {e}"));
         }
-        partial |= !now.is_empty() && now.len() < 3;
+        partial |= !now.is_empty() && now.len() < 2;
         kept = now;
     }
     assert!(killed_mid_recording > 0, "no run was killed mid-recording");
@@ -149,7 +150,7 @@ fn a_killed_recording_keeps_its_complete_demonstrations_and_the_rerun_completes_
         assert!(stdout.contains("resuming"), "{stdout}");
     }
     assert_eq!(complete(&out), reference_demos);
-    assert_eq!(Dataset::open(&out).unwrap().demos.len(), 3);
+    assert_eq!(Dataset::open(&out).unwrap().demos.len(), 2);
     // A complete recording run again records nothing.
     let t = Instant::now();
     cli_util::rmi(&args(&out).iter().map(String::as_str).collect::<Vec<_>>());

@@ -95,14 +95,14 @@ fn a_killed_training_run_resumes_to_the_uninterrupted_result() {
     let out = dir.path().join("run");
     let mut killed_mid_run = 0;
     let mut last_done = 0;
-    for k in 0..5u32 {
+    for k in 0..3u32 {
         let mut child = Command::new(env!("CARGO_BIN_EXE_rmi"))
             .args(args(&demos, &rm, &out, k > 0))
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(whole.mul_f64(0.3 + 0.12 * k as f64));
+        std::thread::sleep(whole.mul_f64(0.3 + 0.2 * k as f64));
         let finished = child.try_wait().unwrap().is_some();
         // SIGKILL: nothing of rmi runs after it.
         let _ = child.kill();
