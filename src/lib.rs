@@ -12,6 +12,7 @@ pub mod agent;
 pub mod atomic;
 pub mod cli;
 pub mod demo;
+pub mod embed;
 pub mod env;
 pub mod error;
 pub mod experiment;

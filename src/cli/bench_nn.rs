@@ -6,7 +6,7 @@ use std::time::Instant;
 use ndarray::Array3;
 
 use super::median;
-use crate::infer::Embedder;
+use crate::embed::Embedder;
 use crate::nn::backbone::BackboneKind;
 use crate::nn::embedder::CnnEmbedder;
 use crate::nn::nchwc::Kernels;

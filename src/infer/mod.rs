@@ -17,7 +17,6 @@ pub mod algorithm;
 pub mod compare;
 pub mod crop;
 pub mod dbscan;
-pub mod embed;
 pub mod ground_truth;
 pub mod inference;
 pub mod labeling;
@@ -34,7 +33,7 @@ pub use crop::PixelBox;
 pub use dbscan::{
     dbscan, k_distances, radius_neighbours, Clustering, DbscanParams, NeighbourSearch,
 };
-pub use embed::Embedder;
+pub use crate::embed::Embedder;
 pub use inference::{
     infer_dataset_dir, EmbedderSpec, InferConfig, Inference, InferredLabeler, PrototypeImages,
 };

@@ -10,7 +10,7 @@ use super::backbone::{BackboneKind, Cut};
 use super::graph::{DType, Graph};
 use super::runtime::{read_f32, tensor_u8, Model, SessionOptions};
 use super::Error;
-use crate::infer::Embedder;
+use crate::embed::Embedder;
 use crate::Result;
 
 /// Smallest frame side the backbones accept (five stride-2 stages).

@@ -1,4 +1,4 @@
-//! The embedding phi(s) of a frame: the `Embedder` trait every feature extractor implements.
+//! The embedding phi(s) of a frame: the `Embedder` trait every feature extractor implements (below both `nn`, whose CNNs implement it, and `infer`, which clusters its output).
 
 /// Maps RGB frames to feature vectors phi(s) (the paper's section "Extracting Feature Representations").
 pub trait Embedder: Send {
