@@ -1,7 +1,8 @@
 //! The `rmi_gym._rmi` Python extension (cargo feature `python`, built by maturin): the registered environments as a pyo3 class.
 //!
 //! The Python package `rmi_gym` (in `python/`) wraps [`PyEnv`] in a `gymnasium.Env`
-//! and registers every id of [`ids`] with gymnasium. This layer only moves data across
+//! and registers every preset of [`presets`] (and the configurable `rmi/PickPlace-v0`) with
+//! gymnasium. This layer only moves data across
 //! the boundary:
 //!
 //! - arrays leave Rust as numpy arrays (rust-numpy) that take over the buffers of the
@@ -249,8 +250,8 @@ fn obs_to_py(py: Python<'_>, obs: Observation) -> PyResult<PyObject> {
     value_to_py(py, obs.into_value())
 }
 
-/// One registered environment (`rmi/Place3-v0`, ...): the task's pick-and-place
-/// environment under its ground-truth reward machine, with shaping and a time limit.
+/// One environment: a task's pick-and-place environment under its ground-truth or an
+/// inferred reward machine, with shaping ([`PyInner`]).
 /// Use it through `gymnasium.make(id)` (the `rmi_gym` package) rather than directly.
 #[pyclass(name = "Env", module = "rmi_gym._rmi", frozen)]
 pub struct PyEnv {

@@ -27,13 +27,13 @@ pub mod prototype;
 pub mod synthetic;
 pub mod thumbnail;
 
+pub use crate::embed::Embedder;
 pub use algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
 pub use compare::{compare, structurally_isomorphic, Difference, Verdict};
 pub use crop::PixelBox;
 pub use dbscan::{
     dbscan, k_distances, radius_neighbours, Clustering, DbscanParams, NeighbourSearch,
 };
-pub use crate::embed::Embedder;
 pub use inference::{
     infer_dataset_dir, EmbedderSpec, InferConfig, Inference, InferredLabeler, PrototypeImages,
 };
