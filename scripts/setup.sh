@@ -48,6 +48,13 @@ if ! "$VENV/bin/python" -c "import ray, sys; sys.exit(ray.__version__ != '$RAY_V
   "$VENV/bin/pip" install -q "ray==$RAY_VERSION"
 fi
 
+# --- The official MuJoCo Python bindings (rmi bench sim's second reference: what users would pick) ---
+MUJOCO_PY_VERSION="4.1.0"
+if ! "$VENV/bin/python" -c "import mujoco, sys; sys.exit(mujoco.__version__ != '$MUJOCO_PY_VERSION')" 2>/dev/null; then
+  log "installing mujoco==$MUJOCO_PY_VERSION (PyPI) into $VENV"
+  "$VENV/bin/pip" install -q "mujoco==$MUJOCO_PY_VERSION"
+fi
+
 # --- ONNX Runtime (inference C library, from the PyPI wheel) ----------------
 ORT_VERSION="${RMI_ORT_VERSION:-1.24.3}"
 ORT_DIR="$CACHE/onnxruntime-$ORT_VERSION"

@@ -62,6 +62,10 @@ struct SimArgs {
     /// The reference program.
     #[arg(long, default_value = "mujoco-testspeed")]
     testspeed: PathBuf,
+    /// The Python whose PyPI `mujoco` is the second reference (default: the set-up
+    /// script's venv).
+    #[arg(long)]
+    python: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -137,6 +141,50 @@ fn expert_episodes(
     })
 }
 
+/// The official bindings' speed script (`python/bench/mujoco_official.py`), run as
+/// `python -c`.
+const OFFICIAL: &str = include_str!("../../python/bench/mujoco_official.py");
+
+/// Runs the official Python bindings once on `xml`: (version, steps/s).
+fn official(
+    python: &std::path::Path,
+    xml: &std::path::Path,
+    steps: usize,
+    noise: f64,
+) -> Result<(String, f64)> {
+    let out = Command::new(python)
+        .args(["-c", OFFICIAL])
+        .arg(xml)
+        .arg(steps.to_string())
+        .arg(format!("{noise:.6}"))
+        .output()
+        .map_err(|e| Error::io(format!("running {}", python.display()), e))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        return Err(Error::Usage(format!(
+            "the official MuJoCo bindings did not run under {} ({}): install them with scripts/setup.sh (PyPI mujoco in its venv) or pass --python",
+            python.display(),
+            String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("no output")
+        )));
+    }
+    let version = text
+        .lines()
+        .find_map(|l| l.strip_prefix("mujoco "))
+        .unwrap_or("?")
+        .to_string();
+    let rate = text
+        .lines()
+        .find(|l| l.contains("Steps per second"))
+        .and_then(|l| l.split(':').nth(1))
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .ok_or_else(|| {
+            Error::Usage(format!(
+                "could not parse the official bindings' output:\n{text}"
+            ))
+        })?;
+    Ok((version, rate))
+}
+
 /// Runs mujoco-testspeed once and parses its "Steps per second" line.
 fn testspeed(
     prog: &std::path::Path,
@@ -194,7 +242,9 @@ fn sim(a: SimArgs) -> Result<()> {
     let noise: Vec<f64> = (0..a.steps * nu)
         .map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0))
         .collect();
-    let (mut ours, mut reference) = (Vec::new(), Vec::new());
+    let python = crate::experiment::ray::python(a.python.as_deref());
+    let (mut ours, mut reference, mut off) = (Vec::new(), Vec::new(), Vec::new());
+    let mut version = String::new();
     for _ in 0..a.repeats {
         let mut d = Data::new(&model)?;
         let t = Instant::now();
@@ -204,8 +254,15 @@ fn sim(a: SimArgs) -> Result<()> {
         }
         ours.push(a.steps as f64 / t.elapsed().as_secs_f64());
         reference.push(testspeed(&a.testspeed, &path, a.steps, a.ctrlnoise)?);
+        let (v, rate) = official(&python, &path, a.steps, a.ctrlnoise)?;
+        version = v;
+        off.push(rate);
     }
-    let (o, r) = (median(ours.clone()), median(reference.clone()));
+    let (o, r, p) = (
+        median(ours.clone()),
+        median(reference.clone()),
+        median(off.clone()),
+    );
     println!(
         "physics: task {}, {} steps x {} rollouts, dt = {} s, nq = {}, nu = {}",
         a.task,
@@ -225,7 +282,14 @@ fn sim(a: SimArgs) -> Result<()> {
         r,
         reference.iter().map(|x| x.round()).collect::<Vec<_>>()
     );
+    println!(
+        "  official {:<8} median {:>9.0} steps/s  (all: {:?}; PyPI mujoco, Python loop)",
+        version,
+        p,
+        off.iter().map(|x| x.round()).collect::<Vec<_>>()
+    );
     println!("  ratio rust/testspeed = {:.3} (goal >= 0.95)", o / r);
+    println!("  ratio rust/official = {:.3} (goal >= 1.0)", o / p);
 
     let mut d = Data::new(&model)?;
     d.reset_keyframe(model.keyframe("home")?)?;
