@@ -139,17 +139,32 @@ def test_render_returns_the_front_or_the_top_view(make):
     assert not np.array_equal(top.render(), front.render())
 
 
-def _step_vector(envs, seeds):
+def _expert(envs, block, n):
+    return np.stack([envs.call("expert_action", block)[i] for i in range(n)])
+
+
+def _two_episodes(envs, seeds):
+    """Two whole Stack-2 episodes of the expert in every copy (gymnasium's next-step
+    autoreset between them); returns the first start's top images and poses."""
+    n = len(seeds)
     obs, info = envs.reset(seed=seeds)
-    assert obs["top_rgb"].shape == (len(seeds), 256, 256, 3)
-    assert list(obs["rm_state"]) == [0] * len(seeds)
-    # The expert's first action of every copy: each env's own scene.
-    actions = np.stack([envs.call("expert_action", 0)[i] for i in range(len(seeds))])
-    obs2, rewards, terminated, truncated, _ = envs.step(actions)
-    assert list(obs2["rm_state"]) == [1] * len(seeds)
-    assert rewards.shape == (len(seeds),) and np.all(rewards == rewards[0])
-    assert not terminated.any() and not truncated.any()
-    return obs["top_rgb"], info["object_poses"]
+    first = (obs["top_rgb"], info["object_poses"])
+    for episode in range(2):
+        assert obs["top_rgb"].shape == (n, 256, 256, 3) and obs["top_rgb"].dtype == np.uint8
+        assert list(obs["rm_state"]) == [0] * n
+        total = np.zeros(n)
+        for block, state in ((0, 1), (1, 2)):
+            obs, rewards, terminated, truncated, _ = envs.step(_expert(envs, block, n))
+            assert list(obs["rm_state"]) == [state] * n
+            assert rewards.shape == (n,) and not truncated.any()
+            total += rewards
+        # Each copy reached the RM's goal with the optimal total reward.
+        assert terminated.all() and np.allclose(total, 1.0)
+        if episode == 0:
+            # The next step resets every copy (its action is ignored).
+            obs, rewards, terminated, truncated, _ = envs.step(_expert(envs, 0, n))
+            assert np.all(rewards == 0.0) and not terminated.any()
+    return first
 
 
 @pytest.mark.parametrize(
@@ -158,7 +173,7 @@ def _step_vector(envs, seeds):
 def test_vector_environments_step_in_both_modes(mode, kwargs):
     envs = gymnasium.make_vec("rmi/Stack2-v0", num_envs=2, vectorization_mode=mode, **kwargs)
     try:
-        frames, poses = _step_vector(envs, [3, 4])
+        frames, poses = _two_episodes(envs, [3, 4])
         # Different seeds, different starts; the same seeds again, the same ones.
         assert not np.array_equal(poses[0], poses[1])
         again, _ = envs.reset(seed=[3, 4])
