@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use crate::render::Renderer;
 use crate::task::Task;
-use crate::{Error, Result};
+use crate::Result;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -37,14 +37,10 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let task = Task::load(&args.task)?;
     let root = args.out.join(&task.id);
+    // A rerun resumes: the recording keeps its complete demonstrations (and refuses a folder
+    // recorded with other settings), inference runs again (it replaces its folder whole),
+    // training continues from its last checkpoint.
     let demos = root.join("demos");
-    if demos.exists() {
-        // Never overwrite recorded data: a new run needs a new folder.
-        return Err(Error::Usage(format!(
-            "{} exists already: remove it or pass another --out",
-            demos.display()
-        )));
-    }
     println!("{}: {}", task.spec.name, task.spec.description);
 
     let (model, mut data) = super::render::load_task(&args.task, args.seed, args.jitter)?;
@@ -121,7 +117,11 @@ pub fn run(args: Args) -> Result<()> {
         updates_per_episode: args.updates,
         ..crate::agent::DqrmConfig::default()
     };
-    let mut agent = crate::agent::Dqrm::new(cfg, &out, false)?;
+    let resume = out.join("config.json").is_file();
+    if resume {
+        println!("resuming the training run in {}", out.display());
+    }
+    let mut agent = crate::agent::Dqrm::new(cfg, &out, resume)?;
     let summary = agent.train(None, &mut |row, eval| {
         let e = eval.map_or(String::new(), |e| {
             format!(
