@@ -1,15 +1,12 @@
 //! Loads a training run from its checkpoint and prints, for each RM state's demonstrated picks, the place Q-values at every demonstrated place pixel under every goal candidate: does the place network send the picked block to its own goal, or to another block's?
 //!
 //! `cargo run --release --example place_probe -- RUN_DIR` (the run's config.json gives the rest).
-use rmi::agent::{Dqrm, DqrmConfig};
+use rmi::agent::Dqrm;
 use rmi::rm::StateId;
 
 fn main() -> rmi::Result<()> {
     let dir = std::path::PathBuf::from(std::env::args().nth(1).expect("RUN_DIR"));
-    let text = std::fs::read_to_string(dir.join("config.json")).expect("config.json");
-    let v: serde_json::Value = serde_json::from_str(&text).expect("JSON");
-    let cfg: DqrmConfig = serde_json::from_value(v["config"].clone()).expect("a DqrmConfig");
-    let mut agent = Dqrm::new(cfg, &dir, true)?;
+    let mut agent = Dqrm::open_run(&dir)?;
     let n = agent.reward_machine().num_states();
     let w = agent.mask().shape().1;
     for u in 0..n {

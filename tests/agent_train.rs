@@ -5,7 +5,6 @@ use rmi::agent::{Dqrm, DqrmConfig, RmChoice, MARGIN_RADIUS};
 use rmi::rm::StateId;
 
 mod cli_util;
-use cli_util::rmi;
 
 /// Stack-2 demonstrations and the RM inferred from them, recorded once per test binary.
 fn stack2() -> &'static (tempfile::TempDir, PathBuf, PathBuf) {
@@ -13,24 +12,7 @@ fn stack2() -> &'static (tempfile::TempDir, PathBuf, PathBuf) {
         std::sync::OnceLock::new();
     DATA.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let demos = dir.path().join("demos");
-        let rm = dir.path().join("rm");
-        rmi(&[
-            "demos",
-            "--task",
-            "stack2",
-            "--out",
-            demos.to_str().unwrap(),
-        ]);
-        rmi(&[
-            "infer",
-            "--demos",
-            demos.to_str().unwrap(),
-            "--out",
-            rm.to_str().unwrap(),
-            "--gamma",
-            "0.9",
-        ]);
+        let (demos, rm) = cli_util::record_and_infer("stack2", dir.path());
         (dir, demos, rm)
     })
 }

@@ -5,28 +5,11 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
-use rmi::agent::{Dqrm, DqrmConfig};
+use rmi::agent::Dqrm;
 
 /// Stack-2 demonstrations and the RM inferred from them.
 fn data(dir: &Path) -> (String, String) {
-    let demos = dir.join("demos");
-    let rm = dir.join("rm");
-    cli_util::rmi(&[
-        "demos",
-        "--task",
-        "stack2",
-        "--out",
-        demos.to_str().unwrap(),
-    ]);
-    cli_util::rmi(&[
-        "infer",
-        "--demos",
-        demos.to_str().unwrap(),
-        "--out",
-        rm.to_str().unwrap(),
-        "--gamma",
-        "0.9",
-    ]);
+    let (demos, rm) = cli_util::record_and_infer("stack2", dir);
     (demos.display().to_string(), rm.display().to_string())
 }
 
@@ -111,18 +94,13 @@ fn a_killed_training_run_resumes_to_the_uninterrupted_result() {
             killed_mid_run += 1;
         }
         // The checkpoint, if any, loads, and it never goes back.
-        if out.join("config.json").is_file() {
-            let text = std::fs::read_to_string(out.join("config.json")).unwrap();
-            let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-            let cfg: DqrmConfig = serde_json::from_value(v["config"].clone()).unwrap();
-            if rmi::agent::checkpoint::Checkpoint::exists(&out) {
-                let agent = Dqrm::new(cfg, &out, true).unwrap_or_else(|e| panic!("kill {k}: {e}"));
-                assert!(
-                    agent.episodes_done() >= last_done,
-                    "kill {k}: checkpoint went back"
-                );
-                last_done = agent.episodes_done();
-            }
+        if out.join("config.json").is_file() && rmi::agent::checkpoint::Checkpoint::exists(&out) {
+            let agent = Dqrm::open_run(&out).unwrap_or_else(|e| panic!("kill {k}: {e}"));
+            assert!(
+                agent.episodes_done() >= last_done,
+                "kill {k}: checkpoint went back"
+            );
+            last_done = agent.episodes_done();
         }
     }
     assert!(killed_mid_run > 0, "no run was killed mid-training");

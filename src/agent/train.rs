@@ -591,6 +591,24 @@ impl Dqrm {
         }
     }
 
+    /// Opens the run `rmi train` wrote in `dir` at its checkpoint, with the settings of its
+    /// `config.json` (to look at what a run learned, or to continue it).
+    pub fn open_run(dir: &Path) -> Result<Self> {
+        let path = dir.join("config.json");
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+        let cfg: DqrmConfig = serde_json::from_str::<serde_json::Value>(&text)
+            .ok()
+            .and_then(|v| serde_json::from_value(v["config"].clone()).ok())
+            .ok_or_else(|| {
+                Error::Usage(format!(
+                    "{}: not the config.json of an rmi training run",
+                    path.display()
+                ))
+            })?;
+        Dqrm::new(cfg, dir, true)
+    }
+
     /// The place Q maps (row-major H x W, one per goal candidate of `u`) of a top frame after a
     /// pick at `pick`, from the acting network (to look at what a run learned; `None` for goal
     /// states).

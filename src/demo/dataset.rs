@@ -580,39 +580,24 @@ pub struct RecordingManifest {
 impl RecordingManifest {
     /// The differences of `other` from `self`, by setting name (empty: the same recording).
     fn differences(&self, other: &RecordingManifest) -> Vec<String> {
-        let mut out = Vec::new();
-        let mut cmp = |name: &str, a: String, b: String| {
+        fn cmp<T: PartialEq + std::fmt::Debug>(out: &mut Vec<String>, name: &str, a: &T, b: &T) {
             if a != b {
-                out.push(format!("{name} {a} (this command: {b})"));
+                out.push(format!("{name} {a:?} (this command: {b:?})"));
             }
-        };
-        cmp("task", self.task.clone(), other.task.clone());
-        cmp("--seed", self.seed.to_string(), other.seed.to_string());
+        }
+        let mut out = Vec::new();
+        cmp(&mut out, "task", &self.task, &other.task);
+        cmp(&mut out, "--seed", &self.seed, &other.seed);
+        cmp(&mut out, "--jitter", &self.jitter, &other.jitter);
+        cmp(&mut out, "--per-order", &self.per_order, &other.per_order);
+        cmp(&mut out, "--fps", &self.frame_rate, &other.frame_rate);
         cmp(
-            "--jitter",
-            self.jitter.to_string(),
-            other.jitter.to_string(),
-        );
-        cmp(
-            "--per-order",
-            self.per_order.to_string(),
-            other.per_order.to_string(),
-        );
-        cmp(
-            "--fps",
-            self.frame_rate.to_string(),
-            other.frame_rate.to_string(),
-        );
-        cmp(
+            &mut out,
             "--rest-frames",
-            self.rest_frames.to_string(),
-            other.rest_frames.to_string(),
+            &self.rest_frames,
+            &other.rest_frames,
         );
-        cmp(
-            "the variation",
-            format!("{:?}", self.variation),
-            format!("{:?}", other.variation),
-        );
+        cmp(&mut out, "the variation", &self.variation, &other.variation);
         if self.task == other.task && self.task_spec != other.task_spec {
             out.push("the task's definition (its file changed since)".into());
         }

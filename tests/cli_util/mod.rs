@@ -17,3 +17,25 @@ pub fn rmi(args: &[&str]) -> String {
     );
     stdout.into_owned()
 }
+
+/// Records `task`'s demonstration set with `rmi demos` into `dir/demos` and infers its RM with
+/// `rmi infer --gamma 0.9` into `dir/rm`; returns both folders.
+#[allow(dead_code)] // not every test binary records
+pub fn record_and_infer(
+    task: &str,
+    dir: &std::path::Path,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let demos = dir.join("demos");
+    let rm = dir.join("rm");
+    rmi(&["demos", "--task", task, "--out", demos.to_str().unwrap()]);
+    rmi(&[
+        "infer",
+        "--demos",
+        demos.to_str().unwrap(),
+        "--out",
+        rm.to_str().unwrap(),
+        "--gamma",
+        "0.9",
+    ]);
+    (demos, rm)
+}
