@@ -1,4 +1,4 @@
-//! DBSCAN benchmark: rmi (kiddo KD-tree and brute force) against scikit-learn on the same points, with ratios.
+//! DBSCAN benchmark: rmi (kiddo KD-tree, the exact projected index, brute force) against scikit-learn on the same points, with ratios and a check that the labels are identical.
 //!
 //! Run: `source ~/.cache/rmi/env.sh && cargo bench --bench dbscan`. Each figure is the
 //! median of REPEATS runs of the clustering alone (neighbour search + expansion; for
@@ -57,16 +57,21 @@ fn video(dim: Option<usize>) -> Array2<f64> {
     }
 }
 
-fn time_ours(x: &Array2<f64>, p: DbscanParams, search: NeighbourSearch) -> (f64, usize) {
+fn time_ours(
+    x: &Array2<f64>,
+    p: DbscanParams,
+    search: NeighbourSearch,
+) -> (f64, usize, Vec<Option<usize>>) {
     let mut t = Vec::new();
-    let mut k = 0;
+    let mut last = None;
     for _ in 0..REPEATS {
         let t0 = Instant::now();
         let c = dbscan(x.view(), p, search).expect("dbscan");
         t.push(t0.elapsed().as_secs_f64());
-        k = c.num_clusters;
+        last = Some(c);
     }
-    (median(t), k)
+    let c = last.expect("REPEATS > 0");
+    (median(t), c.num_clusters, c.labels)
 }
 
 fn main() {
@@ -80,19 +85,45 @@ fn main() {
         ("blobs 3-d".into(), blobs(2, 10_000, 3), 0.5, 10),
         ("blobs 3-d".into(), blobs(3, 50_000, 3), 0.5, 10),
         ("blobs 8-d".into(), blobs(4, 10_000, 8), 1.2, 10),
+        ("blobs 16-d".into(), blobs(5, 5_000, 16), 1.6, 10),
+        ("blobs 16-d".into(), blobs(6, 20_000, 16), 1.6, 10),
+        ("blobs 16-d".into(), blobs(7, 50_000, 16), 1.6, 10),
         ("place-3 video, PCA 8".into(), video(Some(8)), 0.5, 16),
         ("place-3 video, 768-d".into(), video(None), 0.5, 16),
     ];
     println!(
-        "{:<24} {:>7} {:>4} {:>9} {:>12} {:>12} {:>12} {:>14}",
-        "points", "n", "dim", "clusters", "rmi kd ms", "rmi brute ms", "sklearn ms", "sklearn/rmi"
+        "{:<24} {:>7} {:>4} {:>9} {:>12} {:>12} {:>12} {:>12} {:>14}",
+        "points",
+        "n",
+        "dim",
+        "clusters",
+        "rmi kd ms",
+        "rmi proj ms",
+        "rmi brute ms",
+        "sklearn ms",
+        "sklearn/rmi"
     );
     for (name, x, eps, min_points) in cases {
         let p = DbscanParams::new(eps, min_points).expect("valid");
         let kd = (x.ncols() <= rmi::infer::dbscan::MAX_KD_DIM)
             .then(|| time_ours(&x, p, NeighbourSearch::KdTree));
+        let proj = (x.ncols() > rmi::infer::dbscan::MAX_KD_DIM)
+            .then(|| time_ours(&x, p, NeighbourSearch::Projected));
         let brute = (x.nrows() <= 20_000).then(|| time_ours(&x, p, NeighbourSearch::BruteForce));
-        let best = kd.or(brute).expect("one method runs");
+        for (name2, other) in [("projected", &proj), ("kd-tree", &kd)] {
+            if let (Some(o), Some(b)) = (other, &brute) {
+                assert_eq!(
+                    o.2, b.2,
+                    "{name}: {name2} and brute force label differently"
+                );
+            }
+        }
+        let best = [&kd, &proj, &brute]
+            .into_iter()
+            .flatten()
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .cloned()
+            .expect("one method runs");
         let sk = py.as_ref().map(|py| {
             let r = sklearn::sklearn_dbscan(py, x.view(), eps, min_points, REPEATS)
                 .expect("scikit-learn");
@@ -107,18 +138,28 @@ fn main() {
                 "{name}: scikit-learn found {k} clusters, rmi {}",
                 best.1
             );
+            let theirs: Vec<Option<usize>> = r
+                .labels
+                .iter()
+                .map(|&l| (l >= 0).then_some(l as usize))
+                .collect();
+            assert_eq!(
+                theirs, best.2,
+                "{name}: scikit-learn's labels differ from rmi's"
+            );
             median(r.seconds)
         });
         let ms = |v: Option<f64>| v.map_or("-".to_string(), |s| format!("{:.2}", s * 1e3));
         let ratio = sk.map_or("-".to_string(), |s| format!("{:.2}x", s / best.0));
         println!(
-            "{:<24} {:>7} {:>4} {:>9} {:>12} {:>12} {:>12} {:>14}",
+            "{:<24} {:>7} {:>4} {:>9} {:>12} {:>12} {:>12} {:>12} {:>14}",
             name,
             x.nrows(),
             x.ncols(),
             best.1,
-            ms(kd.map(|k| k.0)),
-            ms(brute.map(|b| b.0)),
+            ms(kd.as_ref().map(|k| k.0)),
+            ms(proj.as_ref().map(|k| k.0)),
+            ms(brute.as_ref().map(|b| b.0)),
             ms(sk),
             ratio
         );

@@ -50,6 +50,7 @@ fn cli_args(demos: PathBuf, out: PathBuf) -> rmi::cli::infer::Args {
         image_key: None,
         gamma: Some(0.9),
         allow_overlap: false,
+        neighbours: rmi::infer::NeighbourSearch::Auto,
     }
 }
 

@@ -29,6 +29,7 @@ fn infer_args(demos: std::path::PathBuf, out: std::path::PathBuf) -> rmi::cli::i
         image_key: None,
         gamma: None,
         allow_overlap: false,
+        neighbours: rmi::infer::NeighbourSearch::Auto,
     }
 }
 

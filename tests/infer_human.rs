@@ -1,4 +1,4 @@
-//! `rmi demos --human` (take jitter, rest lengths, speeds, hesitations, pixel noise) on every built-in task infers the exact reward machine with automatic parameters (one seed each; `scripts/human_robustness.sh` measures more).
+//! `rmi demos --human` (take jitter, rest lengths, speeds, hesitations, pixel noise) on every built-in task infers the exact reward machine with automatic parameters (one seed each; `scripts/human_robustness.sh` measures more), and the default exact index gives what brute force gives.
 
 mod cli_util;
 use cli_util::rmi;
@@ -25,5 +25,65 @@ fn human_demonstrations_of_every_builtin_task_infer_the_exact_machine() {
             v["isomorphic"], true,
             "{task} --human seed 0: {verdict}\n{report}"
         );
+        // The quadratic reference: the same machine, prototypes, kappa and cluster sizes.
+        let brute = dir.path().join("brute");
+        let brute = brute.to_str().unwrap();
+        rmi(&[
+            "infer",
+            "--demos",
+            demos,
+            "--out",
+            brute,
+            "--neighbours",
+            "brute-force",
+        ]);
+        for file in ["rm.json", "labeling.json"] {
+            let (a, b) = (
+                std::fs::read(format!("{out}/{file}")).unwrap(),
+                std::fs::read(format!("{brute}/{file}")).unwrap(),
+            );
+            assert!(
+                a == b,
+                "{task}: {file} differs between the default index and brute force"
+            );
+        }
+        let sizes = |dir: &str| -> Vec<String> {
+            std::fs::read_to_string(format!("{dir}/report.txt"))
+                .unwrap()
+                .lines()
+                .filter(|l| l.contains("frames in cluster") || l.starts_with("DBSCAN:"))
+                .map(String::from)
+                .collect()
+        };
+        assert_eq!(sizes(out), sizes(brute), "{task}: clusters differ");
     }
+}
+
+/// Control: the file comparison above does see a change (another kappa changes labeling.json).
+#[test]
+fn the_comparison_with_brute_force_can_fail() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let demos = demos.to_str().unwrap();
+    rmi(&[
+        "demos", "--task", "stack2", "--out", demos, "--seed", "0", "--human",
+    ]);
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    rmi(&["infer", "--demos", demos, "--out", a.to_str().unwrap()]);
+    rmi(&[
+        "infer",
+        "--demos",
+        demos,
+        "--out",
+        b.to_str().unwrap(),
+        "--neighbours",
+        "brute-force",
+        "--kappa",
+        "0.5",
+    ]);
+    assert_ne!(
+        std::fs::read(a.join("labeling.json")).unwrap(),
+        std::fs::read(b.join("labeling.json")).unwrap()
+    );
 }

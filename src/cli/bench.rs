@@ -27,6 +27,9 @@ enum Target {
     Env(EnvArgs),
     /// Cost of a DQRM training episode: environment, labeling, action selection, updates.
     Train(super::bench_train::Args),
+    /// RM inference's wall time and peak memory for 1, 2, 4, 8 takes per order, beside
+    /// the exact brute-force path and scikit-learn's DBSCAN.
+    Infer(super::bench_infer::Args),
 }
 
 #[derive(Debug, clap::Args)]
@@ -74,6 +77,7 @@ pub fn run(args: Args) -> Result<()> {
         Target::Nn(a) => super::bench_nn::run(a),
         Target::Env(a) => env(a),
         Target::Train(a) => super::bench_train::run(a),
+        Target::Infer(a) => super::bench_infer::run(a),
     }
 }
 

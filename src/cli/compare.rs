@@ -15,7 +15,7 @@ use crate::Error;
 /// of the ground-truth state it stands for, or null.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The inferred reward machine (rm.json from `rmi infer`).
+    /// The inferred reward machine: rm.json, or the folder `rmi infer` wrote it to.
     #[arg(long)]
     pub rm: PathBuf,
     /// The demonstrations the machine was inferred from.
@@ -38,7 +38,12 @@ fn read(path: &std::path::Path) -> crate::Result<String> {
 
 /// Runs `rmi compare`: one line per difference, then the verdict JSON as the last line.
 pub fn run(args: Args) -> crate::Result<()> {
-    let inferred = RewardMachine::from_json(&read(&args.rm)?)?;
+    let rm_file = if args.rm.is_dir() {
+        args.rm.join("rm.json")
+    } else {
+        args.rm.clone()
+    };
+    let inferred = RewardMachine::from_json(&read(&rm_file)?)?;
     let (gt, mapping) = match (&args.demos, &args.ground_truth, &args.mapping) {
         (Some(dir), _, _) => {
             let data = crate::demo::Dataset::open(dir)?;

@@ -71,6 +71,23 @@ pub struct Args {
     /// Report frames with two propositions true instead of failing.
     #[arg(long)]
     pub allow_overlap: bool,
+    /// Neighbour search of the clustering: `auto` (a KD-tree up to 8 dimensions, the exact
+    /// projected index above), `kd-tree`, `projected` or `brute-force` (the quadratic
+    /// reference; every choice gives the same result).
+    #[arg(long, value_parser = parse_search, default_value = "auto")]
+    pub neighbours: NeighbourSearch,
+}
+
+fn parse_search(s: &str) -> Result<NeighbourSearch, String> {
+    match s {
+        "auto" => Ok(NeighbourSearch::Auto),
+        "kd-tree" => Ok(NeighbourSearch::KdTree),
+        "projected" => Ok(NeighbourSearch::Projected),
+        "brute-force" => Ok(NeighbourSearch::BruteForce),
+        _ => Err(format!(
+            "{s:?} is not a neighbour search; expected auto, kd-tree, projected or brute-force"
+        )),
+    }
 }
 
 fn parse_box(s: &str) -> Result<PixelBox, String> {
@@ -111,7 +128,7 @@ pub fn run(args: Args) -> crate::Result<()> {
             min_points: args.min_points,
             kappa: args.kappa,
             pca_dim: args.pca,
-            search: NeighbourSearch::Auto,
+            search: args.neighbours,
             gamma: args.gamma,
             allow_overlap: args.allow_overlap,
             crop: args.crop,

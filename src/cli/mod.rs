@@ -4,6 +4,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod bench_infer;
 mod bench_nn;
 mod bench_train;
 mod classify;

@@ -92,6 +92,7 @@ pub fn run(args: Args) -> Result<()> {
         image_key: None,
         gamma: Some(crate::env::DEFAULT_GAMMA),
         allow_overlap: false,
+        neighbours: crate::infer::NeighbourSearch::Auto,
     })?;
     println!("inferred in {:.1} s", t.elapsed().as_secs_f64());
 

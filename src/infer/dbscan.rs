@@ -9,8 +9,10 @@
 //! kiddo measures squared Euclidean distance, so the radius given to it is `eps^2`.
 //! It needs the dimension at compile time: [`NeighbourSearch::KdTree`] is
 //! monomorphised for 1 to [`MAX_KD_DIM`] dimensions; beyond that KD-trees lose to a
-//! linear scan anyway, and [`NeighbourSearch::Auto`] uses brute force (blocked
-//! Gram-matrix distances in f64).
+//! linear scan, and [`NeighbourSearch::Auto`] uses the exact projected index of
+//! [`super::neighbours`] (leader balls and a KD-tree on the leading principal
+//! directions, near-linear on videos). [`NeighbourSearch::BruteForce`] (blocked
+//! Gram-matrix distances in f64) is the quadratic reference it is tested against.
 
 use std::num::NonZero;
 
@@ -18,6 +20,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use ndarray::{s, Array1, ArrayView2, Axis};
 use serde::{Deserialize, Serialize};
 
+use super::neighbours::NeighbourIndex;
 use super::Error;
 
 /// Highest dimension the KD-tree search is compiled for.
@@ -26,11 +29,13 @@ pub const MAX_KD_DIM: usize = 8;
 /// How neighbours are found.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum NeighbourSearch {
-    /// KD-tree up to [`MAX_KD_DIM`] dimensions, brute force above.
+    /// KD-tree up to [`MAX_KD_DIM`] dimensions, the projected index above.
     #[default]
     Auto,
     /// kiddo's immutable KD-tree (handles many identical points).
     KdTree,
+    /// [`super::neighbours::NeighbourIndex`]: exact, any dimension.
+    Projected,
     /// All pairwise distances.
     BruteForce,
 }
@@ -101,7 +106,7 @@ impl Clustering {
 fn resolve(search: NeighbourSearch, dim: usize) -> crate::Result<NeighbourSearch> {
     match search {
         NeighbourSearch::Auto if (1..=MAX_KD_DIM).contains(&dim) => Ok(NeighbourSearch::KdTree),
-        NeighbourSearch::Auto => Ok(NeighbourSearch::BruteForce),
+        NeighbourSearch::Auto => Ok(NeighbourSearch::Projected),
         NeighbourSearch::KdTree if !(1..=MAX_KD_DIM).contains(&dim) => {
             Err(Error::KdTreeDimension {
                 dim,
@@ -198,6 +203,8 @@ pub fn radius_neighbours(
     search: NeighbourSearch,
 ) -> crate::Result<Vec<Vec<usize>>> {
     let dim = points.ncols();
+    // Listing every neighbourhood is quadratic in a dense cluster's size whatever the
+    // index, so the projected search lists them by brute force.
     Ok(match resolve(search, dim)? {
         NeighbourSearch::KdTree => with_dim!(dim, kd_within, points, eps),
         _ => {
@@ -242,7 +249,8 @@ pub fn k_distances(
     let dim = points.ncols();
     Ok(match resolve(search, dim)? {
         NeighbourSearch::KdTree => with_dim!(dim, kd_kth, points, kk),
-        _ => {
+        NeighbourSearch::Projected => NeighbourIndex::for_k_distances(points).k_distances(k),
+        NeighbourSearch::BruteForce | NeighbourSearch::Auto => {
             let nn = norms(points);
             let mut out = Vec::with_capacity(n);
             for lo in (0..n).step_by(BLOCK) {
@@ -264,6 +272,10 @@ pub fn dbscan(
     params: DbscanParams,
     search: NeighbourSearch,
 ) -> crate::Result<Clustering> {
+    if resolve(search, points.ncols())? == NeighbourSearch::Projected {
+        // Balls of radius eps / 2 are cliques: their members are decided together.
+        return Ok(NeighbourIndex::new(points, params.eps / 2.0).dbscan(params));
+    }
     let neighbours = radius_neighbours(points, params.eps, search)?;
     Ok(dbscan_from_neighbours(&neighbours, params.min_points))
 }

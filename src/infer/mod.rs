@@ -20,6 +20,7 @@ pub mod dbscan;
 pub mod ground_truth;
 pub mod inference;
 pub mod labeling;
+pub mod neighbours;
 pub mod params;
 pub mod pca;
 pub mod pipeline;

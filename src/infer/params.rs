@@ -26,7 +26,9 @@
 //!    be core points (k-distance `<= eps`) and moving frames must not. eps is the
 //!    midpoint between the largest k-distance of a dwell frame and the smallest
 //!    k-distance of a moving frame; if the two ranges overlap, eps is the largest dwell
-//!    k-distance (all dwells stay dense) and a diagnostic says so. Frames of pauses
+//!    k-distance (all dwells stay dense; times `1 + 1e-8`, so that the frame whose
+//!    k-th neighbour sits exactly at eps stays core however distances round) and a
+//!    diagnostic says so. Frames of pauses
 //!    (still runs too short to be dwells) are in neither group.
 //! 4. **Clusters need a dwell.** A pause that recurs in several demonstrations (the
 //!    same grasp from the same configuration) can be dense too; a DBSCAN cluster is a
@@ -235,6 +237,15 @@ pub fn merge_across_takes(
         .map(|c| (vec![c], sums[c].clone(), counts[c], demos[c].clone()))
         .collect();
     if sep.is_finite() {
+        // Centroid distances between groups, kept up to date: a merge recomputes only
+        // the merged group's row (O(k^2 d) in all instead of O(k^3 d)).
+        let mut between: Vec<Vec<f64>> = (0..groups.len())
+            .map(|a| {
+                (0..groups.len())
+                    .map(|b| dist(&groups[a].1, groups[a].2, &groups[b].1, groups[b].2))
+                    .collect()
+            })
+            .collect();
         loop {
             let mut best: Option<(f64, usize, usize)> = None;
             for a in 0..groups.len() {
@@ -243,7 +254,7 @@ pub fn merge_across_takes(
                     if ga.3.is_empty() || gb.3.is_empty() || !ga.3.is_disjoint(&gb.3) {
                         continue;
                     }
-                    let d = dist(&ga.1, ga.2, &gb.1, gb.2);
+                    let d = between[a][b];
                     if d < MERGE_FRACTION * sep && best.is_none_or(|(bd, _, _)| d < bd) {
                         best = Some((d, a, b));
                     }
@@ -251,6 +262,10 @@ pub fn merge_across_takes(
             }
             let Some((_, a, b)) = best else { break };
             let gb = groups.remove(b);
+            between.remove(b);
+            for row in &mut between {
+                row.remove(b);
+            }
             let ga = &mut groups[a];
             ga.0.extend(gb.0);
             ga.0.sort_unstable();
@@ -259,6 +274,11 @@ pub fn merge_across_takes(
             }
             ga.2 += gb.2;
             ga.3.extend(gb.3);
+            for c in 0..groups.len() {
+                let d = dist(&groups[a].1, groups[a].2, &groups[c].1, groups[c].2);
+                between[a][c] = d;
+                between[c][a] = d;
+            }
         }
     }
     groups.sort_by_key(|g| g.0[0]);
@@ -302,6 +322,9 @@ pub fn otsu_threshold(values: &[f64]) -> Option<f64> {
     let i = best.1;
     Some(0.5 * (v[i - 1] + v[i]))
 }
+
+/// Relative margin above the largest dwell k-distance when eps is set to it (step 3).
+pub const TIE_MARGIN: f64 = 1e-8;
 
 /// Relative noise floor of frame-to-frame steps (fraction of the largest step).
 pub const STILL_FLOOR: f64 = 1e-3;
@@ -475,7 +498,9 @@ pub fn choose_parameters(
             } else if dwell_max < moving_min {
                 0.5 * (dwell_max + moving_min)
             } else {
-                dwell_max
+                // A frame's min-points-th neighbour lies at exactly this distance, so a
+                // hair more keeps it inside whichever way another implementation rounds.
+                dwell_max * (1.0 + TIE_MARGIN)
             };
             (eps.max(d.max_step * 1e-9), Source::Automatic)
         }

@@ -323,7 +323,12 @@ pub fn infer_from_features(
     };
 
     // Steps 1-3 of the parameter choice, then DBSCAN.
+    let clock = std::time::Instant::now();
     let (mut chosen, dwells) = choose_parameters(y.view(), &ranges, params)?;
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: parameters (steps 1-3)"
+    );
     let mut diagnostics = Vec::new();
     if chosen.eps_source == Source::Automatic
         && chosen.dwell_k_distance_max >= chosen.moving_k_distance_min
@@ -338,6 +343,10 @@ pub fn infer_from_features(
         DbscanParams::new(chosen.eps, chosen.min_points)?,
         params.search,
     )?;
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: DBSCAN done"
+    );
     let mut take_protos: Vec<(usize, Vec<f64>)> = Vec::new();
     // Step 4 of the parameter choice: a cluster is a sub-goal only if min points of its frames are dwell frames.
     if let Some(d) = &dwells {
@@ -399,6 +408,10 @@ pub fn infer_from_features(
         .into());
     }
 
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: steps 4 and 4b done"
+    );
     // eq. 3-4, then kappa (step 5) and eq. 5 on every frame.
     let protos = prototypes(y.view(), &clustering, &frame_of);
     let feats: Vec<Vec<f64>> = protos.iter().map(|p| p.feature.clone()).collect();
@@ -444,6 +457,10 @@ pub fn infer_from_features(
         labels.push(l);
     }
 
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: prototypes, kappa and labels done"
+    );
     // States in order of first appearance, so u0 is the state of the first labelled frames.
     let k = clustering.num_clusters;
     let mut order: Vec<usize> = Vec::with_capacity(k);
