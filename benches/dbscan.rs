@@ -85,9 +85,9 @@ fn main() {
         ("blobs 3-d".into(), blobs(2, 10_000, 3), 0.5, 10),
         ("blobs 3-d".into(), blobs(3, 50_000, 3), 0.5, 10),
         ("blobs 8-d".into(), blobs(4, 10_000, 8), 1.2, 10),
-        ("blobs 16-d".into(), blobs(5, 5_000, 16), 1.6, 10),
-        ("blobs 16-d".into(), blobs(6, 20_000, 16), 1.6, 10),
-        ("blobs 16-d".into(), blobs(7, 50_000, 16), 1.6, 10),
+        ("blobs 16-d".into(), blobs(5, 5_000, 16), 2.5, 10),
+        ("blobs 16-d".into(), blobs(6, 20_000, 16), 2.5, 10),
+        ("blobs 16-d".into(), blobs(7, 50_000, 16), 2.5, 10),
         ("place-3 video, PCA 8".into(), video(Some(8)), 0.5, 16),
         ("place-3 video, 768-d".into(), video(None), 0.5, 16),
     ];

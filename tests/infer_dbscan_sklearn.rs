@@ -53,7 +53,16 @@ fn assert_same_as_sklearn(x: &Array2<f64>, eps: f64, min_points: usize, what: &s
     };
     let r = sklearn::sklearn_dbscan(&py, x.view(), eps, min_points, 1).unwrap();
     let nb = radius_neighbours(x.view(), eps, NeighbourSearch::BruteForce).unwrap();
-    for search in [NeighbourSearch::KdTree, NeighbourSearch::BruteForce] {
+    let searches: &[NeighbourSearch] = if x.ncols() <= rmi::infer::dbscan::MAX_KD_DIM {
+        &[
+            NeighbourSearch::KdTree,
+            NeighbourSearch::Projected,
+            NeighbourSearch::BruteForce,
+        ]
+    } else {
+        &[NeighbourSearch::Projected, NeighbourSearch::BruteForce]
+    };
+    for &search in searches {
         let ours = dbscan(
             x.view(),
             DbscanParams::new(eps, min_points).unwrap(),
@@ -123,6 +132,13 @@ fn blobs_in_2_3_and_5_dimensions_match_sklearn() {
         let x = blobs(seed, 2000, dim);
         assert_same_as_sklearn(&x, 0.35 * (dim as f64).sqrt(), 8, &format!("blobs {dim}-d"));
     }
+}
+
+#[test]
+fn blobs_in_16_dimensions_match_sklearn() {
+    // Above the KD-tree's dimensions: the projected index and brute force.
+    let x = blobs(4, 3000, 16);
+    assert_same_as_sklearn(&x, 2.2, 8, "blobs 16-d");
 }
 
 #[test]

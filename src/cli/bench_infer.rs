@@ -36,6 +36,9 @@ pub struct Args {
     /// clusters, for take counts up to this one (it is quadratic).
     #[arg(long, default_value_t = 8)]
     exact_up_to: usize,
+    /// Measurements per row (embedding and inference again); medians are printed.
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
     /// The Python with scikit-learn for the DBSCAN reference [default: the set-up script's venv].
     #[arg(long)]
     python: Option<PathBuf>,
@@ -91,26 +94,32 @@ pub fn run(a: Args) -> Result<()> {
     let python = crate::experiment::ray::python(a.python.as_deref());
     {
         let t = a.only.expect("the child measures one take count");
-        // The first t takes of each order (recordings are order-major), decoded and embedded.
-        let t0 = Instant::now();
-        let mut embedder = ThumbnailEmbedder::default();
-        let mut subset: Vec<Array2<f32>> = Vec::new();
-        for d in (0..rec.len()).filter(|d| d % per_order < t) {
-            let frames = rec.read_demo(d)?;
-            let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
-            subset.push(embed_demo(
-                d,
-                &views,
-                &mut embedder,
-                params.crop,
-                params.batch_size,
-            )?);
+        let (mut embeds, mut clusters, mut last) = (Vec::new(), Vec::new(), None);
+        for _ in 0..a.repeats.max(1) {
+            // The first t takes of each order (recordings are order-major), decoded and embedded.
+            let t0 = Instant::now();
+            let mut embedder = ThumbnailEmbedder::default();
+            let mut subset: Vec<Array2<f32>> = Vec::new();
+            for d in (0..rec.len()).filter(|d| d % per_order < t) {
+                let frames = rec.read_demo(d)?;
+                let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+                subset.push(embed_demo(
+                    d,
+                    &views,
+                    &mut embedder,
+                    params.crop,
+                    params.batch_size,
+                )?);
+            }
+            embeds.push(t0.elapsed().as_secs_f64());
+            let t0 = Instant::now();
+            let fast = infer_from_features(&subset, &params)?;
+            clusters.push(t0.elapsed().as_secs_f64());
+            last = Some((subset, fast));
         }
-        let embed = t0.elapsed().as_secs_f64();
+        let (subset, fast) = last.expect("at least one repeat");
+        let (embed, cluster) = (super::median(embeds), super::median(clusters));
         let frames: usize = subset.iter().map(|f| f.nrows()).sum();
-        let t0 = Instant::now();
-        let fast = infer_from_features(&subset, &params)?;
-        let cluster = t0.elapsed().as_secs_f64();
         let peak = peak_memory()? as f64 / 1e6;
         let total = embed + cluster;
         let ratio = total / a.first_total.unwrap_or(total);
@@ -195,7 +204,8 @@ fn parent(a: &Args, most: usize, data: &std::path::Path) -> Result<()> {
         cmd.args(["bench", "infer", "--task", &a.task, "--data"])
             .arg(data)
             .args(["--only", &t.to_string()])
-            .args(["--exact-up-to", &a.exact_up_to.to_string()]);
+            .args(["--exact-up-to", &a.exact_up_to.to_string()])
+            .args(["--repeats", &a.repeats.to_string()]);
         if let Some(py) = &a.python {
             cmd.arg("--python").arg(py);
         }
@@ -224,7 +234,7 @@ fn parent(a: &Args, most: usize, data: &std::path::Path) -> Result<()> {
         let _ = std::io::stdout().flush();
     }
     println!(
-        "(each row is its own process. embed: decoding and embedding the takes' frames; cluster: the rest of inference (parameters, DBSCAN, labels, Algorithm 1) on the default exact index; vs 1: total over the first row's; peak: the process's peak resident memory after inference; exact: the brute-force path; sklearn: DBSCAN(eps, min_samples).fit on the same features and parameters, one thread, beside rmi's DBSCAN alone; ratio > 1 means rmi is faster)"
+        "(each row is its own process; times are medians of --repeats measurements. embed: decoding and embedding the takes' frames; cluster: the rest of inference (parameters, DBSCAN, labels, Algorithm 1) on the default exact index; vs 1: total over the first row's; peak: the process's peak resident memory after inference; exact: the brute-force path; sklearn: DBSCAN(eps, min_samples).fit on the same features and parameters, one thread, beside rmi's DBSCAN alone; ratio > 1 means rmi is faster)"
     );
     Ok(())
 }

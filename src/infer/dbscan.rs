@@ -266,6 +266,40 @@ pub fn k_distances(
     })
 }
 
+/// The largest k-distance over the rows with `dwell[r]` (0 if none) and the smallest over
+/// those with `moving[r]` (infinite if none): step 3's two figures. The projected index
+/// finds them without computing every row's k-distance; the result is the same.
+pub fn k_distance_extremes(
+    points: ArrayView2<'_, f64>,
+    k: usize,
+    search: NeighbourSearch,
+    dwell: &[bool],
+    moving: &[bool],
+) -> crate::Result<(f64, f64)> {
+    if k == 0 {
+        return Err(Error::InvalidParameter {
+            name: "k",
+            value: "0".into(),
+            reason: "k must be at least 1".into(),
+        }
+        .into());
+    }
+    if resolve(search, points.ncols())? == NeighbourSearch::Projected {
+        return Ok(NeighbourIndex::for_k_distances(points).k_distance_extremes(k, dwell, moving));
+    }
+    let kd = k_distances(points, k, search)?;
+    let pick = |mask: &[bool], init: f64, f: fn(f64, f64) -> f64| {
+        kd.iter()
+            .zip(mask)
+            .filter(|(_, &w)| w)
+            .fold(init, |a, (k, _)| f(a, *k))
+    };
+    Ok((
+        pick(dwell, 0.0, f64::max),
+        pick(moving, f64::INFINITY, f64::min),
+    ))
+}
+
 /// DBSCAN on the rows of `points`.
 pub fn dbscan(
     points: ArrayView2<'_, f64>,

@@ -403,6 +403,68 @@ impl<'a> NeighbourIndex<'a> {
         }
     }
 
+    /// The two figures step 3 needs, equal to folding [`Self::k_distances`]: the largest
+    /// k-distance over the rows with `dwell[r]` (0 if none) and the smallest over the
+    /// rows with `moving[r]` (infinite if none). A row's k-distance is computed only when
+    /// a count of the rows within the current extreme cannot settle it: `kdist(u) <= R`
+    /// exactly when at least k rows lie within `R` of `u`, and counting is decided ball
+    /// by ball.
+    pub fn k_distance_extremes(&self, k: usize, dwell: &[bool], moving: &[bool]) -> (f64, f64) {
+        let m = self.distinct.len();
+        let (mut is_dwell, mut is_moving) = (vec![false; m], vec![false; m]);
+        for (r, &u) in self.id_of.iter().enumerate() {
+            is_dwell[u] |= dwell[r];
+            is_moving[u] |= moving[r];
+        }
+        if k == 0 || k > self.x.nrows() {
+            let any = is_dwell.iter().any(|&d| d);
+            return (if any { f64::INFINITY } else { 0.0 }, f64::INFINITY);
+        }
+        let mut stamp = vec![usize::MAX; self.balls.len()];
+        let mut dwell_max: f64 = 0.0;
+        for u in (0..m).filter(|&u| is_dwell[u]) {
+            if !self.at_least_within(u, k, dwell_max) {
+                dwell_max = dwell_max.max(self.k_distance(u, k, &mut stamp));
+            }
+        }
+        let mut moving_min = f64::INFINITY;
+        for u in (0..m).filter(|&u| is_moving[u]) {
+            if moving_min.is_infinite() || self.at_least_within(u, k, moving_min) {
+                moving_min = moving_min.min(self.k_distance(u, k, &mut stamp));
+            }
+        }
+        (dwell_max, moving_min)
+    }
+
+    /// Whether at least `k` rows (duplicates counted) lie within `radius` of distinct row `u`.
+    fn at_least_within(&self, u: usize, k: usize, radius: f64) -> bool {
+        let xu = self.row(u);
+        let mut count = 0;
+        for b in self.balls_near(u, radius + self.r_max) {
+            let ball = &self.balls[b];
+            let d = euclidean(xu, self.row(ball.centre));
+            if d - ball.radius > radius {
+                continue;
+            }
+            if d + ball.radius <= radius {
+                count += ball.weight;
+            } else {
+                for (&v, &t) in ball.members.iter().zip(&ball.to_centre) {
+                    if (d - t).abs() > radius {
+                        continue;
+                    }
+                    if d + t <= radius || euclidean(xu, self.row(v)) <= radius {
+                        count += self.weight[v];
+                    }
+                }
+            }
+            if count >= k {
+                return true;
+            }
+        }
+        false
+    }
+
     /// DBSCAN with the semantics of [`super::dbscan::dbscan_from_neighbours`] (and
     /// scikit-learn's), without listing neighbourhoods: pairs of balls are decided
     /// whole where the triangle inequality allows, row by row elsewhere.
@@ -627,6 +689,30 @@ mod tests {
                             "dim {dim} rho {rho} k {k} row {i}: {f} vs {e}"
                         );
                     }
+                }
+                for k in [1, 6, 24] {
+                    let exact = k_distances(x.view(), k, NeighbourSearch::BruteForce).unwrap();
+                    let dwell: Vec<bool> = (0..x.nrows()).map(|r| r % 35 < 25).collect();
+                    let moving: Vec<bool> = dwell.iter().map(|d| !d).collect();
+                    let want_max = exact
+                        .iter()
+                        .zip(&dwell)
+                        .filter(|(_, &w)| w)
+                        .fold(0.0f64, |a, (k, _)| a.max(*k));
+                    let want_min = exact
+                        .iter()
+                        .zip(&moving)
+                        .filter(|(_, &w)| w)
+                        .fold(f64::INFINITY, |a, (k, _)| a.min(*k));
+                    let (got_max, got_min) = index.k_distance_extremes(k, &dwell, &moving);
+                    assert!(
+                        (got_max - want_max).abs() < 1e-9,
+                        "k {k}: {got_max} vs {want_max}"
+                    );
+                    assert!(
+                        (got_min - want_min).abs() < 1e-9,
+                        "k {k}: {got_min} vs {want_min}"
+                    );
                 }
                 for (eps, m) in [(0.1, 5), (0.5, 13), (2.0, 30), (6.0, 3)] {
                     let p = DbscanParams::new(eps, m).unwrap();

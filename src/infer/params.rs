@@ -77,7 +77,7 @@ use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
 use super::crop::PixelBox;
-use super::dbscan::{k_distances, Clustering, NeighbourSearch};
+use super::dbscan::{k_distance_extremes, Clustering, NeighbourSearch};
 use super::labeling::LabelingFunction;
 use super::Error;
 
@@ -478,21 +478,11 @@ pub fn choose_parameters(
     let (eps, eps_source) = match (params.eps, &dwells) {
         (Some(e), _) => (e, Source::Override),
         (None, Some(d)) => {
-            let kd = k_distances(points, min_points, params.search)?;
             let (in_dwell, still) = d.masks(ranges, points.nrows());
-            dwell_max = kd
-                .iter()
-                .zip(&in_dwell)
-                .filter(|(_, &w)| w)
-                .map(|(k, _)| *k)
-                .fold(0.0, f64::max);
             // Moving frames: in no still run (pauses are neither dwell nor moving).
-            moving_min = kd
-                .iter()
-                .zip(&still)
-                .filter(|(_, &w)| !w)
-                .map(|(k, _)| *k)
-                .fold(f64::INFINITY, f64::min);
+            let moving: Vec<bool> = still.iter().map(|s| !s).collect();
+            (dwell_max, moving_min) =
+                k_distance_extremes(points, min_points, params.search, &in_dwell, &moving)?;
             let eps = if moving_min.is_infinite() {
                 (2.0 * dwell_max).max(d.max_step * 1e-3)
             } else if dwell_max < moving_min {
