@@ -71,7 +71,7 @@ pub struct Args {
     /// Report frames with two propositions true instead of failing.
     #[arg(long)]
     pub allow_overlap: bool,
-    /// Neighbour search of the clustering: `auto` (a KD-tree up to 8 dimensions, the exact
+    /// Neighbour search of the clustering: `auto` (a KD-tree up to 16 dimensions, the exact
     /// projected index above), `kd-tree`, `projected` or `brute-force` (the quadratic
     /// reference; every choice gives the same result).
     #[arg(long, value_parser = parse_search, default_value = "auto")]

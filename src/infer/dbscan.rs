@@ -8,8 +8,8 @@
 //!
 //! kiddo measures squared Euclidean distance, so the radius given to it is `eps^2`.
 //! It needs the dimension at compile time: [`NeighbourSearch::KdTree`] is
-//! monomorphised for 1 to [`MAX_KD_DIM`] dimensions; beyond that KD-trees lose to a
-//! linear scan, and [`NeighbourSearch::Auto`] uses the exact projected index of
+//! monomorphised for 1 to [`MAX_KD_DIM`] (16) dimensions; beyond a few dozen
+//! dimensions KD-trees degrade to a linear scan, and [`NeighbourSearch::Auto`] uses the exact projected index of
 //! [`super::neighbours`] (leader balls and a KD-tree on the leading principal
 //! directions, near-linear on videos). [`NeighbourSearch::BruteForce`] (blocked
 //! Gram-matrix distances in f64) is the quadratic reference it is tested against.
@@ -24,7 +24,7 @@ use super::neighbours::NeighbourIndex;
 use super::Error;
 
 /// Highest dimension the KD-tree search is compiled for.
-pub const MAX_KD_DIM: usize = 8;
+pub const MAX_KD_DIM: usize = 16;
 
 /// How neighbours are found.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -129,6 +129,14 @@ macro_rules! with_dim {
             6 => $f::<6>($($arg),*),
             7 => $f::<7>($($arg),*),
             8 => $f::<8>($($arg),*),
+            9 => $f::<9>($($arg),*),
+            10 => $f::<10>($($arg),*),
+            11 => $f::<11>($($arg),*),
+            12 => $f::<12>($($arg),*),
+            13 => $f::<13>($($arg),*),
+            14 => $f::<14>($($arg),*),
+            15 => $f::<15>($($arg),*),
+            16 => $f::<16>($($arg),*),
             d => unreachable!("dimension {d} was checked against MAX_KD_DIM"),
         }
     };
@@ -357,7 +365,7 @@ mod tests {
 
     fn blobs(seed: u64, dim: usize) -> Array2<f64> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let centres = [[0.0; 8], [3.0; 8], [-3.0; 8]];
+        let centres = [[0.0; 16], [3.0; 16], [-3.0; 16]];
         Array2::from_shape_fn((300, dim), |(i, j)| {
             if i >= 270 {
                 rng.random_range(-6.0..6.0)
@@ -429,7 +437,7 @@ mod tests {
         assert!(DbscanParams::new(0.0, 3).is_err());
         assert!(DbscanParams::new(f64::NAN, 3).is_err());
         assert!(DbscanParams::new(1.0, 0).is_err());
-        let x = Array2::<f64>::zeros((4, 9));
+        let x = Array2::<f64>::zeros((4, MAX_KD_DIM + 1));
         assert!(radius_neighbours(x.view(), 1.0, NeighbourSearch::KdTree).is_err());
         assert!(radius_neighbours(x.view(), 1.0, NeighbourSearch::Auto).is_ok());
     }

@@ -1,7 +1,7 @@
 //! Exact neighbour search on high-dimensional frame embeddings in near-linear time: leader balls, a KD-tree on a projection, triangle-inequality bounds.
 //!
 //! Brute force costs `O(n^2 d)`: 48 Place-3 takes (23,808 frames of 768 dimensions)
-//! took a minute, and KD-trees lose to a linear scan beyond about 8 dimensions. Two
+//! took a minute, and KD-trees degrade to a linear scan in hundreds of dimensions. Two
 //! properties of demonstration videos make an *exact* search cheap instead:
 //!
 //! 1. **Dwells are nearly still.** Consecutive frames within `rho` of the frame that
