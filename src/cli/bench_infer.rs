@@ -241,12 +241,12 @@ fn parent(a: &Args, most: usize, data: &std::path::Path) -> Result<()> {
 
 /// Records the bench's demonstrations with `rmi demos` (which resumes a partial recording).
 fn record(a: &Args, per_order: usize, out: &std::path::Path) -> Result<()> {
-    if out.join("recording.json").is_file() && Recording::open(out, &OpenOptions::default()).is_ok()
-    {
-        let rec = Recording::open(out, &OpenOptions::default())?;
-        let orders = crate::task::Task::load(&a.task)?.orders().len();
-        if rec.len() >= orders * per_order {
-            return Ok(());
+    if out.join("recording.json").is_file() {
+        if let Ok(rec) = Recording::open(out, &OpenOptions::default()) {
+            let orders = crate::task::Task::load(&a.task)?.orders().len();
+            if rec.len() >= orders * per_order {
+                return Ok(());
+            }
         }
     }
     let exe = std::env::current_exe().map_err(|e| Error::io("finding the rmi executable", e))?;

@@ -237,6 +237,18 @@ pub fn radius_neighbours(
     })
 }
 
+/// `k` of a k-distance, checked: the point itself is the first neighbour, so at least 1.
+fn positive_k(k: usize) -> crate::Result<NonZero<usize>> {
+    NonZero::new(k).ok_or_else(|| {
+        Error::InvalidParameter {
+            name: "k",
+            value: "0".into(),
+            reason: "k must be at least 1".into(),
+        }
+        .into()
+    })
+}
+
 /// The k-distance of each point: the distance to its k-th nearest point, counting the
 /// point itself as the first (scikit-learn's `min_samples` convention, so with
 /// `k = min_points` a point is core exactly when its k-distance is `<= eps`).
@@ -246,11 +258,7 @@ pub fn k_distances(
     search: NeighbourSearch,
 ) -> crate::Result<Vec<f64>> {
     let n = points.nrows();
-    let kk = NonZero::new(k).ok_or(Error::InvalidParameter {
-        name: "k",
-        value: "0".into(),
-        reason: "k must be at least 1".into(),
-    })?;
+    let kk = positive_k(k)?;
     if k > n {
         return Ok(vec![f64::INFINITY; n]);
     }
@@ -284,14 +292,7 @@ pub fn k_distance_extremes(
     dwell: &[bool],
     moving: &[bool],
 ) -> crate::Result<(f64, f64)> {
-    if k == 0 {
-        return Err(Error::InvalidParameter {
-            name: "k",
-            value: "0".into(),
-            reason: "k must be at least 1".into(),
-        }
-        .into());
-    }
+    positive_k(k)?;
     if resolve(search, points.ncols())? == NeighbourSearch::Projected {
         return Ok(NeighbourIndex::for_k_distances(points).k_distance_extremes(k, dwell, moving));
     }
