@@ -1,4 +1,5 @@
-//! Build script: links Debian's MuJoCo 2.2.2, compiles the headless GL context code and the
+//! Build script: links MuJoCo 2.2.2 (the AVX build of `scripts/build_mujoco.sh` when
+//! `MUJOCO_LIB_DIR` names it, else Debian's), compiles the headless GL context code and the
 //! guarded MuJoCo calls in `vendor/`, and (only with the `regen-bindings` feature) regenerates `bindings/mujoco.rs`.
 
 fn main() {
@@ -7,9 +8,22 @@ fn main() {
     println!("cargo:rerun-if-changed=vendor/mjguard.c");
     println!("cargo:rerun-if-env-changed=MUJOCO_LIB_DIR");
 
-    // Debian ships no pkg-config file for MuJoCo; the library lives in the multiarch dir.
+    // Debian ships no pkg-config file for MuJoCo; its library lives in the multiarch dir.
+    // MUJOCO_LIB_DIR (set by scripts/setup.sh's env.sh when the AVX build exists) is linked
+    // instead, and recorded as the run path of every binary, test, bench and the Python
+    // extension, so they load that library without LD_LIBRARY_PATH. Same SONAME and headers:
+    // the committed bindings hold for both.
     if let Ok(dir) = std::env::var("MUJOCO_LIB_DIR") {
+        if !std::path::Path::new(&dir)
+            .join("libmujoco.so.2.2.2")
+            .is_file()
+        {
+            panic!(
+                "MUJOCO_LIB_DIR={dir} holds no libmujoco.so.2.2.2: rerun scripts/build_mujoco.sh, or unset MUJOCO_LIB_DIR to link Debian's"
+            );
+        }
         println!("cargo:rustc-link-search=native={dir}");
+        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
     }
     println!("cargo:rustc-link-lib=dylib=mujoco");
 

@@ -30,6 +30,12 @@ if [ "${#missing[@]}" -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
+# --- MuJoCo 2.2.2 with AVX and -O3, from Debian's source (issue 16); Debian's stays if it cannot be built ---
+MUJOCO_LIB_DIR="$(bash "$ROOT/scripts/build_mujoco.sh")" || {
+  [ "${RMI_MUJOCO:-}" = avx ] && { log "RMI_MUJOCO=avx but the AVX build failed"; exit 1; }
+  MUJOCO_LIB_DIR=""
+}
+
 # --- Python tools (checks against scikit-learn / onnx.checker, sample photos, robomimic-style HDF5 files; the gymnasium bindings) ---
 VENV="$CACHE/venv"
 PY_STAMP="$VENV/.rmi-py-v3"
@@ -108,4 +114,11 @@ export ORT_DYLIB_PATH="\${ORT_DYLIB_PATH:-$CACHE/onnxruntime/libonnxruntime.so}"
 export RMI_PYTHON="$VENV/bin/python"
 export RMI_WEIGHTS_DIR="$CACHE/weights"
 ENV
+if [ -n "$MUJOCO_LIB_DIR" ]; then
+  # build.rs links this folder's libmujoco and records it as the binaries' run path.
+  echo "export MUJOCO_LIB_DIR=\"$MUJOCO_LIB_DIR\"" >> "$CACHE/env.sh"
+  log "MuJoCo: $MUJOCO_LIB_DIR/libmujoco.so.2.2.2 (AVX build)"
+else
+  log "MuJoCo: Debian's /usr/lib/x86_64-linux-gnu/libmujoco.so.2.2.2"
+fi
 log "ready (cache: $CACHE)"

@@ -180,3 +180,128 @@ fn set_state_rejects_wrong_lengths() {
     s.qpos.pop();
     assert!(matches!(d.set_state(&s), Err(Error::SizeMismatch { .. })));
 }
+
+/// The process runs the MuJoCo the build named: the AVX build of `scripts/build_mujoco.sh`
+/// when `MUJOCO_LIB_DIR` was set for the build (scripts/setup.sh's env.sh), else Debian's.
+#[test]
+fn runs_the_library_the_build_linked() {
+    let model = Model::from_xml_string(PENDULUM).unwrap();
+    let mut data = Data::new(&Arc::new(model)).unwrap();
+    data.step().unwrap();
+    let loaded = rmi::sim::library_path().expect("no libmujoco in /proc/self/maps");
+    assert!(
+        loaded.to_string_lossy().contains("libmujoco.so.2.2.2"),
+        "{}",
+        loaded.display()
+    );
+    match option_env!("MUJOCO_LIB_DIR") {
+        Some(dir) => {
+            let want = std::fs::canonicalize(dir).unwrap();
+            assert_eq!(
+                std::fs::canonicalize(loaded.parent().unwrap()).unwrap(),
+                want
+            );
+            assert!(rmi::sim::is_avx_build(&loaded));
+        }
+        None => assert!(!rmi::sim::is_avx_build(&loaded), "{}", loaded.display()),
+    }
+}
+
+/// The AVX build is told from Debian's by the BUILD-INFO file its folder carries.
+#[test]
+fn avx_build_is_told_by_its_build_info() {
+    let dir = std::env::temp_dir().join(format!("rmi-avx-probe-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("lib")).unwrap();
+    let lib = dir.join("lib/libmujoco.so.2.2.2");
+    assert!(!rmi::sim::is_avx_build(&lib), "no BUILD-INFO yet");
+    std::fs::write(dir.join("BUILD-INFO"), "MuJoCo 2.2.2").unwrap();
+    assert!(rmi::sim::is_avx_build(&lib));
+    assert!(!rmi::sim::is_avx_build(std::path::Path::new(
+        "/usr/lib/x86_64-linux-gnu/libmujoco.so.2.2.2"
+    )));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Three boxes dropped on a floor and on each other beside the driven pendulum: contacts,
+/// friction cones and a 21-dof constraint problem, for [`same_trajectory_on_every_build`].
+const PILE: &str = r#"
+<mujoco model="pile">
+  <option timestep="0.002" cone="elliptic"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="1 1 0.1"/>
+    <body name="link" pos="0 0 0.5">
+      <joint name="hinge" type="hinge" axis="0 1 0" damping="0.1"/>
+      <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="1"/>
+    </body>
+    <body pos="0.5 0 0.05"><freejoint/><geom type="box" size="0.025 0.025 0.025" mass="0.1"/></body>
+    <body pos="0.51 0.005 0.12" euler="0 0 20"><freejoint/><geom type="box" size="0.025 0.025 0.025" mass="0.1"/></body>
+    <body pos="0.49 -0.004 0.2" euler="10 0 0"><freejoint/><geom type="box" size="0.02 0.03 0.02" mass="0.1"/></body>
+  </worldbody>
+  <actuator><motor joint="hinge" ctrlrange="-1 1" ctrllimited="true"/></actuator>
+</mujoco>
+"#;
+
+/// The final state of [`PILE`] after 3000 steps of a fixed pseudo-random torque (times
+/// `1 + perturb`), bit for bit.
+fn pile_final_qpos(perturb: f64) -> Vec<u64> {
+    let model = Arc::new(Model::from_xml_string(PILE).unwrap());
+    let mut data = Data::new(&model).unwrap();
+    let mut x: u64 = 1;
+    for _ in 0..3000 {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        data.ctrl_mut()[0] = ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * (1.0 + perturb);
+        data.step().unwrap();
+    }
+    data.qpos().iter().map(|v| v.to_bits()).collect()
+}
+
+/// Debian's libmujoco 2.2.2 and rmi's AVX build (`scripts/build_mujoco.sh`: -O3 -mavx, no
+/// FMA) give the same trajectory to the last bit, so results do not depend on which one a
+/// machine links. The reference was recorded on Debian's library; whichever library this
+/// test runs on (`runs_the_library_the_build_linked` says which) must reproduce it. A build
+/// with other floating-point semantics (-march=native's FMA contraction, -ffast-math) fails
+/// here.
+#[test]
+fn same_trajectory_on_every_build() {
+    let got = pile_final_qpos(0.0);
+    if std::env::var_os("RMI_PRINT_PILE").is_some() {
+        println!("{got:#x?}");
+    }
+    assert_eq!(got.len(), 22);
+    assert_eq!(
+        got,
+        PILE_QPOS_DEBIAN.to_vec(),
+        "{:?}",
+        rmi::sim::library_path()
+    );
+    // Control: a torque changed in its 12th digit gives another state, so the comparison
+    // does see a difference in the last bits.
+    assert_ne!(pile_final_qpos(1e-12), PILE_QPOS_DEBIAN.to_vec());
+}
+
+const PILE_QPOS_DEBIAN: [u64; 22] = [
+    0x3ff9111cde00651c,
+    0x3fdfffbb0e040c57,
+    0x3ee86d46eb25572a,
+    0x3f994c9f89f5ab64,
+    0x3fefffffe3e9977f,
+    0xbf2f7d1ef812db8e,
+    0xbf2bfe449d49736a,
+    0x3f02f2b17427bd25,
+    0x3fe05032ade5fa84,
+    0x3f74d92f29314d5d,
+    0x3fb3005d7e09ed70,
+    0x3fef8240f30ba864,
+    0xbf4fe7e3561b6000,
+    0xbf69aa99e9a0b691,
+    0x3fc6564fadedef76,
+    0x3fdf28a06632c438,
+    0xbf55f88647258c30,
+    0x3fbe531c7a850ca0,
+    0x3feffea2e82598f0,
+    0x3f681ebf8263b63a,
+    0xbf926b6e54dd68fc,
+    0x3f4a95e376daad06,
+];

@@ -4,8 +4,10 @@ set every step, then ``mj_step``. ``rmi bench sim`` runs it as its second refere
 
     python mujoco_official.py SCENE.xml STEPS CTRLNOISE
 
-Prints ``mujoco VERSION`` and ``Steps per second: X`` (the Python loop's overhead included,
-as a user of the bindings pays it).
+Prints ``mujoco VERSION``, ``Steps per second: X`` (the Python loop's overhead included,
+as a user of the bindings pays it) and ``Rollout steps per second: Y``: the same steps
+through ``mujoco.rollout`` on one thread, a C++ loop, so the library's own speed without
+Python's per-step cost.
 """
 
 import sys
@@ -14,6 +16,7 @@ import time
 import numpy as np
 
 import mujoco
+from mujoco import rollout
 
 
 def main() -> None:
@@ -26,8 +29,19 @@ def main() -> None:
         d.ctrl[:] = ctrl[s]
         mujoco.mj_step(m, d)
     dt = time.perf_counter() - t
+
+    # The same controls from the same reference state, stepped inside the library.
+    d2 = mujoco.MjData(m)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d2, state0, spec)
+    t = time.perf_counter()
+    rollout.rollout(m, d2, state0, ctrl)
+    dt_rollout = time.perf_counter() - t
+
     print(f"mujoco {mujoco.__version__}")
     print(f"Steps per second: {steps / dt:.1f}")
+    print(f"Rollout steps per second: {steps / dt_rollout:.1f}")
 
 
 if __name__ == "__main__":

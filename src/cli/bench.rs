@@ -18,8 +18,9 @@ pub struct Args {
 
 #[derive(Debug, clap::Subcommand)]
 enum Target {
-    /// Physics steps/s through the Rust API beside Debian's mujoco-testspeed on the same
-    /// MJCF, and 256x256 RGB+depth frames/s per camera.
+    /// Physics steps/s through the Rust API beside mujoco-testspeed (on the same library, and
+    /// on Debian's when rmi runs the AVX build) and the official bindings, on the same MJCF;
+    /// 256x256 RGB+depth frames/s per camera.
     Sim(SimArgs),
     /// Q-network training step / forward time at 256x256, batch 16, and embedder frames/s.
     Nn(super::bench_nn::Args),
@@ -149,13 +150,14 @@ fn expert_episodes(
 /// `python -c`.
 const OFFICIAL: &str = include_str!("../../python/bench/mujoco_official.py");
 
-/// Runs the official Python bindings once on `xml`: (version, steps/s).
+/// Runs the official Python bindings once on `xml`: (version, steps/s of the Python loop,
+/// steps/s of `mujoco.rollout`'s C++ loop).
 fn official(
     python: &std::path::Path,
     xml: &std::path::Path,
     steps: usize,
     noise: f64,
-) -> Result<(String, f64)> {
+) -> Result<(String, f64, f64)> {
     let out = Command::new(python)
         .args(["-c", OFFICIAL])
         .arg(xml)
@@ -176,27 +178,40 @@ fn official(
         .find_map(|l| l.strip_prefix("mujoco "))
         .unwrap_or("?")
         .to_string();
-    let rate = text
-        .lines()
-        .find(|l| l.contains("Steps per second"))
-        .and_then(|l| l.split(':').nth(1))
-        .and_then(|v| v.trim().parse::<f64>().ok())
-        .ok_or_else(|| {
-            Error::Usage(format!(
-                "could not parse the official bindings' output:\n{text}"
-            ))
-        })?;
-    Ok((version, rate))
+    let rate = |label: &str| {
+        text.lines()
+            .find(|l| l.starts_with(label))
+            .and_then(|l| l.split(':').nth(1))
+            .and_then(|v| v.trim().parse::<f64>().ok())
+            .ok_or_else(|| {
+                Error::Usage(format!(
+                    "could not parse the official bindings' output (no {label:?} line):\n{text}"
+                ))
+            })
+    };
+    Ok((
+        version,
+        rate("Steps per second")?,
+        rate("Rollout steps per second")?,
+    ))
 }
 
-/// Runs mujoco-testspeed once and parses its "Steps per second" line.
+/// Runs mujoco-testspeed once and parses its "Steps per second" line. `lib_dir` is put
+/// first on its library path, so it runs that folder's libmujoco (None: the system's,
+/// Debian's).
 fn testspeed(
     prog: &std::path::Path,
     xml: &std::path::Path,
     steps: usize,
     noise: f64,
+    lib_dir: Option<&std::path::Path>,
 ) -> Result<f64> {
-    let out = Command::new(prog)
+    let mut cmd = Command::new(prog);
+    match lib_dir {
+        Some(dir) => cmd.env("LD_LIBRARY_PATH", dir),
+        None => cmd.env_remove("LD_LIBRARY_PATH"),
+    };
+    let out = cmd
         .arg(xml)
         .arg(steps.to_string())
         .arg("1")
@@ -247,7 +262,13 @@ fn sim(a: SimArgs) -> Result<()> {
         .map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0))
         .collect();
     let python = crate::experiment::ray::python(a.python.as_deref());
-    let (mut ours, mut reference, mut off) = (Vec::new(), Vec::new(), Vec::new());
+    // The library this process runs, so testspeed runs the same one; and, when that is the
+    // AVX build, testspeed once more on Debian's (the speed-up of the build alone).
+    let library = crate::sim::library_path();
+    let avx = library.as_deref().is_some_and(crate::sim::is_avx_build);
+    let lib_dir = library.as_deref().and_then(|p| p.parent()).filter(|_| avx);
+    let (mut ours, mut reference, mut debian) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut off, mut off_rollout) = (Vec::new(), Vec::new());
     let mut version = String::new();
     for _ in 0..a.repeats {
         let mut d = Data::new(&model)?;
@@ -257,15 +278,38 @@ fn sim(a: SimArgs) -> Result<()> {
             d.step()?;
         }
         ours.push(a.steps as f64 / t.elapsed().as_secs_f64());
-        reference.push(testspeed(&a.testspeed, &path, a.steps, a.ctrlnoise)?);
-        let (v, rate) = official(&python, &path, a.steps, a.ctrlnoise)?;
+        reference.push(testspeed(
+            &a.testspeed,
+            &path,
+            a.steps,
+            a.ctrlnoise,
+            lib_dir,
+        )?);
+        if avx {
+            debian.push(testspeed(&a.testspeed, &path, a.steps, a.ctrlnoise, None)?);
+        }
+        let (v, rate, rollout) = official(&python, &path, a.steps, a.ctrlnoise)?;
         version = v;
         off.push(rate);
+        off_rollout.push(rollout);
     }
-    let (o, r, p) = (
+    let (o, r, p, pr) = (
         median(ours.clone()),
         median(reference.clone()),
         median(off.clone()),
+        median(off_rollout.clone()),
+    );
+    let all = |v: &[f64]| v.iter().map(|x| x.round()).collect::<Vec<_>>();
+    println!(
+        "library: {} ({})",
+        library
+            .as_deref()
+            .map_or("unknown".into(), |p| p.display().to_string()),
+        if avx {
+            "rmi's AVX -O3 build, scripts/build_mujoco.sh"
+        } else {
+            "Debian's build; scripts/build_mujoco.sh makes the AVX one"
+        }
     );
     println!(
         "physics: task {}, {} steps x {} rollouts, dt = {} s, nq = {}, nu = {}",
@@ -279,21 +323,40 @@ fn sim(a: SimArgs) -> Result<()> {
     println!(
         "  rust api          median {:>9.0} steps/s  (all: {:?})",
         o,
-        ours.iter().map(|x| x.round()).collect::<Vec<_>>()
+        all(&ours)
     );
     println!(
-        "  mujoco-testspeed  median {:>9.0} steps/s  (all: {:?})",
+        "  mujoco-testspeed  median {:>9.0} steps/s  (all: {:?}; the same library)",
         r,
-        reference.iter().map(|x| x.round()).collect::<Vec<_>>()
+        all(&reference)
     );
+    if avx {
+        println!(
+            "  testspeed debian  median {:>9.0} steps/s  (all: {:?}; Debian's libmujoco 2.2.2)",
+            median(debian.clone()),
+            all(&debian)
+        );
+    }
     println!(
         "  official {:<8} median {:>9.0} steps/s  (all: {:?}; PyPI mujoco, Python loop)",
         version,
         p,
-        off.iter().map(|x| x.round()).collect::<Vec<_>>()
+        all(&off)
+    );
+    println!(
+        "  official rollout  median {:>9.0} steps/s  (all: {:?}; mujoco.rollout, its C++ loop on one thread)",
+        pr,
+        all(&off_rollout)
     );
     println!("  ratio rust/testspeed = {:.3} (goal >= 0.95)", o / r);
+    if avx {
+        println!(
+            "  ratio avx/debian = {:.3} (testspeed on each library)",
+            r / median(debian.clone())
+        );
+    }
     println!("  ratio rust/official = {:.3} (goal >= 1.0)", o / p);
+    println!("  ratio rust/official-rollout = {:.3}", o / pr);
 
     let mut d = Data::new(&model)?;
     d.reset_keyframe(model.keyframe("home")?)?;

@@ -132,3 +132,27 @@ pub enum Error {
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
 }
+
+/// The MuJoCo library this process loaded (from `/proc/self/maps`): the AVX build of
+/// `scripts/build_mujoco.sh` or Debian's `libmujoco.so.2.2.2`. `None` where the maps file
+/// cannot be read (not Linux).
+pub fn library_path() -> Option<std::path::PathBuf> {
+    let maps = std::fs::read_to_string("/proc/self/maps").ok()?;
+    maps.lines()
+        .filter_map(|l| l.split_whitespace().nth(5))
+        .find(|p| {
+            std::path::Path::new(p)
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("libmujoco.so"))
+        })
+        .map(std::path::PathBuf::from)
+}
+
+/// Whether `path` is the AVX build (`scripts/build_mujoco.sh`: its folder sits next to a
+/// `BUILD-INFO` file) rather than Debian's library.
+pub fn is_avx_build(path: &std::path::Path) -> bool {
+    path.parent()
+        .and_then(|lib| lib.parent())
+        .is_some_and(|dir| dir.join("BUILD-INFO").is_file())
+}
