@@ -16,6 +16,8 @@ pub enum Error {
     #[error(transparent)]
     Infer(#[from] crate::infer::Error),
     #[error(transparent)]
+    Eval(#[from] crate::eval::Error),
+    #[error(transparent)]
     Nn(#[from] crate::nn::Error),
     #[error(transparent)]
     Task(#[from] crate::task::Error),

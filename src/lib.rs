@@ -15,6 +15,7 @@ pub mod demo;
 pub mod embed;
 pub mod env;
 pub mod error;
+pub mod eval;
 pub mod experiment;
 pub mod frame_io;
 pub mod infer;

@@ -110,7 +110,7 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
     .unwrap();
     let mapped: Vec<_> = mapping.iter().map(|m| m.map(StateId)).collect();
     assert!(
-        rmi::infer::compare(&rm, &gt, &mapped, true)
+        rmi::eval::compare(&rm, &gt, &mapped, true)
             .unwrap()
             .isomorphic
     );

@@ -12,7 +12,8 @@ mod cli_util;
 use cli_util::rmi;
 
 use ndarray::Array3;
-use rmi::infer::{structurally_isomorphic, PixelBox};
+use rmi::eval::structurally_isomorphic;
+use rmi::infer::PixelBox;
 use rmi::recording::{OpenOptions, Recording};
 use rmi::rm::RewardMachine;
 

@@ -1,7 +1,8 @@
 //! End-to-end inference on synthetic videos: the inferred reward machine is isomorphic to the ground truth.
 
+use rmi::eval::compare;
 use rmi::infer::synthetic::SyntheticTask;
-use rmi::infer::{compare, infer_reward_machine, InferenceParams, ThumbnailEmbedder};
+use rmi::infer::{infer_reward_machine, InferenceParams, ThumbnailEmbedder};
 use rmi::rm::{RewardMachine, StateId};
 
 fn names(n: usize) -> Vec<String> {
@@ -36,7 +37,7 @@ fn infers_ground_truth(task: &SyntheticTask, seed: u64) -> rmi::infer::Inference
         verdict.to_json_line()
     );
     eprintln!("{}", result.report());
-    assert!(rmi::infer::structurally_isomorphic(&result.rm, &gt, true));
+    assert!(rmi::eval::structurally_isomorphic(&result.rm, &gt, true));
     // Prototypes are frames where the arm rests (a sub-goal), not transit frames.
     for p in &result.prototypes {
         assert!(
@@ -218,7 +219,7 @@ fn the_crop_keeps_out_a_flickering_margin() {
     );
     let wrong = match uncropped {
         Err(_) => true,
-        Ok(u) => !rmi::infer::structurally_isomorphic(&u.rm, &gt, true),
+        Ok(u) => !rmi::eval::structurally_isomorphic(&u.rm, &gt, true),
     };
     assert!(
         wrong,

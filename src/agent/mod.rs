@@ -11,6 +11,7 @@
 //! - [`checkpoint`], [`log`]: what a run writes.
 pub mod checkpoint;
 pub mod demonstrations;
+pub mod flags;
 pub mod log;
 pub mod mask;
 pub mod qfunction;

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::infer::compare;
+use crate::eval::compare;
 use crate::rm::{RewardMachine, StateId};
 use crate::Error;
 
@@ -47,8 +47,7 @@ pub fn run(args: Args) -> crate::Result<()> {
     let (gt, mapping) = match (&args.demos, &args.ground_truth, &args.mapping) {
         (Some(dir), _, _) => {
             let data = crate::demo::Dataset::open(dir)?;
-            let (task, matches) =
-                crate::infer::ground_truth::map_to_ground_truth(&inferred, &data)?;
+            let (task, matches) = crate::eval::ground_truth::map_to_ground_truth(&inferred, &data)?;
             for m in &matches {
                 match m.ground_truth {
                     Some(g) => println!(
@@ -66,7 +65,7 @@ pub fn run(args: Args) -> crate::Result<()> {
             }
             (
                 task.reward_machine().clone(),
-                crate::infer::ground_truth::mapping_of(&matches),
+                crate::eval::ground_truth::mapping_of(&matches),
             )
         }
         (None, Some(gt), Some(map)) => {

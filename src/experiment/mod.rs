@@ -564,7 +564,7 @@ fn settings(spec: &GridSpec, task_arg: &str) -> Result<serde_json::Value> {
     .map(|s| s.to_string())
     .collect();
     words.extend(spec.train_flags.iter().cloned());
-    let cfg = crate::cli::train::config_from_words(&words)
+    let cfg = crate::agent::flags::config_from_words(&words)
         .and_then(|c| c.check().map(|_| c))
         .map_err(|e| {
             Error::Usage(format!(

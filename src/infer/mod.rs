@@ -8,16 +8,14 @@
 //! [`LabelingFunction`]), build the abstract demonstrations and run Algorithm 1
 //! ([`infer_delta_u`]), and assemble the [`RewardMachine`](crate::rm::RewardMachine).
 //! [`infer_reward_machine`] runs it all with parameters chosen from the
-//! demonstrations alone ([`choose_parameters`]); [`compare()`] checks the result
+//! demonstrations alone ([`choose_parameters`]); [`crate::eval`] judges the result
 //! against a ground-truth machine. [`infer_dataset_dir`] runs it on a recording (an rmi
 //! dataset or another tool's, [`crate::recording`]) and returns the [`Inference`] that `rmi infer` saves and an agent loads, whose
 //! [`InferredLabeler`] labels new frames exactly as inference did.
 
 pub mod algorithm;
-pub mod compare;
 pub mod crop;
 pub mod dbscan;
-pub mod ground_truth;
 pub mod inference;
 pub mod labeling;
 pub mod neighbours;
@@ -30,7 +28,6 @@ pub mod thumbnail;
 
 pub use crate::embed::Embedder;
 pub use algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
-pub use compare::{compare, structurally_isomorphic, Difference, Verdict};
 pub use crop::PixelBox;
 pub use dbscan::{
     dbscan, k_distances, radius_neighbours, Clustering, DbscanParams, NeighbourSearch,
@@ -153,10 +150,6 @@ pub enum Error {
     },
     #[error("no frame of demonstration {demo} is within kappa = {kappa:.6} of a prototype, so it has no abstract state; raise --kappa")]
     DemoNeverLabelled { demo: usize, kappa: f64 },
-    #[error("state mapping has {got} entries; the inferred reward machine has {expected} states")]
-    MappingLength { got: usize, expected: usize },
-    #[error("state mapping names ground-truth state {state}, but the ground-truth machine has {count} states")]
-    MappingTarget { state: usize, count: usize },
     /// A file of an inference folder (`rmi infer --out`) is missing, corrupt or disagrees with the others.
     #[error("{}: {problem}; {fix}", path.display())]
     Artifact {

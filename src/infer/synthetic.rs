@@ -100,7 +100,7 @@ impl SyntheticTask {
 
     /// Every sub-goal order the partial order allows (the demo set of the tasks issue).
     pub fn orders(&self) -> Vec<Vec<usize>> {
-        linear_extensions(self.colours.len(), &self.before)
+        crate::task::linear_extensions(self.colours.len(), &self.before)
     }
 
     /// The ground-truth state index (in [`crate::rm::RewardMachine::from_subgoal_order`]'s
@@ -232,28 +232,6 @@ impl SyntheticTask {
         }
         img
     }
-}
-
-/// All orders of `0..n` respecting `before` (pairs `(a, b)`: `a` comes before `b`).
-pub fn linear_extensions(n: usize, before: &[(usize, usize)]) -> Vec<Vec<usize>> {
-    fn go(n: usize, before: &[(usize, usize)], prefix: &mut Vec<usize>, out: &mut Vec<Vec<usize>>) {
-        if prefix.len() == n {
-            out.push(prefix.clone());
-            return;
-        }
-        for g in 0..n {
-            let ready =
-                !prefix.contains(&g) && before.iter().all(|&(a, b)| b != g || prefix.contains(&a));
-            if ready {
-                prefix.push(g);
-                go(n, before, prefix, out);
-                prefix.pop();
-            }
-        }
-    }
-    let mut out = Vec::new();
-    go(n, before, &mut Vec::new(), &mut out);
-    out
 }
 
 #[cfg(test)]

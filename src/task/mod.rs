@@ -328,7 +328,7 @@ impl Task {
 
     /// Every valid order of sub-goals (the linear extensions of the partial order).
     pub fn orders(&self) -> Vec<Vec<usize>> {
-        crate::infer::synthetic::linear_extensions(self.num_blocks(), &self.before)
+        linear_extensions(self.num_blocks(), &self.before)
     }
 
     /// The env id of the task (`rmi/Place3-v0`).
@@ -464,6 +464,28 @@ pub fn canonical_name(name: &str) -> String {
         .filter(|c| c.is_ascii_alphanumeric())
         .collect::<String>()
         .to_ascii_lowercase()
+}
+
+/// All orders of `0..n` respecting `before` (pairs `(a, b)`: `a` comes before `b`).
+pub fn linear_extensions(n: usize, before: &[(usize, usize)]) -> Vec<Vec<usize>> {
+    fn go(n: usize, before: &[(usize, usize)], prefix: &mut Vec<usize>, out: &mut Vec<Vec<usize>>) {
+        if prefix.len() == n {
+            out.push(prefix.clone());
+            return;
+        }
+        for g in 0..n {
+            let ready =
+                !prefix.contains(&g) && before.iter().all(|&(a, b)| b != g || prefix.contains(&a));
+            if ready {
+                prefix.push(g);
+                go(n, before, prefix, out);
+                prefix.pop();
+            }
+        }
+    }
+    let mut out = Vec::new();
+    go(n, before, &mut Vec::new(), &mut out);
+    out
 }
 
 #[cfg(test)]

@@ -1,0 +1,162 @@
+//! The library's modules depend on each other in one direction, down the pipeline, with no
+//! import cycle, and no library module imports the command line (`src/cli/`).
+//!
+//! Read from the source: every `crate::<module>` path in a file counts as an edge from the
+//! file's top-level module of `src/` to `<module>` (`super::` stays inside a module). Comments
+//! are left out.
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+/// The top-level module of a source file under `src/` (`infer` for `src/infer/dbscan.rs`).
+fn module_of(rel: &Path) -> String {
+    let first = rel
+        .components()
+        .next()
+        .unwrap()
+        .as_os_str()
+        .to_string_lossy();
+    first.trim_end_matches(".rs").to_string()
+}
+
+fn strip_comments(src: &str) -> String {
+    src.lines()
+        .map(|l| match l.find("//") {
+            // `//` inside a string literal ("http://") is rare in this code; a URL in a
+            // string would only hide an edge, never invent one.
+            Some(i) => &l[..i],
+            None => l,
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// Module -> the top-level modules it names through `crate::`.
+fn graph() -> BTreeMap<String, BTreeSet<String>> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut stack = vec![root.clone()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            if p.extension().is_none_or(|x| x != "rs") {
+                continue;
+            }
+            let rel = p.strip_prefix(&root).unwrap();
+            let m = module_of(rel);
+            if m == "lib" || m == "main" {
+                continue;
+            }
+            let text = strip_comments(&std::fs::read_to_string(&p).unwrap());
+            let deps = g.entry(m.clone()).or_default();
+            for (i, _) in text.match_indices("crate::") {
+                let name: String = text[i + 7..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
+                    .collect();
+                if !name.is_empty() && name != m {
+                    deps.insert(name);
+                }
+            }
+        }
+    }
+    g
+}
+
+/// A cycle of the graph if it has one (depth-first).
+fn cycle(g: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
+    fn visit(
+        g: &BTreeMap<String, BTreeSet<String>>,
+        m: &str,
+        path: &mut Vec<String>,
+        done: &mut BTreeSet<String>,
+    ) -> Option<Vec<String>> {
+        if let Some(i) = path.iter().position(|p| p == m) {
+            let mut c = path[i..].to_vec();
+            c.push(m.to_string());
+            return Some(c);
+        }
+        if done.contains(m) {
+            return None;
+        }
+        path.push(m.to_string());
+        for d in g.get(m).into_iter().flatten() {
+            if let Some(c) = visit(g, d, path, done) {
+                return Some(c);
+            }
+        }
+        path.pop();
+        done.insert(m.to_string());
+        None
+    }
+    let mut done = BTreeSet::new();
+    for m in g.keys() {
+        if let Some(c) = visit(g, m, &mut Vec::new(), &mut done) {
+            return Some(c);
+        }
+    }
+    None
+}
+
+/// The crate-wide error type (`crate::Error`, `src/error.rs`) wraps every module's error, and
+/// lower modules still return it in places: that one edge back is the known exception
+/// (issue 14, open), so `error` is left out of the cycle check.
+fn without_error(mut g: BTreeMap<String, BTreeSet<String>>) -> BTreeMap<String, BTreeSet<String>> {
+    g.remove("error");
+    for deps in g.values_mut() {
+        deps.remove("error");
+    }
+    g
+}
+
+#[test]
+fn no_import_cycle_between_top_level_modules() {
+    let g = without_error(graph());
+    assert!(
+        g.len() >= 15,
+        "found only {:?}",
+        g.keys().collect::<Vec<_>>()
+    );
+    if let Some(c) = cycle(&g) {
+        panic!("import cycle between modules: {}", c.join(" -> "));
+    }
+}
+
+#[test]
+fn no_library_module_imports_the_cli() {
+    let g = graph();
+    let users: Vec<&String> = g
+        .iter()
+        .filter(|(m, deps)| m.as_str() != "cli" && deps.contains("cli"))
+        .map(|(m, _)| m)
+        .collect();
+    assert!(users.is_empty(), "library modules importing cli: {users:?}");
+}
+
+#[test]
+fn evaluation_is_apart_from_inference_and_the_agent() {
+    let g = graph();
+    for m in ["infer", "agent", "embed", "nn"] {
+        assert!(
+            !g[m].contains("eval"),
+            "{m} imports eval: evaluation must not feed inference or the inferred-RM agent"
+        );
+    }
+}
+
+/// Control: the checks do see an edge and a cycle when there is one.
+#[test]
+fn the_cycle_check_finds_a_cycle() {
+    let mut g = without_error(graph());
+    assert!(g["infer"].contains("rm"), "infer -> rm edge not read");
+    assert!(cycle(&g).is_none());
+    g.get_mut("rm").unwrap().insert("infer".into());
+    let c = cycle(&g).expect("the added rm -> infer edge closes a cycle");
+    assert!(
+        c.contains(&"rm".to_string()) && c.contains(&"infer".to_string()),
+        "{c:?}"
+    );
+}
