@@ -160,3 +160,63 @@ fn the_cycle_check_finds_a_cycle() {
         "{c:?}"
     );
 }
+
+/// `unsafe` lives only in the simulator and GL layers (`src/sim/`, `src/render/`), and every
+/// `unsafe` block or impl there has a `// SAFETY:` reason on one of the lines just above it.
+#[test]
+fn unsafe_only_in_the_simulator_and_gl_layers() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut outside = Vec::new();
+    let mut unexplained = Vec::new();
+    let mut blocks = 0;
+    let mut stack = vec![root.clone()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            if p.extension().is_none_or(|x| x != "rs") {
+                continue;
+            }
+            let rel = p.strip_prefix(&root).unwrap().to_path_buf();
+            let m = module_of(&rel);
+            let text = std::fs::read_to_string(&p).unwrap();
+            let lines: Vec<&str> = text.lines().collect();
+            for (i, line) in lines.iter().enumerate() {
+                let code = strip_comments(line);
+                let is_unsafe = ["unsafe {", "unsafe impl", "unsafe extern"]
+                    .iter()
+                    .any(|k| code.contains(k));
+                if !is_unsafe {
+                    continue;
+                }
+                blocks += 1;
+                let at = format!("{}:{}", rel.display(), i + 1);
+                if m != "sim" && m != "render" {
+                    outside.push(at);
+                    continue;
+                }
+                let reason = lines[i.saturating_sub(4)..=i]
+                    .iter()
+                    .any(|l| l.contains("SAFETY:"));
+                if !reason && !code.contains("unsafe extern") {
+                    unexplained.push(at);
+                }
+            }
+        }
+    }
+    assert!(
+        blocks > 10,
+        "found only {blocks} unsafe blocks: is the scan reading src/?"
+    );
+    assert!(
+        outside.is_empty(),
+        "unsafe outside src/sim and src/render: {outside:?}"
+    );
+    assert!(
+        unexplained.is_empty(),
+        "unsafe without a // SAFETY: reason: {unexplained:?}"
+    );
+}

@@ -606,7 +606,6 @@ fn differences(old: &serde_json::Value, new: &serde_json::Value) -> Vec<String> 
 /// Takes `DIR/experiment.lock` (an advisory `flock`, released when the process ends, however
 /// it ends).
 fn lock(out: &Path) -> Result<std::fs::File> {
-    use std::os::fd::AsRawFd;
     let p = out.join("experiment.lock");
     let f = std::fs::OpenOptions::new()
         .create(true)
@@ -614,16 +613,18 @@ fn lock(out: &Path) -> Result<std::fs::File> {
         .write(true)
         .open(&p)
         .map_err(|e| Error::io(format!("opening {}", p.display()), e))?;
-    // SAFETY: flock on a descriptor this function owns; no memory is involved.
-    let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-    if rc != 0 {
-        return Err(Error::Usage(format!(
+    // std's advisory lock: flock(LOCK_EX | LOCK_NB) on Unix.
+    match f.try_lock() {
+        Ok(()) => Ok(f),
+        Err(std::fs::TryLockError::WouldBlock) => Err(Error::Usage(format!(
             "another rmi experiment is running in {} (it holds {}): wait for it or stop it first",
             out.display(),
             p.display()
-        )));
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(Error::io(format!("locking {}", p.display()), e))
+        }
     }
-    Ok(f)
 }
 
 /// The environment variable that asks an `rmi` process to end with its parent: its value is
@@ -640,12 +641,13 @@ pub fn die_with_parent_if_asked() {
     else {
         return;
     };
-    // SAFETY: prctl(PR_SET_PDEATHSIG) and getppid take and return plain integers.
-    unsafe {
-        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong);
-        if libc::getppid() != pid {
-            std::process::exit(1);
-        }
+    // prctl(PR_SET_PDEATHSIG) through nix's safe wrapper; if it cannot be set the process
+    // still runs (it only loses the guarantee), so the error is not fatal.
+    if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL) {
+        tracing::warn!("cannot ask to end with the parent (prctl PR_SET_PDEATHSIG): {e}");
+    }
+    if std::os::unix::process::parent_id() as i32 != pid {
+        std::process::exit(1);
     }
 }
 
