@@ -56,6 +56,14 @@
 //!    join its own sub-goal before a farther one. (A demonstration "has a dwell" in a cluster when min points of that
 //!    demonstration's dwell frames are members.) With one layout for every take nothing is
 //!    merged: the clusters of different takes share the demonstrations of their orders.
+//!
+//!    4c. **Every demonstration starts in the initial state.** The start is the one state
+//!    where a take's layout jitter shows in every block, so it is the first to split
+//!    (Pyramid-3 `--human`, seed 4: its two takes' start clusters stayed apart, farther
+//!    than `3/4 D` with `D` = 1.26, and gave 6 states for 5). The demonstrations say it too: each begins at the task's start,
+//!    the RM's initial state. So the clusters holding each demonstration's first dwell are
+//!    joined before 4b's distance merge, whatever their distance, under 4b's one
+//!    condition: groups that share a demonstration stay apart.
 //! 5. **kappa** keeps the propositions mutually exclusive on every frame, including the
 //!    frames an agent will see that no demonstration showed. Half the smallest distance
 //!    `D` between two prototypes does that for any frame: `||phi(s) - phi(s_i*)|| < D/2`
@@ -236,6 +244,23 @@ pub fn merge_across_takes(
     let mut groups: Vec<Group> = (0..k)
         .map(|c| (vec![c], sums[c].clone(), counts[c], demos[c].clone()))
         .collect();
+    // Step 4c: every demonstration starts in the initial state, so the clusters of the
+    // demonstrations' first dwells are one state, however far apart their layouts put them
+    // (groups with a demonstration in common stay apart, as in 4b).
+    let starts = start_clusters(clustering, in_dwell, frame_of, &demos);
+    for w in starts.windows(2) {
+        let (a, b) = (
+            groups.iter().position(|g| g.0.contains(&w[0])),
+            groups.iter().position(|g| g.0.contains(&w[1])),
+        );
+        let (Some(a), Some(b)) = (a, b) else { continue };
+        if a == b || !groups[a].3.is_disjoint(&groups[b].3) {
+            continue;
+        }
+        let (a, b) = (a.min(b), a.max(b));
+        let gb = groups.remove(b);
+        join(&mut groups[a], gb);
+    }
     if sep.is_finite() {
         // Centroid distances between groups, kept up to date: a merge recomputes only
         // the merged group's row (O(k^2 d) in all instead of O(k^3 d)).
@@ -266,14 +291,7 @@ pub fn merge_across_takes(
             for row in &mut between {
                 row.remove(b);
             }
-            let ga = &mut groups[a];
-            ga.0.extend(gb.0);
-            ga.0.sort_unstable();
-            for (s, v) in ga.1.iter_mut().zip(&gb.1) {
-                *s += v;
-            }
-            ga.2 += gb.2;
-            ga.3.extend(gb.3);
+            join(&mut groups[a], gb);
             for c in 0..groups.len() {
                 let d = dist(&groups[a].1, groups[a].2, &groups[c].1, groups[c].2);
                 between[a][c] = d;
@@ -293,6 +311,44 @@ pub fn merge_across_takes(
     }
     clustering.num_clusters = groups.len();
     (sep, group_of)
+}
+
+/// Adds group `b` to group `a`: clusters, feature sums, frame counts, demonstrations.
+fn join(a: &mut Group, b: Group) {
+    a.0.extend(b.0);
+    a.0.sort_unstable();
+    for (s, v) in a.1.iter_mut().zip(&b.1) {
+        *s += v;
+    }
+    a.2 += b.2;
+    a.3.extend(b.3);
+}
+
+/// Step 4c: the cluster of each demonstration's first dwell (the cluster of its earliest
+/// dwell frame among the clusters where it has a dwell), one per demonstration that has
+/// one, sorted and without repeats.
+fn start_clusters(
+    clustering: &Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    demos: &[std::collections::BTreeSet<usize>],
+) -> Vec<usize> {
+    let mut first: std::collections::BTreeMap<usize, (usize, usize)> = Default::default();
+    for (r, l) in clustering.labels.iter().enumerate() {
+        let Some(c) = *l else { continue };
+        let (d, t) = frame_of[r];
+        if !in_dwell[r] || !demos[c].contains(&d) {
+            continue;
+        }
+        let e = first.entry(d).or_insert((t, c));
+        if t < e.0 {
+            *e = (t, c);
+        }
+    }
+    let mut out: Vec<usize> = first.values().map(|&(_, c)| c).collect();
+    out.sort_unstable();
+    out.dedup();
+    out
 }
 
 /// Otsu's threshold on `values`: the cut maximising the between-class variance.
@@ -647,6 +703,33 @@ mod tests {
             }
         }
         let (x, mut c, f) = shared;
+        let (_, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        assert_eq!(group_of, vec![0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn every_take_starts_in_one_state_however_far_its_layout() {
+        // Two takes of a one-sub-goal task: the goals coincide, the starts lie 8 apart,
+        // beyond 4b's reach (3/4 of the sub-goal change, about 10).
+        let (x, mut c, f) = clusters(&[
+            (0, 0.0, 0.0),
+            (0, 10.0, 10.0),
+            (1, 8.0, 0.0),
+            (1, 10.5, 10.0),
+        ]);
+        let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        assert!(8.0 > MERGE_FRACTION * sep, "the starts must be beyond 4b: {sep}");
+        assert_eq!(group_of, vec![0, 1, 0, 1], "step 4c joins the starts");
+        // A take whose first dwell lies in a cluster another take also dwells in later is
+        // not joined with the other starts (they share a demonstration).
+        let (x, mut c, mut f) = clusters(&[
+            (0, 0.0, 0.0),
+            (0, 10.0, 10.0),
+            (1, 20.0, 0.0),
+            (1, 30.0, 10.0),
+        ]);
+        f[3].0 = 1; // one frame of cluster 1 (demo 0's goal) is a dwell frame of demo 1 ...
+        f[3].1 = 0; // ... its first.
         let (_, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
         assert_eq!(group_of, vec![0, 1, 2, 3]);
     }
