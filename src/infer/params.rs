@@ -718,7 +718,10 @@ mod tests {
             (1, 10.5, 10.0),
         ]);
         let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
-        assert!(8.0 > MERGE_FRACTION * sep, "the starts must be beyond 4b: {sep}");
+        assert!(
+            8.0 > MERGE_FRACTION * sep,
+            "the starts must be beyond 4b: {sep}"
+        );
         assert_eq!(group_of, vec![0, 1, 0, 1], "step 4c joins the starts");
         // A take whose first dwell lies in a cluster another take also dwells in later is
         // not joined with the other starts (they share a demonstration).
