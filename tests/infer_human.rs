@@ -87,3 +87,50 @@ fn the_comparison_with_brute_force_can_fail() {
         std::fs::read(b.join("labeling.json")).unwrap()
     );
 }
+
+/// Step 4c: three Stack-2 takes laid out up to 1 cm apart, embedded with EfficientNet-Lite0.
+/// Before 4c their start states stayed three states (4-5 inferred states for 3): the
+/// starts lay farther apart than 4b's 3/4 of a sub-goal change. Every take starts in the
+/// initial state, so they are one. Seed 2 gave 5 states before.
+#[test]
+fn takes_laid_out_apart_start_in_one_state_with_the_cnn_embedder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, out) = (dir.path().join("demos"), dir.path().join("rm"));
+    let (demos, out) = (demos.to_str().unwrap(), out.to_str().unwrap());
+    rmi(&[
+        "demos",
+        "--task",
+        "stack2",
+        "--out",
+        demos,
+        "--seed",
+        "2",
+        "--per-order",
+        "3",
+        "--take-jitter",
+        "0.01",
+    ]);
+    let report = rmi(&[
+        "infer",
+        "--demos",
+        demos,
+        "--out",
+        out,
+        "--embedder",
+        "efficientnet-lite0",
+    ]);
+    let verdict = rmi(&[
+        "compare",
+        "--rm",
+        &format!("{out}/rm.json"),
+        "--demos",
+        demos,
+    ]);
+    let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
+    assert_eq!(v["isomorphic"], true, "{verdict}\n{report}");
+    let text = std::fs::read_to_string(format!("{out}/report.txt")).unwrap();
+    assert!(
+        text.contains("[0, 3, 4]"),
+        "the three takes' start clusters are not the merged group:\n{text}"
+    );
+}
