@@ -10,7 +10,6 @@
 
 pub mod agent;
 pub mod atomic;
-pub mod cli;
 pub mod demo;
 pub mod embed;
 pub mod env;

@@ -1,4 +1,6 @@
-//! The `rmi` command-line tool; all logic lives in the library's `cli` module.
+//! The `rmi` command-line tool: one module per subcommand (`cli/`), a thin layer over the `rmi` library.
+mod cli;
+
 fn main() -> std::process::ExitCode {
-    rmi::cli::main()
+    cli::main()
 }

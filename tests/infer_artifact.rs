@@ -1,4 +1,5 @@
 //! The folder `rmi infer` writes is a loadable artefact: an expert's Stack-2 demonstration, inferred, saved and loaded back, labels its own frames exactly as inference did, and live environment frames as the machine expects; a broken folder is an error naming the broken file.
+mod cli_util;
 use std::path::{Path, PathBuf};
 
 use ndarray::ArrayView3;
@@ -32,28 +33,6 @@ fn record_stack2(demos: &Path) {
     }
 }
 
-/// `rmi infer --demos DIR --out OUT --gamma 0.9` with every other option at its default.
-fn cli_args(demos: PathBuf, out: PathBuf) -> rmi::cli::infer::Args {
-    rmi::cli::infer::Args {
-        demos,
-        out,
-        eps: None,
-        min_points: None,
-        kappa: None,
-        pca: None,
-        grid: 16,
-        embedder: "thumbnail".into(),
-        weights: None,
-        random_weights: false,
-        crop: None,
-        full_frame: false,
-        image_key: None,
-        gamma: Some(0.9),
-        allow_overlap: false,
-        neighbours: rmi::infer::NeighbourSearch::Auto,
-    }
-}
-
 fn config() -> InferConfig {
     InferConfig {
         params: InferenceParams {
@@ -78,7 +57,16 @@ fn fixture() -> Fixture {
     let demos = dir.path().join("demos");
     record_stack2(&demos);
     let out = dir.path().join("rm");
-    rmi::cli::infer::run(cli_args(demos.clone(), out.clone())).unwrap();
+    // `rmi infer --demos DIR --out OUT --gamma 0.9`, every other option at its default.
+    cli_util::rmi(&[
+        "infer",
+        "--demos",
+        demos.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--gamma",
+        "0.9",
+    ]);
     let (result, inference) = infer_dataset_dir(&demos, &config()).unwrap();
     Fixture {
         dir,

@@ -11,26 +11,14 @@ fn save(frame: &ndarray::Array3<u8>, path: &std::path::Path) {
         .unwrap();
 }
 
-/// `rmi infer DEMOS --out OUT` with every other option at its default.
-fn infer_args(demos: std::path::PathBuf, out: std::path::PathBuf) -> rmi::cli::infer::Args {
-    rmi::cli::infer::Args {
-        demos,
-        out,
-        eps: None,
-        min_points: None,
-        kappa: None,
-        pca: None,
-        grid: 16,
-        embedder: "thumbnail".into(),
-        weights: None,
-        random_weights: false,
-        crop: None,
-        full_frame: false,
-        image_key: None,
-        gamma: None,
-        allow_overlap: false,
-        neighbours: rmi::infer::NeighbourSearch::Auto,
-    }
+mod cli_util;
+use cli_util::{rmi, rmi_err};
+
+/// `rmi infer --demos DEMOS --out OUT` with every other option at its default, plus `extra`.
+fn infer_words<'a>(demos: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut w = vec!["infer", "--demos", demos, "--out", out];
+    w.extend_from_slice(extra);
+    w
 }
 
 #[test]
@@ -55,11 +43,11 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
         }
     }
     let out = dir.path().join("out");
-    let args = rmi::cli::infer::Args {
-        gamma: Some(0.9),
-        ..infer_args(demos_dir.clone(), out.clone())
-    };
-    rmi::cli::infer::run(args).unwrap();
+    rmi(&infer_words(
+        demos_dir.to_str().unwrap(),
+        out.to_str().unwrap(),
+        &["--gamma", "0.9"],
+    ));
     for f in [
         "rm.json",
         "rm.txt",
@@ -114,23 +102,28 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
             .unwrap()
             .isomorphic
     );
-    rmi::cli::compare::run(rmi::cli::compare::Args {
-        rm: out.join("rm.json"),
-        demos: None,
-        ground_truth: Some(dir.path().join("gt.json")),
-        mapping: Some(dir.path().join("mapping.json")),
-        ignore_self_loops: false,
-    })
-    .unwrap();
+    let (rm_json, gt_json, mapping_json) = (
+        out.join("rm.json"),
+        dir.path().join("gt.json"),
+        dir.path().join("mapping.json"),
+    );
+    rmi(&[
+        "compare",
+        "--rm",
+        rm_json.to_str().unwrap(),
+        "--ground-truth",
+        gt_json.to_str().unwrap(),
+        "--mapping",
+        mapping_json.to_str().unwrap(),
+    ]);
 }
 
 #[test]
 fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
     let dir = tempfile::tempdir().unwrap();
-    let args = |demos| infer_args(demos, dir.path().join("out"));
-    let err = rmi::cli::infer::run(args(dir.path().to_path_buf()))
-        .unwrap_err()
-        .to_string();
+    let out = dir.path().join("out");
+    let out = out.to_str().unwrap();
+    let err = rmi_err(&infer_words(dir.path().to_str().unwrap(), out, &[]));
     assert!(
         err.contains("no demonstrations") && err.contains("rmi demos"),
         "{err}"
@@ -138,16 +131,13 @@ fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
     let bad = dir.path().join("d0/front");
     std::fs::create_dir_all(&bad).unwrap();
     std::fs::write(bad.join("00000.png"), b"not a png").unwrap();
-    let err = rmi::cli::infer::run(args(dir.path().to_path_buf()))
-        .unwrap_err()
-        .to_string();
+    let err = rmi_err(&infer_words(dir.path().to_str().unwrap(), out, &[]));
     assert!(
         err.contains("00000.png") && err.contains("not a readable image"),
         "{err}"
     );
-    let err = rmi::cli::infer::run(args(dir.path().join("missing")))
-        .unwrap_err()
-        .to_string();
+    let missing = dir.path().join("missing");
+    let err = rmi_err(&infer_words(missing.to_str().unwrap(), out, &[]));
     assert!(err.contains("missing"), "{err}");
     // A demonstration recorded by `rmi demos` (it has a meta.json) is validated first: a broken
     // meta.json is an error naming it, not a silent switch from the table crop to the full frame.
@@ -159,8 +149,6 @@ fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
         &front.join("00000.png"),
     );
     std::fs::write(rec.path().join("demo_000/meta.json"), b"{\"format\": ").unwrap();
-    let err = rmi::cli::infer::run(args(rec.path().to_path_buf()))
-        .unwrap_err()
-        .to_string();
+    let err = rmi_err(&infer_words(rec.path().to_str().unwrap(), out, &[]));
     assert!(err.contains("meta.json") && err.contains("JSON"), "{err}");
 }

@@ -134,6 +134,19 @@ fn no_library_module_imports_the_cli() {
         .map(|(m, _)| m)
         .collect();
     assert!(users.is_empty(), "library modules importing cli: {users:?}");
+    // And the command line is the binary's (`src/main.rs`), not a module of the library.
+    let lib =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib.rs")).unwrap();
+    assert!(
+        !strip_comments(&lib).contains("mod cli"),
+        "src/lib.rs declares the cli module"
+    );
+    let main =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/main.rs")).unwrap();
+    assert!(
+        main.contains("mod cli;"),
+        "src/main.rs does not own the cli module"
+    );
 }
 
 #[test]

@@ -6,9 +6,9 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 
 use super::median;
-use crate::render::Renderer;
-use crate::sim::Data;
-use crate::{Error, Result};
+use rmi::render::Renderer;
+use rmi::sim::Data;
+use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -97,12 +97,12 @@ struct ProfileRun {
 /// `episodes` expert episodes (every valid sub-goal order in turn), one primitive per
 /// sub-goal, with the controller's `control`; judged by the simulator's poses.
 fn expert_episodes(
-    task: &crate::task::Task,
-    control: crate::robot::ControlConfig,
+    task: &rmi::task::Task,
+    control: rmi::robot::ControlConfig,
     jitter: f64,
     episodes: usize,
 ) -> Result<ProfileRun> {
-    use crate::env::{Env, EnvConfig, Outcome, PickPlaceEnv};
+    use rmi::env::{Env, EnvConfig, Outcome, PickPlaceEnv};
     let cfg = EnvConfig {
         control,
         jitter,
@@ -116,7 +116,7 @@ fn expert_episodes(
         env.reset(Some(e as u64))?;
         let mut last = None;
         for &b in &orders[e % orders.len()] {
-            let action = crate::demo::action_for(env.workcell(), b)?;
+            let action = rmi::demo::action_for(env.workcell(), b)?;
             let t0 = env.workcell().data.time();
             let t = Instant::now();
             let s = env.step(&action)?;
@@ -246,13 +246,13 @@ fn sim(a: SimArgs) -> Result<()> {
         ));
     }
     let spec = super::task::scene(&a.task)?;
-    let xml = crate::scene::workcell_xml(&spec)?;
+    let xml = rmi::scene::workcell_xml(&spec)?;
     let dir = std::env::temp_dir().join(format!("rmi-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)
         .map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
     let path = dir.join("scene.xml");
     std::fs::write(&path, &xml).map_err(|e| Error::io(format!("writing {}", path.display()), e))?;
-    let model = std::sync::Arc::new(crate::sim::Model::from_xml_file(&path)?);
+    let model = std::sync::Arc::new(rmi::sim::Model::from_xml_file(&path)?);
 
     // Same protocol as testspeed: start from the model's reference state (qpos0), set a
     // small pseudo-random control every step, call mj_step.
@@ -261,11 +261,11 @@ fn sim(a: SimArgs) -> Result<()> {
     let noise: Vec<f64> = (0..a.steps * nu)
         .map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0))
         .collect();
-    let python = crate::experiment::ray::python(a.python.as_deref());
+    let python = rmi::experiment::ray::python(a.python.as_deref());
     // The library this process runs, so testspeed runs the same one; and, when that is the
     // AVX build, testspeed once more on Debian's (the speed-up of the build alone).
-    let library = crate::sim::library_path();
-    let avx = library.as_deref().is_some_and(crate::sim::is_avx_build);
+    let library = rmi::sim::library_path();
+    let avx = library.as_deref().is_some_and(rmi::sim::is_avx_build);
     let lib_dir = library.as_deref().and_then(|p| p.parent()).filter(|_| avx);
     let (mut ours, mut reference, mut debian) = (Vec::new(), Vec::new(), Vec::new());
     let (mut off, mut off_rollout) = (Vec::new(), Vec::new());
@@ -391,8 +391,8 @@ fn sim(a: SimArgs) -> Result<()> {
 }
 
 fn env(a: EnvArgs) -> Result<()> {
-    use crate::robot::ControlConfig;
-    let task = crate::task::Task::load(&a.task)?;
+    use rmi::robot::ControlConfig;
+    let task = rmi::task::Task::load(&a.task)?;
     println!(
         "environment: task {}, {} expert episodes per control profile, jitter {} m",
         task.id,
@@ -421,13 +421,13 @@ fn env(a: EnvArgs) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("rmi-bench-env-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let orders = task.orders();
-    let mut cell = crate::env::Workcell::new(task.clone(), crate::env::EnvConfig::default())?;
-    let cfg = crate::demo::RecordConfig::default();
+    let mut cell = rmi::env::Workcell::new(task.clone(), rmi::env::EnvConfig::default())?;
+    let cfg = rmi::demo::RecordConfig::default();
     let mut fps = Vec::new();
     for (k, order) in orders.iter().enumerate().take(3) {
         let t = Instant::now();
         let meta =
-            crate::demo::record_demo(&mut cell, order, 0, &cfg, &dir.join(format!("demo_{k:03}")))?;
+            rmi::demo::record_demo(&mut cell, order, 0, &cfg, &dir.join(format!("demo_{k:03}")))?;
         fps.push(meta.num_frames as f64 / t.elapsed().as_secs_f64());
     }
     let _ = std::fs::remove_dir_all(&dir);

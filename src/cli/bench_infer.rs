@@ -6,12 +6,12 @@ use std::time::Instant;
 
 use ndarray::{Array2, Axis};
 
-use crate::infer::{
+use rmi::infer::{
     dbscan, embed_demo, infer_from_features, DbscanParams, InferenceParams, InferenceResult,
     NeighbourSearch, ThumbnailEmbedder,
 };
-use crate::recording::{OpenOptions, Recording};
-use crate::{Error, Result};
+use rmi::recording::{OpenOptions, Recording};
+use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -78,20 +78,20 @@ pub fn run(a: Args) -> Result<()> {
     let meta = rec
         .meta()
         .ok_or_else(|| Error::Usage(format!("{} is not an rmi recording", data.display())))?;
-    let per_order = rec.len() / crate::task::Task::load(&a.task)?.orders().len();
+    let per_order = rec.len() / rmi::task::Task::load(&a.task)?.orders().len();
     if per_order < most {
         return Err(Error::Usage(format!(
             "{} holds {per_order} takes per order, fewer than {most}: delete it or pass another --data",
             data.display()
         )));
     }
-    let crop = Some(crate::infer::crop::table_box(&meta.cameras.front));
+    let crop = Some(rmi::infer::crop::table_box(&meta.cameras.front));
     let params = InferenceParams {
         crop,
         ..InferenceParams::default()
     };
 
-    let python = crate::experiment::ray::python(a.python.as_deref());
+    let python = rmi::experiment::ray::python(a.python.as_deref());
     {
         let t = a.only.expect("the child measures one take count");
         let (mut embeds, mut clusters, mut last) = (Vec::new(), Vec::new(), None);
@@ -243,7 +243,7 @@ fn parent(a: &Args, most: usize, data: &std::path::Path) -> Result<()> {
 fn record(a: &Args, per_order: usize, out: &std::path::Path) -> Result<()> {
     if out.join("recording.json").is_file() {
         if let Ok(rec) = Recording::open(out, &OpenOptions::default()) {
-            let orders = crate::task::Task::load(&a.task)?.orders().len();
+            let orders = rmi::task::Task::load(&a.task)?.orders().len();
             if rec.len() >= orders * per_order {
                 return Ok(());
             }

@@ -6,13 +6,13 @@ use std::time::Instant;
 use ndarray::Array3;
 
 use super::median;
-use crate::embed::Embedder;
-use crate::nn::backbone::BackboneKind;
-use crate::nn::embedder::CnnEmbedder;
-use crate::nn::nchwc::Kernels;
-use crate::nn::qnet::{QNetConfig, QNetwork, IMAGE};
-use crate::nn::runtime::SessionOptions;
-use crate::Result;
+use rmi::embed::Embedder;
+use rmi::nn::backbone::BackboneKind;
+use rmi::nn::embedder::CnnEmbedder;
+use rmi::nn::nchwc::Kernels;
+use rmi::nn::qnet::{QNetConfig, QNetwork, IMAGE};
+use rmi::nn::runtime::SessionOptions;
+use rmi::Result;
 
 /// Arguments of `rmi bench nn`.
 #[derive(Debug, clap::Args)]
@@ -86,22 +86,22 @@ pub fn run(args: Args) -> Result<()> {
         .iter()
         .find(|(k, _)| k == IMAGE)
         .map(|(_, v)| v)
-        .ok_or_else(|| crate::Error::Usage("no image input".into()))?;
+        .ok_or_else(|| rmi::Error::Usage("no image input".into()))?;
     // The same forward with parameters as inputs: the kernels a training step runs (ONNX
     // Runtime cannot pre-pack or fuse weights that change every step).
     let mut g = net.graph().clone();
-    g.outputs.retain(|(k, _)| k == crate::nn::qnet::Q);
+    g.retain_outputs(|k| k == rmi::nn::qnet::Q);
     let proto =
-        crate::nn::autodiff::forward_model_with_param_inputs_with(&g, net.trainable(), kernels)?;
-    let mut fwd_dyn = crate::nn::runtime::Model::load(&proto.to_bytes(), &opts)?;
+        rmi::nn::autodiff::forward_model_with_param_inputs_with(&g, net.trainable(), kernels)?;
+    let mut fwd_dyn = rmi::nn::runtime::Model::load(&proto.to_bytes(), &opts)?;
     let mut pvals = Vec::new();
     for &p in net.trainable() {
         let v = g
             .value(p)
-            .ok_or_else(|| crate::Error::Usage("parameter without value".into()))?;
+            .ok_or_else(|| rmi::Error::Usage("parameter without value".into()))?;
         pvals.push((
             g.name(p).to_string(),
-            crate::nn::runtime::tensor_f32(&v.shape, v.data.clone())?,
+            rmi::nn::runtime::tensor_f32(&v.shape, v.data.clone())?,
         ));
     }
     let mut tr = net.trainer(1e-4, &opts)?;

@@ -2,15 +2,15 @@
 use std::time::Instant;
 
 use super::median;
-use crate::agent::log::TrainRow;
-use crate::agent::{Dqrm, DqrmConfig, RmChoice};
-use crate::demo::{record_demo, RecordConfig};
-use crate::env::{EnvConfig, Workcell};
-use crate::infer::{infer_dataset_dir, InferConfig};
-use crate::nn::qnet::{QNetConfig, QNetwork, IMAGE};
-use crate::nn::runtime::SessionOptions;
-use crate::task::Task;
-use crate::{Error, Result};
+use rmi::agent::log::TrainRow;
+use rmi::agent::{Dqrm, DqrmConfig, RmChoice};
+use rmi::demo::{record_demo, RecordConfig};
+use rmi::env::{EnvConfig, Workcell};
+use rmi::infer::{infer_dataset_dir, InferConfig};
+use rmi::nn::qnet::{QNetConfig, QNetwork, IMAGE};
+use rmi::nn::runtime::SessionOptions;
+use rmi::task::Task;
+use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -50,8 +50,8 @@ pub fn run(a: Args) -> Result<()> {
     drop(cell);
     let rm_dir = dir.join("rm");
     let infer_cfg = InferConfig {
-        params: crate::infer::InferenceParams {
-            gamma: Some(crate::env::DEFAULT_GAMMA),
+        params: rmi::infer::InferenceParams {
+            gamma: Some(rmi::env::DEFAULT_GAMMA),
             ..Default::default()
         },
         ..InferConfig::default()
@@ -88,7 +88,7 @@ pub fn run(a: Args) -> Result<()> {
             batch: 1,
             height: size,
             width: size,
-            head_stride: crate::agent::train::HEAD_STRIDE,
+            head_stride: rmi::agent::train::HEAD_STRIDE,
             ..QNetConfig::default()
         },
         None,

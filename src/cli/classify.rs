@@ -3,9 +3,9 @@
 
 use std::path::PathBuf;
 
-use crate::nn::backbone::BackboneKind;
-use crate::nn::imagenet::{labels, load_image, Classifier};
-use crate::Result;
+use rmi::nn::backbone::BackboneKind;
+use rmi::nn::imagenet::{labels, load_image, Classifier};
+use rmi::Result;
 
 /// Arguments of `rmi classify`.
 #[derive(Debug, clap::Args)]

@@ -2,9 +2,9 @@
 
 use std::path::PathBuf;
 
-use crate::eval::compare;
-use crate::rm::{RewardMachine, StateId};
-use crate::Error;
+use rmi::eval::compare;
+use rmi::rm::{RewardMachine, StateId};
+use rmi::Error;
 
 /// Compare an inferred reward machine with a ground-truth one.
 ///
@@ -32,12 +32,12 @@ pub struct Args {
     pub ignore_self_loops: bool,
 }
 
-fn read(path: &std::path::Path) -> crate::Result<String> {
+fn read(path: &std::path::Path) -> rmi::Result<String> {
     std::fs::read_to_string(path).map_err(|e| Error::io(format!("reading {}", path.display()), e))
 }
 
 /// Runs `rmi compare`: one line per difference, then the verdict JSON as the last line.
-pub fn run(args: Args) -> crate::Result<()> {
+pub fn run(args: Args) -> rmi::Result<()> {
     let rm_file = if args.rm.is_dir() {
         args.rm.join("rm.json")
     } else {
@@ -46,8 +46,8 @@ pub fn run(args: Args) -> crate::Result<()> {
     let inferred = RewardMachine::from_json(&read(&rm_file)?)?;
     let (gt, mapping) = match (&args.demos, &args.ground_truth, &args.mapping) {
         (Some(dir), _, _) => {
-            let data = crate::demo::Dataset::open(dir)?;
-            let (task, matches) = crate::eval::ground_truth::map_to_ground_truth(&inferred, &data)?;
+            let data = rmi::demo::Dataset::open(dir)?;
+            let (task, matches) = rmi::eval::ground_truth::map_to_ground_truth(&inferred, &data)?;
             for m in &matches {
                 match m.ground_truth {
                     Some(g) => println!(
@@ -65,7 +65,7 @@ pub fn run(args: Args) -> crate::Result<()> {
             }
             (
                 task.reward_machine().clone(),
-                crate::eval::ground_truth::mapping_of(&matches),
+                rmi::eval::ground_truth::mapping_of(&matches),
             )
         }
         (None, Some(gt), Some(map)) => {

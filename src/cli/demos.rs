@@ -4,14 +4,14 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::median;
-use crate::demo::{
+use rmi::demo::{
     record_take, run_order, RecordConfig, Recording, RecordingManifest, Variation,
     RECORDING_FORMAT, RECORDING_VERSION,
 };
-use crate::env::{EnvConfig, Outcome, Workcell};
-use crate::robot::NoObserver;
-use crate::task::Task;
-use crate::{Error, Result};
+use rmi::env::{EnvConfig, Outcome, Workcell};
+use rmi::robot::NoObserver;
+use rmi::task::Task;
+use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
 pub struct DemosArgs {

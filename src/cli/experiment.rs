@@ -1,11 +1,11 @@
 //! `rmi experiment`: the paper's grid (every task x agent x seed) trained on this machine or on Ray, then its figure and summary; a thin layer over `experiment`.
 use std::path::PathBuf;
 
-use crate::experiment::local::{available_cores, plan_jobs, run_local};
-use crate::experiment::ray::{check_ray, python, run_ray};
-use crate::experiment::report::{write_report, Report};
-use crate::experiment::{Experiment, GridSpec};
-use crate::{Error, Result};
+use rmi::experiment::local::{available_cores, plan_jobs, run_local};
+use rmi::experiment::ray::{check_ray, python, run_ray};
+use rmi::experiment::report::{write_report, Report};
+use rmi::experiment::{Experiment, GridSpec};
+use rmi::{Error, Result};
 
 /// Train every (task, agent, seed) run of the paper's comparison, then write
 /// DIR/figure.png and DIR/summary.csv. Rerunning continues: finished runs are kept,
@@ -129,7 +129,7 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 fn print_report(r: &Report) {
-    println!("{}", crate::experiment::report::SUMMARY_HEADER);
+    println!("{}", rmi::experiment::report::SUMMARY_HEADER);
     for row in &r.rows {
         println!("{}", row.csv());
     }

@@ -2,17 +2,17 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::infer::inference::write_atomic;
-use crate::infer::{
+use rmi::atomic::write_file as write_atomic;
+use rmi::infer::{
     infer_dataset_dir, InferConfig, Inference, InferenceParams, InferenceResult, NeighbourSearch,
     PixelBox,
 };
-use crate::rm::DotOptions;
+use rmi::rm::DotOptions;
 
 /// Infer a reward machine from recorded demonstrations.
 ///
 /// PATH is a dataset of `rmi demos`, or a recording from another tool
-/// ([`crate::recording`]): a folder with one sub-folder of PNG/JPEG frames per
+/// ([`rmi::recording`]): a folder with one sub-folder of PNG/JPEG frames per
 /// demonstration (in `front/` or directly inside it, in name order; a `top/` folder with
 /// the same file names gives the top-view prototypes), a video file or a folder of video
 /// files (one per demonstration, decoded by ffmpeg), or a robomimic-style HDF5 file
@@ -113,11 +113,8 @@ fn parse_box(s: &str) -> Result<PixelBox, String> {
     }
 }
 
-/// Reads a PNG or JPEG as an (H, W, 3) RGB array, rows top-down.
-pub use crate::recording::read_image as read_png;
-
 /// Runs `rmi infer`.
-pub fn run(args: Args) -> crate::Result<()> {
+pub fn run(args: Args) -> rmi::Result<()> {
     let cfg = InferConfig {
         embedder: args.embedder.clone(),
         weights: args.weights.clone(),
@@ -159,18 +156,18 @@ pub fn write_outputs(
     result: &InferenceResult,
     inference: &Inference,
     requested: &InferenceParams,
-) -> crate::Result<()> {
+) -> rmi::Result<()> {
     let name = out
         .file_name()
-        .ok_or_else(|| crate::Error::Usage(format!("--out {} names no folder", out.display())))?;
+        .ok_or_else(|| rmi::Error::Usage(format!("--out {} names no folder", out.display())))?;
     let part = out.with_file_name(format!("{}.part", name.to_string_lossy()));
     if part.exists() {
         std::fs::remove_dir_all(&part).map_err(|e| {
-            crate::Error::io(format!("removing the unfinished {}", part.display()), e)
+            rmi::Error::io(format!("removing the unfinished {}", part.display()), e)
         })?;
     }
     write_folder(&part, result, inference, requested)?;
-    crate::atomic::publish_dir(&part, out)
+    rmi::atomic::publish_dir(&part, out)
 }
 
 fn write_folder(
@@ -178,7 +175,7 @@ fn write_folder(
     result: &InferenceResult,
     inference: &Inference,
     requested: &InferenceParams,
-) -> crate::Result<()> {
+) -> rmi::Result<()> {
     let rm_text = result.rm.to_reward_machines_text()?;
     inference.save(out)?;
     write_atomic(&out.join("rm.txt"), rm_text.as_bytes())?;

@@ -62,7 +62,7 @@ pub fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    crate::experiment::die_with_parent_if_asked();
+    rmi::experiment::die_with_parent_if_asked();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(a) => render::run(a),

@@ -1,8 +1,8 @@
 //! `rmi plot`: learning curves of several runs in the paper's Fig. 4 layout (total reward on top, placement error below, mean ± std over each agent's runs).
 use std::path::PathBuf;
 
-use crate::agent::log::{plot_curves, read_eval};
-use crate::{Error, Result};
+use rmi::agent::log::{plot_curves, read_eval};
+use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -4,9 +4,9 @@ use std::sync::Arc;
 
 use clap::ValueEnum;
 
-use crate::render::Renderer;
-use crate::sim::{Data, Model};
-use crate::{Error, Result};
+use rmi::render::Renderer;
+use rmi::sim::{Data, Model};
+use rmi::{Error, Result};
 
 /// The workcell's cameras.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -43,14 +43,14 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0)]
     jitter: f64,
     /// Image size in pixels (square).
-    #[arg(long, default_value_t = crate::render::DEFAULT_SIZE)]
+    #[arg(long, default_value_t = rmi::render::DEFAULT_SIZE)]
     size: usize,
 }
 
 /// Loads a task's scene, resets it to the `home` keyframe and returns model and data.
 pub(crate) fn load_task(task: &str, seed: u64, jitter: f64) -> Result<(Arc<Model>, Data)> {
     let spec = super::task::scene_jittered(task, seed, jitter)?;
-    let xml = crate::scene::workcell_xml(&spec)?;
+    let xml = rmi::scene::workcell_xml(&spec)?;
     let model = Arc::new(Model::from_xml_string(&xml)?);
     let mut data = Data::new(&model)?;
     data.reset_keyframe(model.keyframe("home")?)?;
@@ -58,7 +58,7 @@ pub(crate) fn load_task(task: &str, seed: u64, jitter: f64) -> Result<(Arc<Model
 }
 
 /// Writes a frame as PNG, through a temporary name so a failure leaves no partial file.
-pub(crate) fn write_png(frame: &crate::render::Frame, out: &std::path::Path) -> Result<()> {
+pub(crate) fn write_png(frame: &rmi::render::Frame, out: &std::path::Path) -> Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;

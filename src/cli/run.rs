@@ -5,9 +5,9 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::render::Renderer;
-use crate::task::Task;
-use crate::Result;
+use rmi::render::Renderer;
+use rmi::task::Task;
+use rmi::Result;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -44,11 +44,7 @@ pub fn run(args: Args) -> Result<()> {
     println!("{}: {}", task.spec.name, task.spec.description);
 
     let (model, mut data) = super::render::load_task(&args.task, args.seed, args.jitter)?;
-    let mut renderer = Renderer::new(
-        &model,
-        crate::render::DEFAULT_SIZE,
-        crate::render::DEFAULT_SIZE,
-    )?;
+    let mut renderer = Renderer::new(&model, rmi::render::DEFAULT_SIZE, rmi::render::DEFAULT_SIZE)?;
     for cam in ["front", "top"] {
         let frame = renderer.render(&mut data, model.camera(cam)?)?;
         let path = root.join("scene").join(format!("{cam}.png"));
@@ -90,9 +86,9 @@ pub fn run(args: Args) -> Result<()> {
         crop: None,
         full_frame: false,
         image_key: None,
-        gamma: Some(crate::env::DEFAULT_GAMMA),
+        gamma: Some(rmi::env::DEFAULT_GAMMA),
         allow_overlap: false,
-        neighbours: crate::infer::NeighbourSearch::Auto,
+        neighbours: rmi::infer::NeighbourSearch::Auto,
     })?;
     println!("inferred in {:.1} s", t.elapsed().as_secs_f64());
 
@@ -109,20 +105,20 @@ pub fn run(args: Args) -> Result<()> {
 
     let t = Instant::now();
     let out = root.join("train");
-    let cfg = crate::agent::DqrmConfig {
+    let cfg = rmi::agent::DqrmConfig {
         task: args.task.clone(),
-        rm: crate::agent::RmChoice::Inferred(rm),
+        rm: rmi::agent::RmChoice::Inferred(rm),
         demos,
         episodes: args.episodes,
         seed: args.seed,
         updates_per_episode: args.updates,
-        ..crate::agent::DqrmConfig::default()
+        ..rmi::agent::DqrmConfig::default()
     };
     let resume = out.join("config.json").is_file();
     if resume {
         println!("resuming the training run in {}", out.display());
     }
-    let mut agent = crate::agent::Dqrm::new(cfg, &out, resume)?;
+    let mut agent = rmi::agent::Dqrm::new(cfg, &out, resume)?;
     let summary = agent.train(None, &mut |row, eval| {
         let e = eval.map_or(String::new(), |e| {
             format!(

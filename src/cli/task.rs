@@ -1,7 +1,7 @@
 //! Task arguments of the command line: a built-in task name or a task file, and its start scene.
-use crate::scene::SceneSpec;
-use crate::task::Task;
-use crate::Result;
+use rmi::scene::SceneSpec;
+use rmi::task::Task;
+use rmi::Result;
 
 /// The default task of the main job.
 pub const DEFAULT_TASK: &str = "pyramid3";

@@ -2,10 +2,10 @@
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::agent::Dqrm;
-use crate::Result;
+use rmi::agent::Dqrm;
+use rmi::Result;
 
-pub use crate::agent::flags::TrainFlags as Args;
+pub use rmi::agent::flags::TrainFlags as Args;
 
 /// Runs `rmi train`.
 pub fn run(a: Args) -> Result<()> {

@@ -279,6 +279,11 @@ impl Graph {
         &self.outputs
     }
 
+    /// Keeps only the outputs whose name passes `keep` (a forward-only graph of one head).
+    pub fn retain_outputs(&mut self, mut keep: impl FnMut(&str) -> bool) {
+        self.outputs.retain(|(k, _)| keep(k));
+    }
+
     /// The current value of a parameter.
     pub fn value(&self, p: Tensor) -> Option<&ParamValue> {
         self.values.get(&p)

@@ -18,6 +18,21 @@ pub fn rmi(args: &[&str]) -> String {
     stdout.into_owned()
 }
 
+/// Runs `rmi` with `args`, which must fail; returns its stderr (the error message).
+#[allow(dead_code)] // not every test binary checks a failure
+pub fn rmi_err(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_rmi"))
+        .args(args)
+        .output()
+        .expect("rmi runs");
+    assert!(
+        !out.status.success(),
+        "rmi {args:?} succeeded but should fail:\n{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 /// Records `task`'s demonstration set with `rmi demos` into `dir/demos` and infers its RM with
 /// `rmi infer --gamma 0.9` into `dir/rm`; returns both folders.
 #[allow(dead_code)] // not every test binary records
