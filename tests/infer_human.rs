@@ -3,6 +3,19 @@
 mod cli_util;
 use cli_util::rmi;
 
+/// `rmi compare --rm OUT/rm.json --demos DEMOS`: whether it says isomorphic, and its output.
+fn compare(out: &str, demos: &str) -> (bool, String) {
+    let verdict = rmi(&[
+        "compare",
+        "--rm",
+        &format!("{out}/rm.json"),
+        "--demos",
+        demos,
+    ]);
+    let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
+    (v["isomorphic"] == true, verdict)
+}
+
 #[test]
 fn human_demonstrations_of_every_builtin_task_infer_the_exact_machine() {
     for task in ["stack2", "place2", "pyramid3", "stack3", "place3"] {
@@ -13,18 +26,8 @@ fn human_demonstrations_of_every_builtin_task_infer_the_exact_machine() {
             "demos", "--task", task, "--out", demos, "--seed", "0", "--human",
         ]);
         let report = rmi(&["infer", "--demos", demos, "--out", out]);
-        let verdict = rmi(&[
-            "compare",
-            "--rm",
-            &format!("{out}/rm.json"),
-            "--demos",
-            demos,
-        ]);
-        let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
-        assert_eq!(
-            v["isomorphic"], true,
-            "{task} --human seed 0: {verdict}\n{report}"
-        );
+        let (isomorphic, verdict) = compare(out, demos);
+        assert!(isomorphic, "{task} --human seed 0: {verdict}\n{report}");
         // The quadratic reference: the same machine, prototypes, kappa and cluster sizes.
         let brute = dir.path().join("brute");
         let brute = brute.to_str().unwrap();
@@ -119,15 +122,8 @@ fn takes_laid_out_apart_start_in_one_state_with_the_cnn_embedder() {
         "--embedder",
         "efficientnet-lite0",
     ]);
-    let verdict = rmi(&[
-        "compare",
-        "--rm",
-        &format!("{out}/rm.json"),
-        "--demos",
-        demos,
-    ]);
-    let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
-    assert_eq!(v["isomorphic"], true, "{verdict}\n{report}");
+    let (isomorphic, verdict) = compare(out, demos);
+    assert!(isomorphic, "{verdict}\n{report}");
     let text = std::fs::read_to_string(format!("{out}/report.txt")).unwrap();
     assert!(
         text.contains("[0, 3, 4]"),

@@ -30,36 +30,42 @@ fn strip_comments(src: &str) -> String {
         .join("\n")
 }
 
-/// Module -> the top-level modules it names through `crate::`.
-fn graph() -> BTreeMap<String, BTreeSet<String>> {
+/// Every Rust source file under `src/`: its path relative to `src/` and its text.
+fn sources() -> Vec<(std::path::PathBuf, String)> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut out = Vec::new();
     let mut stack = vec![root.clone()];
     while let Some(dir) = stack.pop() {
         for e in std::fs::read_dir(&dir).unwrap() {
             let p = e.unwrap().path();
             if p.is_dir() {
                 stack.push(p);
-                continue;
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                let rel = p.strip_prefix(&root).unwrap().to_path_buf();
+                out.push((rel, std::fs::read_to_string(&p).unwrap()));
             }
-            if p.extension().is_none_or(|x| x != "rs") {
-                continue;
-            }
-            let rel = p.strip_prefix(&root).unwrap();
-            let m = module_of(rel);
-            if m == "lib" || m == "main" {
-                continue;
-            }
-            let text = strip_comments(&std::fs::read_to_string(&p).unwrap());
-            let deps = g.entry(m.clone()).or_default();
-            for (i, _) in text.match_indices("crate::") {
-                let name: String = text[i + 7..]
-                    .chars()
-                    .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
-                    .collect();
-                if !name.is_empty() && name != m {
-                    deps.insert(name);
-                }
+        }
+    }
+    out
+}
+
+/// Module -> the top-level modules it names through `crate::`.
+fn graph() -> BTreeMap<String, BTreeSet<String>> {
+    let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (rel, text) in sources() {
+        let m = module_of(&rel);
+        if m == "lib" || m == "main" {
+            continue;
+        }
+        let text = strip_comments(&text);
+        let deps = g.entry(m.clone()).or_default();
+        for (i, _) in text.match_indices("crate::") {
+            let name: String = text[i + 7..]
+                .chars()
+                .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
+                .collect();
+            if !name.is_empty() && name != m {
+                deps.insert(name);
             }
         }
     }
@@ -178,45 +184,31 @@ fn the_cycle_check_finds_a_cycle() {
 /// `unsafe` block or impl there has a `// SAFETY:` reason on one of the lines just above it.
 #[test]
 fn unsafe_only_in_the_simulator_and_gl_layers() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut outside = Vec::new();
     let mut unexplained = Vec::new();
     let mut blocks = 0;
-    let mut stack = vec![root.clone()];
-    while let Some(dir) = stack.pop() {
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
+    for (rel, text) in sources() {
+        let m = module_of(&rel);
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, line) in lines.iter().enumerate() {
+            let code = strip_comments(line);
+            let is_unsafe = ["unsafe {", "unsafe impl", "unsafe extern"]
+                .iter()
+                .any(|k| code.contains(k));
+            if !is_unsafe {
                 continue;
             }
-            if p.extension().is_none_or(|x| x != "rs") {
+            blocks += 1;
+            let at = format!("{}:{}", rel.display(), i + 1);
+            if m != "sim" && m != "render" {
+                outside.push(at);
                 continue;
             }
-            let rel = p.strip_prefix(&root).unwrap().to_path_buf();
-            let m = module_of(&rel);
-            let text = std::fs::read_to_string(&p).unwrap();
-            let lines: Vec<&str> = text.lines().collect();
-            for (i, line) in lines.iter().enumerate() {
-                let code = strip_comments(line);
-                let is_unsafe = ["unsafe {", "unsafe impl", "unsafe extern"]
-                    .iter()
-                    .any(|k| code.contains(k));
-                if !is_unsafe {
-                    continue;
-                }
-                blocks += 1;
-                let at = format!("{}:{}", rel.display(), i + 1);
-                if m != "sim" && m != "render" {
-                    outside.push(at);
-                    continue;
-                }
-                let reason = lines[i.saturating_sub(4)..=i]
-                    .iter()
-                    .any(|l| l.contains("SAFETY:"));
-                if !reason && !code.contains("unsafe extern") {
-                    unexplained.push(at);
-                }
+            let reason = lines[i.saturating_sub(4)..=i]
+                .iter()
+                .any(|l| l.contains("SAFETY:"));
+            if !reason && !code.contains("unsafe extern") {
+                unexplained.push(at);
             }
         }
     }

@@ -299,6 +299,7 @@ fn sim(a: SimArgs) -> Result<()> {
         median(off.clone()),
         median(off_rollout.clone()),
     );
+    let deb = median(debian.clone());
     let all = |v: &[f64]| v.iter().map(|x| x.round()).collect::<Vec<_>>();
     println!(
         "library: {} ({})",
@@ -333,7 +334,7 @@ fn sim(a: SimArgs) -> Result<()> {
     if avx {
         println!(
             "  testspeed debian  median {:>9.0} steps/s  (all: {:?}; Debian's libmujoco 2.2.2)",
-            median(debian.clone()),
+            deb,
             all(&debian)
         );
     }
@@ -352,7 +353,7 @@ fn sim(a: SimArgs) -> Result<()> {
     if avx {
         println!(
             "  ratio avx/debian = {:.3} (testspeed on each library)",
-            r / median(debian.clone())
+            r / deb
         );
     }
     println!("  ratio rust/official = {:.3} (goal >= 1.0)", o / p);

@@ -60,10 +60,11 @@
 //!    4c. **Every demonstration starts in the initial state.** The start is the one state
 //!    where a take's layout jitter shows in every block, so it is the first to split
 //!    (Pyramid-3 `--human`, seed 4: its two takes' start clusters stayed apart, farther
-//!    than `3/4 D` with `D` = 1.26, and gave 6 states for 5). The demonstrations say it too: each begins at the task's start,
-//!    the RM's initial state. So the clusters holding each demonstration's first dwell are
-//!    joined before 4b's distance merge, whatever their distance, under 4b's one
-//!    condition: groups that share a demonstration stay apart.
+//!    than `3/4 D` with `D` = 1.26, and gave 6 states for 5). The demonstrations say it
+//!    too: each begins at the task's start, the RM's initial state. So the clusters holding
+//!    each demonstration's first dwell are joined before 4b's distance merge, whatever
+//!    their distance, under 4b's one condition: groups that share a demonstration stay
+//!    apart.
 //! 5. **kappa** keeps the propositions mutually exclusive on every frame, including the
 //!    frames an agent will see that no demonstration showed. Half the smallest distance
 //!    `D` between two prototypes does that for any frame: `||phi(s) - phi(s_i*)|| < D/2`
@@ -247,19 +248,22 @@ pub fn merge_across_takes(
     // Step 4c: every demonstration starts in the initial state, so the clusters of the
     // demonstrations' first dwells are one state, however far apart their layouts put them
     // (groups with a demonstration in common stay apart, as in 4b).
+    // Each start joins the first start group it shares no demonstration with.
     let starts = start_clusters(clustering, in_dwell, frame_of, &demos);
-    for w in starts.windows(2) {
-        let (a, b) = (
-            groups.iter().position(|g| g.0.contains(&w[0])),
-            groups.iter().position(|g| g.0.contains(&w[1])),
-        );
-        let (Some(a), Some(b)) = (a, b) else { continue };
-        if a == b || !groups[a].3.is_disjoint(&groups[b].3) {
+    for (i, &c) in starts.iter().enumerate() {
+        let group_of = |groups: &[Group], c: usize| groups.iter().position(|g| g.0.contains(&c));
+        let Some(b) = group_of(&groups, c) else {
             continue;
+        };
+        let target = starts[..i]
+            .iter()
+            .filter_map(|&s| group_of(&groups, s))
+            .find(|&a| a != b && groups[a].3.is_disjoint(&groups[b].3));
+        if let Some(a) = target {
+            let (a, b) = (a.min(b), a.max(b));
+            let gb = groups.remove(b);
+            join(&mut groups[a], gb);
         }
-        let (a, b) = (a.min(b), a.max(b));
-        let gb = groups.remove(b);
-        join(&mut groups[a], gb);
     }
     if sep.is_finite() {
         // Centroid distances between groups, kept up to date: a merge recomputes only
