@@ -3,7 +3,9 @@
 //! Run: `source ~/.cache/rmi/env.sh && cargo bench --bench dbscan`. Each figure is the
 //! median of REPEATS runs of the clustering alone (neighbour search + expansion; for
 //! scikit-learn `DBSCAN(...).fit` timed inside Python, without interpreter start-up),
-//! one thread each, measured in the same run on the same points.
+//! measured in the same run on the same points: first one thread each (rmi
+//! `dbscan_with_threads(.., 1)`, scikit-learn `n_jobs=1`), then for the KD-tree cases
+//! every core each (rmi's default `dbscan`, scikit-learn `n_jobs=-1`).
 
 mod dbscan_common;
 
@@ -12,7 +14,9 @@ use std::time::Instant;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
 use rmi::infer::synthetic::SyntheticTask;
-use rmi::infer::{dbscan, DbscanParams, Embedder, NeighbourSearch, Pca, ThumbnailEmbedder};
+use rmi::infer::{
+    dbscan_with_threads, DbscanParams, Embedder, NeighbourSearch, Pca, ThumbnailEmbedder,
+};
 
 use dbscan_common::sklearn;
 
@@ -62,11 +66,20 @@ fn time_ours(
     p: DbscanParams,
     search: NeighbourSearch,
 ) -> (f64, usize, Vec<Option<usize>>) {
+    time_threads(x, p, search, 1)
+}
+
+fn time_threads(
+    x: &Array2<f64>,
+    p: DbscanParams,
+    search: NeighbourSearch,
+    threads: usize,
+) -> (f64, usize, Vec<Option<usize>>) {
     let mut t = Vec::new();
     let mut last = None;
     for _ in 0..REPEATS {
         let t0 = Instant::now();
-        let c = dbscan(x.view(), p, search).expect("dbscan");
+        let c = dbscan_with_threads(x.view(), p, search, threads).expect("dbscan");
         t.push(t0.elapsed().as_secs_f64());
         last = Some(c);
     }
@@ -103,7 +116,7 @@ fn main() {
         "sklearn ms",
         "sklearn/rmi"
     );
-    for (name, x, eps, min_points) in cases {
+    for (name, x, eps, min_points) in cases.iter().cloned() {
         let p = DbscanParams::new(eps, min_points).expect("valid");
         let kd = (x.ncols() <= rmi::infer::dbscan::MAX_KD_DIM)
             .then(|| time_ours(&x, p, NeighbourSearch::KdTree));
@@ -125,7 +138,7 @@ fn main() {
             .cloned()
             .expect("one method runs");
         let sk = py.as_ref().map(|py| {
-            let r = sklearn::sklearn_dbscan(py, x.view(), eps, min_points, REPEATS)
+            let r = sklearn::sklearn_dbscan(py, x.view(), eps, min_points, REPEATS, 1)
                 .expect("scikit-learn");
             let k = r
                 .labels
@@ -164,7 +177,41 @@ fn main() {
             ratio
         );
     }
-    println!("(medians of {REPEATS} runs; ratio = scikit-learn time / fastest rmi time, > 1 means rmi is faster)");
+    println!("(medians of {REPEATS} runs, one thread each; ratio = scikit-learn time / fastest rmi time, > 1 means rmi is faster)");
+
+    // Every core each: rmi's default `dbscan` (parallel KD-tree queries) against
+    // scikit-learn's n_jobs=-1 (parallel radius_neighbors), on the KD-tree cases.
+    let threads = rmi::infer::dbscan::default_threads();
+    println!(
+        "\nevery core ({threads} threads rmi, n_jobs=-1 scikit-learn), KD-tree cases:\n{:<24} {:>7} {:>4} {:>14} {:>12} {:>14}",
+        "points", "n", "dim", "rmi kd ms", "sklearn ms", "sklearn/rmi"
+    );
+    for (name, x, eps, min_points) in cases
+        .iter()
+        .filter(|c| c.1.ncols() <= rmi::infer::dbscan::MAX_KD_DIM)
+    {
+        let p = DbscanParams::new(*eps, *min_points).expect("valid");
+        let ours = time_threads(x, p, NeighbourSearch::KdTree, threads);
+        let single = time_threads(x, p, NeighbourSearch::KdTree, 1);
+        assert_eq!(
+            ours.2, single.2,
+            "{name}: {threads} threads and 1 thread label differently"
+        );
+        let sk = py.as_ref().map(|py| {
+            let r = sklearn::sklearn_dbscan(py, x.view(), *eps, *min_points, REPEATS, -1)
+                .expect("scikit-learn");
+            median(r.seconds)
+        });
+        println!(
+            "{:<24} {:>7} {:>4} {:>14.2} {:>12} {:>14}",
+            name,
+            x.nrows(),
+            x.ncols(),
+            ours.0 * 1e3,
+            sk.map_or("-".to_string(), |s| format!("{:.2}", s * 1e3)),
+            sk.map_or("-".to_string(), |s| format!("{:.2}x", s / ours.0)),
+        );
+    }
 
     // The whole inference on the synthetic Place-3 demo set (6 demos), for scale.
     let task = SyntheticTask {

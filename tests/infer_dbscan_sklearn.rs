@@ -51,7 +51,7 @@ fn assert_same_as_sklearn(x: &Array2<f64>, eps: f64, min_points: usize, what: &s
         eprintln!("RMI_PYTHON is not set (source ~/.cache/rmi/env.sh): skipping the scikit-learn comparison");
         return;
     };
-    let r = sklearn::sklearn_dbscan(&py, x.view(), eps, min_points, 1).unwrap();
+    let r = sklearn::sklearn_dbscan(&py, x.view(), eps, min_points, 1, 1).unwrap();
     let nb = radius_neighbours(x.view(), eps, NeighbourSearch::BruteForce).unwrap();
     let searches: &[NeighbourSearch] = if x.ncols() <= rmi::infer::dbscan::MAX_KD_DIM {
         &[

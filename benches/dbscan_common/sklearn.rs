@@ -20,13 +20,15 @@ pub fn python() -> Option<String> {
     std::env::var("RMI_PYTHON").ok().filter(|p| !p.is_empty())
 }
 
-/// Runs DBSCAN(eps, min_samples) `repeats` times in scikit-learn on `points`.
+/// Runs DBSCAN(eps, min_samples, n_jobs) `repeats` times in scikit-learn on `points`
+/// (`n_jobs` 1: one thread, -1: every core).
 pub fn sklearn_dbscan(
     python: &str,
     points: ArrayView2<'_, f64>,
     eps: f64,
     min_samples: usize,
     repeats: usize,
+    n_jobs: i32,
 ) -> Result<Reference, String> {
     let mut file = tempfile::NamedTempFile::new().map_err(|e| format!("temp file: {e}"))?;
     let mut bytes = Vec::with_capacity(points.len() * 8);
@@ -45,6 +47,7 @@ pub fn sklearn_dbscan(
             format!("{eps:e}"),
             min_samples.to_string(),
             repeats.to_string(),
+            n_jobs.to_string(),
         ])
         .output()
         .map_err(|e| format!("running {python}: {e}"))?;

@@ -16,7 +16,8 @@
 
 use std::num::NonZero;
 
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
+use kiddo::SquaredEuclidean;
 use ndarray::{s, Array1, ArrayView2, Axis};
 use serde::{Deserialize, Serialize};
 
@@ -121,28 +122,34 @@ fn resolve(search: NeighbourSearch, dim: usize) -> crate::Result<NeighbourSearch
 macro_rules! with_dim {
     ($dim:expr, $f:ident, $($arg:expr),*) => {
         match $dim {
-            1 => $f::<1>($($arg),*),
-            2 => $f::<2>($($arg),*),
-            3 => $f::<3>($($arg),*),
-            4 => $f::<4>($($arg),*),
-            5 => $f::<5>($($arg),*),
-            6 => $f::<6>($($arg),*),
-            7 => $f::<7>($($arg),*),
-            8 => $f::<8>($($arg),*),
-            9 => $f::<9>($($arg),*),
-            10 => $f::<10>($($arg),*),
-            11 => $f::<11>($($arg),*),
-            12 => $f::<12>($($arg),*),
-            13 => $f::<13>($($arg),*),
-            14 => $f::<14>($($arg),*),
-            15 => $f::<15>($($arg),*),
-            16 => $f::<16>($($arg),*),
+            1 => $f::<1, 32>($($arg),*),
+            2 => $f::<2, 32>($($arg),*),
+            3 => $f::<3, 32>($($arg),*),
+            4 => $f::<4, 32>($($arg),*),
+            5 => $f::<5, 32>($($arg),*),
+            6 => $f::<6, 32>($($arg),*),
+            7 => $f::<7, 32>($($arg),*),
+            8 => $f::<8, 32>($($arg),*),
+            9 => $f::<9, 128>($($arg),*),
+            10 => $f::<10, 128>($($arg),*),
+            11 => $f::<11, 128>($($arg),*),
+            12 => $f::<12, 128>($($arg),*),
+            13 => $f::<13, 128>($($arg),*),
+            14 => $f::<14, 128>($($arg),*),
+            15 => $f::<15, 128>($($arg),*),
+            16 => $f::<16, 128>($($arg),*),
             d => unreachable!("dimension {d} was checked against MAX_KD_DIM"),
         }
     };
 }
 
-fn tree<const K: usize>(points: ArrayView2<'_, f64>) -> (Vec<[f64; K]>, ImmutableKdTree<f64, K>) {
+/// The KD-tree over the rows, with leaves of `B` points: kiddo's default 32 up to 8
+/// dimensions, 128 above, where a range query of DBSCAN's radius visits many leaves and
+/// longer leaf scans cost less than the descent (about 1.7x faster on the 16-d blobs of
+/// `cargo bench --bench dbscan`).
+fn tree<const K: usize, const B: usize>(
+    points: ArrayView2<'_, f64>,
+) -> (Vec<[f64; K]>, ImmutableKdTree<f64, u64, K, B>) {
     let pts: Vec<[f64; K]> = points
         .rows()
         .into_iter()
@@ -152,8 +159,11 @@ fn tree<const K: usize>(points: ArrayView2<'_, f64>) -> (Vec<[f64; K]>, Immutabl
     (pts, tree)
 }
 
-fn kd_within<const K: usize>(points: ArrayView2<'_, f64>, eps: f64) -> Vec<Vec<usize>> {
-    let (pts, tree) = tree::<K>(points);
+fn kd_within<const K: usize, const B: usize>(
+    points: ArrayView2<'_, f64>,
+    eps: f64,
+) -> Vec<Vec<usize>> {
+    let (pts, tree) = tree::<K, B>(points);
     pts.iter()
         .map(|q| {
             // Squared metric: square the radius.
@@ -168,8 +178,11 @@ fn kd_within<const K: usize>(points: ArrayView2<'_, f64>, eps: f64) -> Vec<Vec<u
         .collect()
 }
 
-fn kd_kth<const K: usize>(points: ArrayView2<'_, f64>, k: NonZero<usize>) -> Vec<f64> {
-    let (pts, tree) = tree::<K>(points);
+fn kd_kth<const K: usize, const B: usize>(
+    points: ArrayView2<'_, f64>,
+    k: NonZero<usize>,
+) -> Vec<f64> {
+    let (pts, tree) = tree::<K, B>(points);
     pts.iter()
         .map(|q| {
             tree.nearest_n::<SquaredEuclidean>(q, k)
@@ -309,24 +322,125 @@ pub fn k_distance_extremes(
     ))
 }
 
-/// DBSCAN on the rows of `points`.
+/// DBSCAN on the rows of `points`, its neighbour queries on every core of the machine.
 pub fn dbscan(
     points: ArrayView2<'_, f64>,
     params: DbscanParams,
     search: NeighbourSearch,
 ) -> crate::Result<Clustering> {
-    if resolve(search, points.ncols())? == NeighbourSearch::Projected {
+    dbscan_with_threads(points, params, search, default_threads())
+}
+
+/// The cores [`dbscan`] queries on: `std::thread::available_parallelism`, 1 if unknown.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, NonZero::get)
+}
+
+/// [`dbscan`] with the KD-tree's neighbour queries split over `threads` threads (at least
+/// 1). The result does not depend on `threads`: each point's neighbourhood is the same set
+/// and the expansion is sequential.
+pub fn dbscan_with_threads(
+    points: ArrayView2<'_, f64>,
+    params: DbscanParams,
+    search: NeighbourSearch,
+    threads: usize,
+) -> crate::Result<Clustering> {
+    let dim = points.ncols();
+    Ok(match resolve(search, dim)? {
         // Balls of radius eps / 2 are cliques: their members are decided together.
-        return Ok(NeighbourIndex::new(points, params.eps / 2.0).dbscan(params));
+        NeighbourSearch::Projected => NeighbourIndex::new(points, params.eps / 2.0).dbscan(params),
+        // The flat lists index with u32; beyond that, the sorted lists below.
+        NeighbourSearch::KdTree if points.nrows() <= u32::MAX as usize => {
+            let nb = with_dim!(dim, kd_neighbourhoods, points, params.eps, threads.max(1));
+            expand(points.nrows(), params.min_points, |i| nb.of(i))
+        }
+        _ => {
+            let neighbours = radius_neighbours(points, params.eps, search)?;
+            dbscan_from_neighbours(&neighbours, params.min_points)
+        }
+    })
+}
+
+/// Every point's eps-neighbourhood, itself included, in no particular order: one flat
+/// list of `u32` indices (compressed rows), with no per-point allocation.
+struct Neighbourhoods {
+    /// `items[offsets[i]..offsets[i + 1]]` are the neighbours of point `i`.
+    offsets: Vec<usize>,
+    items: Vec<u32>,
+}
+
+impl Neighbourhoods {
+    fn of(&self, i: usize) -> &[u32] {
+        &self.items[self.offsets[i]..self.offsets[i + 1]]
     }
-    let neighbours = radius_neighbours(points, params.eps, search)?;
-    Ok(dbscan_from_neighbours(&neighbours, params.min_points))
+}
+
+/// The KD-tree's range queries for DBSCAN, the points split into `threads` contiguous
+/// chunks queried side by side and concatenated in order. DBSCAN does not need a sorted
+/// neighbourhood: clusters are grown one at a time to completion, so the cluster a point
+/// joins does not depend on the order within a neighbourhood.
+fn kd_neighbourhoods<const K: usize, const B: usize>(
+    points: ArrayView2<'_, f64>,
+    eps: f64,
+    threads: usize,
+) -> Neighbourhoods {
+    let (pts, tree) = tree::<K, B>(points);
+    let n = pts.len();
+    let chunk = n.div_ceil(threads).max(1);
+    let query = |range: std::ops::Range<usize>| {
+        let mut counts = Vec::with_capacity(range.len());
+        let mut items = Vec::new();
+        for q in &pts[range] {
+            // Squared metric: square the radius.
+            let found = tree.within_unsorted::<SquaredEuclidean>(q, eps * eps);
+            counts.push(found.len());
+            items.extend(found.into_iter().map(|nb| nb.item as u32));
+        }
+        (counts, items)
+    };
+    let parts: Vec<(Vec<usize>, Vec<u32>)> = if threads <= 1 || n < 2 * chunk {
+        vec![query(0..n)]
+    } else {
+        std::thread::scope(|s| {
+            let handles: Vec<_> = (0..n)
+                .step_by(chunk)
+                .map(|lo| {
+                    let query = &query;
+                    s.spawn(move || query(lo..(lo + chunk).min(n)))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect()
+        })
+    };
+    let mut offsets = Vec::with_capacity(n + 1);
+    offsets.push(0);
+    let mut items = Vec::with_capacity(parts.iter().map(|p| p.1.len()).sum());
+    for (counts, part) in parts {
+        for c in counts {
+            offsets.push(offsets.last().copied().unwrap_or(0) + c);
+        }
+        items.extend(part);
+    }
+    Neighbourhoods { offsets, items }
 }
 
 /// DBSCAN's cluster expansion given every point's eps-neighbourhood (itself included).
 pub fn dbscan_from_neighbours(neighbours: &[Vec<usize>], min_points: usize) -> Clustering {
-    let n = neighbours.len();
-    let core: Vec<bool> = neighbours.iter().map(|nb| nb.len() >= min_points).collect();
+    expand(neighbours.len(), min_points, |i| neighbours[i].as_slice())
+}
+
+/// The expansion over `n` points whose neighbourhoods `neighbours(i)` lists (itself
+/// included, any order): a point is core with at least `min_points` neighbours, and
+/// clusters grow from the unlabelled core points in index order, each to completion.
+fn expand<'a, I>(n: usize, min_points: usize, neighbours: impl Fn(usize) -> &'a [I]) -> Clustering
+where
+    I: Copy + TryInto<usize> + 'a,
+{
+    let index = |v: I| v.try_into().unwrap_or(usize::MAX);
+    let core: Vec<bool> = (0..n).map(|i| neighbours(i).len() >= min_points).collect();
     let mut labels: Vec<Option<usize>> = vec![None; n];
     let mut next = 0;
     let mut stack = Vec::new();
@@ -342,9 +456,9 @@ pub fn dbscan_from_neighbours(neighbours: &[Vec<usize>], min_points: usize) -> C
             labels[i] = Some(next);
             if core[i] {
                 stack.extend(
-                    neighbours[i]
+                    neighbours(i)
                         .iter()
-                        .copied()
+                        .map(|&v| index(v))
                         .filter(|&v| labels[v].is_none()),
                 );
             }
@@ -380,7 +494,9 @@ mod tests {
     fn kd_tree_and_brute_force_agree_in_every_dimension() {
         for dim in 1..=MAX_KD_DIM {
             let x = blobs(dim as u64, dim);
-            let eps = 0.3 * (dim as f64).sqrt();
+            // Within a blob a distance is about 0.49 sqrt(dim); 0.3 sqrt(dim) left every
+            // point noise at 16 dimensions, so each method "agreed" on no cluster at all.
+            let eps = 0.45 * (dim as f64).sqrt();
             let a = radius_neighbours(x.view(), eps, NeighbourSearch::KdTree).unwrap();
             let b = radius_neighbours(x.view(), eps, NeighbourSearch::BruteForce).unwrap();
             assert_eq!(a, b, "dim {dim}");
@@ -390,9 +506,19 @@ mod tests {
                 assert!((p - q).abs() < 1e-9, "dim {dim}: {p} vs {q}");
             }
             let p = DbscanParams::new(eps, 6).unwrap();
-            let ca = dbscan(x.view(), p, NeighbourSearch::KdTree).unwrap();
             let cb = dbscan(x.view(), p, NeighbourSearch::BruteForce).unwrap();
-            assert_eq!(ca, cb);
+            // The flat, unsorted, multi-threaded neighbourhoods give the same clustering.
+            for threads in [1, 2, 3, 7] {
+                let ca = dbscan_with_threads(x.view(), p, NeighbourSearch::KdTree, threads);
+                assert_eq!(ca.unwrap(), cb, "dim {dim}, {threads} threads");
+            }
+            // Not a vacuous agreement: the three blobs are found, most points clustered.
+            assert!(
+                cb.num_clusters >= 3,
+                "dim {dim}: {} clusters",
+                cb.num_clusters
+            );
+            assert!(cb.noise() < 60, "dim {dim}: {} noise points", cb.noise());
         }
     }
 

@@ -4,9 +4,12 @@
 //! keeps the prototype of each of them: `p_i` is true within kappa of any of its
 //! prototypes, the distance to `p_i` being the distance to the nearest one.
 
-use ndarray::{Array1, ArrayView1};
+use std::borrow::Cow;
+
+use ndarray::{Array1, Array2, ArrayView1, ArrayView2};
 use serde::{Deserialize, Serialize};
 
+use super::neighbours::euclidean;
 use super::pca::Pca;
 use crate::rm::PropositionId;
 
@@ -37,17 +40,24 @@ impl LabelingFunction {
 
     /// `||x - phi(s_i*)||` for every proposition (to its nearest prototype), `x` already projected.
     pub fn distances(&self, x: ArrayView1<'_, f64>) -> Vec<f64> {
-        let d = |p: &Vec<f64>| {
-            p.iter()
-                .zip(x.iter())
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt()
-        };
-        let mut out: Vec<f64> = self.prototypes.iter().map(d).collect();
+        let x = contiguous(x);
+        let mut out: Vec<f64> = self.prototypes.iter().map(|p| euclidean(p, &x)).collect();
         for (i, p) in &self.take_prototypes {
             if let Some(o) = out.get_mut(*i) {
-                *o = o.min(d(p));
+                *o = o.min(euclidean(p, &x));
+            }
+        }
+        out
+    }
+
+    /// [`Self::distances`] of every row of `points` (already projected), computed once:
+    /// row `r`, column `i` is the distance of frame `r` to proposition `p_i`.
+    pub fn distance_matrix(&self, points: ArrayView2<'_, f64>) -> Array2<f64> {
+        let k = self.prototypes.len();
+        let mut out = Array2::zeros((points.nrows(), k));
+        for (row, mut o) in points.rows().into_iter().zip(out.rows_mut()) {
+            for (v, d) in o.iter_mut().zip(self.distances(row)) {
+                *v = d;
             }
         }
         out
@@ -67,26 +77,26 @@ impl LabelingFunction {
         for (k, (i, a)) in all.iter().enumerate() {
             for (j, b) in &all[k + 1..] {
                 if i != j {
-                    let d = a
-                        .iter()
-                        .zip(b.iter())
-                        .map(|(x, y)| (x - y) * (x - y))
-                        .sum::<f64>();
-                    best = best.min(d.sqrt());
+                    best = best.min(euclidean(a, b));
                 }
             }
         }
         0.5 * best
     }
 
-    /// `L(s)` for a projected feature `x`: the propositions strictly within kappa.
-    pub fn label_projected(&self, x: ArrayView1<'_, f64>) -> Vec<PropositionId> {
-        self.distances(x)
-            .into_iter()
+    /// `L(s)` from the frame's [`Self::distances`]: the propositions strictly within kappa.
+    pub fn label_from_distances(&self, distances: &[f64]) -> Vec<PropositionId> {
+        distances
+            .iter()
             .enumerate()
-            .filter(|(_, d)| *d < self.kappa)
+            .filter(|(_, d)| **d < self.kappa)
             .map(|(i, _)| PropositionId(i))
             .collect()
+    }
+
+    /// `L(s)` for a projected feature `x`: the propositions strictly within kappa.
+    pub fn label_projected(&self, x: ArrayView1<'_, f64>) -> Vec<PropositionId> {
+        self.label_from_distances(&self.distances(x))
     }
 
     /// `L(s)` for an embedder's output row (f32), as [`Embedder::embed`](super::Embedder::embed) returns it.
@@ -97,6 +107,14 @@ impl LabelingFunction {
     /// `L(s)` for a raw embedding `phi(s)`.
     pub fn label(&self, phi: ArrayView1<'_, f64>) -> Vec<PropositionId> {
         self.label_projected(self.project(phi).view())
+    }
+}
+
+/// `x` as a slice, copied only when its elements are not contiguous.
+fn contiguous<'a>(x: ArrayView1<'a, f64>) -> Cow<'a, [f64]> {
+    match x.to_slice() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(x.to_vec()),
     }
 }
 

@@ -30,7 +30,8 @@ pub use crate::embed::Embedder;
 pub use algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
 pub use crop::PixelBox;
 pub use dbscan::{
-    dbscan, k_distances, radius_neighbours, Clustering, DbscanParams, NeighbourSearch,
+    dbscan, dbscan_with_threads, k_distances, radius_neighbours, Clustering, DbscanParams,
+    NeighbourSearch,
 };
 pub use inference::{
     infer_dataset_dir, EmbedderSpec, InferConfig, Inference, InferredLabeler, PrototypeImages,

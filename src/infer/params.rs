@@ -588,10 +588,16 @@ pub fn choose_parameters(
 /// every row of `points`: the smallest distance of a row to its second-nearest
 /// proposition (the distance to a proposition is to its nearest prototype).
 pub fn exclusive_kappa(points: ArrayView2<'_, f64>, labeling: &LabelingFunction) -> f64 {
+    exclusive_kappa_of(labeling.distance_matrix(points).view())
+}
+
+/// [`exclusive_kappa`] from the frames' distances to the propositions
+/// ([`LabelingFunction::distance_matrix`]).
+pub fn exclusive_kappa_of(distances: ArrayView2<'_, f64>) -> f64 {
     let mut best = f64::INFINITY;
-    for row in points.rows() {
+    for row in distances.rows() {
         let (mut d1, mut d2) = (f64::INFINITY, f64::INFINITY);
-        for d in labeling.distances(row) {
+        for &d in row {
             if d < d1 {
                 d2 = d1;
                 d1 = d;

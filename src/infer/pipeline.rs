@@ -8,7 +8,7 @@ use super::crop::PixelBox;
 use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
 use super::params::{
-    choose_parameters, exclusive_kappa, merge_across_takes, ChosenParameters, InferenceParams,
+    choose_parameters, exclusive_kappa_of, merge_across_takes, ChosenParameters, InferenceParams,
     Source,
 };
 use super::pca::Pca;
@@ -421,7 +421,10 @@ pub fn infer_from_features(
         pca: pca.clone(),
         take_prototypes: take_protos,
     };
-    chosen.kappa_exclusive_max = exclusive_kappa(y.view(), &cluster_labeling);
+    // eq. 5's distances of every frame to every proposition, computed once for kappa,
+    // the labels and the cover check.
+    let distance = cluster_labeling.distance_matrix(y.view());
+    chosen.kappa_exclusive_max = exclusive_kappa_of(distance.view());
     chosen.kappa_separation = cluster_labeling.separation();
     let (kappa, kappa_source) = match params.kappa {
         Some(k) if k.is_finite() && k > 0.0 => (k, Source::Override),
@@ -444,10 +447,10 @@ pub fn infer_from_features(
 
     let mut labels: Vec<Vec<PropositionId>> = Vec::with_capacity(y.nrows());
     let mut overlaps = Vec::new();
-    for (r, row) in y.rows().into_iter().enumerate() {
-        let l = cluster_labeling.label_projected(row);
+    for (r, d) in distance.rows().into_iter().enumerate() {
+        let d = d.to_slice().expect("a row of a standard-layout matrix");
+        let l = cluster_labeling.label_from_distances(d);
         if l.len() > 1 {
-            let d = cluster_labeling.distances(row);
             overlaps.push(Overlap {
                 demo: frame_of[r].0,
                 frame: frame_of[r].1,
@@ -526,10 +529,7 @@ pub fn infer_from_features(
     let mut radius_max: f64 = 0.0;
     for (s, pr) in protos.iter().enumerate() {
         let members = clustering.members(pr.cluster);
-        let dists: Vec<f64> = members
-            .iter()
-            .map(|&m| labeling.distances(y.row(m))[s])
-            .collect();
+        let dists: Vec<f64> = members.iter().map(|&m| distance[[m, pr.cluster]]).collect();
         let far: Vec<f64> = dists.iter().copied().filter(|&d| d >= kappa).collect();
         radius_max = dists.iter().copied().fold(radius_max, f64::max);
         if !far.is_empty() {
