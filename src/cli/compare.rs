@@ -45,29 +45,7 @@ pub fn run(args: Args) -> rmi::Result<()> {
     };
     let inferred = RewardMachine::from_json(&read(&rm_file)?)?;
     let (gt, mapping) = match (&args.demos, &args.ground_truth, &args.mapping) {
-        (Some(dir), _, _) => {
-            let data = rmi::demo::Dataset::open(dir)?;
-            let (task, matches) = rmi::eval::ground_truth::map_to_ground_truth(&inferred, &data)?;
-            for m in &matches {
-                match m.ground_truth {
-                    Some(g) => println!(
-                        "u{} -> ground truth {} ({:?}), placement error {:.4} m",
-                        m.inferred,
-                        g,
-                        task.reward_machine().state(StateId(g))?.name,
-                        m.placement_error
-                    ),
-                    None => println!(
-                        "u{} -> no ground-truth state (closest placement error {:.4} m)",
-                        m.inferred, m.placement_error
-                    ),
-                }
-            }
-            (
-                task.reward_machine().clone(),
-                rmi::eval::ground_truth::mapping_of(&matches),
-            )
-        }
+        (Some(dir), _, _) => return print_against_demos(&inferred, dir, !args.ignore_self_loops),
         (None, Some(gt), Some(map)) => {
             let gt = RewardMachine::from_json(&read(gt)?)?;
             let mapping: Vec<Option<usize>> = serde_json::from_str(&read(map)?).map_err(|e| {
@@ -76,7 +54,9 @@ pub fn run(args: Args) -> rmi::Result<()> {
                     map.display()
                 ))
             })?;
-            (gt, mapping.into_iter().map(|m| m.map(StateId)).collect())
+            let mapping: Vec<Option<StateId>> =
+                mapping.into_iter().map(|m| m.map(StateId)).collect();
+            (gt, mapping)
         }
         _ => {
             return Err(Error::Usage(
@@ -84,7 +64,45 @@ pub fn run(args: Args) -> rmi::Result<()> {
             ))
         }
     };
-    let verdict = compare(&inferred, &gt, &mapping, !args.ignore_self_loops)?;
+    print_verdict(&inferred, &gt, &mapping, !args.ignore_self_loops)
+}
+
+/// `rmi compare --rm RM --demos DIR`: maps each state of `inferred` to a ground-truth state
+/// through the simulator's poses at its prototype frame in the demonstrations at `demos`,
+/// prints the mapping, then the verdict (its JSON on the last line).
+pub fn print_against_demos(
+    inferred: &RewardMachine,
+    demos: &std::path::Path,
+    self_loops: bool,
+) -> rmi::Result<()> {
+    let data = rmi::demo::Dataset::open(demos)?;
+    let (task, matches) = rmi::eval::ground_truth::map_to_ground_truth(inferred, &data)?;
+    for m in &matches {
+        match m.ground_truth {
+            Some(g) => println!(
+                "u{} -> ground truth {} ({:?}), placement error {:.4} m",
+                m.inferred,
+                g,
+                task.reward_machine().state(StateId(g))?.name,
+                m.placement_error
+            ),
+            None => println!(
+                "u{} -> no ground-truth state (closest placement error {:.4} m)",
+                m.inferred, m.placement_error
+            ),
+        }
+    }
+    let mapping = rmi::eval::ground_truth::mapping_of(&matches);
+    print_verdict(inferred, task.reward_machine(), &mapping, self_loops)
+}
+
+fn print_verdict(
+    inferred: &RewardMachine,
+    gt: &RewardMachine,
+    mapping: &[Option<StateId>],
+    self_loops: bool,
+) -> rmi::Result<()> {
+    let verdict = compare(inferred, gt, mapping, self_loops)?;
     for d in &verdict.differences {
         println!("{d}");
     }

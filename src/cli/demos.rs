@@ -5,8 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::median;
 use rmi::demo::{
-    record_take, run_order, RecordConfig, Recording, RecordingManifest, Variation,
-    RECORDING_FORMAT, RECORDING_VERSION,
+    record_demonstration_set, run_order, DemoSetConfig, RecordConfig, SetEvent, Variation,
 };
 use rmi::env::{EnvConfig, Outcome, Workcell};
 use rmi::robot::NoObserver;
@@ -118,76 +117,58 @@ impl DemosArgs {
 
 pub fn demos(a: DemosArgs) -> Result<()> {
     let task = Task::load(&a.task)?;
-    let orders = task.orders();
     let (rest_frames, variation) = a.variation()?;
-    let cfg = RecordConfig {
-        frame_rate: a.fps,
-        rest_frames,
-    };
-    cfg.validate()?;
-    let mut cell = Workcell::new(
-        task.clone(),
-        EnvConfig {
-            jitter: a.jitter,
-            ..EnvConfig::default()
-        },
-    )?;
-    let takes: Vec<Vec<usize>> = orders
-        .iter()
-        .flat_map(|o| std::iter::repeat_n(o.clone(), a.per_order))
-        .collect();
-    let rec = Recording::open(
-        &a.out,
-        RecordingManifest {
-            format: RECORDING_FORMAT.into(),
-            version: RECORDING_VERSION,
-            task: task.id.clone(),
-            task_spec: task.spec.clone(),
-            seed: a.seed,
-            jitter: a.jitter,
-            per_order: a.per_order,
-            orders: takes.clone(),
+    let cfg = DemoSetConfig {
+        seed: a.seed,
+        jitter: a.jitter,
+        per_order: a.per_order,
+        record: RecordConfig {
             frame_rate: a.fps,
             rest_frames,
-            variation: variation.clone(),
         },
-    )?;
-    let done = rec.complete.iter().filter(|&&c| c).count();
-    if done > 0 {
-        println!(
-            "resuming the recording in {}: {done} of {} demonstrations recorded already",
-            a.out.display(),
-            takes.len()
-        );
-    }
-    let bar = ProgressBar::new(takes.len() as u64).with_style(
-        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} demos, {elapsed} ({eta} left)")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(format!("recording {}", task.spec.name));
-    bar.inc(done as u64);
-    for (k, order) in takes.iter().enumerate() {
-        if rec.complete[k] {
-            continue;
+        variation,
+    };
+    record_with_progress(&task, &cfg, &a.out)
+}
+
+/// [`record_demonstration_set`] with a progress bar and a warning per failed take.
+pub fn record_with_progress(task: &Task, cfg: &DemoSetConfig, out: &std::path::Path) -> Result<()> {
+    let bar = ProgressBar::new(0);
+    let k = record_demonstration_set(task, cfg, out, &mut |event| match event {
+        SetEvent::Opened { done, total } => {
+            if done > 0 {
+                println!(
+                    "resuming the recording in {}: {done} of {total} demonstrations recorded already",
+                    out.display()
+                );
+            }
+            bar.set_length(total as u64);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{msg} [{bar:30}] {pos}/{len} demos, {elapsed} ({eta} left)",
+                )
+                .expect("static template")
+                .progress_chars("=> "),
+            );
+            bar.set_message(format!("recording {}", task.spec.name));
+            bar.inc(done as u64);
         }
-        let dir = rec.take_dir(k);
-        let meta = record_take(&mut cell, order, a.seed, k, &cfg, &variation, &dir)?;
-        if !meta.success {
-            bar.println(format!(
-                "warning: {} did not complete the task: {:?}",
-                dir.display(),
-                meta.results.last().map(|r| &r.outcome)
-            ));
+        SetEvent::Recorded { dir, meta, .. } => {
+            if !meta.success {
+                bar.println(format!(
+                    "warning: {} did not complete the task: {:?}",
+                    dir.display(),
+                    meta.results.last().map(|r| &r.outcome)
+                ));
+            }
+            bar.inc(1);
         }
-        bar.inc(1);
-    }
-    let k = takes.len();
+    })?;
     bar.finish();
     println!(
         "wrote {k} demonstrations of {} to {}",
         task.spec.name,
-        a.out.display()
+        out.display()
     );
     Ok(())
 }

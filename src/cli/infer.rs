@@ -1,13 +1,10 @@
 //! `rmi infer`: infer a reward machine from a directory of demonstrations and write it with its prototypes and report (the loadable [`Inference`] folder).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use rmi::atomic::write_file as write_atomic;
 use rmi::infer::{
-    infer_dataset_dir, InferConfig, Inference, InferenceParams, InferenceResult, NeighbourSearch,
-    PixelBox,
+    infer_dataset_dir, write_inference_dir, InferConfig, InferenceParams, NeighbourSearch, PixelBox,
 };
-use rmi::rm::DotOptions;
 
 /// Infer a reward machine from recorded demonstrations.
 ///
@@ -139,68 +136,8 @@ pub fn run(args: Args) -> rmi::Result<()> {
         crop: inference.crop,
         ..cfg.params
     };
-    write_outputs(&args.out, &result, &inference, &requested)?;
+    write_inference_dir(&args.out, &result, &inference, &requested)?;
     print!("{}", result.report());
     println!("wrote {}", args.out.display());
     Ok(())
-}
-
-/// Writes everything `rmi infer --out DIR` writes: the [`Inference`] (inference.json,
-/// rm.json, labeling.json, prototypes/) and rm.txt, rm.dot, rm.png (when Graphviz is
-/// installed), params.json (`requested`: the parameters as given, with the crop used) and
-/// report.txt. The folder is written as `DIR.part` and renamed to `DIR` when complete, so
-/// an interrupted run never leaves a half-written folder under `DIR`, and a `DIR` from an
-/// earlier run stays whole until the new one replaces it.
-pub fn write_outputs(
-    out: &Path,
-    result: &InferenceResult,
-    inference: &Inference,
-    requested: &InferenceParams,
-) -> rmi::Result<()> {
-    let name = out
-        .file_name()
-        .ok_or_else(|| rmi::Error::Usage(format!("--out {} names no folder", out.display())))?;
-    let part = out.with_file_name(format!("{}.part", name.to_string_lossy()));
-    if part.exists() {
-        std::fs::remove_dir_all(&part).map_err(|e| {
-            rmi::Error::io(format!("removing the unfinished {}", part.display()), e)
-        })?;
-    }
-    write_folder(&part, result, inference, requested)?;
-    rmi::atomic::publish_dir(&part, out)
-}
-
-fn write_folder(
-    out: &Path,
-    result: &InferenceResult,
-    inference: &Inference,
-    requested: &InferenceParams,
-) -> rmi::Result<()> {
-    let rm_text = result.rm.to_reward_machines_text()?;
-    inference.save(out)?;
-    write_atomic(&out.join("rm.txt"), rm_text.as_bytes())?;
-    let dot_path = out.join("rm.dot");
-    write_atomic(
-        &dot_path,
-        result.rm.to_dot(DotOptions::default()).as_bytes(),
-    )?;
-    let picture = std::process::Command::new("dot")
-        .arg("-Tpng")
-        .arg(&dot_path)
-        .arg("-o")
-        .arg(out.join("rm.png"))
-        .status();
-    if !picture.is_ok_and(|s| s.success()) {
-        eprintln!(
-            "note: Graphviz `dot` is not available; rm.png was not drawn (rm.dot is written)"
-        );
-    }
-    let params_json = serde_json::json!({ "requested": requested, "chosen": result.params });
-    write_atomic(
-        &out.join("params.json"),
-        serde_json::to_string_pretty(&params_json)
-            .expect("plain data")
-            .as_bytes(),
-    )?;
-    write_atomic(&out.join("report.txt"), result.report().as_bytes())
 }

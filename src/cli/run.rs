@@ -54,51 +54,35 @@ pub fn run(args: Args) -> Result<()> {
     drop(renderer);
 
     let t = Instant::now();
-    super::demos::demos(super::demos::DemosArgs {
-        task: args.task.clone(),
-        out: demos.clone(),
+    let set = rmi::demo::DemoSetConfig {
         seed: args.seed,
-        per_order: 1,
         jitter: args.jitter,
-        fps: 10.0,
-        rest_frames: None,
-        take_jitter: None,
-        speed: None,
-        hesitation: None,
-        pixel_noise: None,
-        human: false,
-    })?;
+        ..rmi::demo::DemoSetConfig::default()
+    };
+    super::demos::record_with_progress(&task, &set, &demos)?;
     println!("recorded in {:.1} s", t.elapsed().as_secs_f64());
 
     let t = Instant::now();
     let rm = root.join("rm");
-    super::infer::run(super::infer::Args {
-        demos: demos.clone(),
-        out: rm.clone(),
-        eps: None,
-        min_points: None,
-        kappa: None,
-        pca: None,
-        grid: 16,
+    let cfg = rmi::infer::InferConfig {
         embedder: args.embedder.clone(),
-        weights: None,
-        random_weights: false,
-        crop: None,
-        full_frame: false,
-        image_key: None,
-        gamma: Some(rmi::env::DEFAULT_GAMMA),
-        allow_overlap: false,
-        neighbours: rmi::infer::NeighbourSearch::Auto,
-    })?;
+        params: rmi::infer::InferenceParams {
+            gamma: Some(rmi::env::DEFAULT_GAMMA),
+            ..rmi::infer::InferenceParams::default()
+        },
+        ..rmi::infer::InferConfig::default()
+    };
+    let (result, inference) = rmi::infer::infer_dataset_dir(&demos, &cfg)?;
+    let requested = rmi::infer::InferenceParams {
+        crop: inference.crop,
+        ..cfg.params
+    };
+    rmi::infer::write_inference_dir(&rm, &result, &inference, &requested)?;
+    print!("{}", result.report());
+    println!("wrote {}", rm.display());
     println!("inferred in {:.1} s", t.elapsed().as_secs_f64());
 
-    super::compare::run(super::compare::Args {
-        rm: rm.join("rm.json"),
-        demos: Some(demos.clone()),
-        ground_truth: None,
-        mapping: None,
-        ignore_self_loops: false,
-    })?;
+    super::compare::print_against_demos(&result.rm, &demos, true)?;
     if args.episodes == 0 {
         return Ok(());
     }

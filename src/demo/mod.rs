@@ -2,6 +2,7 @@
 
 mod dataset;
 mod expert;
+mod set;
 
 pub use dataset::{
     record_demo, record_take, take_seed, Cameras, Dataset, DatasetError, Demo, DemoMeta,
@@ -10,3 +11,4 @@ pub use dataset::{
     RECORDING_VERSION,
 };
 pub use expert::{action_for, run_order, SubgoalResult};
+pub use set::{record_demonstration_set, DemoSetConfig, SetEvent};

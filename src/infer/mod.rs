@@ -19,6 +19,7 @@ pub mod dbscan;
 pub mod inference;
 pub mod labeling;
 pub mod neighbours;
+mod output;
 pub mod params;
 pub mod pca;
 pub mod pipeline;
@@ -37,6 +38,7 @@ pub use inference::{
     infer_dataset_dir, EmbedderSpec, InferConfig, Inference, InferredLabeler, PrototypeImages,
 };
 pub use labeling::LabelingFunction;
+pub use output::write_inference_dir;
 pub use params::{choose_parameters, ChosenParameters, InferenceParams};
 pub use pca::Pca;
 pub use pipeline::{

@@ -1,0 +1,64 @@
+//! The folder `rmi infer` writes: the loadable [`Inference`] with rm.txt, rm.dot, rm.png, params.json and report.txt, published whole.
+use std::path::Path;
+
+use super::{Inference, InferenceParams, InferenceResult};
+use crate::atomic::write_file as write_atomic;
+use crate::rm::DotOptions;
+
+/// Writes everything `rmi infer --out DIR` writes: the [`Inference`] (inference.json,
+/// rm.json, labeling.json, prototypes/) and rm.txt, rm.dot, rm.png (when Graphviz is
+/// installed), params.json (`requested`: the parameters as given, with the crop used) and
+/// report.txt. The folder is written as `DIR.part` and renamed to `DIR` when complete, so
+/// an interrupted run never leaves a half-written folder under `DIR`, and a `DIR` from an
+/// earlier run stays whole until the new one replaces it.
+pub fn write_inference_dir(
+    out: &Path,
+    result: &InferenceResult,
+    inference: &Inference,
+    requested: &InferenceParams,
+) -> crate::Result<()> {
+    let name = out
+        .file_name()
+        .ok_or_else(|| crate::Error::Usage(format!("--out {} names no folder", out.display())))?;
+    let part = out.with_file_name(format!("{}.part", name.to_string_lossy()));
+    if part.exists() {
+        std::fs::remove_dir_all(&part).map_err(|e| {
+            crate::Error::io(format!("removing the unfinished {}", part.display()), e)
+        })?;
+    }
+    write_folder(&part, result, inference, requested)?;
+    crate::atomic::publish_dir(&part, out)
+}
+
+fn write_folder(
+    out: &Path,
+    result: &InferenceResult,
+    inference: &Inference,
+    requested: &InferenceParams,
+) -> crate::Result<()> {
+    let rm_text = result.rm.to_reward_machines_text()?;
+    inference.save(out)?;
+    write_atomic(&out.join("rm.txt"), rm_text.as_bytes())?;
+    let dot_path = out.join("rm.dot");
+    write_atomic(
+        &dot_path,
+        result.rm.to_dot(DotOptions::default()).as_bytes(),
+    )?;
+    let picture = std::process::Command::new("dot")
+        .arg("-Tpng")
+        .arg(&dot_path)
+        .arg("-o")
+        .arg(out.join("rm.png"))
+        .status();
+    if !picture.is_ok_and(|s| s.success()) {
+        tracing::warn!("Graphviz `dot` is not available; rm.png was not drawn (rm.dot is written)");
+    }
+    let params_json = serde_json::json!({ "requested": requested, "chosen": result.params });
+    write_atomic(
+        &out.join("params.json"),
+        serde_json::to_string_pretty(&params_json)
+            .expect("plain data")
+            .as_bytes(),
+    )?;
+    write_atomic(&out.join("report.txt"), result.report().as_bytes())
+}
