@@ -132,11 +132,7 @@ pub fn run(args: Args) -> rmi::Result<()> {
         image_key: args.image_key.clone(),
     };
     let (result, inference) = infer_dataset_dir(&args.demos, &cfg)?;
-    let requested = InferenceParams {
-        crop: inference.crop,
-        ..cfg.params
-    };
-    write_inference_dir(&args.out, &result, &inference, &requested)?;
+    write_inference_dir(&args.out, &result, &inference, &cfg.params)?;
     print!("{}", result.report());
     println!("wrote {}", args.out.display());
     Ok(())

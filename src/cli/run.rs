@@ -73,11 +73,7 @@ pub fn run(args: Args) -> Result<()> {
         ..rmi::infer::InferConfig::default()
     };
     let (result, inference) = rmi::infer::infer_dataset_dir(&demos, &cfg)?;
-    let requested = rmi::infer::InferenceParams {
-        crop: inference.crop,
-        ..cfg.params
-    };
-    rmi::infer::write_inference_dir(&rm, &result, &inference, &requested)?;
+    rmi::infer::write_inference_dir(&rm, &result, &inference, &cfg.params)?;
     print!("{}", result.report());
     println!("wrote {}", rm.display());
     println!("inferred in {:.1} s", t.elapsed().as_secs_f64());

@@ -7,7 +7,8 @@ use crate::rm::DotOptions;
 
 /// Writes everything `rmi infer --out DIR` writes: the [`Inference`] (inference.json,
 /// rm.json, labeling.json, prototypes/) and rm.txt, rm.dot, rm.png (when Graphviz is
-/// installed), params.json (`requested`: the parameters as given, with the crop used) and
+/// installed), params.json (`requested`: the parameters as given, with `crop` set to the crop
+/// the inference used, `inference.crop`) and
 /// report.txt. The folder is written as `DIR.part` and renamed to `DIR` when complete, so
 /// an interrupted run never leaves a half-written folder under `DIR`, and a `DIR` from an
 /// earlier run stays whole until the new one replaces it.
@@ -53,6 +54,10 @@ fn write_folder(
     if !picture.is_ok_and(|s| s.success()) {
         tracing::warn!("Graphviz `dot` is not available; rm.png was not drawn (rm.dot is written)");
     }
+    let requested = InferenceParams {
+        crop: inference.crop,
+        ..requested.clone()
+    };
     let params_json = serde_json::json!({ "requested": requested, "chosen": result.params });
     write_atomic(
         &out.join("params.json"),
