@@ -564,3 +564,103 @@ fn a_release_point_inside_the_block_below_still_stacks_on_contact() {
     assert!((top.xy() - base.xy()).norm() < 0.005);
     assert!((base - onto).norm() < 0.003, "block1 pushed to {base:?}");
 }
+
+#[test]
+fn the_agents_gripper_closes_until_it_holds_and_opens_from_where_it_is() {
+    // Closing on a 5 cm block and opening again: the demonstrator's command ramps over the
+    // whole 8 cm range both ways (0.53 s each at 0.15 m/s); with grip_on_contact the
+    // close ends when the pads stall on the block and the open starts from where they are.
+    let mut times = Vec::new();
+    for cfg in [ControlConfig::default(), ControlConfig::agent()] {
+        let (mut data, _) = workcell(2);
+        let mut panda = Panda::new(&data, cfg.clone()).expect("controller");
+        let from = block_pos(&data, 0);
+        let up = Vector3::new(0.0, 0.0, 0.12);
+        let obs = &mut NoObserver;
+        panda.open_gripper(&mut data, obs).expect("open");
+        panda
+            .move_to(&mut data, &top_down(from + up, 0.0), obs)
+            .expect("above");
+        panda
+            .move_to(&mut data, &top_down(from, 0.0), obs)
+            .expect("descend");
+        let t = data.time();
+        let grasp = panda.close_gripper(&mut data, obs).expect("close");
+        let close = data.time() - t;
+        assert!(
+            matches!(grasp, Grasp::Holding { block: 0, .. }),
+            "grip_on_contact {}: {grasp:?}",
+            cfg.grip_on_contact
+        );
+        // Squeezed as hard either way: the servo at its force limit.
+        let width = panda.gripper_width(&data);
+        panda
+            .move_via(&mut data, &top_down(from + up, 0.0), obs)
+            .expect("lift");
+        assert!(
+            (block_pos(&data, 0).z - from.z - 0.12).abs() < 0.015,
+            "grip_on_contact {}: block0 not lifted: {:?}",
+            cfg.grip_on_contact,
+            block_pos(&data, 0)
+        );
+        let t = data.time();
+        panda.open_gripper(&mut data, obs).expect("open");
+        let open = data.time() - t;
+        assert!(panda.gripper_width(&data) > 0.075, "the fingers opened");
+        times.push((close, open, width));
+    }
+    let ((dc, do_, dw), (ac, ao, aw)) = (times[0], times[1]);
+    assert!(
+        dc > 0.5 && do_ > 0.5,
+        "demonstrator: close {dc} s, open {do_} s"
+    );
+    // The agent's close is the ramp down to the block's width and the stall; its open the
+    // ramp back from there.
+    assert!(
+        ac < 0.8 * dc && ao < 0.6 * do_,
+        "agent: close {ac} s, open {ao} s; demonstrator: {dc} s, {do_} s"
+    );
+    assert!(
+        (dw - aw).abs() < 1e-3,
+        "pad distance on the block: {dw} vs {aw}"
+    );
+}
+
+#[test]
+fn a_via_point_is_passed_within_its_tolerance_and_a_target_is_reached() {
+    let (mut data, _) = workcell(1);
+    let mut panda = Panda::new(&data, ControlConfig::agent()).expect("controller");
+    let tol = ControlConfig::agent()
+        .via_tolerance
+        .expect("the agent blends");
+    let obs = &mut NoObserver;
+    let a = top_down(Vector3::new(0.5, 0.2, 0.25), 0.3);
+    let b = top_down(Vector3::new(0.4, -0.2, 0.15), -0.3);
+    let via = panda.move_via(&mut data, &a, obs).expect("via");
+    assert!(
+        via.position_error < tol,
+        "via point passed {} m away",
+        via.position_error
+    );
+    let end = panda.move_to(&mut data, &b, obs).expect("target");
+    assert!(
+        end.position_error < ControlConfig::agent().position_tolerance,
+        "target reached {} m away",
+        end.position_error
+    );
+    // Without a via tolerance a via point settles as a target does.
+    let (mut data, _) = workcell(1);
+    let cfg = ControlConfig {
+        via_tolerance: None,
+        ..ControlConfig::agent()
+    };
+    let mut panda = Panda::new(&data, cfg.clone()).expect("controller");
+    let r = panda.move_via(&mut data, &a, obs).expect("via as target");
+    assert!(r.position_error < cfg.position_tolerance);
+    assert!(ControlConfig {
+        via_tolerance: Some(-1.0),
+        ..ControlConfig::agent()
+    }
+    .validate()
+    .is_err());
+}

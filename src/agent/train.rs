@@ -283,6 +283,24 @@ pub struct Dqrm {
     evals: Vec<EvalRow>,
     label_seconds: Rc<Cell<f64>>,
     task_name: String,
+    timing: UpdateTiming,
+}
+
+/// Where the update rounds' time went, summed over the run (for `rmi bench train`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateTiming {
+    /// Computing TD targets: `V^{u'}(s')` of next frames not yet cached this round.
+    pub targets_s: f64,
+    /// Values computed for targets (two forward passes each, double DQN).
+    pub target_values: usize,
+    /// Finding the large-margin samples of demonstration frames.
+    pub margin_s: f64,
+    /// Q maps computed for margins (one forward pass each, batched over candidates).
+    pub margin_maps: usize,
+    /// The windowed Adam steps themselves.
+    pub steps_s: f64,
+    /// Adam steps taken.
+    pub steps: usize,
 }
 
 fn sha256_file(p: &Path) -> Result<String> {
@@ -539,6 +557,7 @@ impl Dqrm {
             eval_log,
             evals: Vec::new(),
             label_seconds,
+            timing: UpdateTiming::default(),
             task_name: task.spec.name.clone(),
         };
         if let Some(c) = checkpoint {
@@ -552,7 +571,12 @@ impl Dqrm {
         &self.rm
     }
 
-    /// Training episodes done.
+    /// Where the update rounds' time has gone so far in this process.
+    pub fn update_timing(&self) -> UpdateTiming {
+        self.timing
+    }
+
+    /// Episodes trained so far.
     pub fn episodes_done(&self) -> usize {
         self.episodes_done
     }
@@ -917,6 +941,7 @@ impl Dqrm {
                             ))
                         })?;
                         let v = q.value(t.next.rgb.view(), &self.mask)?;
+                        self.timing.target_values += 1;
                         cache.insert(key, v);
                         v
                     }
@@ -992,6 +1017,7 @@ impl Dqrm {
                 } else {
                     vec![q.pick_q(t.s.rgb.view())?]
                 };
+                self.timing.margin_maps += 1;
                 let w = self.mask.shape().1;
                 let mine = if place { own } else { 0 };
                 let demo_q = all[mine][er * w + ec];
@@ -1062,7 +1088,9 @@ impl Dqrm {
                     if batch.is_empty() {
                         continue;
                     }
+                    let clock = Instant::now();
                     let y = self.targets(batch, &mut cache)?;
+                    self.timing.targets_s += clock.elapsed().as_secs_f64();
                     let mut samples: Vec<Sample> = batch
                         .iter()
                         .zip(y)
@@ -1074,7 +1102,10 @@ impl Dqrm {
                             y,
                         })
                         .collect();
+                    let clock = Instant::now();
                     self.apply_margin(u, place, batch, &mut samples, &mut maps)?;
+                    self.timing.margin_s += clock.elapsed().as_secs_f64();
+                    let clock = Instant::now();
                     let frames: Vec<ArrayView3<'_, u8>> =
                         samples.iter().map(|s| s.frame.view()).collect();
                     let px: Vec<(usize, usize)> = samples.iter().map(|s| s.px).collect();
@@ -1096,6 +1127,8 @@ impl Dqrm {
                         total.pick += l as f64;
                         total.pick_steps += 1;
                     }
+                    self.timing.steps_s += clock.elapsed().as_secs_f64();
+                    self.timing.steps += 1;
                 }
             }
         }

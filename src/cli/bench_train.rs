@@ -26,6 +26,10 @@ pub struct Args {
     /// Train on the ground-truth RM instead of the inferred one.
     #[arg(long)]
     ground_truth: bool,
+    /// DQfD pre-training steps per head before the timed episodes (`rmi train`'s default
+    /// unless given; Place-3's 14 heads make the default take long).
+    #[arg(long)]
+    pretrain_updates: Option<usize>,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -71,6 +75,9 @@ pub fn run(a: Args) -> Result<()> {
         updates_per_episode: a.updates,
         eval_every: a.episodes + 1,
         checkpoint_every: a.episodes + 1,
+        pretrain_updates: a
+            .pretrain_updates
+            .unwrap_or(DqrmConfig::default().pretrain_updates),
         ..DqrmConfig::default()
     };
     let t = Instant::now();
@@ -79,6 +86,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut rows: Vec<TrainRow> = Vec::new();
     agent.train(Some(a.episodes), &mut |r, _| rows.push(r.clone()))?;
     let states = agent.reward_machine().num_states();
+    let timing = agent.update_timing();
     drop(agent);
 
     // One pick forward pass (batch 1, 256x256): the unit of action selection.
@@ -124,6 +132,19 @@ pub fn run(a: Args) -> Result<()> {
     println!(
         "per update step (pick or place head, targets included): {:.4} s",
         col(|r| r.update_s) / updates
+    );
+    let per = |s: f64, n: usize| if n == 0 { 0.0 } else { s / n as f64 };
+    println!(
+        "update rounds (pre-training included): Adam steps {:.1} s ({} steps, {:.4} s each), TD targets {:.1} s ({} values, {:.4} s each), margins {:.1} s ({} Q maps, {:.4} s each)",
+        timing.steps_s,
+        timing.steps,
+        per(timing.steps_s, timing.steps),
+        timing.targets_s,
+        timing.target_values,
+        per(timing.targets_s, timing.target_values),
+        timing.margin_s,
+        timing.margin_maps,
+        per(timing.margin_s, timing.margin_maps)
     );
     println!(
         "training episodes per hour at this cost: {:.0}",
