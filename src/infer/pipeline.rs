@@ -275,6 +275,229 @@ pub fn infer_from_features(
     features: &[Array2<f32>],
     params: &InferenceParams,
 ) -> crate::Result<InferenceResult> {
+    let clock = std::time::Instant::now();
+    let frames = stack_demonstrations(features)?;
+    let (pca, y) = project(frames.x, params.pca_dim)?;
+    let (ranges, frame_of) = (frames.ranges, frames.frame_of);
+    let mut diagnostics = Vec::new();
+
+    // Steps 1-3 of the parameter choice: eps and min points.
+    let (mut chosen, dwells) = choose_parameters(y.view(), &ranges, params)?;
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: parameters (steps 1-3)"
+    );
+    if chosen.eps_source == Source::Automatic
+        && chosen.dwell_k_distance_max >= chosen.moving_k_distance_min
+    {
+        diagnostics.push(Diagnostic::KDistanceOverlap {
+            dwell_max: chosen.dwell_k_distance_max,
+            moving_min: chosen.moving_k_distance_min,
+        });
+    }
+
+    // DBSCAN over every frame of every demonstration.
+    let mut clustering = dbscan(
+        y.view(),
+        DbscanParams::new(chosen.eps, chosen.min_points)?,
+        params.search,
+    )?;
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: DBSCAN done"
+    );
+
+    // Steps 4 and 4b: the sub-goal clusters, one per sub-goal whatever take showed it.
+    let mut take_protos = Vec::new();
+    if let Some(d) = &dwells {
+        let (in_dwell, _) = d.masks(&ranges, y.nrows());
+        keep_subgoal_clusters(
+            &mut clustering,
+            &in_dwell,
+            &frame_of,
+            chosen.min_points,
+            &mut diagnostics,
+        );
+        take_protos = join_takes(y.view(), &mut clustering, &in_dwell, &frame_of, &mut chosen);
+    }
+    if clustering.num_clusters < 2 {
+        return Err(Error::TooFewClusters {
+            eps: chosen.eps,
+            min_points: chosen.min_points,
+            found: clustering.num_clusters,
+            points: y.nrows(),
+        }
+        .into());
+    }
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: steps 4 and 4b done"
+    );
+
+    // Eq. 3-4: the prototypes; step 5: kappa; eq. 5: L(s) of every frame. The distances
+    // of every frame to every proposition are computed once, for all three and the cover
+    // check.
+    let protos = prototypes(y.view(), &clustering, &frame_of);
+    let mut cluster_labeling = LabelingFunction {
+        prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
+        kappa: f64::NAN,
+        pca: pca.clone(),
+        take_prototypes: take_protos,
+    };
+    let distance = cluster_labeling.distance_matrix(y.view());
+    let kappa = choose_kappa(&cluster_labeling, distance.view(), params, &mut chosen)?;
+    cluster_labeling.kappa = kappa;
+    let (labels, mut overlaps) = label_frames(&cluster_labeling, distance.view(), &frame_of);
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: prototypes, kappa and labels done"
+    );
+
+    // The RM's states: the clusters in order of first appearance, so u0 is the state of the
+    // first labelled frames.
+    let k = clustering.num_clusters;
+    let order = order_of_first_appearance(&labels, k);
+    let mut state_of_cluster = vec![0; k];
+    for (s, &c) in order.iter().enumerate() {
+        state_of_cluster[c] = s;
+    }
+    for o in &mut overlaps {
+        for (p, _) in o.propositions.iter_mut() {
+            *p = state_of_cluster[*p];
+        }
+    }
+    refuse_overlaps(overlaps, kappa, params.allow_overlap, &mut diagnostics)?;
+    let protos: Vec<Prototype> = order.iter().map(|&c| protos[c].clone()).collect();
+    let labeling = LabelingFunction {
+        prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
+        kappa,
+        pca,
+        take_prototypes: cluster_labeling
+            .take_prototypes
+            .iter()
+            .map(|(c, f)| (state_of_cluster[*c], f.clone()))
+            .collect(),
+    };
+    chosen.cluster_radius_max = cover_check(
+        &protos,
+        &clustering,
+        distance.view(),
+        kappa,
+        &mut diagnostics,
+    );
+
+    // The abstract demonstrations, u0 and the goal(s).
+    let relabel = |l: &Vec<PropositionId>| -> Vec<PropositionId> {
+        let mut v: Vec<PropositionId> = l
+            .iter()
+            .map(|p| PropositionId(state_of_cluster[p.0]))
+            .collect();
+        v.sort();
+        v
+    };
+    let abstract_demos: Vec<AbstractDemo> = ranges
+        .iter()
+        .map(|r| labels[r.clone()].iter().map(relabel).collect())
+        .collect();
+    let goals = goal_states(&abstract_demos, kappa, &mut diagnostics)?;
+
+    // Algorithm 1, the machine and its shaping potentials.
+    let rm = reward_machine_of(
+        &abstract_demos,
+        &protos,
+        &goals,
+        params.gamma,
+        &mut diagnostics,
+    )?;
+    Ok(InferenceResult {
+        rm,
+        prototypes: protos,
+        labeling,
+        params: chosen,
+        abstract_demos,
+        clustering,
+        diagnostics,
+    })
+}
+
+/// Frames where several propositions hold: an error naming them, or with `allow_overlap`
+/// one diagnostic each.
+fn refuse_overlaps(
+    overlaps: Vec<Overlap>,
+    kappa: f64,
+    allow_overlap: bool,
+    diagnostics: &mut Vec<Diagnostic>,
+) -> crate::Result<()> {
+    if overlaps.is_empty() {
+        return Ok(());
+    }
+    if !allow_overlap {
+        return Err(Error::PropositionsNotExclusive {
+            kappa,
+            count: overlaps.len(),
+            overlaps,
+        }
+        .into());
+    }
+    diagnostics.extend(
+        overlaps
+            .into_iter()
+            .map(|o| Diagnostic::MultiplePropositions {
+                demo: o.demo,
+                frame: o.frame,
+                propositions: o.propositions,
+            }),
+    );
+    Ok(())
+}
+
+/// Algorithm 1 on the abstract demonstrations from `u0` = state 0, then the machine with
+/// one state per prototype, its goals and the potential-based shaping for `gamma`; a
+/// diagnostic for each state no transition reaches.
+fn reward_machine_of(
+    abstract_demos: &[AbstractDemo],
+    protos: &[Prototype],
+    goals: &[StateId],
+    gamma: Option<f64>,
+    diagnostics: &mut Vec<Diagnostic>,
+) -> crate::Result<RewardMachine> {
+    let k = protos.len();
+    let u0 = StateId(0);
+    let delta_u = infer_delta_u(abstract_demos, u0, |p| StateId(p.0));
+    let refs: Vec<PrototypeRef> = protos
+        .iter()
+        .map(|p| PrototypeRef {
+            demo: p.demo,
+            frame: p.frame,
+        })
+        .collect();
+    let mut rm = build_reward_machine(k, &refs, u0, goals, &delta_u)?;
+    rm.set_shaping(gamma)?;
+    let mut reached = vec![false; k];
+    reached[0] = true;
+    for &(_, _, v) in &delta_u {
+        reached[v.0] = true;
+    }
+    for (s, r) in reached.iter().enumerate() {
+        if !r {
+            diagnostics.push(Diagnostic::UnreachableState { state: s });
+        }
+    }
+    Ok(rm)
+}
+
+/// Every frame of every demonstration, checked and stacked: one row per frame.
+struct StackedFrames {
+    /// The rows of each demonstration.
+    ranges: Vec<std::ops::Range<usize>>,
+    /// (demonstration, frame) of each row.
+    frame_of: Vec<(usize, usize)>,
+    x: Array2<f64>,
+}
+
+/// Stacks the embeddings of the demonstrations, refusing a demonstration that is too short,
+/// of another width, or not finite.
+fn stack_demonstrations(features: &[Array2<f32>]) -> crate::Result<StackedFrames> {
     if features.is_empty() {
         return Err(Error::EmptyDataset.into());
     }
@@ -312,121 +535,101 @@ pub fn infer_from_features(
     let x = ndarray::concatenate(Axis(0), &views)
         .expect("equal widths checked")
         .mapv(f64::from);
+    Ok(StackedFrames {
+        ranges,
+        frame_of,
+        x,
+    })
+}
 
-    let pca = match params.pca_dim {
-        Some(k) => Some(Pca::fit(x.view(), k)?),
-        None => None,
-    };
-    let y = match &pca {
-        Some(p) => p.transform(x.view()),
-        None => x,
-    };
-
-    // Steps 1-3 of the parameter choice, then DBSCAN.
-    let clock = std::time::Instant::now();
-    let (mut chosen, dwells) = choose_parameters(y.view(), &ranges, params)?;
-    tracing::debug!(
-        seconds = clock.elapsed().as_secs_f64(),
-        "inference: parameters (steps 1-3)"
-    );
-    let mut diagnostics = Vec::new();
-    if chosen.eps_source == Source::Automatic
-        && chosen.dwell_k_distance_max >= chosen.moving_k_distance_min
-    {
-        diagnostics.push(Diagnostic::KDistanceOverlap {
-            dwell_max: chosen.dwell_k_distance_max,
-            moving_min: chosen.moving_k_distance_min,
-        });
+/// The optional PCA of the stacked frames, fitted on them, and the frames in its space.
+fn project(x: Array2<f64>, pca_dim: Option<usize>) -> crate::Result<(Option<Pca>, Array2<f64>)> {
+    match pca_dim {
+        Some(k) => {
+            let pca = Pca::fit(x.view(), k)?;
+            let y = pca.transform(x.view());
+            Ok((Some(pca), y))
+        }
+        None => Ok((None, x)),
     }
-    let mut clustering = dbscan(
-        y.view(),
-        DbscanParams::new(chosen.eps, chosen.min_points)?,
-        params.search,
-    )?;
-    tracing::debug!(
-        seconds = clock.elapsed().as_secs_f64(),
-        "inference: DBSCAN done"
-    );
-    let mut take_protos: Vec<(usize, Vec<f64>)> = Vec::new();
-    // Step 4 of the parameter choice: a cluster is a sub-goal only if min points of its frames are dwell frames.
-    if let Some(d) = &dwells {
-        let (in_dwell, _) = d.masks(&ranges, y.nrows());
-        let mut renumber = vec![None; clustering.num_clusters];
-        let mut kept = 0;
-        for (c, slot) in renumber.iter_mut().enumerate() {
-            let members = clustering.members(c);
-            let dwell_frames = members.iter().filter(|&&m| in_dwell[m]).count();
-            if dwell_frames >= chosen.min_points {
-                *slot = Some(kept);
-                kept += 1;
-            } else {
-                let (demo, frame) = frame_of[members[0]];
-                diagnostics.push(Diagnostic::DiscardedCluster {
-                    frames: members.len(),
-                    dwell_frames,
-                    demo,
-                    frame,
-                });
-            }
-        }
-        for l in clustering.labels.iter_mut() {
-            *l = l.and_then(|c| renumber[c]);
-        }
-        clustering.num_clusters = kept;
-        // Step 4b: one cluster per sub-goal, whatever take showed it.
-        let takes = clustering.clone();
-        let (sep, group_of) = merge_across_takes(
-            y.view(),
-            &mut clustering,
-            &in_dwell,
-            &frame_of,
-            chosen.min_points,
-        );
-        chosen.subgoal_separation = sep;
-        chosen.merged_clusters = (0..clustering.num_clusters)
-            .map(|g| {
-                (0..group_of.len())
-                    .filter(|&c| group_of[c] == g)
-                    .collect::<Vec<_>>()
-            })
-            .filter(|m| m.len() > 1)
-            .collect();
-        // Each merged take cluster keeps its prototype (eq. 3-4 within the take).
-        if !chosen.merged_clusters.is_empty() {
-            for p in prototypes(y.view(), &takes, &frame_of) {
-                take_protos.push((group_of[p.cluster], p.feature));
-            }
+}
+
+/// Step 4 of the parameter choice: a cluster is a sub-goal only if min points of its
+/// frames are dwell frames; the others (recurring pauses) become noise, each with a
+/// diagnostic.
+fn keep_subgoal_clusters(
+    clustering: &mut Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    min_points: usize,
+    diagnostics: &mut Vec<Diagnostic>,
+) {
+    let mut renumber = vec![None; clustering.num_clusters];
+    let mut kept = 0;
+    for (c, slot) in renumber.iter_mut().enumerate() {
+        let members = clustering.members(c);
+        let dwell_frames = members.iter().filter(|&&m| in_dwell[m]).count();
+        if dwell_frames >= min_points {
+            *slot = Some(kept);
+            kept += 1;
+        } else {
+            let (demo, frame) = frame_of[members[0]];
+            diagnostics.push(Diagnostic::DiscardedCluster {
+                frames: members.len(),
+                dwell_frames,
+                demo,
+                frame,
+            });
         }
     }
-    if clustering.num_clusters < 2 {
-        return Err(Error::TooFewClusters {
-            eps: chosen.eps,
-            min_points: chosen.min_points,
-            found: clustering.num_clusters,
-            points: y.nrows(),
-        }
-        .into());
+    for l in clustering.labels.iter_mut() {
+        *l = l.and_then(|c| renumber[c]);
     }
+    clustering.num_clusters = kept;
+}
 
-    tracing::debug!(
-        seconds = clock.elapsed().as_secs_f64(),
-        "inference: steps 4 and 4b done"
-    );
-    // eq. 3-4, then kappa (step 5) and eq. 5 on every frame.
-    let protos = prototypes(y.view(), &clustering, &frame_of);
-    let feats: Vec<Vec<f64>> = protos.iter().map(|p| p.feature.clone()).collect();
-    let mut cluster_labeling = LabelingFunction {
-        prototypes: feats,
-        kappa: f64::NAN,
-        pca: pca.clone(),
-        take_prototypes: take_protos,
-    };
-    // eq. 5's distances of every frame to every proposition, computed once for kappa,
-    // the labels and the cover check.
-    let distance = cluster_labeling.distance_matrix(y.view());
-    chosen.kappa_exclusive_max = exclusive_kappa_of(distance.view());
-    chosen.kappa_separation = cluster_labeling.separation();
-    let (kappa, kappa_source) = match params.kappa {
+/// Step 4b: the clusters that show one sub-goal in different takes become one
+/// ([`merge_across_takes`]); records the separation and the merged groups in `chosen`.
+/// Returns each merged take cluster's own prototype (eq. 3-4 within its take) with the
+/// cluster it joined, so a frame close to any take's prototype is labelled with it.
+fn join_takes(
+    y: ndarray::ArrayView2<'_, f64>,
+    clustering: &mut Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    chosen: &mut ChosenParameters,
+) -> Vec<(usize, Vec<f64>)> {
+    let takes = clustering.clone();
+    let (sep, group_of) = merge_across_takes(y, clustering, in_dwell, frame_of, chosen.min_points);
+    chosen.subgoal_separation = sep;
+    chosen.merged_clusters = (0..clustering.num_clusters)
+        .map(|g| {
+            (0..group_of.len())
+                .filter(|&c| group_of[c] == g)
+                .collect::<Vec<_>>()
+        })
+        .filter(|m| m.len() > 1)
+        .collect();
+    if chosen.merged_clusters.is_empty() {
+        return Vec::new();
+    }
+    prototypes(y, &takes, frame_of)
+        .into_iter()
+        .map(|p| (group_of[p.cluster], p.feature))
+        .collect()
+}
+
+/// Step 5: kappa, given or the largest that keeps the propositions exclusive on every
+/// frame and below the prototypes' separation; records both bounds in `chosen`.
+fn choose_kappa(
+    labeling: &LabelingFunction,
+    distance: ndarray::ArrayView2<'_, f64>,
+    params: &InferenceParams,
+    chosen: &mut ChosenParameters,
+) -> crate::Result<f64> {
+    chosen.kappa_exclusive_max = exclusive_kappa_of(distance);
+    chosen.kappa_separation = labeling.separation();
+    let (kappa, source) = match params.kappa {
         Some(k) if k.is_finite() && k > 0.0 => (k, Source::Override),
         Some(k) => {
             return Err(Error::InvalidParameter {
@@ -442,14 +645,22 @@ pub fn infer_from_features(
         ),
     };
     chosen.kappa = kappa;
-    chosen.kappa_source = kappa_source;
-    cluster_labeling.kappa = kappa;
+    chosen.kappa_source = source;
+    Ok(kappa)
+}
 
-    let mut labels: Vec<Vec<PropositionId>> = Vec::with_capacity(y.nrows());
+/// Eq. 5 on every frame, from its distances to the propositions; and the frames where
+/// more than one proposition holds (propositions numbered by cluster).
+fn label_frames(
+    labeling: &LabelingFunction,
+    distance: ndarray::ArrayView2<'_, f64>,
+    frame_of: &[(usize, usize)],
+) -> (Vec<Vec<PropositionId>>, Vec<Overlap>) {
+    let mut labels = Vec::with_capacity(distance.nrows());
     let mut overlaps = Vec::new();
     for (r, d) in distance.rows().into_iter().enumerate() {
         let d = d.to_slice().expect("a row of a standard-layout matrix");
-        let l = cluster_labeling.label_from_distances(d);
+        let l = labeling.label_from_distances(d);
         if l.len() > 1 {
             overlaps.push(Overlap {
                 demo: frame_of[r].0,
@@ -459,15 +670,13 @@ pub fn infer_from_features(
         }
         labels.push(l);
     }
+    (labels, overlaps)
+}
 
-    tracing::debug!(
-        seconds = clock.elapsed().as_secs_f64(),
-        "inference: prototypes, kappa and labels done"
-    );
-    // States in order of first appearance, so u0 is the state of the first labelled frames.
-    let k = clustering.num_clusters;
+/// The `k` clusters in order of first appearance in the labels (those never seen last).
+fn order_of_first_appearance(labels: &[Vec<PropositionId>], k: usize) -> Vec<usize> {
     let mut order: Vec<usize> = Vec::with_capacity(k);
-    for l in &labels {
+    for l in labels {
         for p in l {
             if !order.contains(&p.0) {
                 order.push(p.0);
@@ -475,57 +684,18 @@ pub fn infer_from_features(
         }
     }
     order.extend((0..k).filter(|c| !order.contains(c)).collect::<Vec<_>>());
-    let mut state_of_cluster = vec![0; k];
-    for (s, &c) in order.iter().enumerate() {
-        state_of_cluster[c] = s;
-    }
-    let relabel = |l: &Vec<PropositionId>| -> Vec<PropositionId> {
-        let mut v: Vec<PropositionId> = l
-            .iter()
-            .map(|p| PropositionId(state_of_cluster[p.0]))
-            .collect();
-        v.sort();
-        v
-    };
-    if !overlaps.is_empty() {
-        for o in &mut overlaps {
-            o.propositions = o
-                .propositions
-                .iter()
-                .map(|&(p, d)| (state_of_cluster[p], d))
-                .collect();
-        }
-        if !params.allow_overlap {
-            return Err(Error::PropositionsNotExclusive {
-                kappa,
-                count: overlaps.len(),
-                overlaps,
-            }
-            .into());
-        }
-        diagnostics.extend(
-            overlaps
-                .into_iter()
-                .map(|o| Diagnostic::MultiplePropositions {
-                    demo: o.demo,
-                    frame: o.frame,
-                    propositions: o.propositions,
-                }),
-        );
-    }
-    let protos: Vec<Prototype> = order.iter().map(|&c| protos[c].clone()).collect();
-    let labeling = LabelingFunction {
-        prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
-        kappa,
-        pca,
-        take_prototypes: cluster_labeling
-            .take_prototypes
-            .iter()
-            .map(|(c, f)| (state_of_cluster[*c], f.clone()))
-            .collect(),
-    };
+    order
+}
 
-    // How well L covers each cluster.
+/// How well `L` covers each cluster: a diagnostic for each state whose cluster has frames
+/// at or beyond kappa from its prototype. Returns the largest member distance of any.
+fn cover_check(
+    protos: &[Prototype],
+    clustering: &Clustering,
+    distance: ndarray::ArrayView2<'_, f64>,
+    kappa: f64,
+    diagnostics: &mut Vec<Diagnostic>,
+) -> f64 {
     let mut radius_max: f64 = 0.0;
     for (s, pr) in protos.iter().enumerate() {
         let members = clustering.members(pr.cluster);
@@ -540,13 +710,17 @@ pub fn infer_from_features(
             });
         }
     }
-    chosen.cluster_radius_max = radius_max;
+    radius_max
+}
 
-    // Abstract demonstrations, u0 and the goal(s).
-    let abstract_demos: Vec<AbstractDemo> = ranges
-        .iter()
-        .map(|r| labels[r.clone()].iter().map(relabel).collect())
-        .collect();
+/// The goal states: the last labelled state of each abstract demonstration (sorted). A
+/// demonstration never labelled is an error; one that starts elsewhere than `u0`, or
+/// several goals, a diagnostic.
+fn goal_states(
+    abstract_demos: &[AbstractDemo],
+    kappa: f64,
+    diagnostics: &mut Vec<Diagnostic>,
+) -> crate::Result<Vec<StateId>> {
     let mut goals: Vec<StateId> = Vec::new();
     for (d, ad) in abstract_demos.iter().enumerate() {
         let first = ad.iter().find(|p| !p.is_empty());
@@ -571,36 +745,5 @@ pub fn infer_from_features(
             goals: goals.iter().map(|g| g.0).collect(),
         });
     }
-
-    // Algorithm 1 and the machine.
-    let u0 = StateId(0);
-    let delta_u = infer_delta_u(&abstract_demos, u0, |p| StateId(p.0));
-    let refs: Vec<PrototypeRef> = protos
-        .iter()
-        .map(|p| PrototypeRef {
-            demo: p.demo,
-            frame: p.frame,
-        })
-        .collect();
-    let mut rm = build_reward_machine(k, &refs, u0, &goals, &delta_u)?;
-    rm.set_shaping(params.gamma)?;
-    let mut reached = vec![false; k];
-    reached[0] = true;
-    for &(_, _, v) in &delta_u {
-        reached[v.0] = true;
-    }
-    for (s, r) in reached.iter().enumerate() {
-        if !r {
-            diagnostics.push(Diagnostic::UnreachableState { state: s });
-        }
-    }
-    Ok(InferenceResult {
-        rm,
-        prototypes: protos,
-        labeling,
-        params: chosen,
-        abstract_demos,
-        clustering,
-        diagnostics,
-    })
+    Ok(goals)
 }
