@@ -348,442 +348,579 @@ pub(crate) fn backward_node(
     need: &[bool],
     w_override: Option<&str>,
 ) -> Result<Vec<Option<String>>> {
-    let name = |t: Tensor| {
-        if let (Some(w), Op::Conv { .. }) = (w_override, &node.op) {
-            if node.inputs.get(1) == Some(&t) {
-                return w.to_string();
-            }
-        }
-        g.name(t).to_string()
+    let r = Rule {
+        g,
+        node,
+        dy,
+        need,
+        w_override,
     };
-    let y = name(node.output);
-    let n_in = node.inputs.len();
-    let mut out: Vec<Option<String>> = vec![None; n_in];
+    let mut out: Vec<Option<String>> = vec![None; node.inputs.len()];
     match &node.op {
         Op::Conv {
             stride,
             pads,
             dilation,
             groups,
-        } => {
-            let (x, w) = (node.inputs[0], node.inputs[1]);
-            let k = ConvGeometry::of(g, node)?;
-            let (c, h, wd, o, kh, kw, ho, wo) = (k.c, k.h, k.w, k.o, k.kh, k.kw, k.ho, k.wo);
-            if n_in == 3 && need[2] {
-                let axes = em.const_i64(&[0, 2, 3], &[3]);
-                out[2] = Some(em.op(
-                    "ReduceSum",
-                    &[dy, &axes],
-                    vec![AttributeProto::int("keepdims", 0)],
-                ));
-            }
-            em.tag = if kh == 1 && kw == 1 {
-                "bw.pointwise."
-            } else if *groups > 1 {
-                "bw.depthwise."
-            } else {
-                "bw.dense."
-            };
-            if k.pointwise() {
-                // 1x1 conv = per-sample MatMul: y_n = W x_n over (C, H W).
-                let xr_shape = em.const_i64(&[0, c, h * wd], &[3]);
-                let dyr_shape = em.const_i64(&[0, o, h * wd], &[3]);
-                let dyr = em.op("Reshape", &[dy, &dyr_shape], vec![]);
-                let w2 = em.const_i64(&[o, c], &[2]);
-                if need[0] {
-                    let wr = em.op("Reshape", &[&name(w), &w2], vec![]);
-                    let wt = em.op(
-                        "Transpose",
-                        &[&wr],
-                        vec![AttributeProto::ints("perm", &[1, 0])],
-                    );
-                    let dx = em.op("MatMul", &[&wt, &dyr], vec![]);
-                    let sh = em.op("Shape", &[&name(x)], vec![]);
-                    out[0] = Some(em.op("Reshape", &[&dx, &sh], vec![]));
-                }
-                if need[1] {
-                    let xr = em.op("Reshape", &[&name(x), &xr_shape], vec![]);
-                    let xt = em.op(
-                        "Transpose",
-                        &[&xr],
-                        vec![AttributeProto::ints("perm", &[0, 2, 1])],
-                    );
-                    let m = em.op("MatMul", &[&dyr, &xt], vec![]); // (N, O, C)
-                    let ax = em.const_i64(&[0], &[1]);
-                    let r = em.op(
-                        "ReduceSum",
-                        &[&m, &ax],
-                        vec![AttributeProto::int("keepdims", 0)],
-                    );
-                    let ws4 = em.const_i64(&[o, c, 1, 1], &[4]);
-                    out[1] = Some(em.op("Reshape", &[&r, &ws4], vec![]));
-                }
-                return Ok(out);
-            }
-            let depthwise = *groups == c && o == c && c > 1 && *dilation == [1, 1];
-            if depthwise {
-                if need[0] {
-                    out[0] = Some(if *stride == [1, 1] {
-                        // Adjoint of a stride-1 depthwise conv: the same conv of dy with the
-                        // flipped kernel and mirrored padding.
-                        let st = em.const_i64(&[kh - 1, kw - 1], &[2]);
-                        let en = em.const_i64(&[-kh - 1, -kw - 1], &[2]);
-                        let ax = em.const_i64(&[2, 3], &[2]);
-                        let steps = em.const_i64(&[-1, -1], &[2]);
-                        let wf = em.op("Slice", &[&name(w), &st, &en, &ax, &steps], vec![]);
-                        em.op(
-                            "Conv",
-                            &[dy, &wf],
-                            vec![
-                                AttributeProto::ints(
-                                    "pads",
-                                    &[
-                                        kh - 1 - pads[0],
-                                        kw - 1 - pads[1],
-                                        kh - 1 - pads[2],
-                                        kw - 1 - pads[3],
-                                    ],
-                                ),
-                                AttributeProto::int("group", c),
-                            ],
-                        )
-                    } else {
-                        let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + kh;
-                        let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + kw;
-                        em.op(
-                            "ConvTranspose",
-                            &[dy, &name(w)],
-                            vec![
-                                AttributeProto::ints("strides", stride),
-                                AttributeProto::ints("pads", pads),
-                                AttributeProto::int("group", c),
-                                AttributeProto::ints("output_padding", &[h - full_h, wd - full_w]),
-                            ],
-                        )
-                    });
-                }
-                em.tag = "bw.depthwise.dW.";
-                if !need[1] {
-                    return Ok(out);
-                }
-            }
-            if need[0] && !depthwise {
-                em.tag = "bw.dense.dX.";
-                // Input gradient: ConvTranspose with the forward geometry.
-                let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
-                let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
-                let (oph, opw) = (h - full_h, wd - full_w);
-                if oph < 0
-                    || opw < 0
-                    || oph >= stride[0].max(dilation[0])
-                    || opw >= stride[1].max(dilation[1])
-                {
-                    return Err(
-                        no_grad(node, "the input size is not reachable by ConvTranspose").into(),
-                    );
-                }
-                out[0] = Some(em.op(
-                    "ConvTranspose",
-                    &[dy, &name(w)],
-                    vec![
-                        AttributeProto::ints("strides", stride),
-                        AttributeProto::ints("pads", pads),
-                        AttributeProto::ints("dilations", dilation),
-                        AttributeProto::int("group", *groups),
-                        AttributeProto::ints("output_padding", &[oph, opw]),
-                    ],
-                ));
-            }
-            if need[1] {
-                // Weight gradient: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x] xpad[n, c, s y + d i, s x + d j]:
-                // a Conv of x (channels and batch swapped) with dy as the kernel, dilated by the stride.
-                let attrs = vec![
-                    AttributeProto::ints("strides", dilation),
-                    AttributeProto::ints("pads", pads),
-                    AttributeProto::ints("dilations", stride),
-                ];
-                let r_h = (h + pads[0] + pads[2] - stride[0] * (ho - 1) - 1) / dilation[0] + 1;
-                let r_w = (wd + pads[1] + pads[3] - stride[1] * (wo - 1) - 1) / dilation[1] + 1;
-                let gw = if *groups == 1 {
-                    let xt = em.op(
-                        "Transpose",
-                        &[&name(x)],
-                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-                    );
-                    let dyt = em.op(
-                        "Transpose",
-                        &[dy],
-                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-                    );
-                    let r = em.op("Conv", &[&xt, &dyt], attrs); // (C, O, r_h, r_w)
-                    let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
-                    em.op(
-                        "Transpose",
-                        &[&r],
-                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-                    )
-                } else if *groups == c && o == c {
-                    // Depthwise: a 3-D Conv with the batch as depth, so that the kernel (dy,
-                    // depth N) sums over samples: input (1, C, N, Hp, Wp), kernel (C, 1, N, Ho, Wo),
-                    // groups C, dilation (1, stride), output (1, C, 1, r_h, r_w).
-                    let xt = em.op(
-                        "Transpose",
-                        &[&name(x)],
-                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-                    );
-                    let a0 = em.const_i64(&[0], &[1]);
-                    let x5 = em.op("Unsqueeze", &[&xt, &a0], vec![]);
-                    let dyt = em.op(
-                        "Transpose",
-                        &[dy],
-                        vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-                    );
-                    let a1 = em.const_i64(&[1], &[1]);
-                    let dy5 = em.op("Unsqueeze", &[&dyt, &a1], vec![]);
-                    let r = em.op(
-                        "Conv",
-                        &[&x5, &dy5],
-                        vec![
-                            AttributeProto::ints("strides", &[1, dilation[0], dilation[1]]),
-                            AttributeProto::ints(
-                                "pads",
-                                &[0, pads[0], pads[1], 0, pads[2], pads[3]],
-                            ),
-                            AttributeProto::ints("dilations", &[1, stride[0], stride[1]]),
-                            AttributeProto::int("group", c),
-                        ],
-                    );
-                    let s4 = em.const_i64(&[c, 1, r_h, r_w], &[4]);
-                    let r = em.op("Reshape", &[&r, &s4], vec![]);
-                    crop_kernel(em, &r, r_h, r_w, kh, kw)
-                } else {
-                    return Err(no_grad(
-                        node,
-                        "weight gradients exist for groups = 1 and depthwise convs only",
-                    )
-                    .into());
-                };
-                out[1] = Some(gw);
-            }
-        }
-        Op::BatchNorm { eps } => {
-            let [x, gamma, _beta, mean, var] = [0, 1, 2, 3, 4].map(|i| name(node.inputs[i]));
-            if need[3] || need[4] {
-                return Err(no_grad(
-                    node,
-                    "running statistics are frozen (inference-form batch norm)",
-                )
-                .into());
-            }
-            let c = g.shape(node.inputs[0])[1].unwrap_or(0);
-            let e = em.scalar(*eps as f64);
-            let ve = em.op("Add", &[&var, &e], vec![]);
-            let sd = em.op("Sqrt", &[&ve], vec![]);
-            let inv = em.op("Reciprocal", &[&sd], vec![]);
-            let s4 = em.const_i64(&[1, c, 1, 1], &[4]);
-            let axes = em.const_i64(&[0, 2, 3], &[3]);
-            if need[0] {
-                let sc = em.op("Mul", &[&gamma, &inv], vec![]);
-                let sc4 = em.op("Reshape", &[&sc, &s4], vec![]);
-                out[0] = Some(em.op("Mul", &[dy, &sc4], vec![]));
-            }
-            if need[1] {
-                let m4 = em.op("Reshape", &[&mean, &s4], vec![]);
-                let xc = em.op("Sub", &[&x, &m4], vec![]);
-                let p = em.op("Mul", &[dy, &xc], vec![]);
-                let t = em.op(
-                    "ReduceSum",
-                    &[&p, &axes],
-                    vec![AttributeProto::int("keepdims", 0)],
-                );
-                out[1] = Some(em.op("Mul", &[&t, &inv], vec![]));
-            }
-            if need[2] {
-                out[2] = Some(em.op(
-                    "ReduceSum",
-                    &[dy, &axes],
-                    vec![AttributeProto::int("keepdims", 0)],
-                ));
-            }
-        }
-        Op::Relu => {
-            let zero = em.scalar(0.0);
-            let m = em.op("Greater", &[&y, &zero], vec![]);
-            out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
-        }
-        Op::Relu6 => {
-            // The mask 0 < x < 6 read from y = clip(x, 0, 6), so that x feeds only the Clip
-            // and ONNX Runtime can fuse it into the producing Conv.
-            let zero = em.scalar(0.0);
-            let six = em.scalar(6.0);
-            let a = em.op("Greater", &[&y, &zero], vec![]);
-            let b = em.op("Less", &[&y, &six], vec![]);
-            let m = em.op("And", &[&a, &b], vec![]);
-            let mf = em.op(
-                "Cast",
-                &[&m],
-                vec![AttributeProto::int(
-                    "to",
-                    super::onnx::data_type::FLOAT as i64,
-                )],
-            );
-            out[0] = Some(em.op("Mul", &[dy, &mf], vec![]));
-        }
-        Op::Add => {
-            out[0] = Some(dy.to_string());
-            out[1] = Some(dy.to_string());
-        }
-        Op::MaxPool { .. } => {
-            let x = name(node.inputs[0]);
-            let idx = pool_indices_name(&y);
-            let flat = em.const_i64(&[-1], &[1]);
-            let zx = zeros_like(em, &x);
-            let zf = em.op("Reshape", &[&zx, &flat], vec![]);
-            let idf = em.op("Reshape", &[&idx, &flat], vec![]);
-            let dyf = em.op("Reshape", &[dy, &flat], vec![]);
-            let s = em.op(
-                "ScatterElements",
-                &[&zf, &idf, &dyf],
-                vec![
-                    AttributeProto::int("axis", 0),
-                    AttributeProto::string("reduction", "add"),
-                ],
-            );
-            let sh = em.op("Shape", &[&x], vec![]);
-            out[0] = Some(em.op("Reshape", &[&s, &sh], vec![]));
-        }
-        Op::GlobalAvgPool => {
-            let x = name(node.inputs[0]);
-            let xs = g.shape(node.inputs[0]);
-            let hw = (xs[2].unwrap_or(1) * xs[3].unwrap_or(1)) as f64;
-            let k = em.scalar(1.0 / hw);
-            let d = em.op("Mul", &[dy, &k], vec![]);
-            let ax = em.const_i64(&[2, 3], &[2]);
-            let d = em.op("Unsqueeze", &[&d, &ax], vec![]);
-            let sh = em.op("Shape", &[&x], vec![]);
-            out[0] = Some(em.op("Expand", &[&d, &sh], vec![]));
-        }
-        Op::Linear => {
-            let (x, w) = (name(node.inputs[0]), name(node.inputs[1]));
-            if need[0] {
-                out[0] = Some(em.op("MatMul", &[dy, &w], vec![]));
-            }
-            if need[1] {
-                out[1] = Some(em.op("Gemm", &[dy, &x], vec![AttributeProto::int("transA", 1)]));
-            }
-            if need[2] {
-                let ax = em.const_i64(&[0], &[1]);
-                out[2] = Some(em.op(
-                    "ReduceSum",
-                    &[dy, &ax],
-                    vec![AttributeProto::int("keepdims", 0)],
-                ));
-            }
-        }
-        Op::UpsampleBilinear { out_h, out_w } => {
-            let s = g.shape(node.inputs[0]);
-            let (h, w) = (s[2].unwrap_or(1) as usize, s[3].unwrap_or(1) as usize);
-            let (oh, ow) = (*out_h as usize, *out_w as usize);
-            // y = Ah x Aw^T, so dx = Ah^T dy Aw.
-            let ah = em.const_f32(&bilinear_matrix(h, oh), &[oh as i64, h as i64]);
-            let aw = em.const_f32(&bilinear_matrix(w, ow), &[ow as i64, w as i64]);
-            let _ = transpose2; // the forward pass uses the transposes
-            let t = em.op(
-                "Transpose",
-                &[dy],
-                vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
-            );
-            let t = em.op("MatMul", &[&t, &ah], vec![]); // (N, C, OW, H)
-            let t = em.op(
-                "Transpose",
-                &[&t],
-                vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
-            );
-            out[0] = Some(em.op("MatMul", &[&t, &aw], vec![]));
-        }
-        Op::Concat { axis } => {
-            let mut start = 0;
-            for (i, &t) in node.inputs.iter().enumerate() {
-                let len = g.shape(t)[*axis as usize].unwrap_or(0);
-                if need[i] {
-                    let st = em.const_i64(&[start], &[1]);
-                    let en = em.const_i64(&[start + len], &[1]);
-                    let ax = em.const_i64(&[*axis], &[1]);
-                    out[i] = Some(em.op("Slice", &[dy, &st, &en, &ax], vec![]));
-                }
-                start += len;
-            }
-        }
-        Op::Slice { axis, start, end } => {
-            let s = g.shape(node.inputs[0]);
-            let rank = s.len();
-            let len = s[*axis as usize].unwrap_or(0);
-            let mut pads = vec![0i64; 2 * rank];
-            pads[*axis as usize] = *start;
-            pads[rank + *axis as usize] = len - end;
-            let p = em.const_i64(&pads, &[2 * rank as i64]);
-            out[0] = Some(em.op("Pad", &[dy, &p], vec![]));
-        }
-        Op::Reshape { .. } => {
-            let sh = em.op("Shape", &[&name(node.inputs[0])], vec![]);
-            out[0] = Some(em.op("Reshape", &[dy, &sh], vec![]));
-        }
-        Op::Transpose { perm } => {
-            let mut inv = vec![0i64; perm.len()];
-            for (i, &p) in perm.iter().enumerate() {
-                inv[p as usize] = i as i64;
-            }
-            out[0] = Some(em.op("Transpose", &[dy], vec![AttributeProto::ints("perm", &inv)]));
-        }
-        Op::GatherNd => {
-            if need[1] {
-                return Err(no_grad(node, "indices are not differentiable").into());
-            }
-            let data = name(node.inputs[0]);
-            let full = em.batch_indices(&data, &name(node.inputs[1]));
-            let z = zeros_like(em, &data);
-            out[0] = Some(em.op(
-                "ScatterND",
-                &[&z, &full, dy],
-                vec![AttributeProto::string("reduction", "add")],
-            ));
-        }
-        Op::Huber { delta } => {
-            if need[1] {
-                return Err(no_grad(node, "targets are not differentiable").into());
-            }
-            // d/dpred mean(huber(pred - target)) = clip(pred - target, -delta, delta) / N.
-            let (p, t) = (name(node.inputs[0]), name(node.inputs[1]));
-            let d = em.op("Sub", &[&p, &t], vec![]);
-            let lo = em.scalar(-(*delta as f64));
-            let hi = em.scalar(*delta as f64);
-            let c = em.op("Clip", &[&d, &lo, &hi], vec![]);
-            let sz = em.op("Size", &[&d], vec![]);
-            let szf = em.op(
-                "Cast",
-                &[&sz],
-                vec![AttributeProto::int(
-                    "to",
-                    super::onnx::data_type::FLOAT as i64,
-                )],
-            );
-            let c = em.op("Div", &[&c, &szf], vec![]);
-            out[0] = Some(em.op("Mul", &[&c, dy], vec![]));
-        }
-        Op::Dot => {
-            let (x, r) = (name(node.inputs[0]), name(node.inputs[1]));
-            if need[0] {
-                out[0] = Some(em.op("Mul", &[&r, dy], vec![]));
-            }
-            if need[1] {
-                out[1] = Some(em.op("Mul", &[&x, dy], vec![]));
-            }
-        }
+        } => conv(&r, em, &mut out, stride, pads, dilation, groups)?,
+        Op::BatchNorm { eps } => batch_norm(&r, em, &mut out, eps)?,
+        Op::Relu => relu(&r, em, &mut out)?,
+        Op::Relu6 => relu6(&r, em, &mut out)?,
+        Op::Add => add(&r, em, &mut out)?,
+        Op::MaxPool { .. } => max_pool(&r, em, &mut out)?,
+        Op::GlobalAvgPool => global_avg_pool(&r, em, &mut out)?,
+        Op::Linear => linear(&r, em, &mut out)?,
+        Op::UpsampleBilinear { out_h, out_w } => upsample_bilinear(&r, em, &mut out, out_h, out_w)?,
+        Op::Concat { axis } => concat(&r, em, &mut out, axis)?,
+        Op::Slice { axis, start, end } => slice(&r, em, &mut out, axis, start, end)?,
+        Op::Reshape { .. } => reshape(&r, em, &mut out)?,
+        Op::Transpose { perm } => transpose(&r, em, &mut out, perm)?,
+        Op::GatherNd => gather_nd(&r, em, &mut out)?,
+        Op::Huber { delta } => huber(&r, em, &mut out, delta)?,
+        Op::Dot => dot(&r, em, &mut out)?,
         Op::Softmax | Op::Preprocess { .. } => {
             return Err(no_grad(node, "this op is for inference only").into());
         }
     }
     Ok(out)
+}
+
+/// What a gradient rule sees of its node: the graph, the node, the name of dL/dy, which
+/// inputs need a gradient, and the name that replaces a conv's weight (when the rule runs
+/// on a folded conv + batch norm).
+struct Rule<'a> {
+    g: &'a Graph,
+    node: &'a super::graph::Node,
+    dy: &'a str,
+    need: &'a [bool],
+    w_override: Option<&'a str>,
+}
+
+impl Rule<'_> {
+    /// The name of tensor `t` in the emitted graph.
+    fn name(&self, t: Tensor) -> String {
+        if let (Some(w), Op::Conv { .. }) = (self.w_override, &self.node.op) {
+            if self.node.inputs.get(1) == Some(&t) {
+                return w.to_string();
+            }
+        }
+        self.g.name(t).to_string()
+    }
+}
+
+/// The gradient rule of Conv: the bias gradient sums dy; dx is the transposed convolution of dy and dW the
+/// correlation of x with dy, emitted as a per-sample MatMul for 1x1 kernels and as blocked
+/// depthwise or dense convolutions otherwise.
+fn conv(
+    r: &Rule<'_>,
+    em: &mut Emitter,
+    out: &mut [Option<String>],
+    stride: &[i64; 2],
+    pads: &[i64; 4],
+    dilation: &[i64; 2],
+    groups: &i64,
+) -> Result<()> {
+    let (g, node, dy, need) = (r.g, r.node, r.dy, r.need);
+    let name = |t: Tensor| r.name(t);
+    let n_in = node.inputs.len();
+    let (x, w) = (node.inputs[0], node.inputs[1]);
+    let k = ConvGeometry::of(g, node)?;
+    let (c, h, wd, o, kh, kw, ho, wo) = (k.c, k.h, k.w, k.o, k.kh, k.kw, k.ho, k.wo);
+    if n_in == 3 && need[2] {
+        let axes = em.const_i64(&[0, 2, 3], &[3]);
+        out[2] = Some(em.op(
+            "ReduceSum",
+            &[dy, &axes],
+            vec![AttributeProto::int("keepdims", 0)],
+        ));
+    }
+    em.tag = if kh == 1 && kw == 1 {
+        "bw.pointwise."
+    } else if *groups > 1 {
+        "bw.depthwise."
+    } else {
+        "bw.dense."
+    };
+    if k.pointwise() {
+        // 1x1 conv = per-sample MatMul: y_n = W x_n over (C, H W).
+        let xr_shape = em.const_i64(&[0, c, h * wd], &[3]);
+        let dyr_shape = em.const_i64(&[0, o, h * wd], &[3]);
+        let dyr = em.op("Reshape", &[dy, &dyr_shape], vec![]);
+        let w2 = em.const_i64(&[o, c], &[2]);
+        if need[0] {
+            let wr = em.op("Reshape", &[&name(w), &w2], vec![]);
+            let wt = em.op(
+                "Transpose",
+                &[&wr],
+                vec![AttributeProto::ints("perm", &[1, 0])],
+            );
+            let dx = em.op("MatMul", &[&wt, &dyr], vec![]);
+            let sh = em.op("Shape", &[&name(x)], vec![]);
+            out[0] = Some(em.op("Reshape", &[&dx, &sh], vec![]));
+        }
+        if need[1] {
+            let xr = em.op("Reshape", &[&name(x), &xr_shape], vec![]);
+            let xt = em.op(
+                "Transpose",
+                &[&xr],
+                vec![AttributeProto::ints("perm", &[0, 2, 1])],
+            );
+            let m = em.op("MatMul", &[&dyr, &xt], vec![]); // (N, O, C)
+            let ax = em.const_i64(&[0], &[1]);
+            let r = em.op(
+                "ReduceSum",
+                &[&m, &ax],
+                vec![AttributeProto::int("keepdims", 0)],
+            );
+            let ws4 = em.const_i64(&[o, c, 1, 1], &[4]);
+            out[1] = Some(em.op("Reshape", &[&r, &ws4], vec![]));
+        }
+        return Ok(());
+    }
+    let depthwise = *groups == c && o == c && c > 1 && *dilation == [1, 1];
+    if depthwise {
+        if need[0] {
+            out[0] = Some(if *stride == [1, 1] {
+                // Adjoint of a stride-1 depthwise conv: the same conv of dy with the
+                // flipped kernel and mirrored padding.
+                let st = em.const_i64(&[kh - 1, kw - 1], &[2]);
+                let en = em.const_i64(&[-kh - 1, -kw - 1], &[2]);
+                let ax = em.const_i64(&[2, 3], &[2]);
+                let steps = em.const_i64(&[-1, -1], &[2]);
+                let wf = em.op("Slice", &[&name(w), &st, &en, &ax, &steps], vec![]);
+                em.op(
+                    "Conv",
+                    &[dy, &wf],
+                    vec![
+                        AttributeProto::ints(
+                            "pads",
+                            &[
+                                kh - 1 - pads[0],
+                                kw - 1 - pads[1],
+                                kh - 1 - pads[2],
+                                kw - 1 - pads[3],
+                            ],
+                        ),
+                        AttributeProto::int("group", c),
+                    ],
+                )
+            } else {
+                let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + kh;
+                let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + kw;
+                em.op(
+                    "ConvTranspose",
+                    &[dy, &name(w)],
+                    vec![
+                        AttributeProto::ints("strides", stride),
+                        AttributeProto::ints("pads", pads),
+                        AttributeProto::int("group", c),
+                        AttributeProto::ints("output_padding", &[h - full_h, wd - full_w]),
+                    ],
+                )
+            });
+        }
+        em.tag = "bw.depthwise.dW.";
+        if !need[1] {
+            return Ok(());
+        }
+    }
+    if need[0] && !depthwise {
+        em.tag = "bw.dense.dX.";
+        // Input gradient: ConvTranspose with the forward geometry.
+        let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
+        let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
+        let (oph, opw) = (h - full_h, wd - full_w);
+        if oph < 0
+            || opw < 0
+            || oph >= stride[0].max(dilation[0])
+            || opw >= stride[1].max(dilation[1])
+        {
+            return Err(no_grad(node, "the input size is not reachable by ConvTranspose").into());
+        }
+        out[0] = Some(em.op(
+            "ConvTranspose",
+            &[dy, &name(w)],
+            vec![
+                AttributeProto::ints("strides", stride),
+                AttributeProto::ints("pads", pads),
+                AttributeProto::ints("dilations", dilation),
+                AttributeProto::int("group", *groups),
+                AttributeProto::ints("output_padding", &[oph, opw]),
+            ],
+        ));
+    }
+    if need[1] {
+        // Weight gradient: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x] xpad[n, c, s y + d i, s x + d j]:
+        // a Conv of x (channels and batch swapped) with dy as the kernel, dilated by the stride.
+        let attrs = vec![
+            AttributeProto::ints("strides", dilation),
+            AttributeProto::ints("pads", pads),
+            AttributeProto::ints("dilations", stride),
+        ];
+        let r_h = (h + pads[0] + pads[2] - stride[0] * (ho - 1) - 1) / dilation[0] + 1;
+        let r_w = (wd + pads[1] + pads[3] - stride[1] * (wo - 1) - 1) / dilation[1] + 1;
+        let gw = if *groups == 1 {
+            let xt = em.op(
+                "Transpose",
+                &[&name(x)],
+                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+            );
+            let dyt = em.op(
+                "Transpose",
+                &[dy],
+                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+            );
+            let r = em.op("Conv", &[&xt, &dyt], attrs); // (C, O, r_h, r_w)
+            let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
+            em.op(
+                "Transpose",
+                &[&r],
+                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+            )
+        } else if *groups == c && o == c {
+            // Depthwise: a 3-D Conv with the batch as depth, so that the kernel (dy,
+            // depth N) sums over samples: input (1, C, N, Hp, Wp), kernel (C, 1, N, Ho, Wo),
+            // groups C, dilation (1, stride), output (1, C, 1, r_h, r_w).
+            let xt = em.op(
+                "Transpose",
+                &[&name(x)],
+                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+            );
+            let a0 = em.const_i64(&[0], &[1]);
+            let x5 = em.op("Unsqueeze", &[&xt, &a0], vec![]);
+            let dyt = em.op(
+                "Transpose",
+                &[dy],
+                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+            );
+            let a1 = em.const_i64(&[1], &[1]);
+            let dy5 = em.op("Unsqueeze", &[&dyt, &a1], vec![]);
+            let r = em.op(
+                "Conv",
+                &[&x5, &dy5],
+                vec![
+                    AttributeProto::ints("strides", &[1, dilation[0], dilation[1]]),
+                    AttributeProto::ints("pads", &[0, pads[0], pads[1], 0, pads[2], pads[3]]),
+                    AttributeProto::ints("dilations", &[1, stride[0], stride[1]]),
+                    AttributeProto::int("group", c),
+                ],
+            );
+            let s4 = em.const_i64(&[c, 1, r_h, r_w], &[4]);
+            let r = em.op("Reshape", &[&r, &s4], vec![]);
+            crop_kernel(em, &r, r_h, r_w, kh, kw)
+        } else {
+            return Err(no_grad(
+                node,
+                "weight gradients exist for groups = 1 and depthwise convs only",
+            )
+            .into());
+        };
+        out[1] = Some(gw);
+    }
+    Ok(())
+}
+
+/// The gradient rule of inference-form BatchNorm: dx = dy gamma / sigma, dgamma = sum dy (x - mean) / sigma,
+/// dbeta = sum dy; the running statistics are frozen.
+fn batch_norm(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>], eps: &f32) -> Result<()> {
+    let (g, node, dy, need) = (r.g, r.node, r.dy, r.need);
+    let name = |t: Tensor| r.name(t);
+    let [x, gamma, _beta, mean, var] = [0, 1, 2, 3, 4].map(|i| name(node.inputs[i]));
+    if need[3] || need[4] {
+        return Err(no_grad(
+            node,
+            "running statistics are frozen (inference-form batch norm)",
+        )
+        .into());
+    }
+    let c = g.shape(node.inputs[0])[1].unwrap_or(0);
+    let e = em.scalar(*eps as f64);
+    let ve = em.op("Add", &[&var, &e], vec![]);
+    let sd = em.op("Sqrt", &[&ve], vec![]);
+    let inv = em.op("Reciprocal", &[&sd], vec![]);
+    let s4 = em.const_i64(&[1, c, 1, 1], &[4]);
+    let axes = em.const_i64(&[0, 2, 3], &[3]);
+    if need[0] {
+        let sc = em.op("Mul", &[&gamma, &inv], vec![]);
+        let sc4 = em.op("Reshape", &[&sc, &s4], vec![]);
+        out[0] = Some(em.op("Mul", &[dy, &sc4], vec![]));
+    }
+    if need[1] {
+        let m4 = em.op("Reshape", &[&mean, &s4], vec![]);
+        let xc = em.op("Sub", &[&x, &m4], vec![]);
+        let p = em.op("Mul", &[dy, &xc], vec![]);
+        let t = em.op(
+            "ReduceSum",
+            &[&p, &axes],
+            vec![AttributeProto::int("keepdims", 0)],
+        );
+        out[1] = Some(em.op("Mul", &[&t, &inv], vec![]));
+    }
+    if need[2] {
+        out[2] = Some(em.op(
+            "ReduceSum",
+            &[dy, &axes],
+            vec![AttributeProto::int("keepdims", 0)],
+        ));
+    }
+    Ok(())
+}
+
+/// The gradient rule of Relu: dx = dy where y > 0.
+fn relu(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (node, dy) = (r.node, r.dy);
+    let y = r.name(node.output);
+    let zero = em.scalar(0.0);
+    let m = em.op("Greater", &[&y, &zero], vec![]);
+    out[0] = Some(em.op("Where", &[&m, dy, &zero], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of Relu6: dx = dy where 0 < y < 6.
+fn relu6(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (node, dy) = (r.node, r.dy);
+    let y = r.name(node.output);
+    // The mask 0 < x < 6 read from y = clip(x, 0, 6), so that x feeds only the Clip
+    // and ONNX Runtime can fuse it into the producing Conv.
+    let zero = em.scalar(0.0);
+    let six = em.scalar(6.0);
+    let a = em.op("Greater", &[&y, &zero], vec![]);
+    let b = em.op("Less", &[&y, &six], vec![]);
+    let m = em.op("And", &[&a, &b], vec![]);
+    let mf = em.op(
+        "Cast",
+        &[&m],
+        vec![AttributeProto::int(
+            "to",
+            super::onnx::data_type::FLOAT as i64,
+        )],
+    );
+    out[0] = Some(em.op("Mul", &[dy, &mf], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of Add: both inputs receive dy.
+fn add(r: &Rule<'_>, _em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let dy = r.dy;
+    out[0] = Some(dy.to_string());
+    out[1] = Some(dy.to_string());
+    Ok(())
+}
+
+/// The gradient rule of MaxPool: dy scattered back to each window's argmax.
+fn max_pool(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (node, dy) = (r.node, r.dy);
+    let name = |t: Tensor| r.name(t);
+    let y = r.name(node.output);
+    let x = name(node.inputs[0]);
+    let idx = pool_indices_name(&y);
+    let flat = em.const_i64(&[-1], &[1]);
+    let zx = zeros_like(em, &x);
+    let zf = em.op("Reshape", &[&zx, &flat], vec![]);
+    let idf = em.op("Reshape", &[&idx, &flat], vec![]);
+    let dyf = em.op("Reshape", &[dy, &flat], vec![]);
+    let s = em.op(
+        "ScatterElements",
+        &[&zf, &idf, &dyf],
+        vec![
+            AttributeProto::int("axis", 0),
+            AttributeProto::string("reduction", "add"),
+        ],
+    );
+    let sh = em.op("Shape", &[&x], vec![]);
+    out[0] = Some(em.op("Reshape", &[&s, &sh], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of GlobalAvgPool: dy / (H W), broadcast over each channel's plane.
+fn global_avg_pool(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (g, node, dy) = (r.g, r.node, r.dy);
+    let name = |t: Tensor| r.name(t);
+    let x = name(node.inputs[0]);
+    let xs = g.shape(node.inputs[0]);
+    let hw = (xs[2].unwrap_or(1) * xs[3].unwrap_or(1)) as f64;
+    let k = em.scalar(1.0 / hw);
+    let d = em.op("Mul", &[dy, &k], vec![]);
+    let ax = em.const_i64(&[2, 3], &[2]);
+    let d = em.op("Unsqueeze", &[&d, &ax], vec![]);
+    let sh = em.op("Shape", &[&x], vec![]);
+    out[0] = Some(em.op("Expand", &[&d, &sh], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of Linear (y = x W^T + b): dx = dy W, dW = dy^T x, db = sum dy.
+fn linear(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (node, dy, need) = (r.node, r.dy, r.need);
+    let name = |t: Tensor| r.name(t);
+    let (x, w) = (name(node.inputs[0]), name(node.inputs[1]));
+    if need[0] {
+        out[0] = Some(em.op("MatMul", &[dy, &w], vec![]));
+    }
+    if need[1] {
+        out[1] = Some(em.op("Gemm", &[dy, &x], vec![AttributeProto::int("transA", 1)]));
+    }
+    if need[2] {
+        let ax = em.const_i64(&[0], &[1]);
+        out[2] = Some(em.op(
+            "ReduceSum",
+            &[dy, &ax],
+            vec![AttributeProto::int("keepdims", 0)],
+        ));
+    }
+    Ok(())
+}
+
+/// The gradient rule of UpsampleBilinear (y = A_h x A_w^T): dx = A_h^T dy A_w.
+fn upsample_bilinear(
+    r: &Rule<'_>,
+    em: &mut Emitter,
+    out: &mut [Option<String>],
+    out_h: &i64,
+    out_w: &i64,
+) -> Result<()> {
+    let (g, node, dy) = (r.g, r.node, r.dy);
+    let s = g.shape(node.inputs[0]);
+    let (h, w) = (s[2].unwrap_or(1) as usize, s[3].unwrap_or(1) as usize);
+    let (oh, ow) = (*out_h as usize, *out_w as usize);
+    // y = Ah x Aw^T, so dx = Ah^T dy Aw.
+    let ah = em.const_f32(&bilinear_matrix(h, oh), &[oh as i64, h as i64]);
+    let aw = em.const_f32(&bilinear_matrix(w, ow), &[ow as i64, w as i64]);
+    let _ = transpose2; // the forward pass uses the transposes
+    let t = em.op(
+        "Transpose",
+        &[dy],
+        vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
+    );
+    let t = em.op("MatMul", &[&t, &ah], vec![]); // (N, C, OW, H)
+    let t = em.op(
+        "Transpose",
+        &[&t],
+        vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
+    );
+    out[0] = Some(em.op("MatMul", &[&t, &aw], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of Concat: each input receives its slice of dy.
+fn concat(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>], axis: &i64) -> Result<()> {
+    let (g, node, dy, need) = (r.g, r.node, r.dy, r.need);
+    let mut start = 0;
+    for (i, &t) in node.inputs.iter().enumerate() {
+        let len = g.shape(t)[*axis as usize].unwrap_or(0);
+        if need[i] {
+            let st = em.const_i64(&[start], &[1]);
+            let en = em.const_i64(&[start + len], &[1]);
+            let ax = em.const_i64(&[*axis], &[1]);
+            out[i] = Some(em.op("Slice", &[dy, &st, &en, &ax], vec![]));
+        }
+        start += len;
+    }
+    Ok(())
+}
+
+/// The gradient rule of Slice: dy padded back to the input's shape.
+fn slice(
+    r: &Rule<'_>,
+    em: &mut Emitter,
+    out: &mut [Option<String>],
+    axis: &i64,
+    start: &i64,
+    end: &i64,
+) -> Result<()> {
+    let (g, node, dy) = (r.g, r.node, r.dy);
+    let s = g.shape(node.inputs[0]);
+    let rank = s.len();
+    let len = s[*axis as usize].unwrap_or(0);
+    let mut pads = vec![0i64; 2 * rank];
+    pads[*axis as usize] = *start;
+    pads[rank + *axis as usize] = len - end;
+    let p = em.const_i64(&pads, &[2 * rank as i64]);
+    out[0] = Some(em.op("Pad", &[dy, &p], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of Reshape: dy reshaped to the input's shape.
+fn reshape(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (node, dy) = (r.node, r.dy);
+    let name = |t: Tensor| r.name(t);
+    let sh = em.op("Shape", &[&name(node.inputs[0])], vec![]);
+    out[0] = Some(em.op("Reshape", &[dy, &sh], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of Transpose: dy under the inverse permutation.
+fn transpose(
+    r: &Rule<'_>,
+    em: &mut Emitter,
+    out: &mut [Option<String>],
+    perm: &[i64],
+) -> Result<()> {
+    let dy = r.dy;
+    let mut inv = vec![0i64; perm.len()];
+    for (i, &p) in perm.iter().enumerate() {
+        inv[p as usize] = i as i64;
+    }
+    out[0] = Some(em.op("Transpose", &[dy], vec![AttributeProto::ints("perm", &inv)]));
+    Ok(())
+}
+
+/// The gradient rule of GatherNd: dy added back at the gathered positions.
+fn gather_nd(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (node, dy, need) = (r.node, r.dy, r.need);
+    let name = |t: Tensor| r.name(t);
+    if need[1] {
+        return Err(no_grad(node, "indices are not differentiable").into());
+    }
+    let data = name(node.inputs[0]);
+    let full = em.batch_indices(&data, &name(node.inputs[1]));
+    let z = zeros_like(em, &data);
+    out[0] = Some(em.op(
+        "ScatterND",
+        &[&z, &full, dy],
+        vec![AttributeProto::string("reduction", "add")],
+    ));
+    Ok(())
+}
+
+/// The gradient rule of the mean Huber loss: d/dpred = clip(pred - target, -delta, delta) / N.
+fn huber(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>], delta: &f32) -> Result<()> {
+    let (node, dy, need) = (r.node, r.dy, r.need);
+    let name = |t: Tensor| r.name(t);
+    if need[1] {
+        return Err(no_grad(node, "targets are not differentiable").into());
+    }
+    // d/dpred mean(huber(pred - target)) = clip(pred - target, -delta, delta) / N.
+    let (p, t) = (name(node.inputs[0]), name(node.inputs[1]));
+    let d = em.op("Sub", &[&p, &t], vec![]);
+    let lo = em.scalar(-(*delta as f64));
+    let hi = em.scalar(*delta as f64);
+    let c = em.op("Clip", &[&d, &lo, &hi], vec![]);
+    let sz = em.op("Size", &[&d], vec![]);
+    let szf = em.op(
+        "Cast",
+        &[&sz],
+        vec![AttributeProto::int(
+            "to",
+            super::onnx::data_type::FLOAT as i64,
+        )],
+    );
+    let c = em.op("Div", &[&c, &szf], vec![]);
+    out[0] = Some(em.op("Mul", &[&c, dy], vec![]));
+    Ok(())
+}
+
+/// The gradient rule of the element-wise product: dx = r dy, dr = x dy.
+fn dot(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
+    let (node, dy, need) = (r.node, r.dy, r.need);
+    let name = |t: Tensor| r.name(t);
+    let (x, r) = (name(node.inputs[0]), name(node.inputs[1]));
+    if need[0] {
+        out[0] = Some(em.op("Mul", &[&r, dy], vec![]));
+    }
+    if need[1] {
+        out[1] = Some(em.op("Mul", &[&x, dy], vec![]));
+    }
+    Ok(())
 }
 
 /// Crops a (A, B, r_h, r_w) weight-gradient tensor to the kernel size (kh, kw).
