@@ -57,18 +57,6 @@ pub struct ControlConfig {
     pub gravity_compensation: bool,
     /// The inverse-kinematics solver.
     pub ik: IkConfig,
-    /// The gripper as a robot's grasp command runs it: an opening starts from where the
-    /// fingers are (not from the last command), and a closing ends its ramp as soon as the
-    /// fingers stall on something, leaving the servo squeezing at its force limit. Off,
-    /// the command ramps over the whole range at `gripper_speed` (the demonstrator's
-    /// pace: its fingers rest on the block while the command runs on).
-    #[serde(default)]
-    pub grip_on_contact: bool,
-    /// A via point ([`Panda::move_via`]: the approach above a block, the lift, the carry's
-    /// end above the goal, the retreat) is passed once the `tcp` is this close (m), moving
-    /// or not; none: it settles like any other target.
-    #[serde(default)]
-    pub via_tolerance: Option<f64>,
 }
 
 impl Default for ControlConfig {
@@ -87,8 +75,6 @@ impl Default for ControlConfig {
             tracking_iterations: 1,
             gravity_compensation: true,
             ik: IkConfig::default(),
-            grip_on_contact: false,
-            via_tolerance: None,
         }
     }
 }
@@ -97,13 +83,8 @@ impl ControlConfig {
     /// The agent's primitive: the demonstrator's pace ([`ControlConfig::default`]) doubled
     /// for every motion of the arm, inside the Panda's limits (2 rad/s per joint against
     /// its 2.175 rad/s, 0.5 m/s of the hand against 1.7 m/s, 2.5 rad/s of rotation, its
-    /// limit), a gripper that stops closing when the fingers stall on the block and opens
-    /// from where they are (`grip_on_contact`), and via points passed within 1 cm
-    /// (`via_tolerance`); tolerances, the gripper's speed and the physics stay as they are,
-    /// so a primitive ends where the default one does, sooner. Faster is not physical in
-    /// this model: the wrist's servos (12 N m) against its joint damping (10 N m s/rad)
-    /// turn it at 1.2 rad/s at most, and every primitive turns the hand by about 1.6 rad
-    /// from home to the grasp's yaw and back. Demonstrations keep the default pace: it is the
+    /// limit); tolerances, gripper and the physics stay as they are, so a primitive ends
+    /// where the default one does, sooner. Demonstrations keep the default pace: it is the
     /// resting frames before and after each primitive that the agent and the labeling
     /// function see, not the motion.
     pub fn agent() -> Self {
@@ -112,8 +93,6 @@ impl ControlConfig {
             max_linear_speed: 2.0 * d.max_linear_speed,
             max_angular_speed: 2.5,
             max_joint_speed: 2.0 * d.max_joint_speed,
-            grip_on_contact: true,
-            via_tolerance: Some(0.01),
             ..d
         }
     }
@@ -139,13 +118,6 @@ impl ControlConfig {
                     need: "a finite number > 0",
                 });
             }
-        }
-        if let Some(v) = self.via_tolerance.filter(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(Error::BadConfig {
-                field: "via_tolerance",
-                value: v,
-                need: "a finite number > 0 (m), or none",
-            });
         }
         if self.control_period < scene::TIMESTEP {
             return Err(Error::BadConfig {
@@ -210,14 +182,6 @@ pub struct Panda {
     /// Motions (`move_to`, `move_joints`) started since the last [`Panda::plan_pause`].
     motions: usize,
 }
-
-/// How far the closing command may run ahead of the measured finger opening before
-/// [`ControlConfig::grip_on_contact`] counts the fingers as stalled on something (m): more
-/// than the servo's lag behind the ramp of a free closing.
-const STALL_GAP: f64 = 0.005;
-
-/// Orientation error a via point accepts with [`ControlConfig::via_tolerance`] (rad).
-const VIA_ORIENTATION_TOLERANCE: f64 = 0.05;
 
 /// Slowest and fastest motion-speed factors [`Panda::set_speed_factor`] accepts. At 2 the
 /// fastest joint move peaks at 2 rad/s, below the Panda's 2.175 rad/s joint limit, and a
@@ -447,30 +411,6 @@ impl Panda {
         target: &Isometry3<f64>,
         obs: &mut impl Observer,
     ) -> crate::Result<MoveReport> {
-        self.move_cartesian(data, target, false, obs)
-    }
-
-    /// [`Panda::move_to`] a via point: a pose the arm passes on its way (above a block,
-    /// after a lift), not one it works at. With [`ControlConfig::via_tolerance`] set, the
-    /// move ends as soon as the measured `tcp` is that close, moving or not, and the next
-    /// move starts from there, as a robot blends through via points; without it, this is
-    /// [`Panda::move_to`].
-    pub fn move_via(
-        &mut self,
-        data: &mut Data,
-        target: &Isometry3<f64>,
-        obs: &mut impl Observer,
-    ) -> crate::Result<MoveReport> {
-        self.move_cartesian(data, target, true, obs)
-    }
-
-    fn move_cartesian(
-        &mut self,
-        data: &mut Data,
-        target: &Isometry3<f64>,
-        via: bool,
-        obs: &mut impl Observer,
-    ) -> crate::Result<MoveReport> {
         let t = target.translation.vector;
         let r = target.rotation.coords;
         if !(t.iter().chain(r.iter()).all(|v| v.is_finite())) {
@@ -500,8 +440,7 @@ impl Panda {
         }
         self.q_des = self.kin.solve(target, &self.q_des, &ik)?;
         let t_path = data.time();
-        let via = if via { self.cfg.via_tolerance } else { None };
-        let (position_error, orientation_error) = self.settle_pose(data, target, via, obs)?;
+        let (position_error, orientation_error) = self.settle_pose(data, target, obs)?;
         tracing::trace!(
             motion = "cartesian",
             dist,
@@ -523,7 +462,6 @@ impl Panda {
         &mut self,
         data: &mut Data,
         target: &Isometry3<f64>,
-        via: Option<f64>,
         obs: &mut impl Observer,
     ) -> crate::Result<(f64, f64)> {
         let start = data.time();
@@ -534,12 +472,7 @@ impl Panda {
         loop {
             let (ep, er) = pose_distance(&self.tcp_pose(data), target);
             let still = self.arm_speed(data) < 0.05;
-            let passed = via.is_some_and(|tol| ep < tol && er < VIA_ORIENTATION_TOLERANCE);
-            if passed
-                || (ep < self.cfg.position_tolerance
-                    && er < self.cfg.orientation_tolerance
-                    && still)
-            {
+            if ep < self.cfg.position_tolerance && er < self.cfg.orientation_tolerance && still {
                 return Ok((ep, er));
             }
             if ep < best - 1e-4 {
@@ -647,22 +580,10 @@ impl Panda {
         }
         let step = self.cfg.gripper_speed * self.period(data);
         let t0 = data.time();
-        let closing = width < self.gripper_cmd;
-        if self.cfg.grip_on_contact && !closing {
-            // Open from where the fingers are, not from a command they never followed.
-            let measured = self.gripper_width(data).clamp(min, max);
-            self.gripper_cmd = self.gripper_cmd.max(measured.min(width));
-        }
         while (self.gripper_cmd - width).abs() > 1e-12 {
             let d = (width - self.gripper_cmd).clamp(-step, step);
             self.gripper_cmd += d;
             self.tick(data, obs)?;
-            if self.cfg.grip_on_contact && closing && self.fingers_stalled(data) {
-                // The pads are on something: squeeze at the servo's force limit at once
-                // (where the whole ramp ends too), instead of running the command on.
-                self.gripper_cmd = width;
-                break;
-            }
         }
         let t_path = data.time();
         let deadline = t_path + self.cfg.gripper_timeout;
@@ -685,14 +606,6 @@ impl Panda {
             "move"
         );
         Ok(())
-    }
-
-    /// The fingers have stopped short of the command: the command runs
-    /// [`STALL_GAP`] or more ahead of the measured opening and they barely move.
-    fn fingers_stalled(&self, data: &Data) -> bool {
-        let qvel = data.qvel();
-        let speed = qvel[self.finger_dof_adr[0]].abs() + qvel[self.finger_dof_adr[1]].abs();
-        self.gripper_width(data) - self.gripper_cmd > STALL_GAP && speed < 5e-3
     }
 
     /// Opens the fingers fully.

@@ -110,10 +110,10 @@ impl Panda {
         self.kinematics().solve(&top_down(above, yaw), &seed, &ik)?;
         self.kinematics().solve(&top_down(grasp, yaw), &seed, &ik)?;
         self.open_gripper(data, obs)?;
-        self.move_via(data, &top_down(above, yaw), obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
         self.descend(data, grasp, yaw, cfg, obs)?;
         let grasped = self.close_gripper(data, obs)?;
-        self.move_via(data, &top_down(above, yaw), obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
         let Grasp::Holding { block, .. } = grasped else {
             return Err(Error::NothingGrasped {
                 at: [grasp.x, grasp.y, grasp.z],
@@ -168,12 +168,12 @@ impl Panda {
             }
         };
         check(self, data, "the start of the carry")?;
-        self.move_via(data, &top_down(above, yaw), obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
         check(self, data, "the carry")?;
         self.descend(data, release, yaw, cfg, obs)?;
         check(self, data, "the descent")?;
         self.open_gripper(data, obs)?;
-        self.move_via(data, &top_down(above, yaw), obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
         Ok(())
     }
 }
