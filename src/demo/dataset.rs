@@ -343,7 +343,6 @@ pub fn record_take(
     variation: &Variation,
     dir: &Path,
 ) -> Result<DemoMeta> {
-    use rand::{Rng, SeedableRng};
     variation.validate()?;
     cfg.validate()?;
     if dir.exists() {
@@ -353,43 +352,9 @@ pub fn record_take(
         .into());
     }
     let tseed = take_seed(seed, take);
-    // Separate streams, so turning one variation on does not change another's draws.
-    let stream = |k: u64| {
-        rand_chacha::ChaCha8Rng::seed_from_u64(tseed ^ k.wrapping_mul(0xA076_1D64_78BD_642F))
-    };
-    let mut layout_rng = stream(1);
-    let mut rest_rng = stream(2);
-    let mut speed_rng = stream(3);
-    let mut pause_rng = stream(4);
-    let mut noise = PixelNoise {
-        sigma: variation.pixel_noise,
-        rng: stream(5),
-    };
-    let n = cell.task.num_blocks();
-    let take_offsets: Vec<[f64; 2]> = (0..n)
-        .map(|_| {
-            let j = variation.take_jitter;
-            if j > 0.0 {
-                [
-                    layout_rng.random_range(-j..=j),
-                    layout_rng.random_range(-j..=j),
-                ]
-            } else {
-                [0.0, 0.0]
-            }
-        })
-        .collect();
+    let mut draws = TakeDraws::new(tseed, variation);
+    let take_offsets = draws.layout(cell.task.num_blocks(), variation.take_jitter);
     cell.reset_layout(seed, cell.cfg.jitter, &take_offsets)?;
-    let (rest_lo, rest_hi) = variation
-        .rest_frames
-        .unwrap_or((cfg.rest_frames, cfg.rest_frames));
-    let mut draw_rest = || -> usize {
-        if rest_lo == rest_hi {
-            rest_lo
-        } else {
-            rest_rng.random_range(rest_lo..=rest_hi)
-        }
-    };
     let period = 1.0 / cfg.frame_rate;
     let mut rec = Recorder {
         period,
@@ -397,68 +362,223 @@ pub fn record_take(
         qpos: Vec::new(),
         time: Vec::new(),
     };
-    let mut rest_lengths = vec![draw_rest()];
-    cell.panda
-        .hold(&mut cell.data, rest_lengths[0] as f64 * period, &mut rec)?;
-    let mut subgoal_frames = Vec::new();
-    let mut results = Vec::new();
-    let mut speed_factors = Vec::new();
-    let mut hesitations = Vec::new();
-    for &block in order {
-        let (a, b) = variation.speed;
-        let factor = if a == b {
+    let performed = perform(cell, order, cfg, variation, &mut draws, &mut rec)?;
+    let success = cell.task.success(&cell.positions());
+
+    // Everything goes into `<dir>.part` first and is published as `dir` when complete.
+    let part = dir.with_extension("part");
+    if part.exists() {
+        std::fs::remove_dir_all(&part).map_err(io(format!("removing stale {}", part.display())))?;
+    }
+    let (poses, robot) = render_states(cell, &rec.qpos, &mut draws.noise, &part)?;
+    write_arrays(&part, &poses, &robot, &rec.time)?;
+    let meta = DemoMeta {
+        format: DEMO_FORMAT.into(),
+        version: DEMO_VERSION,
+        task: cell.task.id.clone(),
+        task_spec: cell.task.spec.clone(),
+        seed,
+        jitter: cell.cfg.jitter,
+        order: order.to_vec(),
+        order_names: order
+            .iter()
+            .map(|&i| cell.task.spec.blocks[i].name.clone())
+            .collect(),
+        frame_rate: cfg.frame_rate,
+        num_frames: rec.qpos.len(),
+        image_size: cell.cfg.size,
+        rest_frames: performed
+            .rest_lengths
+            .iter()
+            .copied()
+            .min()
+            .unwrap_or(cfg.rest_frames),
+        subgoal_frames: performed.subgoal_frames,
+        cameras: Cameras {
+            front: cell.front_camera(),
+            top: cell.top_camera(),
+        },
+        results: performed.results,
+        success,
+        take,
+        take_seed: tseed,
+        variation: variation.clone(),
+        rest_lengths: performed.rest_lengths,
+        take_offsets,
+        speed_factors: performed.speed_factors,
+        hesitations: performed.hesitations,
+    };
+    let text = serde_json::to_string_pretty(&meta)
+        .map_err(|e| Error::io("serialising meta.json", std::io::Error::other(e)))?;
+    std::fs::write(part.join("meta.json"), text)
+        .map_err(io(format!("writing {}", part.join("meta.json").display())))?;
+    // Fsynced before the rename: a complete demonstration survives a crash of the machine too.
+    crate::atomic::publish_dir(&part, dir)?;
+    Ok(meta)
+}
+
+/// The random draws of one take, each variation from its own stream, so turning one
+/// variation on does not change another's draws.
+struct TakeDraws {
+    layout: rand_chacha::ChaCha8Rng,
+    rest: rand_chacha::ChaCha8Rng,
+    speed: rand_chacha::ChaCha8Rng,
+    pause: rand_chacha::ChaCha8Rng,
+    noise: PixelNoise,
+}
+
+impl TakeDraws {
+    fn new(take_seed: u64, variation: &Variation) -> Self {
+        use rand::SeedableRng;
+        let stream = |k: u64| {
+            rand_chacha::ChaCha8Rng::seed_from_u64(
+                take_seed ^ k.wrapping_mul(0xA076_1D64_78BD_642F),
+            )
+        };
+        TakeDraws {
+            layout: stream(1),
+            rest: stream(2),
+            speed: stream(3),
+            pause: stream(4),
+            noise: PixelNoise {
+                sigma: variation.pixel_noise,
+                rng: stream(5),
+            },
+        }
+    }
+
+    /// Each block's offset from the set's layout, up to `jitter` metres in x and y.
+    fn layout(&mut self, blocks: usize, jitter: f64) -> Vec<[f64; 2]> {
+        use rand::Rng;
+        (0..blocks)
+            .map(|_| {
+                if jitter > 0.0 {
+                    [
+                        self.layout.random_range(-jitter..=jitter),
+                        self.layout.random_range(-jitter..=jitter),
+                    ]
+                } else {
+                    [0.0, 0.0]
+                }
+            })
+            .collect()
+    }
+
+    /// A rest's length in frames, from `lo..=hi`.
+    fn rest(&mut self, (lo, hi): (usize, usize)) -> usize {
+        use rand::Rng;
+        if lo == hi {
+            lo
+        } else {
+            self.rest.random_range(lo..=hi)
+        }
+    }
+
+    /// A primitive's speed factor, from `a..=b`.
+    fn speed(&mut self, (a, b): (f64, f64)) -> f64 {
+        use rand::Rng;
+        if a == b {
             a
         } else {
-            speed_rng.random_range(a..=b)
-        };
-        cell.panda.set_speed_factor(factor)?;
-        let hesitation = (variation.hesitation > 0.0
-            && pause_rng.random_bool(variation.hesitation))
-        .then(|| {
+            self.speed.random_range(a..=b)
+        }
+    }
+
+    /// Whether a primitive hesitates (probability `p`), before which of its motions and for
+    /// how many frames (a fraction of the shortest rest, `rest_lo`).
+    fn hesitation(&mut self, p: f64, rest_lo: usize) -> Option<Hesitation> {
+        use rand::Rng;
+        (p > 0.0 && self.pause.random_bool(p)).then(|| {
             let (f0, f1) = HESITATION_FRACTION;
-            let frames = (pause_rng.random_range(f0..=f1) * rest_lo as f64)
+            let frames = (self.pause.random_range(f0..=f1) * rest_lo as f64)
                 .round()
                 .max(1.0);
             Hesitation {
-                before_motion: pause_rng.random_range(1..PRIMITIVE_MOTIONS),
+                before_motion: self.pause.random_range(1..PRIMITIVE_MOTIONS),
                 frames: frames as usize,
             }
-        });
+        })
+    }
+}
+
+/// What a take did: its rests, sub-goal frames, primitive outcomes, speeds and hesitations.
+struct Performed {
+    rest_lengths: Vec<usize>,
+    subgoal_frames: Vec<usize>,
+    results: Vec<SubgoalResult>,
+    speed_factors: Vec<f64>,
+    hesitations: Vec<Option<Hesitation>>,
+}
+
+/// The expert performs `order` on the workcell: a first rest, then each sub-goal's
+/// primitive (at its drawn speed, with its hesitation) and a rest, stopping at the first
+/// primitive that fails. `rec` keeps the state of every frame.
+fn perform(
+    cell: &mut Workcell,
+    order: &[usize],
+    cfg: &RecordConfig,
+    variation: &Variation,
+    draws: &mut TakeDraws,
+    rec: &mut Recorder,
+) -> Result<Performed> {
+    let rests = variation
+        .rest_frames
+        .unwrap_or((cfg.rest_frames, cfg.rest_frames));
+    let period = rec.period;
+    let mut done = Performed {
+        rest_lengths: vec![draws.rest(rests)],
+        subgoal_frames: Vec::new(),
+        results: Vec::new(),
+        speed_factors: Vec::new(),
+        hesitations: Vec::new(),
+    };
+    cell.panda
+        .hold(&mut cell.data, done.rest_lengths[0] as f64 * period, rec)?;
+    for &block in order {
+        let factor = draws.speed(variation.speed);
+        cell.panda.set_speed_factor(factor)?;
+        let hesitation = draws.hesitation(variation.hesitation, rests.0);
         match hesitation {
             Some(h) => cell
                 .panda
                 .plan_pause(h.before_motion, h.frames as f64 * period),
             None => cell.panda.clear_pause(),
         }
-        speed_factors.push(factor);
-        hesitations.push(hesitation);
-        let rest = draw_rest();
-        let r = run_order(cell, &[block], rest as f64 * period, &mut rec)?;
+        done.speed_factors.push(factor);
+        done.hesitations.push(hesitation);
+        let rest = draws.rest(rests);
+        let r = run_order(cell, &[block], rest as f64 * period, rec)?;
         cell.panda.clear_pause();
         cell.panda.set_speed_factor(1.0)?;
         let ok = r.iter().all(|x| x.outcome == Outcome::Done);
-        results.extend(r);
+        done.results.extend(r);
         if !ok {
             break;
         }
         // The rest just recorded started `rest` frames before the end.
-        rest_lengths.push(rest);
-        subgoal_frames.push(rec.qpos.len().saturating_sub(rest));
+        done.rest_lengths.push(rest);
+        done.subgoal_frames
+            .push(rec.qpos.len().saturating_sub(rest));
     }
-    let positions = cell.positions();
-    let success = cell.task.success(&positions);
+    Ok(done)
+}
 
-    // Render every recorded state from a scratch copy (positions are recomputed exactly).
-    let part = dir.with_extension("part");
-    if part.exists() {
-        std::fs::remove_dir_all(&part).map_err(io(format!("removing stale {}", part.display())))?;
-    }
+/// Renders every recorded state from a scratch copy of the simulation (positions are
+/// recomputed exactly) into `part/front` and `part/top` (camera noise added); returns
+/// the blocks' poses (frames, blocks, 7) and the robot's joints (frames, 9).
+fn render_states(
+    cell: &mut Workcell,
+    states: &[Vec<f64>],
+    noise: &mut PixelNoise,
+    part: &Path,
+) -> Result<(Array3<f64>, Array2<f64>)> {
     for sub in ["front", "top"] {
         std::fs::create_dir_all(part.join(sub))
             .map_err(io(format!("creating {}", part.join(sub).display())))?;
     }
+    let n = cell.task.num_blocks();
     let mut scratch = Data::new(&cell.model)?;
-    let t = rec.qpos.len();
+    let t = states.len();
     let mut poses = Array3::<f64>::zeros((t, n, 7));
     let mut robot = Array2::<f64>::zeros((t, 9));
     let joint_adr: Vec<usize> = (1..=7)
@@ -473,7 +593,7 @@ pub fn record_take(
     let blocks: Vec<_> = (0..n)
         .map(|i| cell.model.body(&format!("block{i}")))
         .collect::<std::result::Result<_, _>>()?;
-    for (f, q) in rec.qpos.iter().enumerate() {
+    for (f, q) in states.iter().enumerate() {
         scratch.qpos_mut().copy_from_slice(q);
         scratch.forward()?;
         for (cam, sub) in [(cell.front, "front"), (cell.top, "top")] {
@@ -500,57 +620,21 @@ pub fn record_take(
             robot[(f, k)] = q[a];
         }
     }
+    Ok((poses, robot))
+}
+
+/// `poses.npy`, `robot.npy` and `time.npy` of a take.
+fn write_arrays(part: &Path, poses: &Array3<f64>, robot: &Array2<f64>, time: &[f64]) -> Result<()> {
     let npy_err = |p: PathBuf| {
         move |e: ndarray_npy::WriteNpyError| {
             Error::io(format!("writing {}", p.display()), std::io::Error::other(e))
         }
     };
-    write_npy(part.join("poses.npy"), &poses).map_err(npy_err(part.join("poses.npy")))?;
-    write_npy(part.join("robot.npy"), &robot).map_err(npy_err(part.join("robot.npy")))?;
-    write_npy(part.join("time.npy"), &Array1::from(rec.time.clone()))
+    write_npy(part.join("poses.npy"), poses).map_err(npy_err(part.join("poses.npy")))?;
+    write_npy(part.join("robot.npy"), robot).map_err(npy_err(part.join("robot.npy")))?;
+    write_npy(part.join("time.npy"), &Array1::from(time.to_vec()))
         .map_err(npy_err(part.join("time.npy")))?;
-    let meta = DemoMeta {
-        format: DEMO_FORMAT.into(),
-        version: DEMO_VERSION,
-        task: cell.task.id.clone(),
-        task_spec: cell.task.spec.clone(),
-        seed,
-        jitter: cell.cfg.jitter,
-        order: order.to_vec(),
-        order_names: order
-            .iter()
-            .map(|&i| cell.task.spec.blocks[i].name.clone())
-            .collect(),
-        frame_rate: cfg.frame_rate,
-        num_frames: t,
-        image_size: cell.cfg.size,
-        rest_frames: rest_lengths
-            .iter()
-            .copied()
-            .min()
-            .unwrap_or(cfg.rest_frames),
-        subgoal_frames,
-        cameras: Cameras {
-            front: cell.front_camera(),
-            top: cell.top_camera(),
-        },
-        results,
-        success,
-        take,
-        take_seed: tseed,
-        variation: variation.clone(),
-        rest_lengths,
-        take_offsets,
-        speed_factors,
-        hesitations,
-    };
-    let text = serde_json::to_string_pretty(&meta)
-        .map_err(|e| Error::io("serialising meta.json", std::io::Error::other(e)))?;
-    std::fs::write(part.join("meta.json"), text)
-        .map_err(io(format!("writing {}", part.join("meta.json").display())))?;
-    // Fsynced before the rename: a complete demonstration survives a crash of the machine too.
-    crate::atomic::publish_dir(&part, dir)?;
-    Ok(meta)
+    Ok(())
 }
 
 /// Format tag and version of `recording.json`.
