@@ -303,6 +303,114 @@ pub struct UpdateTiming {
     pub steps: usize,
 }
 
+/// The trunk's pretrained weights: `--weights`, else the backbone's bundled file; none
+/// only with `--random-weights`, asked for on purpose.
+fn trunk_weights(cfg: &DqrmConfig, backbone: BackboneKind) -> Result<Option<PathBuf>> {
+    match (&cfg.weights, cfg.random_weights) {
+        (Some(w), false) => Ok(Some(w.clone())),
+        (None, false) => Ok(Some(backbone.default_weights().ok_or_else(|| {
+            Error::Usage(format!(
+                "--backbone {} has no bundled pretrained weights: pass --weights FILE (an ImageNet checkpoint of it), or --random-weights to train from a random initialisation on purpose",
+                backbone.name()
+            ))
+        })?)),
+        (Some(_), true) => Err(Error::Usage(
+            "--weights and --random-weights exclude each other".into(),
+        )),
+        (None, true) => Ok(None),
+    }
+}
+
+/// The SHA-256 of the demonstration transitions as the agent labelled them: their states,
+/// actions, labels, rewards and frames.
+fn demonstrations_fingerprint(demos: &[(StateId, Transition)]) -> String {
+    let mut dh = Sha256::new();
+    for (u, t) in demos {
+        dh.update(format!(
+            "{} {:?} {} {:?} {}",
+            u.0, t.action, t.next_state.0, t.labels, t.reward
+        ));
+        dh.update(t.s.rgb.as_slice().unwrap_or_default());
+        dh.update(t.next.rgb.as_slice().unwrap_or_default());
+    }
+    format!("{:x}", dh.finalize())
+}
+
+/// The Q-networks' settings for RM state `u` (its own initialisation seed).
+fn state_qnet_config(
+    cfg: &DqrmConfig,
+    backbone: BackboneKind,
+    size: usize,
+    u: usize,
+) -> QNetConfig {
+    QNetConfig {
+        backbone,
+        height: size,
+        width: size,
+        batch: cfg.batch,
+        place: false,
+        hidden: cfg.hidden,
+        huber_delta: 1.0,
+        seed: derive_seed(cfg.seed, 10, u as u64),
+        pretrained: !cfg.random_weights,
+        zero_output: true,
+        head_stride: HEAD_STRIDE,
+        pick_conditioned: cfg.pick_conditioned,
+    }
+}
+
+/// The run folder: a new run never overwrites one, and `--resume` continues only a run of
+/// the same fingerprint, from its checkpoint (from episode 0 if it stopped before its
+/// first). Returns the checkpoint to restore.
+fn open_run_folder(
+    out: &Path,
+    resume: bool,
+    fingerprint: &Fingerprint,
+) -> Result<Option<Checkpoint>> {
+    let checkpoint = if resume && !Checkpoint::exists(out) && out.join("config.json").is_file() {
+        // Stopped before its first checkpoint: nothing to continue from but its settings,
+        // which must be this run's; it starts again from episode 0.
+        let cp = out.join("config.json");
+        let text = std::fs::read_to_string(&cp)
+            .map_err(|e| Error::io(format!("reading {}", cp.display()), e))?;
+        let old: Fingerprint = serde_json::from_str::<serde_json::Value>(&text)
+            .ok()
+            .and_then(|v| serde_json::from_value(v["fingerprint"].clone()).ok())
+            .ok_or_else(|| {
+                Error::Usage(format!(
+                    "{}: not the config.json of an rmi training run; --resume needs a run folder written by `rmi train`",
+                    cp.display()
+                ))
+            })?;
+        let diff = old.differences(fingerprint);
+        if !diff.is_empty() {
+            return Err(Error::Usage(format!(
+                "{}: this run folder is another run's and cannot be resumed by this one: {}; resume with the run's own settings or train into another --out",
+                out.display(),
+                diff.join("; ")
+            )));
+        }
+        tracing::warn!(
+            "{} has no checkpoint yet (the run stopped before its first): training from episode 0",
+            out.display()
+        );
+        None
+    } else if resume {
+        Some(Checkpoint::load(out, fingerprint)?)
+    } else {
+        if checkpoint_dir(out).exists() || out.join("eval.csv").exists() {
+            return Err(Error::Usage(format!(
+                "{} holds a training run already: pass --resume to continue it, or another --out",
+                out.display()
+            )));
+        }
+        None
+    };
+    std::fs::create_dir_all(out.join("frames"))
+        .map_err(|e| Error::io(format!("creating {}", out.join("frames").display()), e))?;
+    Ok(checkpoint)
+}
+
 fn sha256_file(p: &Path) -> Result<String> {
     let bytes = std::fs::read(p).map_err(|e| Error::io(format!("reading {}", p.display()), e))?;
     Ok(format!("{:x}", Sha256::digest(&bytes)))
@@ -340,21 +448,7 @@ impl Dqrm {
     pub fn new(cfg: DqrmConfig, out: &Path, resume: bool) -> Result<Self> {
         let task = Task::load(&cfg.task)?;
         let (schedule, backbone) = cfg.check()?;
-        let weights = match (&cfg.weights, cfg.random_weights) {
-            (Some(w), false) => Some(w.clone()),
-            (None, false) => Some(backbone.default_weights().ok_or_else(|| {
-                Error::Usage(format!(
-                    "--backbone {} has no bundled pretrained weights: pass --weights FILE (an ImageNet checkpoint of it), or --random-weights to train from a random initialisation on purpose",
-                    backbone.name()
-                ))
-            })?),
-            (Some(_), true) => {
-                return Err(Error::Usage(
-                    "--weights and --random-weights exclude each other".into(),
-                ))
-            }
-            (None, true) => None,
-        };
+        let weights = trunk_weights(&cfg, backbone)?;
         let weights_sha = weights.as_deref().map(sha256_file).transpose()?;
 
         // The environment: episodes end only on the RM's goal or the time limit.
@@ -377,22 +471,15 @@ impl Dqrm {
         } = AgentRm::load(&cfg.rm, &task, cfg.gamma, inner.workcell_mut())?;
         let mask = ActionMask::table_region(&inner.workcell().top_camera())?;
 
-        // Demonstration transitions, labelled by the agent's own labeling function.
+        // Demonstration transitions, labelled by the agent's own labeling function, into
+        // the buffers of their RM states.
         let demos = demo_transitions(&data, &task, &rm, &mut labeler)?;
-        let mut dh = Sha256::new();
-        for (u, t) in &demos {
-            dh.update(format!(
-                "{} {:?} {} {:?} {}",
-                u.0, t.action, t.next_state.0, t.labels, t.reward
-            ));
-            dh.update(t.s.rgb.as_slice().unwrap_or_default());
-            dh.update(t.next.rgb.as_slice().unwrap_or_default());
-        }
+        let demos_sha = demonstrations_fingerprint(&demos);
         let n = rm.num_states();
-        let mut buffers = vec![ReplayBuffer::new(cfg.buffer_capacity); n];
         let candidates: Vec<Vec<StateId>> = (0..n)
             .map(|u| goal_candidates(&rm, StateId(u)))
             .collect::<Result<_>>()?;
+        let mut buffers = vec![ReplayBuffer::new(cfg.buffer_capacity); n];
         for (u, t) in demos {
             if cfg.counterfactual {
                 for (v, c) in counterfactuals(&rm, u, &t)? {
@@ -431,85 +518,27 @@ impl Dqrm {
             pick_conditioned: cfg.pick_conditioned,
             pick_gain: crate::nn::qnet::PICK_GAIN,
             jitter: cfg.jitter,
-            demos: format!("{:x}", dh.finalize()),
+            demos: demos_sha,
         };
+        let checkpoint = open_run_folder(out, resume, &fingerprint)?;
 
-        // The run folder: a new run never overwrites one; --resume needs its checkpoint.
-        let checkpoint = if resume && !Checkpoint::exists(out) && out.join("config.json").is_file()
-        {
-            // Stopped before its first checkpoint: nothing to continue from but its settings,
-            // which must be this run's; it starts again from episode 0.
-            let cp = out.join("config.json");
-            let text = std::fs::read_to_string(&cp)
-                .map_err(|e| Error::io(format!("reading {}", cp.display()), e))?;
-            let old: Fingerprint = serde_json::from_str::<serde_json::Value>(&text)
-                .ok()
-                .and_then(|v| serde_json::from_value(v["fingerprint"].clone()).ok())
-                .ok_or_else(|| {
-                    Error::Usage(format!(
-                        "{}: not the config.json of an rmi training run; --resume needs a run folder written by `rmi train`",
-                        cp.display()
-                    ))
-                })?;
-            let diff = old.differences(&fingerprint);
-            if !diff.is_empty() {
-                return Err(Error::Usage(format!(
-                    "{}: this run folder is another run's and cannot be resumed by this one: {}; resume with the run's own settings or train into another --out",
-                    out.display(),
-                    diff.join("; ")
-                )));
-            }
-            tracing::warn!(
-                "{} has no checkpoint yet (the run stopped before its first): training from episode 0",
-                out.display()
-            );
-            None
-        } else if resume {
-            Some(Checkpoint::load(out, &fingerprint)?)
-        } else {
-            if checkpoint_dir(out).exists() || out.join("eval.csv").exists() {
-                return Err(Error::Usage(format!(
-                    "{} holds a training run already: pass --resume to continue it, or another --out",
-                    out.display()
-                )));
-            }
-            None
-        };
-        std::fs::create_dir_all(out.join("frames"))
-            .map_err(|e| Error::io(format!("creating {}", out.join("frames").display()), e))?;
-
-        // The networks.
+        // The networks: a pick and a place Q-network per non-goal state.
+        let mut qs = Vec::with_capacity(n);
         let opts = SessionOptions {
             threads: cfg.threads,
             ..SessionOptions::default()
         };
-        let mut qs = Vec::with_capacity(n);
         for (u, cands) in candidates.iter().enumerate() {
-            if rm.is_goal(StateId(u)) {
-                qs.push(None);
-                continue;
-            }
-            let qcfg = QNetConfig {
-                backbone,
-                height: size,
-                width: size,
-                batch: cfg.batch,
-                place: false,
-                hidden: cfg.hidden,
-                huber_delta: 1.0,
-                seed: derive_seed(cfg.seed, 10, u as u64),
-                pretrained: !cfg.random_weights,
-                zero_output: true,
-                head_stride: HEAD_STRIDE,
-                pick_conditioned: cfg.pick_conditioned,
-            };
-            qs.push(Some(StateQ::new(
-                &qcfg,
-                weights.as_deref(),
-                cands.len(),
-                cfg.lr,
-                &opts,
-            )?));
+            qs.push(match rm.is_goal(StateId(u)) {
+                true => None,
+                false => Some(StateQ::new(
+                    &state_qnet_config(&cfg, backbone, size, u),
+                    weights.as_deref(),
+                    cands.len(),
+                    cfg.lr,
+                    &opts,
+                )?),
+            });
         }
 
         let label_seconds = Rc::new(Cell::new(0.0));
@@ -525,6 +554,7 @@ impl Dqrm {
             max_steps(task.num_blocks()),
         )?;
 
+        // The logs, continued from the checkpoint's episode on a resume.
         let keep = checkpoint.as_ref().map(|c| c.meta.episodes_done);
         let train_log = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
         let eval_log = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
