@@ -38,8 +38,8 @@ use pyo3::IntoPyObjectExt;
 use crate::agent::rm_source::{AgentLabeler, AgentRm};
 use crate::agent::RmChoice;
 use crate::env::{
-    DType, Env, EnvConfig, Info, Observation, PickPlaceEnv, RewardMachineEnv, Space, TimeLimit,
-    Value, DEFAULT_GAMMA,
+    DType, Env, EnvConfig, Info, ObservationValue, PickPlaceEnv, RewardMachineEnv, Space,
+    TimeLimit, Value, DEFAULT_GAMMA,
 };
 use crate::task::Task;
 
@@ -246,7 +246,7 @@ fn info_to_py(py: Python<'_>, info: &Info) -> PyResult<PyObject> {
     json_to_py(py, &v)
 }
 
-fn obs_to_py(py: Python<'_>, obs: Observation) -> PyResult<PyObject> {
+fn obs_to_py(py: Python<'_>, obs: impl ObservationValue) -> PyResult<PyObject> {
     value_to_py(py, obs.into_value())
 }
 

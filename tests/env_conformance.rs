@@ -6,7 +6,7 @@ fn expert_action(env: &RegisteredEnv, block: usize) -> PickPlace {
     rmi::demo::action_for(env.inner.inner.workcell(), block).unwrap()
 }
 
-fn same_step(a: &Step, b: &Step) {
+fn same_step<O: PartialEq + std::fmt::Debug>(a: &Step<O>, b: &Step<O>) {
     assert_eq!(a.obs, b.obs, "observations differ");
     assert_eq!(a.reward.to_bits(), b.reward.to_bits());
     assert_eq!((a.terminated, a.truncated), (b.terminated, b.truncated));

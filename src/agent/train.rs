@@ -846,7 +846,7 @@ impl Dqrm {
             .env
             .reset(Some(derive_seed(seed, TRAIN_ENV_STREAM, e as u64)))?;
         row.env_s += t.elapsed().as_secs_f64();
-        let mut s = self.new_frame(obs.top_rgb)?;
+        let mut s = self.new_frame(obs.obs.top_rgb)?;
         let mut u = StateId(obs.rm_state);
         loop {
             let t = Instant::now();
@@ -855,7 +855,7 @@ impl Dqrm {
             let t = Instant::now();
             let step = self.env.step(&action)?;
             row.env_s += t.elapsed().as_secs_f64();
-            let next = self.new_frame(step.obs.top_rgb)?;
+            let next = self.new_frame(step.obs.obs.top_rgb)?;
             let u2 = StateId(step.obs.rm_state);
             row.steps += 1;
             row.total_reward += step.reward;
@@ -1172,7 +1172,7 @@ impl Dqrm {
         let (obs, _) = self
             .env
             .reset(Some(derive_seed(self.cfg.seed, EVAL_ENV_STREAM, j)))?;
-        let mut frame = obs.top_rgb;
+        let mut frame = obs.obs.top_rgb;
         let mut u = StateId(obs.rm_state);
         let mut row = EvalRow {
             episode: self.episodes_done,
@@ -1196,7 +1196,7 @@ impl Dqrm {
                 row.success = step.info.success;
                 break;
             }
-            frame = step.obs.top_rgb;
+            frame = step.obs.obs.top_rgb;
             u = StateId(step.obs.rm_state);
         }
         // What the greedy policy did, step by step (for reading a run, not for training).

@@ -39,8 +39,9 @@ use serde::Serialize;
 
 use crate::rm::PropositionId;
 
-/// What an agent sees: the top-down RGB and depth images its actions refer to, the front
-/// RGB image RM inference uses, and the RM state (0 without an RM wrapper).
+/// What the pick-and-place environment shows: the top-down RGB and depth images its
+/// actions refer to and the front RGB image RM inference uses. It knows nothing of reward
+/// machines; [`RewardMachineEnv`] extends it with the RM state ([`WithRmState`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
     /// Top-down camera, (H, W, 3), rows top-down.
@@ -49,8 +50,82 @@ pub struct Observation {
     pub top_depth: Array2<f32>,
     /// Front camera, (H, W, 3).
     pub front_rgb: Array3<u8>,
+}
+
+/// An observation extended by a wrapper with the reward machine's state `u` (the MDPRM's
+/// state is the pair). Dereferences to the inner observation, so `obs.top_rgb` reads through.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WithRmState<O = Observation> {
+    /// The inner environment's observation.
+    pub obs: O,
     /// The reward machine state `u`.
     pub rm_state: usize,
+}
+
+impl<O: ObservationValue> WithRmState<O> {
+    /// The observation as a [`Value`] with its `rm_state` entry, moving the arrays. (An
+    /// inherent method, so that the inner observation's, reached through `Deref`, never
+    /// answers for it and drops the RM state.)
+    pub fn into_value(self) -> Value {
+        ObservationValue::into_value(self)
+    }
+    /// A copy as a [`Value`], with its `rm_state` entry.
+    pub fn to_value(&self) -> Value {
+        ObservationValue::to_value(self)
+    }
+}
+
+impl<O> std::ops::Deref for WithRmState<O> {
+    type Target = O;
+    fn deref(&self) -> &O {
+        &self.obs
+    }
+}
+
+impl<O> std::ops::DerefMut for WithRmState<O> {
+    fn deref_mut(&mut self) -> &mut O {
+        &mut self.obs
+    }
+}
+
+/// An observation as a [`Value`] of its environment's observation space.
+pub trait ObservationValue {
+    /// Moves the observation's arrays into a [`Value`] (no copy).
+    fn into_value(self) -> Value;
+    /// A copy as a [`Value`].
+    fn to_value(&self) -> Value;
+}
+
+impl ObservationValue for Observation {
+    fn into_value(self) -> Value {
+        Observation::into_value(self)
+    }
+    fn to_value(&self) -> Value {
+        Observation::to_value(self)
+    }
+}
+
+impl<O: ObservationValue> ObservationValue for WithRmState<O> {
+    fn into_value(self) -> Value {
+        with_rm_state(self.obs.into_value(), self.rm_state)
+    }
+    fn to_value(&self) -> Value {
+        with_rm_state(self.obs.to_value(), self.rm_state)
+    }
+}
+
+/// `v` (a dict) with the entry `rm_state` added.
+fn with_rm_state(v: Value, u: usize) -> Value {
+    match v {
+        Value::Dict(mut d) => {
+            d.push(("rm_state".into(), Value::Int(u as i64)));
+            Value::Dict(d)
+        }
+        other => Value::Dict(vec![
+            ("obs".into(), other),
+            ("rm_state".into(), Value::Int(u as i64)),
+        ]),
+    }
 }
 
 impl Observation {
@@ -60,7 +135,6 @@ impl Observation {
             ("top_rgb".into(), Value::U8(self.top_rgb.into_dyn())),
             ("top_depth".into(), Value::F32(self.top_depth.into_dyn())),
             ("front_rgb".into(), Value::U8(self.front_rgb.into_dyn())),
-            ("rm_state".into(), Value::Int(self.rm_state as i64)),
         ])
     }
 
@@ -76,14 +150,13 @@ impl Observation {
                 "front_rgb".into(),
                 Value::U8(self.front_rgb.clone().into_dyn()),
             ),
-            ("rm_state".into(), Value::Int(self.rm_state as i64)),
         ])
     }
 }
 
-/// The observation space for images of `size` x `size`, depth up to `max_depth` metres (the
-/// camera's far clipping plane) and an RM with `num_rm_states` states.
-pub fn observation_space(size: usize, max_depth: f64, num_rm_states: usize) -> Space {
+/// The observation space for images of `size` x `size` and depth up to `max_depth` metres
+/// (the camera's far clipping plane).
+pub fn observation_space(size: usize, max_depth: f64) -> Space {
     let rgb = Space::Box {
         shape: vec![size, size, 3],
         low: 0.0,
@@ -102,12 +175,6 @@ pub fn observation_space(size: usize, max_depth: f64, num_rm_states: usize) -> S
             },
         ),
         ("front_rgb".into(), rgb),
-        (
-            "rm_state".into(),
-            Space::Discrete {
-                n: num_rm_states.max(1),
-            },
-        ),
     ])
 }
 
@@ -159,8 +226,8 @@ pub struct ResetOptions {
 
 /// The result of one `step`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Step {
-    pub obs: Observation,
+pub struct Step<O = Observation> {
+    pub obs: O,
     pub reward: f64,
     pub terminated: bool,
     pub truncated: bool,
@@ -171,18 +238,20 @@ pub struct Step {
 pub trait Env {
     /// The action type.
     type Action;
+    /// The observation type (a wrapper may extend its inner environment's).
+    type Obs;
     /// Starts an episode with `options`. `seed = None` continues the environment's RNG stream.
     fn reset_with(
         &mut self,
         seed: Option<u64>,
         options: &ResetOptions,
-    ) -> crate::Result<(Observation, Info)>;
+    ) -> crate::Result<(Self::Obs, Info)>;
     /// Starts an episode with the default options (gymnasium's `reset(seed=...)`).
-    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Observation, Info)> {
+    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Self::Obs, Info)> {
         self.reset_with(seed, &ResetOptions::default())
     }
     /// Executes one action.
-    fn step(&mut self, action: &Self::Action) -> crate::Result<Step>;
+    fn step(&mut self, action: &Self::Action) -> crate::Result<Step<Self::Obs>>;
     /// The space observations lie in.
     fn observation_space(&self) -> Space;
     /// The space actions lie in.

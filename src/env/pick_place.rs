@@ -198,7 +198,7 @@ impl Workcell {
     }
 
     /// Renders the observation (copies; nothing aliases the simulator).
-    pub fn observe(&mut self, rm_state: usize) -> crate::Result<Observation> {
+    pub fn observe(&mut self) -> crate::Result<Observation> {
         let s = self.cfg.size;
         let top = self.renderer.render(&mut self.data, self.top)?;
         let front = self.renderer.render(&mut self.data, self.front)?;
@@ -206,7 +206,6 @@ impl Workcell {
             top_rgb: Array3::from_shape_vec((s, s, 3), top.rgb).expect("renderer size"),
             top_depth: Array2::from_shape_vec((s, s), top.depth).expect("renderer size"),
             front_rgb: Array3::from_shape_vec((s, s, 3), front.rgb).expect("renderer size"),
-            rm_state,
         })
     }
 
@@ -421,6 +420,7 @@ impl PickPlaceEnv {
 
 impl Env for PickPlaceEnv {
     type Action = PickPlace;
+    type Obs = Observation;
 
     fn reset_with(
         &mut self,
@@ -435,7 +435,7 @@ impl Env for PickPlaceEnv {
         self.cell
             .reset_jittered(episode_seed, options.jitter.unwrap_or(self.cell.cfg.jitter))?;
         self.done = false;
-        let obs = self.cell.observe(0)?;
+        let obs = self.cell.observe()?;
         self.depth = obs.top_depth.clone();
         Ok((obs, self.cell.info(None, 0.0)))
     }
@@ -446,7 +446,7 @@ impl Env for PickPlaceEnv {
         }
         let depth = std::mem::take(&mut self.depth);
         let outcome = self.cell.pick_place(action, &depth, &mut NoObserver)?;
-        let obs = self.cell.observe(0)?;
+        let obs = self.cell.observe()?;
         self.depth = obs.top_depth.clone();
         let mut info = self.cell.info(Some(outcome), 0.0);
         let reward = if info.success { 1.0 } else { 0.0 };
@@ -465,7 +465,7 @@ impl Env for PickPlaceEnv {
     fn observation_space(&self) -> Space {
         // The far plane as f32 (depth values are f32 and at most it).
         let far = self.cell.model.clip_planes().1 as f32 as f64;
-        observation_space(self.cell.cfg.size, far, 1)
+        observation_space(self.cell.cfg.size, far)
     }
 
     fn action_space(&self) -> Space {

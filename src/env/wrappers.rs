@@ -1,5 +1,5 @@
 //! Environment wrappers: a time limit (truncation) and the reward machine wrapper (labeling function -> RM state and reward).
-use super::{Env, Info, Observation, ResetOptions, Space, Step, Value};
+use super::{Env, Info, Observation, ResetOptions, Space, Step, Value, WithRmState};
 use crate::rm::{PropositionId, RewardMachine, StateId};
 
 /// A labeling function `L: S -> 2^AP` over observations (the paper's eq. 5 for inferred
@@ -54,15 +54,16 @@ impl<E> TimeLimit<E> {
 
 impl<E: Env> Env for TimeLimit<E> {
     type Action = E::Action;
+    type Obs = E::Obs;
     fn reset_with(
         &mut self,
         seed: Option<u64>,
         options: &ResetOptions,
-    ) -> crate::Result<(Observation, Info)> {
+    ) -> crate::Result<(E::Obs, Info)> {
         self.elapsed = 0;
         self.inner.reset_with(seed, options)
     }
-    fn step(&mut self, action: &E::Action) -> crate::Result<Step> {
+    fn step(&mut self, action: &E::Action) -> crate::Result<Step<E::Obs>> {
         let mut s = self.inner.step(action)?;
         self.elapsed += 1;
         if self.elapsed >= self.max_steps && !s.terminated {
@@ -83,8 +84,8 @@ impl<E: Env> Env for TimeLimit<E> {
 
 /// Replaces the environment's reward with a reward machine's: after every step the
 /// labeling function gives `L(s')`, the RM moves to `u' = delta_u(u, L(s'))` and pays
-/// `delta_r(u, u')` (shaped when the machine has shaping on). The RM state is put in the
-/// observation. Only the RM ends an episode: reaching an RM goal state terminates it;
+/// `delta_r(u, u')` (shaped when the machine has shaping on). The observation is the inner
+/// one extended with the RM state ([`WithRmState`]). Only the RM ends an episode: reaching an RM goal state terminates it;
 /// the inner environment's own termination (a pose-based success) is not looked at, so
 /// an agent on an inferred RM is never ended by the simulator's poses (configure the inner
 /// environment with `end_on_success: false` so that it accepts steps after a success).
@@ -119,49 +120,63 @@ impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
     }
 }
 
-impl<E: Env, L: Labeler> Env for RewardMachineEnv<E, L> {
+impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
     type Action = E::Action;
+    type Obs = WithRmState<Observation>;
     fn reset_with(
         &mut self,
         seed: Option<u64>,
         options: &ResetOptions,
-    ) -> crate::Result<(Observation, Info)> {
-        let (mut obs, mut info) = self.inner.reset_with(seed, options)?;
+    ) -> crate::Result<(Self::Obs, Info)> {
+        let (obs, mut info) = self.inner.reset_with(seed, options)?;
         self.u = self.rm.initial();
         self.ended = false;
         info.labels = self.labeler.labels(&obs, &info)?;
-        obs.rm_state = self.u.0;
-        Ok((obs, info))
+        Ok((
+            WithRmState {
+                obs,
+                rm_state: self.u.0,
+            },
+            info,
+        ))
     }
-    fn step(&mut self, action: &E::Action) -> crate::Result<Step> {
+    fn step(&mut self, action: &E::Action) -> crate::Result<Step<Self::Obs>> {
         if self.ended {
             return Err(super::Error::NotReset.into());
         }
-        let mut s = self.inner.step(action)?;
+        let s = self.inner.step(action)?;
         let labels = self.labeler.labels(&s.obs, &s.info)?;
         let out = self.rm.step(self.u, &labels)?;
         self.u = out.next;
-        s.obs.rm_state = out.next.0;
-        s.info.labels = labels;
-        s.info.rm_reward = Some(out.reward);
-        s.reward = out.reward;
-        s.terminated = out.done;
+        let mut info = s.info;
+        info.labels = labels;
+        info.rm_reward = Some(out.reward);
         self.ended = out.done;
-        Ok(s)
+        Ok(Step {
+            obs: WithRmState {
+                obs: s.obs,
+                rm_state: out.next.0,
+            },
+            reward: out.reward,
+            terminated: out.done,
+            truncated: s.truncated,
+            info,
+        })
     }
+    /// The inner space with the entry `rm_state`, one of the machine's states.
     fn observation_space(&self) -> Space {
+        let u = (
+            "rm_state".to_string(),
+            Space::Discrete {
+                n: self.rm.num_states(),
+            },
+        );
         match self.inner.observation_space() {
             Space::Dict(mut v) => {
-                for (k, s) in v.iter_mut() {
-                    if k == "rm_state" {
-                        *s = Space::Discrete {
-                            n: self.rm.num_states(),
-                        };
-                    }
-                }
+                v.push(u);
                 Space::Dict(v)
             }
-            other => other,
+            other => Space::Dict(vec![("obs".into(), other), u]),
         }
     }
     fn action_space(&self) -> Space {
