@@ -45,11 +45,15 @@
 //!    sub-goals. The smallest distance `D` between the means of two such clusters is the
 //!    scale of a sub-goal change; clusters whose dwells come from disjoint sets of
 //!    demonstrations are merged, closest pair first (centroid linkage), while their means
-//!    are closer than `3/4 D`. Two different sub-goals shown by disjoint sets of
+//!    are closer than `D` itself: two clusters of different takes more alike than the
+//!    smallest change any take shows between two of its sub-goals are one sub-goal (it was
+//!    `3/4 D`, which split Stack-2 takes 2 cm apart: their clusters of one sub-goal lay
+//!    0.76-0.99 `D` apart, while different sub-goals of different takes lay 1.49 `D` apart
+//!    or more on the `--human` sets measured). Two different sub-goals shown by disjoint sets of
 //!    demonstrations differ by at least two sub-goals whenever the set holds every valid
 //!    order (the paper's set): two states one sub-goal apart are consecutive in some
 //!    demonstration, which links them. So a wrong merge needs a two-sub-goal difference
-//!    closer than 3/4 of the smallest one-sub-goal difference, while a take's layout
+//!    closer than the smallest one-sub-goal difference, while a take's layout
 //!    change (measured: about D / 2 for 1 cm with thumbnails) stays below it. A group
 //!    joins another only if their demonstrations are disjoint, so no demonstration ever
 //!    has two of its dwells in one state, and closest-first order lets each take's dwell
@@ -181,8 +185,9 @@ type Group = (
     std::collections::BTreeSet<usize>,
 );
 
-/// Step 4b merges clusters whose means are closer than this fraction of the sub-goal separation.
-pub const MERGE_FRACTION: f64 = 0.75;
+/// Step 4b merges clusters whose means are closer than this fraction of the sub-goal
+/// separation `D` (see the module documentation for why 1).
+pub const MERGE_FRACTION: f64 = 1.0;
 
 fn infinite() -> f64 {
     f64::INFINITY
@@ -289,7 +294,26 @@ pub fn merge_across_takes(
                     }
                 }
             }
-            let Some((_, a, b)) = best else { break };
+            let Some((_, a, b)) = best else {
+                // What stayed apart: the closest pair of groups that could have merged
+                // (no demonstration in both), as a fraction of D.
+                let mut closest = f64::INFINITY;
+                for a in 0..groups.len() {
+                    for b in a + 1..groups.len() {
+                        let (ga, gb) = (&groups[a], &groups[b]);
+                        if !ga.3.is_empty() && !gb.3.is_empty() && ga.3.is_disjoint(&gb.3) {
+                            closest = closest.min(between[a][b] / sep);
+                        }
+                    }
+                }
+                tracing::debug!(
+                    separation = sep,
+                    closest_unmerged_fraction = closest,
+                    merge_fraction = MERGE_FRACTION,
+                    "step 4b: no more groups to merge"
+                );
+                break;
+            };
             let gb = groups.remove(b);
             between.remove(b);
             for row in &mut between {
@@ -719,12 +743,12 @@ mod tests {
 
     #[test]
     fn every_take_starts_in_one_state_however_far_its_layout() {
-        // Two takes of a one-sub-goal task: the goals coincide, the starts lie 8 apart,
-        // beyond 4b's reach (3/4 of the sub-goal change, about 10).
+        // Two takes of a one-sub-goal task: the goals coincide, the starts lie 12 apart,
+        // beyond 4b's reach (the sub-goal change, about 10).
         let (x, mut c, f) = clusters(&[
             (0, 0.0, 0.0),
             (0, 10.0, 10.0),
-            (1, 8.0, 0.0),
+            (1, 12.0, 0.0),
             (1, 10.5, 10.0),
         ]);
         let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);

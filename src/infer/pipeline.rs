@@ -135,7 +135,7 @@ impl InferenceResult {
         ));
         if !p.merged_clusters.is_empty() {
             out.push_str(&format!(
-                "merged across takes (means closer than 3/4 of the sub-goal separation {:.6}): {:?}\n",
+                "merged across takes (means closer than the sub-goal separation {:.6}): {:?}\n",
                 p.subgoal_separation, p.merged_clusters
             ));
         }
