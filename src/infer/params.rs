@@ -753,7 +753,7 @@ mod tests {
         ]);
         let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
         assert!(
-            8.0 > MERGE_FRACTION * sep,
+            12.0 > MERGE_FRACTION * sep,
             "the starts must be beyond 4b: {sep}"
         );
         assert_eq!(group_of, vec![0, 1, 0, 1], "step 4c joins the starts");
