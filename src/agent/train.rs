@@ -359,6 +359,26 @@ fn state_qnet_config(
     }
 }
 
+/// The entry `key` of a run's `config.json` (`config` or `fingerprint`); a file that is not
+/// one is refused with its path, followed by `hint`.
+fn run_config_entry<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    key: &str,
+    hint: &str,
+) -> Result<T> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| serde_json::from_value(v[key].clone()).ok())
+        .ok_or_else(|| {
+            Error::Usage(format!(
+                "{}: not the config.json of an rmi training run{hint}",
+                path.display()
+            ))
+        })
+}
+
 /// The run folder: a new run never overwrites one, and `--resume` continues only a run of
 /// the same fingerprint, from its checkpoint (from episode 0 if it stopped before its
 /// first). Returns the checkpoint to restore.
@@ -370,18 +390,11 @@ fn open_run_folder(
     let checkpoint = if resume && !Checkpoint::exists(out) && out.join("config.json").is_file() {
         // Stopped before its first checkpoint: nothing to continue from but its settings,
         // which must be this run's; it starts again from episode 0.
-        let cp = out.join("config.json");
-        let text = std::fs::read_to_string(&cp)
-            .map_err(|e| Error::io(format!("reading {}", cp.display()), e))?;
-        let old: Fingerprint = serde_json::from_str::<serde_json::Value>(&text)
-            .ok()
-            .and_then(|v| serde_json::from_value(v["fingerprint"].clone()).ok())
-            .ok_or_else(|| {
-                Error::Usage(format!(
-                    "{}: not the config.json of an rmi training run; --resume needs a run folder written by `rmi train`",
-                    cp.display()
-                ))
-            })?;
+        let old: Fingerprint = run_config_entry(
+            &out.join("config.json"),
+            "fingerprint",
+            "; --resume needs a run folder written by `rmi train`",
+        )?;
         let diff = old.differences(fingerprint);
         if !diff.is_empty() {
             return Err(Error::Usage(format!(
@@ -648,18 +661,7 @@ impl Dqrm {
     /// Opens the run `rmi train` wrote in `dir` at its checkpoint, with the settings of its
     /// `config.json` (to look at what a run learned, or to continue it).
     pub fn open_run(dir: &Path) -> Result<Self> {
-        let path = dir.join("config.json");
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
-        let cfg: DqrmConfig = serde_json::from_str::<serde_json::Value>(&text)
-            .ok()
-            .and_then(|v| serde_json::from_value(v["config"].clone()).ok())
-            .ok_or_else(|| {
-                Error::Usage(format!(
-                    "{}: not the config.json of an rmi training run",
-                    path.display()
-                ))
-            })?;
+        let cfg: DqrmConfig = run_config_entry(&dir.join("config.json"), "config", "")?;
         Dqrm::new(cfg, dir, true)
     }
 

@@ -441,13 +441,7 @@ impl Panda {
         self.q_des = self.kin.solve(target, &self.q_des, &ik)?;
         let t_path = data.time();
         let (position_error, orientation_error) = self.settle_pose(data, target, obs)?;
-        tracing::trace!(
-            motion = "cartesian",
-            dist,
-            path_s = t_path - t0,
-            settle_s = data.time() - t_path,
-            "move"
-        );
+        trace_move("cartesian", dist, t0, t_path, data.time());
         Ok(MoveReport {
             duration: data.time() - t0,
             position_error,
@@ -524,13 +518,7 @@ impl Panda {
         loop {
             let err = (self.arm_q(data) - goal).amax();
             if err < self.cfg.joint_tolerance && self.arm_speed(data) < 0.05 {
-                tracing::trace!(
-                    motion = "joint",
-                    span,
-                    path_s = t_path - t0,
-                    settle_s = data.time() - t_path,
-                    "move"
-                );
+                trace_move("joint", span, t0, t_path, data.time());
                 return Ok(MoveReport {
                     duration: data.time() - t0,
                     position_error: 0.0,
@@ -598,13 +586,7 @@ impl Panda {
                 break;
             }
         }
-        tracing::trace!(
-            motion = "gripper",
-            width,
-            path_s = t_path - t0,
-            settle_s = data.time() - t_path,
-            "move"
-        );
+        trace_move("gripper", width, t0, t_path, data.time());
         Ok(())
     }
 
@@ -664,6 +646,19 @@ impl Panda {
 fn smoothstep(s: f64) -> f64 {
     let s = s.clamp(0.0, 1.0);
     s * s * (3.0 - 2.0 * s)
+}
+
+/// A trace event of one motion: its kind, its size (distance m, joint span rad, or
+/// gripper width m), and the simulated seconds of its commanded path and of settling after
+/// it (`RMI_LOG=rmi::robot=trace`).
+fn trace_move(motion: &str, size: f64, start: f64, path_end: f64, end: f64) {
+    tracing::trace!(
+        motion,
+        size,
+        path_s = path_end - start,
+        settle_s = end - path_end,
+        "move"
+    );
 }
 
 #[cfg(test)]
