@@ -316,16 +316,15 @@ impl PixelNoise {
         if self.sigma <= 0.0 {
             return;
         }
+        // rand_distr's ziggurat sampler: one standard normal per channel value, without the
+        // logarithm and the sine and cosine of Box-Muller (which took 45 % of a --human
+        // recording's time).
+        let sigma = self.sigma as f32;
         let buf: &mut [u8] = img.as_mut();
-        for pair in buf.chunks_mut(2) {
-            // Box-Muller: two independent standard normals per draw.
-            let u1: f64 = 1.0 - self.rng.random::<f64>();
-            let u2: f64 = self.rng.random::<f64>();
-            let r = (-2.0 * u1.ln()).sqrt() * self.sigma;
-            let a = std::f64::consts::TAU * u2;
-            for (v, z) in pair.iter_mut().zip([r * a.cos(), r * a.sin()]) {
-                *v = (*v as f64 + z).round().clamp(0.0, 255.0) as u8;
-            }
+        for v in buf.iter_mut() {
+            let z: f32 = self.rng.sample(rand_distr::StandardNormal);
+            // Rounds half up, as `round` does for the non-negative values left after the clamp.
+            *v = ((*v as f32 + sigma * z).clamp(0.0, 255.0) + 0.5) as u8;
         }
     }
 }
