@@ -1,7 +1,9 @@
 //! Outputs that appear whole or not at all: a folder written under a temporary name, flushed to disk, then renamed into place.
 use std::path::Path;
 
-use crate::{Error, Result};
+use crate::io_error::IoError;
+
+type Result<T> = std::result::Result<T, IoError>;
 
 /// Writes `bytes` to `path` through a temporary file beside it and a rename: readers see
 /// the old file or the new one, never a half-written one.
@@ -11,10 +13,11 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(format!("writing {}", tmp.display()), e))?;
+    std::fs::write(&tmp, bytes)
+        .map_err(|e| IoError::new(format!("writing {}", tmp.display()), e))?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        Error::io(
+        IoError::new(
             format!("renaming {} to {}", tmp.display(), path.display()),
             e,
         )
@@ -24,7 +27,7 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 /// Flushes every file under `dir` and the folders themselves to disk (`fsync`), so a rename
 /// that follows publishes complete contents even across a power loss.
 pub fn sync_tree(dir: &Path) -> Result<()> {
-    let io = |what: &str, p: &Path, e| Error::io(format!("{what} {}", p.display()), e);
+    let io = |what: &str, p: &Path, e| IoError::new(format!("{what} {}", p.display()), e);
     for entry in std::fs::read_dir(dir).map_err(|e| io("reading", dir, e))? {
         let p = entry.map_err(|e| io("reading", dir, e))?.path();
         if p.is_dir() {
@@ -42,7 +45,7 @@ pub fn sync_tree(dir: &Path) -> Result<()> {
 pub fn sync_dir(dir: &Path) -> Result<()> {
     std::fs::File::open(dir)
         .and_then(|f| f.sync_all())
-        .map_err(|e| Error::io(format!("flushing folder {}", dir.display()), e))
+        .map_err(|e| IoError::new(format!("flushing folder {}", dir.display()), e))
 }
 
 /// Publishes the complete folder `part` as `dest`: flushed, then renamed. An existing `dest`
@@ -57,13 +60,13 @@ pub fn publish_dir(part: &Path, dest: &Path) -> Result<()> {
     ));
     let rename = |a: &Path, b: &Path| {
         std::fs::rename(a, b)
-            .map_err(|e| Error::io(format!("renaming {} to {}", a.display(), b.display()), e))
+            .map_err(|e| IoError::new(format!("renaming {} to {}", a.display(), b.display()), e))
     };
     let replaced = dest.exists();
     if replaced {
         if old.exists() {
             std::fs::remove_dir_all(&old)
-                .map_err(|e| Error::io(format!("removing {}", old.display()), e))?;
+                .map_err(|e| IoError::new(format!("removing {}", old.display()), e))?;
         }
         rename(dest, &old)?;
     }
@@ -73,7 +76,7 @@ pub fn publish_dir(part: &Path, dest: &Path) -> Result<()> {
     }
     if replaced {
         std::fs::remove_dir_all(&old)
-            .map_err(|e| Error::io(format!("removing {}", old.display()), e))?;
+            .map_err(|e| IoError::new(format!("removing {}", old.display()), e))?;
     }
     Ok(())
 }

@@ -8,5 +8,18 @@ pub trait Embedder: Send {
     fn embed(
         &mut self,
         frames: &[ndarray::ArrayView3<'_, u8>],
-    ) -> crate::Result<ndarray::Array2<f32>>;
+    ) -> Result<ndarray::Array2<f32>, Error>;
+}
+
+/// An embedder's failure, in the implementation's own error type: `nn`'s CNNs and `infer`'s
+/// thumbnails fail in different ways, and this module sits below both.
+#[derive(Debug, thiserror::Error)]
+#[error(transparent)]
+pub struct Error(pub Box<dyn std::error::Error + Send + Sync>);
+
+impl Error {
+    /// Wraps an implementation's error.
+    pub fn new(e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        Error(Box::new(e))
+    }
 }

@@ -40,6 +40,15 @@ pub enum Error {
 /// `Result` with rmi's [`Error`] as the default error type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+impl From<crate::io_error::IoError> for Error {
+    fn from(e: crate::io_error::IoError) -> Self {
+        Error::Io {
+            context: e.context,
+            source: e.source,
+        }
+    }
+}
+
 impl Error {
     /// An I/O error with the path or action it concerns.
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {

@@ -18,6 +18,7 @@ pub mod eval;
 pub mod experiment;
 pub mod frame_io;
 pub mod infer;
+pub mod io_error;
 pub mod nn;
 #[cfg(feature = "python")]
 pub mod python;

@@ -92,10 +92,10 @@ fn make_env(task: &str, rm: &str, image_size: usize, jitter: f64) -> crate::Resu
     };
     let mut inner = PickPlaceEnv::new(task.clone(), cfg)?;
     let agent_rm = AgentRm::load(&choice, &task, DEFAULT_GAMMA, inner.workcell_mut())?;
-    TimeLimit::new(
+    Ok(TimeLimit::new(
         RewardMachineEnv::new(inner, agent_rm.rm, agent_rm.labeler),
         usize::MAX,
-    )
+    )?)
 }
 
 /// The message of `e` with every cause after it.
@@ -113,19 +113,94 @@ fn message(e: &dyn std::error::Error) -> String {
     msg
 }
 
+/// Which Python exception an rmi error becomes (see [`to_py_err`]).
+#[derive(Clone, Copy)]
+enum PyKind {
+    Io,
+    Value,
+    Unstable,
+    Mujoco,
+    Other,
+}
+
+fn sim_kind(e: &crate::sim::Error) -> PyKind {
+    match e {
+        crate::sim::Error::Unstable { .. } => PyKind::Unstable,
+        _ => PyKind::Mujoco,
+    }
+}
+
+fn robot_kind(e: &crate::robot::Error) -> PyKind {
+    match e {
+        crate::robot::Error::Sim(s) => sim_kind(s),
+        _ => PyKind::Other,
+    }
+}
+
+fn task_kind(e: &crate::task::Error) -> PyKind {
+    match e {
+        crate::task::Error::Io { .. } => PyKind::Io,
+        _ => PyKind::Value,
+    }
+}
+
+fn env_kind(e: &crate::env::Error) -> PyKind {
+    use crate::env::Error as E;
+    match e {
+        E::InvalidAction { .. } | E::NotReset | E::UnknownId { .. } | E::InvalidArgument { .. } => {
+            PyKind::Value
+        }
+        E::Task(t) => task_kind(t),
+        E::Scene(_) => PyKind::Value,
+        E::Sim(s) => sim_kind(s),
+        E::Render(_) => PyKind::Mujoco,
+        E::Robot(r) => robot_kind(r),
+        E::Labeler(_) | E::Rm(_) => PyKind::Other,
+    }
+}
+
+fn demo_kind(e: &crate::demo::DatasetError) -> PyKind {
+    use crate::demo::DatasetError as D;
+    match e {
+        D::InvalidSetting(_) => PyKind::Value,
+        D::Io(_) => PyKind::Io,
+        D::Env(e) => env_kind(e),
+        D::Robot(r) => robot_kind(r),
+        D::Sim(s) => sim_kind(s),
+        D::Render(_) => PyKind::Mujoco,
+        D::Task(t) => task_kind(t),
+        _ => PyKind::Other,
+    }
+}
+
 /// The Python exception for an rmi error: `OSError` for I/O, `ValueError` for bad
 /// arguments (actions, ids, settings, task files), `MujocoError` and `UnstableSimulation`
-/// for the simulator, `RmiError` (their base) for the rest.
-fn to_py_err(e: crate::Error) -> PyErr {
+/// for the simulator, `RmiError` (their base) for the rest. Each module returns its own
+/// error, wrapping those of the modules below it, so the kind is read through the wrappers.
+fn to_py_err(e: impl Into<crate::Error>) -> PyErr {
     use crate::Error as E;
+    let e: crate::Error = e.into();
     let msg = message(&e);
-    match &e {
-        E::Io { .. } => PyOSError::new_err(msg),
-        E::Usage(_) | E::Env(_) | E::Task(_) | E::Scene(_) => PyValueError::new_err(msg),
-        E::Demo(crate::demo::DatasetError::InvalidSetting(_)) => PyValueError::new_err(msg),
-        E::Sim(crate::sim::Error::Unstable { .. }) => UnstableSimulation::new_err(msg),
-        E::Sim(_) | E::Render(_) => MujocoError::new_err(msg),
-        _ => RmiError::new_err(msg),
+    let kind = match &e {
+        E::Io { .. } => PyKind::Io,
+        E::Usage(_) | E::Scene(_) => PyKind::Value,
+        E::Env(e) => env_kind(e),
+        E::Task(t) => task_kind(t),
+        E::Demo(d) => demo_kind(d),
+        E::Sim(s) => sim_kind(s),
+        E::Render(_) => PyKind::Mujoco,
+        E::Robot(r) => robot_kind(r),
+        E::Infer(crate::infer::Error::Io(_)) | E::Recording(crate::recording::Error::Io(_)) => {
+            PyKind::Io
+        }
+        _ => PyKind::Other,
+    };
+    match kind {
+        PyKind::Io => PyOSError::new_err(msg),
+        PyKind::Value => PyValueError::new_err(msg),
+        PyKind::Unstable => UnstableSimulation::new_err(msg),
+        PyKind::Mujoco => MujocoError::new_err(msg),
+        PyKind::Other => RmiError::new_err(msg),
     }
 }
 
@@ -268,11 +343,11 @@ pub struct PyEnv {
 
 impl PyEnv {
     /// Runs `f` on the environment with the GIL released and panics caught.
-    fn with_env<T: Send>(
+    fn with_env<T: Send, E: Into<crate::Error>>(
         &self,
         py: Python<'_>,
         what: &str,
-        f: impl FnOnce(&mut PyInner) -> crate::Result<T> + Send,
+        f: impl FnOnce(&mut PyInner) -> Result<T, E> + Send,
     ) -> PyResult<T> {
         let id = &self.id;
         py.allow_threads(|| {

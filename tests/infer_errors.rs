@@ -4,7 +4,7 @@ use ndarray::Array2;
 use rmi::infer::synthetic::SyntheticTask;
 use rmi::infer::{infer_from_features, infer_reward_machine, InferenceParams, ThumbnailEmbedder};
 
-fn message(r: rmi::Result<rmi::infer::InferenceResult>) -> String {
+fn message(r: rmi::infer::Result<rmi::infer::InferenceResult>) -> String {
     match r {
         Ok(res) => panic!("expected an error, got\n{}", res.report()),
         Err(e) => e.to_string(),

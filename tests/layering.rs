@@ -49,8 +49,38 @@ fn sources() -> Vec<(std::path::PathBuf, String)> {
     out
 }
 
-/// Module -> the top-level modules it names through `crate::`.
+/// The items `src/lib.rs` re-exports at the crate root (`pub use error::{Error, Result};`)
+/// and the module each comes from, so `crate::Error` counts as an edge to `error`.
+fn root_reexports() -> BTreeMap<String, String> {
+    let lib =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib.rs")).unwrap();
+    let mut out = BTreeMap::new();
+    for line in strip_comments(&lib).lines() {
+        let Some(rest) = line.trim().strip_prefix("pub use ") else {
+            continue;
+        };
+        let Some((module, items)) = rest.trim_end_matches(';').split_once("::") else {
+            continue;
+        };
+        for item in items.trim_matches(|c| c == '{' || c == '}').split(',') {
+            let item = item.trim();
+            if !item.is_empty() {
+                out.insert(item.to_string(), module.to_string());
+            }
+        }
+    }
+    out
+}
+
+/// Module -> the top-level modules it names through `crate::` (a module path, a re-exported
+/// root item such as `crate::Result`, or a `crate::{...}` list of either).
 fn graph() -> BTreeMap<String, BTreeSet<String>> {
+    let reexports = root_reexports();
+    let ident = |s: &str| -> String {
+        s.chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
     let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for (rel, text) in sources() {
         let m = module_of(&rel);
@@ -60,12 +90,23 @@ fn graph() -> BTreeMap<String, BTreeSet<String>> {
         let text = strip_comments(&text);
         let deps = g.entry(m.clone()).or_default();
         for (i, _) in text.match_indices("crate::") {
-            let name: String = text[i + 7..]
-                .chars()
-                .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
-                .collect();
-            if !name.is_empty() && name != m {
-                deps.insert(name);
+            let after = &text[i + 7..];
+            let names: Vec<String> = match after.strip_prefix('{') {
+                Some(list) => list[..list.find('}').unwrap_or(list.len())]
+                    .split(',')
+                    .map(|n| ident(n.trim()))
+                    .collect(),
+                None => vec![ident(after)],
+            };
+            for name in names {
+                let target = match reexports.get(&name) {
+                    Some(module) => module.clone(),
+                    None if name.starts_with(|c: char| c.is_ascii_lowercase()) => name,
+                    None => continue,
+                };
+                if target != m {
+                    deps.insert(target);
+                }
             }
         }
     }
@@ -107,20 +148,9 @@ fn cycle(g: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
     None
 }
 
-/// The crate-wide error type (`crate::Error`, `src/error.rs`) wraps every module's error, and
-/// lower modules still return it in places: that one edge back is the known exception
-/// (issue 14, open), so `error` is left out of the cycle check.
-fn without_error(mut g: BTreeMap<String, BTreeSet<String>>) -> BTreeMap<String, BTreeSet<String>> {
-    g.remove("error");
-    for deps in g.values_mut() {
-        deps.remove("error");
-    }
-    g
-}
-
 #[test]
 fn no_import_cycle_between_top_level_modules() {
-    let g = without_error(graph());
+    let g = graph();
     assert!(
         g.len() >= 15,
         "found only {:?}",
@@ -128,6 +158,14 @@ fn no_import_cycle_between_top_level_modules() {
     );
     if let Some(c) = cycle(&g) {
         panic!("import cycle between modules: {}", c.join(" -> "));
+    }
+    // The crate-wide error (`src/error.rs`) wraps the modules' errors, so it sits above them:
+    // a module it wraps returns its own error type, never `crate::Error`.
+    for m in &g["error"] {
+        assert!(
+            !g[m].contains("error"),
+            "{m} is wrapped by crate::Error and names it back"
+        );
     }
 }
 
@@ -169,9 +207,15 @@ fn evaluation_is_apart_from_inference_and_the_agent() {
 /// Control: the checks do see an edge and a cycle when there is one.
 #[test]
 fn the_cycle_check_finds_a_cycle() {
-    let mut g = without_error(graph());
+    let mut g = graph();
     assert!(g["infer"].contains("rm"), "infer -> rm edge not read");
+    // `use crate::{Error, Result};` in the agent is an edge to `error`.
+    assert!(g["agent"].contains("error"), "agent -> error edge not read");
     assert!(cycle(&g).is_none());
+    // A module wrapped by crate::Error that returned crate::Error would close a cycle.
+    let mut back = g.clone();
+    back.get_mut("robot").unwrap().insert("error".into());
+    assert!(cycle(&back).is_some(), "robot -> error -> robot not found");
     g.get_mut("rm").unwrap().insert("infer".into());
     let c = cycle(&g).expect("the added rm -> infer edge closes a cycle");
     assert!(

@@ -107,24 +107,15 @@ fn unreachable_targets_fail_before_moving() {
     let t0 = data.time();
     let far = top_down(Vector3::new(1.5, 0.0, 0.1), 0.0);
     let e = panda.move_to(&mut data, &far, &mut NoObserver).unwrap_err();
-    assert!(
-        matches!(e, rmi::Error::Robot(robot::Error::Unreachable { .. })),
-        "{e}"
-    );
+    assert!(matches!(e, robot::Error::Unreachable { .. }), "{e}");
     assert_eq!(data.time(), t0, "the arm must not move");
     let nan = top_down(Vector3::new(f64::NAN, 0.0, 0.1), 0.0);
     let e = panda.move_to(&mut data, &nan, &mut NoObserver).unwrap_err();
-    assert!(
-        matches!(e, rmi::Error::Robot(robot::Error::NonFiniteTarget(_))),
-        "{e}"
-    );
+    assert!(matches!(e, robot::Error::NonFiniteTarget(_)), "{e}");
     let e = panda
         .set_gripper(&mut data, 0.2, &mut NoObserver)
         .unwrap_err();
-    assert!(
-        matches!(e, rmi::Error::Robot(robot::Error::BadGripper { .. })),
-        "{e}"
-    );
+    assert!(matches!(e, robot::Error::BadGripper { .. }), "{e}");
 }
 
 #[test]
@@ -469,20 +460,14 @@ fn pick_and_place_skills_build_a_pyramid_and_report_typed_failures() {
     // An empty spot: nothing grasped, and the hand comes back up.
     let empty = Vector3::new(0.6, -0.2, h);
     let e = panda.pick(&mut data, empty, 0.0, &cfg, obs).unwrap_err();
-    assert!(
-        matches!(e, rmi::Error::Robot(robot::Error::NothingGrasped { .. })),
-        "{e}"
-    );
+    assert!(matches!(e, robot::Error::NothingGrasped { .. }), "{e}");
     assert!(panda.tcp_pose(&data).translation.z > empty.z + 0.1);
     // Out of reach: refused before any motion.
     let t = data.time();
     let e = panda
         .pick(&mut data, Vector3::new(1.3, 0.0, h), 0.0, &cfg, obs)
         .unwrap_err();
-    assert!(
-        matches!(e, rmi::Error::Robot(robot::Error::Unreachable { .. })),
-        "{e}"
-    );
+    assert!(matches!(e, robot::Error::Unreachable { .. }), "{e}");
     assert_eq!(data.time(), t);
 }
 
@@ -523,10 +508,7 @@ fn a_block_let_go_is_reported_dropped_and_control_is_deterministic() {
             &mut NoObserver,
         )
         .unwrap_err();
-    assert!(
-        matches!(e, rmi::Error::Robot(robot::Error::Dropped { block: 1, .. })),
-        "{e}"
-    );
+    assert!(matches!(e, robot::Error::Dropped { block: 1, .. }), "{e}");
     assert!(
         block_pos(&data, 1).z < 0.03,
         "the block is back on the table"

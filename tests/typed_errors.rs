@@ -8,7 +8,7 @@ fn environment_errors_are_typed() {
     use rmi::env::Error as E;
     let e = rmi::env::make("rmi/Nope-v0").err().expect("unknown id");
     assert!(
-        matches!(&e, rmi::Error::Env(E::UnknownId { id, .. }) if id == "rmi/Nope-v0"),
+        matches!(&e, E::UnknownId { id, .. } if id == "rmi/Nope-v0"),
         "{e}"
     );
     let env = PickPlaceEnv::new(Task::load("stack2").unwrap(), EnvConfig::default()).unwrap();
@@ -16,15 +16,11 @@ fn environment_errors_are_typed() {
         .action_from_value(&Value::Ints(vec![0, 0, 256, 0]))
         .unwrap_err();
     assert!(
-        matches!(e, rmi::Error::Env(E::InvalidAction { .. }))
-            && e.to_string().contains("not in the action space"),
+        matches!(e, E::InvalidAction { .. }) && e.to_string().contains("not in the action space"),
         "{e}"
     );
     let e = TimeLimit::new(env, 0).err().expect("zero steps");
-    assert!(
-        matches!(e, rmi::Error::Env(E::InvalidArgument { .. })),
-        "{e}"
-    );
+    assert!(matches!(e, E::InvalidArgument { .. }), "{e}");
 }
 
 #[test]
@@ -36,8 +32,7 @@ fn recording_errors_are_typed_and_io_names_the_path() {
     };
     let e = bad.validate().unwrap_err();
     assert!(
-        matches!(e, rmi::Error::Demo(DatasetError::InvalidSetting(_)))
-            && e.to_string().contains("--take-jitter"),
+        matches!(e, DatasetError::InvalidSetting(_)) && e.to_string().contains("--take-jitter"),
         "{e}"
     );
     // A folder that cannot be created (its parent is a file): an I/O error naming it.
@@ -55,7 +50,7 @@ fn recording_errors_are_typed_and_io_names_the_path() {
     )
     .unwrap_err();
     assert!(
-        matches!(e, rmi::Error::Io { .. }) && e.to_string().contains("plain-file"),
+        matches!(e, DatasetError::Io(_)) && e.to_string().contains("plain-file"),
         "{e}"
     );
 }

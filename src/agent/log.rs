@@ -168,7 +168,7 @@ pub fn open_jsonl(path: &Path, keep_through: Option<usize>) -> Result<()> {
             }
         }
     }
-    write_atomic(path, text.as_bytes())
+    Ok(write_atomic(path, text.as_bytes())?)
 }
 
 pub use crate::atomic::write_file as write_atomic;

@@ -307,8 +307,9 @@ impl StateQ {
         picks: &[Pixel],
         targets: &[f32],
     ) -> Result<f32> {
-        self.pick_trainer
-            .step(&self.pick, frames, None, None, picks, targets)
+        Ok(self
+            .pick_trainer
+            .step(&self.pick, frames, None, None, picks, targets)?)
     }
 
     /// One Adam step of the place head: frames, the goal images of the candidates the
@@ -322,8 +323,9 @@ impl StateQ {
         targets: &[f32],
     ) -> Result<f32> {
         let picks = self.place.takes_picks().then_some(picks);
-        self.place_trainer
-            .step(&self.place, frames, Some(goals), picks, places, targets)
+        Ok(self
+            .place_trainer
+            .step(&self.place, frames, Some(goals), picks, places, targets)?)
     }
 
     /// The optimiser state of both heads (tensors prefixed `pick.` / `place.`) and their

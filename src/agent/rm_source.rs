@@ -50,9 +50,9 @@ pub enum AgentLabeler {
 }
 
 impl Labeler for AgentLabeler {
-    fn labels(&mut self, obs: &Observation, info: &Info) -> Result<Vec<PropositionId>> {
+    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>> {
         match self {
-            AgentLabeler::Inferred(l) => l.label_frame(obs.front_rgb.view()),
+            AgentLabeler::Inferred(l) => l.labels(obs, info),
             AgentLabeler::GroundTruth => GroundTruthLabeler.labels(obs, info),
         }
     }
@@ -72,9 +72,9 @@ impl AgentLabeler {
                 let fronts: Vec<Array3<u8>> = frames
                     .iter()
                     .map(|&f| demo.frame("front", f))
-                    .collect::<Result<_>>()?;
+                    .collect::<crate::demo::Result<_>>()?;
                 let views: Vec<ArrayView3<'_, u8>> = fronts.iter().map(|f| f.view()).collect();
-                l.label_frames(&views)
+                Ok(l.label_frames(&views)?)
             }
             AgentLabeler::GroundTruth => {
                 let starts = demo.positions(0);
@@ -115,7 +115,7 @@ impl AgentRm {
                 let images = rm
                     .states()
                     .map(|(u, _)| cell.render_top_configuration(&task.configuration(u, &starts)))
-                    .collect::<Result<Vec<_>>>()?;
+                    .collect::<crate::env::Result<Vec<_>>>()?;
                 h.update(b"ground-truth");
                 (rm, images, AgentLabeler::GroundTruth)
             }

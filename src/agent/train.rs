@@ -161,7 +161,7 @@ struct TimedLabeler {
 }
 
 impl Labeler for TimedLabeler {
-    fn labels(&mut self, obs: &Observation, info: &Info) -> Result<Vec<PropositionId>> {
+    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>> {
         let t = Instant::now();
         let l = self.inner.labels(obs, info);
         self.seconds

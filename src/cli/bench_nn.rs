@@ -37,7 +37,11 @@ pub struct Args {
     pub skip_portable: bool,
 }
 
-fn time<F: FnMut() -> Result<()>>(reps: usize, mut f: F) -> Result<f64> {
+fn time<E, F>(reps: usize, mut f: F) -> Result<f64>
+where
+    rmi::Error: From<E>,
+    F: FnMut() -> std::result::Result<(), E>,
+{
     f()?; // warm-up
     let mut t = Vec::with_capacity(reps);
     for _ in 0..reps.max(1) {
@@ -109,13 +113,17 @@ pub fn run(args: Args) -> Result<()> {
     // gradients), cropping included in the time.
     let mut wt = net.windowed_trainer(1e-4, &opts)?;
     let window = wt.window().map(|w| w.size);
-    let mut run_fwd = || fwd.run(vec![(IMAGE.to_string(), image)]).map(|_| ());
+    let mut run_fwd = || {
+        fwd.run(vec![(IMAGE.to_string(), image)])
+            .map(|_| ())
+            .map_err(rmi::Error::from)
+    };
     let mut run_fwd_dyn = || {
         // (The training-form forward also computes the cheap TD loss: feed the whole batch.)
         let mut ins: Vec<(String, &ort::value::DynValue)> =
             batch.iter().map(|(k, v)| (k.clone(), v)).collect();
         ins.extend(pvals.iter().map(|(k, v)| (k.clone(), v)));
-        fwd_dyn.run(ins).map(|_| ())
+        fwd_dyn.run(ins).map(|_| ()).map_err(rmi::Error::from)
     };
     // Three rounds, each timing the forward, the training-form forward and the step in blocks
     // of back-to-back runs (warm, as each runs in a loop); machine noise that drifts between
@@ -203,7 +211,7 @@ pub fn run(args: Args) -> Result<()> {
         _ => CnnEmbedder::random(kind)?,
     };
     emb.batch = n;
-    let t_emb = time(args.reps, || emb.embed(&views).map(|_| ()))?;
+    let t_emb = time(args.reps, || emb.embed_frames(&views).map(|_| ()))?;
     println!(
         "Embedder ({}, {s}x{s}, batch {n}, dim {}):",
         kind.name(),

@@ -8,7 +8,7 @@ pub const DEFAULT_TASK: &str = "pyramid3";
 
 /// The start scene of a task (built-in name or `.toml` path), optionally jittered.
 pub fn scene_jittered(name: &str, seed: u64, jitter: f64) -> Result<SceneSpec> {
-    Task::load(name)?.scene(seed, jitter)
+    Ok(Task::load(name)?.scene(seed, jitter)?)
 }
 
 /// The fixed start scene of a task.

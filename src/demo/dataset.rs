@@ -21,11 +21,14 @@ use serde::{Deserialize, Serialize};
 
 use super::expert::{run_order, SubgoalResult};
 use crate::env::{Outcome, Workcell};
+use crate::io_error::IoError;
 use crate::render::CameraModel;
 use crate::robot::Observer;
 use crate::sim::Data;
 use crate::task::TaskSpec;
-use crate::{Error, Result};
+
+/// `Result` with this module's [`DatasetError`] as the default error type.
+pub type Result<T, E = DatasetError> = std::result::Result<T, E>;
 
 /// Format tag and version of `meta.json`. Version 2 adds the take's variation (per-rest
 /// lengths, speed factors, hesitations, layout offsets, pixel noise); version 1 files (one
@@ -278,7 +281,7 @@ struct Recorder {
 }
 
 impl Observer for Recorder {
-    fn on_tick(&mut self, data: &Data) -> Result<()> {
+    fn on_tick(&mut self, data: &Data) -> crate::robot::Result<()> {
         if data.time() + 1e-9 >= self.next {
             self.qpos.push(data.qpos().to_vec());
             self.time.push(data.time());
@@ -288,8 +291,8 @@ impl Observer for Recorder {
     }
 }
 
-fn io(what: String) -> impl FnOnce(std::io::Error) -> Error {
-    move |e| Error::io(what, e)
+fn io(what: String) -> impl FnOnce(std::io::Error) -> IoError {
+    move |e| IoError::new(what, e)
 }
 
 /// Records one demonstration of `order` from the episode `seed` into `dir` (which must
@@ -408,7 +411,7 @@ pub fn record_take(
         hesitations: performed.hesitations,
     };
     let text = serde_json::to_string_pretty(&meta)
-        .map_err(|e| Error::io("serialising meta.json", std::io::Error::other(e)))?;
+        .map_err(|e| IoError::new("serialising meta.json", std::io::Error::other(e)))?;
     std::fs::write(part.join("meta.json"), text)
         .map_err(io(format!("writing {}", part.join("meta.json").display())))?;
     // Fsynced before the rename: a complete demonstration survives a crash of the machine too.
@@ -602,7 +605,7 @@ fn render_states(
             noise.apply(&mut img);
             img.save_with_format(&path, image::ImageFormat::Png)
                 .map_err(|e| {
-                    Error::io(
+                    IoError::new(
                         format!("writing {}", path.display()),
                         std::io::Error::other(e),
                     )
@@ -626,7 +629,7 @@ fn render_states(
 fn write_arrays(part: &Path, poses: &Array3<f64>, robot: &Array2<f64>, time: &[f64]) -> Result<()> {
     let npy_err = |p: PathBuf| {
         move |e: ndarray_npy::WriteNpyError| {
-            Error::io(format!("writing {}", p.display()), std::io::Error::other(e))
+            IoError::new(format!("writing {}", p.display()), std::io::Error::other(e))
         }
     };
     write_npy(part.join("poses.npy"), poses).map_err(npy_err(part.join("poses.npy")))?;
@@ -710,7 +713,7 @@ impl Recording {
         let takes = manifest.orders.len();
         if mpath.exists() {
             let text = std::fs::read_to_string(&mpath)
-                .map_err(|e| Error::io(format!("reading {}", mpath.display()), e))?;
+                .map_err(|e| IoError::new(format!("reading {}", mpath.display()), e))?;
             let old: RecordingManifest = serde_json::from_str(&text).map_err(|e| {
                 corrupt(
                     &mpath,
@@ -755,18 +758,18 @@ impl Recording {
             });
         }
         std::fs::create_dir_all(dir)
-            .map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
+            .map_err(|e| IoError::new(format!("creating {}", dir.display()), e))?;
         let entries = std::fs::read_dir(dir)
-            .map_err(|e| Error::io(format!("listing {}", dir.display()), e))?;
+            .map_err(|e| IoError::new(format!("listing {}", dir.display()), e))?;
         for e in entries {
-            let e = e.map_err(|e| Error::io(format!("listing {}", dir.display()), e))?;
+            let e = e.map_err(|e| IoError::new(format!("listing {}", dir.display()), e))?;
             let name = e.file_name().to_string_lossy().into_owned();
             if name.starts_with("demo_") && !name.ends_with(".part") {
                 return Err(DatasetError::Exists { path: e.path() }.into());
             }
         }
         let text = serde_json::to_string_pretty(&manifest)
-            .map_err(|e| Error::io("serialising recording.json", std::io::Error::other(e)))?;
+            .map_err(|e| IoError::new("serialising recording.json", std::io::Error::other(e)))?;
         crate::atomic::write_file(&mpath, text.as_bytes())?;
         Ok(Recording {
             dir: dir.to_path_buf(),
@@ -800,9 +803,22 @@ pub enum DatasetError {
     /// A point the expert needs that the top camera does not see.
     #[error("the {what} of block {block} is outside the top camera's view")]
     OutOfView { what: String, block: usize },
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// The workcell or the expert's environment failed while recording.
+    #[error(transparent)]
+    Env(#[from] crate::env::Error),
+    #[error(transparent)]
+    Robot(#[from] crate::robot::Error),
+    #[error(transparent)]
+    Sim(#[from] crate::sim::Error),
+    #[error(transparent)]
+    Render(#[from] crate::render::Error),
+    #[error(transparent)]
+    Task(#[from] crate::task::Error),
 }
 
-fn corrupt(path: &Path, problem: impl Into<String>) -> Error {
+fn corrupt(path: &Path, problem: impl Into<String>) -> DatasetError {
     DatasetError::Corrupt {
         path: path.to_path_buf(),
         problem: problem.into(),

@@ -21,7 +21,7 @@ pub struct SubgoalResult {
 
 /// The expert's action for moving `block` to its goal from the current scene: pick at the
 /// pixel of the block's top face centre, place at the pixel of the goal's support point.
-pub fn action_for(cell: &Workcell, block: usize) -> crate::Result<PickPlace> {
+pub fn action_for(cell: &Workcell, block: usize) -> crate::demo::Result<PickPlace> {
     let cam = cell.top_camera();
     let half = 0.5 * cell.task.spec.blocks[block].size;
     let top_face = cell.positions()[block] + Vector3::new(0.0, 0.0, half);
@@ -29,11 +29,9 @@ pub fn action_for(cell: &Workcell, block: usize) -> crate::Result<PickPlace> {
     let px = |p: Vector3<f64>, what: &str| {
         cam.pixel_of(p)
             .map(|(u, v)| [u as i64, v as i64])
-            .ok_or_else(|| {
-                crate::Error::from(super::DatasetError::OutOfView {
-                    what: what.into(),
-                    block,
-                })
+            .ok_or_else(|| super::DatasetError::OutOfView {
+                what: what.into(),
+                block,
             })
     };
     Ok(PickPlace {
@@ -51,7 +49,7 @@ pub fn run_order(
     order: &[usize],
     rest_seconds: f64,
     obs: &mut impl Observer,
-) -> crate::Result<Vec<SubgoalResult>> {
+) -> crate::demo::Result<Vec<SubgoalResult>> {
     let mut results = Vec::new();
     for &block in order {
         if block >= cell.task.num_blocks() {

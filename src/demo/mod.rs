@@ -6,9 +6,9 @@ mod set;
 
 pub use dataset::{
     record_demo, record_take, take_seed, Cameras, Dataset, DatasetError, Demo, DemoMeta,
-    Hesitation, RecordConfig, Recording, RecordingManifest, Variation, DEMO_FORMAT, DEMO_VERSION,
-    DEMO_VERSION_MIN, HESITATION_FRACTION, MAX_PIXEL_NOISE, MAX_TAKE_JITTER, RECORDING_FORMAT,
-    RECORDING_VERSION,
+    Hesitation, RecordConfig, Recording, RecordingManifest, Result, Variation, DEMO_FORMAT,
+    DEMO_VERSION, DEMO_VERSION_MIN, HESITATION_FRACTION, MAX_PIXEL_NOISE, MAX_TAKE_JITTER,
+    RECORDING_FORMAT, RECORDING_VERSION,
 };
 pub use expert::{action_for, run_order, SubgoalResult};
 pub use set::{record_demonstration_set, DemoSetConfig, SetEvent};

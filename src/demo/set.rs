@@ -5,9 +5,9 @@ use super::dataset::{
     record_take, DemoMeta, RecordConfig, Recording, RecordingManifest, Variation, RECORDING_FORMAT,
     RECORDING_VERSION,
 };
+use crate::demo::Result;
 use crate::env::{EnvConfig, Workcell};
 use crate::task::Task;
-use crate::Result;
 
 /// How a demonstration set is recorded (`rmi demos`' settings; the default is its defaults).
 #[derive(Clone, Debug, PartialEq)]

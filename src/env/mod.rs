@@ -21,7 +21,25 @@ pub enum Error {
     /// An argument out of its range.
     #[error("{what}: {reason}")]
     InvalidArgument { what: String, reason: String },
+    /// The labeling function failed on an observation (an inferred labeler's embedder).
+    #[error("the labeling function failed: {0}")]
+    Labeler(#[source] Box<dyn std::error::Error + Send + Sync>),
+    #[error(transparent)]
+    Sim(#[from] crate::sim::Error),
+    #[error(transparent)]
+    Render(#[from] crate::render::Error),
+    #[error(transparent)]
+    Scene(#[from] crate::scene::Error),
+    #[error(transparent)]
+    Robot(#[from] crate::robot::Error),
+    #[error(transparent)]
+    Task(#[from] crate::task::Error),
+    #[error(transparent)]
+    Rm(#[from] crate::rm::Error),
 }
+
+/// `Result` with the environments' [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 mod pick_place;
 mod registry;
@@ -245,17 +263,17 @@ pub trait Env {
         &mut self,
         seed: Option<u64>,
         options: &ResetOptions,
-    ) -> crate::Result<(Self::Obs, Info)>;
+    ) -> crate::env::Result<(Self::Obs, Info)>;
     /// Starts an episode with the default options (gymnasium's `reset(seed=...)`).
-    fn reset(&mut self, seed: Option<u64>) -> crate::Result<(Self::Obs, Info)> {
+    fn reset(&mut self, seed: Option<u64>) -> crate::env::Result<(Self::Obs, Info)> {
         self.reset_with(seed, &ResetOptions::default())
     }
     /// Executes one action.
-    fn step(&mut self, action: &Self::Action) -> crate::Result<Step<Self::Obs>>;
+    fn step(&mut self, action: &Self::Action) -> crate::env::Result<Step<Self::Obs>>;
     /// The space observations lie in.
     fn observation_space(&self) -> Space;
     /// The space actions lie in.
     fn action_space(&self) -> Space;
     /// Converts an element of [`Env::action_space`] to an action, rejecting others.
-    fn action_from_value(&self, v: &Value) -> crate::Result<Self::Action>;
+    fn action_from_value(&self, v: &Value) -> crate::env::Result<Self::Action>;
 }

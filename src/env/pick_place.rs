@@ -90,7 +90,7 @@ pub struct Workcell {
 
 impl Workcell {
     /// Builds the workcell of `task`.
-    pub fn new(task: Task, cfg: EnvConfig) -> crate::Result<Self> {
+    pub fn new(task: Task, cfg: EnvConfig) -> crate::env::Result<Self> {
         let xml = crate::scene::workcell_xml(&task.scene(0, 0.0)?)?;
         let model = Arc::new(Model::from_xml_string(&xml)?);
         let mut data = Data::new(&model)?;
@@ -128,12 +128,12 @@ impl Workcell {
     }
 
     /// Resets to the rest pose with the blocks at their (seeded, jittered) start.
-    pub fn reset(&mut self, seed: u64) -> crate::Result<()> {
+    pub fn reset(&mut self, seed: u64) -> crate::env::Result<()> {
         self.reset_jittered(seed, self.cfg.jitter)
     }
 
     /// As [`Workcell::reset`] with a given start jitter (metres).
-    pub fn reset_jittered(&mut self, seed: u64, jitter: f64) -> crate::Result<()> {
+    pub fn reset_jittered(&mut self, seed: u64, jitter: f64) -> crate::env::Result<()> {
         self.reset_layout(seed, jitter, &[])
     }
 
@@ -146,7 +146,7 @@ impl Workcell {
         seed: u64,
         jitter: f64,
         offsets: &[[f64; 2]],
-    ) -> crate::Result<()> {
+    ) -> crate::env::Result<()> {
         self.data.reset_keyframe(self.home)?;
         let mut spec = self.task.scene(seed, jitter)?;
         if offsets.iter().any(|o| o != &[0.0, 0.0]) {
@@ -198,7 +198,7 @@ impl Workcell {
     }
 
     /// Renders the observation (copies; nothing aliases the simulator).
-    pub fn observe(&mut self) -> crate::Result<Observation> {
+    pub fn observe(&mut self) -> crate::env::Result<Observation> {
         let s = self.cfg.size;
         let top = self.renderer.render(&mut self.data, self.top)?;
         let front = self.renderer.render(&mut self.data, self.front)?;
@@ -215,7 +215,7 @@ impl Workcell {
     pub fn render_top_configuration(
         &mut self,
         positions: &[Vector3<f64>],
-    ) -> crate::Result<Array3<u8>> {
+    ) -> crate::env::Result<Array3<u8>> {
         if positions.len() != self.block_qpos.len() {
             return Err(super::Error::InvalidArgument {
                 what: "configuration".into(),
@@ -242,7 +242,7 @@ impl Workcell {
 
     /// The top camera's depth map alone (what the primitive needs), without the RGB
     /// images of a full observation.
-    pub fn top_depth(&mut self) -> crate::Result<Array2<f32>> {
+    pub fn top_depth(&mut self) -> crate::env::Result<Array2<f32>> {
         let s = self.cfg.size;
         let top = self.renderer.render(&mut self.data, self.top)?;
         Ok(Array2::from_shape_vec((s, s), top.depth).expect("renderer size"))
@@ -270,7 +270,7 @@ impl Workcell {
         action: &PickPlace,
         depth: &Array2<f32>,
         obs: &mut impl Observer,
-    ) -> crate::Result<Outcome> {
+    ) -> crate::env::Result<Outcome> {
         let cam = self.top_camera();
         let point = |px: [i64; 2]| -> Result<Vector3<f64>, Outcome> {
             let (w, h) = (cam.width as i64, cam.height as i64);
@@ -331,7 +331,7 @@ impl Workcell {
         support: f64,
         skills: &SkillConfig,
         obs: &mut impl Observer,
-    ) -> crate::Result<Outcome> {
+    ) -> crate::env::Result<Outcome> {
         let half = self
             .model
             .geom_size(self.model.geom(&format!("block{}_geom", held.block))?)[0];
@@ -365,17 +365,17 @@ fn footprint_height(cam: &CameraModel, depth: &Array2<f32>, px: [i64; 2], half: 
 }
 
 /// Robot failures become outcomes; simulator failures stay errors.
-fn robot_outcome(e: crate::Error) -> crate::Result<Outcome> {
+fn robot_outcome(e: crate::robot::Error) -> crate::env::Result<Outcome> {
     use crate::robot::Error as R;
     match e {
-        crate::Error::Robot(R::NothingGrasped { .. }) => Ok(Outcome::NothingGrasped),
-        crate::Error::Robot(R::Dropped { .. }) => Ok(Outcome::Dropped),
-        crate::Error::Robot(r @ (R::Unreachable { .. } | R::NotReached { .. } | R::Singular)) => {
+        R::NothingGrasped { .. } => Ok(Outcome::NothingGrasped),
+        R::Dropped { .. } => Ok(Outcome::Dropped),
+        r @ (R::Unreachable { .. } | R::NotReached { .. } | R::Singular) => {
             Ok(Outcome::Unreachable {
                 detail: r.to_string(),
             })
         }
-        other => Err(other),
+        other => Err(other.into()),
     }
 }
 
@@ -390,7 +390,7 @@ pub struct PickPlaceEnv {
 
 impl PickPlaceEnv {
     /// The environment of `task`.
-    pub fn new(task: Task, cfg: EnvConfig) -> crate::Result<Self> {
+    pub fn new(task: Task, cfg: EnvConfig) -> crate::env::Result<Self> {
         use rand::SeedableRng;
         let cell = Workcell::new(task, cfg)?;
         let s = cell.cfg.size;
@@ -426,7 +426,7 @@ impl Env for PickPlaceEnv {
         &mut self,
         seed: Option<u64>,
         options: &ResetOptions,
-    ) -> crate::Result<(Observation, Info)> {
+    ) -> crate::env::Result<(Observation, Info)> {
         use rand::{Rng, SeedableRng};
         if let Some(s) = seed {
             self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
@@ -440,7 +440,7 @@ impl Env for PickPlaceEnv {
         Ok((obs, self.cell.info(None, 0.0)))
     }
 
-    fn step(&mut self, action: &PickPlace) -> crate::Result<Step> {
+    fn step(&mut self, action: &PickPlace) -> crate::env::Result<Step> {
         if self.done {
             return Err(super::Error::NotReset.into());
         }
@@ -475,7 +475,7 @@ impl Env for PickPlaceEnv {
         }
     }
 
-    fn action_from_value(&self, v: &Value) -> crate::Result<PickPlace> {
+    fn action_from_value(&self, v: &Value) -> crate::env::Result<PickPlace> {
         match v {
             Value::Ints(x) if self.action_space().contains(v) => Ok(PickPlace {
                 pick: [x[0], x[1]],

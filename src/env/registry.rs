@@ -25,7 +25,7 @@ pub fn ids() -> Vec<String> {
 }
 
 /// The task behind an env id (`rmi/Place3-v0` -> `place3`).
-pub fn task_of(id: &str) -> crate::Result<Task> {
+pub fn task_of(id: &str) -> crate::env::Result<Task> {
     for t in Task::builtin_ids() {
         let task = Task::load(t)?;
         if task.env_id() == id {
@@ -40,12 +40,12 @@ pub fn task_of(id: &str) -> crate::Result<Task> {
 }
 
 /// Makes a registered environment with the default configuration.
-pub fn make(id: &str) -> crate::Result<RegisteredEnv> {
+pub fn make(id: &str) -> crate::env::Result<RegisteredEnv> {
     make_with(id, EnvConfig::default())
 }
 
 /// Makes a registered environment with a given configuration.
-pub fn make_with(id: &str, cfg: EnvConfig) -> crate::Result<RegisteredEnv> {
+pub fn make_with(id: &str, cfg: EnvConfig) -> crate::env::Result<RegisteredEnv> {
     let task = task_of(id)?;
     let rm = task.reward_machine().clone().with_shaping(DEFAULT_GAMMA)?;
     let steps = max_steps(task.num_blocks());

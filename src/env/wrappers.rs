@@ -6,7 +6,7 @@ use crate::rm::{PropositionId, RewardMachine, StateId};
 /// machines, placement errors for the ground truth).
 pub trait Labeler {
     /// The propositions true in the state behind `obs`/`info`.
-    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::Result<Vec<PropositionId>>;
+    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>>;
 }
 
 /// The ground-truth labeling function: the environment's own `info.true_propositions`,
@@ -15,13 +15,17 @@ pub trait Labeler {
 pub struct GroundTruthLabeler;
 
 impl<L: Labeler + ?Sized> Labeler for Box<L> {
-    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::Result<Vec<PropositionId>> {
+    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>> {
         (**self).labels(obs, info)
     }
 }
 
 impl Labeler for GroundTruthLabeler {
-    fn labels(&mut self, _obs: &Observation, info: &Info) -> crate::Result<Vec<PropositionId>> {
+    fn labels(
+        &mut self,
+        _obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Vec<PropositionId>> {
         Ok(info.true_propositions.clone())
     }
 }
@@ -36,7 +40,7 @@ pub struct TimeLimit<E> {
 
 impl<E> TimeLimit<E> {
     /// Wraps `inner`; `max_steps` must be positive.
-    pub fn new(inner: E, max_steps: usize) -> crate::Result<Self> {
+    pub fn new(inner: E, max_steps: usize) -> crate::env::Result<Self> {
         if max_steps == 0 {
             return Err(super::Error::InvalidArgument {
                 what: "max_steps".into(),
@@ -59,11 +63,11 @@ impl<E: Env> Env for TimeLimit<E> {
         &mut self,
         seed: Option<u64>,
         options: &ResetOptions,
-    ) -> crate::Result<(E::Obs, Info)> {
+    ) -> crate::env::Result<(E::Obs, Info)> {
         self.elapsed = 0;
         self.inner.reset_with(seed, options)
     }
-    fn step(&mut self, action: &E::Action) -> crate::Result<Step<E::Obs>> {
+    fn step(&mut self, action: &E::Action) -> crate::env::Result<Step<E::Obs>> {
         let mut s = self.inner.step(action)?;
         self.elapsed += 1;
         if self.elapsed >= self.max_steps && !s.terminated {
@@ -77,7 +81,7 @@ impl<E: Env> Env for TimeLimit<E> {
     fn action_space(&self) -> Space {
         self.inner.action_space()
     }
-    fn action_from_value(&self, v: &Value) -> crate::Result<E::Action> {
+    fn action_from_value(&self, v: &Value) -> crate::env::Result<E::Action> {
         self.inner.action_from_value(v)
     }
 }
@@ -127,7 +131,7 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
         &mut self,
         seed: Option<u64>,
         options: &ResetOptions,
-    ) -> crate::Result<(Self::Obs, Info)> {
+    ) -> crate::env::Result<(Self::Obs, Info)> {
         let (obs, mut info) = self.inner.reset_with(seed, options)?;
         self.u = self.rm.initial();
         self.ended = false;
@@ -140,7 +144,7 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
             info,
         ))
     }
-    fn step(&mut self, action: &E::Action) -> crate::Result<Step<Self::Obs>> {
+    fn step(&mut self, action: &E::Action) -> crate::env::Result<Step<Self::Obs>> {
         if self.ended {
             return Err(super::Error::NotReset.into());
         }
@@ -182,7 +186,7 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
     fn action_space(&self) -> Space {
         self.inner.action_space()
     }
-    fn action_from_value(&self, v: &Value) -> crate::Result<E::Action> {
+    fn action_from_value(&self, v: &Value) -> crate::env::Result<E::Action> {
         self.inner.action_from_value(v)
     }
 }

@@ -132,7 +132,7 @@ pub fn compare(
     ground_truth: &RewardMachine,
     mapping: &[Option<StateId>],
     self_loops: bool,
-) -> crate::Result<Verdict> {
+) -> crate::eval::Result<Verdict> {
     if mapping.len() != inferred.num_states() {
         return Err(Error::MappingLength {
             got: mapping.len(),

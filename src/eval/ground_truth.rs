@@ -22,7 +22,7 @@ pub struct StateMatch {
 pub fn map_to_ground_truth(
     inferred: &RewardMachine,
     data: &Dataset,
-) -> crate::Result<(Task, Vec<StateMatch>)> {
+) -> crate::eval::Result<(Task, Vec<StateMatch>)> {
     let first = &data.demos[0];
     let task = Task::new(&first.meta.task, first.meta.task_spec.clone())?;
     let mut matches = Vec::new();
@@ -36,13 +36,13 @@ pub fn map_to_ground_truth(
             continue;
         };
         let demo = data.demos.get(p.demo).ok_or_else(|| {
-            crate::Error::Usage(format!(
+            crate::eval::Error::Prototype(format!(
                 "state u{} has its prototype in demonstration {}, but {} holds {} demonstrations: compare against the dataset it was inferred from",
                 u.0, p.demo, data.dir.display(), data.demos.len()
             ))
         })?;
         if p.frame >= demo.meta.num_frames {
-            return Err(crate::Error::Usage(format!(
+            return Err(crate::eval::Error::Prototype(format!(
                 "state u{}: prototype frame {} is beyond the {} frames of {}",
                 u.0,
                 p.frame,

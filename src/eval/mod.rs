@@ -19,4 +19,15 @@ pub enum Error {
     MappingLength { got: usize, expected: usize },
     #[error("state mapping names ground-truth state {state}, but the ground-truth machine has {count} states")]
     MappingTarget { state: usize, count: usize },
+    /// An inferred machine whose prototypes are not in the dataset it is compared against.
+    #[error("{0}")]
+    Prototype(String),
+    /// The dataset's task cannot be rebuilt.
+    #[error(transparent)]
+    Task(#[from] crate::task::Error),
+    #[error(transparent)]
+    Rm(#[from] crate::rm::Error),
 }
+
+/// `Result` with evaluation's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

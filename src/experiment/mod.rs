@@ -179,10 +179,10 @@ pub fn begin_attempt(run: &Run) -> Result<(bool, usize)> {
 
 /// Marks a run finished (atomically).
 pub fn mark_done(run: &Run, mark: &DoneMark) -> Result<()> {
-    write_atomic(
+    Ok(write_atomic(
         &run.dir.join(DONE),
         serde_json::to_string(mark).expect("plain data").as_bytes(),
-    )
+    )?)
 }
 
 /// Reads a finished run's `done` file (`None` when unfinished or unreadable).

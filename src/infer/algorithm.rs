@@ -48,7 +48,7 @@ pub fn build_reward_machine(
     initial: StateId,
     goals: &[StateId],
     delta_u: &[(StateId, PropositionId, StateId)],
-) -> crate::Result<RewardMachine> {
+) -> crate::infer::Result<RewardMachine> {
     let state = |i: usize| State {
         name: format!("u{i}"),
         proposition: Some(PropositionId(i)),

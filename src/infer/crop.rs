@@ -16,7 +16,7 @@ pub struct PixelBox {
 
 impl PixelBox {
     /// The part of `frame` (H, W, 3) inside the box, without copying.
-    pub fn apply<'a>(&self, frame: ArrayView3<'a, u8>) -> crate::Result<ArrayView3<'a, u8>> {
+    pub fn apply<'a>(&self, frame: ArrayView3<'a, u8>) -> crate::infer::Result<ArrayView3<'a, u8>> {
         let (h, w, _) = frame.dim();
         let fits = self.width > 0
             && self.height > 0

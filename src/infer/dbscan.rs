@@ -50,7 +50,7 @@ pub struct DbscanParams {
 
 impl DbscanParams {
     /// Validates the parameters.
-    pub fn new(eps: f64, min_points: usize) -> crate::Result<Self> {
+    pub fn new(eps: f64, min_points: usize) -> crate::infer::Result<Self> {
         if !(eps.is_finite() && eps > 0.0) {
             return Err(Error::InvalidParameter {
                 name: "eps",
@@ -104,7 +104,7 @@ impl Clustering {
     }
 }
 
-fn resolve(search: NeighbourSearch, dim: usize) -> crate::Result<NeighbourSearch> {
+fn resolve(search: NeighbourSearch, dim: usize) -> crate::infer::Result<NeighbourSearch> {
     match search {
         NeighbourSearch::Auto if (1..=MAX_KD_DIM).contains(&dim) => Ok(NeighbourSearch::KdTree),
         NeighbourSearch::Auto => Ok(NeighbourSearch::Projected),
@@ -222,7 +222,7 @@ pub fn radius_neighbours(
     points: ArrayView2<'_, f64>,
     eps: f64,
     search: NeighbourSearch,
-) -> crate::Result<Vec<Vec<usize>>> {
+) -> crate::infer::Result<Vec<Vec<usize>>> {
     let dim = points.ncols();
     // Listing every neighbourhood is quadratic in a dense cluster's size whatever the
     // index, so the projected search lists them by brute force.
@@ -251,7 +251,7 @@ pub fn radius_neighbours(
 }
 
 /// `k` of a k-distance, checked: the point itself is the first neighbour, so at least 1.
-fn positive_k(k: usize) -> crate::Result<NonZero<usize>> {
+fn positive_k(k: usize) -> crate::infer::Result<NonZero<usize>> {
     NonZero::new(k).ok_or_else(|| {
         Error::InvalidParameter {
             name: "k",
@@ -269,7 +269,7 @@ pub fn k_distances(
     points: ArrayView2<'_, f64>,
     k: usize,
     search: NeighbourSearch,
-) -> crate::Result<Vec<f64>> {
+) -> crate::infer::Result<Vec<f64>> {
     let n = points.nrows();
     let kk = positive_k(k)?;
     if k > n {
@@ -304,7 +304,7 @@ pub fn k_distance_extremes(
     search: NeighbourSearch,
     dwell: &[bool],
     moving: &[bool],
-) -> crate::Result<(f64, f64)> {
+) -> crate::infer::Result<(f64, f64)> {
     positive_k(k)?;
     if resolve(search, points.ncols())? == NeighbourSearch::Projected {
         return Ok(NeighbourIndex::for_k_distances(points).k_distance_extremes(k, dwell, moving));
@@ -327,7 +327,7 @@ pub fn dbscan(
     points: ArrayView2<'_, f64>,
     params: DbscanParams,
     search: NeighbourSearch,
-) -> crate::Result<Clustering> {
+) -> crate::infer::Result<Clustering> {
     dbscan_with_threads(points, params, search, default_threads())
 }
 
@@ -344,7 +344,7 @@ pub fn dbscan_with_threads(
     params: DbscanParams,
     search: NeighbourSearch,
     threads: usize,
-) -> crate::Result<Clustering> {
+) -> crate::infer::Result<Clustering> {
     let dim = points.ncols();
     Ok(match resolve(search, dim)? {
         // Balls of radius eps / 2 are cliques: their members are decided together.

@@ -64,7 +64,7 @@ impl EmbedderSpec {
         weights: Option<&Path>,
         random: bool,
         grid: usize,
-    ) -> crate::Result<Self> {
+    ) -> crate::infer::Result<Self> {
         if name == "thumbnail" {
             ThumbnailEmbedder::new(grid)?;
             if weights.is_some() || random {
@@ -110,10 +110,12 @@ impl EmbedderSpec {
                 }
             },
         };
-        let sha256 = sha256_file(&file)
-            .map_err(|e| crate::Error::io(format!("reading checkpoint {}", file.display()), e))?;
-        let weights = std::path::absolute(&file)
-            .map_err(|e| crate::Error::io(format!("resolving {}", file.display()), e))?;
+        let sha256 = sha256_file(&file).map_err(|e| {
+            crate::io_error::IoError::new(format!("reading checkpoint {}", file.display()), e)
+        })?;
+        let weights = std::path::absolute(&file).map_err(|e| {
+            crate::io_error::IoError::new(format!("resolving {}", file.display()), e)
+        })?;
         Ok(EmbedderSpec::Cnn {
             backbone: kind.name().into(),
             weights,
@@ -123,7 +125,7 @@ impl EmbedderSpec {
 
     /// Checks what can be checked without building the network: the backbone name and, for
     /// a CNN with weights, that the file exists and has the recorded checksum.
-    pub fn verify(&self) -> crate::Result<()> {
+    pub fn verify(&self) -> crate::infer::Result<()> {
         match self {
             EmbedderSpec::Thumbnail { grid } => {
                 ThumbnailEmbedder::new(*grid)?;
@@ -156,7 +158,7 @@ impl EmbedderSpec {
 
     /// Rebuilds the embedder; a CNN's weights file must exist and have the recorded
     /// checksum, else an error naming the file, both checksums and what to do.
-    pub fn build(&self) -> crate::Result<Box<dyn Embedder>> {
+    pub fn build(&self) -> crate::infer::Result<Box<dyn Embedder>> {
         self.verify()?;
         Ok(match self {
             EmbedderSpec::Thumbnail { grid } => Box::new(ThumbnailEmbedder::new(*grid)?),
@@ -173,7 +175,7 @@ impl EmbedderSpec {
     }
 
     /// Length of phi(s), known without building the embedder.
-    pub fn dim(&self) -> crate::Result<usize> {
+    pub fn dim(&self) -> crate::infer::Result<usize> {
         Ok(match self {
             EmbedderSpec::Thumbnail { grid } => 3 * grid * grid,
             EmbedderSpec::Cnn { backbone, .. } | EmbedderSpec::RandomCnn { backbone } => {
@@ -265,7 +267,7 @@ fn top_file(i: usize) -> String {
     format!("prototypes/u{i}_top.png")
 }
 
-fn artifact(path: PathBuf, problem: impl Into<String>, fix: impl Into<String>) -> crate::Error {
+fn artifact(path: PathBuf, problem: impl Into<String>, fix: impl Into<String>) -> Error {
     Error::Artifact {
         path,
         problem: problem.into(),
@@ -278,7 +280,7 @@ impl Inference {
     /// Writes `inference.json`, `rm.json`, `labeling.json` and `prototypes/*.png` into `dir`
     /// (created if missing). Each file is written to a temporary name and renamed;
     /// `inference.json` comes last, so it is present only once the rest is complete.
-    pub fn save(&self, dir: &Path) -> crate::Result<()> {
+    pub fn save(&self, dir: &Path) -> crate::infer::Result<()> {
         if self.format_version != INFERENCE_VERSION {
             return Err(artifact(
                 dir.join(INFERENCE_FILE),
@@ -297,8 +299,9 @@ impl Inference {
             ));
         }
         let protos = dir.join("prototypes");
-        std::fs::create_dir_all(&protos)
-            .map_err(|e| crate::Error::io(format!("creating {}", protos.display()), e))?;
+        std::fs::create_dir_all(&protos).map_err(|e| {
+            crate::io_error::IoError::new(format!("creating {}", protos.display()), e)
+        })?;
         write_atomic(&dir.join(RM_FILE), self.rm.to_json().as_bytes())?;
         write_atomic(
             &dir.join(LABELING_FILE),
@@ -331,12 +334,12 @@ impl Inference {
             labeling: LABELING_FILE.into(),
             prototypes: files,
         };
-        write_atomic(
+        Ok(write_atomic(
             &dir.join(INFERENCE_FILE),
             serde_json::to_string_pretty(&index)
                 .expect("plain data")
                 .as_bytes(),
-        )
+        )?)
     }
 
     /// Reads and validates a folder written by [`save`](Self::save): format and version,
@@ -345,7 +348,7 @@ impl Inference {
     /// PCA and the embedder), and the prototype PNGs (present, of one size, holding the
     /// crop). Every problem is an error naming the file and what to do. Numbers are read
     /// correctly rounded, so the labeling function is the saved one bit for bit.
-    pub fn load(dir: &Path) -> crate::Result<Self> {
+    pub fn load(dir: &Path) -> crate::infer::Result<Self> {
         let index_path = dir.join(INFERENCE_FILE);
         let text = std::fs::read_to_string(&index_path).map_err(|e| {
             let fix = if dir.join(RM_FILE).is_file() {
@@ -379,9 +382,7 @@ impl Inference {
         }
         index.embedder.verify().map_err(|e| match e {
             // These name the weights file, both checksums and what to do.
-            crate::Error::Infer(
-                Error::WeightsChecksum { .. } | Error::WeightsUnreadable { .. },
-            ) => e,
+            Error::WeightsChecksum { .. } | Error::WeightsUnreadable { .. } => e,
             other => artifact(
                 index_path.clone(),
                 format!("its embedder cannot be rebuilt ({other})"),
@@ -576,7 +577,7 @@ impl Inference {
     /// The labeling function L(s) of eq. 5 on front frames, with the embedder rebuilt from
     /// its spec (a CNN's weights checked against the recorded checksum), accepting frames
     /// of the prototypes' size only.
-    pub fn labeler(&self) -> crate::Result<InferredLabeler> {
+    pub fn labeler(&self) -> crate::infer::Result<InferredLabeler> {
         let frame_shape = self.prototypes.first().map(|p| {
             let (h, w, _) = p.front.dim();
             (h, w)
@@ -615,7 +616,7 @@ fn check_relative(name: &str) -> Result<(), String> {
     Ok(())
 }
 
-fn read_prototype(path: &Path) -> crate::Result<Array3<u8>> {
+fn read_prototype(path: &Path) -> crate::infer::Result<Array3<u8>> {
     let img = image::open(path)
         .map_err(|e| {
             artifact(
@@ -629,20 +630,20 @@ fn read_prototype(path: &Path) -> crate::Result<Array3<u8>> {
     Ok(Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw()).expect("RGB buffer"))
 }
 
-fn png_bytes(frame: &Array3<u8>, path: &Path) -> crate::Result<Vec<u8>> {
+fn png_bytes(frame: &Array3<u8>, path: &Path) -> crate::infer::Result<Vec<u8>> {
     let (h, w, c) = frame.dim();
     let img = (c == 3)
         .then(|| image::RgbImage::from_raw(w as u32, h as u32, frame.iter().copied().collect()))
         .flatten()
         .ok_or_else(|| {
-            crate::Error::Usage(format!(
+            crate::infer::Error::Output(format!(
                 "{}: a prototype image has shape ({h}, {w}, {c}); expected (H, W, 3)",
                 path.display()
             ))
         })?;
     let mut buf = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-        .map_err(|e| crate::Error::Usage(format!("encoding {}: {e}", path.display())))?;
+        .map_err(|e| crate::infer::Error::Output(format!("encoding {}: {e}", path.display())))?;
     Ok(buf)
 }
 
@@ -742,7 +743,7 @@ impl InferredLabeler {
         crop: Option<PixelBox>,
         labeling: LabelingFunction,
         frame_shape: Option<(usize, usize)>,
-    ) -> crate::Result<Self> {
+    ) -> crate::infer::Result<Self> {
         let dim = embedder.dim();
         let input = match &labeling.pca {
             Some(p) => p.input_dim(),
@@ -769,7 +770,10 @@ impl InferredLabeler {
     }
 
     /// `L(s)` of one front frame (H, W, 3), rows top-down.
-    pub fn label_frame(&mut self, front: ArrayView3<'_, u8>) -> crate::Result<Vec<PropositionId>> {
+    pub fn label_frame(
+        &mut self,
+        front: ArrayView3<'_, u8>,
+    ) -> crate::infer::Result<Vec<PropositionId>> {
         Ok(self
             .label_frames(&[front])?
             .pop()
@@ -783,7 +787,7 @@ impl InferredLabeler {
     pub fn label_frames(
         &mut self,
         fronts: &[ArrayView3<'_, u8>],
-    ) -> crate::Result<Vec<Vec<PropositionId>>> {
+    ) -> crate::infer::Result<Vec<Vec<PropositionId>>> {
         let mut out = Vec::with_capacity(fronts.len());
         let labeling = &self.labeling;
         embed_frames(
@@ -797,7 +801,7 @@ impl InferredLabeler {
     }
 
     /// `||phi(s) - phi(s_i*)||` (in the clustering space) of one front frame, for every proposition.
-    pub fn distances(&mut self, front: ArrayView3<'_, u8>) -> crate::Result<Vec<f64>> {
+    pub fn distances(&mut self, front: ArrayView3<'_, u8>) -> crate::infer::Result<Vec<f64>> {
         let mut out = Vec::new();
         let labeling = &self.labeling;
         embed_frames(
@@ -818,7 +822,7 @@ fn embed_frames(
     frame_shape: Option<(usize, usize)>,
     fronts: &[ArrayView3<'_, u8>],
     mut each: impl FnMut(ndarray::ArrayView1<'_, f32>),
-) -> crate::Result<()> {
+) -> crate::infer::Result<()> {
     for (i, f) in fronts.iter().enumerate() {
         let (h, w, c) = f.dim();
         if c != 3 || frame_shape.is_some_and(|s| s != (h, w)) {
@@ -845,8 +849,9 @@ impl crate::env::Labeler for InferredLabeler {
         &mut self,
         obs: &crate::env::Observation,
         _info: &crate::env::Info,
-    ) -> crate::Result<Vec<PropositionId>> {
+    ) -> crate::env::Result<Vec<PropositionId>> {
         self.label_frame(obs.front_rgb.view())
+            .map_err(|e| crate::env::Error::Labeler(Box::new(e)))
     }
 }
 
@@ -898,7 +903,7 @@ impl Default for InferConfig {
 pub fn infer_dataset_dir(
     demos: &Path,
     cfg: &InferConfig,
-) -> crate::Result<(InferenceResult, Inference)> {
+) -> crate::infer::Result<(InferenceResult, Inference)> {
     let recording = Recording::open(
         demos,
         &OpenOptions {
@@ -928,7 +933,7 @@ pub fn infer_dataset_dir(
     for (d, frames) in recording.demos().enumerate() {
         let frames = frames?;
         if frames.len() < MIN_FRAMES {
-            return Err(recording.too_few_frames(d, frames.len(), MIN_FRAMES));
+            return Err(recording.too_few_frames(d, frames.len(), MIN_FRAMES).into());
         }
         let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
         features.push(embed_demo(

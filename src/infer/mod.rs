@@ -75,9 +75,29 @@ fn overlaps_text(overlaps: &[Overlap]) -> String {
     s.join("; ")
 }
 
+/// `Result` with this module's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
+    /// An output (a prototype image, the `--out` folder) that cannot be written as asked.
+    #[error("{0}")]
+    Output(String),
+    #[error(transparent)]
+    Io(#[from] crate::io_error::IoError),
+    /// The embedder failed on the frames.
+    #[error(transparent)]
+    Embed(#[from] crate::embed::Error),
+    /// A CNN embedder could not be built or run.
+    #[error(transparent)]
+    Nn(#[from] crate::nn::Error),
+    /// The demonstrations could not be read.
+    #[error(transparent)]
+    Recording(#[from] crate::recording::Error),
+    /// The inferred machine could not be built or written.
+    #[error(transparent)]
+    Rm(#[from] crate::rm::Error),
     #[error(
         "the dataset has no demonstrations; record some first (rmi demos --task TASK --out DIR)"
     )]

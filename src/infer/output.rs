@@ -17,18 +17,18 @@ pub fn write_inference_dir(
     result: &InferenceResult,
     inference: &Inference,
     requested: &InferenceParams,
-) -> crate::Result<()> {
-    let name = out
-        .file_name()
-        .ok_or_else(|| crate::Error::Usage(format!("--out {} names no folder", out.display())))?;
+) -> crate::infer::Result<()> {
+    let name = out.file_name().ok_or_else(|| {
+        crate::infer::Error::Output(format!("--out {} names no folder", out.display()))
+    })?;
     let part = out.with_file_name(format!("{}.part", name.to_string_lossy()));
     if part.exists() {
         std::fs::remove_dir_all(&part).map_err(|e| {
-            crate::Error::io(format!("removing the unfinished {}", part.display()), e)
+            crate::io_error::IoError::new(format!("removing the unfinished {}", part.display()), e)
         })?;
     }
     write_folder(&part, result, inference, requested)?;
-    crate::atomic::publish_dir(&part, out)
+    Ok(crate::atomic::publish_dir(&part, out)?)
 }
 
 fn write_folder(
@@ -36,7 +36,7 @@ fn write_folder(
     result: &InferenceResult,
     inference: &Inference,
     requested: &InferenceParams,
-) -> crate::Result<()> {
+) -> crate::infer::Result<()> {
     let rm_text = result.rm.to_reward_machines_text()?;
     inference.save(out)?;
     write_atomic(&out.join("rm.txt"), rm_text.as_bytes())?;
@@ -65,5 +65,8 @@ fn write_folder(
             .expect("plain data")
             .as_bytes(),
     )?;
-    write_atomic(&out.join("report.txt"), result.report().as_bytes())
+    Ok(write_atomic(
+        &out.join("report.txt"),
+        result.report().as_bytes(),
+    )?)
 }

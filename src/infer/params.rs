@@ -432,7 +432,7 @@ pub struct Dwells {
 pub fn find_dwells(
     points: ArrayView2<'_, f64>,
     ranges: &[std::ops::Range<usize>],
-) -> crate::Result<Dwells> {
+) -> crate::infer::Result<Dwells> {
     let steps: Vec<Vec<f64>> = ranges
         .iter()
         .map(|r| {
@@ -542,7 +542,7 @@ pub fn choose_parameters(
     points: ArrayView2<'_, f64>,
     ranges: &[std::ops::Range<usize>],
     params: &InferenceParams,
-) -> crate::Result<(ChosenParameters, Option<Dwells>)> {
+) -> crate::infer::Result<(ChosenParameters, Option<Dwells>)> {
     let dwells = find_dwells(points, ranges);
     // Overrides for both parameters make the dwell analysis optional.
     let dwells = match (dwells, params.eps, params.min_points) {

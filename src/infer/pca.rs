@@ -21,7 +21,7 @@ impl Pca {
     ///
     /// Each component's sign is fixed so that its largest-magnitude entry is positive,
     /// which makes the projection reproducible.
-    pub fn fit(x: ArrayView2<'_, f64>, dim: usize) -> crate::Result<Self> {
+    pub fn fit(x: ArrayView2<'_, f64>, dim: usize) -> crate::infer::Result<Self> {
         let (n, d) = x.dim();
         let max = n.min(d);
         if dim == 0 || dim > max {

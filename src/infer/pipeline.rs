@@ -164,12 +164,12 @@ pub(crate) fn embed_batch(
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
     dim: usize,
-) -> crate::Result<Array2<f32>> {
+) -> crate::infer::Result<Array2<f32>> {
     let cropped: Vec<ArrayView3<'_, u8>> = match crop {
         Some(c) => chunk
             .iter()
             .map(|f| c.apply(f.view()))
-            .collect::<crate::Result<_>>()?,
+            .collect::<crate::infer::Result<_>>()?,
         None => chunk.to_vec(),
     };
     let e = embedder.embed(&cropped)?;
@@ -191,7 +191,7 @@ pub fn embed_demo(
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
     batch_size: usize,
-) -> crate::Result<Array2<f32>> {
+) -> crate::infer::Result<Array2<f32>> {
     let Some(first) = frames.first() else {
         return Err(Error::TooFewFrames {
             demo,
@@ -228,7 +228,7 @@ pub fn infer_reward_machine(
     demos: &[Vec<ndarray::Array3<u8>>],
     embedder: &mut dyn Embedder,
     params: &InferenceParams,
-) -> crate::Result<InferenceResult> {
+) -> crate::infer::Result<InferenceResult> {
     if demos.is_empty() {
         return Err(Error::EmptyDataset.into());
     }
@@ -274,7 +274,7 @@ pub fn infer_reward_machine(
 pub fn infer_from_features(
     features: &[Array2<f32>],
     params: &InferenceParams,
-) -> crate::Result<InferenceResult> {
+) -> crate::infer::Result<InferenceResult> {
     let clock = std::time::Instant::now();
     let frames = stack_demonstrations(features)?;
     let (pca, y) = project(frames.x, params.pca_dim)?;
@@ -427,7 +427,7 @@ fn refuse_overlaps(
     kappa: f64,
     allow_overlap: bool,
     diagnostics: &mut Vec<Diagnostic>,
-) -> crate::Result<()> {
+) -> crate::infer::Result<()> {
     if overlaps.is_empty() {
         return Ok(());
     }
@@ -460,7 +460,7 @@ fn reward_machine_of(
     goals: &[StateId],
     gamma: Option<f64>,
     diagnostics: &mut Vec<Diagnostic>,
-) -> crate::Result<RewardMachine> {
+) -> crate::infer::Result<RewardMachine> {
     let k = protos.len();
     let u0 = StateId(0);
     let delta_u = infer_delta_u(abstract_demos, u0, |p| StateId(p.0));
@@ -497,7 +497,7 @@ struct StackedFrames {
 
 /// Stacks the embeddings of the demonstrations, refusing a demonstration that is too short,
 /// of another width, or not finite.
-fn stack_demonstrations(features: &[Array2<f32>]) -> crate::Result<StackedFrames> {
+fn stack_demonstrations(features: &[Array2<f32>]) -> crate::infer::Result<StackedFrames> {
     if features.is_empty() {
         return Err(Error::EmptyDataset.into());
     }
@@ -543,7 +543,10 @@ fn stack_demonstrations(features: &[Array2<f32>]) -> crate::Result<StackedFrames
 }
 
 /// The optional PCA of the stacked frames, fitted on them, and the frames in its space.
-fn project(x: Array2<f64>, pca_dim: Option<usize>) -> crate::Result<(Option<Pca>, Array2<f64>)> {
+fn project(
+    x: Array2<f64>,
+    pca_dim: Option<usize>,
+) -> crate::infer::Result<(Option<Pca>, Array2<f64>)> {
     match pca_dim {
         Some(k) => {
             let pca = Pca::fit(x.view(), k)?;
@@ -626,7 +629,7 @@ fn choose_kappa(
     distance: ndarray::ArrayView2<'_, f64>,
     params: &InferenceParams,
     chosen: &mut ChosenParameters,
-) -> crate::Result<f64> {
+) -> crate::infer::Result<f64> {
     chosen.kappa_exclusive_max = exclusive_kappa_of(distance);
     chosen.kappa_separation = labeling.separation();
     let (kappa, source) = match params.kappa {
@@ -720,7 +723,7 @@ fn goal_states(
     abstract_demos: &[AbstractDemo],
     kappa: f64,
     diagnostics: &mut Vec<Diagnostic>,
-) -> crate::Result<Vec<StateId>> {
+) -> crate::infer::Result<Vec<StateId>> {
     let mut goals: Vec<StateId> = Vec::new();
     for (d, ad) in abstract_demos.iter().enumerate() {
         let first = ad.iter().find(|p| !p.is_empty());

@@ -20,7 +20,7 @@ pub struct ThumbnailEmbedder {
 
 impl ThumbnailEmbedder {
     /// A thumbnail of `grid x grid` cells (`dim = 3 grid^2`); 16 is a good default.
-    pub fn new(grid: usize) -> crate::Result<Self> {
+    pub fn new(grid: usize) -> crate::infer::Result<Self> {
         if grid == 0 || grid > 256 {
             return Err(Error::InvalidParameter {
                 name: "grid",
@@ -49,7 +49,20 @@ impl Embedder for ThumbnailEmbedder {
         3 * self.grid * self.grid
     }
 
-    fn embed(&mut self, frames: &[ArrayView3<'_, u8>]) -> crate::Result<Array2<f32>> {
+    fn embed(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+    ) -> std::result::Result<Array2<f32>, crate::embed::Error> {
+        self.embed_frames(frames).map_err(crate::embed::Error::new)
+    }
+}
+
+impl ThumbnailEmbedder {
+    /// [`Embedder::embed`] with this module's error type.
+    pub fn embed_frames(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+    ) -> crate::infer::Result<Array2<f32>> {
         let g = self.grid;
         let mut out = Array2::<f32>::zeros((frames.len(), self.dim()));
         for (i, frame) in frames.iter().enumerate() {

@@ -25,7 +25,7 @@ use super::graph::{
 use super::nchwc::{self, Form, Kernels};
 use super::onnx::{AttributeProto, ModelProto, ValueInfoProto};
 use super::{graph_err, Error};
-use crate::Result;
+use crate::nn::Result;
 
 /// Adam's hyperparameters (Kingma and Ba); the learning rate is a graph input.
 #[derive(Debug, Clone, Copy, PartialEq)]

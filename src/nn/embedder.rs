@@ -11,7 +11,7 @@ use super::graph::{DType, Graph};
 use super::runtime::{read_f32, tensor_u8, Model, SessionOptions};
 use super::Error;
 use crate::embed::Embedder;
-use crate::Result;
+use crate::nn::Result;
 
 /// Smallest frame side the backbones accept (five stride-2 stages).
 pub const MIN_SIDE: usize = 32;
@@ -104,7 +104,17 @@ impl Embedder for CnnEmbedder {
         self.kind.feature_dim()
     }
 
-    fn embed(&mut self, frames: &[ArrayView3<'_, u8>]) -> Result<Array2<f32>> {
+    fn embed(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+    ) -> std::result::Result<Array2<f32>, crate::embed::Error> {
+        self.embed_frames(frames).map_err(crate::embed::Error::new)
+    }
+}
+
+impl CnnEmbedder {
+    /// [`Embedder::embed`] with this module's error type.
+    pub fn embed_frames(&mut self, frames: &[ArrayView3<'_, u8>]) -> Result<Array2<f32>> {
         let dim = self.dim();
         let Some(first) = frames.first() else {
             return Ok(Array2::zeros((0, dim)));

@@ -12,7 +12,7 @@ use super::onnx::{
     data_type, AttributeProto, GraphProto, ModelProto, NodeProto, TensorProto, ValueInfoProto,
 };
 use super::{graph_err, Error};
-use crate::Result;
+use crate::nn::Result;
 
 /// A dimension: `Some(n)` fixed, `None` the symbolic batch size.
 pub type Dim = Option<i64>;

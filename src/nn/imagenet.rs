@@ -12,7 +12,7 @@ use super::backbone::{BackboneKind, Cut};
 use super::graph::{DType, Graph};
 use super::runtime::{read_f32, tensor_u8, Model, SessionOptions};
 use super::Error;
-use crate::Result;
+use crate::nn::Result;
 
 const LABELS: &str = include_str!("imagenet_labels.txt");
 

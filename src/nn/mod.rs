@@ -68,6 +68,9 @@ pub use runtime::Model;
 
 use std::path::PathBuf;
 
+/// `Result` with this module's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -140,6 +143,13 @@ pub enum Error {
         what: String,
         name: String,
         known: String,
+    },
+    /// A model or checkpoint file could not be read or written.
+    #[error("{context}: {source}")]
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
     },
 }
 

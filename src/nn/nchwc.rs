@@ -26,7 +26,7 @@ use std::sync::OnceLock;
 
 use super::graph::{ConvGeometry, Emitter, Graph, Op, Tensor};
 use super::onnx::{AttributeProto, GraphProto, ModelProto, NodeProto, ValueInfoProto};
-use crate::Result;
+use crate::nn::Result;
 
 /// The operator domain of ONNX Runtime's NCHWc kernels.
 pub const DOMAIN: &str = "com.microsoft.nchwc";

@@ -210,9 +210,11 @@ impl ModelProto {
     }
 
     /// Writes the model to an `.onnx` file.
-    pub fn save(&self, path: &std::path::Path) -> crate::Result<()> {
-        std::fs::write(path, self.to_bytes())
-            .map_err(|e| crate::Error::io(format!("writing ONNX model {}", path.display()), e))
+    pub fn save(&self, path: &std::path::Path) -> crate::nn::Result<()> {
+        std::fs::write(path, self.to_bytes()).map_err(|source| crate::nn::Error::Io {
+            context: format!("writing ONNX model {}", path.display()),
+            source,
+        })
     }
 
     /// Decodes an `.onnx` file's bytes.

@@ -17,7 +17,7 @@ use super::runtime::{read_f32, tensor_f32, tensor_i64, tensor_u8, Model, Session
 use super::train::Trainer;
 use super::window::{receptive_field, Window};
 use super::Error;
-use crate::Result;
+use crate::nn::Result;
 
 /// Input names of the Q-network's models.
 pub const IMAGE: &str = "image";

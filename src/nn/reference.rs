@@ -8,7 +8,7 @@ use ndarray::{ArrayD, IxDyn};
 
 use super::graph::{bilinear_matrix, Graph, Op, Source, Tensor};
 use super::{graph_err, Error};
-use crate::Result;
+use crate::nn::Result;
 
 /// Evaluates every node of `g` in float64. `feeds` gives the graph inputs by name (integers
 /// and bytes as exact f64 values); `overrides` replaces parameter values (by tensor).

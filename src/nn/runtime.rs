@@ -14,7 +14,7 @@ use ort::session::Session;
 use ort::value::DynValue;
 
 use super::{ort_err, Error};
-use crate::Result;
+use crate::nn::Result;
 
 /// The ONNX Runtime library's file name.
 pub const LIBRARY_NAME: &str = "libonnxruntime.so";

@@ -12,7 +12,7 @@ use std::path::Path;
 
 use super::graph::ParamValue;
 use super::Error;
-use crate::Result;
+use crate::nn::Result;
 
 /// A state dict: named tensors in file order, converted to contiguous f32.
 #[derive(Debug, Clone, Default)]
@@ -30,8 +30,10 @@ impl StateDict {
 
     /// Reads a checkpoint in either format (detected from the file's first bytes).
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path)
-            .map_err(|e| crate::Error::io(format!("reading checkpoint {}", path.display()), e))?;
+        let bytes = std::fs::read(path).map_err(|source| crate::nn::Error::Io {
+            context: format!("reading checkpoint {}", path.display()),
+            source,
+        })?;
         Self::from_bytes(&bytes).map_err(|detail| {
             Error::Checkpoint {
                 path: path.to_path_buf(),

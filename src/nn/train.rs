@@ -10,7 +10,7 @@ use super::graph::{Graph, ParamValue, Tensor};
 use super::nchwc::Kernels;
 use super::runtime::{read_f32, tensor_f32, Model, SessionOptions};
 use super::Error;
-use crate::Result;
+use crate::nn::Result;
 
 /// A training session over a subset of a graph's parameters.
 pub struct Trainer {

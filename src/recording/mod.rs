@@ -40,6 +40,9 @@ pub const HDF5_EXTENSIONS: &[&str] = &["hdf5", "h5", "he5"];
 
 const FORMATS_HELP: &str = "rmi reads a dataset of `rmi demos`, a folder of folders of PNG/JPEG frames (one folder per demonstration), a video file or a folder of video files (one per demonstration), or a robomimic-style HDF5 file";
 
+/// `Result` with this module's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
 /// Errors of reading recordings: each names the file (and the frame) and what to do.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -88,6 +91,11 @@ pub enum Error {
         key: String,
         keys: Vec<String>,
     },
+    #[error(transparent)]
+    Io(#[from] crate::io_error::IoError),
+    /// An rmi recording (a folder with meta.json) that is damaged.
+    #[error(transparent)]
+    Demo(#[from] crate::demo::DatasetError),
 }
 
 fn keys_text(keys: &[String]) -> String {
@@ -164,7 +172,7 @@ impl Recording {
     /// Finds the format of `path` and lists its demonstrations, validating every
     /// demonstration of an rmi dataset (its meta.json, arrays and frame files). Frames are
     /// not decoded yet.
-    pub fn open(path: impl AsRef<Path>, opts: &OpenOptions) -> crate::Result<Recording> {
+    pub fn open(path: impl AsRef<Path>, opts: &OpenOptions) -> crate::recording::Result<Recording> {
         let path = path.as_ref();
         if !path.exists() {
             return Err(Error::NotFound {
@@ -191,7 +199,7 @@ impl Recording {
         Ok(rec)
     }
 
-    fn open_file(path: &Path, opts: &OpenOptions) -> crate::Result<Recording> {
+    fn open_file(path: &Path, opts: &OpenOptions) -> crate::recording::Result<Recording> {
         if has_extension(path, HDF5_EXTENSIONS) || robomimic::has_signature(path) {
             let demos = robomimic::list(path, opts.image_key.as_deref())?;
             return Ok(Recording {
@@ -229,7 +237,7 @@ impl Recording {
         .into())
     }
 
-    fn open_dir(path: &Path) -> crate::Result<Recording> {
+    fn open_dir(path: &Path) -> crate::recording::Result<Recording> {
         let (dirs, files) = entries(path)?;
         let dirs: Vec<PathBuf> = dirs
             .into_iter()
@@ -385,12 +393,12 @@ impl Recording {
 
     /// Decodes every frame of demonstration `d`, (H, W, 3) RGB, rows top-down, checking
     /// that they all have one size.
-    pub fn read_demo(&self, d: usize) -> crate::Result<Vec<Array3<u8>>> {
+    pub fn read_demo(&self, d: usize) -> crate::recording::Result<Vec<Array3<u8>>> {
         let frames = match &self.demos[d] {
             Source::Images { files, .. } => files
                 .iter()
                 .map(|f| read_image(f))
-                .collect::<crate::Result<Vec<_>>>()?,
+                .collect::<crate::recording::Result<Vec<_>>>()?,
             Source::Video { file } => video::decode(file)?,
             Source::Hdf5 { file, dataset } => robomimic::read(file, dataset)?,
         };
@@ -408,7 +416,7 @@ impl Recording {
 
     /// Every demonstration's frames, one demonstration at a time, each checked to have
     /// the size of the first demonstration's first frame.
-    pub fn demos(&self) -> impl Iterator<Item = crate::Result<Vec<Array3<u8>>>> + '_ {
+    pub fn demos(&self) -> impl Iterator<Item = crate::recording::Result<Vec<Array3<u8>>>> + '_ {
         let mut size: Option<(usize, usize)> = None;
         (0..self.len()).map(move |d| {
             let frames = self.read_demo(d)?;
@@ -427,7 +435,7 @@ impl Recording {
     }
 
     /// Frame `t` of demonstration `d` (for prototypes: a video is decoded again).
-    pub fn frame(&self, d: usize, t: usize) -> crate::Result<Array3<u8>> {
+    pub fn frame(&self, d: usize, t: usize) -> crate::recording::Result<Array3<u8>> {
         match &self.demos[d] {
             Source::Images { files, .. } => match files.get(t) {
                 Some(f) => read_image(f),
@@ -446,7 +454,7 @@ impl Recording {
         }
     }
 
-    fn no_frame(&self, d: usize, t: usize, n: usize) -> crate::Error {
+    fn no_frame(&self, d: usize, t: usize, n: usize) -> crate::recording::Error {
         Error::Layout {
             path: PathBuf::from(self.demo_name(d)),
             problem: format!("has {n} frames, no frame {t}"),
@@ -457,7 +465,7 @@ impl Recording {
 
     /// The top-down frame recorded with frame `t` of demonstration `d`: the file of the
     /// same name in the demonstration's `top/` folder, when there is one.
-    pub fn top_frame(&self, d: usize, t: usize) -> crate::Result<Option<Array3<u8>>> {
+    pub fn top_frame(&self, d: usize, t: usize) -> crate::recording::Result<Option<Array3<u8>>> {
         let Source::Images {
             files,
             top: Some(top),
@@ -478,7 +486,12 @@ impl Recording {
     }
 
     /// The error for a demonstration with too few frames, naming it.
-    pub fn too_few_frames(&self, d: usize, frames: usize, needed: usize) -> crate::Error {
+    pub fn too_few_frames(
+        &self,
+        d: usize,
+        frames: usize,
+        needed: usize,
+    ) -> crate::recording::Error {
         Error::TooFewFrames {
             source_name: self.demo_name(d),
             frames,
@@ -512,7 +525,7 @@ fn check_sizes(
 
 /// Reads a PNG or JPEG file as an (H, W, 3) RGB array, rows top-down, as
 /// [`crate::frame_io::read_rgb`] converts it (gray converted, transparency refused).
-pub fn read_image(path: &Path) -> crate::Result<Array3<u8>> {
+pub fn read_image(path: &Path) -> crate::recording::Result<Array3<u8>> {
     crate::frame_io::read_rgb(path).map_err(|e| {
         Error::Image {
             path: e.path,
@@ -535,13 +548,13 @@ fn has_extension(p: &Path, exts: &[&str]) -> bool {
 }
 
 /// The sub-folders and files of `dir` in natural name order, hidden entries left out.
-fn entries(dir: &Path) -> crate::Result<(Vec<PathBuf>, Vec<PathBuf>)> {
+fn entries(dir: &Path) -> crate::recording::Result<(Vec<PathBuf>, Vec<PathBuf>)> {
     let rd = std::fs::read_dir(dir)
-        .map_err(|e| crate::Error::io(format!("reading {}", dir.display()), e))?;
+        .map_err(|e| crate::io_error::IoError::new(format!("reading {}", dir.display()), e))?;
     let (mut dirs, mut files) = (Vec::new(), Vec::new());
     for entry in rd {
         let p = entry
-            .map_err(|e| crate::Error::io(format!("reading {}", dir.display()), e))?
+            .map_err(|e| crate::io_error::IoError::new(format!("reading {}", dir.display()), e))?
             .path();
         if name_of(&p).starts_with('.') {
             continue;

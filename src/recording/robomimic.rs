@@ -34,7 +34,7 @@ pub fn has_signature(path: &Path) -> bool {
         && &head == SIGNATURE
 }
 
-fn err(path: &Path, problem: impl Into<String>, fix: impl Into<String>) -> crate::Error {
+fn err(path: &Path, problem: impl Into<String>, fix: impl Into<String>) -> crate::recording::Error {
     Error::Hdf5 {
         path: path.to_path_buf(),
         problem: problem.into(),
@@ -43,7 +43,7 @@ fn err(path: &Path, problem: impl Into<String>, fix: impl Into<String>) -> crate
     .into()
 }
 
-fn open(path: &Path) -> crate::Result<h5::File> {
+fn open(path: &Path) -> crate::recording::Result<h5::File> {
     h5::File::open(path).map_err(|e| {
         err(
             path,
@@ -55,7 +55,7 @@ fn open(path: &Path) -> crate::Result<h5::File> {
 
 /// The frames dataset of every demonstration (`data/demo_<k>/obs/<key>`), in order of `k`,
 /// each checked to be `(T, H, W, 3)` uint8.
-pub fn list(path: &Path, image_key: Option<&str>) -> crate::Result<Vec<String>> {
+pub fn list(path: &Path, image_key: Option<&str>) -> crate::recording::Result<Vec<String>> {
     let file = open(path)?;
     let data = file.group("data").map_err(|_| {
         err(
@@ -82,7 +82,7 @@ pub fn list(path: &Path, image_key: Option<&str>) -> crate::Result<Vec<String>> 
         ));
     }
     demos.sort_by(|a, b| natural_cmp(a, b));
-    let obs_of = |demo: &str| -> crate::Result<h5::Group> {
+    let obs_of = |demo: &str| -> crate::recording::Result<h5::Group> {
         data.group(&format!("{demo}/obs"))
             .map_err(|_| err(path, format!("data/{demo} has no obs group"), LAYOUT))
     };
@@ -143,13 +143,11 @@ pub fn list(path: &Path, image_key: Option<&str>) -> crate::Result<Vec<String>> 
     for demo in &demos {
         let obs = obs_of(demo)?;
         let name = format!("data/{demo}/obs/{key}");
-        let ds = obs.dataset(&key).map_err(|_| {
-            crate::Error::from(Error::MissingImageKey {
-                path: path.to_path_buf(),
-                group: format!("data/{demo}/obs"),
-                key: key.clone(),
-                keys: members(&obs),
-            })
+        let ds = obs.dataset(&key).map_err(|_| Error::MissingImageKey {
+            path: path.to_path_buf(),
+            group: format!("data/{demo}/obs"),
+            key: key.clone(),
+            keys: members(&obs),
         })?;
         check_dataset(path, &name, &ds)?;
         out.push(name);
@@ -163,7 +161,7 @@ fn members(g: &h5::Group) -> Vec<String> {
     m
 }
 
-fn check_dataset(path: &Path, name: &str, ds: &h5::Dataset) -> crate::Result<()> {
+fn check_dataset(path: &Path, name: &str, ds: &h5::Dataset) -> crate::recording::Result<()> {
     let shape = ds.shape();
     let is_u8 = ds.dtype().is_ok_and(|t| t.is::<u8>());
     if !is_u8 || shape.len() != 4 || shape[3] != 3 {
@@ -181,7 +179,7 @@ fn check_dataset(path: &Path, name: &str, ds: &h5::Dataset) -> crate::Result<()>
     Ok(())
 }
 
-fn dataset(path: &Path, name: &str) -> crate::Result<h5::Dataset> {
+fn dataset(path: &Path, name: &str) -> crate::recording::Result<h5::Dataset> {
     let file = open(path)?;
     let ds = file
         .dataset(name)
@@ -191,7 +189,7 @@ fn dataset(path: &Path, name: &str) -> crate::Result<h5::Dataset> {
 }
 
 /// Every frame of the dataset `name` (`data/demo_<k>/obs/<key>`).
-pub fn read(path: &Path, name: &str) -> crate::Result<Vec<Array3<u8>>> {
+pub fn read(path: &Path, name: &str) -> crate::recording::Result<Vec<Array3<u8>>> {
     let ds = dataset(path, name)?;
     let all: Array4<u8> = ds.read::<u8, Ix4>().map_err(|e| {
         err(
@@ -204,7 +202,7 @@ pub fn read(path: &Path, name: &str) -> crate::Result<Vec<Array3<u8>>> {
 }
 
 /// Frame `t` of the dataset `name`.
-pub fn read_frame(path: &Path, name: &str, t: usize) -> crate::Result<Array3<u8>> {
+pub fn read_frame(path: &Path, name: &str, t: usize) -> crate::recording::Result<Array3<u8>> {
     let ds = dataset(path, name)?;
     let n = ds.shape()[0];
     if t >= n {

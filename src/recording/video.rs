@@ -26,7 +26,7 @@ use super::Error;
 pub const FFMPEG: &str = "ffmpeg";
 
 /// Decodes every frame of the first video stream of `path` as (H, W, 3) RGB.
-pub fn decode(path: &Path) -> crate::Result<Vec<Array3<u8>>> {
+pub fn decode(path: &Path) -> crate::recording::Result<Vec<Array3<u8>>> {
     let mut child = Command::new(FFMPEG)
         .args(["-nostdin", "-hide_banner", "-v", "error", "-i"])
         .arg(path)

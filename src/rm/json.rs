@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::machine::{Guard, Proposition, RewardMachine, State, StateId};
-use super::Error;
+use super::{Error, Result};
 
 /// The `format` field of every reward machine JSON file.
 pub const JSON_FORMAT: &str = "rmi.reward_machine";
@@ -56,7 +56,7 @@ impl RewardMachine {
     }
 
     /// Reads the JSON written by [`to_json`](Self::to_json), checking format, version and every index.
-    pub fn from_json(text: &str) -> crate::Result<Self> {
+    pub fn from_json(text: &str) -> Result<Self> {
         let value: serde_json::Value = serde_json::from_str(text).map_err(|e| Error::Json {
             reason: format!("not valid JSON: {e}"),
         })?;

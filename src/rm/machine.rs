@@ -7,7 +7,7 @@ use petgraph::visit::EdgeRef;
 use petgraph::Direction;
 use serde::{Deserialize, Serialize};
 
-use super::Error;
+use super::{Error, Result};
 
 /// Index of an RM state `u` in [`RewardMachine::states`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -230,7 +230,7 @@ impl RewardMachine {
     }
 
     /// Adds a state and returns its id.
-    pub fn add_state(&mut self, state: State) -> crate::Result<StateId> {
+    pub fn add_state(&mut self, state: State) -> Result<StateId> {
         if let Some(p) = state.proposition {
             self.check_proposition(p)?;
         }
@@ -246,7 +246,7 @@ impl RewardMachine {
         to: StateId,
         guard: Guard,
         reward: f64,
-    ) -> crate::Result<()> {
+    ) -> Result<()> {
         self.check_state(from)?;
         self.check_state(to)?;
         for p in guard.propositions() {
@@ -267,14 +267,14 @@ impl RewardMachine {
     }
 
     /// Sets the initial state `u0`.
-    pub fn set_initial(&mut self, u: StateId) -> crate::Result<()> {
+    pub fn set_initial(&mut self, u: StateId) -> Result<()> {
         self.check_state(u)?;
         self.initial = u;
         Ok(())
     }
 
     /// Marks `u` as a goal state (idempotent).
-    pub fn add_goal(&mut self, u: StateId) -> crate::Result<()> {
+    pub fn add_goal(&mut self, u: StateId) -> Result<()> {
         self.check_state(u)?;
         if !self.goals.contains(&u) {
             self.goals.push(u);
@@ -285,13 +285,13 @@ impl RewardMachine {
     }
 
     /// Turns on the potential-based shaping of eq. 6-7 with discount factor `gamma`.
-    pub fn with_shaping(mut self, gamma: f64) -> crate::Result<Self> {
+    pub fn with_shaping(mut self, gamma: f64) -> Result<Self> {
         self.set_shaping(Some(gamma))?;
         Ok(self)
     }
 
     /// Sets or clears the shaping discount factor.
-    pub fn set_shaping(&mut self, gamma: Option<f64>) -> crate::Result<()> {
+    pub fn set_shaping(&mut self, gamma: Option<f64>) -> Result<()> {
         if let Some(g) = gamma {
             if !(0.0..=1.0).contains(&g) {
                 return Err(Error::InvalidGamma { gamma: g }.into());
@@ -318,13 +318,13 @@ impl RewardMachine {
     }
 
     /// The state with id `u`.
-    pub fn state(&self, u: StateId) -> crate::Result<&State> {
+    pub fn state(&self, u: StateId) -> Result<&State> {
         self.check_state(u)?;
         Ok(&self.graph[node(u)])
     }
 
     /// Mutable access to a state's name, proposition link and prototype.
-    pub fn state_mut(&mut self, u: StateId) -> crate::Result<&mut State> {
+    pub fn state_mut(&mut self, u: StateId) -> Result<&mut State> {
         self.check_state(u)?;
         Ok(&mut self.graph[node(u)])
     }
@@ -375,7 +375,7 @@ impl RewardMachine {
     }
 
     /// The transitions leaving `u`, in insertion order (the order [`step`](Self::step) tries them).
-    pub fn outgoing(&self, u: StateId) -> crate::Result<Vec<(StateId, &Transition)>> {
+    pub fn outgoing(&self, u: StateId) -> Result<Vec<(StateId, &Transition)>> {
         self.check_state(u)?;
         let mut edges: Vec<(EdgeIndex, StateId)> = self
             .graph
@@ -390,11 +390,7 @@ impl RewardMachine {
     }
 
     /// `delta_u(u, L(s))`: the next state when exactly `true_props` are true.
-    pub fn next_state(
-        &self,
-        u: StateId,
-        true_props: &[PropositionId],
-    ) -> crate::Result<(StateId, f64)> {
+    pub fn next_state(&self, u: StateId, true_props: &[PropositionId]) -> Result<(StateId, f64)> {
         for (v, t) in self.outgoing(u)? {
             if t.guard.holds(true_props) {
                 return Ok((v, t.reward));
@@ -404,7 +400,7 @@ impl RewardMachine {
     }
 
     /// One RM step from `u` on the truth assignment `true_props`: `(u', delta_r(u, u'), done)`.
-    pub fn step(&self, u: StateId, true_props: &[PropositionId]) -> crate::Result<StepOutcome> {
+    pub fn step(&self, u: StateId, true_props: &[PropositionId]) -> Result<StepOutcome> {
         for &p in true_props {
             self.check_proposition(p)?;
         }
@@ -456,7 +452,7 @@ impl RewardMachine {
     }
 
     /// `Psi(u)` of every state for discount factor `gamma`.
-    pub fn potentials(&self, gamma: f64) -> crate::Result<Vec<f64>> {
+    pub fn potentials(&self, gamma: f64) -> Result<Vec<f64>> {
         if !(0.0..=1.0).contains(&gamma) {
             return Err(Error::InvalidGamma { gamma }.into());
         }
@@ -474,7 +470,7 @@ impl RewardMachine {
         u: StateId,
         u_next: StateId,
         sparse: f64,
-    ) -> crate::Result<f64> {
+    ) -> Result<f64> {
         self.check_state(u)?;
         self.check_state(u_next)?;
         let psi = self.potentials(gamma)?;
@@ -482,7 +478,7 @@ impl RewardMachine {
     }
 
     /// Checks that `u` is a state of this machine.
-    pub fn check_state(&self, u: StateId) -> crate::Result<()> {
+    pub fn check_state(&self, u: StateId) -> Result<()> {
         if u.0 >= self.num_states() {
             return Err(Error::UnknownState {
                 state: u.0,
@@ -494,7 +490,7 @@ impl RewardMachine {
     }
 
     /// Checks that `p` is a proposition of this machine.
-    pub fn check_proposition(&self, p: PropositionId) -> crate::Result<()> {
+    pub fn check_proposition(&self, p: PropositionId) -> Result<()> {
         if p.0 >= self.propositions.len() {
             return Err(Error::UnknownProposition {
                 proposition: p.0,

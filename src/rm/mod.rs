@@ -28,6 +28,9 @@ pub use machine::{
 };
 pub use subgoals::{subgoal_sets, MAX_SUBGOALS};
 
+/// `Result` with this module's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {

@@ -3,7 +3,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use super::machine::{Guard, RewardMachine, State, StateId};
-use super::Error;
+use super::{Error, Result};
 
 /// Most sub-goals [`RewardMachine::from_subgoal_order`] accepts (the machine can have
 /// up to 2^n states).
@@ -14,10 +14,7 @@ pub const MAX_SUBGOALS: usize = 16;
 /// sorted by the bit pattern of the set. Each set lists sub-goal indices ascending.
 ///
 /// `before` holds pairs `(a, b)`: sub-goal `a` must be achieved before sub-goal `b`.
-pub fn subgoal_sets(
-    num_subgoals: usize,
-    before: &[(usize, usize)],
-) -> crate::Result<Vec<Vec<usize>>> {
+pub fn subgoal_sets(num_subgoals: usize, before: &[(usize, usize)]) -> Result<Vec<Vec<usize>>> {
     Ok(reachable_masks(num_subgoals, before)?
         .into_iter()
         .map(|m| bits(m, num_subgoals))
@@ -28,7 +25,7 @@ fn bits(mask: u32, n: usize) -> Vec<usize> {
     (0..n).filter(|i| mask & (1 << i) != 0).collect()
 }
 
-fn reachable_masks(n: usize, before: &[(usize, usize)]) -> crate::Result<Vec<u32>> {
+fn reachable_masks(n: usize, before: &[(usize, usize)]) -> Result<Vec<u32>> {
     if n == 0 {
         return Err(Error::SubgoalOrder {
             reason: "a task needs at least one sub-goal".into(),
@@ -103,7 +100,7 @@ impl RewardMachine {
     pub fn from_subgoal_order(
         names: &[impl AsRef<str>],
         before: &[(usize, usize)],
-    ) -> crate::Result<Self> {
+    ) -> Result<Self> {
         let n = names.len();
         let masks = reachable_masks(n, before)?;
         let name_of = |m: u32| -> String {

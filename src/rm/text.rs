@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 
 use super::machine::{Guard, Literal, PropositionId, RewardMachine, State, StateId};
-use super::Error;
+use super::{Error, Result};
 
 /// Letters naming our propositions 0, 1, 2, ... in the text format.
 const LETTERS: &[u8] = b"abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ";
@@ -63,7 +63,7 @@ impl RewardMachine {
     /// 52); state ids are ours; goal states are the terminal states and their outgoing
     /// transitions are left out (that project ignores them). Rewards are the sparse
     /// `delta_r'`: that project computes its own shaping potentials.
-    pub fn to_reward_machines_text(&self) -> crate::Result<String> {
+    pub fn to_reward_machines_text(&self) -> Result<String> {
         if self.propositions.len() > LETTERS.len() {
             return Err(Error::TooManyPropositionsForText {
                 count: self.propositions.len(),
@@ -120,7 +120,7 @@ impl RewardMachine {
     /// that project, transitions leaving them are ignored. Only `ConstantRewardFunction`
     /// rewards are supported. Valuations no formula satisfies keep the machine in its
     /// state here (that project would send it to its terminal state instead).
-    pub fn from_reward_machines_text(text: &str) -> crate::Result<Self> {
+    pub fn from_reward_machines_text(text: &str) -> Result<Self> {
         let mut lines = text
             .lines()
             .enumerate()

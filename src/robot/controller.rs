@@ -1,7 +1,7 @@
 //! The Panda controller: servo targets with gravity feed-forward, Cartesian and joint moves, gripper and grasp detection.
 
 use super::kinematics::{pose_distance, site_pose, ArmQ, IkConfig, Kinematics};
-use super::Error;
+use super::{Error, Result};
 use crate::scene::{self, names};
 use crate::sim::{Data, GeomId, ObjKind, SiteId};
 use nalgebra::{Isometry3, Translation3};
@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Translation3};
 /// Called after every control tick of a motion, with the simulation state.
 pub trait Observer {
     /// Sees the state after one tick; an error aborts the motion.
-    fn on_tick(&mut self, data: &Data) -> crate::Result<()>;
+    fn on_tick(&mut self, data: &Data) -> Result<()>;
 }
 
 /// An observer that does nothing.
@@ -17,13 +17,13 @@ pub trait Observer {
 pub struct NoObserver;
 
 impl Observer for NoObserver {
-    fn on_tick(&mut self, _data: &Data) -> crate::Result<()> {
+    fn on_tick(&mut self, _data: &Data) -> Result<()> {
         Ok(())
     }
 }
 
-impl<F: FnMut(&Data) -> crate::Result<()>> Observer for F {
-    fn on_tick(&mut self, data: &Data) -> crate::Result<()> {
+impl<F: FnMut(&Data) -> Result<()>> Observer for F {
+    fn on_tick(&mut self, data: &Data) -> Result<()> {
         self(data)
     }
 }
@@ -192,7 +192,7 @@ impl Panda {
     /// Binds a controller to the arm of a workcell scene (from
     /// [`scene::workcell_xml`]) and takes the current joint angles and
     /// gripper control of `data` as its targets.
-    pub fn new(data: &Data, cfg: ControlConfig) -> crate::Result<Self> {
+    pub fn new(data: &Data, cfg: ControlConfig) -> Result<Self> {
         cfg.validate()?;
         let model = data.model().clone();
         let mut arm_qpos_adr = [0; 7];
@@ -296,7 +296,7 @@ impl Panda {
     }
 
     /// Called at the start of every motion: holds still first if the pause is due.
-    fn begin_motion(&mut self, data: &mut Data, obs: &mut impl Observer) -> crate::Result<()> {
+    fn begin_motion(&mut self, data: &mut Data, obs: &mut impl Observer) -> Result<()> {
         if let Some((k, seconds)) = self.pause {
             if k == self.motions {
                 self.pause = None;
@@ -363,7 +363,7 @@ impl Panda {
     }
 
     /// One control tick: controls, `substeps` physics steps, the observer.
-    fn tick(&mut self, data: &mut Data, obs: &mut impl Observer) -> crate::Result<()> {
+    fn tick(&mut self, data: &mut Data, obs: &mut impl Observer) -> Result<()> {
         for _ in 0..self.substeps {
             self.apply(data);
             data.step()?;
@@ -384,12 +384,7 @@ impl Panda {
     }
 
     /// Holds the current targets for `seconds` of simulated time.
-    pub fn hold(
-        &mut self,
-        data: &mut Data,
-        seconds: f64,
-        obs: &mut impl Observer,
-    ) -> crate::Result<()> {
+    pub fn hold(&mut self, data: &mut Data, seconds: f64, obs: &mut impl Observer) -> Result<()> {
         let ticks = (seconds.max(0.0) / self.period(data)).round() as usize;
         for _ in 0..ticks {
             self.tick(data, obs)?;
@@ -410,7 +405,7 @@ impl Panda {
         data: &mut Data,
         target: &Isometry3<f64>,
         obs: &mut impl Observer,
-    ) -> crate::Result<MoveReport> {
+    ) -> Result<MoveReport> {
         let t = target.translation.vector;
         let r = target.rotation.coords;
         if !(t.iter().chain(r.iter()).all(|v| v.is_finite())) {
@@ -457,7 +452,7 @@ impl Panda {
         data: &mut Data,
         target: &Isometry3<f64>,
         obs: &mut impl Observer,
-    ) -> crate::Result<(f64, f64)> {
+    ) -> Result<(f64, f64)> {
         let start = data.time();
         let deadline = start + self.cfg.settle_timeout;
         // Stalled: no progress of 0.1 mm for STALL_TICKS ticks (pressed against something).
@@ -495,7 +490,7 @@ impl Panda {
         data: &mut Data,
         q: &ArmQ,
         obs: &mut impl Observer,
-    ) -> crate::Result<MoveReport> {
+    ) -> Result<MoveReport> {
         if !q.iter().all(|v| v.is_finite()) {
             return Err(Error::NonFiniteTarget(format!("joint angles {:?}", q.as_slice())).into());
         }
@@ -541,11 +536,7 @@ impl Panda {
     /// path is a straight line in joint space, not in Cartesian space: start
     /// it from a pose above the blocks (the skills end at their approach
     /// height).
-    pub fn go_home(
-        &mut self,
-        data: &mut Data,
-        obs: &mut impl Observer,
-    ) -> crate::Result<MoveReport> {
+    pub fn go_home(&mut self, data: &mut Data, obs: &mut impl Observer) -> Result<MoveReport> {
         self.move_joints(data, &ArmQ::from(scene::HOME_ARM_QPOS), obs)
     }
 
@@ -556,7 +547,7 @@ impl Panda {
         data: &mut Data,
         width: f64,
         obs: &mut impl Observer,
-    ) -> crate::Result<()> {
+    ) -> Result<()> {
         let (min, max) = (scene::GRIPPER_CLOSED, scene::GRIPPER_OPEN);
         if !(width.is_finite() && (min..=max).contains(&width)) {
             return Err(Error::BadGripper {
@@ -591,16 +582,12 @@ impl Panda {
     }
 
     /// Opens the fingers fully.
-    pub fn open_gripper(&mut self, data: &mut Data, obs: &mut impl Observer) -> crate::Result<()> {
+    pub fn open_gripper(&mut self, data: &mut Data, obs: &mut impl Observer) -> Result<()> {
         self.set_gripper(data, scene::GRIPPER_OPEN, obs)
     }
 
     /// Closes the fingers (squeezing with the servo's force limit) and reports what they hold.
-    pub fn close_gripper(
-        &mut self,
-        data: &mut Data,
-        obs: &mut impl Observer,
-    ) -> crate::Result<Grasp> {
+    pub fn close_gripper(&mut self, data: &mut Data, obs: &mut impl Observer) -> Result<Grasp> {
         self.set_gripper(data, scene::GRIPPER_CLOSED, obs)?;
         Ok(self.grasp_state(data))
     }

@@ -1,6 +1,6 @@
 //! Forward kinematics, the `tcp` Jacobian and damped-least-squares inverse kinematics of the Panda.
 
-use super::Error;
+use super::{Error, Result};
 use crate::scene::{self, names};
 use crate::sim::{Data, Model, SiteId};
 use nalgebra::{
@@ -155,7 +155,7 @@ pub struct Kinematics {
 
 impl Kinematics {
     /// Loads the arm-only model ([`scene::ARM_XML`]).
-    pub fn new() -> crate::Result<Self> {
+    pub fn new() -> Result<Self> {
         let model = Arc::new(Model::from_xml_string(scene::ARM_XML)?);
         let tcp = model.site(names::TCP_SITE)?;
         let mut qpos_adr = [0; 7];
@@ -190,7 +190,7 @@ impl Kinematics {
         self.rest = rest;
     }
 
-    fn set_q(&mut self, q: &ArmQ) -> crate::Result<()> {
+    fn set_q(&mut self, q: &ArmQ) -> Result<()> {
         let adr = self.qpos_adr;
         let qpos = self.data.qpos_mut();
         for k in 0..7 {
@@ -201,13 +201,13 @@ impl Kinematics {
     }
 
     /// Forward kinematics: the `tcp` pose at joint angles `q`.
-    pub fn fk(&mut self, q: &ArmQ) -> crate::Result<Isometry3<f64>> {
+    pub fn fk(&mut self, q: &ArmQ) -> Result<Isometry3<f64>> {
         self.set_q(q)?;
         Ok(site_pose(&self.data, self.tcp))
     }
 
     /// The `tcp` pose and its 6 x 7 Jacobian at `q`.
-    pub fn fk_jacobian(&mut self, q: &ArmQ) -> crate::Result<(Isometry3<f64>, ArmJacobian)> {
+    pub fn fk_jacobian(&mut self, q: &ArmQ) -> Result<(Isometry3<f64>, ArmJacobian)> {
         self.set_q(q)?;
         let pose = site_pose(&self.data, self.tcp);
         let (jp, jr) = self.data.jac_site(self.tcp)?;
@@ -240,7 +240,7 @@ impl Kinematics {
         q: &ArmQ,
         target: &Isometry3<f64>,
         cfg: &IkConfig,
-    ) -> crate::Result<(ArmQ, Vector6<f64>)> {
+    ) -> Result<(ArmQ, Vector6<f64>)> {
         let (pose, j) = self.fk_jacobian(q)?;
         let e = pose_error(&pose, target);
         let fade =
@@ -262,12 +262,7 @@ impl Kinematics {
     /// Solves for joint angles that put the `tcp` at `target`, starting from
     /// `seed`. Fails with [`Error::Unreachable`] if the error does not drop
     /// below the tolerances within the iteration budget.
-    pub fn solve(
-        &mut self,
-        target: &Isometry3<f64>,
-        seed: &ArmQ,
-        cfg: &IkConfig,
-    ) -> crate::Result<ArmQ> {
+    pub fn solve(&mut self, target: &Isometry3<f64>, seed: &ArmQ, cfg: &IkConfig) -> Result<ArmQ> {
         let mut q = *seed;
         self.clamp(&mut q, cfg.limit_margin);
         let mut best = (f64::INFINITY, f64::INFINITY);
@@ -409,9 +404,6 @@ mod tests {
                 &IkConfig::default(),
             )
             .unwrap_err();
-        assert!(
-            matches!(e, crate::Error::Robot(Error::Unreachable { .. })),
-            "{e}"
-        );
+        assert!(matches!(e, Error::Unreachable { .. }), "{e}");
     }
 }

@@ -41,6 +41,9 @@ pub use kinematics::{
 };
 pub use skills::{Held, SkillConfig, GRASP_YAW};
 
+/// `Result` with robot control's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
 /// Errors of robot control.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -84,6 +87,12 @@ pub enum Error {
     Dropped { block: usize, during: &'static str },
     #[error("gripper opening {value} m is outside {min}..{max}")]
     BadGripper { value: f64, min: f64, max: f64 },
+    /// The simulation failed under the controller (an unstable step, a missing name).
+    #[error(transparent)]
+    Sim(#[from] crate::sim::Error),
+    /// An [`Observer`] stopped the motion with its own error.
+    #[error("the motion's observer stopped it: {0}")]
+    Observer(#[source] Box<dyn std::error::Error + Send + Sync>),
     #[error(
         "the workcell's arm differs from the controller's kinematic model: the tcp is {offset:.2e} m \
          away at the same joint angles; build scenes with rmi::scene::workcell_xml"

@@ -2,7 +2,7 @@
 
 use super::controller::{Grasp, Observer, Panda};
 use super::kinematics::top_down;
-use super::Error;
+use super::{Error, Result};
 use crate::sim::Data;
 use nalgebra::Vector3;
 
@@ -75,9 +75,9 @@ impl Panda {
         yaw: f64,
         cfg: &SkillConfig,
         obs: &mut impl Observer,
-    ) -> crate::Result<()> {
+    ) -> Result<()> {
         match self.move_to(data, &top_down(target, yaw), obs) {
-            Err(crate::Error::Robot(Error::NotReached { position_error, .. }))
+            Err(Error::NotReached { position_error, .. })
                 if position_error < cfg.contact_tolerance =>
             {
                 Ok(())
@@ -101,7 +101,7 @@ impl Panda {
         yaw: f64,
         cfg: &SkillConfig,
         obs: &mut impl Observer,
-    ) -> crate::Result<Held> {
+    ) -> Result<Held> {
         cfg.validate()?;
         let above = grasp + Vector3::new(0.0, 0.0, cfg.approach_height);
         // Check both poses before moving at all.
@@ -148,7 +148,7 @@ impl Panda {
         yaw: f64,
         cfg: &SkillConfig,
         obs: &mut impl Observer,
-    ) -> crate::Result<()> {
+    ) -> Result<()> {
         cfg.validate()?;
         let release = target - held.offset + Vector3::new(0.0, 0.0, cfg.release_clearance);
         let above = release + Vector3::new(0.0, 0.0, cfg.approach_height);
@@ -161,10 +161,10 @@ impl Panda {
             if panda.grasped_block(data) == Some(held.block) {
                 Ok(())
             } else {
-                Err(crate::Error::from(Error::Dropped {
+                Err(Error::Dropped {
                     block: held.block,
                     during,
-                }))
+                })
             }
         };
         check(self, data, "the start of the carry")?;

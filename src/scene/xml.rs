@@ -26,7 +26,7 @@ const KEYFRAME_MARKER: &str = "<!-- @KEYFRAME@ -->";
 /// assert!(xml.contains(r#"name="block1_geom""#));
 /// # Ok::<(), rmi::Error>(())
 /// ```
-pub fn workcell_xml(spec: &SceneSpec) -> crate::Result<String> {
+pub fn workcell_xml(spec: &SceneSpec) -> Result<String, Error> {
     spec.validate()?;
     let panda = mujoco_children(PANDA_XML, "mjcf/panda.xml")?;
     let mut xml = WORKCELL_TEMPLATE.to_string();

@@ -25,6 +25,9 @@ const BUILTIN: [(&str, &str); 5] = [
     ("place3", include_str!("../../tasks/place3.toml")),
 ];
 
+/// `Result` with this module's [`Error`] as the default error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
 /// Errors of task files.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -37,6 +40,23 @@ pub enum Error {
     Invalid { task: String, message: String },
     #[error("unknown task {name:?}: use one of {} or the path of a task file (.toml)", known.join(", "))]
     Unknown { name: String, known: Vec<String> },
+    #[error("jitter {jitter} m is out of range: use 0..=0.02")]
+    BadJitter { jitter: f64 },
+    #[error("{context}: {source}")]
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The task's ground-truth RM could not be built.
+    #[error(transparent)]
+    Rm(#[from] crate::rm::Error),
+    /// The task's scene is not a valid workcell.
+    #[error(transparent)]
+    Scene(#[from] crate::scene::Error),
+    /// The reachability check's kinematic model failed.
+    #[error(transparent)]
+    Robot(#[from] crate::robot::Error),
 }
 
 /// One block of a task file.
@@ -102,7 +122,7 @@ pub struct Task {
 
 impl Task {
     /// A built-in task by name (`Place-3`, `place3`: case and dashes ignored), or a task file.
-    pub fn load(name_or_path: &str) -> crate::Result<Task> {
+    pub fn load(name_or_path: &str) -> Result<Task> {
         if name_or_path.ends_with(".toml") || Path::new(name_or_path).is_file() {
             return Task::from_file(name_or_path);
         }
@@ -123,10 +143,12 @@ impl Task {
     }
 
     /// Loads a task file; its id is the file stem.
-    pub fn from_file(path: impl AsRef<Path>) -> crate::Result<Task> {
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Task> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| crate::Error::io(format!("reading task file {}", path.display()), e))?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            context: format!("reading task file {}", path.display()),
+            source,
+        })?;
         let id = path
             .file_stem()
             .map(|s| canonical_name(&s.to_string_lossy()))
@@ -135,7 +157,7 @@ impl Task {
     }
 
     /// Parses and validates a task from TOML text.
-    pub fn from_toml(id: &str, text: &str, source_name: &str) -> crate::Result<Task> {
+    pub fn from_toml(id: &str, text: &str, source_name: &str) -> Result<Task> {
         let spec: TaskSpec = toml::from_str(text).map_err(|e| Error::Parse {
             source_name: source_name.into(),
             message: e.to_string(),
@@ -144,7 +166,7 @@ impl Task {
     }
 
     /// Validates a spec and builds its ground-truth RM.
-    pub fn new(id: &str, spec: TaskSpec) -> crate::Result<Task> {
+    pub fn new(id: &str, spec: TaskSpec) -> Result<Task> {
         let invalid = |message: String| Error::Invalid {
             task: spec.name.clone(),
             message,
@@ -234,7 +256,7 @@ impl Task {
     /// Every RM state's configuration (the blocks of its achieved sub-goals at their goals,
     /// the others at their starts) is a valid scene: inside the workspace, no two blocks in
     /// one place (a goal on another block's start would be a place into an occupied spot).
-    fn check_configurations(&self) -> crate::Result<()> {
+    fn check_configurations(&self) -> Result<()> {
         let starts = self.scene(0, 0.0)?;
         let start_pos: Vec<Vector3<f64>> =
             starts.blocks.iter().map(|b| Vector3::from(b.pos)).collect();
@@ -272,11 +294,11 @@ impl Task {
     /// The arm can grasp every block at its start and release it at its goal: the inverse
     /// kinematics of the kinematic twin solves the top-down hand poses at each point and
     /// at the skills' approach height above it, from the home pose.
-    fn check_reachable(&self) -> crate::Result<()> {
+    fn check_reachable(&self) -> Result<()> {
         self.check_reachable_with(&crate::robot::IkConfig::default())
     }
 
-    fn check_reachable_with(&self, ik: &crate::robot::IkConfig) -> crate::Result<()> {
+    fn check_reachable_with(&self, ik: &crate::robot::IkConfig) -> Result<()> {
         use crate::robot::{top_down, ArmQ, Kinematics, SkillConfig, GRASP_YAW};
         let mut kin = Kinematics::new()?;
         let home = ArmQ::from(crate::scene::HOME_ARM_QPOS);
@@ -344,12 +366,10 @@ impl Task {
 
     /// The start scene; with `jitter > 0`, each block's start is shifted in x and y by up
     /// to `jitter` metres drawn from a ChaCha8 RNG seeded with `seed`.
-    pub fn scene(&self, seed: u64, jitter: f64) -> crate::Result<SceneSpec> {
+    pub fn scene(&self, seed: u64, jitter: f64) -> Result<SceneSpec> {
         use rand::{Rng, SeedableRng};
         if !(0.0..=0.02).contains(&jitter) {
-            return Err(crate::Error::Usage(format!(
-                "jitter {jitter} m is out of range: use 0..=0.02"
-            )));
+            return Err(Error::BadJitter { jitter });
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut spec = SceneSpec::with_blocks(self.num_blocks());

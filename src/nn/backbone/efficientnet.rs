@@ -3,7 +3,7 @@
 
 use super::{Cut, Init, Weights};
 use crate::nn::graph::{Graph, Padding, Tensor};
-use crate::Result;
+use crate::nn::Result;
 
 /// Batch-norm epsilon of the TensorFlow-trained weights.
 const BN_EPS: f32 = 1e-3;

@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use super::graph::{Graph, ParamValue, Tensor};
 use super::torch::StateDict;
 use super::Error;
-use crate::Result;
+use crate::nn::Result;
 
 /// ImageNet channel means (RGB, in [0, 1]).
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
