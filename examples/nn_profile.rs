@@ -30,13 +30,9 @@ fn main() -> rmi::Result<()> {
     let forward_only = std::env::args().nth(3).as_deref() == Some("forward");
     let kernels = rmi::nn::nchwc::Kernels::from_env()?;
     let proto = if forward_only {
-        rmi::nn::autodiff::forward_model_with_param_inputs_with(
-            net.graph(),
-            net.trainable(),
-            kernels,
-        )?
+        rmi::nn::nchwc::forward_model_with_param_inputs(net.graph(), net.trainable(), kernels)?
     } else {
-        rmi::nn::autodiff::training_model_with(
+        rmi::nn::nchwc::training_model(
             net.graph(),
             net.loss(),
             net.trainable(),

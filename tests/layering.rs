@@ -224,6 +224,103 @@ fn the_cycle_check_finds_a_cycle() {
     );
 }
 
+/// The submodules of `nn` (`backbone` for `src/nn/backbone/`) and the ones each names
+/// through `super::` or `crate::nn::`.
+fn nn_graph() -> BTreeMap<String, BTreeSet<String>> {
+    let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (rel, text) in sources() {
+        let parts: Vec<String> = rel
+            .components()
+            .map(|c| {
+                c.as_os_str()
+                    .to_string_lossy()
+                    .trim_end_matches(".rs")
+                    .to_string()
+            })
+            .collect();
+        if parts.first().map(String::as_str) != Some("nn") || parts.len() < 2 || parts[1] == "mod" {
+            continue;
+        }
+        let m = parts[1].clone();
+        // In src/nn/backbone/*.rs, `super::` is backbone itself and `super::super::` is nn.
+        let nn_prefixes: &[&str] = if parts.len() > 2 {
+            &["super::super::", "crate::nn::"]
+        } else {
+            &["super::", "crate::nn::"]
+        };
+        let text = strip_comments(&text);
+        let deps = g.entry(m.clone()).or_default();
+        for prefix in nn_prefixes {
+            for (i, _) in text.match_indices(prefix) {
+                if *prefix == "super::" && text[..i].ends_with("super::") {
+                    continue;
+                }
+                let name: String = text[i + prefix.len()..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
+                    .collect();
+                if !name.is_empty() && name != m {
+                    deps.insert(name);
+                }
+            }
+        }
+    }
+    // Names that are items of nn/mod.rs (`super::graph_err`, `super::Result`) are not modules.
+    let modules: BTreeSet<String> = g.keys().cloned().collect();
+    for deps in g.values_mut() {
+        deps.retain(|d| modules.contains(d));
+    }
+    g
+}
+
+/// `nn` in layers: the IR (ONNX messages, graph) <- autodiff <- lowering (NCHWc, fused
+/// kernels) <- sessions (runtime) <- training <- models, with no cycle. A layer never names
+/// one above it.
+#[test]
+fn nn_is_layered_without_cycles() {
+    let g = nn_graph();
+    for m in [
+        "onnx", "graph", "autodiff", "nchwc", "fused", "runtime", "train", "qnet",
+    ] {
+        assert!(g.contains_key(m), "nn::{m} not found in {:?}", g.keys());
+    }
+    if let Some(c) = cycle(&g) {
+        panic!("import cycle inside nn: {}", c.join(" -> "));
+    }
+    let layers: [&[&str]; 6] = [
+        &["onnx", "graph"],
+        &["autodiff"],
+        &["nchwc", "fused"],
+        &["runtime"],
+        &["train"],
+        &[
+            "qnet",
+            "window",
+            "backbone",
+            "embedder",
+            "imagenet",
+            "reference",
+            "torch",
+        ],
+    ];
+    let level = |m: &str| layers.iter().position(|l| l.contains(&m));
+    for (m, deps) in &g {
+        for d in deps {
+            if let (Some(a), Some(b)) = (level(m), level(d)) {
+                assert!(
+                    b <= a,
+                    "nn::{m} (layer {a}) names nn::{d} (layer {b}, above it)"
+                );
+            }
+        }
+    }
+    // Control: the graph reads the edges, and an edge back closes a cycle.
+    assert!(g["nchwc"].contains("autodiff") && g["autodiff"].contains("graph"));
+    let mut back = g.clone();
+    back.get_mut("graph").unwrap().insert("nchwc".into());
+    assert!(cycle(&back).is_some());
+}
+
 /// `unsafe` lives only in the simulator and GL layers (`src/sim/`, `src/render/`), and every
 /// `unsafe` block or impl there has a `// SAFETY:` reason on one of the lines just above it.
 #[test]

@@ -6,12 +6,12 @@ mod nn_util;
 
 use ndarray::Array3;
 use ort::value::DynValue;
-use rmi::nn::autodiff::{grad_name, gradient_model_with, LOSS};
+use rmi::nn::autodiff::{grad_name, LOSS};
 use rmi::nn::backbone::BackboneKind;
 use rmi::nn::graph::{DType, Graph, Padding, ParamValue, Tensor};
-use rmi::nn::nchwc::{block_size, Kernels, DOMAIN};
+use rmi::nn::nchwc::{gradient_model, Kernels, DOMAIN};
 use rmi::nn::qnet::{QNetConfig, QNetwork};
-use rmi::nn::runtime::{read_f32, tensor_f32, Model, SessionOptions};
+use rmi::nn::runtime::{block_size, read_f32, tensor_f32, Model, SessionOptions};
 
 /// The block size; `None` (after checking that training falls back to the portable graph)
 /// on a machine whose ONNX Runtime has no NCHWc kernels.
@@ -44,7 +44,7 @@ fn frames(n: usize, h: usize, w: usize, seed: usize) -> Vec<Array3<u8>> {
 /// Loss and gradients (by parameter name) of the gradient model on `kernels`.
 fn grads(net: &QNetwork, kernels: Kernels) -> (f32, Vec<(String, Vec<f32>)>) {
     let g = net.graph();
-    let proto = gradient_model_with(g, net.loss(), net.trainable(), kernels).unwrap();
+    let proto = gradient_model(g, net.loss(), net.trainable(), kernels).unwrap();
     let uses_nchwc = proto
         .graph
         .as_ref()
@@ -262,7 +262,7 @@ fn graph_grads(
 ) -> Vec<Vec<f32>> {
     let mut wrt = vec![x];
     wrt.extend_from_slice(g.params());
-    let proto = gradient_model_with(g, loss, &wrt, kernels).unwrap();
+    let proto = gradient_model(g, loss, &wrt, kernels).unwrap();
     let blocked_convs = proto
         .graph
         .as_ref()

@@ -6,7 +6,7 @@ mod nn_util;
 
 use ndarray::Array3;
 use ort::value::DynValue;
-use rmi::nn::autodiff::gradient_model_with;
+use rmi::nn::nchwc::gradient_model;
 use rmi::nn::nchwc::Kernels;
 use rmi::nn::qnet::{QNetConfig, QNetwork};
 use rmi::nn::runtime::SessionOptions;
@@ -23,8 +23,7 @@ fn frames(n: usize, h: usize, w: usize, seed: usize) -> Vec<Array3<u8>> {
 
 /// Loss and gradients by parameter name of `net`'s gradient model on named inputs.
 fn grads(net: &QNetwork, batch: &[(String, DynValue)]) -> (f32, Vec<(String, Vec<f32>)>) {
-    let proto =
-        gradient_model_with(net.graph(), net.loss(), net.trainable(), Kernels::auto()).unwrap();
+    let proto = gradient_model(net.graph(), net.loss(), net.trainable(), Kernels::auto()).unwrap();
     nn_util::q_loss_and_grads(net, &proto, batch)
 }
 

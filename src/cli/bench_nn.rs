@@ -95,8 +95,7 @@ pub fn run(args: Args) -> Result<()> {
     // Runtime cannot pre-pack or fuse weights that change every step).
     let mut g = net.graph().clone();
     g.retain_outputs(|k| k == rmi::nn::qnet::Q);
-    let proto =
-        rmi::nn::autodiff::forward_model_with_param_inputs_with(&g, net.trainable(), kernels)?;
+    let proto = rmi::nn::nchwc::forward_model_with_param_inputs(&g, net.trainable(), kernels)?;
     let mut fwd_dyn = rmi::nn::runtime::Model::load(&proto.to_bytes(), &opts)?;
     let mut pvals = Vec::new();
     for &p in net.trainable() {

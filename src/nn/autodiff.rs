@@ -1,7 +1,8 @@
 //! Reverse-mode differentiation over a builder [`Graph`], emitting the backward pass as standard
 //! ONNX opset-17 ops, and Adam as ONNX ops: a whole training step is one plain ONNX model.
-//! The `_with` variants lower the same step to ONNX Runtime's NCHWc kernels
-//! ([`super::nchwc`]); the rules below are those of the portable graph.
+//! The `_lowered` variants emit the same step through a [`Lowering`] (ONNX Runtime's NCHWc
+//! kernels: `nn::nchwc`, a layer above this one); the rules below are those of the portable
+//! graph.
 //!
 //! Backward recipes (each checked against central finite differences in `tests/nn_grad.rs`):
 //! - Conv: weight gradient as a Conv over transposed tensors (batch as channels, dilation =
@@ -22,7 +23,6 @@ use super::graph::{
     bilinear_matrix, pool_indices_name, transpose2, ConvGeometry, Emitter, Graph, Op, Source,
     Tensor,
 };
-use super::nchwc::{self, Form, Kernels};
 use super::onnx::{AttributeProto, ModelProto, ValueInfoProto};
 use super::{graph_err, Error};
 use crate::nn::Result;
@@ -93,15 +93,15 @@ fn validate_wrt(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<()> {
 /// inputs). Parameters in `wrt` become graph inputs (so they can be varied), the others stay
 /// initializers. Outputs: [`LOSS`] and `grad.<name>` per entry of `wrt`.
 pub fn gradient_model(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<ModelProto> {
-    gradient_model_with(g, loss, wrt, Kernels::Portable)
+    gradient_model_lowered(g, loss, wrt, &Portable)
 }
 
-/// [`gradient_model`] lowered to `kernels`.
-pub fn gradient_model_with(
+/// [`gradient_model`] emitted through `lowering`.
+pub(crate) fn gradient_model_lowered(
     g: &Graph,
     loss: Tensor,
     wrt: &[Tensor],
-    kernels: Kernels,
+    lowering: &dyn Lowering,
 ) -> Result<ModelProto> {
     validate_wrt(g, loss, wrt)?;
     let mut em = Emitter::new(g);
@@ -114,8 +114,8 @@ pub fn gradient_model_with(
             em.initializer_param(p);
         }
     }
-    emit_forward(g, &mut em, kernels)?;
-    let grads = emit_backward(g, &mut em, loss, wrt)?;
+    lowering.emit_forward(g, &mut em)?;
+    let grads = emit_backward(g, &mut em, loss, wrt, lowering)?;
     let mut outputs = vec![];
     em.identity(g.name(loss), LOSS);
     outputs.push(em.value_info_named(LOSS, loss));
@@ -131,7 +131,7 @@ pub fn gradient_model_with(
         }
         outputs.push(em.value_info_named(&gname, p));
     }
-    Ok(em.finish(inputs, outputs))
+    Ok(lowering.finish(em.finish(inputs, outputs)))
 }
 
 /// A training-step model: forward, backward and one Adam update of the trainable parameters.
@@ -149,17 +149,17 @@ pub fn training_model(
     trainable: &[Tensor],
     adam: Adam,
 ) -> Result<ModelProto> {
-    training_model_with(g, loss, trainable, adam, Kernels::Portable)
+    training_model_lowered(g, loss, trainable, adam, &Portable)
 }
 
-/// [`training_model`] lowered to `kernels` (the same step on ONNX Runtime's NCHWc kernels
-/// with [`Kernels::Blocked`]; see [`super::nchwc`]).
-pub fn training_model_with(
+/// [`training_model`] emitted through `lowering` (the same step on ONNX Runtime's NCHWc
+/// kernels with `nn::nchwc`'s lowering).
+pub(crate) fn training_model_lowered(
     g: &Graph,
     loss: Tensor,
     trainable: &[Tensor],
     adam: Adam,
-    kernels: Kernels,
+    lowering: &dyn Lowering,
 ) -> Result<ModelProto> {
     validate_wrt(g, loss, trainable)?;
     for &p in trainable {
@@ -194,8 +194,8 @@ pub fn training_model_with(
         super::onnx::data_type::FLOAT,
         &[],
     ));
-    emit_forward(g, &mut em, kernels)?;
-    let grads = emit_backward(g, &mut em, loss, trainable)?;
+    lowering.emit_forward(g, &mut em)?;
+    let grads = emit_backward(g, &mut em, loss, trainable, lowering)?;
 
     em.identity(g.name(loss), LOSS);
     let mut outputs = vec![em.value_info_named(LOSS, loss)];
@@ -235,16 +235,79 @@ pub fn training_model_with(
         outputs.push(em.value_info_named(&m_new, p));
         outputs.push(em.value_info_named(&v_new, p));
     }
-    Ok(em.finish(inputs, outputs))
+    Ok(lowering.finish(em.finish(inputs, outputs)))
 }
 
-/// The training-form forward pass (batch norms folded, pool indices kept) on `kernels`.
-fn emit_forward(g: &Graph, em: &mut Emitter, kernels: Kernels) -> Result<()> {
-    match kernels {
-        Kernels::Portable => g.emit_forward(em, true),
-        Kernels::Blocked(b) => nchwc::emit_forward_blocked(g, em, b),
+/// A lowering of the graphs this module emits to other kernels: the forward pass it emits,
+/// and the backward rules it replaces. Autodiff knows only this interface; the NCHWc
+/// lowering (`nn::nchwc`) implements it in the layer above, and [`Portable`] is the
+/// standard-op graph itself. `idx` is a node's index in [`Graph::nodes`].
+pub(crate) trait Lowering {
+    /// Emits the training-form forward pass (batch norms folded, pool indices kept).
+    fn emit_forward(&self, g: &Graph, em: &mut Emitter) -> Result<()> {
+        g.emit_forward(em, true)
+    }
+    /// The gradients of node `idx`'s inputs in the lowered form, or `None` where the
+    /// portable rule ([`backward_node`]) applies.
+    fn backward_node(
+        &self,
+        _g: &Graph,
+        _em: &mut Emitter,
+        _idx: usize,
+        _dy: &str,
+        _need: &[bool],
+    ) -> Result<Option<Vec<Option<String>>>> {
+        Ok(None)
+    }
+    /// The gradients of the conv of a conv + batch norm pair folded into it (`bn` is the
+    /// batch norm's index, `w_folded` the folded weight), or `None` for the portable rule.
+    fn folded_conv_backward(
+        &self,
+        _g: &Graph,
+        _em: &mut Emitter,
+        _bn: usize,
+        _conv: &super::graph::Node,
+        _dy: &str,
+        _need: &[bool],
+        _w_folded: &str,
+    ) -> Result<Option<Vec<Option<String>>>> {
+        Ok(None)
+    }
+    /// The per-channel sum of `dy` (the folded pair's bias gradient) when the lowered form
+    /// stores `dy` differently, or `None` for a standard ReduceSum over N, H and W.
+    fn folded_channel_sum(
+        &self,
+        _g: &Graph,
+        _em: &mut Emitter,
+        _bn: usize,
+        _dy: &str,
+        _channels: i64,
+    ) -> Option<String> {
+        None
+    }
+    /// The gradient `d` of input `i` (tensor `t`) of node `idx`, brought to `t`'s layout.
+    fn to_home(
+        &self,
+        _g: &Graph,
+        _em: &mut Emitter,
+        _idx: usize,
+        _i: usize,
+        _t: Tensor,
+        d: String,
+    ) -> String {
+        d
+    }
+    /// Completes an emitted model (e.g. the opset imports of the lowering's op domains).
+    fn finish(&self, m: ModelProto) -> ModelProto {
+        m
     }
 }
+
+/// The standard-op graph: no lowering.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Portable;
+
+impl Lowering for Portable {}
 
 fn zeros_like(em: &mut Emitter, x: &str) -> String {
     let s = em.op("Shape", &[x], vec![]);
@@ -259,6 +322,7 @@ pub(crate) fn emit_backward(
     em: &mut Emitter,
     loss: Tensor,
     wrt: &[Tensor],
+    lowering: &dyn Lowering,
 ) -> Result<HashMap<Tensor, String>> {
     // Which tensors carry gradient: the wrt set and everything computed from it.
     let mut needs: HashSet<Tensor> = wrt.iter().copied().collect();
@@ -280,17 +344,12 @@ pub(crate) fn emit_backward(
             continue;
         }
         em.tag = "bw.";
-        let form = nchwc::form(em, idx);
-        let dx = match (form, em.folded.get(&idx).cloned()) {
-            (Some(Form::Elementwise), _) => nchwc::elementwise_backward_blocked(g, em, node, &dy)?,
-            (Some(Form::Conv { blocked_input }), Some(f)) => {
-                backward_folded(g, em, &f, node, &dy, &needs, Some(blocked_input))?
-            }
-            (Some(Form::Conv { blocked_input }), None) => {
-                nchwc::conv_backward_blocked(g, em, node, &dy, &need, None, blocked_input)?
-            }
-            (None, Some(f)) => backward_folded(g, em, &f, node, &dy, &needs, None)?,
-            (None, None) => backward_node(g, em, node, &dy, &need, None)?,
+        let dx = match em.folded.get(&idx).cloned() {
+            Some(f) => backward_folded(g, em, &f, idx, node, &dy, &needs, lowering)?,
+            None => match lowering.backward_node(g, em, idx, &dy, &need)? {
+                Some(dx) => dx,
+                None => backward_node(g, em, node, &dy, &need, None)?,
+            },
         };
 
         let (node, need) = match em.folded.get(&idx) {
@@ -317,8 +376,7 @@ pub(crate) fn emit_backward(
                 continue;
             };
             let t = node.inputs[i];
-            let blocked = form.is_some_and(|f| f.blocked_grad(i));
-            let d = nchwc::to_home(g, em, t, d, blocked);
+            let d = lowering.to_home(g, em, idx, i, t, d);
             let acc = match grads.remove(&t) {
                 Some(prev) => em.op("Add", &[&prev, &d], vec![]),
                 None => d,
@@ -938,14 +996,16 @@ fn crop_kernel(em: &mut Emitter, r: &str, r_h: i64, r_w: i64, kh: i64, kw: i64) 
 /// [`Graph::conv_bn_pairs`]): with w' = w s, b' = beta - mean s and dW', db' the folded conv's
 /// gradients, dW = dW' s, dbeta = db', dgamma = (sum(dW' w) - db' mean) / sqrt(var + eps).
 /// Returns gradients for [x, w, gamma, beta, mean, var].
+#[allow(clippy::too_many_arguments)]
 fn backward_folded(
     g: &Graph,
     em: &mut Emitter,
     f: &super::graph::FoldedBn,
+    bn_idx: usize,
     bn: &super::graph::Node,
     dy: &str,
     needs: &HashSet<Tensor>,
-    blocked: Option<bool>,
+    lowering: &dyn Lowering,
 ) -> Result<Vec<Option<String>>> {
     let conv = &g.nodes[f.conv];
     let (x, w) = (conv.inputs[0], conv.inputs[1]);
@@ -963,28 +1023,28 @@ fn backward_folded(
         needs.contains(&gamma),
         needs.contains(&beta),
     );
-    let cg = match blocked {
-        Some(bi) => {
-            nchwc::conv_backward_blocked(g, em, conv, dy, &[nx, nw || ng], Some(&f.w_folded), bi)?
-        }
-        None => backward_node(g, em, conv, dy, &[nx, nw || ng], Some(&f.w_folded))?,
+    let need = [nx, nw || ng];
+    let cg = match lowering.folded_conv_backward(g, em, bn_idx, conv, dy, &need, &f.w_folded)? {
+        Some(cg) => cg,
+        None => backward_node(g, em, conv, dy, &need, Some(&f.w_folded))?,
     };
     let mut out = vec![None; 6];
     out[0] = cg[0].clone();
-    let db = match (nb || ng, blocked) {
-        (false, _) => None,
-        (true, Some(_)) => {
-            let k = ConvGeometry::of(g, conv)?;
-            Some(em.blocked_channel_sum(dy, k.o))
-        }
-        (true, None) => {
-            let axes = em.const_i64(&[0, 2, 3], &[3]);
-            Some(em.op(
-                "ReduceSum",
-                &[dy, &axes],
-                vec![AttributeProto::int("keepdims", 0)],
-            ))
-        }
+    let db = if nb || ng {
+        let k = ConvGeometry::of(g, conv)?;
+        Some(match lowering.folded_channel_sum(g, em, bn_idx, dy, k.o) {
+            Some(sum) => sum,
+            None => {
+                let axes = em.const_i64(&[0, 2, 3], &[3]);
+                em.op(
+                    "ReduceSum",
+                    &[dy, &axes],
+                    vec![AttributeProto::int("keepdims", 0)],
+                )
+            }
+        })
+    } else {
+        None
     };
     if let Some(dwp) = &cg[1] {
         if nw {
@@ -1013,14 +1073,14 @@ fn backward_folded(
 /// parameters-as-inputs convs), with `params` as graph inputs and the graph's named outputs:
 /// the reference against which a training step's cost is measured on equal kernels.
 pub fn forward_model_with_param_inputs(g: &Graph, params: &[Tensor]) -> Result<ModelProto> {
-    forward_model_with_param_inputs_with(g, params, Kernels::Portable)
+    forward_model_with_param_inputs_lowered(g, params, &Portable)
 }
 
-/// [`forward_model_with_param_inputs`] lowered to `kernels`.
-pub fn forward_model_with_param_inputs_with(
+/// [`forward_model_with_param_inputs`] emitted through `lowering`.
+pub(crate) fn forward_model_with_param_inputs_lowered(
     g: &Graph,
     params: &[Tensor],
-    kernels: Kernels,
+    lowering: &dyn Lowering,
 ) -> Result<ModelProto> {
     let mut em = Emitter::new(g);
     let pset: HashSet<Tensor> = params.iter().copied().collect();
@@ -1032,11 +1092,11 @@ pub fn forward_model_with_param_inputs_with(
             em.initializer_param(p);
         }
     }
-    emit_forward(g, &mut em, kernels)?;
+    lowering.emit_forward(g, &mut em)?;
     let mut outputs = Vec::new();
     for (name, t) in g.outputs() {
         em.identity(g.name(*t), name);
         outputs.push(em.value_info_named(name, *t));
     }
-    Ok(em.finish(inputs, outputs))
+    Ok(lowering.finish(em.finish(inputs, outputs)))
 }

@@ -50,7 +50,7 @@ pub(crate) fn domain() -> ort::Result<OperatorDomain> {
 
 /// The channel block sizes these kernels are compiled for: those of ONNX Runtime's NCHWc
 /// kernels (8 with AVX2, 16 with AVX-512); the lowering runs only on these
-/// ([`super::nchwc::block_size`]).
+/// ([`super::runtime::block_size`]).
 pub(crate) const BLOCKS: [i64; 2] = [8, 16];
 
 /// A float tensor type of the given dims (-1: unknown) for shape inference.

@@ -1277,8 +1277,9 @@ pub(crate) struct Emitter<'g> {
     /// Prefix of the names of nodes emitted next (e.g. "dW." in weight gradients), so that
     /// profiles show which part of a training step a node belongs to.
     pub tag: &'static str,
-    /// Layout bookkeeping when the graph is lowered to ONNX Runtime's NCHWc kernels.
-    pub(crate) blocked: Option<super::nchwc::Layout>,
+    /// State of the lowering pass emitting this graph (the NCHWc layout bookkeeping of
+    /// `nn::nchwc`, above this module): the IR keeps it without knowing its type.
+    pub(crate) lowering: Option<Box<dyn std::any::Any>>,
 }
 
 /// Names emitted for a conv + batch norm pair folded into one conv.
@@ -1300,7 +1301,7 @@ impl<'g> Emitter<'g> {
             scalars: HashMap::new(),
             folded: HashMap::new(),
             tag: "",
-            blocked: None,
+            lowering: None,
         }
     }
 
@@ -1403,16 +1404,14 @@ impl<'g> Emitter<'g> {
     }
 
     pub fn finish(self, inputs: Vec<ValueInfoProto>, outputs: Vec<ValueInfoProto>) -> ModelProto {
-        let mut m = ModelProto::new(GraphProto {
+        ModelProto::new(GraphProto {
             node: self.nodes,
             name: "rmi".into(),
             initializer: self.inits,
             input: inputs,
             output: outputs,
             ..Default::default()
-        });
-        super::nchwc::add_domain(&mut m);
-        m
+        })
     }
 }
 

@@ -18,14 +18,17 @@
 //!
 //! The portable graph (standard ops only, [`super::autodiff::training_model`]) stays what is
 //! exported; this lowering is what a [`super::train::Trainer`] runs when the kernels exist
-//! (checked once per process by [`block_size`]; `RMI_KERNELS=portable` turns it off) and is
-//! tested against the portable graph (`tests/nn_nchwc.rs`).
+//! (checked once per process by `runtime::block_size`, which runs a session: the layer above;
+//! `RMI_KERNELS=portable` turns it off) and is tested against the portable graph
+//! (`tests/nn_nchwc.rs`). It is an [`autodiff::Lowering`]: autodiff emits the step and asks
+//! it for the forward pass and the blocked backward rules; the graph IR only holds its
+//! [`Layout`] as an opaque value.
 
 use std::collections::{HashMap, HashSet};
-use std::sync::OnceLock;
 
+use super::autodiff::{self, Adam, Lowering, Portable};
 use super::graph::{ConvGeometry, Emitter, Graph, Op, Tensor};
-use super::onnx::{AttributeProto, GraphProto, ModelProto, NodeProto, ValueInfoProto};
+use super::onnx::{AttributeProto, ModelProto};
 use crate::nn::Result;
 
 /// The operator domain of ONNX Runtime's NCHWc kernels.
@@ -40,85 +43,133 @@ pub enum Kernels {
     Blocked(i64),
 }
 
+/// The training graph on ONNX Runtime's NCHWc kernels with channel block `b`: the
+/// [`Lowering`] autodiff emits a blocked step through.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Blocked(pub i64);
+
+impl Lowering for Blocked {
+    fn emit_forward(&self, g: &Graph, em: &mut Emitter) -> Result<()> {
+        emit_forward_blocked(g, em, self.0)
+    }
+
+    fn backward_node(
+        &self,
+        g: &Graph,
+        em: &mut Emitter,
+        idx: usize,
+        dy: &str,
+        need: &[bool],
+    ) -> Result<Option<Vec<Option<String>>>> {
+        let node = &g.nodes[idx];
+        Ok(match form(em, idx) {
+            Some(Form::Elementwise) => Some(elementwise_backward_blocked(g, em, node, dy)?),
+            Some(Form::Conv { blocked_input }) => Some(conv_backward_blocked(
+                g,
+                em,
+                node,
+                dy,
+                need,
+                None,
+                blocked_input,
+            )?),
+            None => None,
+        })
+    }
+
+    fn folded_conv_backward(
+        &self,
+        g: &Graph,
+        em: &mut Emitter,
+        bn: usize,
+        conv: &super::graph::Node,
+        dy: &str,
+        need: &[bool],
+        w_folded: &str,
+    ) -> Result<Option<Vec<Option<String>>>> {
+        match form(em, bn) {
+            Some(Form::Conv { blocked_input }) => Ok(Some(conv_backward_blocked(
+                g,
+                em,
+                conv,
+                dy,
+                need,
+                Some(w_folded),
+                blocked_input,
+            )?)),
+            _ => Ok(None),
+        }
+    }
+
+    fn folded_channel_sum(
+        &self,
+        _g: &Graph,
+        em: &mut Emitter,
+        bn: usize,
+        dy: &str,
+        channels: i64,
+    ) -> Option<String> {
+        matches!(form(em, bn), Some(Form::Conv { .. }))
+            .then(|| em.blocked_channel_sum(dy, channels))
+    }
+
+    fn to_home(
+        &self,
+        g: &Graph,
+        em: &mut Emitter,
+        idx: usize,
+        i: usize,
+        t: Tensor,
+        d: String,
+    ) -> String {
+        let blocked = form(em, idx).is_some_and(|f| f.blocked_grad(i));
+        to_home(g, em, t, d, blocked)
+    }
+
+    fn finish(&self, mut m: ModelProto) -> ModelProto {
+        add_domain(&mut m);
+        m
+    }
+}
+
 impl Kernels {
-    /// The fastest kernels this process's ONNX Runtime offers: blocked when [`block_size`]
-    /// finds them, else portable.
-    pub fn auto() -> Kernels {
-        match block_size() {
-            Some(b) => Kernels::Blocked(b),
-            None => Kernels::Portable,
-        }
-    }
-
-    /// The kernels `RMI_KERNELS` asks for: unset, empty or `auto` = [`Kernels::auto`],
-    /// `portable` = standard ops, `nchwc` = the NCHWc kernels (an error where they are
-    /// missing).
-    pub fn from_env() -> Result<Kernels> {
-        let v = std::env::var("RMI_KERNELS").unwrap_or_default();
-        match v.as_str() {
-            "" | "auto" => Ok(Kernels::auto()),
-            "portable" => Ok(Kernels::Portable),
-            "nchwc" => block_size().map(Kernels::Blocked).ok_or_else(|| {
-                super::graph_err(
-                    "RMI_KERNELS=nchwc",
-                    "this ONNX Runtime has no NCHWc CPU kernels (its ReorderInput probe failed); \
-                     unset RMI_KERNELS or set it to portable",
-                )
-                .into()
-            }),
-            other => Err(super::graph_err(
-                "RMI_KERNELS",
-                format!("unknown value {other:?}: use auto, portable or nchwc"),
-            )
-            .into()),
+    /// The lowering autodiff emits these kernels' graphs through.
+    pub(crate) fn lowering(self) -> Box<dyn Lowering> {
+        match self {
+            Kernels::Portable => Box::new(Portable),
+            Kernels::Blocked(b) => Box::new(Blocked(b)),
         }
     }
 }
 
-static BLOCK: OnceLock<Option<i64>> = OnceLock::new();
-
-/// The NCHWc block size of this process's ONNX Runtime (8 with AVX2, 16 with AVX-512), or
-/// `None` when its CPU provider has no NCHWc kernels (or a block size rmi's fused kernels
-/// are not compiled for, [`super::fused::BLOCKS`]). Measured, not guessed: a `ReorderInput`
-/// of a 4-channel tensor pads the channels to one block.
-pub fn block_size() -> Option<i64> {
-    *BLOCK.get_or_init(|| probe().ok().flatten())
+/// [`autodiff::training_model`] on `kernels`.
+pub fn training_model(
+    g: &Graph,
+    loss: Tensor,
+    trainable: &[Tensor],
+    adam: Adam,
+    kernels: Kernels,
+) -> Result<ModelProto> {
+    autodiff::training_model_lowered(g, loss, trainable, adam, kernels.lowering().as_ref())
 }
 
-fn probe() -> Result<Option<i64>> {
-    use super::runtime::{read_f32, tensor_f32, Model, SessionOptions};
-    let node = NodeProto {
-        input: vec!["x".into()],
-        output: vec!["y".into()],
-        name: "probe".into(),
-        op_type: "ReorderInput".into(),
-        domain: DOMAIN.into(),
-        ..Default::default()
-    };
-    let mut model = ModelProto::new(GraphProto {
-        node: vec![node],
-        name: "nchwc_probe".into(),
-        input: vec![ValueInfoProto::tensor(
-            "x",
-            super::onnx::data_type::FLOAT,
-            &[Ok(1), Ok(4), Ok(1), Ok(1)],
-        )],
-        output: vec![ValueInfoProto::tensor(
-            "y",
-            super::onnx::data_type::FLOAT,
-            &[Ok(1), Err("C".into()), Ok(1), Ok(1)],
-        )],
-        ..Default::default()
-    });
-    add_domain(&mut model);
-    let mut m = Model::load(&model.to_bytes(), &SessionOptions::default())?;
-    let x = tensor_f32(&[1, 4, 1, 1], vec![1.0, 2.0, 3.0, 4.0])?;
-    let out = m.run(vec![("x".into(), &x)])?;
-    let (shape, data) = read_f32(&out["y"])?;
-    let b = shape.get(1).copied().unwrap_or(0);
-    // The layout must be the documented one: the 4 channels first, then zeros.
-    let ok = b >= 4 && data.len() == b && data[..4] == [1.0, 2.0, 3.0, 4.0];
-    Ok(Some(b as i64).filter(|b| ok && super::fused::BLOCKS.contains(b)))
+/// [`autodiff::gradient_model`] on `kernels`.
+pub fn gradient_model(
+    g: &Graph,
+    loss: Tensor,
+    wrt: &[Tensor],
+    kernels: Kernels,
+) -> Result<ModelProto> {
+    autodiff::gradient_model_lowered(g, loss, wrt, kernels.lowering().as_ref())
+}
+
+/// [`autodiff::forward_model_with_param_inputs`] on `kernels`.
+pub fn forward_model_with_param_inputs(
+    g: &Graph,
+    params: &[Tensor],
+    kernels: Kernels,
+) -> Result<ModelProto> {
+    autodiff::forward_model_with_param_inputs_lowered(g, params, kernels.lowering().as_ref())
 }
 
 /// Adds the opset imports of the NCHWc and rmi's fused-kernel domains when a model uses
@@ -192,9 +243,17 @@ impl Emitter<'_> {
     /// it up, and the backward rules of the nodes it emitted) calls this: anything else is a
     /// broken invariant.
     fn layout(&mut self) -> &mut Layout {
-        self.blocked
+        self.lowering
             .as_mut()
+            .and_then(|l| l.downcast_mut::<Layout>())
             .expect("NCHWc layout used outside a blocked emission")
+    }
+
+    /// The layout bookkeeping when this emission is blocked.
+    fn blocked_layout(&self) -> Option<&Layout> {
+        self.lowering
+            .as_ref()
+            .and_then(|l| l.downcast_ref::<Layout>())
     }
 
     /// A node of the NCHWc domain with fresh output; returns its name.
@@ -260,7 +319,7 @@ impl Emitter<'_> {
     /// Makes the NCHW form of a blocked tensor available under its builder name.
     pub(crate) fn ensure_nchw(&mut self, t: Tensor) {
         let g = self.g;
-        let Some(l) = self.blocked.as_ref() else {
+        let Some(l) = self.blocked_layout() else {
             return;
         };
         if !l.home.contains(&t) || l.nchw_ready.contains(&t) {
@@ -426,10 +485,10 @@ fn conv_kind(k: &ConvGeometry) -> Option<bool> {
 /// Emits the forward pass of a training graph with the trunk blocked (see the module doc).
 /// Nodes that cannot run blocked are emitted in standard form on NCHW tensors.
 pub(crate) fn emit_forward_blocked(g: &Graph, em: &mut Emitter, b: i64) -> Result<()> {
-    em.blocked = Some(Layout {
+    em.lowering = Some(Box::new(Layout {
         b,
         ..Default::default()
-    });
+    }));
     for c in g.consts.values() {
         em.inits.push(c.clone());
     }
@@ -923,7 +982,7 @@ pub(crate) fn elementwise_backward_blocked(
 
 /// Converts a gradient of `t` computed in one layout (`blocked`) to `t`'s primary layout.
 pub(crate) fn to_home(g: &Graph, em: &mut Emitter, t: Tensor, d: String, blocked: bool) -> String {
-    let home = em.blocked.as_ref().is_some_and(|l| l.home.contains(&t));
+    let home = em.blocked_layout().is_some_and(|l| l.home.contains(&t));
     match (blocked, home) {
         (true, false) => em.reorder_output(&d, channels(g, t)),
         (false, true) => em.reorder_input(&d, channels(g, t)),
@@ -933,5 +992,5 @@ pub(crate) fn to_home(g: &Graph, em: &mut Emitter, t: Tensor, d: String, blocked
 
 /// The form a node ran in, when the graph was lowered.
 pub(crate) fn form(em: &Emitter, idx: usize) -> Option<Form> {
-    em.blocked.as_ref().and_then(|l| l.nodes.get(&idx)).copied()
+    em.blocked_layout().and_then(|l| l.nodes.get(&idx)).copied()
 }

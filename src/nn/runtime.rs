@@ -13,6 +13,8 @@ use ort::session::builder::{GraphOptimizationLevel, SessionBuilder};
 use ort::session::Session;
 use ort::value::DynValue;
 
+use super::nchwc::{Kernels, DOMAIN};
+use super::onnx::{GraphProto, ModelProto, NodeProto, ValueInfoProto};
 use super::{ort_err, Error};
 use crate::nn::Result;
 
@@ -303,4 +305,86 @@ pub fn tensor_u8(shape: &[usize], data: Vec<u8>) -> Result<DynValue> {
     Ok(ort::value::Tensor::from_array((shape, data))
         .map_err(ort_err("creating a u8 tensor"))?
         .into_dyn())
+}
+
+// --- Which kernels this process's ONNX Runtime has: found by running a session -------------
+
+static BLOCK: OnceLock<Option<i64>> = OnceLock::new();
+
+/// The NCHWc block size of this process's ONNX Runtime (8 with AVX2, 16 with AVX-512), or
+/// `None` when its CPU provider has no NCHWc kernels (or a block size rmi's fused kernels
+/// are not compiled for, [`super::fused::BLOCKS`]). Measured, not guessed: a `ReorderInput`
+/// of a 4-channel tensor pads the channels to one block.
+pub fn block_size() -> Option<i64> {
+    *BLOCK.get_or_init(|| probe().ok().flatten())
+}
+
+fn probe() -> Result<Option<i64>> {
+    let node = NodeProto {
+        input: vec!["x".into()],
+        output: vec!["y".into()],
+        name: "probe".into(),
+        op_type: "ReorderInput".into(),
+        domain: DOMAIN.into(),
+        ..Default::default()
+    };
+    let mut model = ModelProto::new(GraphProto {
+        node: vec![node],
+        name: "nchwc_probe".into(),
+        input: vec![ValueInfoProto::tensor(
+            "x",
+            super::onnx::data_type::FLOAT,
+            &[Ok(1), Ok(4), Ok(1), Ok(1)],
+        )],
+        output: vec![ValueInfoProto::tensor(
+            "y",
+            super::onnx::data_type::FLOAT,
+            &[Ok(1), Err("C".into()), Ok(1), Ok(1)],
+        )],
+        ..Default::default()
+    });
+    super::nchwc::add_domain(&mut model);
+    let mut m = Model::load(&model.to_bytes(), &SessionOptions::default())?;
+    let x = tensor_f32(&[1, 4, 1, 1], vec![1.0, 2.0, 3.0, 4.0])?;
+    let out = m.run(vec![("x".into(), &x)])?;
+    let (shape, data) = read_f32(&out["y"])?;
+    let b = shape.get(1).copied().unwrap_or(0);
+    // The layout must be the documented one: the 4 channels first, then zeros.
+    let ok = b >= 4 && data.len() == b && data[..4] == [1.0, 2.0, 3.0, 4.0];
+    Ok(Some(b as i64).filter(|b| ok && super::fused::BLOCKS.contains(b)))
+}
+
+impl Kernels {
+    /// The fastest kernels this process's ONNX Runtime offers: blocked when [`block_size`]
+    /// finds them, else portable.
+    pub fn auto() -> Kernels {
+        match block_size() {
+            Some(b) => Kernels::Blocked(b),
+            None => Kernels::Portable,
+        }
+    }
+
+    /// The kernels `RMI_KERNELS` asks for: unset, empty or `auto` = [`Kernels::auto`],
+    /// `portable` = standard ops, `nchwc` = the NCHWc kernels (an error where they are
+    /// missing).
+    pub fn from_env() -> Result<Kernels> {
+        let v = std::env::var("RMI_KERNELS").unwrap_or_default();
+        match v.as_str() {
+            "" | "auto" => Ok(Kernels::auto()),
+            "portable" => Ok(Kernels::Portable),
+            "nchwc" => block_size().map(Kernels::Blocked).ok_or_else(|| {
+                super::graph_err(
+                    "RMI_KERNELS=nchwc",
+                    "this ONNX Runtime has no NCHWc CPU kernels (its ReorderInput probe failed); \
+                     unset RMI_KERNELS or set it to portable",
+                )
+                .into()
+            }),
+            other => Err(super::graph_err(
+                "RMI_KERNELS",
+                format!("unknown value {other:?}: use auto, portable or nchwc"),
+            )
+            .into()),
+        }
+    }
 }

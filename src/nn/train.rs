@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use ort::value::DynValue;
 
-use super::autodiff::{adam_names, training_model_with, Adam, LOSS, LR, STEP};
+use super::autodiff::{adam_names, Adam, LOSS, LR, STEP};
 use super::graph::{Graph, ParamValue, Tensor};
 use super::nchwc::Kernels;
 use super::runtime::{read_f32, tensor_f32, Model, SessionOptions};
@@ -47,7 +47,7 @@ impl Trainer {
             Some(k) => k,
             None => Kernels::from_env()?,
         };
-        let proto = training_model_with(g, loss, trainable, adam, kernels)?;
+        let proto = super::nchwc::training_model(g, loss, trainable, adam, kernels)?;
         let model = Model::load(&proto.to_bytes(), opts)?;
         let mut state = HashMap::new();
         let mut names = Vec::new();
