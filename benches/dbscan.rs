@@ -13,10 +13,12 @@ use std::time::Instant;
 
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
-use rmi::infer::synthetic::SyntheticTask;
+#[path = "../tests/synthetic_util/mod.rs"]
+mod synthetic_util;
 use rmi::infer::{
     dbscan_with_threads, DbscanParams, Embedder, NeighbourSearch, Pca, ThumbnailEmbedder,
 };
+use synthetic_util::SyntheticTask;
 
 use dbscan_common::sklearn;
 

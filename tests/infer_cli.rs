@@ -1,7 +1,8 @@
 //! `rmi infer` and `rmi compare` on a directory of PNG demonstrations rendered from a synthetic Place-2 task.
 
-use rmi::infer::synthetic::SyntheticTask;
+mod synthetic_util;
 use rmi::rm::{RewardMachine, StateId};
+use synthetic_util::SyntheticTask;
 
 fn save(frame: &ndarray::Array3<u8>, path: &std::path::Path) {
     let (h, w, _) = frame.dim();

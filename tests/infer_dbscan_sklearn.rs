@@ -8,10 +8,11 @@ use std::collections::HashMap;
 
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
-use rmi::infer::synthetic::SyntheticTask;
+mod synthetic_util;
 use rmi::infer::{
     dbscan, radius_neighbours, DbscanParams, Embedder, NeighbourSearch, Pca, ThumbnailEmbedder,
 };
+use synthetic_util::SyntheticTask;
 
 fn blobs(seed: u64, n: usize, dim: usize) -> Array2<f64> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

@@ -1,8 +1,9 @@
 //! Inference errors on bad input: empty datasets, too few frames, still or never-resting videos, overlapping propositions.
 
 use ndarray::Array2;
-use rmi::infer::synthetic::SyntheticTask;
+mod synthetic_util;
 use rmi::infer::{infer_from_features, infer_reward_machine, InferenceParams, ThumbnailEmbedder};
+use synthetic_util::SyntheticTask;
 
 fn message(r: rmi::infer::Result<rmi::infer::InferenceResult>) -> String {
     match r {

@@ -6,8 +6,9 @@ mod cli_util;
 use std::process::Command;
 use std::time::Instant;
 
-use rmi::infer::synthetic::SyntheticTask;
+mod synthetic_util;
 use rmi::infer::Inference;
+use synthetic_util::SyntheticTask;
 
 fn record(dir: &std::path::Path) {
     let task = SyntheticTask {

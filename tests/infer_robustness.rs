@@ -1,9 +1,10 @@
 //! Robustness: over 10 seeds per task (layout jitter, noisy frames, grasp pauses), how many synthetic demo sets give the exact reward machine.
 
 use rmi::eval::compare;
-use rmi::infer::synthetic::SyntheticTask;
+mod synthetic_util;
 use rmi::infer::{infer_reward_machine, InferenceParams, ThumbnailEmbedder};
 use rmi::rm::{RewardMachine, StateId};
+use synthetic_util::SyntheticTask;
 
 /// The task with its block spots moved by up to 2 px (one layout per seed), as the tasks
 /// issue's seeded layout jitter would.

@@ -1,9 +1,10 @@
 //! End-to-end inference on synthetic videos: the inferred reward machine is isomorphic to the ground truth.
 
 use rmi::eval::compare;
-use rmi::infer::synthetic::SyntheticTask;
+mod synthetic_util;
 use rmi::infer::{infer_reward_machine, InferenceParams, ThumbnailEmbedder};
 use rmi::rm::{RewardMachine, StateId};
+use synthetic_util::SyntheticTask;
 
 fn names(n: usize) -> Vec<String> {
     (0..n).map(|i| format!("b{i}")).collect()
@@ -225,4 +226,25 @@ fn the_crop_keeps_out_a_flickering_margin() {
         wrong,
         "the flickering margin should break inference without the crop"
     );
+}
+
+#[test]
+fn demo_sets_have_the_papers_counts() {
+    assert_eq!(SyntheticTask::place(3).orders().len(), 6);
+    assert_eq!(SyntheticTask::place(2).orders().len(), 2);
+    assert_eq!(SyntheticTask::pyramid3().orders().len(), 2);
+    assert_eq!(SyntheticTask::stack(3).orders().len(), 1);
+}
+
+#[test]
+fn a_demo_dwells_and_ends_with_everything_achieved() {
+    let task = SyntheticTask::place(2);
+    let d = task.render(&[1, 0], 0);
+    assert_eq!(d.frames.len(), 30 + 2 * (3 * 12 + 30));
+    assert_eq!(*d.achieved.last().unwrap(), 0b11);
+    assert_eq!(d.frames[0], d.frames[29]);
+    assert_ne!(d.frames[0], d.frames[40]);
+    assert_eq!(task.state_of(0b10), Some(2));
+    assert_eq!(task.state_of(0b11), Some(3));
+    assert_eq!(SyntheticTask::stack(2).state_of(0b10), None);
 }

@@ -24,7 +24,6 @@ pub mod params;
 pub mod pca;
 pub mod pipeline;
 pub mod prototype;
-pub mod synthetic;
 pub mod thumbnail;
 
 pub use crate::embed::Embedder;

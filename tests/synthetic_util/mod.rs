@@ -1,4 +1,4 @@
-//! Synthetic demonstration videos (coloured blocks moved by a bar "arm" that rests at each sub-goal), for tests and benchmarks.
+//! Synthetic demonstration videos (coloured blocks moved by a bar "arm" that rests at each sub-goal): test and benchmark data, not part of the library.
 //!
 //! A [`SyntheticTask`] draws a front-view-like scene: blocks on a table, and an arm
 //! (a dark bar hanging from the top edge) that, for each sub-goal in a demonstration's
@@ -8,11 +8,13 @@
 //! records which sub-goals are achieved, so an inferred state can be mapped to the
 //! ground-truth state of its prototype frame.
 
+#![allow(dead_code)] // not every test binary uses every item
+
 use ndarray::Array3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::rm::subgoal_sets;
+use rmi::rm::subgoal_sets;
 
 /// A block task drawn in 2-D.
 #[derive(Clone, Debug)]
@@ -100,10 +102,10 @@ impl SyntheticTask {
 
     /// Every sub-goal order the partial order allows (the demo set of the tasks issue).
     pub fn orders(&self) -> Vec<Vec<usize>> {
-        crate::task::linear_extensions(self.colours.len(), &self.before)
+        rmi::task::linear_extensions(self.colours.len(), &self.before)
     }
 
-    /// The ground-truth state index (in [`crate::rm::RewardMachine::from_subgoal_order`]'s
+    /// The ground-truth state index (in `rmi::rm::RewardMachine::from_subgoal_order`'s
     /// order) of each achieved-sub-goal bit pattern, `None` if the pattern is unreachable.
     pub fn state_of(&self, achieved: u32) -> Option<usize> {
         let sets = subgoal_sets(self.colours.len(), &self.before).ok()?;
@@ -231,31 +233,5 @@ impl SyntheticTask {
             img.mapv_inplace(|v| (i16::from(v) + rng.random_range(-a..=a)).clamp(0, 255) as u8);
         }
         img
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn demo_sets_have_the_papers_counts() {
-        assert_eq!(SyntheticTask::place(3).orders().len(), 6);
-        assert_eq!(SyntheticTask::place(2).orders().len(), 2);
-        assert_eq!(SyntheticTask::pyramid3().orders().len(), 2);
-        assert_eq!(SyntheticTask::stack(3).orders().len(), 1);
-    }
-
-    #[test]
-    fn a_demo_dwells_and_ends_with_everything_achieved() {
-        let task = SyntheticTask::place(2);
-        let d = task.render(&[1, 0], 0);
-        assert_eq!(d.frames.len(), 30 + 2 * (3 * 12 + 30));
-        assert_eq!(*d.achieved.last().unwrap(), 0b11);
-        assert_eq!(d.frames[0], d.frames[29]);
-        assert_ne!(d.frames[0], d.frames[40]);
-        assert_eq!(task.state_of(0b10), Some(2));
-        assert_eq!(task.state_of(0b11), Some(3));
-        assert_eq!(SyntheticTask::stack(2).state_of(0b10), None);
     }
 }
