@@ -1,4 +1,4 @@
-//! Reading a frame from an image file (PNG or JPEG) as an (H, W, 3) RGB array, with every colour conversion explicit.
+//! Frames as image files: the one reader (PNG or JPEG to an (H, W, 3) RGB array, every colour conversion explicit) and the one PNG writer.
 use std::path::Path;
 
 use image::DynamicImage;
@@ -69,6 +69,32 @@ pub fn read_rgb(path: &Path) -> Result<Array3<u8>, FrameError> {
     let (w, h) = rgb.dimensions();
     Array3::from_shape_vec((h as usize, w as usize, 3), rgb.into_raw())
         .map_err(|e| err(format!("bad image buffer: {e}")))
+}
+
+/// An (H, W, 3) RGB array as an image, or `None` for another shape.
+pub fn rgb_image(frame: &Array3<u8>) -> Option<image::RgbImage> {
+    let (h, w, c) = frame.dim();
+    (c == 3)
+        .then(|| image::RgbImage::from_raw(w as u32, h as u32, frame.iter().copied().collect()))
+        .flatten()
+}
+
+/// Encodes an image as PNG in memory (image's default PNG settings, as [`write_png`]).
+pub fn png_bytes(img: &image::RgbImage) -> Result<Vec<u8>, String> {
+    let mut buf = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+        .map_err(|e| e.to_string())?;
+    Ok(buf)
+}
+
+/// Writes an image as a PNG file at `path` (image's default PNG settings). Callers that need
+/// the file to appear whole write under a temporary name and rename it.
+pub fn write_png(path: &Path, img: &image::RgbImage) -> Result<(), FrameError> {
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| FrameError {
+            path: path.to_path_buf(),
+            reason: format!("cannot write it: {e}"),
+        })
 }
 
 #[cfg(test)]

@@ -194,7 +194,7 @@ pub fn read_eval(path: &Path) -> Result<Vec<EvalRow>> {
 type Curve = Vec<(f64, f64, f64)>;
 
 /// Mean and standard deviation over runs at each evaluation episode present in every run.
-fn mean_std(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Curve {
+fn curve_of(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Curve {
     let Some(first) = runs.first() else {
         return Vec::new();
     };
@@ -207,12 +207,24 @@ fn mean_std(runs: &[Vec<EvalRow>], value: impl Fn(&EvalRow) -> f64) -> Curve {
         if vals.len() != runs.len() {
             continue;
         }
-        let n = vals.len() as f64;
-        let m = vals.iter().sum::<f64>() / n;
-        let sd = (vals.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt();
+        let (m, sd) = mean_std(&vals);
         out.push((row.episode as f64, m, sd));
     }
     out
+}
+
+/// The mean and the population standard deviation of `v` (NaN for no values): the shading
+/// of the curves and the grid's summary.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (
+        m,
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt(),
+    )
 }
 
 /// Draws total reward (top) and placement error (bottom) against episode: for each series
@@ -267,7 +279,7 @@ pub fn plot_grid(
             let curves: Vec<(usize, Curve)> = series
                 .iter()
                 .enumerate()
-                .map(|(i, (_, runs))| (i, mean_std(runs, value)))
+                .map(|(i, (_, runs))| (i, curve_of(runs, value)))
                 .collect();
             let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
             for (_, c) in &curves {

@@ -434,16 +434,13 @@ fn frame_path(out: &Path, id: usize) -> PathBuf {
 }
 
 fn read_frame(p: &Path) -> Result<Array3<u8>> {
-    let img = image::open(p)
-        .map_err(|e| {
-            Error::Usage(format!(
-                "{}: cannot read a replay frame ({e}); the run folder is damaged, train into a new --out",
-                p.display()
-            ))
-        })?
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    Ok(Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw()).expect("RGB buffer"))
+    crate::frame_io::read_rgb(p).map_err(|e| {
+        Error::Usage(format!(
+            "{}: cannot read a replay frame ({}); the run folder is damaged, train into a new --out",
+            p.display(),
+            e.reason
+        ))
+    })
 }
 
 fn pixel(rc: (usize, usize)) -> [i64; 2] {
@@ -763,11 +760,9 @@ impl Dqrm {
     fn new_frame(&mut self, rgb: Array3<u8>) -> Result<Frame> {
         let id = self.agent_frames;
         let p = frame_path(&self.out, id);
-        let (h, w, _) = rgb.dim();
-        image::RgbImage::from_raw(w as u32, h as u32, rgb.iter().copied().collect())
-            .expect("RGB buffer")
-            .save_with_format(&p, image::ImageFormat::Png)
-            .map_err(|e| Error::Usage(format!("cannot write {}: {e}", p.display())))?;
+        let img = crate::frame_io::rgb_image(&rgb).expect("an (H, W, 3) observation");
+        crate::frame_io::write_png(&p, &img)
+            .map_err(|e| Error::Usage(format!("cannot write {}: {}", p.display(), e.reason)))?;
         self.agent_frames += 1;
         Ok(Frame {
             id: Some(id),

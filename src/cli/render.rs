@@ -64,10 +64,7 @@ pub(crate) fn write_png(frame: &rmi::render::Frame, out: &std::path::Path) -> Re
             .map_err(|e| Error::io(format!("creating {}", dir.display()), e))?;
     }
     let tmp = out.with_extension("png.part");
-    frame
-        .to_image()
-        .save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| Error::Usage(format!("cannot write {}: {e}", tmp.display())))?;
+    rmi::frame_io::write_png(&tmp, &frame.to_image()).map_err(|e| Error::Usage(e.to_string()))?;
     std::fs::rename(&tmp, out).map_err(|e| {
         Error::io(
             format!("renaming {} to {}", tmp.display(), out.display()),

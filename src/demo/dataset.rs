@@ -603,13 +603,12 @@ fn render_states(
             let path = part.join(sub).join(format!("{f:06}.png"));
             let mut img = frame.to_image();
             noise.apply(&mut img);
-            img.save_with_format(&path, image::ImageFormat::Png)
-                .map_err(|e| {
-                    IoError::new(
-                        format!("writing {}", path.display()),
-                        std::io::Error::other(e),
-                    )
-                })?;
+            crate::frame_io::write_png(&path, &img).map_err(|e| {
+                IoError::new(
+                    format!("writing {}", path.display()),
+                    std::io::Error::other(e.reason),
+                )
+            })?;
         }
         for (i, &b) in blocks.iter().enumerate() {
             let p = scratch.body_pos(b);
@@ -910,10 +909,8 @@ impl Demo {
     /// Decodes frame `f` of camera `front` or `top` as (H, W, 3) RGB.
     pub fn frame(&self, camera: &str, f: usize) -> Result<Array3<u8>> {
         let p = self.dir.join(camera).join(format!("{f:06}.png"));
-        let img = image::open(&p)
-            .map_err(|e| corrupt(&p, format!("cannot decode PNG: {e}")))?
-            .to_rgb8();
-        let (w, h) = (img.width() as usize, img.height() as usize);
+        let img = crate::frame_io::read_rgb(&p).map_err(|e| corrupt(&p, e.reason))?;
+        let (h, w, _) = img.dim();
         let s = self.meta.image_size;
         if (w, h) != (s, s) {
             return Err(corrupt(
@@ -921,7 +918,7 @@ impl Demo {
                 format!("{w}x{h} pixels, meta.json says {s}x{s}"),
             ));
         }
-        Ok(Array3::from_shape_vec((h, w, 3), img.into_raw()).expect("RGB buffer"))
+        Ok(img)
     }
 
     /// All frames of one camera.

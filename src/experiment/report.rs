@@ -2,7 +2,7 @@
 use std::path::{Path, PathBuf};
 
 use super::{read_done, Agent, DONE};
-use crate::agent::log::{plot_grid, read_eval, EvalRow, Series};
+use crate::agent::log::{mean_std, plot_grid, read_eval, EvalRow, Series};
 use crate::task::Task;
 use crate::{Error, Result};
 
@@ -115,18 +115,6 @@ fn subdirs(d: &Path) -> Result<Vec<PathBuf>> {
     }
     v.sort();
     Ok(v)
-}
-
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    (
-        m,
-        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt(),
-    )
 }
 
 /// The mean of a run's last [`FINAL_EVALS`] evaluations (fewer when it has fewer).

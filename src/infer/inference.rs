@@ -617,34 +617,25 @@ fn check_relative(name: &str) -> Result<(), String> {
 }
 
 fn read_prototype(path: &Path) -> crate::infer::Result<Array3<u8>> {
-    let img = image::open(path)
-        .map_err(|e| {
-            artifact(
-                path.to_path_buf(),
-                format!("cannot read the prototype image ({e})"),
-                RERUN,
-            )
-        })?
-        .to_rgb8();
-    let (w, h) = img.dimensions();
-    Ok(Array3::from_shape_vec((h as usize, w as usize, 3), img.into_raw()).expect("RGB buffer"))
+    crate::frame_io::read_rgb(path).map_err(|e| {
+        artifact(
+            path.to_path_buf(),
+            format!("cannot read the prototype image ({})", e.reason),
+            RERUN,
+        )
+    })
 }
 
 fn png_bytes(frame: &Array3<u8>, path: &Path) -> crate::infer::Result<Vec<u8>> {
-    let (h, w, c) = frame.dim();
-    let img = (c == 3)
-        .then(|| image::RgbImage::from_raw(w as u32, h as u32, frame.iter().copied().collect()))
-        .flatten()
-        .ok_or_else(|| {
-            crate::infer::Error::Output(format!(
-                "{}: a prototype image has shape ({h}, {w}, {c}); expected (H, W, 3)",
-                path.display()
-            ))
-        })?;
-    let mut buf = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-        .map_err(|e| crate::infer::Error::Output(format!("encoding {}: {e}", path.display())))?;
-    Ok(buf)
+    let img = crate::frame_io::rgb_image(frame).ok_or_else(|| {
+        crate::infer::Error::Output(format!(
+            "{}: a prototype image has shape {:?}; expected (H, W, 3)",
+            path.display(),
+            frame.dim()
+        ))
+    })?;
+    crate::frame_io::png_bytes(&img)
+        .map_err(|e| crate::infer::Error::Output(format!("encoding {}: {e}", path.display())))
 }
 
 /// Writes `bytes` to a temporary file next to `path` and renames it over `path`.
