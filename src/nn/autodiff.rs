@@ -479,12 +479,8 @@ fn conv(
     groups: &i64,
 ) -> Result<()> {
     let (g, node, dy, need) = (r.g, r.node, r.dy, r.need);
-    let name = |t: Tensor| r.name(t);
-    let n_in = node.inputs.len();
-    let (x, w) = (node.inputs[0], node.inputs[1]);
     let k = ConvGeometry::of(g, node)?;
-    let (c, h, wd, o, kh, kw, ho, wo) = (k.c, k.h, k.w, k.o, k.kh, k.kw, k.ho, k.wo);
-    if n_in == 3 && need[2] {
+    if node.inputs.len() == 3 && need[2] {
         let axes = em.const_i64(&[0, 2, 3], &[3]);
         out[2] = Some(em.op(
             "ReduceSum",
@@ -492,7 +488,7 @@ fn conv(
             vec![AttributeProto::int("keepdims", 0)],
         ));
     }
-    em.tag = if kh == 1 && kw == 1 {
+    em.tag = if k.kh == 1 && k.kw == 1 {
         "bw.pointwise."
     } else if *groups > 1 {
         "bw.depthwise."
@@ -500,82 +496,13 @@ fn conv(
         "bw.dense."
     };
     if k.pointwise() {
-        // 1x1 conv = per-sample MatMul: y_n = W x_n over (C, H W).
-        let xr_shape = em.const_i64(&[0, c, h * wd], &[3]);
-        let dyr_shape = em.const_i64(&[0, o, h * wd], &[3]);
-        let dyr = em.op("Reshape", &[dy, &dyr_shape], vec![]);
-        let w2 = em.const_i64(&[o, c], &[2]);
-        if need[0] {
-            let wr = em.op("Reshape", &[&name(w), &w2], vec![]);
-            let wt = em.op(
-                "Transpose",
-                &[&wr],
-                vec![AttributeProto::ints("perm", &[1, 0])],
-            );
-            let dx = em.op("MatMul", &[&wt, &dyr], vec![]);
-            let sh = em.op("Shape", &[&name(x)], vec![]);
-            out[0] = Some(em.op("Reshape", &[&dx, &sh], vec![]));
-        }
-        if need[1] {
-            let xr = em.op("Reshape", &[&name(x), &xr_shape], vec![]);
-            let xt = em.op(
-                "Transpose",
-                &[&xr],
-                vec![AttributeProto::ints("perm", &[0, 2, 1])],
-            );
-            let m = em.op("MatMul", &[&dyr, &xt], vec![]); // (N, O, C)
-            let ax = em.const_i64(&[0], &[1]);
-            let r = em.op(
-                "ReduceSum",
-                &[&m, &ax],
-                vec![AttributeProto::int("keepdims", 0)],
-            );
-            let ws4 = em.const_i64(&[o, c, 1, 1], &[4]);
-            out[1] = Some(em.op("Reshape", &[&r, &ws4], vec![]));
-        }
+        conv_pointwise(r, em, out, &k);
         return Ok(());
     }
-    let depthwise = *groups == c && o == c && c > 1 && *dilation == [1, 1];
+    let depthwise = *groups == k.c && k.o == k.c && k.c > 1 && *dilation == [1, 1];
     if depthwise {
         if need[0] {
-            out[0] = Some(if *stride == [1, 1] {
-                // Adjoint of a stride-1 depthwise conv: the same conv of dy with the
-                // flipped kernel and mirrored padding.
-                let st = em.const_i64(&[kh - 1, kw - 1], &[2]);
-                let en = em.const_i64(&[-kh - 1, -kw - 1], &[2]);
-                let ax = em.const_i64(&[2, 3], &[2]);
-                let steps = em.const_i64(&[-1, -1], &[2]);
-                let wf = em.op("Slice", &[&name(w), &st, &en, &ax, &steps], vec![]);
-                em.op(
-                    "Conv",
-                    &[dy, &wf],
-                    vec![
-                        AttributeProto::ints(
-                            "pads",
-                            &[
-                                kh - 1 - pads[0],
-                                kw - 1 - pads[1],
-                                kh - 1 - pads[2],
-                                kw - 1 - pads[3],
-                            ],
-                        ),
-                        AttributeProto::int("group", c),
-                    ],
-                )
-            } else {
-                let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + kh;
-                let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + kw;
-                em.op(
-                    "ConvTranspose",
-                    &[dy, &name(w)],
-                    vec![
-                        AttributeProto::ints("strides", stride),
-                        AttributeProto::ints("pads", pads),
-                        AttributeProto::int("group", c),
-                        AttributeProto::ints("output_padding", &[h - full_h, wd - full_w]),
-                    ],
-                )
-            });
+            out[0] = Some(depthwise_conv_dx(r, em, &k, stride, pads));
         }
         em.tag = "bw.depthwise.dW.";
         if !need[1] {
@@ -584,98 +511,224 @@ fn conv(
     }
     if need[0] && !depthwise {
         em.tag = "bw.dense.dX.";
-        // Input gradient: ConvTranspose with the forward geometry.
-        let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
-        let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
-        let (oph, opw) = (h - full_h, wd - full_w);
-        if oph < 0
-            || opw < 0
-            || oph >= stride[0].max(dilation[0])
-            || opw >= stride[1].max(dilation[1])
-        {
-            return Err(no_grad(node, "the input size is not reachable by ConvTranspose").into());
-        }
-        out[0] = Some(em.op(
+        out[0] = Some(dense_conv_dx(r, em, &k, stride, pads, dilation, groups)?);
+    }
+    if need[1] {
+        out[1] = Some(conv_dw(r, em, &k, stride, pads, dilation, groups)?);
+    }
+    Ok(())
+}
+
+/// dx and dW of a 1x1 conv, a per-sample MatMul y_n = W x_n over (C, H W):
+/// dx_n = W^T dy_n, dW = sum_n dy_n x_n^T.
+fn conv_pointwise(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>], k: &ConvGeometry) {
+    let (node, dy, need) = (r.node, r.dy, r.need);
+    let name = |t: Tensor| r.name(t);
+    let (x, w) = (node.inputs[0], node.inputs[1]);
+    let (c, h, wd, o) = (k.c, k.h, k.w, k.o);
+    let xr_shape = em.const_i64(&[0, c, h * wd], &[3]);
+    let dyr_shape = em.const_i64(&[0, o, h * wd], &[3]);
+    let dyr = em.op("Reshape", &[dy, &dyr_shape], vec![]);
+    let w2 = em.const_i64(&[o, c], &[2]);
+    if need[0] {
+        let wr = em.op("Reshape", &[&name(w), &w2], vec![]);
+        let wt = em.op(
+            "Transpose",
+            &[&wr],
+            vec![AttributeProto::ints("perm", &[1, 0])],
+        );
+        let dx = em.op("MatMul", &[&wt, &dyr], vec![]);
+        let sh = em.op("Shape", &[&name(x)], vec![]);
+        out[0] = Some(em.op("Reshape", &[&dx, &sh], vec![]));
+    }
+    if need[1] {
+        let xr = em.op("Reshape", &[&name(x), &xr_shape], vec![]);
+        let xt = em.op(
+            "Transpose",
+            &[&xr],
+            vec![AttributeProto::ints("perm", &[0, 2, 1])],
+        );
+        let m = em.op("MatMul", &[&dyr, &xt], vec![]); // (N, O, C)
+        let ax = em.const_i64(&[0], &[1]);
+        let r = em.op(
+            "ReduceSum",
+            &[&m, &ax],
+            vec![AttributeProto::int("keepdims", 0)],
+        );
+        let ws4 = em.const_i64(&[o, c, 1, 1], &[4]);
+        out[1] = Some(em.op("Reshape", &[&r, &ws4], vec![]));
+    }
+}
+
+/// dx of a depthwise conv: for stride 1 the same conv of dy with the flipped kernel and
+/// mirrored padding (its adjoint), else a grouped ConvTranspose.
+fn depthwise_conv_dx(
+    r: &Rule<'_>,
+    em: &mut Emitter,
+    k: &ConvGeometry,
+    stride: &[i64; 2],
+    pads: &[i64; 4],
+) -> String {
+    let dy = r.dy;
+    let name = |t: Tensor| r.name(t);
+    let w = r.node.inputs[1];
+    let (c, h, wd, kh, kw, ho, wo) = (k.c, k.h, k.w, k.kh, k.kw, k.ho, k.wo);
+    if *stride == [1, 1] {
+        // Adjoint of a stride-1 depthwise conv: the same conv of dy with the
+        // flipped kernel and mirrored padding.
+        let st = em.const_i64(&[kh - 1, kw - 1], &[2]);
+        let en = em.const_i64(&[-kh - 1, -kw - 1], &[2]);
+        let ax = em.const_i64(&[2, 3], &[2]);
+        let steps = em.const_i64(&[-1, -1], &[2]);
+        let wf = em.op("Slice", &[&name(w), &st, &en, &ax, &steps], vec![]);
+        em.op(
+            "Conv",
+            &[dy, &wf],
+            vec![
+                AttributeProto::ints(
+                    "pads",
+                    &[
+                        kh - 1 - pads[0],
+                        kw - 1 - pads[1],
+                        kh - 1 - pads[2],
+                        kw - 1 - pads[3],
+                    ],
+                ),
+                AttributeProto::int("group", c),
+            ],
+        )
+    } else {
+        let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + kh;
+        let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + kw;
+        em.op(
             "ConvTranspose",
             &[dy, &name(w)],
             vec![
                 AttributeProto::ints("strides", stride),
                 AttributeProto::ints("pads", pads),
-                AttributeProto::ints("dilations", dilation),
-                AttributeProto::int("group", *groups),
-                AttributeProto::ints("output_padding", &[oph, opw]),
+                AttributeProto::int("group", c),
+                AttributeProto::ints("output_padding", &[h - full_h, wd - full_w]),
             ],
-        ));
+        )
     }
-    if need[1] {
-        // Weight gradient: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x] xpad[n, c, s y + d i, s x + d j]:
-        // a Conv of x (channels and batch swapped) with dy as the kernel, dilated by the stride.
-        let attrs = vec![
-            AttributeProto::ints("strides", dilation),
+}
+
+/// dx of a dense (or grouped) conv: ConvTranspose of dy with the forward geometry.
+fn dense_conv_dx(
+    r: &Rule<'_>,
+    em: &mut Emitter,
+    k: &ConvGeometry,
+    stride: &[i64; 2],
+    pads: &[i64; 4],
+    dilation: &[i64; 2],
+    groups: &i64,
+) -> Result<String> {
+    let (node, dy) = (r.node, r.dy);
+    let name = |t: Tensor| r.name(t);
+    let w = node.inputs[1];
+    let (h, wd, kh, kw, ho, wo) = (k.h, k.w, k.kh, k.kw, k.ho, k.wo);
+    // Input gradient: ConvTranspose with the forward geometry.
+    let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
+    let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
+    let (oph, opw) = (h - full_h, wd - full_w);
+    if oph < 0 || opw < 0 || oph >= stride[0].max(dilation[0]) || opw >= stride[1].max(dilation[1])
+    {
+        return Err(no_grad(node, "the input size is not reachable by ConvTranspose").into());
+    }
+    Ok(em.op(
+        "ConvTranspose",
+        &[dy, &name(w)],
+        vec![
+            AttributeProto::ints("strides", stride),
             AttributeProto::ints("pads", pads),
-            AttributeProto::ints("dilations", stride),
-        ];
-        let r_h = (h + pads[0] + pads[2] - stride[0] * (ho - 1) - 1) / dilation[0] + 1;
-        let r_w = (wd + pads[1] + pads[3] - stride[1] * (wo - 1) - 1) / dilation[1] + 1;
-        let gw = if *groups == 1 {
-            let xt = em.op(
-                "Transpose",
-                &[&name(x)],
-                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-            );
-            let dyt = em.op(
-                "Transpose",
-                &[dy],
-                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-            );
-            let r = em.op("Conv", &[&xt, &dyt], attrs); // (C, O, r_h, r_w)
-            let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
-            em.op(
-                "Transpose",
-                &[&r],
-                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-            )
-        } else if *groups == c && o == c {
-            // Depthwise: a 3-D Conv with the batch as depth, so that the kernel (dy,
-            // depth N) sums over samples: input (1, C, N, Hp, Wp), kernel (C, 1, N, Ho, Wo),
-            // groups C, dilation (1, stride), output (1, C, 1, r_h, r_w).
-            let xt = em.op(
-                "Transpose",
-                &[&name(x)],
-                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-            );
-            let a0 = em.const_i64(&[0], &[1]);
-            let x5 = em.op("Unsqueeze", &[&xt, &a0], vec![]);
-            let dyt = em.op(
-                "Transpose",
-                &[dy],
-                vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
-            );
-            let a1 = em.const_i64(&[1], &[1]);
-            let dy5 = em.op("Unsqueeze", &[&dyt, &a1], vec![]);
-            let r = em.op(
-                "Conv",
-                &[&x5, &dy5],
-                vec![
-                    AttributeProto::ints("strides", &[1, dilation[0], dilation[1]]),
-                    AttributeProto::ints("pads", &[0, pads[0], pads[1], 0, pads[2], pads[3]]),
-                    AttributeProto::ints("dilations", &[1, stride[0], stride[1]]),
-                    AttributeProto::int("group", c),
-                ],
-            );
-            let s4 = em.const_i64(&[c, 1, r_h, r_w], &[4]);
-            let r = em.op("Reshape", &[&r, &s4], vec![]);
-            crop_kernel(em, &r, r_h, r_w, kh, kw)
-        } else {
-            return Err(no_grad(
-                node,
-                "weight gradients exist for groups = 1 and depthwise convs only",
-            )
-            .into());
-        };
-        out[1] = Some(gw);
-    }
-    Ok(())
+            AttributeProto::ints("dilations", dilation),
+            AttributeProto::int("group", *groups),
+            AttributeProto::ints("output_padding", &[oph, opw]),
+        ],
+    ))
+}
+
+/// dW of a dense or depthwise conv: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x]
+/// xpad[n, c, s y + d i, s x + d j], a Conv of x with dy as the kernel, dilated by the stride.
+fn conv_dw(
+    r: &Rule<'_>,
+    em: &mut Emitter,
+    k: &ConvGeometry,
+    stride: &[i64; 2],
+    pads: &[i64; 4],
+    dilation: &[i64; 2],
+    groups: &i64,
+) -> Result<String> {
+    let (node, dy) = (r.node, r.dy);
+    let name = |t: Tensor| r.name(t);
+    let x = node.inputs[0];
+    let (c, h, wd, o, kh, kw, ho, wo) = (k.c, k.h, k.w, k.o, k.kh, k.kw, k.ho, k.wo);
+    // Weight gradient: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x] xpad[n, c, s y + d i, s x + d j]:
+    // a Conv of x (channels and batch swapped) with dy as the kernel, dilated by the stride.
+    let attrs = vec![
+        AttributeProto::ints("strides", dilation),
+        AttributeProto::ints("pads", pads),
+        AttributeProto::ints("dilations", stride),
+    ];
+    let r_h = (h + pads[0] + pads[2] - stride[0] * (ho - 1) - 1) / dilation[0] + 1;
+    let r_w = (wd + pads[1] + pads[3] - stride[1] * (wo - 1) - 1) / dilation[1] + 1;
+    let gw = if *groups == 1 {
+        let xt = em.op(
+            "Transpose",
+            &[&name(x)],
+            vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+        );
+        let dyt = em.op(
+            "Transpose",
+            &[dy],
+            vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+        );
+        let r = em.op("Conv", &[&xt, &dyt], attrs); // (C, O, r_h, r_w)
+        let r = crop_kernel(em, &r, r_h, r_w, kh, kw);
+        em.op(
+            "Transpose",
+            &[&r],
+            vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+        )
+    } else if *groups == c && o == c {
+        // Depthwise: a 3-D Conv with the batch as depth, so that the kernel (dy,
+        // depth N) sums over samples: input (1, C, N, Hp, Wp), kernel (C, 1, N, Ho, Wo),
+        // groups C, dilation (1, stride), output (1, C, 1, r_h, r_w).
+        let xt = em.op(
+            "Transpose",
+            &[&name(x)],
+            vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+        );
+        let a0 = em.const_i64(&[0], &[1]);
+        let x5 = em.op("Unsqueeze", &[&xt, &a0], vec![]);
+        let dyt = em.op(
+            "Transpose",
+            &[dy],
+            vec![AttributeProto::ints("perm", &[1, 0, 2, 3])],
+        );
+        let a1 = em.const_i64(&[1], &[1]);
+        let dy5 = em.op("Unsqueeze", &[&dyt, &a1], vec![]);
+        let r = em.op(
+            "Conv",
+            &[&x5, &dy5],
+            vec![
+                AttributeProto::ints("strides", &[1, dilation[0], dilation[1]]),
+                AttributeProto::ints("pads", &[0, pads[0], pads[1], 0, pads[2], pads[3]]),
+                AttributeProto::ints("dilations", &[1, stride[0], stride[1]]),
+                AttributeProto::int("group", c),
+            ],
+        );
+        let s4 = em.const_i64(&[c, 1, r_h, r_w], &[4]);
+        let r = em.op("Reshape", &[&r, &s4], vec![]);
+        crop_kernel(em, &r, r_h, r_w, kh, kw)
+    } else {
+        return Err(no_grad(
+            node,
+            "weight gradients exist for groups = 1 and depthwise convs only",
+        )
+        .into());
+    };
+    Ok(gw)
 }
 
 /// The gradient rule of inference-form BatchNorm: dx = dy gamma / sigma, dgamma = sum dy (x - mean) / sigma,

@@ -1082,6 +1082,8 @@ pub(crate) fn transpose2(m: &[f32], r: usize, c: usize) -> Vec<f32> {
     t
 }
 
+/// Emits `node` as standard ONNX ops under the builder's names (pool indices kept for a
+/// training graph's backward pass).
 pub(crate) fn emit_node(
     g: &Graph,
     node: &Node,
@@ -1129,24 +1131,7 @@ pub(crate) fn emit_node(
             kernel,
             stride,
             pads,
-        } => {
-            let idx = pool_indices_name(&y);
-            let outs: Vec<&str> = if keep_pool_indices {
-                vec![&y, &idx]
-            } else {
-                vec![&y]
-            };
-            em.node_to(
-                "MaxPool",
-                &ins,
-                &outs,
-                vec![
-                    AttributeProto::ints("kernel_shape", &[*kernel, *kernel]),
-                    AttributeProto::ints("strides", &[*stride, *stride]),
-                    AttributeProto::ints("pads", pads),
-                ],
-            );
-        }
+        } => emit_max_pool(em, &ins, &y, *kernel, *stride, pads, keep_pool_indices),
         Op::GlobalAvgPool => {
             let p = em.op("GlobalAveragePool", &ins, vec![]);
             em.node_to(
@@ -1162,26 +1147,7 @@ pub(crate) fn emit_node(
         Op::UpsampleBilinear { out_h, out_w } => {
             let s = g.shape(node.inputs[0]);
             let (h, w) = (s[2].unwrap_or(1) as usize, s[3].unwrap_or(1) as usize);
-            let (ah, aw) = (
-                bilinear_matrix(h, *out_h as usize),
-                bilinear_matrix(w, *out_w as usize),
-            );
-            // y = Ah x Aw^T, as x @ Aw^T, transpose, @ Ah^T, transpose.
-            let awt = em.const_f32(&transpose2(&aw, *out_w as usize, w), &[w as i64, *out_w]);
-            let aht = em.const_f32(&transpose2(&ah, *out_h as usize, h), &[h as i64, *out_h]);
-            let t = em.op("MatMul", &[ins[0], &awt], vec![]);
-            let t = em.op(
-                "Transpose",
-                &[&t],
-                vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
-            );
-            let t = em.op("MatMul", &[&t, &aht], vec![]);
-            em.node_to(
-                "Transpose",
-                &[&t],
-                &[&y],
-                vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
-            );
+            emit_upsample_bilinear(em, ins[0], &y, (h, w), (*out_h, *out_w));
         }
         Op::Concat { axis } => em.node_to(
             "Concat",
@@ -1211,22 +1177,7 @@ pub(crate) fn emit_node(
             let full = em.batch_indices(ins[0], ins[1]);
             em.node_to("GatherND", &[ins[0], &full], &[&y], vec![]);
         }
-        Op::Huber { delta } => {
-            let d = em.op("Sub", &[ins[0], ins[1]], vec![]);
-            let a = em.op("Abs", &[&d], vec![]);
-            let dl = em.scalar(*delta as f64);
-            let q = em.op("Min", &[&a, &dl], vec![]);
-            let half = em.scalar(0.5);
-            let hq = em.op("Mul", &[&q, &half], vec![]);
-            let r = em.op("Sub", &[&a, &hq], vec![]);
-            let l = em.op("Mul", &[&q, &r], vec![]);
-            em.node_to(
-                "ReduceMean",
-                &[&l],
-                &[&y],
-                vec![AttributeProto::int("keepdims", 0)],
-            );
-        }
+        Op::Huber { delta } => emit_huber(em, ins[0], ins[1], &y, *delta),
         Op::Dot => {
             let m = em.op("Mul", &ins, vec![]);
             em.node_to(
@@ -1242,26 +1193,101 @@ pub(crate) fn emit_node(
             &[&y],
             vec![AttributeProto::int("axis", -1)],
         ),
-        Op::Preprocess { mean, std } => {
-            let f = em.op(
-                "Cast",
-                &ins,
-                vec![AttributeProto::int("to", data_type::FLOAT as i64)],
-            );
-            let t = em.op(
-                "Transpose",
-                &[&f],
-                vec![AttributeProto::ints("perm", &[0, 3, 1, 2])],
-            );
-            let m: Vec<f32> = mean.iter().map(|m| m * 255.0).collect();
-            let s: Vec<f32> = std.iter().map(|s| 1.0 / (s * 255.0)).collect();
-            let mc = em.const_f32(&m, &[1, 3, 1, 1]);
-            let sc = em.const_f32(&s, &[1, 3, 1, 1]);
-            let c = em.op("Sub", &[&t, &mc], vec![]);
-            em.node_to("Mul", &[&c, &sc], &[&y], vec![]);
-        }
+        Op::Preprocess { mean, std } => emit_preprocess(em, ins[0], &y, mean, std),
     }
     Ok(())
+}
+
+/// MaxPool, with its Indices output (named [`pool_indices_name`]) when the backward pass
+/// needs it.
+fn emit_max_pool(
+    em: &mut Emitter,
+    ins: &[&str],
+    y: &str,
+    kernel: i64,
+    stride: i64,
+    pads: &[i64],
+    keep_pool_indices: bool,
+) {
+    let idx = pool_indices_name(y);
+    let outs: Vec<&str> = if keep_pool_indices {
+        vec![y, &idx]
+    } else {
+        vec![y]
+    };
+    em.node_to(
+        "MaxPool",
+        ins,
+        &outs,
+        vec![
+            AttributeProto::ints("kernel_shape", &[kernel, kernel]),
+            AttributeProto::ints("strides", &[stride, stride]),
+            AttributeProto::ints("pads", pads),
+        ],
+    );
+}
+
+/// Bilinear upsampling of `x` (H, W) = `hw` to `out`: y = Ah x Aw^T, as x @ Aw^T,
+/// transpose, @ Ah^T, transpose.
+fn emit_upsample_bilinear(em: &mut Emitter, x: &str, y: &str, hw: (usize, usize), out: (i64, i64)) {
+    let ((h, w), (out_h, out_w)) = (hw, out);
+    let (ah, aw) = (
+        bilinear_matrix(h, out_h as usize),
+        bilinear_matrix(w, out_w as usize),
+    );
+    let awt = em.const_f32(&transpose2(&aw, out_w as usize, w), &[w as i64, out_w]);
+    let aht = em.const_f32(&transpose2(&ah, out_h as usize, h), &[h as i64, out_h]);
+    let t = em.op("MatMul", &[x, &awt], vec![]);
+    let t = em.op(
+        "Transpose",
+        &[&t],
+        vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
+    );
+    let t = em.op("MatMul", &[&t, &aht], vec![]);
+    em.node_to(
+        "Transpose",
+        &[&t],
+        &[y],
+        vec![AttributeProto::ints("perm", &[0, 1, 3, 2])],
+    );
+}
+
+/// The mean Huber loss: with a = |pred - target| and q = min(a, delta), l = q (a - q / 2).
+fn emit_huber(em: &mut Emitter, pred: &str, target: &str, y: &str, delta: f32) {
+    let d = em.op("Sub", &[pred, target], vec![]);
+    let a = em.op("Abs", &[&d], vec![]);
+    let dl = em.scalar(delta as f64);
+    let q = em.op("Min", &[&a, &dl], vec![]);
+    let half = em.scalar(0.5);
+    let hq = em.op("Mul", &[&q, &half], vec![]);
+    let r = em.op("Sub", &[&a, &hq], vec![]);
+    let l = em.op("Mul", &[&q, &r], vec![]);
+    em.node_to(
+        "ReduceMean",
+        &[&l],
+        &[y],
+        vec![AttributeProto::int("keepdims", 0)],
+    );
+}
+
+/// NHWC u8 frames to normalised NCHW floats: (x - 255 mean) / (255 std) per channel.
+fn emit_preprocess(em: &mut Emitter, x: &str, y: &str, mean: &[f32], std: &[f32]) {
+    let f = em.op(
+        "Cast",
+        &[x],
+        vec![AttributeProto::int("to", data_type::FLOAT as i64)],
+    );
+    let t = em.op(
+        "Transpose",
+        &[&f],
+        vec![AttributeProto::ints("perm", &[0, 3, 1, 2])],
+    );
+    let m: Vec<f32> = mean.iter().map(|m| m * 255.0).collect();
+    let s: Vec<f32> = std.iter().map(|s| 1.0 / (s * 255.0)).collect();
+    let mc = em.const_f32(&m, &[1, 3, 1, 1]);
+    let sc = em.const_f32(&s, &[1, 3, 1, 1]);
+    let c = em.op("Sub", &[&t, &mc], vec![]);
+    em.node_to("Mul", &[&c, &sc], &[y], vec![]);
 }
 
 /// Accumulates ONNX nodes and initializers with fresh names.
