@@ -286,58 +286,23 @@ impl Recording {
             });
         }
         if dirs.is_empty() {
-            if images > 0 {
-                return Err(Error::Layout {
-                    path: path.to_path_buf(),
-                    problem: format!("holds {images} image files but no demonstration folders"),
-                    fix: "put each demonstration's frames in a folder of its own (DIR/demo_000/000000.png, DIR/demo_001/...) and pass DIR".into(),
-                }
-                .into());
-            }
-            if let Some(h) = hdf5.first() {
-                return Err(Error::Layout {
-                    path: path.to_path_buf(),
-                    problem: "holds HDF5 files, not demonstration folders".into(),
-                    fix: format!("pass the HDF5 file itself (--demos {})", h.display()),
-                }
-                .into());
-            }
-            return Err(Error::Empty {
-                path: path.to_path_buf(),
-            }
-            .into());
+            return Err(no_demonstration_folders(
+                path,
+                images,
+                hdf5.first().copied(),
+            ));
         }
         // Folders of frames; those with a meta.json were recorded by rmi and are validated.
         let mut meta = None;
         let mut recorded = 0;
         let mut demos = Vec::with_capacity(dirs.len());
         for d in &dirs {
-            if d.join("meta.json").exists() {
-                let demo = crate::demo::Demo::open(d)?;
-                meta.get_or_insert(demo.meta);
+            let (source, demo_meta) = image_folder(d)?;
+            if let Some(m) = demo_meta {
+                meta.get_or_insert(m);
                 recorded += 1;
             }
-            let front = d.join("front");
-            let frame_dir = if front.is_dir() { front } else { d.clone() };
-            let (_, files) = entries(&frame_dir)?;
-            let files: Vec<PathBuf> = files
-                .into_iter()
-                .filter(|f| has_extension(f, IMAGE_EXTENSIONS))
-                .collect();
-            if files.is_empty() {
-                return Err(Error::Layout {
-                    path: d.clone(),
-                    problem: "no PNG or JPEG frames in this demonstration folder (nor in a front/ folder inside it)".into(),
-                    fix: "add its frames or remove the folder".into(),
-                }
-                .into());
-            }
-            let top = Some(d.join("top")).filter(|t| t.is_dir());
-            demos.push(Source::Images {
-                dir: frame_dir,
-                files,
-                top,
-            });
+            demos.push(source);
         }
         Ok(Recording {
             path: path.to_path_buf(),
@@ -545,6 +510,65 @@ fn has_extension(p: &Path, exts: &[&str]) -> bool {
     p.extension()
         .and_then(|e| e.to_str())
         .is_some_and(|e| exts.iter().any(|x| x.eq_ignore_ascii_case(e)))
+}
+
+/// Why a folder with no demonstration folders and no videos is not a recording: loose image
+/// files, HDF5 files (pass the file itself), or nothing at all.
+fn no_demonstration_folders(path: &Path, images: usize, hdf5: Option<&PathBuf>) -> Error {
+    if images > 0 {
+        return Error::Layout {
+            path: path.to_path_buf(),
+            problem: format!("holds {images} image files but no demonstration folders"),
+            fix: "put each demonstration's frames in a folder of its own (DIR/demo_000/000000.png, DIR/demo_001/...) and pass DIR".into(),
+        };
+    }
+    if let Some(h) = hdf5 {
+        return Error::Layout {
+            path: path.to_path_buf(),
+            problem: "holds HDF5 files, not demonstration folders".into(),
+            fix: format!("pass the HDF5 file itself (--demos {})", h.display()),
+        };
+    }
+    Error::Empty {
+        path: path.to_path_buf(),
+    }
+}
+
+/// One demonstration folder of frames (in it, or in its `front/` folder; `top/` beside), and
+/// its metadata when rmi recorded it (a `meta.json`, validated).
+fn image_folder(d: &Path) -> crate::recording::Result<(Source, Option<crate::demo::DemoMeta>)> {
+    let meta = if d.join("meta.json").exists() {
+        Some(crate::demo::Demo::open(d)?.meta)
+    } else {
+        None
+    };
+    let front = d.join("front");
+    let frame_dir = if front.is_dir() {
+        front
+    } else {
+        d.to_path_buf()
+    };
+    let (_, files) = entries(&frame_dir)?;
+    let files: Vec<PathBuf> = files
+        .into_iter()
+        .filter(|f| has_extension(f, IMAGE_EXTENSIONS))
+        .collect();
+    if files.is_empty() {
+        return Err(Error::Layout {
+            path: d.to_path_buf(),
+            problem: "no PNG or JPEG frames in this demonstration folder (nor in a front/ folder inside it)".into(),
+            fix: "add its frames or remove the folder".into(),
+        });
+    }
+    let top = Some(d.join("top")).filter(|t| t.is_dir());
+    Ok((
+        Source::Images {
+            dir: frame_dir,
+            files,
+            top,
+        },
+        meta,
+    ))
 }
 
 /// The sub-folders and files of `dir` in natural name order, hidden entries left out.
