@@ -627,7 +627,6 @@ fn dense_conv_dx(
     let name = |t: Tensor| r.name(t);
     let w = node.inputs[1];
     let (h, wd, kh, kw, ho, wo) = (k.h, k.w, k.kh, k.kw, k.ho, k.wo);
-    // Input gradient: ConvTranspose with the forward geometry.
     let full_h = (ho - 1) * stride[0] - pads[0] - pads[2] + dilation[0] * (kh - 1) + 1;
     let full_w = (wo - 1) * stride[1] - pads[1] - pads[3] + dilation[1] * (kw - 1) + 1;
     let (oph, opw) = (h - full_h, wd - full_w);
@@ -663,8 +662,7 @@ fn conv_dw(
     let name = |t: Tensor| r.name(t);
     let x = node.inputs[0];
     let (c, h, wd, o, kh, kw, ho, wo) = (k.c, k.h, k.w, k.o, k.kh, k.kw, k.ho, k.wo);
-    // Weight gradient: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x] xpad[n, c, s y + d i, s x + d j]:
-    // a Conv of x (channels and batch swapped) with dy as the kernel, dilated by the stride.
+    // x with channels and batch swapped, so that the Conv sums over the batch.
     let attrs = vec![
         AttributeProto::ints("strides", dilation),
         AttributeProto::ints("pads", pads),
