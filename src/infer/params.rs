@@ -295,6 +295,9 @@ pub fn merge_across_takes(
                 }
             }
             let Some((_, a, b)) = best else {
+                if !tracing::enabled!(tracing::Level::DEBUG) {
+                    break;
+                }
                 // What stayed apart: the closest pair of groups that could have merged
                 // (no demonstration in both), as a fraction of D.
                 let mut closest = f64::INFINITY;
