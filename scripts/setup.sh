@@ -60,6 +60,9 @@ if ! "$VENV/bin/python" -c "import mujoco, sys; sys.exit(mujoco.__version__ != '
   log "installing mujoco==$MUJOCO_PY_VERSION (PyPI) into $VENV"
   "$VENV/bin/pip" install -q "mujoco==$MUJOCO_PY_VERSION"
 fi
+# Its package folder holds libmujoco.so.4.1.0 and the C headers: rmi's optional MuJoCo 4.1
+# backend (cargo feature mujoco4) links them through MUJOCO4_DIR.
+MUJOCO4_DIR="$("$VENV/bin/python" -c "import mujoco, os; print(os.path.dirname(mujoco.__file__))")"
 
 # --- ONNX Runtime (inference C library, from the PyPI wheel) ----------------
 ORT_VERSION="${RMI_ORT_VERSION:-1.24.3}"
@@ -113,6 +116,7 @@ export RMI_CACHE="$CACHE"
 export ORT_DYLIB_PATH="\${ORT_DYLIB_PATH:-$CACHE/onnxruntime/libonnxruntime.so}"
 export RMI_PYTHON="$VENV/bin/python"
 export RMI_WEIGHTS_DIR="$CACHE/weights"
+export MUJOCO4_DIR="$MUJOCO4_DIR"
 ENV
 if [ -n "$MUJOCO_LIB_DIR" ]; then
   # build.rs links this folder's libmujoco and records it as the binaries' run path.

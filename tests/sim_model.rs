@@ -183,11 +183,13 @@ fn set_state_rejects_wrong_lengths() {
 
 /// The process runs the MuJoCo the build named: the AVX build of `scripts/build_mujoco.sh`
 /// when `MUJOCO_LIB_DIR` was set for the build (scripts/setup.sh's env.sh), else Debian's.
+#[cfg(not(feature = "mujoco4"))]
 #[test]
 fn runs_the_library_the_build_linked() {
     let model = Model::from_xml_string(PENDULUM).unwrap();
     let mut data = Data::new(&Arc::new(model)).unwrap();
     data.step().unwrap();
+    assert_eq!(rmi::sim::version(), "2.2.2");
     let loaded = rmi::sim::library_path().expect("no libmujoco in /proc/self/maps");
     assert!(
         loaded.to_string_lossy().contains("libmujoco.so.2.2.2"),
@@ -205,6 +207,29 @@ fn runs_the_library_the_build_linked() {
         }
         None => assert!(!rmi::sim::is_avx_build(&loaded), "{}", loaded.display()),
     }
+}
+
+/// With the `mujoco4` feature the process runs MuJoCo 4.1.0 from the PyPI wheel's folder
+/// that `MUJOCO4_DIR` named for the build, and none of the 2.2.2 libraries.
+#[cfg(feature = "mujoco4")]
+#[test]
+fn runs_the_library_the_build_linked() {
+    let model = Model::from_xml_string(PENDULUM).unwrap();
+    let mut data = Data::new(&Arc::new(model)).unwrap();
+    data.step().unwrap();
+    assert_eq!(rmi::sim::version(), "4.1.0");
+    let loaded = rmi::sim::library_path().expect("no libmujoco in /proc/self/maps");
+    assert_eq!(
+        loaded.file_name().unwrap().to_string_lossy(),
+        "libmujoco.so.4.1.0"
+    );
+    let want = std::fs::canonicalize(env!("MUJOCO4_DIR")).unwrap();
+    assert_eq!(
+        std::fs::canonicalize(loaded.parent().unwrap()).unwrap(),
+        want
+    );
+    let maps = std::fs::read_to_string("/proc/self/maps").unwrap();
+    assert!(!maps.contains("libmujoco.so.2.2.2"), "both libraries are mapped");
 }
 
 /// The AVX build is told from Debian's by the BUILD-INFO file its folder carries.
@@ -262,24 +287,53 @@ fn pile_final_qpos(perturb: f64) -> Vec<u64> {
 /// machine links. The reference was recorded on Debian's library; whichever library this
 /// test runs on (`runs_the_library_the_build_linked` says which) must reproduce it. A build
 /// with other floating-point semantics (-march=native's FMA contraction, -ffast-math) fails
-/// here.
+/// here. MuJoCo 4.1 (the `mujoco4` feature) has other algorithms and its own trajectory,
+/// pinned separately: the test pins the build it runs on.
 #[test]
 fn same_trajectory_on_every_build() {
     let got = pile_final_qpos(0.0);
     if std::env::var_os("RMI_PRINT_PILE").is_some() {
         println!("{got:#x?}");
     }
+    let want = if cfg!(feature = "mujoco4") {
+        PILE_QPOS_MUJOCO_4_1.to_vec()
+    } else {
+        PILE_QPOS_DEBIAN.to_vec()
+    };
     assert_eq!(got.len(), 22);
-    assert_eq!(
-        got,
-        PILE_QPOS_DEBIAN.to_vec(),
-        "{:?}",
-        rmi::sim::library_path()
-    );
+    assert_eq!(got, want, "{:?}", rmi::sim::library_path());
     // Control: a torque changed in its 12th digit gives another state, so the comparison
     // does see a difference in the last bits.
-    assert_ne!(pile_final_qpos(1e-12), PILE_QPOS_DEBIAN.to_vec());
+    assert_ne!(pile_final_qpos(1e-12), want);
+    // The two versions' trajectories differ, so the pin tells them apart.
+    assert_ne!(PILE_QPOS_MUJOCO_4_1, PILE_QPOS_DEBIAN);
 }
+
+/// [`PILE`]'s final state on MuJoCo 4.1.0 (the PyPI wheel's library, `--features mujoco4`).
+const PILE_QPOS_MUJOCO_4_1: [u64; 22] = [
+    0x3ff9111cde00651c,
+    0x3fdfffc8ef2d748f,
+    0x3eefa72e0eb4fd42,
+    0x3f994ca064972733,
+    0x3fefffffe1e2e567,
+    0xbf3392f2cd5f411f,
+    0xbf220e3bdc884078,
+    0x3f1093d094d998ca,
+    0x3fe050ac4aea91a8,
+    0x3f7515d28f9a9d83,
+    0x3fb30fb4e58bfb3f,
+    0x3fef81a45d9175d5,
+    0xbf487103182a5c57,
+    0xbf54ea10a4791c6b,
+    0x3fc664e700c0a28e,
+    0x3fdf3b255a581c35,
+    0xbf3fd49b0834b0a3,
+    0x3fbe7e11b3cfa3b8,
+    0x3fefffc443c87761,
+    0x3f469a8a3bbd3990,
+    0xbf7ec8b30b48853f,
+    0xbf1587f26334a10c,
+];
 
 const PILE_QPOS_DEBIAN: [u64; 22] = [
     0x3ff9111cde00651c,

@@ -18,9 +18,9 @@ pub struct Args {
 
 #[derive(Debug, clap::Subcommand)]
 enum Target {
-    /// Physics steps/s through the Rust API beside mujoco-testspeed (on the same library, and
-    /// on Debian's when rmi runs the AVX build) and the official bindings, on the same MJCF;
-    /// 256x256 RGB+depth frames/s per camera.
+    /// Physics steps/s through the Rust API beside mujoco-testspeed (a 2.2.2 program: on rmi's
+    /// AVX build when there is one, and on Debian's) and the official bindings, on the same
+    /// MJCF; 256x256 RGB+depth frames/s per camera.
     Sim(SimArgs),
     /// Q-network training step / forward time at 256x256, batch 16, and embedder frames/s.
     Nn(super::bench_nn::Args),
@@ -253,65 +253,8 @@ fn sim(a: SimArgs) -> Result<()> {
     let path = dir.join("scene.xml");
     std::fs::write(&path, &xml).map_err(|e| Error::io(format!("writing {}", path.display()), e))?;
     let model = std::sync::Arc::new(rmi::sim::Model::from_xml_file(&path)?);
-
-    // Same protocol as testspeed: start from the model's reference state (qpos0), set a
-    // small pseudo-random control every step, call mj_step.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let nu = model.nu();
-    let noise: Vec<f64> = (0..a.steps * nu)
-        .map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0))
-        .collect();
-    let python = rmi::experiment::ray::python(a.python.as_deref());
-    // The library this process runs, so testspeed runs the same one; and, when that is the
-    // AVX build, testspeed once more on Debian's (the speed-up of the build alone).
-    let library = rmi::sim::library_path();
-    let avx = library.as_deref().is_some_and(rmi::sim::is_avx_build);
-    let lib_dir = library.as_deref().and_then(|p| p.parent()).filter(|_| avx);
-    let (mut ours, mut reference, mut debian) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut off, mut off_rollout) = (Vec::new(), Vec::new());
-    let mut version = String::new();
-    for _ in 0..a.repeats {
-        let mut d = Data::new(&model)?;
-        let t = Instant::now();
-        for s in 0..a.steps {
-            d.ctrl_mut().copy_from_slice(&noise[s * nu..(s + 1) * nu]);
-            d.step()?;
-        }
-        ours.push(a.steps as f64 / t.elapsed().as_secs_f64());
-        reference.push(testspeed(
-            &a.testspeed,
-            &path,
-            a.steps,
-            a.ctrlnoise,
-            lib_dir,
-        )?);
-        if avx {
-            debian.push(testspeed(&a.testspeed, &path, a.steps, a.ctrlnoise, None)?);
-        }
-        let (v, rate, rollout) = official(&python, &path, a.steps, a.ctrlnoise)?;
-        version = v;
-        off.push(rate);
-        off_rollout.push(rollout);
-    }
-    let (o, r, p, pr) = (
-        median(ours.clone()),
-        median(reference.clone()),
-        median(off.clone()),
-        median(off_rollout.clone()),
-    );
-    let deb = median(debian.clone());
-    let all = |v: &[f64]| v.iter().map(|x| x.round()).collect::<Vec<_>>();
-    println!(
-        "library: {} ({})",
-        library
-            .as_deref()
-            .map_or("unknown".into(), |p| p.display().to_string()),
-        if avx {
-            "rmi's AVX -O3 build, scripts/build_mujoco.sh"
-        } else {
-            "Debian's build; scripts/build_mujoco.sh makes the AVX one"
-        }
-    );
+    let linked = Linked::of_this_process();
+    println!("library: {}", linked.describe());
     println!(
         "physics: task {}, {} steps x {} rollouts, dt = {} s, nq = {}, nu = {}",
         a.task,
@@ -319,49 +262,164 @@ fn sim(a: SimArgs) -> Result<()> {
         a.repeats,
         model.timestep(),
         model.nq(),
-        nu
+        model.nu()
     );
-    println!(
-        "  rust api          median {:>9.0} steps/s  (all: {:?})",
-        o,
-        all(&ours)
-    );
-    println!(
-        "  mujoco-testspeed  median {:>9.0} steps/s  (all: {:?}; the same library)",
-        r,
-        all(&reference)
-    );
-    if avx {
-        println!(
-            "  testspeed debian  median {:>9.0} steps/s  (all: {:?}; Debian's libmujoco 2.2.2)",
-            deb,
-            all(&debian)
-        );
-    }
-    println!(
-        "  official {:<8} median {:>9.0} steps/s  (all: {:?}; PyPI mujoco, Python loop)",
-        version,
-        p,
-        all(&off)
-    );
-    println!(
-        "  official rollout  median {:>9.0} steps/s  (all: {:?}; mujoco.rollout, its C++ loop on one thread)",
-        pr,
-        all(&off_rollout)
-    );
-    println!("  ratio rust/testspeed = {:.3} (goal >= 0.95)", o / r);
-    if avx {
-        println!(
-            "  ratio avx/debian = {:.3} (testspeed on each library)",
-            r / deb
-        );
-    }
-    println!("  ratio rust/official = {:.3} (goal >= 1.0)", o / p);
-    println!("  ratio rust/official-rollout = {:.3}", o / pr);
+    physics(&a, &model, &path, &linked)?;
+    rendering(&a, &model)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
 
-    let mut d = Data::new(&model)?;
+/// The MuJoCo library this process runs, and the 2.2.2 libraries testspeed can run beside it.
+struct Linked {
+    path: Option<PathBuf>,
+    version: String,
+    /// The linked library is rmi's AVX build of 2.2.2.
+    avx: bool,
+    /// The folder of rmi's AVX build of 2.2.2, when there is one (linked, or, with the 4.1
+    /// backend, named by MUJOCO_LIB_DIR): testspeed runs on it.
+    avx_dir: Option<PathBuf>,
+}
+
+impl Linked {
+    fn of_this_process() -> Self {
+        let path = rmi::sim::library_path();
+        let version = rmi::sim::version();
+        let avx = path.as_deref().is_some_and(rmi::sim::is_avx_build);
+        let avx_dir = if avx {
+            path.as_deref().and_then(|p| p.parent()).map(PathBuf::from)
+        } else {
+            std::env::var_os("MUJOCO_LIB_DIR")
+                .map(PathBuf::from)
+                .filter(|d| rmi::sim::is_avx_build(&d.join("libmujoco.so.2.2.2")))
+        };
+        Linked {
+            path,
+            version,
+            avx,
+            avx_dir,
+        }
+    }
+
+    /// Whether testspeed (a 2.2.2 program) runs this same library.
+    fn testspeed_is_same(&self) -> bool {
+        self.version.starts_with("2.")
+    }
+
+    fn describe(&self) -> String {
+        let what = if !self.testspeed_is_same() {
+            format!(
+                "MuJoCo {}, the PyPI wheel's library: cargo feature mujoco4",
+                self.version
+            )
+        } else if self.avx {
+            "rmi's AVX -O3 build of 2.2.2, scripts/build_mujoco.sh".into()
+        } else {
+            "Debian's build of 2.2.2; scripts/build_mujoco.sh makes the AVX one".into()
+        };
+        let path = self
+            .path
+            .as_deref()
+            .map_or("unknown".into(), |p| p.display().to_string());
+        format!("{path} ({what})")
+    }
+}
+
+/// Steps/s of the Rust loop beside its references, one rollout of each per repeat, and
+/// their ratios. The protocol is testspeed's: start from the model's reference state
+/// (qpos0), set a small pseudo-random control every step, call mj_step.
+fn physics(
+    a: &SimArgs,
+    model: &std::sync::Arc<rmi::sim::Model>,
+    path: &std::path::Path,
+    linked: &Linked,
+) -> Result<()> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let nu = model.nu();
+    let noise: Vec<f64> = (0..a.steps * nu)
+        .map(|_| a.ctrlnoise * rng.random_range(-1.0..1.0))
+        .collect();
+    let python = rmi::experiment::ray::python(a.python.as_deref());
+    let (mut ours, mut avx, mut debian) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut off, mut off_rollout) = (Vec::new(), Vec::new());
+    let mut version = String::new();
+    for _ in 0..a.repeats {
+        let mut d = Data::new(model)?;
+        let t = Instant::now();
+        for s in 0..a.steps {
+            d.ctrl_mut().copy_from_slice(&noise[s * nu..(s + 1) * nu]);
+            d.step()?;
+        }
+        ours.push(a.steps as f64 / t.elapsed().as_secs_f64());
+        if let Some(dir) = &linked.avx_dir {
+            avx.push(testspeed(&a.testspeed, path, a.steps, a.ctrlnoise, Some(dir))?);
+        }
+        debian.push(testspeed(&a.testspeed, path, a.steps, a.ctrlnoise, None)?);
+        let (v, rate, rollout) = official(&python, path, a.steps, a.ctrlnoise)?;
+        version = v;
+        off.push(rate);
+        off_rollout.push(rollout);
+    }
+    let row = |name: &str, v: &[f64], what: &str| {
+        let all: Vec<f64> = v.iter().map(|x| x.round()).collect();
+        println!(
+            "  {name:<17} median {:>9.0} steps/s  (all: {all:?}{what})",
+            median(v.to_vec())
+        );
+    };
+    let (o, deb) = (median(ours.clone()), median(debian.clone()));
+    row(&format!("rust api {}", linked.version), &ours, "");
+    let same = |yes: bool| if yes { "; the same library" } else { "" };
+    if !avx.is_empty() {
+        row("testspeed avx", &avx, same(linked.avx));
+    }
+    row(
+        "testspeed debian",
+        &debian,
+        same(linked.testspeed_is_same() && !linked.avx),
+    );
+    row(
+        &format!("official {version}"),
+        &off,
+        "; PyPI mujoco, Python loop",
+    );
+    row(
+        "official rollout",
+        &off_rollout,
+        "; mujoco.rollout, its C++ loop on one thread",
+    );
+    let avx_m = (!avx.is_empty()).then(|| median(avx.clone()));
+    if linked.testspeed_is_same() {
+        let same_lib = if linked.avx { avx_m.unwrap_or(deb) } else { deb };
+        println!("  ratio rust/testspeed = {:.3} (goal >= 0.95)", o / same_lib);
+    }
+    if let Some(x) = avx_m {
+        println!("  ratio avx/debian = {:.3} (testspeed on each 2.2.2 library)", x / deb);
+        if !linked.testspeed_is_same() {
+            println!(
+                "  ratio rust {}/testspeed avx = {:.3} (MuJoCo {} against rmi's AVX build of 2.2.2)",
+                linked.version,
+                o / x,
+                linked.version
+            );
+        }
+    }
+    println!(
+        "  ratio rust/official = {:.3} (goal >= 1.0)",
+        o / median(off)
+    );
+    println!(
+        "  ratio rust/official-rollout = {:.3}",
+        o / median(off_rollout)
+    );
+    Ok(())
+}
+
+/// 256x256 RGB + depth frames/s per camera, from the home keyframe.
+fn rendering(a: &SimArgs, model: &std::sync::Arc<rmi::sim::Model>) -> Result<()> {
+    let mut d = Data::new(model)?;
     d.reset_keyframe(model.keyframe("home")?)?;
-    let mut renderer = Renderer::new(&model, 256, 256)?;
+    let mut renderer = Renderer::new(model, 256, 256)?;
     println!(
         "rendering: 256x256 RGB + metric depth, {:?}, {} frames x {} repeats",
         renderer.backend(),
@@ -387,7 +445,6 @@ fn sim(a: SimArgs) -> Result<()> {
                 .collect::<Vec<_>>()
         );
     }
-    let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
 

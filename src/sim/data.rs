@@ -343,8 +343,16 @@ impl Data {
         let cs = unsafe { std::slice::from_raw_parts(self.raw().contact, n) };
         cs.iter()
             .map(|c| Contact {
+                // MuJoCo 4.1 deprecates geom1/geom2 for geom[0..2] (rmi's scenes have no flex,
+                // whose contacts carry -1 there).
+                #[cfg(not(feature = "mujoco4"))]
                 geom1: GeomId(c.geom1 as usize),
+                #[cfg(not(feature = "mujoco4"))]
                 geom2: GeomId(c.geom2 as usize),
+                #[cfg(feature = "mujoco4")]
+                geom1: GeomId(c.geom[0] as usize),
+                #[cfg(feature = "mujoco4")]
+                geom2: GeomId(c.geom[1] as usize),
                 dist: c.dist,
                 pos: Vector3::from_column_slice(&c.pos),
                 normal: Vector3::new(c.frame[0], c.frame[1], c.frame[2]),

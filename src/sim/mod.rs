@@ -1,4 +1,4 @@
-//! The safe MuJoCo 2.2 layer: models, data, typed ids, stepping, contacts, Jacobians.
+//! The safe MuJoCo layer (2.2.2, or 4.1 with the `mujoco4` feature): models, data, typed ids, stepping, contacts, Jacobians.
 //!
 //! All of rmi's `unsafe` code for physics lives in this module (the GL/rendering half
 //! lives in [`crate::render`]). Every entry point installs MuJoCo error and warning
@@ -72,18 +72,24 @@ pub enum Warning {
 }
 
 impl Warning {
+    /// The kind of MuJoCo's warning counter `i` (an `mjtWarning` value). MuJoCo 4.1 has no
+    /// visual-geom counter, so the indices after it differ between the two versions.
     fn from_index(i: usize) -> Self {
         use Warning::*;
-        [
-            Inertia,
-            ContactFull,
-            ConstraintFull,
-            VisualGeomFull,
-            BadQpos,
-            BadQvel,
-            BadQacc,
-            BadCtrl,
-        ][i.min(7)]
+        let i = i as u32;
+        #[cfg(not(feature = "mujoco4"))]
+        if i == ffi::mjtWarning__mjWARN_VGEOMFULL {
+            return VisualGeomFull;
+        }
+        match i {
+            ffi::mjtWarning__mjWARN_INERTIA => Inertia,
+            ffi::mjtWarning__mjWARN_CONTACTFULL => ContactFull,
+            ffi::mjtWarning__mjWARN_CNSTRFULL => ConstraintFull,
+            ffi::mjtWarning__mjWARN_BADQPOS => BadQpos,
+            ffi::mjtWarning__mjWARN_BADQVEL => BadQvel,
+            ffi::mjtWarning__mjWARN_BADQACC => BadQacc,
+            _ => BadCtrl, // mjWARN_BADCTRL, the last counter
+        }
     }
     /// Whether the warning means the physics can no longer be trusted.
     pub fn is_unstable(self) -> bool {
@@ -147,6 +153,15 @@ pub fn library_path() -> Option<std::path::PathBuf> {
                 .is_some_and(|n| n.starts_with("libmujoco.so"))
         })
         .map(std::path::PathBuf::from)
+}
+
+/// The linked MuJoCo's version string (`mj_versionString`): "2.2.2", or "4.1.0" with the
+/// `mujoco4` feature.
+pub fn version() -> String {
+    // SAFETY: mj_versionString takes no argument, cannot raise, and returns a pointer to a
+    // static NUL-terminated string.
+    let v = unsafe { std::ffi::CStr::from_ptr(ffi::mj_versionString()) };
+    v.to_string_lossy().into_owned()
 }
 
 /// Whether `path` is the AVX build (`scripts/build_mujoco.sh`: its folder sits next to a

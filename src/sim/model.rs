@@ -100,7 +100,20 @@ impl Model {
         handler::install();
         const NAME: &str = "model.xml";
         let cname = cstring("name", NAME)?;
-        let len = c_int::try_from(xml.len())
+        Self::with_buffer_vfs(&cname, xml.as_bytes(), |vfs| {
+            Self::load("<string>", &cname, vfs)
+        })
+    }
+
+    /// Runs `f` on a VFS that holds one file, `name`, with the bytes `data` (MuJoCo 2.2.2:
+    /// an inline file table of ~2 MB that rmi fills itself).
+    #[cfg(not(feature = "mujoco4"))]
+    fn with_buffer_vfs(
+        name: &CStr,
+        data: &[u8],
+        f: impl FnOnce(*const ffi::mjVFS) -> Result<Self>,
+    ) -> Result<Self> {
+        let len = c_int::try_from(data.len())
             .map_err(|_| Error::InvalidArgument("MJCF string larger than 2 GiB".into()))?;
         // mjVFS is ~2 MB (2000 file names of 1000 bytes): keep it on the heap.
         let mut vfs: Box<std::mem::MaybeUninit<ffi::mjVFS>> = Box::new_uninit();
@@ -108,8 +121,8 @@ impl Model {
         unsafe { ffi::mj_defaultVFS(vfs.as_mut_ptr()) };
         // SAFETY: initialised just above by mj_defaultVFS.
         let mut vfs = unsafe { vfs.assume_init() };
-        // SAFETY: `vfs` is a valid, initialised VFS and `cname` a NUL-terminated string.
-        let rc = unsafe { ffi::mj_makeEmptyFileVFS(&mut *vfs, cname.as_ptr(), len) };
+        // SAFETY: `vfs` is a valid, initialised VFS and `name` a NUL-terminated string.
+        let rc = unsafe { ffi::mj_makeEmptyFileVFS(&mut *vfs, name.as_ptr(), len) };
         let result = if rc != 0 {
             Err(Error::Load {
                 source_name: "<string>".into(),
@@ -117,7 +130,7 @@ impl Model {
             })
         } else {
             // SAFETY: the file was just created; mj_findFileVFS returns its index in 0..nfile.
-            let idx = unsafe { ffi::mj_findFileVFS(&*vfs, cname.as_ptr()) };
+            let idx = unsafe { ffi::mj_findFileVFS(&*vfs, name.as_ptr()) };
             if idx < 0 {
                 Err(Error::Load {
                     source_name: "<string>".into(),
@@ -126,19 +139,50 @@ impl Model {
             } else {
                 let idx = idx as usize;
                 // SAFETY: mj_makeEmptyFileVFS allocated `len` bytes at filedata[idx]; we copy
-                // exactly `len` bytes from the string, which does not overlap that buffer.
+                // exactly `len` bytes from `data`, which does not overlap that buffer.
                 unsafe {
                     std::ptr::copy_nonoverlapping(
-                        xml.as_ptr(),
+                        data.as_ptr(),
                         vfs.filedata[idx] as *mut u8,
-                        xml.len(),
+                        data.len(),
                     );
                 }
-                Self::load("<string>", &cname, &*vfs)
+                f(&*vfs)
             }
         };
         // SAFETY: frees the buffers the VFS allocated; the model was compiled from a copy.
         unsafe { ffi::mj_deleteVFS(&mut *vfs) };
+        result
+    }
+
+    /// Runs `f` on a VFS that holds one file, `name`, with the bytes `data` (MuJoCo 4.1: an
+    /// opaque VFS that copies the buffer it is given).
+    #[cfg(feature = "mujoco4")]
+    fn with_buffer_vfs(
+        name: &CStr,
+        data: &[u8],
+        f: impl FnOnce(*const ffi::mjVFS) -> Result<Self>,
+    ) -> Result<Self> {
+        let len = c_int::try_from(data.len())
+            .map_err(|_| Error::InvalidArgument("MJCF string larger than 2 GiB".into()))?;
+        let mut vfs = ffi::mjVFS::default();
+        // SAFETY: mj_defaultVFS initialises the (one-pointer) struct it is given.
+        unsafe { ffi::mj_defaultVFS(&mut vfs) };
+        // SAFETY: `vfs` is initialised, `name` NUL-terminated, and `data` holds `len` bytes,
+        // which MuJoCo copies before returning.
+        let rc = unsafe {
+            ffi::mj_addBufferVFS(&mut vfs, name.as_ptr(), data.as_ptr().cast(), len)
+        };
+        let result = if rc != 0 {
+            Err(Error::Load {
+                source_name: "<string>".into(),
+                message: format!("mj_addBufferVFS failed ({rc})"),
+            })
+        } else {
+            f(&vfs)
+        };
+        // SAFETY: frees the VFS's internal memory; the model was compiled from a copy.
+        unsafe { ffi::mj_deleteVFS(&mut vfs) };
         result
     }
 
@@ -336,14 +380,14 @@ impl Model {
     /// A joint's range, if it is limited.
     pub fn joint_range(&self, j: JointId) -> Option<(f64, f64)> {
         let n = self.count(ObjKind::Joint);
-        let limited = self.slice(self.raw().jnt_limited, n)[j.0] != 0;
+        let limited = self.slice(self.raw().jnt_limited, n)[j.0].is_set();
         let r = self.slice(self.raw().jnt_range, 2 * n);
         limited.then(|| (r[2 * j.0], r[2 * j.0 + 1]))
     }
     /// An actuator's control range, if it is limited.
     pub fn actuator_ctrl_range(&self, a: ActuatorId) -> Option<(f64, f64)> {
         let n = self.nu();
-        let limited = self.slice(self.raw().actuator_ctrllimited, n)[a.0] != 0;
+        let limited = self.slice(self.raw().actuator_ctrllimited, n)[a.0].is_set();
         let r = self.slice(self.raw().actuator_ctrlrange, 2 * n);
         limited.then(|| (r[2 * a.0], r[2 * a.0 + 1]))
     }
@@ -388,5 +432,22 @@ impl Model {
         // SAFETY: `ptr` is a field of this mjModel whose length MuJoCo defines as `len`
         // (the callers pass the mjxmacro.h size); it lives as long as `self`.
         unsafe { std::slice::from_raw_parts(ptr, len) }
+    }
+}
+
+/// A MuJoCo flag array's element: `mjtByte` (0/1) in 2.2.2, `mjtBool` (C `bool`) in 4.1.
+trait Flag {
+    fn is_set(&self) -> bool;
+}
+
+impl Flag for u8 {
+    fn is_set(&self) -> bool {
+        *self != 0
+    }
+}
+
+impl Flag for bool {
+    fn is_set(&self) -> bool {
+        *self
     }
 }
