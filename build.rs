@@ -32,7 +32,10 @@ fn main() {
     if let Some(dir) = &include {
         guard.include(dir);
     }
-    guard.warnings(true).extra_warnings(true).compile("rmi_mjguard");
+    guard
+        .warnings(true)
+        .extra_warnings(true)
+        .compile("rmi_mjguard");
     println!("cargo:rustc-link-lib=dylib=dl");
 
     #[cfg(feature = "regen-bindings")]
@@ -107,7 +110,10 @@ mod regen {
             .generate_comments(false)
             .generate()
             .unwrap_or_else(|e| {
-                panic!("bindgen failed on {} (is libclang-dev installed?): {e}", header.display())
+                panic!(
+                    "bindgen failed on {} (is libclang-dev installed?): {e}",
+                    header.display()
+                )
             });
         b.write_to_file(&out)
             .unwrap_or_else(|e| panic!("cannot write {}: {e}", out.display()));

@@ -10,7 +10,8 @@
 #       one variation alone (FLAG is a `rmi demos` flag, e.g. --take-jitter), each VALUE
 #       over seeds 0..N-1, PER_ORDER takes per sub-goal order; prints one line per value.
 #
-# Release build, runs one rmi process at a time. RMI_BIN overrides the binary.
+# Release build, runs one rmi process at a time. RMI_BIN overrides the binary;
+# RMI_INFER_FLAGS adds flags to every `rmi infer` (e.g. "--embedder efficientnet-lite0").
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 BIN="${RMI_BIN:-target/release/rmi}"
@@ -23,7 +24,8 @@ exact() {
   local d="$WORK/run"
   rm -rf "$d"
   "$BIN" demos --task "$t" --out "$d/demos" --seed "$s" --per-order "$per" "$@" >/dev/null 2>&1 || return 1
-  "$BIN" infer --demos "$d/demos" --out "$d/rm" >/dev/null 2>&1 || return 1
+  # shellcheck disable=SC2086
+  "$BIN" infer --demos "$d/demos" --out "$d/rm" ${RMI_INFER_FLAGS:-} >/dev/null 2>&1 || return 1
   "$BIN" compare --rm "$d/rm/rm.json" --demos "$d/demos" | tail -n 1 | grep -q '"isomorphic":true'
 }
 
@@ -52,6 +54,6 @@ case "${1:-}" in
     for v in "$@"; do row "$flag $v" "$t" "$n" "$per" "$flag" "$v"; done
     ;;
   *)
-    sed -n '2,16p' "$0"; exit 2
+    sed -n '2,17p' "$0"; exit 2
     ;;
 esac

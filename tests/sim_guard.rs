@@ -6,8 +6,10 @@ use std::sync::Arc;
 use rmi::sim::{Data, Error, Model};
 
 /// A pile of boxes falling onto a plane with a scratch stack far too small for its contacts:
-/// once they pile up, `mj_stackAlloc` raises "Stack overflow" inside `mj_step`.
-fn pile(nstack: usize, boxes: usize) -> String {
+/// once they pile up, `mj_stackAlloc` raises a stack overflow inside `mj_step`. `size` is
+/// the `<size>` element's attributes: the stack's size in numbers (`nstack`) on MuJoCo
+/// 2.2.2, the arena's in bytes (`memory`) on 4.1, which ignores `nstack`.
+fn pile(size: &str, boxes: usize) -> String {
     let mut bodies = String::new();
     for i in 0..boxes {
         // Apart at the start (no contact while the model compiles), piled up after a fall.
@@ -21,7 +23,7 @@ fn pile(nstack: usize, boxes: usize) -> String {
         );
     }
     format!(
-        r#"<mujoco model="pile"><size nstack="{nstack}" nconmax="2000" njmax="8000"/><option timestep="0.002"/>
+        r#"<mujoco model="pile"><size {size}/><option timestep="0.002"/>
         <worldbody><geom type="plane" size="1 1 0.1"/>{bodies}</worldbody></mujoco>"#
     )
 }
@@ -29,6 +31,22 @@ fn pile(nstack: usize, boxes: usize) -> String {
 const PENDULUM: &str = r#"<mujoco model="pendulum"><worldbody><body pos="0 0 1">
   <joint type="hinge" axis="0 1 0"/><geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="1"/>
 </body></worldbody></mujoco>"#;
+
+/// `<size>` attributes for a roomy stack, one too small to compile the model, and one that
+/// compiles but overflows once the boxes touch.
+#[cfg(not(feature = "mujoco4"))]
+const SIZES: [&str; 3] = [
+    r#"nstack="1000000" nconmax="2000" njmax="8000""#,
+    r#"nstack="3000" nconmax="2000" njmax="8000""#,
+    r#"nstack="10000" nconmax="2000" njmax="8000""#,
+];
+#[cfg(feature = "mujoco4")]
+const SIZES: [&str; 3] = [r#"memory="10M""#, r#"memory="10K""#, r#"memory="100K""#];
+
+/// MuJoCo 2.2.2 says "Stack overflow", 4.1 "out of memory, stack overflow".
+fn is_stack_overflow(text: &str) -> bool {
+    text.to_lowercase().contains("stack overflow")
+}
 
 fn step_until_error(d: &mut Data, steps: usize) -> Option<Error> {
     for _ in 0..steps {
@@ -43,15 +61,16 @@ fn step_until_error(d: &mut Data, steps: usize) -> Option<Error> {
 #[test]
 fn a_mujoco_error_returns_a_typed_error_and_the_process_goes_on() {
     // The control: with a normal stack the same pile simulates without an error.
-    let roomy = Arc::new(Model::from_xml_string(&pile(1_000_000, 48)).unwrap());
+    let roomy = Arc::new(Model::from_xml_string(&pile(SIZES[0], 48)).unwrap());
     let mut d = Data::new(&roomy).unwrap();
     assert!(step_until_error(&mut d, 300).is_none());
 
     // A tiny stack: MuJoCo raises (mj_stackAlloc) and the call returns an error.
-    // (3000 is too small even to compile the model: that is a load error, also returned.)
-    let e = Model::from_xml_string(&pile(3000, 48)).unwrap_err();
-    assert!(e.to_string().contains("Stack overflow"), "{e}");
-    let tight = Arc::new(Model::from_xml_string(&pile(10_000, 48)).unwrap());
+    // (The second size is too small even to compile the model: that is a load error, also
+    // returned.)
+    let e = Model::from_xml_string(&pile(SIZES[1], 48)).unwrap_err();
+    assert!(is_stack_overflow(&e.to_string()), "{e}");
+    let tight = Arc::new(Model::from_xml_string(&pile(SIZES[2], 48)).unwrap());
     let e = match Data::new(&tight) {
         Err(e) => e,
         Ok(mut d) => {
@@ -76,7 +95,7 @@ fn a_mujoco_error_returns_a_typed_error_and_the_process_goes_on() {
                 call: "mj_step",
                 ..
             }
-        ) && text.contains("Stack overflow"),
+        ) && is_stack_overflow(&text),
         "{text}"
     );
 

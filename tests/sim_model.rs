@@ -229,7 +229,10 @@ fn runs_the_library_the_build_linked() {
         want
     );
     let maps = std::fs::read_to_string("/proc/self/maps").unwrap();
-    assert!(!maps.contains("libmujoco.so.2.2.2"), "both libraries are mapped");
+    assert!(
+        !maps.contains("libmujoco.so.2.2.2"),
+        "both libraries are mapped"
+    );
 }
 
 /// The AVX build is told from Debian's by the BUILD-INFO file its folder carries.

@@ -352,7 +352,13 @@ fn physics(
         }
         ours.push(a.steps as f64 / t.elapsed().as_secs_f64());
         if let Some(dir) = &linked.avx_dir {
-            avx.push(testspeed(&a.testspeed, path, a.steps, a.ctrlnoise, Some(dir))?);
+            avx.push(testspeed(
+                &a.testspeed,
+                path,
+                a.steps,
+                a.ctrlnoise,
+                Some(dir),
+            )?);
         }
         debian.push(testspeed(&a.testspeed, path, a.steps, a.ctrlnoise, None)?);
         let (v, rate, rollout) = official(&python, path, a.steps, a.ctrlnoise)?;
@@ -390,11 +396,21 @@ fn physics(
     );
     let avx_m = (!avx.is_empty()).then(|| median(avx.clone()));
     if linked.testspeed_is_same() {
-        let same_lib = if linked.avx { avx_m.unwrap_or(deb) } else { deb };
-        println!("  ratio rust/testspeed = {:.3} (goal >= 0.95)", o / same_lib);
+        let same_lib = if linked.avx {
+            avx_m.unwrap_or(deb)
+        } else {
+            deb
+        };
+        println!(
+            "  ratio rust/testspeed = {:.3} (goal >= 0.95)",
+            o / same_lib
+        );
     }
     if let Some(x) = avx_m {
-        println!("  ratio avx/debian = {:.3} (testspeed on each 2.2.2 library)", x / deb);
+        println!(
+            "  ratio avx/debian = {:.3} (testspeed on each 2.2.2 library)",
+            x / deb
+        );
         if !linked.testspeed_is_same() {
             println!(
                 "  ratio rust {}/testspeed avx = {:.3} (MuJoCo {} against rmi's AVX build of 2.2.2)",

@@ -18,6 +18,19 @@
 //!    the still runs of at least `R / 2` frames, and shorter ones are pauses during a
 //!    motion (a grasp), not sub-goals. (If no demonstration starts or ends still, the
 //!    run lengths are sorted and cut at the first drop by a factor of 2 or more.)
+//!
+//!    1a. **Camera noise.** A noisy camera makes a resting scene's embeddings jitter from
+//!    frame to frame. Thumbnails average it away, but a CNN's features follow it: at
+//!    sigma 2 (of 255) EfficientNet-Lite0's still steps are as large as its slow moving
+//!    ones, so the split above fails. Sensor noise is independent from frame to frame and
+//!    motion is not, so step 1 runs on the embeddings' centred moving average over `w`
+//!    frames, with the smallest `w` of [`DWELL_SMOOTHING`] at which the split holds: the
+//!    average divides a still step's noise by about `w` and leaves a motion's speed as it
+//!    is. A noise-free video splits at `w = 1` (no smoothing), so its dwells are the same
+//!    as before. Runs are in centre frames, so a dwell shrinks by about `w / 2` frames at
+//!    each end (the frames whose window reaches into a motion). Only the dwell analysis
+//!    sees the average: clustering, prototypes and the labeling function use single
+//!    frames, as the agent's labeler does.
 //! 2. **min points** = `floor(L / 2) + 1`, where `L` is the shortest dwell: every dwell
 //!    (at least `L` frames) is dense, any pause of at most `L / 2` frames is not, and
 //!    half a dwell of margin absorbs noise.
@@ -152,6 +165,9 @@ pub struct ChosenParameters {
     pub kappa_source: Source,
     /// Otsu threshold on frame-to-frame steps below which the scene counts as still.
     pub still_threshold: f64,
+    /// Width of the moving average step 1 ran on (step 1a; 1: single frames).
+    #[serde(default = "one")]
+    pub dwell_smoothing: usize,
     /// Lengths in frames of the detected dwells, per demonstration, in time order.
     pub dwell_lengths: Vec<Vec<usize>>,
     /// Shortest dwell, in frames.
@@ -191,6 +207,10 @@ pub const MERGE_FRACTION: f64 = 1.0;
 
 fn infinite() -> f64 {
     f64::INFINITY
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Step 4b: merges the clusters of the same sub-goal seen in different takes (see the
@@ -429,28 +449,80 @@ pub struct Dwells {
     pub pauses: Vec<(usize, usize, usize)>,
     /// Largest frame-to-frame step over all demonstrations.
     pub max_step: f64,
+    /// Width of the moving average the analysis ran on (step 1a; 1: none).
+    pub smoothing: usize,
 }
 
-/// Step 1: finds the dwells of every demonstration; `ranges[d]` is the rows of demo `d` in `points`.
+/// Step 1a's moving-average widths (frames), tried in order until dwells stand out.
+pub const DWELL_SMOOTHING: [usize; 5] = [1, 3, 5, 9, 17];
+
+/// Step 1: finds the dwells of every demonstration; `ranges[d]` is the rows of demo `d` in
+/// `points`. Tries the widths of [`DWELL_SMOOTHING`] in order (step 1a) and keeps the
+/// first at which the still/moving split holds.
 pub fn find_dwells(
     points: ArrayView2<'_, f64>,
     ranges: &[std::ops::Range<usize>],
 ) -> crate::infer::Result<Dwells> {
-    let steps: Vec<Vec<f64>> = ranges
+    for w in DWELL_SMOOTHING {
+        match find_dwells_smoothed(points, ranges, w) {
+            Err(Error::NoDwell) => {
+                tracing::debug!(smoothing = w, "step 1: no dwell at this smoothing");
+            }
+            found => return found,
+        }
+    }
+    Err(Error::NoDwell)
+}
+
+/// The frame-to-frame steps of each demonstration's embeddings after a centred moving
+/// average over `w` frames (truncated at the demonstration's ends).
+fn smoothed_steps(
+    points: ArrayView2<'_, f64>,
+    ranges: &[std::ops::Range<usize>],
+    w: usize,
+) -> Vec<Vec<f64>> {
+    let half = w / 2;
+    ranges
         .iter()
         .map(|r| {
-            (r.start..r.end.saturating_sub(1))
-                .map(|t| {
-                    let (a, b) = (points.row(t), points.row(t + 1));
-                    a.iter()
-                        .zip(b.iter())
+            let n = r.end - r.start;
+            let mean = |t: usize| -> Vec<f64> {
+                let (lo, hi) = (t.saturating_sub(half), (t + half + 1).min(n));
+                let mut m = vec![0.0; points.ncols()];
+                for i in lo..hi {
+                    for (a, x) in m.iter_mut().zip(points.row(r.start + i)) {
+                        *a += x;
+                    }
+                }
+                let k = (hi - lo) as f64;
+                m.iter_mut().for_each(|a| *a /= k);
+                m
+            };
+            let rows: Vec<Vec<f64>> = if w <= 1 {
+                (0..n).map(|t| points.row(r.start + t).to_vec()).collect()
+            } else {
+                (0..n).map(mean).collect()
+            };
+            rows.windows(2)
+                .map(|p| {
+                    p[0].iter()
+                        .zip(&p[1])
                         .map(|(x, y)| (x - y) * (x - y))
                         .sum::<f64>()
                         .sqrt()
                 })
                 .collect()
         })
-        .collect();
+        .collect()
+}
+
+/// Step 1 at one smoothing width `w`.
+fn find_dwells_smoothed(
+    points: ArrayView2<'_, f64>,
+    ranges: &[std::ops::Range<usize>],
+    w: usize,
+) -> crate::infer::Result<Dwells> {
+    let steps = smoothed_steps(points, ranges, w);
     let max_step = steps.iter().flatten().copied().fold(0.0, f64::max);
     if max_step <= 0.0 {
         return Err(Error::NoMotion.into());
@@ -472,6 +544,12 @@ pub fn find_dwells(
     let still = median(all.clone().filter(|&s| s <= still_threshold).collect());
     let moving = median(all.filter(|&s| s > still_threshold).collect());
     if moving < MIN_SPEED_RATIO * still {
+        tracing::debug!(
+            smoothing = w,
+            still_median = still,
+            moving_median = moving,
+            "step 1: moving steps too close to still ones"
+        );
         return Err(Error::NoDwell.into());
     }
     let mut runs = Vec::new();
@@ -518,6 +596,7 @@ pub fn find_dwells(
         runs,
         pauses,
         max_step,
+        smoothing: w,
     })
 }
 
@@ -597,6 +676,7 @@ pub fn choose_parameters(
         kappa: f64::NAN,
         kappa_source: Source::Automatic,
         still_threshold: dwells.as_ref().map_or(f64::NAN, |d| d.still_threshold),
+        dwell_smoothing: dwells.as_ref().map_or(1, |d| d.smoothing),
         dwell_lengths,
         shortest_dwell: shortest,
         dwell_k_distance_max: dwell_max,
@@ -672,6 +752,50 @@ mod tests {
         assert_eq!(c.min_points, 11);
         assert_eq!(c.dwell_k_distance_max, 0.0);
         assert!(c.eps > 0.0 && c.eps < c.moving_k_distance_min, "{c:?}");
+    }
+
+    /// Step 1a: a 64-d "video" of two 40-frame dwells joined by a 20-frame move (5 a frame
+    /// along one axis), with uniform noise of +-0.5 on every coordinate of every frame, as
+    /// a noisy camera gives a CNN's features: a still step (about 3.3) is then more than
+    /// a third of a moving one (about 6), so single frames cannot tell rest from motion;
+    /// a moving average can.
+    #[test]
+    fn noisy_dwells_are_found_on_a_moving_average() {
+        const DIM: usize = 64;
+        let mut x: u64 = 7;
+        let mut noise = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut path: Vec<f64> = vec![0.0; 40];
+        path.extend((1..=20).map(|i| 5.0 * i as f64));
+        path.extend(vec![100.0; 40]);
+        let n = path.len();
+        let mut v = Vec::with_capacity(n * DIM);
+        for p in &path {
+            v.push(p + noise());
+            v.extend((1..DIM).map(|_| noise()));
+        }
+        let x = Array2::from_shape_vec((n, DIM), v).unwrap();
+        let ranges = [0..n];
+        // Control: on single frames the split does not hold.
+        assert!(matches!(
+            find_dwells_smoothed(x.view(), &ranges, 1),
+            Err(Error::NoDwell)
+        ));
+        let d = find_dwells(x.view(), &ranges).unwrap();
+        assert!(d.smoothing > 1, "{d:?}");
+        let lengths: Vec<usize> = d.runs.iter().map(|r| r.2).collect();
+        assert_eq!(lengths.len(), 2, "{d:?}");
+        assert!(
+            lengths.iter().all(|&l| (30..=41).contains(&l)),
+            "{lengths:?}"
+        );
+        // The dwells are the two rests: the first starts at frame 0, the second ends last.
+        assert_eq!(d.runs[0].1, 0);
+        assert_eq!(d.runs[1].1 + d.runs[1].2, n);
     }
 
     #[test]

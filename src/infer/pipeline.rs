@@ -130,8 +130,8 @@ impl InferenceResult {
             src(p.kappa_source)
         ));
         out.push_str(&format!(
-            "still threshold {:.6}; dwells per demo {:?}; shortest dwell {} frames; dwell k-distance <= {:.6}, moving k-distance >= {:.6}; exclusive kappa bound {:.6}, prototype separation / 2 {:.6}; largest cluster radius {:.6}\n",
-            p.still_threshold, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.kappa_separation, p.cluster_radius_max
+            "still threshold {:.6} (on a moving average over {} frames); dwells per demo {:?}; shortest dwell {} frames; dwell k-distance <= {:.6}, moving k-distance >= {:.6}; exclusive kappa bound {:.6}, prototype separation / 2 {:.6}; largest cluster radius {:.6}\n",
+            p.still_threshold, p.dwell_smoothing, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.kappa_separation, p.cluster_radius_max
         ));
         if !p.merged_clusters.is_empty() {
             out.push_str(&format!(

@@ -170,9 +170,8 @@ impl Model {
         unsafe { ffi::mj_defaultVFS(&mut vfs) };
         // SAFETY: `vfs` is initialised, `name` NUL-terminated, and `data` holds `len` bytes,
         // which MuJoCo copies before returning.
-        let rc = unsafe {
-            ffi::mj_addBufferVFS(&mut vfs, name.as_ptr(), data.as_ptr().cast(), len)
-        };
+        let rc =
+            unsafe { ffi::mj_addBufferVFS(&mut vfs, name.as_ptr(), data.as_ptr().cast(), len) };
         let result = if rc != 0 {
             Err(Error::Load {
                 source_name: "<string>".into(),
