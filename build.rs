@@ -1,6 +1,6 @@
-//! Build script: links MuJoCo (2.2.2 by default: the AVX build of `scripts/build_mujoco.sh`
-//! when `MUJOCO_LIB_DIR` names it, else Debian's; 4.1 from the PyPI wheel's folder
-//! `MUJOCO4_DIR` with the `mujoco4` feature), compiles the headless GL context code and the
+//! Build script: links MuJoCo (4.1 from the PyPI wheel's folder with the default `mujoco4`
+//! feature; 2.2.2 without it: the AVX build of `scripts/build_mujoco.sh` when
+//! `MUJOCO_LIB_DIR` names it, else Debian's), compiles the headless GL context code and the
 //! guarded MuJoCo calls in `vendor/` against the same headers, and (only with the
 //! `regen-bindings` feature) regenerates the bindings of the linked version.
 
@@ -61,18 +61,22 @@ fn link_mujoco2() -> Option<PathBuf> {
     None
 }
 
-/// MuJoCo 4.1 (feature `mujoco4`): the shared library and headers the PyPI wheel ships
-/// (`site-packages/mujoco`, named by MUJOCO4_DIR, which scripts/setup.sh writes to env.sh).
-/// The wheel has no unversioned `libmujoco.so`, so the file is linked by its full name; its
-/// folder becomes the run path. Returns the header folder.
+/// MuJoCo 4.1 (feature `mujoco4`, the default): the shared library and headers the PyPI
+/// wheel ships (`site-packages/mujoco`): the folder MUJOCO4_DIR names (scripts/setup.sh
+/// writes it to env.sh), else the one in the set-up's venv (`$RMI_CACHE`, default
+/// `~/.cache/rmi`). The wheel has no unversioned `libmujoco.so`, so the file is linked by
+/// its full name; its folder becomes the run path. Returns the header folder.
 fn link_mujoco4() -> Option<PathBuf> {
     const LIB: &str = "libmujoco.so.4.1.0";
-    let dir = std::env::var("MUJOCO4_DIR").unwrap_or_else(|_| {
-        panic!(
-            "the mujoco4 feature needs MUJOCO4_DIR, the PyPI mujoco 4.1.0 package folder (site-packages/mujoco): run scripts/setup.sh and source ~/.cache/rmi/env.sh"
-        )
-    });
-    let dir = PathBuf::from(dir);
+    println!("cargo:rerun-if-env-changed=RMI_CACHE");
+    let dir = match std::env::var_os("MUJOCO4_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => venv_mujoco(LIB).unwrap_or_else(|| {
+            panic!(
+                "MuJoCo 4.1 not found: run scripts/setup.sh (it installs PyPI mujoco==4.1.0 into ~/.cache/rmi/venv), or set MUJOCO4_DIR to a mujoco 4.1.0 package folder (site-packages/mujoco); `--no-default-features` builds on Debian's MuJoCo 2.2.2 instead"
+            )
+        }),
+    };
     let include = dir.join("include");
     if !dir.join(LIB).is_file() || !include.join("mujoco/mujoco.h").is_file() {
         panic!(
@@ -83,7 +87,24 @@ fn link_mujoco4() -> Option<PathBuf> {
     println!("cargo:rustc-link-search=native={}", dir.display());
     println!("cargo:rustc-link-lib=dylib:+verbatim={LIB}");
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", dir.display());
+    // The folder linked, for the crate's tests (`env!("RMI_MUJOCO4_DIR")`).
+    println!("cargo:rustc-env=RMI_MUJOCO4_DIR={}", dir.display());
     Some(include)
+}
+
+/// The PyPI mujoco package folder in the set-up's venv that holds `lib`, if any.
+fn venv_mujoco(lib: &str) -> Option<PathBuf> {
+    let cache = std::env::var_os("RMI_CACHE")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cache/rmi")))?;
+    let libs = std::fs::read_dir(cache.join("venv/lib")).ok()?;
+    let mut found: Vec<PathBuf> = libs
+        .flatten()
+        .map(|e| e.path().join("site-packages/mujoco"))
+        .filter(|d| d.join(lib).is_file())
+        .collect();
+    found.sort();
+    found.pop()
 }
 
 #[cfg(feature = "regen-bindings")]

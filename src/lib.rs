@@ -1,7 +1,7 @@
 //! rmi: reward machines inferred from robot demonstrations.
 //!
-//! The crate simulates a Franka Emika Panda doing block manipulation in MuJoCo 2.2
-//! ([`sim`], [`render`], [`scene`]), infers a reward machine from recorded camera
+//! The crate simulates a Franka Emika Panda doing block manipulation in MuJoCo (4.1, or
+//! 2.2.2 without the default `mujoco4` feature) ([`sim`], [`render`], [`scene`]), infers a reward machine from recorded camera
 //! frames with no predefined propositions ([`rm`], [`infer`]) and runs the neural
 //! networks of the method through ONNX Runtime ([`nn`]).
 //!

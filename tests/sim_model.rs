@@ -181,7 +181,7 @@ fn set_state_rejects_wrong_lengths() {
     assert!(matches!(d.set_state(&s), Err(Error::SizeMismatch { .. })));
 }
 
-/// The process runs the MuJoCo the build named: the AVX build of `scripts/build_mujoco.sh`
+/// Without the `mujoco4` feature the process runs the MuJoCo 2.2.2 the build named: the AVX build of `scripts/build_mujoco.sh`
 /// when `MUJOCO_LIB_DIR` was set for the build (scripts/setup.sh's env.sh), else Debian's.
 #[cfg(not(feature = "mujoco4"))]
 #[test]
@@ -209,8 +209,9 @@ fn runs_the_library_the_build_linked() {
     }
 }
 
-/// With the `mujoco4` feature the process runs MuJoCo 4.1.0 from the PyPI wheel's folder
-/// that `MUJOCO4_DIR` named for the build, and none of the 2.2.2 libraries.
+/// With the `mujoco4` feature (the default) the process runs MuJoCo 4.1.0 from the PyPI
+/// wheel's folder that the build linked (`MUJOCO4_DIR`, or the set-up's venv), and none of
+/// the 2.2.2 libraries.
 #[cfg(feature = "mujoco4")]
 #[test]
 fn runs_the_library_the_build_linked() {
@@ -223,7 +224,7 @@ fn runs_the_library_the_build_linked() {
         loaded.file_name().unwrap().to_string_lossy(),
         "libmujoco.so.4.1.0"
     );
-    let want = std::fs::canonicalize(env!("MUJOCO4_DIR")).unwrap();
+    let want = std::fs::canonicalize(env!("RMI_MUJOCO4_DIR")).unwrap();
     assert_eq!(
         std::fs::canonicalize(loaded.parent().unwrap()).unwrap(),
         want

@@ -32,7 +32,7 @@ try:
 except ImportError as e:  # pragma: no cover - exercised by test_import_error_names_the_set_up
     raise ImportError(
         f"rmi_gym could not load its compiled extension ({e}). It links system libraries that "
-        "rmi's set-up script installs (MuJoCo 2.2.2, EGL or OSMesa, libhdf5) and ONNX Runtime "
+        "rmi's set-up script installs (MuJoCo 4.1 from PyPI in its venv, EGL or OSMesa, libhdf5) and ONNX Runtime "
         "(ORT_DYLIB_PATH): run `bash scripts/setup.sh` from the rmi checkout, then "
         "`source ~/.cache/rmi/env.sh` before starting Python."
     ) from e

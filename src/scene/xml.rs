@@ -13,7 +13,7 @@ const BLOCKS_MARKER: &str = "<!-- @BLOCKS@ -->";
 const KEYFRAME_MARKER: &str = "<!-- @KEYFRAME@ -->";
 
 /// The MJCF of the workcell described by `spec`, as one standalone XML string
-/// that MuJoCo 2.2.2 loads from memory (no files, no includes).
+/// that MuJoCo (4.1 or 2.2.2) loads from memory (no files, no includes).
 ///
 /// The spec is validated first ([`SceneSpec::validate`]). Block `i` becomes
 /// body `block{i}` with free joint `block{i}_free` and box geom

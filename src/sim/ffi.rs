@@ -1,5 +1,5 @@
-//! Raw bindgen bindings to the linked MuJoCo: 2.2.2 (`bindings/mujoco.rs`) or, with the
-//! `mujoco4` feature, 4.1 (`bindings/mujoco_4_1.rs`); both regenerated with `--features regen-bindings`.
+//! Raw bindgen bindings to the linked MuJoCo: 4.1 (`bindings/mujoco_4_1.rs`, the default
+//! `mujoco4` feature) or 2.2.2 (`bindings/mujoco.rs`); both regenerated with `--features regen-bindings`.
 #![allow(warnings, clippy::all)]
 #[cfg(not(feature = "mujoco4"))]
 include!("../../bindings/mujoco.rs");

@@ -1,4 +1,4 @@
-//! The safe MuJoCo layer (2.2.2, or 4.1 with the `mujoco4` feature): models, data, typed ids, stepping, contacts, Jacobians.
+//! The safe MuJoCo layer (4.1 with the default `mujoco4` feature, 2.2.2 without it): models, data, typed ids, stepping, contacts, Jacobians.
 //!
 //! All of rmi's `unsafe` code for physics lives in this module (the GL/rendering half
 //! lives in [`crate::render`]). Every entry point installs MuJoCo error and warning
@@ -139,7 +139,8 @@ pub enum Error {
     InvalidArgument(String),
 }
 
-/// The MuJoCo library this process loaded (from `/proc/self/maps`): the AVX build of
+/// The MuJoCo library this process loaded (from `/proc/self/maps`): the PyPI wheel's
+/// `libmujoco.so.4.1.0`, or (without the `mujoco4` feature) the AVX build of
 /// `scripts/build_mujoco.sh` or Debian's `libmujoco.so.2.2.2`. `None` where the maps file
 /// cannot be read (not Linux).
 pub fn library_path() -> Option<std::path::PathBuf> {
@@ -155,7 +156,7 @@ pub fn library_path() -> Option<std::path::PathBuf> {
         .map(std::path::PathBuf::from)
 }
 
-/// The linked MuJoCo's version string (`mj_versionString`): "2.2.2", or "4.1.0" with the
+/// The linked MuJoCo's version string (`mj_versionString`): "4.1.0", or "2.2.2" without the
 /// `mujoco4` feature.
 pub fn version() -> String {
     // SAFETY: mj_versionString takes no argument, cannot raise, and returns a pointer to a
