@@ -71,106 +71,128 @@ pub fn run(a: Args) -> Result<()> {
             if a.human { "-human" } else { "" }
         )),
     };
-    if a.only.is_none() {
-        return parent(&a, most, &data);
+    match a.only {
+        None => parent(&a, most, &data),
+        Some(t) => child(&a, t, &data),
     }
-    let rec = Recording::open(&data, &OpenOptions::default())?;
+}
+
+/// The child process: measures inference on the first `t` takes of each order of `data`
+/// and prints one table row, then the total for the parent.
+fn child(a: &Args, t: usize, data: &std::path::Path) -> Result<()> {
+    let rec = Recording::open(data, &OpenOptions::default())?;
     let meta = rec
         .meta()
         .ok_or_else(|| Error::Usage(format!("{} is not an rmi recording", data.display())))?;
     let per_order = rec.len() / rmi::task::Task::load(&a.task)?.orders().len();
-    if per_order < most {
+    if per_order < t {
         return Err(Error::Usage(format!(
-            "{} holds {per_order} takes per order, fewer than {most}: delete it or pass another --data",
+            "{} holds {per_order} takes per order, fewer than {t}: delete it or pass another --data",
             data.display()
         )));
     }
-    let crop = Some(rmi::infer::crop::table_box(&meta.cameras.front));
     let params = InferenceParams {
-        crop,
+        crop: Some(rmi::infer::crop::table_box(&meta.cameras.front)),
         ..InferenceParams::default()
     };
-
     let python = rmi::experiment::ray::python(a.python.as_deref());
-    {
-        let t = a.only.expect("the child measures one take count");
-        let (mut embeds, mut clusters, mut last) = (Vec::new(), Vec::new(), None);
-        for _ in 0..a.repeats.max(1) {
-            // The first t takes of each order (recordings are order-major), decoded and embedded.
-            let t0 = Instant::now();
-            let mut embedder = ThumbnailEmbedder::default();
-            let mut subset: Vec<Array2<f32>> = Vec::new();
-            for d in (0..rec.len()).filter(|d| d % per_order < t) {
-                let frames = rec.read_demo(d)?;
-                let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
-                subset.push(embed_demo(
-                    d,
-                    &views,
-                    &mut embedder,
-                    params.crop,
-                    params.batch_size,
-                )?);
-            }
-            embeds.push(t0.elapsed().as_secs_f64());
-            let t0 = Instant::now();
-            let fast = infer_from_features(&subset, &params)?;
-            clusters.push(t0.elapsed().as_secs_f64());
-            last = Some((subset, fast));
-        }
-        let (subset, fast) = last.expect("at least one repeat");
-        let (embed, cluster) = (super::median(embeds), super::median(clusters));
-        let frames: usize = subset.iter().map(|f| f.nrows()).sum();
-        let peak = peak_memory()? as f64 / 1e6;
-        let total = embed + cluster;
-        let ratio = total / a.first_total.unwrap_or(total);
-        let (exact_s, same) = if t <= a.exact_up_to {
-            let t0 = Instant::now();
-            let exact = infer_from_features(
-                &subset,
-                &InferenceParams {
-                    search: NeighbourSearch::BruteForce,
-                    ..params.clone()
-                },
-            )?;
-            (
-                format!("{:.2}", t0.elapsed().as_secs_f64()),
-                if same_result(&fast, &exact) {
-                    "yes"
-                } else {
-                    "NO"
-                }
-                .to_string(),
-            )
-        } else {
-            ("-".into(), "-".into())
-        };
-        let (sk, sk_ratio) = match sklearn_reference(&python, &subset, &fast) {
-            Ok(v) => v,
-            Err(e) => {
-                eprintln!("no scikit-learn reference: {e}");
-                ("-".into(), "-".into())
-            }
-        };
-        println!(
-            "{:>5} {:>7} {:>7} {:>9.2} {:>10.2} {:>9.2} {:>8.2}x {:>10.1} {:>8} {:>11} {:>11} {:>9}",
-            t,
-            frames,
-            fast.rm.num_states(),
-            embed,
-            cluster,
-            total,
-            ratio,
-            peak,
-            exact_s,
-            same,
-            sk,
-            sk_ratio
-        );
-        let _ = std::io::stdout().flush();
-        // The parent reads the total from the last line.
-        println!("total {total}");
+    let (mut embeds, mut clusters, mut last) = (Vec::new(), Vec::new(), None);
+    for _ in 0..a.repeats.max(1) {
+        let t0 = Instant::now();
+        let subset = embed_takes(&rec, per_order, t, &params)?;
+        embeds.push(t0.elapsed().as_secs_f64());
+        let t0 = Instant::now();
+        let fast = infer_from_features(&subset, &params)?;
+        clusters.push(t0.elapsed().as_secs_f64());
+        last = Some((subset, fast));
     }
+    let (subset, fast) = last.expect("at least one repeat");
+    let (embed, cluster) = (super::median(embeds), super::median(clusters));
+    let frames: usize = subset.iter().map(|f| f.nrows()).sum();
+    let peak = peak_memory()? as f64 / 1e6;
+    let total = embed + cluster;
+    let ratio = total / a.first_total.unwrap_or(total);
+    let (exact_s, same) = if t <= a.exact_up_to {
+        brute_force_check(&subset, &params, &fast)?
+    } else {
+        ("-".into(), "-".into())
+    };
+    let (sk, sk_ratio) = match sklearn_reference(&python, &subset, &fast) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("no scikit-learn reference: {e}");
+            ("-".into(), "-".into())
+        }
+    };
+    println!(
+        "{:>5} {:>7} {:>7} {:>9.2} {:>10.2} {:>9.2} {:>8.2}x {:>10.1} {:>8} {:>11} {:>11} {:>9}",
+        t,
+        frames,
+        fast.rm.num_states(),
+        embed,
+        cluster,
+        total,
+        ratio,
+        peak,
+        exact_s,
+        same,
+        sk,
+        sk_ratio
+    );
+    let _ = std::io::stdout().flush();
+    // The parent reads the total from the last line.
+    println!("total {total}");
     Ok(())
+}
+
+/// The first `t` takes of each order (recordings are order-major), decoded and embedded
+/// with the thumbnail embedder.
+fn embed_takes(
+    rec: &Recording,
+    per_order: usize,
+    t: usize,
+    params: &InferenceParams,
+) -> Result<Vec<Array2<f32>>> {
+    let mut embedder = ThumbnailEmbedder::default();
+    let mut subset: Vec<Array2<f32>> = Vec::new();
+    for d in (0..rec.len()).filter(|d| d % per_order < t) {
+        let frames = rec.read_demo(d)?;
+        let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+        subset.push(embed_demo(
+            d,
+            &views,
+            &mut embedder,
+            params.crop,
+            params.batch_size,
+        )?);
+    }
+    Ok(subset)
+}
+
+/// Inference again with brute-force neighbour search: its time (s) and whether it gives
+/// the same result as `fast`.
+fn brute_force_check(
+    subset: &[Array2<f32>],
+    params: &InferenceParams,
+    fast: &rmi::infer::InferenceResult,
+) -> Result<(String, String)> {
+    let t0 = Instant::now();
+    let exact = infer_from_features(
+        subset,
+        &InferenceParams {
+            search: NeighbourSearch::BruteForce,
+            ..params.clone()
+        },
+    )?;
+    let same = if same_result(fast, &exact) {
+        "yes"
+    } else {
+        "NO"
+    };
+    Ok((
+        format!("{:.2}", t0.elapsed().as_secs_f64()),
+        same.to_string(),
+    ))
 }
 
 /// Records the data if needed, then measures each take count in a child process.

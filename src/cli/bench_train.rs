@@ -38,31 +38,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let task = Task::load(&a.task)?;
     let dir = std::env::temp_dir().join(format!("rmi-bench-train-{}", std::process::id()));
-    let demos = dir.join("demos");
-    std::fs::create_dir_all(&demos)
-        .map_err(|e| Error::io(format!("creating {}", demos.display()), e))?;
-    let mut cell = Workcell::new(task.clone(), EnvConfig::default())?;
-    for (k, order) in task.orders().iter().enumerate() {
-        record_demo(
-            &mut cell,
-            order,
-            0,
-            &RecordConfig::default(),
-            &demos.join(format!("demo_{k:03}")),
-        )?;
-    }
-    drop(cell);
-    let rm_dir = dir.join("rm");
-    let infer_cfg = InferConfig {
-        params: rmi::infer::InferenceParams {
-            gamma: Some(rmi::env::DEFAULT_GAMMA),
-            ..Default::default()
-        },
-        ..InferConfig::default()
-    };
-    let (_, inference) = infer_dataset_dir(&demos, &infer_cfg)?;
-    inference.save(&rm_dir)?;
-
+    let (demos, rm_dir) = record_and_infer(&task, &dir)?;
     let cfg = DqrmConfig {
         task: a.task.clone(),
         rm: if a.ground_truth {
@@ -88,8 +64,56 @@ pub fn run(a: Args) -> Result<()> {
     let states = agent.reward_machine().num_states();
     let timing = agent.update_timing();
     drop(agent);
+    let fwd = pick_forward_seconds()?;
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "{}: {} RM states, {} episodes of {} steps (median), K = {}, batch {}; set-up {setup:.1} s",
+        task.spec.name,
+        states,
+        rows.len(),
+        median(rows.iter().map(|r| r.steps as f64).collect()).max(1.0),
+        a.updates,
+        cfg.batch
+    );
+    report(&rows, &timing, fwd);
+    Ok(())
+}
 
-    // One pick forward pass (batch 1, 256x256): the unit of action selection.
+/// Records the task's demonstration set (one take per order) under `dir/demos` and infers
+/// its RM into `dir/rm` with automatic parameters; returns the two folders.
+fn record_and_infer(
+    task: &Task,
+    dir: &std::path::Path,
+) -> Result<(std::path::PathBuf, std::path::PathBuf)> {
+    let demos = dir.join("demos");
+    std::fs::create_dir_all(&demos)
+        .map_err(|e| Error::io(format!("creating {}", demos.display()), e))?;
+    let mut cell = Workcell::new(task.clone(), EnvConfig::default())?;
+    for (k, order) in task.orders().iter().enumerate() {
+        record_demo(
+            &mut cell,
+            order,
+            0,
+            &RecordConfig::default(),
+            &demos.join(format!("demo_{k:03}")),
+        )?;
+    }
+    drop(cell);
+    let rm_dir = dir.join("rm");
+    let infer_cfg = InferConfig {
+        params: rmi::infer::InferenceParams {
+            gamma: Some(rmi::env::DEFAULT_GAMMA),
+            ..Default::default()
+        },
+        ..InferConfig::default()
+    };
+    let (_, inference) = infer_dataset_dir(&demos, &infer_cfg)?;
+    inference.save(&rm_dir)?;
+    Ok((demos, rm_dir))
+}
+
+/// The median of 10 pick forward passes (batch 1, 256x256): the unit of action selection.
+fn pick_forward_seconds() -> Result<f64> {
     let size = 256;
     let net = QNetwork::new(
         QNetConfig {
@@ -110,21 +134,15 @@ pub fn run(a: Args) -> Result<()> {
         model.run(vec![(IMAGE.to_string(), &x)])?;
         fwd.push(t.elapsed().as_secs_f64());
     }
-    let fwd = median(fwd);
-    let _ = std::fs::remove_dir_all(&dir);
+    Ok(median(fwd))
+}
 
+/// Prints the cost of an episode from the training log's rows (medians), per step against
+/// `fwd` (one pick forward pass), per update step and per update-round part.
+fn report(rows: &[TrainRow], timing: &rmi::agent::train::UpdateTiming, fwd: f64) {
     let col = |f: fn(&TrainRow) -> f64| median(rows.iter().map(f).collect());
     let steps = col(|r| r.steps as f64).max(1.0);
     let updates = col(|r| r.updates as f64).max(1.0);
-    println!(
-        "{}: {} RM states, {} episodes of {} steps (median), K = {}, batch {}; set-up {setup:.1} s",
-        task.spec.name,
-        states,
-        rows.len(),
-        steps,
-        a.updates,
-        cfg.batch
-    );
     println!("per episode (median s): environment {:.3}, labeling {:.4}, action selection {:.3}, updates {:.3}, refresh {:.3}, total {:.3}",
         col(|r| r.env_s), col(|r| r.label_s), col(|r| r.act_s), col(|r| r.update_s), col(|r| r.refresh_s), col(|r| r.episode_s));
     println!("per step: environment {:.4} s, labeling {:.5} s, action selection {:.4} s = {:.2} forward passes ({:.4} s each, same run; goal <= 2)",
@@ -150,5 +168,4 @@ pub fn run(a: Args) -> Result<()> {
         "training episodes per hour at this cost: {:.0}",
         3600.0 / col(|r| r.episode_s)
     );
-    Ok(())
 }
