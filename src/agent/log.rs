@@ -248,12 +248,6 @@ pub fn plot_grid(
     columns: &[(String, Vec<Series>)],
 ) -> Result<()> {
     let err = |e: String| Error::Usage(format!("drawing {}: {e}", path.display()));
-    let colours = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-    ];
     let ncol = columns.len().max(1);
     let width = if ncol == 1 { 640 } else { 480 * ncol as u32 };
     let root = BitMapBackend::new(path, (width, 720)).into_drawing_area();
@@ -275,74 +269,114 @@ pub fn plot_grid(
             .unwrap_or(1)
             .max(1) as f64;
         for (m, (label, value)) in metrics.into_iter().enumerate() {
-            let panel = &cells[m * ncol + c];
-            let curves: Vec<(usize, Curve)> = series
+            let curves: Vec<Curve> = series
                 .iter()
-                .enumerate()
-                .map(|(i, (_, runs))| (i, curve_of(runs, value)))
+                .map(|(_, runs)| curve_of(runs, value))
                 .collect();
-            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-            for (_, c) in &curves {
-                for &(_, m, s) in c {
-                    lo = lo.min(m - s);
-                    hi = hi.max(m + s);
-                }
-            }
-            if !lo.is_finite() {
-                (lo, hi) = (0.0, 1.0);
-            }
-            if hi - lo < 1e-6 {
-                hi = lo + 1.0;
-            }
-            let pad = 0.05 * (hi - lo);
-            let mut builder = ChartBuilder::on(panel);
-            builder
-                .margin(12)
-                .x_label_area_size(36)
-                .y_label_area_size(56);
-            if m == 0 && !col_title.is_empty() {
-                builder.caption(col_title, ("sans-serif", 18));
-            }
-            let mut chart = builder
-                .build_cartesian_2d(0f64..max_ep, (lo - pad)..(hi + pad))
-                .map_err(|e| err(e.to_string()))?;
-            chart
-                .configure_mesh()
-                .x_desc("episode")
-                .y_desc(label)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
-            for (i, c) in curves {
-                let name = series[i].0.clone();
-                let k = colour_order.iter().position(|n| *n == name).unwrap_or(i);
-                let col = colours[k % colours.len()];
-                let band: Vec<(f64, f64)> = c
-                    .iter()
-                    .map(|&(x, m, s)| (x, m + s))
-                    .chain(c.iter().rev().map(|&(x, m, s)| (x, m - s)))
-                    .collect();
-                chart
-                    .draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))
-                    .map_err(|e| err(e.to_string()))?;
-                chart
-                    .draw_series(LineSeries::new(
-                        c.iter().map(|&(x, m, _)| (x, m)),
-                        col.stroke_width(2),
-                    ))
-                    .map_err(|e| err(e.to_string()))?
-                    .label(format!("{name} ({} runs)", series[i].1.len()))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| err(e.to_string()))?;
+            let caption = (m == 0 && !col_title.is_empty()).then_some(col_title.as_str());
+            let panel = Panel {
+                caption,
+                y_label: label,
+                max_episode: max_ep,
+            };
+            panel
+                .draw(&cells[m * ncol + c], &curves, series, colour_order)
+                .map_err(err)?;
         }
     }
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
+}
+
+/// One chart of [`plot_grid`]: a metric's mean ± std curve per series over the episodes.
+struct Panel<'a> {
+    caption: Option<&'a str>,
+    y_label: &'a str,
+    max_episode: f64,
+}
+
+impl Panel<'_> {
+    fn draw(
+        &self,
+        area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+        curves: &[Curve],
+        series: &[Series],
+        colour_order: &[String],
+    ) -> std::result::Result<(), String> {
+        let colours = [
+            RGBColor(31, 119, 180),
+            RGBColor(255, 127, 14),
+            RGBColor(44, 160, 44),
+            RGBColor(214, 39, 40),
+        ];
+        let (lo, hi) = y_range(curves);
+        let pad = 0.05 * (hi - lo);
+        let mut builder = ChartBuilder::on(area);
+        builder
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(56);
+        if let Some(c) = self.caption {
+            builder.caption(c, ("sans-serif", 18));
+        }
+        let e = |e: &dyn std::fmt::Display| e.to_string();
+        let mut chart = builder
+            .build_cartesian_2d(0f64..self.max_episode, (lo - pad)..(hi + pad))
+            .map_err(|x| e(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc("episode")
+            .y_desc(self.y_label)
+            .draw()
+            .map_err(|x| e(&x))?;
+        for (i, c) in curves.iter().enumerate() {
+            let name = series[i].0.clone();
+            let k = colour_order.iter().position(|n| *n == name).unwrap_or(i);
+            let col = colours[k % colours.len()];
+            let band: Vec<(f64, f64)> = c
+                .iter()
+                .map(|&(x, m, s)| (x, m + s))
+                .chain(c.iter().rev().map(|&(x, m, s)| (x, m - s)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))
+                .map_err(|x| e(&x))?;
+            chart
+                .draw_series(LineSeries::new(
+                    c.iter().map(|&(x, m, _)| (x, m)),
+                    col.stroke_width(2),
+                ))
+                .map_err(|x| e(&x))?
+                .label(format!("{name} ({} runs)", series[i].1.len()))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(&x))?;
+        Ok(())
+    }
+}
+
+/// The y range covering every curve's mean ± std band (0..1 when there is none; at least
+/// 1e-6 wide).
+fn y_range(curves: &[Curve]) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for c in curves {
+        for &(_, m, s) in c {
+            lo = lo.min(m - s);
+            hi = hi.max(m + s);
+        }
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    if hi - lo < 1e-6 {
+        hi = lo + 1.0;
+    }
+    (lo, hi)
 }

@@ -366,69 +366,96 @@ fn physics(
         off.push(rate);
         off_rollout.push(rollout);
     }
-    let row = |name: &str, v: &[f64], what: &str| {
-        let all: Vec<f64> = v.iter().map(|x| x.round()).collect();
-        println!(
-            "  {name:<17} median {:>9.0} steps/s  (all: {all:?}{what})",
-            median(v.to_vec())
-        );
+    let rates = Rates {
+        ours,
+        avx,
+        debian,
+        official: off,
+        official_rollout: off_rollout,
+        official_version: version,
     };
-    let (o, deb) = (median(ours.clone()), median(debian.clone()));
-    row(&format!("rust api {}", linked.version), &ours, "");
-    let same = |yes: bool| if yes { "; the same library" } else { "" };
-    if !avx.is_empty() {
-        row("testspeed avx", &avx, same(linked.avx));
-    }
-    row(
-        "testspeed debian",
-        &debian,
-        same(linked.testspeed_is_same() && !linked.avx),
-    );
-    row(
-        &format!("official {version}"),
-        &off,
-        "; PyPI mujoco, Python loop",
-    );
-    row(
-        "official rollout",
-        &off_rollout,
-        "; mujoco.rollout, its C++ loop on one thread",
-    );
-    let avx_m = (!avx.is_empty()).then(|| median(avx.clone()));
-    if linked.testspeed_is_same() {
-        let same_lib = if linked.avx {
-            avx_m.unwrap_or(deb)
-        } else {
-            deb
-        };
-        println!(
-            "  ratio rust/testspeed = {:.3} (goal >= 0.95)",
-            o / same_lib
-        );
-    }
-    if let Some(x) = avx_m {
-        println!(
-            "  ratio avx/debian = {:.3} (testspeed on each 2.2.2 library)",
-            x / deb
-        );
-        if !linked.testspeed_is_same() {
+    rates.print(linked);
+    Ok(())
+}
+
+/// Steps/s of each side of [`physics`], one per rollout.
+struct Rates {
+    ours: Vec<f64>,
+    /// testspeed on rmi's AVX build of 2.2.2 (empty when there is none).
+    avx: Vec<f64>,
+    debian: Vec<f64>,
+    official: Vec<f64>,
+    official_rollout: Vec<f64>,
+    official_version: String,
+}
+
+impl Rates {
+    /// One row per side (median and all rollouts), then the ratios that hold for the
+    /// linked library.
+    fn print(&self, linked: &Linked) {
+        let row = |name: &str, v: &[f64], what: &str| {
+            let all: Vec<f64> = v.iter().map(|x| x.round()).collect();
             println!(
-                "  ratio rust {}/testspeed avx = {:.3} (MuJoCo {} against rmi's AVX build of 2.2.2)",
-                linked.version,
-                o / x,
-                linked.version
+                "  {name:<17} median {:>9.0} steps/s  (all: {all:?}{what})",
+                median(v.to_vec())
+            );
+        };
+        let (o, deb) = (median(self.ours.clone()), median(self.debian.clone()));
+        row(&format!("rust api {}", linked.version), &self.ours, "");
+        let same = |yes: bool| if yes { "; the same library" } else { "" };
+        if !self.avx.is_empty() {
+            row("testspeed avx", &self.avx, same(linked.avx));
+        }
+        row(
+            "testspeed debian",
+            &self.debian,
+            same(linked.testspeed_is_same() && !linked.avx),
+        );
+        row(
+            &format!("official {}", self.official_version),
+            &self.official,
+            "; PyPI mujoco, Python loop",
+        );
+        row(
+            "official rollout",
+            &self.official_rollout,
+            "; mujoco.rollout, its C++ loop on one thread",
+        );
+        let avx_m = (!self.avx.is_empty()).then(|| median(self.avx.clone()));
+        if linked.testspeed_is_same() {
+            let same_lib = if linked.avx {
+                avx_m.unwrap_or(deb)
+            } else {
+                deb
+            };
+            println!(
+                "  ratio rust/testspeed = {:.3} (goal >= 0.95)",
+                o / same_lib
             );
         }
+        if let Some(x) = avx_m {
+            println!(
+                "  ratio avx/debian = {:.3} (testspeed on each 2.2.2 library)",
+                x / deb
+            );
+            if !linked.testspeed_is_same() {
+                println!(
+                    "  ratio rust {}/testspeed avx = {:.3} (MuJoCo {} against rmi's AVX build of 2.2.2)",
+                    linked.version,
+                    o / x,
+                    linked.version
+                );
+            }
+        }
+        println!(
+            "  ratio rust/official = {:.3} (goal >= 1.0)",
+            o / median(self.official.clone())
+        );
+        println!(
+            "  ratio rust/official-rollout = {:.3}",
+            o / median(self.official_rollout.clone())
+        );
     }
-    println!(
-        "  ratio rust/official = {:.3} (goal >= 1.0)",
-        o / median(off)
-    );
-    println!(
-        "  ratio rust/official-rollout = {:.3}",
-        o / median(off_rollout)
-    );
-    Ok(())
 }
 
 /// 256x256 RGB + depth frames/s per camera, from the home keyframe.
