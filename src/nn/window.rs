@@ -62,9 +62,8 @@ pub struct Field {
 /// `Preprocess`) or (N, C, H, W); `None` when a non-local op lies between them (a global pool,
 /// a reshape, a spatial concat...) or `out` does not depend on them.
 pub fn receptive_field(g: &Graph, inputs: &[Tensor], out: Tensor) -> Option<Field> {
-    use std::collections::HashMap;
     // None = depends on the inputs through a non-local op.
-    let mut reach: HashMap<Tensor, Option<Field>> = inputs
+    let mut reach: Reach = inputs
         .iter()
         .map(|&t| {
             (
@@ -80,94 +79,118 @@ pub fn receptive_field(g: &Graph, inputs: &[Tensor], out: Tensor) -> Option<Fiel
     // upsampled (a per-sample bias, as the pick-conditioned place network adds). Adding one
     // to a spatial map leaves its field as it is (concatenating one would not: a convolution's
     // zero padding makes it differ at the borders). The spatial input must come first.
-    let mut uniform: std::collections::HashSet<Tensor> = std::collections::HashSet::new();
+    let mut uniform = std::collections::HashSet::new();
     for node in &g.nodes {
-        let ins: Vec<Option<Field>> = node
-            .inputs
-            .iter()
-            .filter_map(|t| reach.get(t).copied())
-            .collect();
-        if ins.is_empty() {
-            if let Op::UpsampleBilinear { .. } = node.op {
-                let s = g.shape(node.inputs[0]);
-                if s.len() == 4 && s[2] == Some(1) && s[3] == Some(1) {
-                    uniform.insert(node.output);
-                }
+        if !node.inputs.iter().any(|t| reach.contains_key(t)) {
+            if is_uniform_bias(g, node) {
+                uniform.insert(node.output);
             }
             continue;
         }
-        let first = node.inputs.first().and_then(|t| reach.get(t).copied());
-        let weight_shape = |i: usize| node.inputs.get(i).map(|&t| g.shape(t).to_vec());
-        let f: Option<Field> = match (&node.op, first) {
-            (_, None) | (_, Some(None)) => None,
-            (
-                Op::Preprocess { .. } | Op::BatchNorm { .. } | Op::Relu | Op::Relu6,
-                Some(Some(f)),
-            ) if ins.len() == 1 => Some(f),
-            (
-                Op::Conv {
-                    stride,
-                    pads,
-                    dilation,
-                    ..
-                },
-                Some(Some(f)),
-            ) if ins.len() == 1 => weight_shape(1).and_then(|ws| {
-                let (kh, kw) = (ws.get(2).copied().flatten()?, ws.get(3).copied().flatten()?);
-                strided(
-                    f,
-                    [
-                        f.axes[0].window(kh, stride[0], dilation[0], pads[0]),
-                        f.axes[1].window(kw, stride[1], dilation[1], pads[1]),
-                    ],
-                    *stride,
-                )
-            }),
-            (
-                Op::MaxPool {
-                    kernel,
-                    stride,
-                    pads,
-                },
-                Some(Some(f)),
-            ) => strided(
-                f,
-                [
-                    f.axes[0].window(*kernel, *stride, 1, pads[0]),
-                    f.axes[1].window(*kernel, *stride, 1, pads[1]),
-                ],
-                [*stride; 2],
-            ),
-            (Op::Add, _) | (Op::Concat { axis: 1 }, _) => {
-                // Every input must be spatial, on the same grid (an Add's may also be uniform).
-                let all: Option<Vec<Field>> = node
-                    .inputs
-                    .iter()
-                    .filter(|t| !(node.op == Op::Add && uniform.contains(t)))
-                    .map(|t| reach.get(t).copied().flatten())
-                    .collect();
-                all.and_then(|fs| {
-                    fs.iter().skip(1).try_fold(fs[0], |a, b| {
-                        Some(Field {
-                            axes: [
-                                Extent::merge(a.axes[0], b.axes[0])?,
-                                Extent::merge(a.axes[1], b.axes[1])?,
-                            ],
-                            align: a.align.max(b.align),
-                        })
-                    })
-                })
-            }
-            (Op::UpsampleBilinear { out_h, out_w }, Some(Some(f))) => {
-                let s = g.shape(node.inputs[0]);
-                let (ih, iw) = (s.get(2).copied().flatten()?, s.get(3).copied().flatten()?);
-                upsampled(f, [ih, iw], [*out_h, *out_w])
-            }
-            _ => None,
-        };
+        let f = node_field(g, node, &reach, &uniform);
         reach.insert(node.output, f);
     }
     reach.get(&out).copied().flatten()
+}
+
+/// Each frame-dependent tensor's field so far (`None`: through a non-local op).
+type Reach = std::collections::HashMap<Tensor, Option<Field>>;
+
+/// A frame-independent node that is the same at every pixel: a 1x1 map upsampled.
+fn is_uniform_bias(g: &Graph, node: &super::graph::Node) -> bool {
+    if let Op::UpsampleBilinear { .. } = node.op {
+        let s = g.shape(node.inputs[0]);
+        return s.len() == 4 && s[2] == Some(1) && s[3] == Some(1);
+    }
+    false
+}
+
+/// The field of a frame-dependent node's output: one rule per op (element-wise ops keep
+/// their input's, windows widen it, Add and Concat merge theirs, upsampling maps it back).
+fn node_field(
+    g: &Graph,
+    node: &super::graph::Node,
+    reach: &Reach,
+    uniform: &std::collections::HashSet<Tensor>,
+) -> Option<Field> {
+    let reached = node.inputs.iter().filter(|t| reach.contains_key(t)).count();
+    let first = node.inputs.first().and_then(|t| reach.get(t).copied());
+    let weight_shape = |i: usize| node.inputs.get(i).map(|&t| g.shape(t).to_vec());
+    match (&node.op, first) {
+        (_, None) | (_, Some(None)) => None,
+        (Op::Preprocess { .. } | Op::BatchNorm { .. } | Op::Relu | Op::Relu6, Some(Some(f)))
+            if reached == 1 =>
+        {
+            Some(f)
+        }
+        (
+            Op::Conv {
+                stride,
+                pads,
+                dilation,
+                ..
+            },
+            Some(Some(f)),
+        ) if reached == 1 => weight_shape(1).and_then(|ws| {
+            let (kh, kw) = (ws.get(2).copied().flatten()?, ws.get(3).copied().flatten()?);
+            strided(
+                f,
+                [
+                    f.axes[0].window(kh, stride[0], dilation[0], pads[0]),
+                    f.axes[1].window(kw, stride[1], dilation[1], pads[1]),
+                ],
+                *stride,
+            )
+        }),
+        (
+            Op::MaxPool {
+                kernel,
+                stride,
+                pads,
+            },
+            Some(Some(f)),
+        ) => strided(
+            f,
+            [
+                f.axes[0].window(*kernel, *stride, 1, pads[0]),
+                f.axes[1].window(*kernel, *stride, 1, pads[1]),
+            ],
+            [*stride; 2],
+        ),
+        (Op::Add, _) | (Op::Concat { axis: 1 }, _) => merged_field(node, reach, uniform),
+        (Op::UpsampleBilinear { out_h, out_w }, Some(Some(f))) => {
+            let s = g.shape(node.inputs[0]);
+            let (ih, iw) = (s.get(2).copied().flatten()?, s.get(3).copied().flatten()?);
+            upsampled(f, [ih, iw], [*out_h, *out_w])
+        }
+        _ => None,
+    }
+}
+
+/// An Add's or a channel Concat's field: every input must be spatial, on the same grid (an
+/// Add's may also be uniform, which leaves the field as it is).
+fn merged_field(
+    node: &super::graph::Node,
+    reach: &Reach,
+    uniform: &std::collections::HashSet<Tensor>,
+) -> Option<Field> {
+    let all: Option<Vec<Field>> = node
+        .inputs
+        .iter()
+        .filter(|t| !(node.op == Op::Add && uniform.contains(t)))
+        .map(|t| reach.get(t).copied().flatten())
+        .collect();
+    all.and_then(|fs| {
+        fs.iter().skip(1).try_fold(fs[0], |a, b| {
+            Some(Field {
+                axes: [
+                    Extent::merge(a.axes[0], b.axes[0])?,
+                    Extent::merge(a.axes[1], b.axes[1])?,
+                ],
+                align: a.align.max(b.align),
+            })
+        })
+    })
 }
 
 /// A field after a strided op: crops must then start at multiples of the input step times
