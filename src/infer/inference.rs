@@ -440,6 +440,13 @@ impl Inference {
 
     /// The first disagreement between the parts, as (file it shows in, problem).
     fn problem(&self) -> Option<(String, String)> {
+        self.machine_problem()
+            .or_else(|| self.labeling_problem())
+            .or_else(|| self.image_problem())
+    }
+
+    /// One prototype image and one proposition per state, state u_i labelled p_i.
+    fn machine_problem(&self) -> Option<(String, String)> {
         let n = self.rm.num_states();
         if self.prototypes.len() != n {
             return Some((
@@ -471,6 +478,13 @@ impl Inference {
                 ));
             }
         }
+        None
+    }
+
+    /// The labeling function: one prototype per state, in the clustering space of the
+    /// embedder (through the PCA if any), finite, and a positive finite kappa.
+    fn labeling_problem(&self) -> Option<(String, String)> {
+        let n = self.rm.num_states();
         let l = &self.labeling;
         if l.prototypes.len() != n {
             return Some((
@@ -526,6 +540,11 @@ impl Inference {
                 ));
             }
         }
+        None
+    }
+
+    /// The prototype images: frames of one size per camera, which the crop fits.
+    fn image_problem(&self) -> Option<(String, String)> {
         let first = &self.prototypes[0];
         for (i, p) in self.prototypes.iter().enumerate() {
             if p.front.dim() != first.front.dim() {
