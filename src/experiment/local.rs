@@ -69,25 +69,7 @@ pub fn run_local(exp: &Experiment, jobs: usize, max_retries: usize) -> Result<Ou
             let Some((run, retries)) = pending.pop_front() else {
                 break;
             };
-            let (resume, attempt) = begin_attempt(&run)?;
-            let child = spawn(exp, &run, resume)?;
-            progress.say(&format!(
-                "{}: {} (attempt {attempt})",
-                run.name(),
-                if resume {
-                    "resuming from its checkpoint"
-                } else {
-                    "started"
-                }
-            ));
-            running.push(Running {
-                run,
-                child,
-                started: Instant::now(),
-                resumed: resume,
-                attempt,
-                retries,
-            });
+            running.push(start(exp, run, retries, &progress)?);
         }
         if running.is_empty() {
             break;
@@ -103,49 +85,8 @@ pub fn run_local(exp: &Experiment, jobs: usize, max_retries: usize) -> Result<Ou
                 continue;
             };
             let r = running.swap_remove(i);
-            let name = r.run.name();
-            let log = r.run.dir.join("train.log");
-            if status.success() {
-                let wall = r.started.elapsed().as_secs_f64();
-                mark_done(
-                    &r.run,
-                    &DoneMark {
-                        wall_seconds: wall,
-                        attempts: r.attempt,
-                        resumed: r.resumed,
-                    },
-                )?;
-                progress.say(&format!("{name}: finished in {wall:.1} s"));
-                outcome.finished.push((name, wall));
-            } else if let Some(sig) = status.signal() {
-                let retries = r.retries;
-                if retries < max_retries {
-                    progress.say(&format!(
-                        "{name}: rmi train was killed (signal {sig}); retrying from its last checkpoint"
-                    ));
-                    pending.push_front((r.run, retries + 1));
-                } else {
-                    outcome.failed.push((
-                        name,
-                        format!(
-                            "killed by signal {sig}, {} times in a row (see {})",
-                            retries + 1,
-                            log.display()
-                        ),
-                    ));
-                }
-            } else {
-                let tail = std::fs::read_to_string(&log).unwrap_or_default();
-                let last = tail
-                    .lines()
-                    .rev()
-                    .find(|l| l.starts_with("error"))
-                    .unwrap_or("")
-                    .to_string();
-                progress.say(&format!("{name}: failed ({status}) {last}"));
-                outcome
-                    .failed
-                    .push((name, format!("{status}: {last} (see {})", log.display())));
+            if let Some(retry) = settle(r, status, max_retries, &progress, &mut outcome)? {
+                pending.push_front(retry);
             }
         }
         progress.update(
@@ -158,6 +99,85 @@ pub fn run_local(exp: &Experiment, jobs: usize, max_retries: usize) -> Result<Ou
     }
     progress.finish();
     Ok(outcome)
+}
+
+/// Starts (or resumes, from its checkpoint) one run's `rmi train` process.
+fn start(exp: &Experiment, run: Run, retries: usize, progress: &Progress) -> Result<Running> {
+    let (resume, attempt) = begin_attempt(&run)?;
+    let child = spawn(exp, &run, resume)?;
+    progress.say(&format!(
+        "{}: {} (attempt {attempt})",
+        run.name(),
+        if resume {
+            "resuming from its checkpoint"
+        } else {
+            "started"
+        }
+    ));
+    Ok(Running {
+        run,
+        child,
+        started: Instant::now(),
+        resumed: resume,
+        attempt,
+        retries,
+    })
+}
+
+/// Records the end of a run's process in `outcome`: finished (marked done), killed by a
+/// signal (returned to be retried from its last checkpoint, up to `max_retries` times in a
+/// row) or failed (with the last error line of its log).
+fn settle(
+    r: Running,
+    status: std::process::ExitStatus,
+    max_retries: usize,
+    progress: &Progress,
+    outcome: &mut Outcome,
+) -> Result<Option<(Run, usize)>> {
+    let name = r.run.name();
+    let log = r.run.dir.join("train.log");
+    if status.success() {
+        let wall = r.started.elapsed().as_secs_f64();
+        mark_done(
+            &r.run,
+            &DoneMark {
+                wall_seconds: wall,
+                attempts: r.attempt,
+                resumed: r.resumed,
+            },
+        )?;
+        progress.say(&format!("{name}: finished in {wall:.1} s"));
+        outcome.finished.push((name, wall));
+    } else if let Some(sig) = status.signal() {
+        let retries = r.retries;
+        if retries < max_retries {
+            progress.say(&format!(
+                "{name}: rmi train was killed (signal {sig}); retrying from its last checkpoint"
+            ));
+            return Ok(Some((r.run, retries + 1)));
+        }
+        outcome.failed.push((
+            name,
+            format!(
+                "killed by signal {sig}, {} times in a row (see {})",
+                retries + 1,
+                log.display()
+            ),
+        ));
+    } else {
+        let tail = std::fs::read_to_string(&log).unwrap_or_default();
+        let last = tail
+            .lines()
+            .rev()
+            .find(|l| l.starts_with("error"))
+            .unwrap_or("")
+            .to_string();
+        progress.say(&format!("{name}: failed ({status}) {last}"));
+        outcome
+            .failed
+            .push((name, format!("{status}: {last} (see {})", log.display())));
+    }
+    Ok(None)
 }
 
 /// Starts `rmi train` for a run, its output appended to the run's `train.log`.
