@@ -226,62 +226,9 @@ impl Experiment {
     /// run, the runs would log an evaluation, and a folder that holds a grid already holds
     /// one with the same training settings. Then takes the folder's lock.
     pub fn new(spec: GridSpec, binary: &Path) -> Result<Self> {
-        if spec.tasks.is_empty() {
-            return Err(Error::Usage(format!(
-                "no task: give --tasks, e.g. --tasks stack2,place2 (built-in: {})",
-                Task::builtin_ids().join(", ")
-            )));
-        }
-        let mut tasks: Vec<(String, String)> = Vec::new();
-        for name in &spec.tasks {
-            let t = Task::load(name)?;
-            let arg = if Path::new(name).is_file() {
-                std::fs::canonicalize(name)
-                    .map_err(|e| Error::io(format!("resolving the task file {name}"), e))?
-                    .to_string_lossy()
-                    .into_owned()
-            } else {
-                name.clone()
-            };
-            if !tasks.iter().any(|(id, _)| *id == t.id) {
-                tasks.push((t.id.clone(), arg));
-            }
-        }
-        if spec.agents.is_empty() {
-            return Err(Error::Usage(
-                "no agent: give --agents inferred,ground-truth (or one of them)".into(),
-            ));
-        }
-        let mut agents = Vec::new();
-        for a in &spec.agents {
-            let a = Agent::parse(a)?;
-            if !agents.contains(&a) {
-                agents.push(a);
-            }
-        }
-        if spec.runs == 0 {
-            return Err(Error::Usage(
-                "--runs 0: give at least 1 run (seed) per task and agent".into(),
-            ));
-        }
-        if spec.episodes == 0 {
-            return Err(Error::Usage(
-                "--episodes 0: give at least 1 training episode per run".into(),
-            ));
-        }
-        if spec.threads_per_run == 0 {
-            return Err(Error::Usage(
-                "--threads-per-run 0: give the ONNX Runtime threads of each run (at least 1), the CPU budget every run is scheduled with".into(),
-            ));
-        }
-        for w in &spec.train_flags {
-            let flag = w.split('=').next().unwrap_or(w);
-            if OWN_FLAGS.contains(&flag) {
-                return Err(Error::Usage(format!(
-                    "the training flag {flag} is set by rmi experiment for each run: use --tasks, --agents, --runs/--seed0, --episodes, --threads-per-run and --out instead"
-                )));
-            }
-        }
+        let tasks = resolve_tasks(&spec)?;
+        let agents = resolve_agents(&spec)?;
+        check_counts_and_flags(&spec)?;
         let settings = settings(&spec, &tasks[0].1)?;
         let binary = std::fs::canonicalize(binary).map_err(|e| {
             Error::io(
@@ -290,43 +237,7 @@ impl Experiment {
             )
         })?;
 
-        // The folder: a new one, or one holding a grid with the same settings.
-        let json = spec.out.join("experiment.json");
-        if json.is_file() {
-            let text = std::fs::read_to_string(&json)
-                .map_err(|e| Error::io(format!("reading {}", json.display()), e))?;
-            let old: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
-                Error::Usage(format!(
-                    "{}: not an rmi experiment file ({e}); pass another --out",
-                    json.display()
-                ))
-            })?;
-            if old.get("format").and_then(|f| f.as_str()) != Some(FORMAT)
-                || old.get("version").and_then(|v| v.as_u64()) != Some(VERSION as u64)
-            {
-                return Err(Error::Usage(format!(
-                    "{}: not written by this rmi's experiment (format {FORMAT} version {VERSION}); pass another --out",
-                    json.display()
-                )));
-            }
-            let diff = differences(
-                old.get("train").unwrap_or(&serde_json::Value::Null),
-                &settings,
-            );
-            if !diff.is_empty() {
-                return Err(Error::Usage(format!(
-                    "{} holds another grid's runs, trained with other settings: {}; rerun with that grid's settings (its experiment.json records its --episodes, --threads-per-run and training flags {}) or pass another --out",
-                    spec.out.display(),
-                    diff.join("; "),
-                    old.get("train_flags").map(|f| f.to_string()).unwrap_or_default()
-                )));
-            }
-        } else if std::fs::read_dir(&spec.out).is_ok_and(|mut d| d.next().is_some()) {
-            return Err(Error::Usage(format!(
-                "{} is not empty and holds no experiment.json: it is not an rmi experiment folder; pass another --out",
-                spec.out.display()
-            )));
-        }
+        check_folder(&spec, &settings)?;
         std::fs::create_dir_all(&spec.out)
             .map_err(|e| Error::io(format!("creating {}", spec.out.display()), e))?;
         let out = std::fs::canonicalize(&spec.out)
@@ -533,6 +444,119 @@ impl Experiment {
         }
         Ok(())
     }
+}
+
+/// The grid's tasks, each once: (task id, the argument `rmi train` gets: a built-in name or
+/// the task file's absolute path).
+fn resolve_tasks(spec: &GridSpec) -> Result<Vec<(String, String)>> {
+    if spec.tasks.is_empty() {
+        return Err(Error::Usage(format!(
+            "no task: give --tasks, e.g. --tasks stack2,place2 (built-in: {})",
+            Task::builtin_ids().join(", ")
+        )));
+    }
+    let mut tasks: Vec<(String, String)> = Vec::new();
+    for name in &spec.tasks {
+        let t = Task::load(name)?;
+        let arg = if Path::new(name).is_file() {
+            std::fs::canonicalize(name)
+                .map_err(|e| Error::io(format!("resolving the task file {name}"), e))?
+                .to_string_lossy()
+                .into_owned()
+        } else {
+            name.clone()
+        };
+        if !tasks.iter().any(|(id, _)| *id == t.id) {
+            tasks.push((t.id.clone(), arg));
+        }
+    }
+    Ok(tasks)
+}
+
+/// The grid's agents, each once.
+fn resolve_agents(spec: &GridSpec) -> Result<Vec<Agent>> {
+    if spec.agents.is_empty() {
+        return Err(Error::Usage(
+            "no agent: give --agents inferred,ground-truth (or one of them)".into(),
+        ));
+    }
+    let mut agents = Vec::new();
+    for a in &spec.agents {
+        let a = Agent::parse(a)?;
+        if !agents.contains(&a) {
+            agents.push(a);
+        }
+    }
+    Ok(agents)
+}
+
+/// Positive runs, episodes and threads per run, and no training flag that the grid sets itself.
+fn check_counts_and_flags(spec: &GridSpec) -> Result<()> {
+    if spec.runs == 0 {
+        return Err(Error::Usage(
+            "--runs 0: give at least 1 run (seed) per task and agent".into(),
+        ));
+    }
+    if spec.episodes == 0 {
+        return Err(Error::Usage(
+            "--episodes 0: give at least 1 training episode per run".into(),
+        ));
+    }
+    if spec.threads_per_run == 0 {
+        return Err(Error::Usage(
+                "--threads-per-run 0: give the ONNX Runtime threads of each run (at least 1), the CPU budget every run is scheduled with".into(),
+            ));
+    }
+    for w in &spec.train_flags {
+        let flag = w.split('=').next().unwrap_or(w);
+        if OWN_FLAGS.contains(&flag) {
+            return Err(Error::Usage(format!(
+                    "the training flag {flag} is set by rmi experiment for each run: use --tasks, --agents, --runs/--seed0, --episodes, --threads-per-run and --out instead"
+                )));
+        }
+    }
+    Ok(())
+}
+
+/// The output folder is new, empty, or holds a grid with the same settings.
+fn check_folder(spec: &GridSpec, settings: &serde_json::Value) -> Result<()> {
+    let json = spec.out.join("experiment.json");
+    if json.is_file() {
+        let text = std::fs::read_to_string(&json)
+            .map_err(|e| Error::io(format!("reading {}", json.display()), e))?;
+        let old: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            Error::Usage(format!(
+                "{}: not an rmi experiment file ({e}); pass another --out",
+                json.display()
+            ))
+        })?;
+        if old.get("format").and_then(|f| f.as_str()) != Some(FORMAT)
+            || old.get("version").and_then(|v| v.as_u64()) != Some(VERSION as u64)
+        {
+            return Err(Error::Usage(format!(
+                    "{}: not written by this rmi's experiment (format {FORMAT} version {VERSION}); pass another --out",
+                    json.display()
+                )));
+        }
+        let diff = differences(
+            old.get("train").unwrap_or(&serde_json::Value::Null),
+            &settings,
+        );
+        if !diff.is_empty() {
+            return Err(Error::Usage(format!(
+                    "{} holds another grid's runs, trained with other settings: {}; rerun with that grid's settings (its experiment.json records its --episodes, --threads-per-run and training flags {}) or pass another --out",
+                    spec.out.display(),
+                    diff.join("; "),
+                    old.get("train_flags").map(|f| f.to_string()).unwrap_or_default()
+                )));
+        }
+    } else if std::fs::read_dir(&spec.out).is_ok_and(|mut d| d.next().is_some()) {
+        return Err(Error::Usage(format!(
+                "{} is not empty and holds no experiment.json: it is not an rmi experiment folder; pass another --out",
+                spec.out.display()
+            )));
+    }
+    Ok(())
 }
 
 fn remove_if_exists(p: &Path) -> Result<()> {
