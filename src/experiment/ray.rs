@@ -5,7 +5,7 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, SystemTime};
 
-use super::{Experiment, Outcome, Progress};
+use super::{Experiment, Outcome, Progress, Run};
 use crate::agent::log::write_atomic;
 use crate::{Error, Result};
 
@@ -91,23 +91,7 @@ pub fn run_ray(
         progress.finish();
         return Ok(outcome);
     }
-    let plan = serde_json::json!({
-        "binary": exp.binary(),
-        "threads_per_run": exp.spec().threads_per_run,
-        "max_retries": max_retries,
-        "runs": todo.iter().map(|r| serde_json::json!({
-            "name": r.name(),
-            "dir": r.dir,
-            "words": exp.train_words(r),
-        })).collect::<Vec<_>>(),
-    });
-    let plan_path = exp.out().join("ray-plan.json");
-    write_atomic(
-        &plan_path,
-        serde_json::to_string_pretty(&plan)
-            .expect("plain data")
-            .as_bytes(),
-    )?;
+    let plan_path = write_plan(exp, &todo, max_retries)?;
     let log_path = exp.out().join("ray.log");
     let log = std::fs::OpenOptions::new()
         .create(true)
@@ -147,32 +131,8 @@ pub fn run_ray(
     let status = loop {
         match rx.recv_timeout(Duration::from_millis(300)) {
             Ok(line) => {
-                let Ok(ev) = serde_json::from_str::<serde_json::Value>(&line) else {
-                    progress.say(&line);
-                    continue;
-                };
-                let name = ev["run"].as_str().unwrap_or("").to_string();
-                match ev["event"].as_str() {
-                    Some("done") => {
-                        let wall = ev["wall_seconds"].as_f64().unwrap_or(f64::NAN);
-                        progress.say(&format!(
-                            "{name}: finished in {wall:.1} s (attempt {})",
-                            ev["attempts"]
-                        ));
-                        outcome.finished.push((name.clone(), wall));
-                        finished_or_failed.push(name);
-                    }
-                    Some("failed") => {
-                        let why = ev["error"].as_str().unwrap_or("").to_string();
-                        progress.say(&format!("{name}: failed: {why}"));
-                        outcome.failed.push((name.clone(), why));
-                        finished_or_failed.push(name);
-                    }
-                    Some("cluster") => progress.say(&format!(
-                        "Ray cluster: {} CPUs on {} node(s)",
-                        ev["cpus"], ev["nodes"]
-                    )),
-                    _ => progress.say(&line),
+                if let Some(name) = driver_event(&line, &progress, &mut outcome) {
+                    finished_or_failed.push(name);
                 }
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
@@ -207,4 +167,66 @@ pub fn run_ray(
         )));
     }
     Ok(outcome)
+}
+
+/// Writes the driver's plan (`ray-plan.json`: the binary, the CPUs and retries per run, and
+/// each run's folder and `rmi train` words) and returns its path.
+fn write_plan(exp: &Experiment, todo: &[Run], max_retries: usize) -> Result<PathBuf> {
+    let plan = serde_json::json!({
+        "binary": exp.binary(),
+        "threads_per_run": exp.spec().threads_per_run,
+        "max_retries": max_retries,
+        "runs": todo.iter().map(|r| serde_json::json!({
+            "name": r.name(),
+            "dir": r.dir,
+            "words": exp.train_words(r),
+        })).collect::<Vec<_>>(),
+    });
+    let plan_path = exp.out().join("ray-plan.json");
+    write_atomic(
+        &plan_path,
+        serde_json::to_string_pretty(&plan)
+            .expect("plain data")
+            .as_bytes(),
+    )?;
+    Ok(plan_path)
+}
+
+/// One line of the driver's output: a JSON event (a run done or failed, the cluster's size)
+/// recorded in `outcome` and shown, or any other line shown as it is. Returns the run that
+/// ended, if any.
+fn driver_event(line: &str, progress: &Progress, outcome: &mut Outcome) -> Option<String> {
+    let Ok(ev) = serde_json::from_str::<serde_json::Value>(line) else {
+        progress.say(line);
+        return None;
+    };
+    let name = ev["run"].as_str().unwrap_or("").to_string();
+    match ev["event"].as_str() {
+        Some("done") => {
+            let wall = ev["wall_seconds"].as_f64().unwrap_or(f64::NAN);
+            progress.say(&format!(
+                "{name}: finished in {wall:.1} s (attempt {})",
+                ev["attempts"]
+            ));
+            outcome.finished.push((name.clone(), wall));
+            Some(name)
+        }
+        Some("failed") => {
+            let why = ev["error"].as_str().unwrap_or("").to_string();
+            progress.say(&format!("{name}: failed: {why}"));
+            outcome.failed.push((name.clone(), why));
+            Some(name)
+        }
+        Some("cluster") => {
+            progress.say(&format!(
+                "Ray cluster: {} CPUs on {} node(s)",
+                ev["cpus"], ev["nodes"]
+            ));
+            None
+        }
+        _ => {
+            progress.say(line);
+            None
+        }
+    }
 }
