@@ -489,67 +489,24 @@ impl Dqrm {
         let candidates: Vec<Vec<StateId>> = (0..n)
             .map(|u| goal_candidates(&rm, StateId(u)))
             .collect::<Result<_>>()?;
-        let mut buffers = vec![ReplayBuffer::new(cfg.buffer_capacity); n];
-        for (u, t) in demos {
-            if cfg.counterfactual {
-                for (v, c) in counterfactuals(&rm, u, &t)? {
-                    buffers[v.0].push(c);
-                }
-            }
-            buffers[u.0].push(t);
-        }
+        let buffers = demo_buffers(&cfg, &rm, demos)?;
 
-        let fingerprint = Fingerprint {
-            task: task.id.clone(),
-            task_spec: format!(
-                "{:x}",
-                Sha256::digest(serde_json::to_string(&task.spec).expect("plain data"))
-            ),
-            agent: cfg.rm.agent_name().into(),
-            rm: rm_fingerprint,
-            rm_states: n,
-            backbone: backbone.name().into(),
-            weights: weights_sha,
-            image_size: size,
-            batch: cfg.batch,
-            hidden: cfg.hidden,
-            head_stride: HEAD_STRIDE,
-            lr: cfg.lr,
-            gamma: cfg.gamma,
-            seed: cfg.seed,
-            episodes: cfg.episodes,
-            updates_per_episode: cfg.updates_per_episode,
-            target_sync: cfg.target_sync,
-            buffer_capacity: cfg.buffer_capacity,
-            demo_fraction: cfg.demo_fraction,
-            demo_margin: cfg.demo_margin,
-            pretrain_updates: cfg.pretrain_updates,
-            counterfactual: cfg.counterfactual,
-            pick_conditioned: cfg.pick_conditioned,
-            pick_gain: crate::nn::qnet::PICK_GAIN,
-            jitter: cfg.jitter,
-            demos: demos_sha,
-        };
+        let fingerprint = run_fingerprint(
+            &cfg,
+            &task,
+            backbone,
+            RunIdentity {
+                rm: rm_fingerprint,
+                rm_states: n,
+                weights: weights_sha,
+                image_size: size,
+                demos: demos_sha,
+            },
+        );
         let checkpoint = open_run_folder(out, resume, &fingerprint)?;
 
         // The networks: a pick and a place Q-network per non-goal state.
-        let mut qs = Vec::with_capacity(n);
-        let opts = SessionOptions {
-            threads: cfg.threads,
-            ..SessionOptions::default()
-        };
-        for (u, cands) in candidates.iter().enumerate() {
-            qs.push(match rm.is_goal(StateId(u)) {
-                true => None,
-                false => Some(StateQ::new(
-                    &state_qnet_config(&cfg, backbone, size, u),
-                    weights.as_deref(),
-                    cands.len(),
-                    cfg.lr,
-                    &opts,
-                )?),
-            });
-        }
+        let qs = state_networks(&cfg, backbone, size, &rm, &candidates, weights.as_deref())?;
 
         let label_seconds = Rc::new(Cell::new(0.0));
         let env = TimeLimit::new(
@@ -1311,4 +1268,101 @@ impl Dqrm {
         self.evals = super::log::read_eval(&self.out.join("eval.csv"))?;
         Ok(())
     }
+}
+
+/// One replay buffer per RM state, holding the demonstrations' transitions (and, with
+/// counterfactual experiences, each transition's copy in every other state's buffer).
+fn demo_buffers(
+    cfg: &DqrmConfig,
+    rm: &RewardMachine,
+    demos: Vec<(StateId, Transition)>,
+) -> Result<Vec<ReplayBuffer>> {
+    let mut buffers = vec![ReplayBuffer::new(cfg.buffer_capacity); rm.num_states()];
+    for (u, t) in demos {
+        if cfg.counterfactual {
+            for (v, c) in counterfactuals(rm, u, &t)? {
+                buffers[v.0].push(c);
+            }
+        }
+        buffers[u.0].push(t);
+    }
+    Ok(buffers)
+}
+
+/// What a run's fingerprint takes from its inputs beyond the configuration.
+struct RunIdentity {
+    rm: String,
+    rm_states: usize,
+    weights: Option<String>,
+    image_size: usize,
+    demos: String,
+}
+
+/// Everything a checkpoint must match to continue this run.
+fn run_fingerprint(
+    cfg: &DqrmConfig,
+    task: &Task,
+    backbone: BackboneKind,
+    id: RunIdentity,
+) -> Fingerprint {
+    Fingerprint {
+        task: task.id.clone(),
+        task_spec: format!(
+            "{:x}",
+            Sha256::digest(serde_json::to_string(&task.spec).expect("plain data"))
+        ),
+        agent: cfg.rm.agent_name().into(),
+        rm: id.rm,
+        rm_states: id.rm_states,
+        backbone: backbone.name().into(),
+        weights: id.weights,
+        image_size: id.image_size,
+        batch: cfg.batch,
+        hidden: cfg.hidden,
+        head_stride: HEAD_STRIDE,
+        lr: cfg.lr,
+        gamma: cfg.gamma,
+        seed: cfg.seed,
+        episodes: cfg.episodes,
+        updates_per_episode: cfg.updates_per_episode,
+        target_sync: cfg.target_sync,
+        buffer_capacity: cfg.buffer_capacity,
+        demo_fraction: cfg.demo_fraction,
+        demo_margin: cfg.demo_margin,
+        pretrain_updates: cfg.pretrain_updates,
+        counterfactual: cfg.counterfactual,
+        pick_conditioned: cfg.pick_conditioned,
+        pick_gain: crate::nn::qnet::PICK_GAIN,
+        jitter: cfg.jitter,
+        demos: id.demos,
+    }
+}
+
+/// A pick and a place Q-network for each non-goal state (`None` for goal states).
+fn state_networks(
+    cfg: &DqrmConfig,
+    backbone: BackboneKind,
+    size: usize,
+    rm: &RewardMachine,
+    candidates: &[Vec<StateId>],
+    weights: Option<&Path>,
+) -> Result<Vec<Option<StateQ>>> {
+    let opts = SessionOptions {
+        threads: cfg.threads,
+        ..SessionOptions::default()
+    };
+    let mut qs = Vec::with_capacity(candidates.len());
+    for (u, cands) in candidates.iter().enumerate() {
+        qs.push(match rm.is_goal(StateId(u)) {
+            true => None,
+            false => Some(StateQ::new(
+                &state_qnet_config(cfg, backbone, size, u),
+                weights,
+                cands.len(),
+                cfg.lr,
+                &opts,
+            )?),
+        });
+    }
+    Ok(qs)
 }
