@@ -224,6 +224,39 @@ pub fn merge_across_takes(
     min_points: usize,
 ) -> (f64, Vec<usize>) {
     let k = clustering.num_clusters;
+    let mut groups = cluster_groups(points, clustering, in_dwell, frame_of, min_points);
+    let sep = subgoal_separation(&groups);
+    let demos: Vec<std::collections::BTreeSet<usize>> =
+        groups.iter().map(|g| g.3.clone()).collect();
+    let starts = start_clusters(clustering, in_dwell, frame_of, &demos);
+    join_starts(&mut groups, &starts);
+    if sep.is_finite() {
+        merge_below(&mut groups, MERGE_FRACTION * sep, sep);
+    }
+    groups.sort_by_key(|g| g.0[0]);
+    let mut group_of = vec![0; k];
+    for (g, grp) in groups.iter().enumerate() {
+        for &c in &grp.0 {
+            group_of[c] = g;
+        }
+    }
+    for l in clustering.labels.iter_mut() {
+        *l = l.map(|c| group_of[c]);
+    }
+    clustering.num_clusters = groups.len();
+    (sep, group_of)
+}
+
+/// One group per DBSCAN cluster: the cluster, its feature sum and frame count, and the
+/// demonstrations with a dwell in it (at least min points of their dwell frames).
+fn cluster_groups(
+    points: ArrayView2<'_, f64>,
+    clustering: &Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    min_points: usize,
+) -> Vec<Group> {
+    let k = clustering.num_clusters;
     let dim = points.ncols();
     let mut sums = vec![vec![0.0; dim]; k];
     let mut counts = vec![0usize; k];
@@ -239,50 +272,57 @@ pub fn merge_across_takes(
             }
         }
     }
-    let demos: Vec<std::collections::BTreeSet<usize>> = dwell_of
-        .iter()
-        .map(|m| {
-            m.iter()
+    (0..k)
+        .map(|c| {
+            let demos = dwell_of[c]
+                .iter()
                 .filter(|(_, &n)| n >= min_points)
                 .map(|(&d, _)| d)
-                .collect()
+                .collect();
+            (vec![c], sums[c].clone(), counts[c], demos)
         })
-        .collect();
-    let dist = |a: &[f64], na: usize, b: &[f64], nb: usize| {
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| {
-                let d = x / na as f64 - y / nb as f64;
-                d * d
-            })
-            .sum::<f64>()
-            .sqrt()
-    };
+        .collect()
+}
+
+/// The distance between two groups' means.
+fn group_distance(a: &Group, b: &Group) -> f64 {
+    a.1.iter()
+        .zip(&b.1)
+        .map(|(x, y)| {
+            let d = x / a.2 as f64 - y / b.2 as f64;
+            d * d
+        })
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// `D`: the smallest distance between the means of two clusters that hold dwells of the
+/// same demonstration (two of its successive sub-goals); infinite when no two do.
+fn subgoal_separation(groups: &[Group]) -> f64 {
     let mut sep = f64::INFINITY;
-    for a in 0..k {
-        for b in a + 1..k {
-            if !demos[a].is_disjoint(&demos[b]) {
-                sep = sep.min(dist(&sums[a], counts[a], &sums[b], counts[b]));
+    for a in 0..groups.len() {
+        for b in a + 1..groups.len() {
+            if !groups[a].3.is_disjoint(&groups[b].3) {
+                sep = sep.min(group_distance(&groups[a], &groups[b]));
             }
         }
     }
-    // Groups: (clusters, feature sum, frame count, demonstrations with a dwell).
-    let mut groups: Vec<Group> = (0..k)
-        .map(|c| (vec![c], sums[c].clone(), counts[c], demos[c].clone()))
-        .collect();
-    // Step 4c: every demonstration starts in the initial state, so the clusters of the
-    // demonstrations' first dwells are one state, however far apart their layouts put them
-    // (groups with a demonstration in common stay apart, as in 4b).
-    // Each start joins the first start group it shares no demonstration with.
-    let starts = start_clusters(clustering, in_dwell, frame_of, &demos);
+    sep
+}
+
+/// Step 4c: every demonstration starts in the initial state, so the clusters of the
+/// demonstrations' first dwells are one state, however far apart their layouts put them
+/// (groups with a demonstration in common stay apart, as in 4b). Each start joins the
+/// first start group it shares no demonstration with.
+fn join_starts(groups: &mut Vec<Group>, starts: &[usize]) {
     for (i, &c) in starts.iter().enumerate() {
         let group_of = |groups: &[Group], c: usize| groups.iter().position(|g| g.0.contains(&c));
-        let Some(b) = group_of(&groups, c) else {
+        let Some(b) = group_of(groups, c) else {
             continue;
         };
         let target = starts[..i]
             .iter()
-            .filter_map(|&s| group_of(&groups, s))
+            .filter_map(|&s| group_of(groups, s))
             .find(|&a| a != b && groups[a].3.is_disjoint(&groups[b].3));
         if let Some(a) = target {
             let (a, b) = (a.min(b), a.max(b));
@@ -290,41 +330,41 @@ pub fn merge_across_takes(
             join(&mut groups[a], gb);
         }
     }
-    if sep.is_finite() {
-        // Centroid distances between groups, kept up to date: a merge recomputes only
-        // the merged group's row (O(k^2 d) in all instead of O(k^3 d)).
-        let mut between: Vec<Vec<f64>> = (0..groups.len())
-            .map(|a| {
-                (0..groups.len())
-                    .map(|b| dist(&groups[a].1, groups[a].2, &groups[b].1, groups[b].2))
-                    .collect()
-            })
-            .collect();
-        loop {
-            let mut best: Option<(f64, usize, usize)> = None;
-            for a in 0..groups.len() {
-                for b in a + 1..groups.len() {
-                    let (ga, gb) = (&groups[a], &groups[b]);
-                    if ga.3.is_empty() || gb.3.is_empty() || !ga.3.is_disjoint(&gb.3) {
-                        continue;
-                    }
-                    let d = between[a][b];
-                    if d < MERGE_FRACTION * sep && best.is_none_or(|(bd, _, _)| d < bd) {
-                        best = Some((d, a, b));
-                    }
+}
+
+/// Step 4b: merges the closest pair of groups with dwells of disjoint sets of
+/// demonstrations while their means are closer than `threshold` (centroid linkage). `sep`
+/// is `D`, for the debug event on what stayed apart.
+fn merge_below(groups: &mut Vec<Group>, threshold: f64, sep: f64) {
+    // Centroid distances between groups, kept up to date: a merge recomputes only the
+    // merged group's row (O(k^2 d) in all instead of O(k^3 d)).
+    let mut between: Vec<Vec<f64>> = groups
+        .iter()
+        .map(|a| groups.iter().map(|b| group_distance(a, b)).collect())
+        .collect();
+    let mergeable =
+        |ga: &Group, gb: &Group| !ga.3.is_empty() && !gb.3.is_empty() && ga.3.is_disjoint(&gb.3);
+    loop {
+        let mut best: Option<(f64, usize, usize)> = None;
+        for a in 0..groups.len() {
+            for b in a + 1..groups.len() {
+                if !mergeable(&groups[a], &groups[b]) {
+                    continue;
+                }
+                let d = between[a][b];
+                if d < threshold && best.is_none_or(|(bd, _, _)| d < bd) {
+                    best = Some((d, a, b));
                 }
             }
-            let Some((_, a, b)) = best else {
-                if !tracing::enabled!(tracing::Level::DEBUG) {
-                    break;
-                }
+        }
+        let Some((_, a, b)) = best else {
+            if tracing::enabled!(tracing::Level::DEBUG) {
                 // What stayed apart: the closest pair of groups that could have merged
                 // (no demonstration in both), as a fraction of D.
                 let mut closest = f64::INFINITY;
                 for a in 0..groups.len() {
                     for b in a + 1..groups.len() {
-                        let (ga, gb) = (&groups[a], &groups[b]);
-                        if !ga.3.is_empty() && !gb.3.is_empty() && ga.3.is_disjoint(&gb.3) {
+                        if mergeable(&groups[a], &groups[b]) {
                             closest = closest.min(between[a][b] / sep);
                         }
                     }
@@ -335,33 +375,21 @@ pub fn merge_across_takes(
                     merge_fraction = MERGE_FRACTION,
                     "step 4b: no more groups to merge"
                 );
-                break;
-            };
-            let gb = groups.remove(b);
-            between.remove(b);
-            for row in &mut between {
-                row.remove(b);
             }
-            join(&mut groups[a], gb);
-            for c in 0..groups.len() {
-                let d = dist(&groups[a].1, groups[a].2, &groups[c].1, groups[c].2);
-                between[a][c] = d;
-                between[c][a] = d;
-            }
+            return;
+        };
+        let gb = groups.remove(b);
+        between.remove(b);
+        for row in &mut between {
+            row.remove(b);
+        }
+        join(&mut groups[a], gb);
+        for c in 0..groups.len() {
+            let d = group_distance(&groups[a], &groups[c]);
+            between[a][c] = d;
+            between[c][a] = d;
         }
     }
-    groups.sort_by_key(|g| g.0[0]);
-    let mut group_of = vec![0; k];
-    for (g, grp) in groups.iter().enumerate() {
-        for &c in &grp.0 {
-            group_of[c] = g;
-        }
-    }
-    for l in clustering.labels.iter_mut() {
-        *l = l.map(|c| group_of[c]);
-    }
-    clustering.num_clusters = groups.len();
-    (sep, group_of)
 }
 
 /// Adds group `b` to group `a`: clusters, feature sums, frame counts, demonstrations.
