@@ -470,9 +470,20 @@ impl<'a> NeighbourIndex<'a> {
     /// whole where the triangle inequality allows, row by row elsewhere.
     pub fn dbscan(&self, params: DbscanParams) -> Clustering {
         let (eps, min_points) = (params.eps(), params.min_points());
-        let m = self.distinct.len();
-        let w = &self.weight;
-        // Pairs of balls all of whose members are neighbours, and pairs of distinct rows decided one by one.
+        let pairs = self.neighbour_pairs(eps);
+        let core = self.core_points(&pairs, min_points);
+        let (mut labels, next, cores_of) = self.core_clusters(&pairs, &core);
+        self.attach_borders(&pairs, &core, &cores_of, &mut labels);
+        Clustering {
+            labels: self.id_of.iter().map(|&u| labels[u]).collect(),
+            core: self.id_of.iter().map(|&u| core[u]).collect(),
+            num_clusters: next,
+        }
+    }
+
+    /// The neighbour pairs within `eps`: pairs of balls all of whose members are
+    /// neighbours, and pairs of distinct rows decided one by one.
+    fn neighbour_pairs(&self, eps: f64) -> NeighbourPairs {
         let mut full: Vec<(usize, usize)> = Vec::new();
         let mut edges: Vec<(usize, usize)> = Vec::new();
         for a in 0..self.balls.len() {
@@ -513,9 +524,17 @@ impl<'a> NeighbourIndex<'a> {
                 }
             }
         }
-        // Neighbour counts (each row counts itself and its duplicates) and core points.
+        NeighbourPairs { full, edges }
+    }
+
+    /// Core points: rows with at least `min_points` neighbours (each row counts itself
+    /// and its duplicates).
+    fn core_points(&self, pairs: &NeighbourPairs, min_points: usize) -> Vec<bool> {
+        let (full, edges) = (&pairs.full, &pairs.edges);
+        let m = self.distinct.len();
+        let w = &self.weight;
         let mut count = vec![0usize; m];
-        for &(a, b) in &full {
+        for &(a, b) in full {
             let (wa, wb) = (self.balls[a].weight, self.balls[b].weight);
             for &p in &self.balls[a].members {
                 count[p] += wb;
@@ -526,34 +545,44 @@ impl<'a> NeighbourIndex<'a> {
                 }
             }
         }
-        for &(p, q) in &edges {
+        for &(p, q) in edges {
             count[p] += w[q];
             if p != q {
                 count[q] += w[p];
             }
         }
-        let core: Vec<bool> = count.iter().map(|&c| c >= min_points).collect();
-        // Connected components of core points.
+        count.iter().map(|&c| c >= min_points).collect()
+    }
+
+    /// Clusters: the connected components of core points, numbered in order of each
+    /// component's first core row (distinct rows are in order of first occurrence, so this
+    /// is the order of the smallest core row). Returns the core rows' labels, the number of
+    /// clusters and each ball's core members.
+    fn core_clusters(
+        &self,
+        pairs: &NeighbourPairs,
+        core: &[bool],
+    ) -> (Vec<Option<usize>>, usize, Vec<Vec<usize>>) {
+        let (full, edges) = (&pairs.full, &pairs.edges);
+        let m = self.distinct.len();
         let mut uf = UnionFind::new(m);
         let cores_of: Vec<Vec<usize>> = self
             .balls
             .iter()
             .map(|b| b.members.iter().copied().filter(|&v| core[v]).collect())
             .collect();
-        for &(a, b) in &full {
+        for &(a, b) in full {
             if let Some(&first) = cores_of[b].first() {
                 for &c in cores_of[a].iter().chain(&cores_of[b]) {
                     uf.union(first, c);
                 }
             }
         }
-        for &(p, q) in &edges {
+        for &(p, q) in edges {
             if core[p] && core[q] {
                 uf.union(p, q);
             }
         }
-        // Cluster ids in order of each component's first core row (distinct rows are in
-        // order of first occurrence, so this is the order of the smallest core row).
         let mut id_of_root = vec![usize::MAX; m];
         let mut labels: Vec<Option<usize>> = vec![None; m];
         let mut next = 0;
@@ -567,7 +596,20 @@ impl<'a> NeighbourIndex<'a> {
                 labels[p] = Some(id_of_root[r]);
             }
         }
-        // A border row joins the first cluster grown, the smallest id, among its core neighbours.
+        (labels, next, cores_of)
+    }
+
+    /// A border row (not core, a core row's neighbour) joins the first cluster grown, the
+    /// smallest id, among its core neighbours; other rows stay noise.
+    fn attach_borders(
+        &self,
+        pairs: &NeighbourPairs,
+        core: &[bool],
+        cores_of: &[Vec<usize>],
+        labels: &mut [Option<usize>],
+    ) {
+        let (full, edges) = (&pairs.full, &pairs.edges);
+        let m = self.distinct.len();
         let min_id: Vec<Option<usize>> = cores_of
             .iter()
             .map(|c| c.iter().filter_map(|&v| labels[v]).min())
@@ -580,7 +622,7 @@ impl<'a> NeighbourIndex<'a> {
                 }
             }
         };
-        for &(a, b) in &full {
+        for &(a, b) in full {
             for &p in &self.balls[a].members {
                 offer(p, min_id[b]);
             }
@@ -588,7 +630,7 @@ impl<'a> NeighbourIndex<'a> {
                 offer(q, min_id[a]);
             }
         }
-        for &(p, q) in &edges {
+        for &(p, q) in edges {
             offer(p, labels[q].filter(|_| core[q]));
             offer(q, labels[p].filter(|_| core[p]));
         }
@@ -597,12 +639,15 @@ impl<'a> NeighbourIndex<'a> {
                 labels[p] = border[p];
             }
         }
-        Clustering {
-            labels: self.id_of.iter().map(|&u| labels[u]).collect(),
-            core: self.id_of.iter().map(|&u| core[u]).collect(),
-            num_clusters: next,
-        }
     }
+}
+
+/// Neighbour pairs within eps (see [`NeighbourIndex::dbscan`]'s steps).
+struct NeighbourPairs {
+    /// Pairs of balls whose members are all neighbours of each other.
+    full: Vec<(usize, usize)>,
+    /// Pairs of distinct rows found neighbours one by one.
+    edges: Vec<(usize, usize)>,
 }
 
 /// Disjoint sets with path halving and union by size.
