@@ -161,102 +161,12 @@ impl QNetwork {
     /// Builds the network; `weights` overrides the backbone's default trunk weights
     /// (`Some` of a missing file is an error; ResNet-50 without weights is random).
     pub fn new(cfg: QNetConfig, weights: Option<&Path>) -> Result<Self> {
-        if !cfg.height.is_multiple_of(8)
-            || !cfg.width.is_multiple_of(8)
-            || cfg.height < 32
-            || cfg.width < 32
-            || cfg.batch == 0
-            || ![1, 2, 4, 8].contains(&cfg.head_stride)
-        {
-            return Err(Error::InputShape {
-                name: "Q-network config".into(),
-                expected:
-                    "height and width multiples of 8, at least 32; batch >= 1; head stride 1, 2, 4 or 8"
-                        .into(),
-                got: format!(
-                    "{}x{}, batch {}, head stride {}",
-                    cfg.height, cfg.width, cfg.batch, cfg.head_stride
-                ),
-            }
-            .into());
-        }
+        check_config(&cfg)?;
         let mut g = Graph::new();
         let (h, w) = (cfg.height as i64, cfg.width as i64);
         let n = Some(cfg.batch as i64);
-        let shape = [n, Some(h), Some(w), Some(3)];
-        let (mean, std) = cfg.backbone.normalization();
-        let mut wts = match (weights, cfg.pretrained) {
-            (Some(p), _) => cfg.backbone.weights(Some(p), cfg.seed)?,
-            (None, true) => cfg.backbone.weights(None, cfg.seed)?,
-            (None, false) => Weights::random(cfg.backbone.name(), cfg.seed),
-        };
-        let image = g.input(IMAGE, DType::U8, &shape)?;
-        let x = g.preprocess(image, mean, std)?;
-        // Trunk parameters are created once and shared by both images of the place variant.
-        let mut feats = g.scoped("trunk", |g| {
-            cfg.backbone.build(g, x, &mut wts, Cut::Stride8)
-        })?;
-        wts.finish(false)?;
-        let mut frames = vec![image];
-        if cfg.place {
-            let goal = g.input(GOAL, DType::U8, &shape)?;
-            frames.push(goal);
-            let gx = g.preprocess(goal, mean, std)?;
-            let gf = g.scoped("goal_trunk", |g| share_trunk(g, &cfg, gx))?;
-            feats = g.concat(&[feats, gf], 1)?;
-        }
-        let c = g.shape(feats)[1].unwrap_or(0) as usize;
-        let mut hw = Weights::random("Q-network head", cfg.seed ^ 0x5eed);
-        let w1 = hw.param(
-            &mut g,
-            "head.conv1.weight",
-            &[cfg.hidden, c, 3, 3],
-            Init::He,
-        )?;
-        let b1 = hw.param(
-            &mut g,
-            "head.conv1.bias",
-            &[cfg.hidden],
-            Init::Uniform(c * 9),
-        )?;
-        let out_init = if cfg.zero_output {
-            Init::Const(0.0)
-        } else {
-            Init::Uniform(cfg.hidden)
-        };
-        let w2 = hw.param(
-            &mut g,
-            "head.conv2.weight",
-            &[1, cfg.hidden, 1, 1],
-            out_init,
-        )?;
-        let b2 = hw.param(&mut g, "head.conv2.bias", &[1], out_init)?;
-        let mut y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
-        if cfg.place && cfg.pick_conditioned {
-            // The same bias on every cell: (N, D) -> (N, hidden) -> (N, hidden, 1, 1),
-            // spread over the map by upsampling its single cell.
-            let pick = g.input(PICK, DType::F32, &[n, Some(PICK_FEATURES as i64)])?;
-            let wp = hw.param(
-                &mut g,
-                "head.pick.weight",
-                &[cfg.hidden, PICK_FEATURES],
-                // Scaled down by the gain: the map starts as it would on the raw descriptor.
-                Init::Uniform(PICK_FEATURES * (PICK_GAIN * PICK_GAIN) as usize),
-            )?;
-            let bp = hw.param(&mut g, "head.pick.bias", &[cfg.hidden], Init::Const(0.0))?;
-            let p = g.linear(pick, wp, bp)?;
-            let p = g.reshape(p, &[cfg.hidden as i64, 1, 1])?;
-            let (fh, fw) = (g.shape(y)[2].unwrap_or(0), g.shape(y)[3].unwrap_or(0));
-            let p = g.upsample_bilinear(p, fh, fw)?;
-            y = g.add(y, p)?;
-        }
-        if cfg.head_stride < 8 {
-            let f = (8 / cfg.head_stride) as i64;
-            let (fh, fw) = (g.shape(y)[2].unwrap_or(0), g.shape(y)[3].unwrap_or(0));
-            y = g.upsample_bilinear(y, fh * f, fw * f)?;
-        }
-        let y = g.relu(y)?;
-        let y = g.conv(y, w2, Some(b2), 1, Padding::Symmetric, 1)?;
+        let (feats, frames) = trunks(&mut g, &cfg, weights)?;
+        let y = head(&mut g, &cfg, feats)?;
         let upsampled = g.upsample_bilinear(y, h, w)?;
         let q = g.reshape(upsampled, &[h, w])?;
         g.output(Q, q);
@@ -584,6 +494,110 @@ impl QNetwork {
         out.push((TARGET.to_string(), tensor_f32(&[n], targets.to_vec())?));
         Ok(out)
     }
+}
+
+/// The sizes a Q-network supports: sides multiples of 8, at least 32; a batch; a head
+/// stride of 1, 2, 4 or 8.
+fn check_config(cfg: &QNetConfig) -> Result<()> {
+    if !cfg.height.is_multiple_of(8)
+        || !cfg.width.is_multiple_of(8)
+        || cfg.height < 32
+        || cfg.width < 32
+        || cfg.batch == 0
+        || ![1, 2, 4, 8].contains(&cfg.head_stride)
+    {
+        return Err(Error::InputShape {
+            name: "Q-network config".into(),
+            expected:
+                "height and width multiples of 8, at least 32; batch >= 1; head stride 1, 2, 4 or 8"
+                    .into(),
+            got: format!(
+                "{}x{}, batch {}, head stride {}",
+                cfg.height, cfg.width, cfg.batch, cfg.head_stride
+            ),
+        }
+        .into());
+    }
+    Ok(())
+}
+
+/// The image input(s) and the trunk's stride-8 features: the observation's, and with the
+/// place variant the goal image's through the same trunk parameters, concatenated.
+fn trunks(
+    g: &mut Graph,
+    cfg: &QNetConfig,
+    weights: Option<&Path>,
+) -> Result<(Tensor, Vec<Tensor>)> {
+    let (h, w) = (cfg.height as i64, cfg.width as i64);
+    let n = Some(cfg.batch as i64);
+    let shape = [n, Some(h), Some(w), Some(3)];
+    let (mean, std) = cfg.backbone.normalization();
+    let mut wts = match (weights, cfg.pretrained) {
+        (Some(p), _) => cfg.backbone.weights(Some(p), cfg.seed)?,
+        (None, true) => cfg.backbone.weights(None, cfg.seed)?,
+        (None, false) => Weights::random(cfg.backbone.name(), cfg.seed),
+    };
+    let image = g.input(IMAGE, DType::U8, &shape)?;
+    let x = g.preprocess(image, mean, std)?;
+    // Trunk parameters are created once and shared by both images of the place variant.
+    let mut feats = g.scoped("trunk", |g| {
+        cfg.backbone.build(g, x, &mut wts, Cut::Stride8)
+    })?;
+    wts.finish(false)?;
+    let mut frames = vec![image];
+    if cfg.place {
+        let goal = g.input(GOAL, DType::U8, &shape)?;
+        frames.push(goal);
+        let gx = g.preprocess(goal, mean, std)?;
+        let gf = g.scoped("goal_trunk", |g| share_trunk(g, cfg, gx))?;
+        feats = g.concat(&[feats, gf], 1)?;
+    }
+    Ok((feats, frames))
+}
+
+/// The head on the trunk's features: a 3x3 convolution (plus, with the pick-conditioned
+/// place variant, a per-sample bias from the pick descriptor), upsampled to the head
+/// stride, ReLU, and a 1x1 convolution to one Q-value per cell.
+fn head(g: &mut Graph, cfg: &QNetConfig, feats: Tensor) -> Result<Tensor> {
+    let n = Some(cfg.batch as i64);
+    let c = g.shape(feats)[1].unwrap_or(0) as usize;
+    let mut hw = Weights::random("Q-network head", cfg.seed ^ 0x5eed);
+    let w1 = hw.param(g, "head.conv1.weight", &[cfg.hidden, c, 3, 3], Init::He)?;
+    let b1 = hw.param(g, "head.conv1.bias", &[cfg.hidden], Init::Uniform(c * 9))?;
+    let out_init = if cfg.zero_output {
+        Init::Const(0.0)
+    } else {
+        Init::Uniform(cfg.hidden)
+    };
+    let w2 = hw.param(g, "head.conv2.weight", &[1, cfg.hidden, 1, 1], out_init)?;
+    let b2 = hw.param(g, "head.conv2.bias", &[1], out_init)?;
+    let mut y = g.conv(feats, w1, Some(b1), 1, Padding::Symmetric, 1)?;
+    if cfg.place && cfg.pick_conditioned {
+        // The same bias on every cell: (N, D) -> (N, hidden) -> (N, hidden, 1, 1),
+        // spread over the map by upsampling its single cell.
+        let pick = g.input(PICK, DType::F32, &[n, Some(PICK_FEATURES as i64)])?;
+        let wp = hw.param(
+            g,
+            "head.pick.weight",
+            &[cfg.hidden, PICK_FEATURES],
+            // Scaled down by the gain: the map starts as it would on the raw descriptor.
+            Init::Uniform(PICK_FEATURES * (PICK_GAIN * PICK_GAIN) as usize),
+        )?;
+        let bp = hw.param(g, "head.pick.bias", &[cfg.hidden], Init::Const(0.0))?;
+        let p = g.linear(pick, wp, bp)?;
+        let p = g.reshape(p, &[cfg.hidden as i64, 1, 1])?;
+        let (fh, fw) = (g.shape(y)[2].unwrap_or(0), g.shape(y)[3].unwrap_or(0));
+        let p = g.upsample_bilinear(p, fh, fw)?;
+        y = g.add(y, p)?;
+    }
+    if cfg.head_stride < 8 {
+        let f = (8 / cfg.head_stride) as i64;
+        let (fh, fw) = (g.shape(y)[2].unwrap_or(0), g.shape(y)[3].unwrap_or(0));
+        y = g.upsample_bilinear(y, fh * f, fw * f)?;
+    }
+    let y = g.relu(y)?;
+    let y = g.conv(y, w2, Some(b2), 1, Padding::Symmetric, 1)?;
+    Ok(y)
 }
 
 /// Runs the trunk again on `x` with the parameters already in the graph (the place network's
