@@ -355,19 +355,14 @@ pub fn infer_from_features(
 
     // The RM's states: the clusters in order of first appearance, so u0 is the state of the
     // first labelled frames.
-    let k = clustering.num_clusters;
-    let order = order_of_first_appearance(&labels, k);
-    let mut state_of_cluster = vec![0; k];
-    for (s, &c) in order.iter().enumerate() {
-        state_of_cluster[c] = s;
-    }
+    let states = StateOrder::of(&labels, clustering.num_clusters);
     for o in &mut overlaps {
         for (p, _) in o.propositions.iter_mut() {
-            *p = state_of_cluster[*p];
+            *p = states.state_of_cluster[*p];
         }
     }
     refuse_overlaps(overlaps, kappa, params.allow_overlap, &mut diagnostics)?;
-    let protos: Vec<Prototype> = order.iter().map(|&c| protos[c].clone()).collect();
+    let protos: Vec<Prototype> = states.order.iter().map(|&c| protos[c].clone()).collect();
     let labeling = LabelingFunction {
         prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
         kappa,
@@ -375,7 +370,7 @@ pub fn infer_from_features(
         take_prototypes: cluster_labeling
             .take_prototypes
             .iter()
-            .map(|(c, f)| (state_of_cluster[*c], f.clone()))
+            .map(|(c, f)| (states.state_of_cluster[*c], f.clone()))
             .collect(),
     };
     chosen.cluster_radius_max = cover_check(
@@ -387,18 +382,7 @@ pub fn infer_from_features(
     );
 
     // The abstract demonstrations, u0 and the goal(s).
-    let relabel = |l: &Vec<PropositionId>| -> Vec<PropositionId> {
-        let mut v: Vec<PropositionId> = l
-            .iter()
-            .map(|p| PropositionId(state_of_cluster[p.0]))
-            .collect();
-        v.sort();
-        v
-    };
-    let abstract_demos: Vec<AbstractDemo> = ranges
-        .iter()
-        .map(|r| labels[r.clone()].iter().map(relabel).collect())
-        .collect();
+    let abstract_demos = states.abstract_demos(&labels, &ranges);
     let goals = goal_states(&abstract_demos, kappa, &mut diagnostics)?;
 
     // Algorithm 1, the machine and its shaping potentials.
@@ -418,6 +402,50 @@ pub fn infer_from_features(
         clustering,
         diagnostics,
     })
+}
+
+/// The RM's states: the clusters numbered in order of first appearance in the labelled
+/// frames, so u0 is the state of the first labelled frames.
+struct StateOrder {
+    /// The cluster of each state.
+    order: Vec<usize>,
+    /// The state of each cluster.
+    state_of_cluster: Vec<usize>,
+}
+
+impl StateOrder {
+    fn of(labels: &[Vec<PropositionId>], clusters: usize) -> Self {
+        let order = order_of_first_appearance(labels, clusters);
+        let mut state_of_cluster = vec![0; clusters];
+        for (s, &c) in order.iter().enumerate() {
+            state_of_cluster[c] = s;
+        }
+        StateOrder {
+            order,
+            state_of_cluster,
+        }
+    }
+
+    /// Each demonstration's frames as the sets of propositions true in them, in state
+    /// numbers: the abstract demonstrations.
+    fn abstract_demos(
+        &self,
+        labels: &[Vec<PropositionId>],
+        ranges: &[std::ops::Range<usize>],
+    ) -> Vec<AbstractDemo> {
+        let relabel = |l: &Vec<PropositionId>| -> Vec<PropositionId> {
+            let mut v: Vec<PropositionId> = l
+                .iter()
+                .map(|p| PropositionId(self.state_of_cluster[p.0]))
+                .collect();
+            v.sort();
+            v
+        };
+        ranges
+            .iter()
+            .map(|r| labels[r.clone()].iter().map(relabel).collect())
+            .collect()
+    }
 }
 
 /// Frames where several propositions hold: an error naming them, or with `allow_overlap`
