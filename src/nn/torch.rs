@@ -236,222 +236,283 @@ impl<'a> Unpickler<'a> {
             .ok_or_else(|| "pickle stack empty".to_string())
     }
 
-    /// Runs until STOP and returns the result.
+    /// Runs until STOP and returns the result: each opcode is handled by the family it
+    /// belongs to.
     fn load(&mut self) -> std::result::Result<Val, String> {
         loop {
             let op = self.u8()?;
-            match op {
-                0x80 => {
-                    self.u8()?;
-                } // PROTO
-                0x95 => {
-                    self.u64()?;
-                } // FRAME
-                b'.' => return self.pop(),
-                b'}' => self.stack.push(Val::Dict(Vec::new())),
-                b']' => self.stack.push(Val::List(Vec::new())),
-                b')' => self.stack.push(Val::Tuple(Vec::new())),
-                b'(' => self.stack.push(Val::Mark),
-                b't' => {
-                    let items = self.pop_mark()?;
-                    self.stack.push(Val::Tuple(items));
-                }
-                b'l' => {
-                    let items = self.pop_mark()?;
-                    self.stack.push(Val::List(items));
-                }
-                b'd' => {
-                    let items = self.pop_mark()?;
-                    let pairs = items
-                        .chunks(2)
-                        .filter(|c| c.len() == 2)
-                        .map(|c| (c[0].clone(), c[1].clone()))
-                        .collect();
-                    self.stack.push(Val::Dict(pairs));
-                }
-                0x85 => {
-                    let a = self.pop()?;
-                    self.stack.push(Val::Tuple(vec![a]));
-                }
-                0x86 => {
-                    let b = self.pop()?;
-                    let a = self.pop()?;
-                    self.stack.push(Val::Tuple(vec![a, b]));
-                }
-                0x87 => {
-                    let c = self.pop()?;
-                    let b = self.pop()?;
-                    let a = self.pop()?;
-                    self.stack.push(Val::Tuple(vec![a, b, c]));
-                }
-                b'q' => {
-                    let i = self.u8()? as u32;
-                    let v = self.stack.last().cloned().ok_or("BINPUT on empty stack")?;
-                    self.memo.insert(i, v);
-                }
-                b'r' => {
-                    let i = self.u32()?;
-                    let v = self
-                        .stack
-                        .last()
-                        .cloned()
-                        .ok_or("LONG_BINPUT on empty stack")?;
-                    self.memo.insert(i, v);
-                }
-                0x94 => {
-                    let i = self.memo.len() as u32;
-                    let v = self.stack.last().cloned().ok_or("MEMOIZE on empty stack")?;
-                    self.memo.insert(i, v);
-                }
-                b'h' => {
-                    let i = self.u8()? as u32;
-                    self.stack
-                        .push(self.memo.get(&i).cloned().ok_or("BINGET of unknown memo")?);
-                }
-                b'j' => {
-                    let i = self.u32()?;
-                    self.stack.push(
-                        self.memo
-                            .get(&i)
-                            .cloned()
-                            .ok_or("LONG_BINGET of unknown memo")?,
-                    );
-                }
-                b'c' => {
-                    let m = self.line()?;
-                    let n = self.line()?;
-                    self.stack.push(Val::Global(m, n));
-                }
-                0x93 => {
-                    let n = self.pop()?;
-                    let m = self.pop()?;
-                    match (m, n) {
-                        (Val::Str(m), Val::Str(n)) => self.stack.push(Val::Global(m, n)),
-                        _ => return Err("STACK_GLOBAL needs two strings".into()),
-                    }
-                }
-                0x8c => {
-                    let n = self.u8()? as usize;
-                    let s = String::from_utf8_lossy(self.take(n)?).into_owned();
-                    self.stack.push(Val::Str(s));
-                }
-                b'X' => {
-                    let n = self.u32()? as usize;
-                    let s = String::from_utf8_lossy(self.take(n)?).into_owned();
-                    self.stack.push(Val::Str(s));
-                }
-                0x8d => {
-                    let n = self.u64()? as usize;
-                    let s = String::from_utf8_lossy(self.take(n)?).into_owned();
-                    self.stack.push(Val::Str(s));
-                }
-                b'U' => {
-                    let n = self.u8()? as usize;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Val::Bytes(b));
-                }
-                b'T' => {
-                    let n = self.u32()? as usize;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Val::Bytes(b));
-                }
-                b'C' => {
-                    let n = self.u8()? as usize;
-                    let b = self.take(n)?.to_vec();
-                    self.stack.push(Val::Bytes(b));
-                }
-                b'J' => {
-                    let v = self.u32()? as i32 as i64;
-                    self.stack.push(Val::Int(v));
-                }
-                b'K' => {
-                    let v = self.u8()? as i64;
-                    self.stack.push(Val::Int(v));
-                }
-                b'M' => {
-                    let v = self.u16()? as i64;
-                    self.stack.push(Val::Int(v));
-                }
-                0x8a => {
-                    let n = self.u8()? as usize;
-                    let b = self.take(n)?;
-                    let mut v: i128 = 0;
-                    for (i, &byte) in b.iter().enumerate().take(16) {
-                        v |= (byte as i128) << (8 * i);
-                    }
-                    if n > 0 && n < 16 && b[n - 1] & 0x80 != 0 {
-                        v -= 1i128 << (8 * n);
-                    }
-                    self.stack.push(Val::Int(v as i64));
-                }
-                b'G' => {
-                    let b = self.take(8)?;
-                    let mut a = [0u8; 8];
-                    a.copy_from_slice(b);
-                    self.stack.push(Val::Float(f64::from_be_bytes(a)));
-                }
-                b'N' => self.stack.push(Val::None),
-                0x88 => self.stack.push(Val::Bool(true)),
-                0x89 => self.stack.push(Val::Bool(false)),
-                b'Q' => {
-                    let pid = self.pop()?;
-                    self.stack.push(persistent(pid)?);
-                }
-                b'R' => {
-                    let args = self.pop()?;
-                    let func = self.pop()?;
-                    self.stack.push(reduce(func, args)?);
-                }
-                0x81 => {
-                    let args = self.pop()?;
-                    let cls = self.pop()?;
-                    self.stack.push(reduce(cls, args)?);
-                }
-                b'b' => {
-                    // BUILD: object state (e.g. an OrderedDict's _metadata); not needed.
-                    self.pop()?;
-                }
-                b's' => {
-                    let v = self.pop()?;
-                    let k = self.pop()?;
-                    match self.top_mut()? {
-                        Val::Dict(d) => d.push((k, v)),
-                        _ => return Err("SETITEM on a non-dict".into()),
-                    }
-                }
-                b'u' => {
-                    let items = self.pop_mark()?;
-                    match self.top_mut()? {
-                        Val::Dict(d) => {
-                            for c in items.chunks(2).filter(|c| c.len() == 2) {
-                                d.push((c[0].clone(), c[1].clone()));
-                            }
-                        }
-                        _ => return Err("SETITEMS on a non-dict".into()),
-                    }
-                }
-                b'a' => {
-                    let v = self.pop()?;
-                    match self.top_mut()? {
-                        Val::List(l) => l.push(v),
-                        _ => return Err("APPEND on a non-list".into()),
-                    }
-                }
-                b'e' => {
-                    let items = self.pop_mark()?;
-                    match self.top_mut()? {
-                        Val::List(l) => l.extend(items),
-                        _ => return Err("APPENDS on a non-list".into()),
-                    }
-                }
-                op => {
-                    return Err(format!(
-                        "unsupported pickle opcode 0x{op:02x} at byte {}",
-                        self.pos - 1
-                    ))
-                }
+            if op == b'.' {
+                return self.pop(); // STOP
+            }
+            let handled = self.op_framing(op)?
+                || self.op_container(op)?
+                || self.op_memo(op)?
+                || self.op_scalar(op)?
+                || self.op_object(op)?
+                || self.op_mutation(op)?;
+            if !handled {
+                return Err(format!(
+                    "unsupported pickle opcode 0x{op:02x} at byte {}",
+                    self.pos - 1
+                ));
             }
         }
+    }
+
+    /// PROTO and FRAME: headers, skipped.
+    /// Returns whether `op` is one of them.
+    fn op_framing(&mut self, op: u8) -> std::result::Result<bool, String> {
+        match op {
+            0x80 => {
+                self.u8()?;
+            } // PROTO
+            0x95 => {
+                self.u64()?;
+            } // FRAME
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Empty containers, MARK, and the tuples, lists and dicts built from the stack.
+    /// Returns whether `op` is one of them.
+    fn op_container(&mut self, op: u8) -> std::result::Result<bool, String> {
+        match op {
+            b'}' => self.stack.push(Val::Dict(Vec::new())),
+            b']' => self.stack.push(Val::List(Vec::new())),
+            b')' => self.stack.push(Val::Tuple(Vec::new())),
+            b'(' => self.stack.push(Val::Mark),
+            b't' => {
+                let items = self.pop_mark()?;
+                self.stack.push(Val::Tuple(items));
+            }
+            b'l' => {
+                let items = self.pop_mark()?;
+                self.stack.push(Val::List(items));
+            }
+            b'd' => {
+                let items = self.pop_mark()?;
+                let pairs = items
+                    .chunks(2)
+                    .filter(|c| c.len() == 2)
+                    .map(|c| (c[0].clone(), c[1].clone()))
+                    .collect();
+                self.stack.push(Val::Dict(pairs));
+            }
+            0x85 => {
+                let a = self.pop()?;
+                self.stack.push(Val::Tuple(vec![a]));
+            }
+            0x86 => {
+                let b = self.pop()?;
+                let a = self.pop()?;
+                self.stack.push(Val::Tuple(vec![a, b]));
+            }
+            0x87 => {
+                let c = self.pop()?;
+                let b = self.pop()?;
+                let a = self.pop()?;
+                self.stack.push(Val::Tuple(vec![a, b, c]));
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// The memo: PUT (BINPUT, LONG_BINPUT, MEMOIZE) and GET (BINGET, LONG_BINGET).
+    /// Returns whether `op` is one of them.
+    fn op_memo(&mut self, op: u8) -> std::result::Result<bool, String> {
+        match op {
+            b'q' => {
+                let i = self.u8()? as u32;
+                let v = self.stack.last().cloned().ok_or("BINPUT on empty stack")?;
+                self.memo.insert(i, v);
+            }
+            b'r' => {
+                let i = self.u32()?;
+                let v = self
+                    .stack
+                    .last()
+                    .cloned()
+                    .ok_or("LONG_BINPUT on empty stack")?;
+                self.memo.insert(i, v);
+            }
+            0x94 => {
+                let i = self.memo.len() as u32;
+                let v = self.stack.last().cloned().ok_or("MEMOIZE on empty stack")?;
+                self.memo.insert(i, v);
+            }
+            b'h' => {
+                let i = self.u8()? as u32;
+                self.stack
+                    .push(self.memo.get(&i).cloned().ok_or("BINGET of unknown memo")?);
+            }
+            b'j' => {
+                let i = self.u32()?;
+                self.stack.push(
+                    self.memo
+                        .get(&i)
+                        .cloned()
+                        .ok_or("LONG_BINGET of unknown memo")?,
+                );
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Strings, bytes, integers, floats, None and booleans.
+    /// Returns whether `op` is one of them.
+    fn op_scalar(&mut self, op: u8) -> std::result::Result<bool, String> {
+        match op {
+            0x8c => {
+                let n = self.u8()? as usize;
+                let s = String::from_utf8_lossy(self.take(n)?).into_owned();
+                self.stack.push(Val::Str(s));
+            }
+            b'X' => {
+                let n = self.u32()? as usize;
+                let s = String::from_utf8_lossy(self.take(n)?).into_owned();
+                self.stack.push(Val::Str(s));
+            }
+            0x8d => {
+                let n = self.u64()? as usize;
+                let s = String::from_utf8_lossy(self.take(n)?).into_owned();
+                self.stack.push(Val::Str(s));
+            }
+            b'U' => {
+                let n = self.u8()? as usize;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Val::Bytes(b));
+            }
+            b'T' => {
+                let n = self.u32()? as usize;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Val::Bytes(b));
+            }
+            b'C' => {
+                let n = self.u8()? as usize;
+                let b = self.take(n)?.to_vec();
+                self.stack.push(Val::Bytes(b));
+            }
+            b'J' => {
+                let v = self.u32()? as i32 as i64;
+                self.stack.push(Val::Int(v));
+            }
+            b'K' => {
+                let v = self.u8()? as i64;
+                self.stack.push(Val::Int(v));
+            }
+            b'M' => {
+                let v = self.u16()? as i64;
+                self.stack.push(Val::Int(v));
+            }
+            0x8a => {
+                let n = self.u8()? as usize;
+                let b = self.take(n)?;
+                let mut v: i128 = 0;
+                for (i, &byte) in b.iter().enumerate().take(16) {
+                    v |= (byte as i128) << (8 * i);
+                }
+                if n > 0 && n < 16 && b[n - 1] & 0x80 != 0 {
+                    v -= 1i128 << (8 * n);
+                }
+                self.stack.push(Val::Int(v as i64));
+            }
+            b'G' => {
+                let b = self.take(8)?;
+                let mut a = [0u8; 8];
+                a.copy_from_slice(b);
+                self.stack.push(Val::Float(f64::from_be_bytes(a)));
+            }
+            b'N' => self.stack.push(Val::None),
+            0x88 => self.stack.push(Val::Bool(true)),
+            0x89 => self.stack.push(Val::Bool(false)),
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Globals, REDUCE / NEWOBJ (the tensor and storage rebuilders) and persistent ids (storages).
+    /// Returns whether `op` is one of them.
+    fn op_object(&mut self, op: u8) -> std::result::Result<bool, String> {
+        match op {
+            b'c' => {
+                let m = self.line()?;
+                let n = self.line()?;
+                self.stack.push(Val::Global(m, n));
+            }
+            0x93 => {
+                let n = self.pop()?;
+                let m = self.pop()?;
+                match (m, n) {
+                    (Val::Str(m), Val::Str(n)) => self.stack.push(Val::Global(m, n)),
+                    _ => return Err("STACK_GLOBAL needs two strings".into()),
+                }
+            }
+            b'Q' => {
+                let pid = self.pop()?;
+                self.stack.push(persistent(pid)?);
+            }
+            b'R' => {
+                let args = self.pop()?;
+                let func = self.pop()?;
+                self.stack.push(reduce(func, args)?);
+            }
+            0x81 => {
+                let args = self.pop()?;
+                let cls = self.pop()?;
+                self.stack.push(reduce(cls, args)?);
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// SETITEM(S), APPEND(S) into the container below, and BUILD (object state, ignored).
+    /// Returns whether `op` is one of them.
+    fn op_mutation(&mut self, op: u8) -> std::result::Result<bool, String> {
+        match op {
+            b'b' => {
+                // BUILD: object state (e.g. an OrderedDict's _metadata); not needed.
+                self.pop()?;
+            }
+            b's' => {
+                let v = self.pop()?;
+                let k = self.pop()?;
+                match self.top_mut()? {
+                    Val::Dict(d) => d.push((k, v)),
+                    _ => return Err("SETITEM on a non-dict".into()),
+                }
+            }
+            b'u' => {
+                let items = self.pop_mark()?;
+                match self.top_mut()? {
+                    Val::Dict(d) => {
+                        for c in items.chunks(2).filter(|c| c.len() == 2) {
+                            d.push((c[0].clone(), c[1].clone()));
+                        }
+                    }
+                    _ => return Err("SETITEMS on a non-dict".into()),
+                }
+            }
+            b'a' => {
+                let v = self.pop()?;
+                match self.top_mut()? {
+                    Val::List(l) => l.push(v),
+                    _ => return Err("APPEND on a non-list".into()),
+                }
+            }
+            b'e' => {
+                let items = self.pop_mark()?;
+                match self.top_mut()? {
+                    Val::List(l) => l.extend(items),
+                    _ => return Err("APPENDS on a non-list".into()),
+                }
+            }
+            _ => return Ok(false),
+        }
+        Ok(true)
     }
 }
 
