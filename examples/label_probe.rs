@@ -5,7 +5,7 @@ use rmi::env::{Env, EnvConfig, PickPlace, PickPlaceEnv};
 use rmi::infer::Inference;
 use rmi::task::Task;
 
-fn main() -> rmi::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 2 {
         eprintln!("usage: label_probe TASK RM_DIR [u_pick,v_pick,u_place,v_place ...]");

@@ -8,7 +8,7 @@ use std::collections::HashMap;
 use rmi::nn::autodiff::Adam;
 use rmi::nn::qnet::{QNetConfig, QNetwork};
 
-fn main() -> rmi::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<usize> = std::env::args()
         .skip(1)
         .take(2)

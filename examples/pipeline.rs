@@ -9,7 +9,7 @@ use rmi::demo::{record_demonstration_set, Dataset, DemoSetConfig, SetEvent};
 use rmi::infer::{infer_dataset_dir, write_inference_dir, InferConfig, InferenceParams};
 use rmi::task::Task;
 
-fn main() -> rmi::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = PathBuf::from(
         std::env::args()
             .nth(1)

@@ -4,7 +4,7 @@
 use rmi::agent::Dqrm;
 use rmi::rm::StateId;
 
-fn main() -> rmi::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = std::path::PathBuf::from(std::env::args().nth(1).expect("RUN_DIR"));
     let mut agent = Dqrm::open_run(&dir)?;
     let n = agent.reward_machine().num_states();

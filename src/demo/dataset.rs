@@ -109,7 +109,7 @@ impl Variation {
 
     /// Checks every setting; the message names the `rmi demos` flag and what to give.
     pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(DatasetError::InvalidSetting(m).into());
+        let bad = |m: String| Err(DatasetError::InvalidSetting(m));
         if !(self.take_jitter.is_finite() && (0.0..=MAX_TAKE_JITTER).contains(&self.take_jitter)) {
             return bad(format!(
                 "--take-jitter {}: give a distance in metres in 0..={MAX_TAKE_JITTER}",
@@ -186,14 +186,12 @@ impl RecordConfig {
             return Err(DatasetError::InvalidSetting(format!(
                 "--fps {}: the frame rate is out of range, use (0, 100] frames/s",
                 self.frame_rate
-            ))
-            .into());
+            )));
         }
         if self.rest_frames == 0 {
             return Err(DatasetError::InvalidSetting(
                 "--rest-frames 0: a rest needs at least one frame".into(),
-            )
-            .into());
+            ));
         }
         Ok(())
     }
@@ -350,8 +348,7 @@ pub fn record_take(
     if dir.exists() {
         return Err(DatasetError::Exists {
             path: dir.to_path_buf(),
-        }
-        .into());
+        });
     }
     let tseed = take_seed(seed, take);
     let mut draws = TakeDraws::new(tseed, variation);
@@ -724,8 +721,7 @@ impl Recording {
                 return Err(DatasetError::OtherRecording {
                     path: dir.to_path_buf(),
                     differences: diff.join(", "),
-                }
-                .into());
+                });
             }
             let mut complete = vec![false; takes];
             for (k, done) in complete.iter_mut().enumerate() {
@@ -764,7 +760,7 @@ impl Recording {
             let e = e.map_err(|e| IoError::new(format!("listing {}", dir.display()), e))?;
             let name = e.file_name().to_string_lossy().into_owned();
             if name.starts_with("demo_") && !name.ends_with(".part") {
-                return Err(DatasetError::Exists { path: e.path() }.into());
+                return Err(DatasetError::Exists { path: e.path() });
             }
         }
         let text = serde_json::to_string_pretty(&manifest)
@@ -822,7 +818,6 @@ fn corrupt(path: &Path, problem: impl Into<String>) -> DatasetError {
         path: path.to_path_buf(),
         problem: problem.into(),
     }
-    .into()
 }
 
 /// One validated demonstration on disk.
@@ -970,8 +965,7 @@ impl Dataset {
         if paths.is_empty() {
             return Err(DatasetError::Empty {
                 path: dir.to_path_buf(),
-            }
-            .into());
+            });
         }
         let demos: Vec<Demo> = paths.iter().map(|p| Demo::open(p)).collect::<Result<_>>()?;
         let task = &demos[0].meta.task_spec;

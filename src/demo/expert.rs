@@ -56,8 +56,7 @@ pub fn run_order(
             return Err(super::DatasetError::InvalidSetting(format!(
                 "order names block {block}, the task has {}",
                 cell.task.num_blocks()
-            ))
-            .into());
+            )));
         }
         let action = action_for(cell, block)?;
         let depth = cell.top_depth()?;

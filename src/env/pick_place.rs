@@ -224,8 +224,7 @@ impl Workcell {
                     positions.len(),
                     self.block_qpos.len()
                 ),
-            }
-            .into());
+            });
         }
         let mut scratch = Data::new(&self.model)?;
         scratch.reset_keyframe(self.home)?;
@@ -442,7 +441,7 @@ impl Env for PickPlaceEnv {
 
     fn step(&mut self, action: &PickPlace) -> crate::env::Result<Step> {
         if self.done {
-            return Err(super::Error::NotReset.into());
+            return Err(super::Error::NotReset);
         }
         let depth = std::mem::take(&mut self.depth);
         let outcome = self.cell.pick_place(action, &depth, &mut NoObserver)?;
@@ -487,8 +486,7 @@ impl Env for PickPlaceEnv {
                     "4 pixel coordinates u_pick, v_pick, u_place, v_place in 0..{}",
                     self.cell.cfg.size
                 ),
-            }
-            .into()),
+            }),
         }
     }
 }

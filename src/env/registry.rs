@@ -35,8 +35,7 @@ pub fn task_of(id: &str) -> crate::env::Result<Task> {
     Err(super::Error::UnknownId {
         id: id.into(),
         known: ids().join(", "),
-    }
-    .into())
+    })
 }
 
 /// Makes a registered environment with the default configuration.

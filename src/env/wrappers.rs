@@ -45,8 +45,7 @@ impl<E> TimeLimit<E> {
             return Err(super::Error::InvalidArgument {
                 what: "max_steps".into(),
                 reason: "a time limit needs max_steps >= 1".into(),
-            }
-            .into());
+            });
         }
         Ok(TimeLimit {
             inner,
@@ -146,7 +145,7 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
     }
     fn step(&mut self, action: &E::Action) -> crate::env::Result<Step<Self::Obs>> {
         if self.ended {
-            return Err(super::Error::NotReset.into());
+            return Err(super::Error::NotReset);
         }
         let s = self.inner.step(action)?;
         let labels = self.labeler.labels(&s.obs, &s.info)?;

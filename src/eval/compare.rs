@@ -137,16 +137,14 @@ pub fn compare(
         return Err(Error::MappingLength {
             got: mapping.len(),
             expected: inferred.num_states(),
-        }
-        .into());
+        });
     }
     for v in mapping.iter().flatten() {
         if v.0 >= ground_truth.num_states() {
             return Err(Error::MappingTarget {
                 state: v.0,
                 count: ground_truth.num_states(),
-            }
-            .into());
+            });
         }
     }
     let mut diffs = Vec::new();

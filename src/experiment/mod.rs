@@ -540,7 +540,7 @@ fn check_folder(spec: &GridSpec, settings: &serde_json::Value) -> Result<()> {
         }
         let diff = differences(
             old.get("train").unwrap_or(&serde_json::Value::Null),
-            &settings,
+            settings,
         );
         if !diff.is_empty() {
             return Err(Error::Usage(format!(

@@ -30,8 +30,7 @@ impl PixelBox {
                 height: self.height,
                 frame_width: w,
                 frame_height: h,
-            }
-            .into());
+            });
         }
         Ok(frame.slice_move(s![
             self.y..self.y + self.height,

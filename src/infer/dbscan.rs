@@ -56,16 +56,14 @@ impl DbscanParams {
                 name: "eps",
                 value: eps.to_string(),
                 reason: "DBSCAN's radius must be a positive finite number".into(),
-            }
-            .into());
+            });
         }
         if min_points == 0 {
             return Err(Error::InvalidParameter {
                 name: "min_points",
                 value: "0".into(),
                 reason: "a dense region needs at least 1 point".into(),
-            }
-            .into());
+            });
         }
         Ok(DbscanParams { eps, min_points })
     }
@@ -112,8 +110,7 @@ fn resolve(search: NeighbourSearch, dim: usize) -> crate::infer::Result<Neighbou
             Err(Error::KdTreeDimension {
                 dim,
                 max: MAX_KD_DIM,
-            }
-            .into())
+            })
         }
         s => Ok(s),
     }
@@ -252,13 +249,10 @@ pub fn radius_neighbours(
 
 /// `k` of a k-distance, checked: the point itself is the first neighbour, so at least 1.
 fn positive_k(k: usize) -> crate::infer::Result<NonZero<usize>> {
-    NonZero::new(k).ok_or_else(|| {
-        Error::InvalidParameter {
-            name: "k",
-            value: "0".into(),
-            reason: "k must be at least 1".into(),
-        }
-        .into()
+    NonZero::new(k).ok_or_else(|| Error::InvalidParameter {
+        name: "k",
+        value: "0".into(),
+        reason: "k must be at least 1".into(),
     })
 }
 

@@ -72,8 +72,7 @@ impl EmbedderSpec {
                     name: "embedder",
                     value: "thumbnail".into(),
                     reason: "the thumbnail embedder has no weights: --weights and --random-weights are for a CNN embedder".into(),
-                }
-                .into());
+                });
             }
             return Ok(EmbedderSpec::Thumbnail { grid });
         }
@@ -84,8 +83,7 @@ impl EmbedderSpec {
                     name: "weights",
                     value: "--weights with --random-weights".into(),
                     reason: "a weights file and a random initialisation exclude each other".into(),
-                }
-                .into());
+                });
             }
             return Ok(EmbedderSpec::RandomCnn {
                 backbone: kind.name().into(),
@@ -145,8 +143,7 @@ impl EmbedderSpec {
                         path: weights.clone(),
                         recorded: sha256.clone(),
                         found,
-                    }
-                    .into());
+                    });
                 }
             }
             EmbedderSpec::RandomCnn { backbone } => {
@@ -273,7 +270,6 @@ fn artifact(path: PathBuf, problem: impl Into<String>, fix: impl Into<String>) -
         problem: problem.into(),
         fix: fix.into(),
     }
-    .into()
 }
 
 impl Inference {
@@ -763,8 +759,7 @@ impl InferredLabeler {
             return Err(Error::LabelerDim {
                 embedder: dim,
                 labeling: input,
-            }
-            .into());
+            });
         }
         Ok(InferredLabeler {
             embedder,
@@ -841,8 +836,7 @@ fn embed_frames(
                 frame: i,
                 got: vec![h, w, c],
                 expected: vec![eh, ew, 3],
-            }
-            .into());
+            });
         }
     }
     let dim = embedder.dim();
@@ -921,7 +915,7 @@ pub fn infer_dataset_dir(
         },
     )?;
     if recording.is_empty() {
-        return Err(Error::EmptyDataset.into());
+        return Err(Error::EmptyDataset);
     }
     let meta = recording.meta();
     let params = InferenceParams {

@@ -553,7 +553,7 @@ fn find_dwells_smoothed(
     let steps = smoothed_steps(points, ranges, w);
     let max_step = steps.iter().flatten().copied().fold(0.0, f64::max);
     if max_step <= 0.0 {
-        return Err(Error::NoMotion.into());
+        return Err(Error::NoMotion);
     }
     // Steps below a thousandth of the largest one (a pixel's edge flickering under
     // sub-micrometre settling, say) are indistinguishable from standing still: the floor
@@ -578,7 +578,7 @@ fn find_dwells_smoothed(
             moving_median = moving,
             "step 1: moving steps too close to still ones"
         );
-        return Err(Error::NoDwell.into());
+        return Err(Error::NoDwell);
     }
     let mut runs = Vec::new();
     for (d, s) in steps.iter().enumerate() {
@@ -596,7 +596,7 @@ fn find_dwells_smoothed(
         }
     }
     if runs.is_empty() {
-        return Err(Error::NoDwell.into());
+        return Err(Error::NoDwell);
     }
     // Demonstrations start and end at rest: the still runs holding a demonstration's
     // first or last frame are dwells, and the shortest of them sets the scale.

@@ -29,8 +29,7 @@ impl Pca {
                 name: "pca",
                 value: dim.to_string(),
                 reason: format!("PCA needs 1 to min(frames, feature dim) = {max} components"),
-            }
-            .into());
+            });
         }
         let mean: Array1<f64> = x.mean_axis(Axis(0)).ok_or(Error::Pca {
             reason: "no rows".into(),

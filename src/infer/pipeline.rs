@@ -178,8 +178,7 @@ pub(crate) fn embed_batch(
             frames: chunk.len(),
             dim,
             got: e.shape().to_vec(),
-        }
-        .into());
+        });
     }
     Ok(e)
 }
@@ -197,8 +196,7 @@ pub fn embed_demo(
             demo,
             frames: 0,
             needed: MIN_FRAMES,
-        }
-        .into());
+        });
     };
     let expected = first.shape().to_vec();
     for (i, f) in frames.iter().enumerate() {
@@ -208,8 +206,7 @@ pub fn embed_demo(
                 frame: i,
                 got: f.shape().to_vec(),
                 expected: vec![expected[0], expected[1], 3],
-            }
-            .into());
+            });
         }
     }
     let dim = embedder.dim();
@@ -230,7 +227,7 @@ pub fn infer_reward_machine(
     params: &InferenceParams,
 ) -> crate::infer::Result<InferenceResult> {
     if demos.is_empty() {
-        return Err(Error::EmptyDataset.into());
+        return Err(Error::EmptyDataset);
     }
     let mut features = Vec::with_capacity(demos.len());
     for (d, frames) in demos.iter().enumerate() {
@@ -239,8 +236,7 @@ pub fn infer_reward_machine(
                 demo: d,
                 frames: frames.len(),
                 needed: MIN_FRAMES,
-            }
-            .into());
+            });
         }
         let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|f| f.view()).collect();
         features.push(embed_demo(
@@ -326,8 +322,7 @@ pub fn infer_from_features(
             min_points: chosen.min_points,
             found: clustering.num_clusters,
             points: y.nrows(),
-        }
-        .into());
+        });
     }
     tracing::debug!(
         seconds = clock.elapsed().as_secs_f64(),
@@ -464,8 +459,7 @@ fn refuse_overlaps(
             kappa,
             count: overlaps.len(),
             overlaps,
-        }
-        .into());
+        });
     }
     diagnostics.extend(
         overlaps
@@ -527,7 +521,7 @@ struct StackedFrames {
 /// of another width, or not finite.
 fn stack_demonstrations(features: &[Array2<f32>]) -> crate::infer::Result<StackedFrames> {
     if features.is_empty() {
-        return Err(Error::EmptyDataset.into());
+        return Err(Error::EmptyDataset);
     }
     let dim = features[0].ncols();
     let mut ranges = Vec::with_capacity(features.len());
@@ -538,23 +532,21 @@ fn stack_demonstrations(features: &[Array2<f32>]) -> crate::infer::Result<Stacke
                 demo: d,
                 frames: f.nrows(),
                 needed: MIN_FRAMES,
-            }
-            .into());
+            });
         }
         if f.ncols() != dim {
             return Err(Error::FeatureDim {
                 demo: d,
                 got: f.ncols(),
                 expected: dim,
-            }
-            .into());
+            });
         }
         if let Some((t, _)) = f
             .axis_iter(Axis(0))
             .enumerate()
             .find(|(_, r)| r.iter().any(|v| !v.is_finite()))
         {
-            return Err(Error::NonFinite { demo: d, frame: t }.into());
+            return Err(Error::NonFinite { demo: d, frame: t });
         }
         ranges.push(frame_of.len()..frame_of.len() + f.nrows());
         frame_of.extend((0..f.nrows()).map(|t| (d, t)));
@@ -667,8 +659,7 @@ fn choose_kappa(
                 name: "kappa",
                 value: k.to_string(),
                 reason: "must be a positive finite number".into(),
-            }
-            .into())
+            })
         }
         None => (
             chosen.kappa_exclusive_max.min(chosen.kappa_separation) * (1.0 - 1e-9),
@@ -757,7 +748,7 @@ fn goal_states(
         let first = ad.iter().find(|p| !p.is_empty());
         let last = ad.iter().rev().find(|p| !p.is_empty());
         let (Some(first), Some(last)) = (first, last) else {
-            return Err(Error::DemoNeverLabelled { demo: d, kappa }.into());
+            return Err(Error::DemoNeverLabelled { demo: d, kappa });
         };
         if first[0].0 != 0 {
             diagnostics.push(Diagnostic::DemoStartsElsewhere {

@@ -26,8 +26,7 @@ impl ThumbnailEmbedder {
                 name: "grid",
                 value: grid.to_string(),
                 reason: "the thumbnail needs 1 to 256 cells per side".into(),
-            }
-            .into());
+            });
         }
         Ok(ThumbnailEmbedder { grid })
     }
@@ -72,8 +71,7 @@ impl ThumbnailEmbedder {
                     frame: i,
                     shape: vec![h, w, c],
                     grid: g,
-                }
-                .into());
+                });
             }
             let mut row = out.row_mut(i);
             for gy in 0..g {

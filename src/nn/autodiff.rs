@@ -74,16 +74,14 @@ fn validate_wrt(g: &Graph, loss: Tensor, wrt: &[Tensor]) -> Result<()> {
         return Err(graph_err(
             "autodiff",
             format!("the loss {} must be a scalar", g.name(loss)),
-        )
-        .into());
+        ));
     }
     for &p in wrt {
         if !matches!(g.info(p).source, Source::Param | Source::Input) {
             return Err(graph_err(
                 "autodiff",
                 format!("{} is neither a parameter nor an input", g.name(p)),
-            )
-            .into());
+            ));
         }
     }
     Ok(())
@@ -167,8 +165,7 @@ pub(crate) fn training_model_lowered(
             return Err(graph_err(
                 "training_model",
                 format!("{} is not a parameter", g.name(p)),
-            )
-            .into());
+            ));
         }
     }
     let mut em = Emitter::new(g);
@@ -261,6 +258,9 @@ pub(crate) trait Lowering {
     }
     /// The gradients of the conv of a conv + batch norm pair folded into it (`bn` is the
     /// batch norm's index, `w_folded` the folded weight), or `None` for the portable rule.
+    // The backward-rule arguments (graph, emitter, node, dy, need) plus the folded pair's
+    // three: a struct for them would only move the list.
+    #[allow(clippy::too_many_arguments)]
     fn folded_conv_backward(
         &self,
         _g: &Graph,
@@ -437,7 +437,7 @@ pub(crate) fn backward_node(
         Op::Huber { delta } => huber(&r, em, &mut out, delta)?,
         Op::Dot => dot(&r, em, &mut out)?,
         Op::Softmax | Op::Preprocess { .. } => {
-            return Err(no_grad(node, "this op is for inference only").into());
+            return Err(no_grad(node, "this op is for inference only"));
         }
     }
     Ok(out)
@@ -632,7 +632,10 @@ fn dense_conv_dx(
     let (oph, opw) = (h - full_h, wd - full_w);
     if oph < 0 || opw < 0 || oph >= stride[0].max(dilation[0]) || opw >= stride[1].max(dilation[1])
     {
-        return Err(no_grad(node, "the input size is not reachable by ConvTranspose").into());
+        return Err(no_grad(
+            node,
+            "the input size is not reachable by ConvTranspose",
+        ));
     }
     Ok(em.op(
         "ConvTranspose",
@@ -723,8 +726,7 @@ fn conv_dw(
         return Err(no_grad(
             node,
             "weight gradients exist for groups = 1 and depthwise convs only",
-        )
-        .into());
+        ));
     };
     Ok(gw)
 }
@@ -739,8 +741,7 @@ fn batch_norm(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>], eps: &
         return Err(no_grad(
             node,
             "running statistics are frozen (inference-form batch norm)",
-        )
-        .into());
+        ));
     }
     let c = g.shape(node.inputs[0])[1].unwrap_or(0);
     let e = em.scalar(*eps as f64);
@@ -978,7 +979,7 @@ fn gather_nd(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Resu
     let (node, dy, need) = (r.node, r.dy, r.need);
     let name = |t: Tensor| r.name(t);
     if need[1] {
-        return Err(no_grad(node, "indices are not differentiable").into());
+        return Err(no_grad(node, "indices are not differentiable"));
     }
     let data = name(node.inputs[0]);
     let full = em.batch_indices(&data, &name(node.inputs[1]));
@@ -996,7 +997,7 @@ fn huber(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>], delta: &f32
     let (node, dy, need) = (r.node, r.dy, r.need);
     let name = |t: Tensor| r.name(t);
     if need[1] {
-        return Err(no_grad(node, "targets are not differentiable").into());
+        return Err(no_grad(node, "targets are not differentiable"));
     }
     // d/dpred mean(huber(pred - target)) = clip(pred - target, -delta, delta) / N.
     let (p, t) = (name(node.inputs[0]), name(node.inputs[1]));
@@ -1065,8 +1066,7 @@ fn backward_folded(
         return Err(no_grad(
             bn,
             "running statistics are frozen (inference-form batch norm)",
-        )
-        .into());
+        ));
     }
     let (nx, nw, ng, nb) = (
         needs.contains(&x),

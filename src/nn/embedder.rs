@@ -127,8 +127,7 @@ impl CnnEmbedder {
                     name: format!("frame {i}"),
                     expected: format!("({h}, {w}, 3) like frame 0, sides >= {MIN_SIDE}"),
                     got: format!("({fh}, {fw}, {c})"),
-                }
-                .into());
+                });
             }
         }
         let mut out = Vec::with_capacity(frames.len() * dim);
@@ -147,6 +146,6 @@ impl CnnEmbedder {
             out.extend(read_f32(v)?.1);
         }
         Array2::from_shape_vec((frames.len(), dim), out)
-            .map_err(|e| super::graph_err("CnnEmbedder", e.to_string()).into())
+            .map_err(|e| super::graph_err("CnnEmbedder", e.to_string()))
     }
 }

@@ -224,7 +224,10 @@ impl Graph {
         source: Source,
     ) -> Result<Tensor> {
         if self.names.contains_key(&name) {
-            return Err(graph_err("graph", format!("the name {name:?} is used twice")).into());
+            return Err(graph_err(
+                "graph",
+                format!("the name {name:?} is used twice"),
+            ));
         }
         let t = Tensor(self.tensors.len());
         self.names.insert(name.clone(), t);
@@ -304,8 +307,7 @@ impl Graph {
                     v.shape,
                     old.shape
                 ),
-            )
-            .into());
+            ));
         }
         self.values.insert(p, v);
         Ok(())
@@ -328,8 +330,7 @@ impl Graph {
                     value.data.len(),
                     value.shape
                 ),
-            )
-            .into());
+            ));
         }
         let shape = value.shape.iter().map(|&d| Some(d as i64)).collect();
         let t = self.add_tensor(name.to_string(), shape, DType::F32, Source::Param)?;
@@ -389,8 +390,7 @@ impl Graph {
                     self.name(t),
                     fmt_shape(s)
                 ),
-            )
-            .into());
+            ));
         }
         Ok(())
     }
@@ -401,7 +401,6 @@ impl Graph {
                 op,
                 format!("{} needs a fixed size on axis {axis}", self.name(t)),
             )
-            .into()
         })
     }
 
@@ -451,8 +450,7 @@ impl Graph {
                     self.name(w),
                     fmt_shape(&ws)
                 ),
-            )
-            .into());
+            ));
         }
         if let Some(b) = b {
             if self.shape(b) != [Some(o)] {
@@ -463,8 +461,7 @@ impl Graph {
                         self.name(b),
                         fmt_shape(self.shape(b))
                     ),
-                )
-                .into());
+                ));
             }
         }
         let pads = match padding {
@@ -485,8 +482,7 @@ impl Graph {
             return Err(graph_err(
                 "Conv",
                 format!("input {} is too small for the kernel", fmt_shape(&xs)),
-            )
-            .into());
+            ));
         }
         let mut ins = vec![x, w];
         ins.extend(b);
@@ -525,8 +521,7 @@ impl Graph {
                         self.name(t),
                         fmt_shape(self.shape(t))
                     ),
-                )
-                .into());
+                ));
             }
         }
         let s = self.shape(x).to_vec();
@@ -560,8 +555,7 @@ impl Graph {
                     fmt_shape(self.shape(a)),
                     fmt_shape(self.shape(b))
                 ),
-            )
-            .into());
+            ));
         }
         let s = self.shape(a).to_vec();
         self.node(Op::Add, vec![a, b], s, DType::F32)
@@ -607,8 +601,7 @@ impl Graph {
                     fmt_shape(&ws),
                     fmt_shape(self.shape(b))
                 ),
-            )
-            .into());
+            ));
         }
         self.node(Op::Linear, vec![x, w, b], vec![xs[0], ws[0]], DType::F32)
     }
@@ -636,8 +629,7 @@ impl Graph {
             return Err(graph_err(
                 "Concat",
                 format!("axis {axis} out of range for {}", fmt_shape(&s)),
-            )
-            .into());
+            ));
         }
         let mut total = 0;
         for &x in xs {
@@ -650,8 +642,7 @@ impl Graph {
                         fmt_shape(&s),
                         fmt_shape(xs_)
                     ),
-                )
-                .into());
+                ));
             }
             total += self.fixed("Concat", x, a)?;
         }
@@ -667,14 +658,14 @@ impl Graph {
             return Err(graph_err(
                 "Slice",
                 format!("axis {axis} out of range for {}", fmt_shape(&s)),
-            )
-            .into());
+            ));
         }
         let len = self.fixed("Slice", x, a)?;
         if !(0 <= start && start < end && end <= len) {
-            return Err(
-                graph_err("Slice", format!("range {start}..{end} outside 0..{len}")).into(),
-            );
+            return Err(graph_err(
+                "Slice",
+                format!("range {start}..{end} outside 0..{len}"),
+            ));
         }
         s[a] = Some(end - start);
         self.node(Op::Slice { axis, start, end }, vec![x], s, DType::F32)
@@ -689,8 +680,7 @@ impl Graph {
             return Err(graph_err(
                 "Reshape",
                 format!("{} cannot become [N, {shape:?}]", fmt_shape(&s)),
-            )
-            .into());
+            ));
         }
         let mut out = vec![s[0]];
         out.extend(shape.iter().map(|&d| Some(d)));
@@ -716,8 +706,7 @@ impl Graph {
             return Err(graph_err(
                 "Transpose",
                 format!("{perm:?} is not a permutation of {} axes", s.len()),
-            )
-            .into());
+            ));
         }
         let out = perm.iter().map(|&p| s[p as usize]).collect();
         self.node(
@@ -734,7 +723,10 @@ impl Graph {
     pub fn gather_nd(&mut self, data: Tensor, indices: Tensor) -> Result<Tensor> {
         let (ds, is) = (self.shape(data).to_vec(), self.shape(indices).to_vec());
         if self.info(indices).dtype != DType::I64 || is.len() != 2 {
-            return Err(graph_err("GatherNd", "indices must be int64 of shape (N, k)").into());
+            return Err(graph_err(
+                "GatherNd",
+                "indices must be int64 of shape (N, k)",
+            ));
         }
         let k = self.fixed("GatherNd", indices, 1)? as usize;
         if k + 1 > ds.len() || ds[0] != is[0] {
@@ -745,8 +737,7 @@ impl Graph {
                     fmt_shape(&is),
                     fmt_shape(&ds)
                 ),
-            )
-            .into());
+            ));
         }
         let mut out = vec![ds[0]];
         out.extend_from_slice(&ds[1 + k..]);
@@ -763,8 +754,7 @@ impl Graph {
                     fmt_shape(self.shape(pred)),
                     fmt_shape(self.shape(target))
                 ),
-            )
-            .into());
+            ));
         }
         self.node(Op::Huber { delta }, vec![pred, target], vec![], DType::F32)
     }
@@ -779,8 +769,7 @@ impl Graph {
                     fmt_shape(self.shape(x)),
                     fmt_shape(self.shape(r))
                 ),
-            )
-            .into());
+            ));
         }
         self.node(Op::Dot, vec![x, r], vec![], DType::F32)
     }
@@ -795,7 +784,7 @@ impl Graph {
     pub fn preprocess(&mut self, frames: Tensor, mean: [f32; 3], std: [f32; 3]) -> Result<Tensor> {
         let s = self.shape(frames).to_vec();
         if self.info(frames).dtype != DType::U8 || s.len() != 4 || s[3] != Some(3) {
-            return Err(graph_err("Preprocess", "frames must be u8 (N, H, W, 3)").into());
+            return Err(graph_err("Preprocess", "frames must be u8 (N, H, W, 3)"));
         }
         self.node(
             Op::Preprocess { mean, std },
@@ -924,7 +913,7 @@ impl Graph {
             groups,
         } = &conv.op
         else {
-            return Err(graph_err("fold", "not a conv + batch norm pair").into());
+            return Err(graph_err("fold", "not a conv + batch norm pair"));
         };
         em.node_to(
             "Conv",
@@ -950,7 +939,7 @@ impl Graph {
     ) -> Result<(String, String)> {
         let (conv, bn) = (&self.nodes[ci], &self.nodes[bj]);
         let (Op::Conv { .. }, Op::BatchNorm { eps }) = (&conv.op, &bn.op) else {
-            return Err(graph_err("fold", "not a conv + batch norm pair").into());
+            return Err(graph_err("fold", "not a conv + batch norm pair"));
         };
         let [_, gamma, beta, mean, var] =
             [0, 1, 2, 3, 4].map(|k| self.name(bn.inputs[k]).to_string());
@@ -1006,7 +995,7 @@ impl ConvGeometry {
             groups,
         } = node.op.clone()
         else {
-            return Err(graph_err("ConvGeometry", "not a conv").into());
+            return Err(graph_err("ConvGeometry", "not a conv"));
         };
         let d = |t: Tensor, i: usize| g.shape(t)[i].unwrap_or(0);
         let (x, w, y) = (node.inputs[0], node.inputs[1], node.output);

@@ -23,12 +23,9 @@ pub fn labels() -> Vec<&'static str> {
 
 /// Reads a PNG or JPEG file as RGB (H, W, 3), as [`crate::frame_io::read_rgb`] converts it.
 pub fn load_image(path: &Path) -> Result<Array3<u8>> {
-    crate::frame_io::read_rgb(path).map_err(|e| {
-        Error::Image {
-            path: e.path,
-            detail: e.reason,
-        }
-        .into()
+    crate::frame_io::read_rgb(path).map_err(|e| Error::Image {
+        path: e.path,
+        detail: e.reason,
     })
 }
 
@@ -41,8 +38,7 @@ pub fn center_crop(img: ArrayView3<'_, u8>, size: u32) -> Result<Array3<u8>> {
             name: "image".into(),
             expected: "(H, W, 3) with H, W > 0".into(),
             got: format!("({h}, {w}, {c})"),
-        }
-        .into());
+        });
     }
     let raw: Vec<u8> = img.iter().copied().collect();
     let rgb = image::RgbImage::from_raw(w as u32, h as u32, raw)
@@ -62,7 +58,7 @@ pub fn center_crop(img: ArrayView3<'_, u8>, size: u32) -> Result<Array3<u8>> {
     let (x0, y0) = ((resized.width() - size) / 2, (resized.height() - size) / 2);
     let crop = image::imageops::crop_imm(&resized, x0, y0, size, size).to_image();
     Array3::from_shape_vec((size as usize, size as usize, 3), crop.into_raw())
-        .map_err(|e| super::graph_err("center_crop", e.to_string()).into())
+        .map_err(|e| super::graph_err("center_crop", e.to_string()))
 }
 
 /// A backbone with its ImageNet head and a softmax.

@@ -105,13 +105,12 @@ pub enum Error {
     /// A checkpoint's tensors do not match the architecture.
     #[error(
         "checkpoint does not match {arch}: {} missing, {} unexpected, {} with wrong shape\n{listing}",
-        missing.len(), unexpected.len(), wrong_shape.len()
+        tensors.missing.len(), tensors.unexpected.len(), tensors.wrong_shape.len()
     )]
     CheckpointMismatch {
         arch: String,
-        missing: Vec<(String, Vec<usize>)>,
-        unexpected: Vec<(String, Vec<usize>)>,
-        wrong_shape: Vec<(String, Vec<usize>, Vec<usize>)>,
+        /// Boxed: the three lists would make every `Result` of the crate carry them.
+        tensors: Box<TensorMismatch>,
         listing: String,
     },
     /// An input tensor or image has the wrong size.
@@ -151,6 +150,15 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+}
+
+/// The tensors of a checkpoint that do not match an architecture (name, shape).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TensorMismatch {
+    pub missing: Vec<(String, Vec<usize>)>,
+    pub unexpected: Vec<(String, Vec<usize>)>,
+    /// (name, the architecture's shape, the checkpoint's shape).
+    pub wrong_shape: Vec<(String, Vec<usize>, Vec<usize>)>,
 }
 
 /// Converts an `ort` error into this module's error, naming what was being done.

@@ -974,8 +974,7 @@ pub(crate) fn elementwise_backward_blocked(
             return Err(super::graph_err(
                 "nchwc",
                 format!("{} has no blocked backward", node.op.name()),
-            )
-            .into())
+            ))
         }
     })
 }

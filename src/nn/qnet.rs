@@ -341,8 +341,7 @@ impl QNetwork {
                 name: name.into(),
                 expected: format!("{n} frames (the batch size)"),
                 got: format!("{}", frames.len()),
-            }
-            .into());
+            });
         }
         for (i, f) in frames.iter().enumerate() {
             if f.dim() != (h, w, 3) {
@@ -350,8 +349,7 @@ impl QNetwork {
                     name: format!("{name} frame {i}"),
                     expected: format!("({h}, {w}, 3)"),
                     got: format!("{:?}", f.dim()),
-                }
-                .into());
+                });
             }
         }
         Ok(())
@@ -376,16 +374,14 @@ impl QNetwork {
                     name: GOAL.into(),
                     expected: "goal prototype frames (place network)".into(),
                     got: "none".into(),
-                }
-                .into())
+                })
             }
             (false, Some(_)) => {
                 return Err(Error::InputShape {
                     name: GOAL.into(),
                     expected: "no goal frames (not a place network)".into(),
                     got: "goal frames".into(),
-                }
-                .into())
+                })
             }
             (false, None) => {}
         }
@@ -394,8 +390,7 @@ impl QNetwork {
                 name: "actions/targets".into(),
                 expected: format!("{n} each"),
                 got: format!("{} and {}", actions.len(), targets.len()),
-            }
-            .into());
+            });
         }
         for &(r, c) in actions {
             if r >= self.cfg.height || c >= self.cfg.width {
@@ -403,8 +398,7 @@ impl QNetwork {
                     name: ACTION.into(),
                     expected: format!("pixels inside {}x{}", self.cfg.height, self.cfg.width),
                     got: format!("({r}, {c})"),
-                }
-                .into());
+                });
             }
         }
         Ok(())
@@ -448,8 +442,7 @@ impl QNetwork {
                     "no pick pixels (not a pick-conditioned place network)".into()
                 },
                 got: got.map_or("none".into(), |p| format!("{} pick pixels", p.len())),
-            }
-            .into()),
+            }),
         }
     }
 
@@ -515,8 +508,7 @@ fn check_config(cfg: &QNetConfig) -> Result<()> {
                 "{}x{}, batch {}, head stride {}",
                 cfg.height, cfg.width, cfg.batch, cfg.head_stride
             ),
-        }
-        .into());
+        });
     }
     Ok(())
 }

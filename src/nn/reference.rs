@@ -66,8 +66,7 @@ pub fn evaluate(
 }
 
 fn arr(shape: &[usize], data: Vec<f64>) -> Result<ArrayD<f64>> {
-    ArrayD::from_shape_vec(IxDyn(shape), data)
-        .map_err(|e| graph_err("reference", e.to_string()).into())
+    ArrayD::from_shape_vec(IxDyn(shape), data).map_err(|e| graph_err("reference", e.to_string()))
 }
 
 /// One node of the reference evaluator: the op's defining formula on f64 arrays.

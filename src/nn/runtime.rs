@@ -49,8 +49,7 @@ pub fn locate_library() -> Result<PathBuf> {
             return Err(Error::RuntimeLoad {
                 path: p,
                 reason: "ORT_DYLIB_PATH names a file that does not exist".into(),
-            }
-            .into());
+            });
         }
         return Ok(p);
     }
@@ -65,7 +64,7 @@ pub fn locate_library() -> Result<PathBuf> {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        Error::RuntimeMissing { searched }.into()
+        Error::RuntimeMissing { searched }
     })
 }
 
@@ -107,8 +106,7 @@ pub fn environment() -> Result<&'static ort::environment::Environment> {
         Err(msg) => Err(Error::RuntimeLoad {
             path: locate_library().unwrap_or_else(|_| PathBuf::from(LIBRARY_NAME)),
             reason: msg.clone(),
-        }
-        .into()),
+        }),
     }
 }
 
@@ -171,7 +169,6 @@ pub fn session_builder(opts: &SessionOptions) -> Result<SessionBuilder> {
         .map_err(ort_err("setting the optimization level"))?
         .with_operators(kernels)
         .map_err(ort_err("registering rmi's fused kernels"))
-        .map_err(Into::into)
 }
 
 /// Commits a builder from [`session_builder`] to a session of an encoded model. Sessions are
@@ -183,7 +180,6 @@ pub fn commit(mut b: SessionBuilder, bytes: &[u8]) -> Result<Session> {
     let _one = CREATING.lock().unwrap_or_else(|p| p.into_inner());
     b.commit_from_memory(bytes)
         .map_err(ort_err("loading an ONNX model"))
-        .map_err(Into::into)
 }
 
 impl Model {
@@ -226,8 +222,7 @@ impl Model {
                     what: "input".into(),
                     name: n.clone(),
                     known: self.inputs.join(", "),
-                }
-                .into());
+                });
             }
         }
         let ins: Vec<(
@@ -378,13 +373,11 @@ impl Kernels {
                     "this ONNX Runtime has no NCHWc CPU kernels (its ReorderInput probe failed); \
                      unset RMI_KERNELS or set it to portable",
                 )
-                .into()
             }),
             other => Err(super::graph_err(
                 "RMI_KERNELS",
                 format!("unknown value {other:?}: use auto, portable or nchwc"),
-            )
-            .into()),
+            )),
         }
     }
 }

@@ -34,12 +34,9 @@ impl StateDict {
             context: format!("reading checkpoint {}", path.display()),
             source,
         })?;
-        Self::from_bytes(&bytes).map_err(|detail| {
-            Error::Checkpoint {
-                path: path.to_path_buf(),
-                detail,
-            }
-            .into()
+        Self::from_bytes(&bytes).map_err(|detail| Error::Checkpoint {
+            path: path.to_path_buf(),
+            detail,
         })
     }
 

@@ -172,8 +172,7 @@ impl Trainer {
                         name: key.clone(),
                         expected: format!("{shape:?} (this network)"),
                         got: format!("{:?} (the checkpoint's)", t.shape),
-                    }
-                    .into());
+                    });
                 }
                 fresh.insert(key, tensor_f32(&t.shape, t.data.clone())?);
             }

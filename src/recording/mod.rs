@@ -177,8 +177,7 @@ impl Recording {
         if !path.exists() {
             return Err(Error::NotFound {
                 path: path.to_path_buf(),
-            }
-            .into());
+            });
         }
         let rec = if path.is_file() {
             Self::open_file(path, opts)?
@@ -193,8 +192,7 @@ impl Recording {
                     rec.format
                 ),
                 fix: "leave --image-key out".into(),
-            }
-            .into());
+            });
         }
         Ok(rec)
     }
@@ -233,8 +231,7 @@ impl Recording {
                 VIDEO_EXTENSIONS.join(", ."),
                 HDF5_EXTENSIONS.join(", .")
             ),
-        }
-        .into())
+        })
     }
 
     fn open_dir(path: &Path) -> crate::recording::Result<Recording> {
@@ -271,8 +268,7 @@ impl Recording {
                     name_of(&videos[0])
                 ),
                 fix: "keep one kind of recording per folder".into(),
-            }
-            .into());
+            });
         }
         if !videos.is_empty() {
             return Ok(Recording {
@@ -425,7 +421,6 @@ impl Recording {
             problem: format!("has {n} frames, no frame {t}"),
             fix: "the recording changed while it was read; read it again".into(),
         }
-        .into()
     }
 
     /// The top-down frame recorded with frame `t` of demonstration `d`: the file of the
@@ -462,7 +457,6 @@ impl Recording {
             frames,
             needed,
         }
-        .into()
     }
 }
 
@@ -491,12 +485,9 @@ fn check_sizes(
 /// Reads a PNG or JPEG file as an (H, W, 3) RGB array, rows top-down, as
 /// [`crate::frame_io::read_rgb`] converts it (gray converted, transparency refused).
 pub fn read_image(path: &Path) -> crate::recording::Result<Array3<u8>> {
-    crate::frame_io::read_rgb(path).map_err(|e| {
-        Error::Image {
-            path: e.path,
-            reason: e.reason,
-        }
-        .into()
+    crate::frame_io::read_rgb(path).map_err(|e| Error::Image {
+        path: e.path,
+        reason: e.reason,
     })
 }
 

@@ -40,7 +40,6 @@ fn err(path: &Path, problem: impl Into<String>, fix: impl Into<String>) -> crate
         problem: problem.into(),
         fix: fix.into(),
     }
-    .into()
 }
 
 fn open(path: &Path) -> crate::recording::Result<h5::File> {
@@ -97,8 +96,7 @@ pub fn list(path: &Path, image_key: Option<&str>) -> crate::recording::Result<Ve
                 group: format!("data/{}/obs", demos[0]),
                 key: k.to_string(),
                 keys: first_keys,
-            }
-            .into())
+            })
         }
         None => {
             let images: Vec<&String> = first_keys

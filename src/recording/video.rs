@@ -79,8 +79,7 @@ pub fn decode(path: &Path) -> crate::recording::Result<Vec<Array3<u8>>> {
         return Err(video_err(format!(
             "ffmpeg {status}: {}",
             if tail.is_empty() { "no message" } else { &tail }
-        ))
-        .into());
+        )));
     }
     if !tail.is_empty() {
         tracing::warn!("{}: ffmpeg reported: {tail}", path.display());
@@ -94,8 +93,7 @@ pub fn decode(path: &Path) -> crate::recording::Result<Vec<Array3<u8>>> {
             } else {
                 format!(" ({tail})")
             }
-        ))
-        .into());
+        )));
     }
     Ok(frames)
 }

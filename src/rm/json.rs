@@ -72,8 +72,7 @@ impl RewardMachine {
                 expected: JSON_FORMAT.into(),
                 version,
                 supported: JSON_VERSION,
-            }
-            .into());
+            });
         }
         let file: JsonMachine = serde_json::from_value(value).map_err(|e| Error::Json {
             reason: format!("bad field: {e}"),

@@ -257,8 +257,7 @@ impl RewardMachine {
                 from: from.0,
                 to: to.0,
                 reward,
-            }
-            .into());
+            });
         }
         self.graph
             .add_edge(node(from), node(to), Transition { guard, reward });
@@ -294,7 +293,7 @@ impl RewardMachine {
     pub fn set_shaping(&mut self, gamma: Option<f64>) -> Result<()> {
         if let Some(g) = gamma {
             if !(0.0..=1.0).contains(&g) {
-                return Err(Error::InvalidGamma { gamma: g }.into());
+                return Err(Error::InvalidGamma { gamma: g });
             }
         }
         self.shaping_gamma = gamma;
@@ -454,7 +453,7 @@ impl RewardMachine {
     /// `Psi(u)` of every state for discount factor `gamma`.
     pub fn potentials(&self, gamma: f64) -> Result<Vec<f64>> {
         if !(0.0..=1.0).contains(&gamma) {
-            return Err(Error::InvalidGamma { gamma }.into());
+            return Err(Error::InvalidGamma { gamma });
         }
         Ok(self
             .goal_distances()
@@ -483,8 +482,7 @@ impl RewardMachine {
             return Err(Error::UnknownState {
                 state: u.0,
                 count: self.num_states(),
-            }
-            .into());
+            });
         }
         Ok(())
     }
@@ -495,8 +493,7 @@ impl RewardMachine {
             return Err(Error::UnknownProposition {
                 proposition: p.0,
                 count: self.propositions.len(),
-            }
-            .into());
+            });
         }
         Ok(())
     }

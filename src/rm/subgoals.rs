@@ -29,28 +29,24 @@ fn reachable_masks(n: usize, before: &[(usize, usize)]) -> Result<Vec<u32>> {
     if n == 0 {
         return Err(Error::SubgoalOrder {
             reason: "a task needs at least one sub-goal".into(),
-        }
-        .into());
+        });
     }
     if n > MAX_SUBGOALS {
         return Err(Error::SubgoalOrder {
             reason: format!("{n} sub-goals; at most {MAX_SUBGOALS} are supported"),
-        }
-        .into());
+        });
     }
     let mut preds = vec![0u32; n];
     for &(a, b) in before {
         if a >= n || b >= n {
             return Err(Error::SubgoalOrder {
                 reason: format!("constraint ({a} before {b}) names a sub-goal outside 0..{n}"),
-            }
-            .into());
+            });
         }
         if a == b {
             return Err(Error::SubgoalOrder {
                 reason: format!("sub-goal {a} cannot come before itself"),
-            }
-            .into());
+            });
         }
         preds[b] |= 1 << a;
     }
@@ -73,8 +69,7 @@ fn reachable_masks(n: usize, before: &[(usize, usize)]) -> Result<Vec<u32>> {
         return Err(Error::SubgoalOrder {
             reason: "the ordering constraints contain a cycle: not every sub-goal can be achieved"
                 .into(),
-        }
-        .into());
+        });
     }
     Ok(levels
         .into_values()

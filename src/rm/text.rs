@@ -68,8 +68,7 @@ impl RewardMachine {
             return Err(Error::TooManyPropositionsForText {
                 count: self.propositions.len(),
                 max: LETTERS.len(),
-            }
-            .into());
+            });
         }
         let mut out = String::new();
         out.push_str(&format!("{} # initial state\n", self.initial.0));

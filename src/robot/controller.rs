@@ -243,7 +243,7 @@ impl Panda {
         let twin = panda.kin.fk(&panda.q_des)?;
         let offset = (twin.translation.vector - data.site_pos(panda.tcp)).norm();
         if offset.is_nan() || offset >= 1e-6 {
-            return Err(Error::KinematicsMismatch { offset }.into());
+            return Err(Error::KinematicsMismatch { offset });
         }
         Ok(panda)
     }
@@ -409,7 +409,7 @@ impl Panda {
         let t = target.translation.vector;
         let r = target.rotation.coords;
         if !(t.iter().chain(r.iter()).all(|v| v.is_finite())) {
-            return Err(Error::NonFiniteTarget(format!("{target}")).into());
+            return Err(Error::NonFiniteTarget(format!("{target}")));
         }
         let ik = self.cfg.ik.clone();
         // Reachability first: nothing moves if the target has no IK solution.
@@ -475,8 +475,7 @@ impl Panda {
                     position_error: ep,
                     orientation_error: er,
                     waited: data.time() - start,
-                }
-                .into());
+                });
             }
             self.tick(data, obs)?;
         }
@@ -492,7 +491,10 @@ impl Panda {
         obs: &mut impl Observer,
     ) -> Result<MoveReport> {
         if !q.iter().all(|v| v.is_finite()) {
-            return Err(Error::NonFiniteTarget(format!("joint angles {:?}", q.as_slice())).into());
+            return Err(Error::NonFiniteTarget(format!(
+                "joint angles {:?}",
+                q.as_slice()
+            )));
         }
         self.begin_motion(data, obs)?;
         let t0 = data.time();
@@ -525,8 +527,7 @@ impl Panda {
                     position_error: 0.0,
                     orientation_error: err,
                     waited: self.cfg.settle_timeout,
-                }
-                .into());
+                });
             }
             self.tick(data, obs)?;
         }
@@ -554,8 +555,7 @@ impl Panda {
                 value: width,
                 min,
                 max,
-            }
-            .into());
+            });
         }
         let step = self.cfg.gripper_speed * self.period(data);
         let t0 = data.time();

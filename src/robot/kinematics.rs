@@ -282,8 +282,7 @@ impl Kinematics {
             target: [p.x, p.y, p.z],
             position_error: best.0,
             orientation_error: best.1,
-        }
-        .into())
+        })
     }
 }
 

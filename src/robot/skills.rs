@@ -117,15 +117,13 @@ impl Panda {
         let Grasp::Holding { block, .. } = grasped else {
             return Err(Error::NothingGrasped {
                 at: [grasp.x, grasp.y, grasp.z],
-            }
-            .into());
+            });
         };
         if self.grasped_block(data) != Some(block) {
             return Err(Error::Dropped {
                 block,
                 during: "lift",
-            }
-            .into());
+            });
         }
         let centre = self.block_position(data, block).unwrap_or(grasp);
         Ok(Held {

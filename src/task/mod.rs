@@ -132,8 +132,7 @@ impl Task {
             None => Err(Error::Unknown {
                 name: name_or_path.into(),
                 known: BUILTIN.iter().map(|(n, _)| n.to_string()).collect(),
-            }
-            .into()),
+            }),
         }
     }
 
@@ -172,7 +171,7 @@ impl Task {
             message,
         };
         if spec.blocks.is_empty() {
-            return Err(invalid("a task needs at least one block".into()).into());
+            return Err(invalid("a task needs at least one block".into()));
         }
         for b in &spec.blocks {
             let numbers = b
@@ -186,19 +185,17 @@ impl Task {
                 return Err(invalid(format!(
                     "block {:?} has a number that is not finite (NaN or infinite) in its start, goal, size or rgba",
                     b.name
-                ))
-                .into());
+                )));
             }
         }
         if !(spec.proposition_threshold.is_finite() && spec.success_tolerance.is_finite()) {
             return Err(invalid(
                 "proposition_threshold and success_tolerance must be finite numbers".into(),
-            )
-            .into());
+            ));
         }
         for (i, b) in spec.blocks.iter().enumerate() {
             if spec.blocks[..i].iter().any(|o| o.name == b.name) {
-                return Err(invalid(format!("two blocks are named {:?}", b.name)).into());
+                return Err(invalid(format!("two blocks are named {:?}", b.name)));
             }
             if b.rgba.is_none() && !PALETTE.iter().any(|(n, _)| *n == b.name) {
                 return Err(invalid(format!(
@@ -209,22 +206,19 @@ impl Task {
                         .map(|(n, _)| *n)
                         .collect::<Vec<_>>()
                         .join(", ")
-                ))
-                .into());
+                )));
             }
             if b.goal[2] < TABLE_TOP_Z + 0.5 * b.size - 1e-9 {
                 return Err(invalid(format!(
                     "block {:?} has its goal below the table top",
                     b.name
-                ))
-                .into());
+                )));
             }
         }
         if !(spec.proposition_threshold > 0.0 && spec.success_tolerance > 0.0) {
             return Err(invalid(
                 "proposition_threshold and success_tolerance must be positive".into(),
-            )
-            .into());
+            ));
         }
         let index = |n: &str| {
             spec.blocks
@@ -319,8 +313,7 @@ impl Task {
                                 crate::scene::WORKSPACE_MIN[0], crate::scene::WORKSPACE_MAX[0],
                                 crate::scene::WORKSPACE_MIN[1], crate::scene::WORKSPACE_MAX[1],
                             ),
-                        }
-                        .into());
+                        });
                     }
                 }
             }

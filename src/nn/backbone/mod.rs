@@ -59,16 +59,13 @@ impl BackboneKind {
         Self::ALL
             .into_iter()
             .find(|k| k.name() == name)
-            .ok_or_else(|| {
-                Error::UnknownBackbone {
-                    name: name.into(),
-                    known: Self::ALL
-                        .iter()
-                        .map(|k| k.name())
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                }
-                .into()
+            .ok_or_else(|| Error::UnknownBackbone {
+                name: name.into(),
+                known: Self::ALL
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
             })
     }
 
@@ -134,14 +131,12 @@ impl BackboneKind {
                     return Err(Error::WeightsMissing {
                         backbone: self.name().into(),
                         path: p,
-                    }
-                    .into())
+                    })
                 }
                 None => {
                     return Err(Error::NoPretrainedWeights {
                         backbone: self.name().into(),
-                    }
-                    .into())
+                    })
                 }
             },
         };
@@ -272,8 +267,7 @@ impl Weights {
                 return Err(super::graph_err(
                     "shared weights",
                     format!("{name} has another shape"),
-                )
-                .into());
+                ));
             }
             return Ok(t);
         }
@@ -352,11 +346,12 @@ impl Weights {
         }
         Err(Error::CheckpointMismatch {
             arch: self.arch.clone(),
-            missing: self.missing.clone(),
-            unexpected,
-            wrong_shape: self.wrong_shape.clone(),
+            tensors: Box::new(super::TensorMismatch {
+                missing: self.missing.clone(),
+                unexpected,
+                wrong_shape: self.wrong_shape.clone(),
+            }),
             listing,
-        }
-        .into())
+        })
     }
 }
