@@ -121,8 +121,9 @@ ENV
 if [ -n "$MUJOCO_LIB_DIR" ]; then
   # build.rs links this folder's libmujoco and records it as the binaries' run path.
   echo "export MUJOCO_LIB_DIR=\"$MUJOCO_LIB_DIR\"" >> "$CACHE/env.sh"
-  log "MuJoCo: $MUJOCO_LIB_DIR/libmujoco.so.2.2.2 (AVX build)"
+  log "MuJoCo 2.2.2 (cargo --no-default-features): $MUJOCO_LIB_DIR/libmujoco.so.2.2.2 (AVX build)"
 else
-  log "MuJoCo: Debian's /usr/lib/x86_64-linux-gnu/libmujoco.so.2.2.2"
+  log "MuJoCo 2.2.2 (cargo --no-default-features): Debian's /usr/lib/x86_64-linux-gnu/libmujoco.so.2.2.2"
 fi
+log "MuJoCo 4.1 (the default): $MUJOCO4_DIR/libmujoco.so.4.1.0"
 log "ready (cache: $CACHE)"
