@@ -521,18 +521,8 @@ impl Dqrm {
             max_steps(task.num_blocks()),
         )?;
 
-        // The logs, continued from the checkpoint's episode on a resume.
         let keep = checkpoint.as_ref().map(|c| c.meta.episodes_done);
-        let train_log = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
-        let eval_log = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
-        super::log::open_jsonl(&out.join("eval_actions.jsonl"), keep)?;
-        let config = serde_json::json!({ "config": &cfg, "fingerprint": &fingerprint });
-        write_atomic(
-            &out.join("config.json"),
-            serde_json::to_string_pretty(&config)
-                .expect("plain data")
-                .as_bytes(),
-        )?;
+        let (train_log, eval_log) = open_logs(out, keep, &cfg, &fingerprint)?;
         let bounds = value_bounds(&rm, cfg.gamma)?;
         let mut agent = Dqrm {
             cfg,
@@ -1287,6 +1277,27 @@ fn demo_buffers(
         buffers[u.0].push(t);
     }
     Ok(buffers)
+}
+
+/// The run's logs, continued from the checkpoint's episode `keep` on a resume (rows after
+/// it dropped), and its `config.json`.
+fn open_logs(
+    out: &Path,
+    keep: Option<usize>,
+    cfg: &DqrmConfig,
+    fingerprint: &Fingerprint,
+) -> Result<(CsvLog, CsvLog)> {
+    let train_log = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
+    let eval_log = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
+    super::log::open_jsonl(&out.join("eval_actions.jsonl"), keep)?;
+    let config = serde_json::json!({ "config": cfg, "fingerprint": fingerprint });
+    write_atomic(
+        &out.join("config.json"),
+        serde_json::to_string_pretty(&config)
+            .expect("plain data")
+            .as_bytes(),
+    )?;
+    Ok((train_log, eval_log))
 }
 
 /// What a run's fingerprint takes from its inputs beyond the configuration.

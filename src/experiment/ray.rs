@@ -93,31 +93,8 @@ pub fn run_ray(
     }
     let plan_path = write_plan(exp, &todo, max_retries)?;
     let log_path = exp.out().join("ray.log");
-    let log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(|e| Error::io(format!("opening {}", log_path.display()), e))?;
     let started = SystemTime::now();
-    let mut driver = Command::new(python)
-        .arg("-c")
-        .arg(DRIVER)
-        .arg("--plan")
-        .arg(&plan_path)
-        .arg("--address")
-        .arg(address)
-        .arg("--cpus")
-        .arg(cpus.to_string())
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(log)
-        .spawn()
-        .map_err(|e| {
-            Error::io(
-                format!("starting the Ray driver with {}", python.display()),
-                e,
-            )
-        })?;
+    let mut driver = spawn_driver(python, &plan_path, address, cpus, &log_path)?;
     let stdout = driver.stdout.take().expect("piped");
     let (tx, rx) = mpsc::channel::<String>();
     std::thread::spawn(move || {
@@ -167,6 +144,41 @@ pub fn run_ray(
         )));
     }
     Ok(outcome)
+}
+
+/// Starts the Ray driver (`python -c DRIVER`) on the plan; its stderr is appended to
+/// `log_path`, its stdout (one JSON event per line) is piped.
+fn spawn_driver(
+    python: &Path,
+    plan_path: &Path,
+    address: &str,
+    cpus: usize,
+    log_path: &Path,
+) -> Result<std::process::Child> {
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log_path)
+        .map_err(|e| Error::io(format!("opening {}", log_path.display()), e))?;
+    Command::new(python)
+        .arg("-c")
+        .arg(DRIVER)
+        .arg("--plan")
+        .arg(plan_path)
+        .arg("--address")
+        .arg(address)
+        .arg("--cpus")
+        .arg(cpus.to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(log)
+        .spawn()
+        .map_err(|e| {
+            Error::io(
+                format!("starting the Ray driver with {}", python.display()),
+                e,
+            )
+        })
 }
 
 /// Writes the driver's plan (`ray-plan.json`: the binary, the CPUs and retries per run, and
