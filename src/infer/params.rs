@@ -502,46 +502,52 @@ pub fn find_dwells(
     Err(Error::NoDwell)
 }
 
-/// The frame-to-frame steps of each demonstration's embeddings after a centred moving
-/// average over `w` frames (truncated at the demonstration's ends).
+/// The frame-to-frame steps of each demonstration's embeddings, after a centred moving
+/// average over `w` frames (truncated at the demonstration's ends) when `w > 1`.
 fn smoothed_steps(
     points: ArrayView2<'_, f64>,
     ranges: &[std::ops::Range<usize>],
     w: usize,
 ) -> Vec<Vec<f64>> {
-    let half = w / 2;
     ranges
         .iter()
         .map(|r| {
-            let n = r.end - r.start;
-            let mean = |t: usize| -> Vec<f64> {
-                let (lo, hi) = (t.saturating_sub(half), (t + half + 1).min(n));
-                let mut m = vec![0.0; points.ncols()];
-                for i in lo..hi {
-                    for (a, x) in m.iter_mut().zip(points.row(r.start + i)) {
-                        *a += x;
-                    }
-                }
-                let k = (hi - lo) as f64;
-                m.iter_mut().for_each(|a| *a /= k);
-                m
-            };
-            let rows: Vec<Vec<f64>> = if w <= 1 {
-                (0..n).map(|t| points.row(r.start + t).to_vec()).collect()
+            let demo = points.slice(ndarray::s![r.clone(), ..]);
+            if w <= 1 {
+                steps_between_rows(demo)
             } else {
-                (0..n).map(mean).collect()
-            };
-            rows.windows(2)
-                .map(|p| {
-                    p[0].iter()
-                        .zip(&p[1])
-                        .map(|(x, y)| (x - y) * (x - y))
-                        .sum::<f64>()
-                        .sqrt()
-                })
-                .collect()
+                steps_between_rows(moving_average(demo, w).view())
+            }
         })
         .collect()
+}
+
+/// `||row_{t+1} - row_t||` for every pair of consecutive rows.
+fn steps_between_rows(rows: ArrayView2<'_, f64>) -> Vec<f64> {
+    (0..rows.nrows().saturating_sub(1))
+        .map(|t| {
+            rows.row(t)
+                .iter()
+                .zip(rows.row(t + 1).iter())
+                .map(|(x, y)| (x - y) * (x - y))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect()
+}
+
+/// Each row replaced by the mean of the `w` rows centred on it (fewer at the ends).
+fn moving_average(rows: ArrayView2<'_, f64>, w: usize) -> ndarray::Array2<f64> {
+    let (n, half) = (rows.nrows(), w / 2);
+    let mut out = ndarray::Array2::<f64>::zeros(rows.raw_dim());
+    for (t, mut m) in out.rows_mut().into_iter().enumerate() {
+        let (lo, hi) = (t.saturating_sub(half), (t + half + 1).min(n));
+        for i in lo..hi {
+            m += &rows.row(i);
+        }
+        m /= (hi - lo) as f64;
+    }
+    out
 }
 
 /// Step 1 at one smoothing width `w`.

@@ -100,21 +100,22 @@ impl Model {
         handler::install();
         const NAME: &str = "model.xml";
         let cname = cstring("name", NAME)?;
-        Self::with_buffer_vfs(&cname, xml.as_bytes(), |vfs| {
+        let len = c_int::try_from(xml.len())
+            .map_err(|_| Error::InvalidArgument("MJCF string larger than 2 GiB".into()))?;
+        Self::with_buffer_vfs(&cname, xml.as_bytes(), len, |vfs| {
             Self::load("<string>", &cname, vfs)
         })
     }
 
-    /// Runs `f` on a VFS that holds one file, `name`, with the bytes `data` (MuJoCo 2.2.2:
-    /// an inline file table of ~2 MB that rmi fills itself).
+    /// Runs `f` on a VFS that holds one file, `name`, with the bytes `data` (`len` of them;
+    /// MuJoCo 2.2.2: an inline file table of ~2 MB that rmi fills itself).
     #[cfg(not(feature = "mujoco4"))]
     fn with_buffer_vfs(
         name: &CStr,
         data: &[u8],
+        len: c_int,
         f: impl FnOnce(*const ffi::mjVFS) -> Result<Self>,
     ) -> Result<Self> {
-        let len = c_int::try_from(data.len())
-            .map_err(|_| Error::InvalidArgument("MJCF string larger than 2 GiB".into()))?;
         // mjVFS is ~2 MB (2000 file names of 1000 bytes): keep it on the heap.
         let mut vfs: Box<std::mem::MaybeUninit<ffi::mjVFS>> = Box::new_uninit();
         // SAFETY: mj_defaultVFS initialises every field of the struct it is given.
@@ -155,16 +156,15 @@ impl Model {
         result
     }
 
-    /// Runs `f` on a VFS that holds one file, `name`, with the bytes `data` (MuJoCo 4.1: an
-    /// opaque VFS that copies the buffer it is given).
+    /// Runs `f` on a VFS that holds one file, `name`, with the bytes `data` (`len` of them;
+    /// MuJoCo 4.1: an opaque VFS that copies the buffer it is given).
     #[cfg(feature = "mujoco4")]
     fn with_buffer_vfs(
         name: &CStr,
         data: &[u8],
+        len: c_int,
         f: impl FnOnce(*const ffi::mjVFS) -> Result<Self>,
     ) -> Result<Self> {
-        let len = c_int::try_from(data.len())
-            .map_err(|_| Error::InvalidArgument("MJCF string larger than 2 GiB".into()))?;
         let mut vfs = ffi::mjVFS::default();
         // SAFETY: mj_defaultVFS initialises the (one-pointer) struct it is given.
         unsafe { ffi::mj_defaultVFS(&mut vfs) };
