@@ -277,8 +277,52 @@ pub fn infer_from_features(
     let (ranges, frame_of) = (frames.ranges, frames.frame_of);
     let mut diagnostics = Vec::new();
 
-    // Steps 1-3 of the parameter choice: eps and min points.
-    let (mut chosen, dwells) = choose_parameters(y.view(), &ranges, params)?;
+    // Steps 1-4c: the parameters, DBSCAN and the sub-goal clusters.
+    let mut sub = subgoal_clusters(y.view(), &ranges, &frame_of, params, &mut diagnostics, clock)?;
+
+    // Eq. 3-5 and step 5: the prototypes, kappa and L(s) of every frame, with the states
+    // numbered in order of first appearance.
+    let labelled = label_states(y.view(), &frame_of, pca, &mut sub, params, &mut diagnostics)?;
+    tracing::debug!(
+        seconds = clock.elapsed().as_secs_f64(),
+        "inference: prototypes, kappa and labels done"
+    );
+
+    // The abstract demonstrations, u0 and the goal(s).
+    let abstract_demos = labelled.states.abstract_demos(&labelled.labels, &ranges);
+    let goals = goal_states(&abstract_demos, labelled.labeling.kappa, &mut diagnostics)?;
+
+    // Algorithm 1, the machine and its shaping potentials.
+    let rm = reward_machine_of(
+        &abstract_demos,
+        &labelled.prototypes,
+        &goals,
+        params.gamma,
+        &mut diagnostics,
+    )?;
+    Ok(InferenceResult {
+        rm,
+        prototypes: labelled.prototypes,
+        labeling: labelled.labeling,
+        params: sub.chosen,
+        abstract_demos,
+        clustering: sub.clustering,
+        diagnostics,
+    })
+}
+
+/// Steps 1-3 of the parameter choice (eps and min points), DBSCAN over every frame of
+/// every demonstration, then steps 4-4c: the sub-goal clusters, one per sub-goal whatever
+/// take showed it.
+fn subgoal_clusters(
+    y: ndarray::ArrayView2<'_, f64>,
+    ranges: &[std::ops::Range<usize>],
+    frame_of: &[(usize, usize)],
+    params: &InferenceParams,
+    diagnostics: &mut Vec<Diagnostic>,
+    clock: std::time::Instant,
+) -> crate::infer::Result<SubgoalClusters> {
+    let (mut chosen, dwells) = choose_parameters(y, ranges, params)?;
     tracing::debug!(
         seconds = clock.elapsed().as_secs_f64(),
         "inference: parameters (steps 1-3)"
@@ -291,10 +335,8 @@ pub fn infer_from_features(
             moving_min: chosen.moving_k_distance_min,
         });
     }
-
-    // DBSCAN over every frame of every demonstration.
     let mut clustering = dbscan(
-        y.view(),
+        y,
         DbscanParams::new(chosen.eps, chosen.min_points)?,
         params.search,
     )?;
@@ -302,19 +344,17 @@ pub fn infer_from_features(
         seconds = clock.elapsed().as_secs_f64(),
         "inference: DBSCAN done"
     );
-
-    // Steps 4 and 4b: the sub-goal clusters, one per sub-goal whatever take showed it.
     let mut take_protos = Vec::new();
     if let Some(d) = &dwells {
-        let (in_dwell, _) = d.masks(&ranges, y.nrows());
+        let (in_dwell, _) = d.masks(ranges, y.nrows());
         keep_subgoal_clusters(
             &mut clustering,
             &in_dwell,
-            &frame_of,
+            frame_of,
             chosen.min_points,
-            &mut diagnostics,
+            diagnostics,
         );
-        take_protos = join_takes(y.view(), &mut clustering, &in_dwell, &frame_of, &mut chosen);
+        take_protos = join_takes(y, &mut clustering, &in_dwell, frame_of, &mut chosen);
     }
     if clustering.num_clusters < 2 {
         return Err(Error::TooFewClusters {
@@ -326,37 +366,65 @@ pub fn infer_from_features(
     }
     tracing::debug!(
         seconds = clock.elapsed().as_secs_f64(),
-        "inference: steps 4 and 4b done"
+        "inference: steps 4-4c done"
     );
+    Ok(SubgoalClusters {
+        chosen,
+        clustering,
+        take_protos,
+    })
+}
 
-    // Eq. 3-4: the prototypes; step 5: kappa; eq. 5: L(s) of every frame. The distances
-    // of every frame to every proposition are computed once, for all three and the cover
-    // check.
-    let protos = prototypes(y.view(), &clustering, &frame_of);
+/// The outcome of steps 1-4c.
+struct SubgoalClusters {
+    chosen: ChosenParameters,
+    clustering: Clustering,
+    /// Each merged take cluster's own prototype with the cluster it joined ([`join_takes`]).
+    take_protos: Vec<(usize, Vec<f64>)>,
+}
+
+/// The labelled frames: the prototypes and labeling function in state order, the state
+/// order itself and `L(s)` of every frame (propositions numbered by state).
+struct LabelledStates {
+    prototypes: Vec<Prototype>,
+    labeling: LabelingFunction,
+    states: StateOrder,
+    labels: Vec<Vec<PropositionId>>,
+}
+
+/// Eq. 3-4: the prototypes; step 5: kappa; eq. 5: `L(s)` of every frame; then the RM's
+/// states in order of first appearance, so u0 is the state of the first labelled frames.
+/// The distances of every frame to every proposition are computed once, for kappa, the
+/// labels and the cover check (which records the largest cluster radius in `sub.chosen`).
+fn label_states(
+    y: ndarray::ArrayView2<'_, f64>,
+    frame_of: &[(usize, usize)],
+    pca: Option<Pca>,
+    sub: &mut SubgoalClusters,
+    params: &InferenceParams,
+    diagnostics: &mut Vec<Diagnostic>,
+) -> crate::infer::Result<LabelledStates> {
+    let (clustering, chosen) = (&sub.clustering, &mut sub.chosen);
+    let take_protos = std::mem::take(&mut sub.take_protos);
+    let protos = prototypes(y, clustering, frame_of);
     let mut cluster_labeling = LabelingFunction {
         prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
         kappa: f64::NAN,
         pca: pca.clone(),
         take_prototypes: take_protos,
     };
-    let distance = cluster_labeling.distance_matrix(y.view());
-    let kappa = choose_kappa(&cluster_labeling, distance.view(), params, &mut chosen)?;
+    let distance = cluster_labeling.distance_matrix(y);
+    let kappa = choose_kappa(&cluster_labeling, distance.view(), params, chosen)?;
     cluster_labeling.kappa = kappa;
-    let (labels, mut overlaps) = label_frames(&cluster_labeling, distance.view(), &frame_of);
-    tracing::debug!(
-        seconds = clock.elapsed().as_secs_f64(),
-        "inference: prototypes, kappa and labels done"
-    );
+    let (labels, mut overlaps) = label_frames(&cluster_labeling, distance.view(), frame_of);
 
-    // The RM's states: the clusters in order of first appearance, so u0 is the state of the
-    // first labelled frames.
     let states = StateOrder::of(&labels, clustering.num_clusters);
     for o in &mut overlaps {
         for (p, _) in o.propositions.iter_mut() {
             *p = states.state_of_cluster[*p];
         }
     }
-    refuse_overlaps(overlaps, kappa, params.allow_overlap, &mut diagnostics)?;
+    refuse_overlaps(overlaps, kappa, params.allow_overlap, diagnostics)?;
     let protos: Vec<Prototype> = states.order.iter().map(|&c| protos[c].clone()).collect();
     let labeling = LabelingFunction {
         prototypes: protos.iter().map(|p| p.feature.clone()).collect(),
@@ -368,34 +436,13 @@ pub fn infer_from_features(
             .map(|(c, f)| (states.state_of_cluster[*c], f.clone()))
             .collect(),
     };
-    chosen.cluster_radius_max = cover_check(
-        &protos,
-        &clustering,
-        distance.view(),
-        kappa,
-        &mut diagnostics,
-    );
-
-    // The abstract demonstrations, u0 and the goal(s).
-    let abstract_demos = states.abstract_demos(&labels, &ranges);
-    let goals = goal_states(&abstract_demos, kappa, &mut diagnostics)?;
-
-    // Algorithm 1, the machine and its shaping potentials.
-    let rm = reward_machine_of(
-        &abstract_demos,
-        &protos,
-        &goals,
-        params.gamma,
-        &mut diagnostics,
-    )?;
-    Ok(InferenceResult {
-        rm,
+    chosen.cluster_radius_max =
+        cover_check(&protos, clustering, distance.view(), kappa, diagnostics);
+    Ok(LabelledStates {
         prototypes: protos,
         labeling,
-        params: chosen,
-        abstract_demos,
-        clustering,
-        diagnostics,
+        states,
+        labels,
     })
 }
 

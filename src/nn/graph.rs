@@ -1083,39 +1083,11 @@ pub(crate) fn emit_node(
     let ins: Vec<&str> = ins.iter().map(|s| s.as_str()).collect();
     let y = g.name(node.output).to_string();
     match &node.op {
-        Op::Conv {
-            stride,
-            pads,
-            dilation,
-            groups,
-        } => {
-            em.node_to(
-                "Conv",
-                &ins,
-                &[&y],
-                vec![
-                    AttributeProto::ints("strides", stride),
-                    AttributeProto::ints("pads", pads),
-                    AttributeProto::ints("dilations", dilation),
-                    AttributeProto::int("group", *groups),
-                ],
-            );
-        }
-        Op::BatchNorm { eps } => {
-            em.node_to(
-                "BatchNormalization",
-                &ins,
-                &[&y],
-                vec![AttributeProto::float("epsilon", *eps)],
-            );
-        }
-        Op::Relu => em.node_to("Relu", &ins, &[&y], vec![]),
         Op::Relu6 => {
             let lo = em.scalar(0.0);
             let hi = em.scalar(6.0);
             em.node_to("Clip", &[ins[0], &lo, &hi], &[&y], vec![]);
         }
-        Op::Add => em.node_to("Add", &ins, &[&y], vec![]),
         Op::MaxPool {
             kernel,
             stride,
@@ -1130,20 +1102,11 @@ pub(crate) fn emit_node(
                 vec![AttributeProto::int("axis", 1)],
             );
         }
-        Op::Linear => {
-            em.node_to("Gemm", &ins, &[&y], vec![AttributeProto::int("transB", 1)]);
-        }
         Op::UpsampleBilinear { out_h, out_w } => {
             let s = g.shape(node.inputs[0]);
             let (h, w) = (s[2].unwrap_or(1) as usize, s[3].unwrap_or(1) as usize);
             emit_upsample_bilinear(em, ins[0], &y, (h, w), (*out_h, *out_w));
         }
-        Op::Concat { axis } => em.node_to(
-            "Concat",
-            &ins,
-            &[&y],
-            vec![AttributeProto::int("axis", *axis)],
-        ),
         Op::Slice { axis, start, end } => {
             let st = em.const_i64(&[*start], &[1]);
             let en = em.const_i64(&[*end], &[1]);
@@ -1156,12 +1119,6 @@ pub(crate) fn emit_node(
             let sh = em.const_i64(&full, &[full.len() as i64]);
             em.node_to("Reshape", &[ins[0], &sh], &[&y], vec![]);
         }
-        Op::Transpose { perm } => em.node_to(
-            "Transpose",
-            &ins,
-            &[&y],
-            vec![AttributeProto::ints("perm", perm)],
-        ),
         Op::GatherNd => {
             let full = em.batch_indices(ins[0], ins[1]);
             em.node_to("GatherND", &[ins[0], &full], &[&y], vec![]);
@@ -1176,15 +1133,59 @@ pub(crate) fn emit_node(
                 vec![AttributeProto::int("keepdims", 0)],
             );
         }
-        Op::Softmax => em.node_to(
-            "Softmax",
-            &ins,
-            &[&y],
-            vec![AttributeProto::int("axis", -1)],
-        ),
         Op::Preprocess { mean, std } => emit_preprocess(em, ins[0], &y, mean, std),
+        standard => {
+            let Some((op_type, attrs)) = standard_op(standard) else {
+                return Err(Error::Graph {
+                    op: format!("{standard:?}"),
+                    detail: "the op has no ONNX lowering".into(),
+                });
+            };
+            em.node_to(op_type, &ins, &[&y], attrs);
+        }
     }
     Ok(())
+}
+
+/// The ops that are one standard ONNX op on the node's own inputs: its type and attributes
+/// (`None`: [`emit_node`] composes the op).
+fn standard_op(op: &Op) -> Option<(&'static str, Vec<AttributeProto>)> {
+    Some(match op {
+        Op::Conv {
+            stride,
+            pads,
+            dilation,
+            groups,
+        } => (
+            "Conv",
+            vec![
+                AttributeProto::ints("strides", stride),
+                AttributeProto::ints("pads", pads),
+                AttributeProto::ints("dilations", dilation),
+                AttributeProto::int("group", *groups),
+            ],
+        ),
+        Op::BatchNorm { eps } => (
+            "BatchNormalization",
+            vec![AttributeProto::float("epsilon", *eps)],
+        ),
+        Op::Relu => ("Relu", vec![]),
+        Op::Add => ("Add", vec![]),
+        Op::Linear => ("Gemm", vec![AttributeProto::int("transB", 1)]),
+        Op::Concat { axis } => ("Concat", vec![AttributeProto::int("axis", *axis)]),
+        Op::Transpose { perm } => ("Transpose", vec![AttributeProto::ints("perm", perm)]),
+        Op::Softmax => ("Softmax", vec![AttributeProto::int("axis", -1)]),
+        Op::Relu6
+        | Op::MaxPool { .. }
+        | Op::GlobalAvgPool
+        | Op::UpsampleBilinear { .. }
+        | Op::Slice { .. }
+        | Op::Reshape { .. }
+        | Op::GatherNd
+        | Op::Huber { .. }
+        | Op::Dot
+        | Op::Preprocess { .. } => return None,
+    })
 }
 
 /// MaxPool, with its Indices output (named [`pool_indices_name`]) when the backward pass

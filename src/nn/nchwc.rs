@@ -607,46 +607,13 @@ fn emit_conv_blocked(
         em.filter_bibo(&w, o, wi, kh, kw)
     };
     let bias = bias.map(|bn| em.pad_bias(&bn, o));
-    // A single ReLU/ReLU6 consumer becomes the conv's fused activation; a single residual Add
-    // whose other input is already blocked becomes its fused Sum input (as ONNX Runtime fuses
-    // inference models).
     let out_t = g.nodes[i].output;
-    let mut final_t = out_t;
-    let mut sum: Option<String> = None;
     let mut attrs = vec![
         AttributeProto::ints("strides", &k.stride),
         AttributeProto::ints("pads", &k.pads),
         AttributeProto::int("group", if depthwise { round_up(c, b) } else { k.groups }),
     ];
-    if let (Some([k]), false) = (
-        consumers.get(&out_t).map(|v| v.as_slice()),
-        outputs.contains(&out_t),
-    ) {
-        match g.nodes[*k].op {
-            Op::Relu6 => {
-                attrs.push(AttributeProto::string("activation", "Clip"));
-                attrs.push(AttributeProto::floats("activation_params", &[0.0, 6.0]));
-            }
-            Op::Relu => attrs.push(AttributeProto::string("activation", "Relu")),
-            _ => {}
-        }
-        let add = &g.nodes[*k];
-        let skip = match add.op {
-            Op::Add if add.inputs[0] == out_t && add.inputs[1] != out_t => Some(add.inputs[1]),
-            Op::Add if add.inputs[1] == out_t && add.inputs[0] != out_t => Some(add.inputs[0]),
-            _ => None,
-        };
-        if let Some(skip) = skip {
-            if em.layout().home.contains(&skip) && g.shape(skip) == g.shape(out_t) {
-                sum = Some(blk_name(g, skip));
-            }
-        }
-        if matches!(add.op, Op::Relu6 | Op::Relu) || sum.is_some() {
-            fused.insert(*k);
-            final_t = add.output;
-            em.layout().nodes.insert(*k, Form::Elementwise);
-        }
-    }
+    let (final_t, sum) = fuse_epilogue(g, em, out_t, consumers, outputs, fused, &mut attrs);
     let y = blk_name(g, final_t);
     let mut ins: Vec<&str> = vec![&xin, &wb];
     match (&bias, &sum) {
@@ -663,6 +630,50 @@ fn emit_conv_blocked(
     l.home.insert(final_t);
     l.nodes.insert(i, Form::Conv { blocked_input });
     Ok(true)
+}
+
+/// The conv's fused epilogue: a single ReLU/ReLU6 consumer of `out_t` becomes the conv's
+/// activation (pushed onto `attrs`); a single residual Add whose other input is already
+/// blocked becomes its Sum input (as ONNX Runtime fuses inference models). Marks the
+/// consumer fused and returns the tensor the conv now writes, with the Sum input's name.
+fn fuse_epilogue(
+    g: &Graph,
+    em: &mut Emitter,
+    out_t: Tensor,
+    consumers: &HashMap<Tensor, Vec<usize>>,
+    outputs: &HashSet<Tensor>,
+    fused: &mut HashSet<usize>,
+    attrs: &mut Vec<AttributeProto>,
+) -> (Tensor, Option<String>) {
+    let (Some([k]), false) = (
+        consumers.get(&out_t).map(|v| v.as_slice()),
+        outputs.contains(&out_t),
+    ) else {
+        return (out_t, None);
+    };
+    let next = &g.nodes[*k];
+    match next.op {
+        Op::Relu6 => {
+            attrs.push(AttributeProto::string("activation", "Clip"));
+            attrs.push(AttributeProto::floats("activation_params", &[0.0, 6.0]));
+        }
+        Op::Relu => attrs.push(AttributeProto::string("activation", "Relu")),
+        _ => {}
+    }
+    let skip = match next.op {
+        Op::Add if next.inputs[0] == out_t && next.inputs[1] != out_t => Some(next.inputs[1]),
+        Op::Add if next.inputs[1] == out_t && next.inputs[0] != out_t => Some(next.inputs[0]),
+        _ => None,
+    };
+    let sum = skip
+        .filter(|s| em.layout().home.contains(s) && g.shape(*s) == g.shape(out_t))
+        .map(|s| blk_name(g, s));
+    if !matches!(next.op, Op::Relu6 | Op::Relu) && sum.is_none() {
+        return (out_t, None);
+    }
+    fused.insert(*k);
+    em.layout().nodes.insert(*k, Form::Elementwise);
+    (next.output, sum)
 }
 
 /// The standard-op rule of a conv, for the cases the blocked rules do not cover: dy is converted
