@@ -415,12 +415,7 @@ pub(crate) fn backward_node(
     };
     let mut out: Vec<Option<String>> = vec![None; node.inputs.len()];
     match &node.op {
-        Op::Conv {
-            stride,
-            pads,
-            dilation,
-            groups,
-        } => conv(&r, em, &mut out, stride, pads, dilation, groups)?,
+        Op::Conv { .. } => conv(&r, em, &mut out)?,
         Op::BatchNorm { eps } => batch_norm(&r, em, &mut out, eps)?,
         Op::Relu => relu(&r, em, &mut out)?,
         Op::Relu6 => relu6(&r, em, &mut out)?,
@@ -469,17 +464,10 @@ impl Rule<'_> {
 /// The gradient rule of Conv: the bias gradient sums dy; dx is the transposed convolution of dy and dW the
 /// correlation of x with dy, emitted as a per-sample MatMul for 1x1 kernels and as blocked
 /// depthwise or dense convolutions otherwise.
-fn conv(
-    r: &Rule<'_>,
-    em: &mut Emitter,
-    out: &mut [Option<String>],
-    stride: &[i64; 2],
-    pads: &[i64; 4],
-    dilation: &[i64; 2],
-    groups: &i64,
-) -> Result<()> {
+fn conv(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>]) -> Result<()> {
     let (g, node, dy, need) = (r.g, r.node, r.dy, r.need);
     let k = ConvGeometry::of(g, node)?;
+    let (groups, dilation) = (&k.groups, &k.dilation);
     if node.inputs.len() == 3 && need[2] {
         let axes = em.const_i64(&[0, 2, 3], &[3]);
         out[2] = Some(em.op(
@@ -502,7 +490,7 @@ fn conv(
     let depthwise = *groups == k.c && k.o == k.c && k.c > 1 && *dilation == [1, 1];
     if depthwise {
         if need[0] {
-            out[0] = Some(depthwise_conv_dx(r, em, &k, stride, pads));
+            out[0] = Some(depthwise_conv_dx(r, em, &k));
         }
         em.tag = "bw.depthwise.dW.";
         if !need[1] {
@@ -511,10 +499,10 @@ fn conv(
     }
     if need[0] && !depthwise {
         em.tag = "bw.dense.dX.";
-        out[0] = Some(dense_conv_dx(r, em, &k, stride, pads, dilation, groups)?);
+        out[0] = Some(dense_conv_dx(r, em, &k)?);
     }
     if need[1] {
-        out[1] = Some(conv_dw(r, em, &k, stride, pads, dilation, groups)?);
+        out[1] = Some(conv_dw(r, em, &k)?);
     }
     Ok(())
 }
@@ -562,13 +550,8 @@ fn conv_pointwise(r: &Rule<'_>, em: &mut Emitter, out: &mut [Option<String>], k:
 
 /// dx of a depthwise conv: for stride 1 the same conv of dy with the flipped kernel and
 /// mirrored padding (its adjoint), else a grouped ConvTranspose.
-fn depthwise_conv_dx(
-    r: &Rule<'_>,
-    em: &mut Emitter,
-    k: &ConvGeometry,
-    stride: &[i64; 2],
-    pads: &[i64; 4],
-) -> String {
+fn depthwise_conv_dx(r: &Rule<'_>, em: &mut Emitter, k: &ConvGeometry) -> String {
+    let (stride, pads) = (&k.stride, &k.pads);
     let dy = r.dy;
     let name = |t: Tensor| r.name(t);
     let w = r.node.inputs[1];
@@ -614,15 +597,8 @@ fn depthwise_conv_dx(
 }
 
 /// dx of a dense (or grouped) conv: ConvTranspose of dy with the forward geometry.
-fn dense_conv_dx(
-    r: &Rule<'_>,
-    em: &mut Emitter,
-    k: &ConvGeometry,
-    stride: &[i64; 2],
-    pads: &[i64; 4],
-    dilation: &[i64; 2],
-    groups: &i64,
-) -> Result<String> {
+fn dense_conv_dx(r: &Rule<'_>, em: &mut Emitter, k: &ConvGeometry) -> Result<String> {
+    let (stride, pads, dilation, groups) = (&k.stride, &k.pads, &k.dilation, &k.groups);
     let (node, dy) = (r.node, r.dy);
     let name = |t: Tensor| r.name(t);
     let w = node.inputs[1];
@@ -652,15 +628,8 @@ fn dense_conv_dx(
 
 /// dW of a dense or depthwise conv: dW[o, c, i, j] = sum_{n, y, x} dy[n, o, y, x]
 /// xpad[n, c, s y + d i, s x + d j], a Conv of x with dy as the kernel, dilated by the stride.
-fn conv_dw(
-    r: &Rule<'_>,
-    em: &mut Emitter,
-    k: &ConvGeometry,
-    stride: &[i64; 2],
-    pads: &[i64; 4],
-    dilation: &[i64; 2],
-    groups: &i64,
-) -> Result<String> {
+fn conv_dw(r: &Rule<'_>, em: &mut Emitter, k: &ConvGeometry) -> Result<String> {
+    let (stride, pads, dilation, groups) = (&k.stride, &k.pads, &k.dilation, &k.groups);
     let (node, dy) = (r.node, r.dy);
     let name = |t: Tensor| r.name(t);
     let x = node.inputs[0];
