@@ -130,3 +130,50 @@ fn takes_laid_out_apart_start_in_one_state_with_the_cnn_embedder() {
         "the three takes' start clusters are not the merged group:\n{text}"
     );
 }
+
+/// Step 4b's start spread and the take views: `--human` on the tasks with several sub-goal
+/// orders, embedded with EfficientNet-Lite0. The camera noise spreads that embedder's
+/// views so far that two different states no take shows together ("first block placed",
+/// "second block placed") lie closer than the smallest sub-goal change `D`; merging below
+/// `D` alone joined them (0/10 seeds on Place-2 and Pyramid-3). Below `min(D, S)` they stay
+/// apart, and each take's view of a shared state labels that take's frames.
+#[test]
+fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embedder() {
+    for task in ["place2", "pyramid3"] {
+        let dir = tempfile::tempdir().unwrap();
+        let (demos, out) = (dir.path().join("demos"), dir.path().join("rm"));
+        let (demos, out) = (demos.to_str().unwrap(), out.to_str().unwrap());
+        rmi(&[
+            "demos", "--task", task, "--out", demos, "--seed", "0", "--human",
+        ]);
+        let report = rmi(&[
+            "infer",
+            "--demos",
+            demos,
+            "--out",
+            out,
+            "--embedder",
+            "efficientnet-lite0",
+        ]);
+        let (isomorphic, verdict) = compare(out, demos);
+        assert!(isomorphic, "{task} --human seed 0: {verdict}\n{report}");
+        let params: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(format!("{out}/params.json")).unwrap())
+                .unwrap();
+        let (d, s) = (
+            params["chosen"]["subgoal_separation"].as_f64().unwrap(),
+            params["chosen"]["start_spread"].as_f64().unwrap(),
+        );
+        assert!(
+            s < d,
+            "{task}: the start spread {s} did not bound the merge (D = {d})"
+        );
+        let labeling: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(format!("{out}/labeling.json")).unwrap())
+                .unwrap();
+        assert!(
+            !labeling["take_prototypes"].as_array().unwrap().is_empty(),
+            "{task}: no take views"
+        );
+    }
+}

@@ -23,8 +23,8 @@ pub struct LabelingFunction {
     pub kappa: f64,
     /// The PCA applied to `phi(s)` before comparing, if any.
     pub pca: Option<Pca>,
-    /// Further prototypes `(i, phi)` of proposition `p_i`: those of the takes' clusters
-    /// merged into state `u_i` (none when every take shares one layout).
+    /// Further prototypes `(i, phi)` of proposition `p_i`: the take views, one per
+    /// demonstration dwelling in state `u_i` when several do (none with one demonstration).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub take_prototypes: Vec<(usize, Vec<f64>)>,
 }

@@ -74,6 +74,18 @@
 //!    demonstration's dwell frames are members.) With one layout for every take nothing is
 //!    merged: the clusters of different takes share the demonstrations of their orders.
 //!
+//!    The merge is also bounded by the **start spread** `S`: the largest distance between
+//!    two demonstrations' views of the start state (the mean of each one's dwell frames in
+//!    its start cluster, step 4c's). The start is where two takes differ most: every block
+//!    lies where the take's layout put it, and each sub-goal achieved puts one block at a
+//!    fixed target, so two takes' views of one state lie no farther apart than their
+//!    starts do (measured with thumbnails: up to 0.99 of their own starts' distance).
+//!    Clusters merge while closer than `min(D, S)`. `D` alone assumes that two sub-goals
+//!    two changes apart lie farther than one change; EfficientNet-Lite0 features of a noisy
+//!    camera break that (Place-2 `--human`: "first block placed" and "second block placed"
+//!    3.0-3.6 apart, `D` 4.1-4.5), while their start spread stays below (1.2-3.1). With one
+//!    demonstration there is no `S`, and nothing could merge anyway.
+//!
 //!    4c. **Every demonstration starts in the initial state.** The start is the one state
 //!    where a take's layout jitter shows in every block, so it is the first to split
 //!    (Pyramid-3 `--human`, seed 4: its two takes' start clusters stayed apart, farther
@@ -189,6 +201,10 @@ pub struct ChosenParameters {
     /// into each state's cluster (one list per merged group, DBSCAN ids after step 4).
     #[serde(default = "infinite")]
     pub subgoal_separation: f64,
+    /// Step 4b: `S`, the largest distance between two demonstrations' views of the start
+    /// state (`None` with one demonstration, or in files written before it existed).
+    #[serde(default)]
+    pub start_spread: Option<f64>,
     #[serde(default)]
     pub merged_clusters: Vec<Vec<usize>>,
 }
@@ -201,8 +217,8 @@ type Group = (
     std::collections::BTreeSet<usize>,
 );
 
-/// Step 4b merges clusters whose means are closer than this fraction of the sub-goal
-/// separation `D` (see the module documentation for why 1).
+/// Step 4b merges clusters whose means are closer than this fraction of `min(D, S)`, the
+/// sub-goal separation and the start spread (see the module documentation for why 1).
 pub const MERGE_FRACTION: f64 = 1.0;
 
 fn infinite() -> f64 {
@@ -222,16 +238,21 @@ pub fn merge_across_takes(
     in_dwell: &[bool],
     frame_of: &[(usize, usize)],
     min_points: usize,
-) -> (f64, Vec<usize>) {
+) -> TakeMerge {
     let k = clustering.num_clusters;
     let mut groups = cluster_groups(points, clustering, in_dwell, frame_of, min_points);
     let sep = subgoal_separation(&groups);
     let demos: Vec<std::collections::BTreeSet<usize>> =
         groups.iter().map(|g| g.3.clone()).collect();
-    let starts = start_clusters(clustering, in_dwell, frame_of, &demos);
+    let start_of = start_clusters(clustering, in_dwell, frame_of, &demos);
+    let spread = start_spread(points, clustering, in_dwell, frame_of, &start_of);
+    let mut starts: Vec<usize> = start_of.values().copied().collect();
+    starts.sort_unstable();
+    starts.dedup();
     join_starts(&mut groups, &starts);
-    if sep.is_finite() {
-        merge_below(&mut groups, MERGE_FRACTION * sep, sep);
+    let threshold = MERGE_FRACTION * sep.min(spread.unwrap_or(f64::INFINITY));
+    if threshold.is_finite() {
+        merge_below(&mut groups, threshold, sep);
     }
     groups.sort_by_key(|g| g.0[0]);
     let mut group_of = vec![0; k];
@@ -244,7 +265,60 @@ pub fn merge_across_takes(
         *l = l.map(|c| group_of[c]);
     }
     clustering.num_clusters = groups.len();
-    (sep, group_of)
+    TakeMerge {
+        separation: sep,
+        start_spread: spread,
+        group_of,
+    }
+}
+
+/// What steps 4b-4c found: `D`, the start spread `S` (`None` with fewer than two
+/// demonstrations) and the group of each cluster.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TakeMerge {
+    pub separation: f64,
+    pub start_spread: Option<f64>,
+    pub group_of: Vec<usize>,
+}
+
+/// Step 4b's `S`: the largest distance between two demonstrations' views of the start
+/// state, each the mean of the demonstration's dwell frames in its start cluster. The
+/// start is where two takes differ most (every block lies at its take's layout, and each
+/// sub-goal achieved puts one at a fixed target), so two takes' views of any one state
+/// lie no farther apart than this. `None` with fewer than two demonstrations.
+fn start_spread(
+    points: ArrayView2<'_, f64>,
+    clustering: &Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    start_of: &std::collections::BTreeMap<usize, usize>,
+) -> Option<f64> {
+    let mut views: std::collections::BTreeMap<usize, (Vec<f64>, usize)> = Default::default();
+    for (r, l) in clustering.labels.iter().enumerate() {
+        let d = frame_of[r].0;
+        if !in_dwell[r] || l.is_none() || *l != start_of.get(&d).copied() {
+            continue;
+        }
+        let (sum, n) = views
+            .entry(d)
+            .or_insert_with(|| (vec![0.0; points.ncols()], 0));
+        for (s, v) in sum.iter_mut().zip(points.row(r)) {
+            *s += v;
+        }
+        *n += 1;
+    }
+    let means: Vec<Vec<f64>> = views
+        .into_values()
+        .map(|(sum, n)| sum.into_iter().map(|s| s / n as f64).collect())
+        .collect();
+    let mut spread: Option<f64> = None;
+    for a in 0..means.len() {
+        for b in a + 1..means.len() {
+            let d = super::neighbours::euclidean(&means[a], &means[b]);
+            spread = Some(spread.map_or(d, |s| s.max(d)));
+        }
+    }
+    spread
 }
 
 /// One group per DBSCAN cluster: the cluster, its feature sum and frame count, and the
@@ -404,14 +478,14 @@ fn join(a: &mut Group, b: Group) {
 }
 
 /// Step 4c: the cluster of each demonstration's first dwell (the cluster of its earliest
-/// dwell frame among the clusters where it has a dwell), one per demonstration that has
-/// one, sorted and without repeats.
+/// dwell frame among the clusters where it has a dwell), for each demonstration that has
+/// one.
 fn start_clusters(
     clustering: &Clustering,
     in_dwell: &[bool],
     frame_of: &[(usize, usize)],
     demos: &[std::collections::BTreeSet<usize>],
-) -> Vec<usize> {
+) -> std::collections::BTreeMap<usize, usize> {
     let mut first: std::collections::BTreeMap<usize, (usize, usize)> = Default::default();
     for (r, l) in clustering.labels.iter().enumerate() {
         let Some(c) = *l else { continue };
@@ -424,10 +498,7 @@ fn start_clusters(
             *e = (t, c);
         }
     }
-    let mut out: Vec<usize> = first.values().map(|&(_, c)| c).collect();
-    out.sort_unstable();
-    out.dedup();
-    out
+    first.into_iter().map(|(d, (_, c))| (d, c)).collect()
 }
 
 /// Otsu's threshold on `values`: the cut maximising the between-class variance.
@@ -720,6 +791,7 @@ pub fn choose_parameters(
         cluster_radius_max: f64::NAN,
         pca_dim: params.pca_dim,
         subgoal_separation: f64::INFINITY,
+        start_spread: None,
         merged_clusters: Vec::new(),
     };
     Ok((chosen, dwells))
@@ -880,7 +952,8 @@ mod tests {
             (2, 0.0, 1.0),
             (2, 11.0, 0.0),
         ]);
-        let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1);
+        let (sep, group_of) = (m.separation, m.group_of);
         assert!((sep - 82f64.sqrt()).abs() < 1e-9, "{sep}");
         assert_eq!(group_of, vec![0, 1, 0, 1, 0, 1]);
         assert_eq!(c.num_clusters, 2);
@@ -898,8 +971,42 @@ mod tests {
             }
         }
         let (x, mut c, f) = shared;
-        let (_, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        let group_of = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1).group_of;
         assert_eq!(group_of, vec![0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn sub_goals_of_different_orders_stay_apart_beyond_the_start_spread() {
+        // Two orders of a two-block task: start, one block placed (a different block in
+        // each take), both placed. The starts lie 1 apart and the goals 0.5; the two middle
+        // states are 6 apart, below the smallest sub-goal change D = 10 but far beyond
+        // what the takes' layouts move a view of one state.
+        let (x, mut c, f) = clusters(&[
+            (0, 0.0, 0.0),
+            (0, 10.0, 0.0),
+            (0, 10.0, 12.0),
+            (1, 0.0, 1.0),
+            (1, 16.0, 0.0),
+            (1, 10.5, 12.0),
+        ]);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1);
+        assert!((m.separation - 10.0).abs() < 1e-9, "{}", m.separation);
+        let spread = m.start_spread.expect("two demonstrations");
+        assert!((spread - 1.0).abs() < 1e-9, "{spread}");
+        // Control: the middle states are closer than D, so D alone would merge them.
+        assert!(6.0 < MERGE_FRACTION * m.separation);
+        assert_eq!(
+            m.group_of,
+            vec![0, 1, 2, 0, 3, 2],
+            "only starts and goals merge"
+        );
+        assert_eq!(c.num_clusters, 4);
+        // One demonstration: no spread, D alone bounds the merge.
+        let (x, mut c, f) = clusters(&[(0, 0.0, 0.0), (0, 10.0, 0.0)]);
+        assert_eq!(
+            merge_across_takes(x.view(), &mut c, &[true; 4], &f, 1).start_spread,
+            None
+        );
     }
 
     #[test]
@@ -912,7 +1019,8 @@ mod tests {
             (1, 12.0, 0.0),
             (1, 10.5, 10.0),
         ]);
-        let (sep, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        let (sep, group_of) = (m.separation, m.group_of);
         assert!(
             12.0 > MERGE_FRACTION * sep,
             "the starts must be beyond 4b: {sep}"
@@ -928,7 +1036,7 @@ mod tests {
         ]);
         f[3].0 = 1; // one frame of cluster 1 (demo 0's goal) is a dwell frame of demo 1 ...
         f[3].1 = 0; // ... its first.
-        let (_, group_of) = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        let group_of = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1).group_of;
         assert_eq!(group_of, vec![0, 1, 2, 3]);
     }
 

@@ -134,9 +134,14 @@ impl InferenceResult {
             p.still_threshold, p.dwell_smoothing, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.kappa_separation, p.cluster_radius_max
         ));
         if !p.merged_clusters.is_empty() {
+            let spread = p
+                .start_spread
+                .map_or("none (one demonstration)".to_string(), |s| {
+                    format!("{s:.6}")
+                });
             out.push_str(&format!(
-                "merged across takes (means closer than the sub-goal separation {:.6}): {:?}\n",
-                p.subgoal_separation, p.merged_clusters
+                "merged across takes (means closer than both the sub-goal separation D {:.6} and the start spread S {}): {:?}\n",
+                p.subgoal_separation, spread, p.merged_clusters
             ));
         }
         out.push_str(&format!(
@@ -278,7 +283,14 @@ pub fn infer_from_features(
     let mut diagnostics = Vec::new();
 
     // Steps 1-4c: the parameters, DBSCAN and the sub-goal clusters.
-    let mut sub = subgoal_clusters(y.view(), &ranges, &frame_of, params, &mut diagnostics, clock)?;
+    let mut sub = subgoal_clusters(
+        y.view(),
+        &ranges,
+        &frame_of,
+        params,
+        &mut diagnostics,
+        clock,
+    )?;
 
     // Eq. 3-5 and step 5: the prototypes, kappa and L(s) of every frame, with the states
     // numbered in order of first appearance.
@@ -658,10 +670,10 @@ fn keep_subgoal_clusters(
     clustering.num_clusters = kept;
 }
 
-/// Step 4b: the clusters that show one sub-goal in different takes become one
-/// ([`merge_across_takes`]); records the separation and the merged groups in `chosen`.
-/// Returns each merged take cluster's own prototype (eq. 3-4 within its take) with the
-/// cluster it joined, so a frame close to any take's prototype is labelled with it.
+/// Steps 4b-4c: the clusters that show one sub-goal in different takes become one
+/// ([`merge_across_takes`]); records `D`, `S` and the merged groups in `chosen`. Returns
+/// the take views of the states ([`take_views`]), so a frame close to any take's view of a
+/// state is labelled with it.
 fn join_takes(
     y: ndarray::ArrayView2<'_, f64>,
     clustering: &mut Clustering,
@@ -669,9 +681,10 @@ fn join_takes(
     frame_of: &[(usize, usize)],
     chosen: &mut ChosenParameters,
 ) -> Vec<(usize, Vec<f64>)> {
-    let takes = clustering.clone();
-    let (sep, group_of) = merge_across_takes(y, clustering, in_dwell, frame_of, chosen.min_points);
-    chosen.subgoal_separation = sep;
+    let merge = merge_across_takes(y, clustering, in_dwell, frame_of, chosen.min_points);
+    chosen.subgoal_separation = merge.separation;
+    chosen.start_spread = merge.start_spread;
+    let group_of = merge.group_of;
     chosen.merged_clusters = (0..clustering.num_clusters)
         .map(|g| {
             (0..group_of.len())
@@ -680,12 +693,58 @@ fn join_takes(
         })
         .filter(|m| m.len() > 1)
         .collect();
-    if chosen.merged_clusters.is_empty() {
+    take_views(y, clustering, in_dwell, frame_of, chosen.min_points)
+}
+
+/// The take views: for every state that several demonstrations dwell in (min points of
+/// their dwell frames), the prototype of each one's view of it (eq. 3-4 over that
+/// demonstration's frames of the cluster), with the state's cluster. The cluster's own
+/// prototype is one take's frame; another take's view of the state lies up to the start
+/// spread away from it, and with a noisy camera a frame lies about as far from any other
+/// frame of its own view (Place-2 `--human` with EfficientNet-Lite0: no start frame of
+/// take 0 within kappa of the start prototype, a frame of take 1).
+fn take_views(
+    y: ndarray::ArrayView2<'_, f64>,
+    clustering: &Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    min_points: usize,
+) -> Vec<(usize, Vec<f64>)> {
+    let k = clustering.num_clusters;
+    let mut dwell_frames: Vec<std::collections::BTreeMap<usize, usize>> =
+        vec![Default::default(); k];
+    for (r, l) in clustering.labels.iter().enumerate() {
+        if let (Some(c), true) = (*l, in_dwell[r]) {
+            *dwell_frames[c].entry(frame_of[r].0).or_default() += 1;
+        }
+    }
+    let mut views: Vec<(usize, usize)> = Vec::new();
+    for (c, by_demo) in dwell_frames.iter().enumerate() {
+        let demos: Vec<usize> = by_demo
+            .iter()
+            .filter(|(_, &n)| n >= min_points)
+            .map(|(&d, _)| d)
+            .collect();
+        if demos.len() >= 2 {
+            views.extend(demos.into_iter().map(|d| (c, d)));
+        }
+    }
+    if views.is_empty() {
         return Vec::new();
     }
-    prototypes(y, &takes, frame_of)
+    let per_take = Clustering {
+        labels: clustering
+            .labels
+            .iter()
+            .enumerate()
+            .map(|(r, l)| l.and_then(|c| views.iter().position(|&v| v == (c, frame_of[r].0))))
+            .collect(),
+        core: clustering.core.clone(),
+        num_clusters: views.len(),
+    };
+    prototypes(y, &per_take, frame_of)
         .into_iter()
-        .map(|p| (group_of[p.cluster], p.feature))
+        .map(|p| (views[p.cluster].0, p.feature))
         .collect()
 }
 
