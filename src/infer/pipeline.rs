@@ -391,7 +391,7 @@ fn subgoal_clusters(
 struct SubgoalClusters {
     chosen: ChosenParameters,
     clustering: Clustering,
-    /// Each merged take cluster's own prototype with the cluster it joined ([`join_takes`]).
+    /// The take views, each with the cluster of its state ([`take_views`]).
     take_protos: Vec<(usize, Vec<f64>)>,
 }
 
