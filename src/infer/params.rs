@@ -80,7 +80,11 @@
 //!    lies where the take's layout put it, and each sub-goal achieved puts one block at a
 //!    fixed target, so two takes' views of one state lie no farther apart than their
 //!    starts do (measured with thumbnails: up to 0.99 of their own starts' distance).
-//!    Clusters merge while closer than `min(D, S)`. `D` alone assumes that two sub-goals
+//!    Clusters merge while closer than `min(D, max(S, D / 2))`: where the layouts do not
+//!    differ (`S` near 0) the takes still differ in what their motions left behind
+//!    (placement error, the arm's pose after a fast or a slow motion: Place-2 with
+//!    `--speed 0.25..2` has its goal views 0.02 `D` apart, in two DBSCAN clusters), so
+//!    `S` never bounds the merge below half a sub-goal change. `D` alone assumes that two sub-goals
 //!    two changes apart lie farther than one change; EfficientNet-Lite0 features of a noisy
 //!    camera break that (Place-2 `--human`: "first block placed" and "second block placed"
 //!    3.0-3.6 apart, `D` 4.1-4.5), while their start spread stays below (1.2-3.1). With one
@@ -217,8 +221,8 @@ type Group = (
     std::collections::BTreeSet<usize>,
 );
 
-/// Step 4b merges clusters whose means are closer than this fraction of `min(D, S)`, the
-/// sub-goal separation and the start spread (see the module documentation for why 1).
+/// Step 4b merges clusters whose means are closer than this fraction of [`merge_bound`]
+/// (see the module documentation for why 1).
 pub const MERGE_FRACTION: f64 = 1.0;
 
 fn infinite() -> f64 {
@@ -250,7 +254,7 @@ pub fn merge_across_takes(
     starts.sort_unstable();
     starts.dedup();
     join_starts(&mut groups, &starts);
-    let threshold = MERGE_FRACTION * sep.min(spread.unwrap_or(f64::INFINITY));
+    let threshold = MERGE_FRACTION * merge_bound(sep, spread);
     if threshold.is_finite() {
         merge_below(&mut groups, threshold, sep);
     }
@@ -271,6 +275,21 @@ pub fn merge_across_takes(
         group_of,
     }
 }
+
+/// Step 4b's bound on the distance of two merged clusters: `min(D, max(S, D / 2))`. The
+/// start spread `S` bounds it where the takes' layouts differ; where they do not (`S`
+/// near 0), the takes still differ in what their motions left behind (placement error
+/// and arm pose after a fast or slow motion), so `S` never bounds it below half a
+/// sub-goal change ([`SPREAD_FLOOR`]). Without `S` (one demonstration) it is `D`.
+pub fn merge_bound(separation: f64, start_spread: Option<f64>) -> f64 {
+    match start_spread {
+        Some(s) => separation.min(s.max(SPREAD_FLOOR * separation)),
+        None => separation,
+    }
+}
+
+/// The fraction of `D` below which the start spread never bounds step 4b's merge.
+pub const SPREAD_FLOOR: f64 = 0.5;
 
 /// What steps 4b-4c found: `D`, the start spread `S` (`None` with fewer than two
 /// demonstrations) and the group of each cluster.
@@ -1001,6 +1020,17 @@ mod tests {
             "only starts and goals merge"
         );
         assert_eq!(c.num_clusters, 4);
+        // One layout for both takes (S = 0), goals 1 apart from what the motions left
+        // behind: they merge, below half a sub-goal change.
+        let (x, mut c, f) =
+            clusters(&[(0, 0.0, 0.0), (0, 10.0, 0.0), (1, 0.0, 0.0), (1, 10.0, 1.0)]);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        assert!(m.start_spread.expect("two demonstrations") < 1e-9);
+        assert_eq!(m.group_of, vec![0, 1, 0, 1]);
+        assert_eq!(merge_bound(10.0, Some(0.0)), 5.0);
+        assert_eq!(merge_bound(10.0, Some(7.0)), 7.0);
+        assert_eq!(merge_bound(10.0, Some(12.0)), 10.0);
+        assert_eq!(merge_bound(10.0, None), 10.0);
         // One demonstration: no spread, D alone bounds the merge.
         let (x, mut c, f) = clusters(&[(0, 0.0, 0.0), (0, 10.0, 0.0)]);
         assert_eq!(

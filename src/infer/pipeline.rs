@@ -8,8 +8,8 @@ use super::crop::PixelBox;
 use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
 use super::params::{
-    choose_parameters, exclusive_kappa_of, merge_across_takes, ChosenParameters, InferenceParams,
-    Source,
+    choose_parameters, exclusive_kappa_of, merge_across_takes, merge_bound, ChosenParameters,
+    InferenceParams, Source,
 };
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
@@ -140,8 +140,11 @@ impl InferenceResult {
                     format!("{s:.6}")
                 });
             out.push_str(&format!(
-                "merged across takes (means closer than both the sub-goal separation D {:.6} and the start spread S {}): {:?}\n",
-                p.subgoal_separation, spread, p.merged_clusters
+                "merged across takes (means closer than min(D, max(S, D/2)) = {:.6}; sub-goal separation D {:.6}, start spread S {}): {:?}\n",
+                merge_bound(p.subgoal_separation, p.start_spread),
+                p.subgoal_separation,
+                spread,
+                p.merged_clusters
             ));
         }
         out.push_str(&format!(
