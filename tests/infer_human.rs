@@ -135,7 +135,7 @@ fn takes_laid_out_apart_start_in_one_state_with_the_cnn_embedder() {
 /// orders, embedded with EfficientNet-Lite0. The camera noise spreads that embedder's
 /// views so far that two different states no take shows together ("first block placed",
 /// "second block placed") lie closer than the smallest sub-goal change `D`; merging below
-/// `D` alone joined them (0/10 seeds on Place-2 and Pyramid-3). Below `min(D, S)` they stay
+/// `D` alone joined them (0/10 seeds on Place-2 and Pyramid-3). Below `min(D, max(S, D/2))` they stay
 /// apart, and each take's view of a shared state labels that take's frames.
 #[test]
 fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embedder() {
@@ -164,8 +164,9 @@ fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embed
             params["chosen"]["subgoal_separation"].as_f64().unwrap(),
             params["chosen"]["start_spread"].as_f64().unwrap(),
         );
+        // The merge bound min(D, max(S, D/2)) lies below D: the start spread bounded it.
         assert!(
-            s < d,
+            d.min(s.max(d / 2.0)) < d,
             "{task}: the start spread {s} did not bound the merge (D = {d})"
         );
         let labeling: serde_json::Value =
