@@ -16,6 +16,19 @@ fn compare(out: &str, demos: &str) -> (bool, String) {
     (v["isomorphic"] == true, verdict)
 }
 
+/// `rmi infer --demos DEMOS --out OUT --embedder efficientnet-lite0`: its output.
+fn infer_with_cnn(demos: &str, out: &str) -> String {
+    rmi(&[
+        "infer",
+        "--demos",
+        demos,
+        "--out",
+        out,
+        "--embedder",
+        "efficientnet-lite0",
+    ])
+}
+
 #[test]
 fn human_demonstrations_of_every_builtin_task_infer_the_exact_machine() {
     for task in ["stack2", "place2", "pyramid3", "stack3", "place3"] {
@@ -113,15 +126,7 @@ fn takes_laid_out_apart_start_in_one_state_with_the_cnn_embedder() {
         "--take-jitter",
         "0.01",
     ]);
-    let report = rmi(&[
-        "infer",
-        "--demos",
-        demos,
-        "--out",
-        out,
-        "--embedder",
-        "efficientnet-lite0",
-    ]);
+    let report = infer_with_cnn(demos, out);
     let (isomorphic, verdict) = compare(out, demos);
     assert!(isomorphic, "{verdict}\n{report}");
     let text = std::fs::read_to_string(format!("{out}/report.txt")).unwrap();
@@ -146,15 +151,7 @@ fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embed
         rmi(&[
             "demos", "--task", task, "--out", demos, "--seed", "0", "--human",
         ]);
-        let report = rmi(&[
-            "infer",
-            "--demos",
-            demos,
-            "--out",
-            out,
-            "--embedder",
-            "efficientnet-lite0",
-        ]);
+        let report = infer_with_cnn(demos, out);
         let (isomorphic, verdict) = compare(out, demos);
         assert!(isomorphic, "{task} --human seed 0: {verdict}\n{report}");
         let params: serde_json::Value =

@@ -353,26 +353,43 @@ fn cluster_groups(
     let dim = points.ncols();
     let mut sums = vec![vec![0.0; dim]; k];
     let mut counts = vec![0usize; k];
-    let mut dwell_of: Vec<std::collections::BTreeMap<usize, usize>> = vec![Default::default(); k];
     for (r, l) in clustering.labels.iter().enumerate() {
         if let Some(c) = *l {
             counts[c] += 1;
             for (s, v) in sums[c].iter_mut().zip(points.row(r)) {
                 *s += v;
             }
-            if in_dwell[r] {
-                *dwell_of[c].entry(frame_of[r].0).or_default() += 1;
-            }
         }
     }
-    (0..k)
-        .map(|c| {
-            let demos = dwell_of[c]
-                .iter()
-                .filter(|(_, &n)| n >= min_points)
-                .map(|(&d, _)| d)
-                .collect();
-            (vec![c], sums[c].clone(), counts[c], demos)
+    dwelling_demos(clustering, in_dwell, frame_of, min_points)
+        .into_iter()
+        .enumerate()
+        .map(|(c, demos)| (vec![c], sums[c].clone(), counts[c], demos))
+        .collect()
+}
+
+/// The demonstrations that dwell in each cluster: those with at least min points of
+/// their dwell frames in it.
+pub(crate) fn dwelling_demos(
+    clustering: &Clustering,
+    in_dwell: &[bool],
+    frame_of: &[(usize, usize)],
+    min_points: usize,
+) -> Vec<std::collections::BTreeSet<usize>> {
+    let mut dwell_of: Vec<std::collections::BTreeMap<usize, usize>> =
+        vec![Default::default(); clustering.num_clusters];
+    for (r, l) in clustering.labels.iter().enumerate() {
+        if let (Some(c), true) = (*l, in_dwell[r]) {
+            *dwell_of[c].entry(frame_of[r].0).or_default() += 1;
+        }
+    }
+    dwell_of
+        .into_iter()
+        .map(|m| {
+            m.into_iter()
+                .filter(|&(_, n)| n >= min_points)
+                .map(|(d, _)| d)
+                .collect()
         })
         .collect()
 }
@@ -464,6 +481,7 @@ fn merge_below(groups: &mut Vec<Group>, threshold: f64, sep: f64) {
                 }
                 tracing::debug!(
                     separation = sep,
+                    threshold,
                     closest_unmerged_fraction = closest,
                     merge_fraction = MERGE_FRACTION,
                     "step 4b: no more groups to merge"

@@ -8,8 +8,8 @@ use super::crop::PixelBox;
 use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
 use super::params::{
-    choose_parameters, exclusive_kappa_of, merge_across_takes, merge_bound, ChosenParameters,
-    InferenceParams, Source,
+    choose_parameters, dwelling_demos, exclusive_kappa_of, merge_across_takes, merge_bound,
+    ChosenParameters, InferenceParams, Source,
 };
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
@@ -713,24 +713,21 @@ fn take_views(
     frame_of: &[(usize, usize)],
     min_points: usize,
 ) -> Vec<(usize, Vec<f64>)> {
-    let k = clustering.num_clusters;
-    let mut dwell_frames: Vec<std::collections::BTreeMap<usize, usize>> =
-        vec![Default::default(); k];
-    for (r, l) in clustering.labels.iter().enumerate() {
-        if let (Some(c), true) = (*l, in_dwell[r]) {
-            *dwell_frames[c].entry(frame_of[r].0).or_default() += 1;
-        }
-    }
-    let mut views: Vec<(usize, usize)> = Vec::new();
-    for (c, by_demo) in dwell_frames.iter().enumerate() {
-        let demos: Vec<usize> = by_demo
-            .iter()
-            .filter(|(_, &n)| n >= min_points)
-            .map(|(&d, _)| d)
-            .collect();
+    // The view of each (cluster, demonstration) pair that has one, numbered.
+    let mut view_of: Vec<std::collections::BTreeMap<usize, usize>> = Vec::new();
+    let mut views: Vec<usize> = Vec::new(); // the cluster of each view
+    for (c, demos) in dwelling_demos(clustering, in_dwell, frame_of, min_points)
+        .into_iter()
+        .enumerate()
+    {
+        let mut of = std::collections::BTreeMap::new();
         if demos.len() >= 2 {
-            views.extend(demos.into_iter().map(|d| (c, d)));
+            for d in demos {
+                of.insert(d, views.len());
+                views.push(c);
+            }
         }
+        view_of.push(of);
     }
     if views.is_empty() {
         return Vec::new();
@@ -739,15 +736,15 @@ fn take_views(
         labels: clustering
             .labels
             .iter()
-            .enumerate()
-            .map(|(r, l)| l.and_then(|c| views.iter().position(|&v| v == (c, frame_of[r].0))))
+            .zip(frame_of)
+            .map(|(l, &(d, _))| l.and_then(|c| view_of[c].get(&d).copied()))
             .collect(),
         core: clustering.core.clone(),
         num_clusters: views.len(),
     };
     prototypes(y, &per_take, frame_of)
         .into_iter()
-        .map(|p| (views[p.cluster].0, p.feature))
+        .map(|p| (views[p.cluster], p.feature))
         .collect()
 }
 
