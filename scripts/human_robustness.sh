@@ -9,6 +9,11 @@
 #   scripts/human_robustness.sh sweep TASK N PER_ORDER FLAG VALUE...
 #       one variation alone (FLAG is a `rmi demos` flag, e.g. --take-jitter), each VALUE
 #       over seeds 0..N-1, PER_ORDER takes per sub-goal order; prints one line per value.
+#   scripts/human_robustness.sh cross N [TASK...]
+#       the robustness table: each task (default as for `table`) x {--human, each of its
+#       five variations alone at --human's value} over seeds 0..N-1. A task with one
+#       sub-goal order is recorded with two takes per order, so that every cell has takes
+#       that differ; prints one line per cell, then the grid as a markdown table.
 #
 # Release build, runs one rmi process at a time. RMI_BIN overrides the binary;
 # RMI_INFER_FLAGS adds flags to every `rmi infer` (e.g. "--embedder efficientnet-lite0").
@@ -53,7 +58,44 @@ case "${1:-}" in
     printf '%-28s %-10s %-5s %6s   (%s takes per order)\n' variation task exact time "$per"
     for v in "$@"; do row "$flag $v" "$t" "$n" "$per" "$flag" "$v"; done
     ;;
+  cross)
+    n="${2:-10}"; shift 2 || true
+    tasks=("$@")
+    [ "${#tasks[@]}" -gt 0 ] || tasks=(stack2 place2 pyramid3 stack3 place3 tasks/examples/*.toml)
+    # --human's values (src/demo/dataset.rs, Variation::human), each alone.
+    cells=("--human" "--take-jitter 0.01" "--rest-frames 15..45" "--speed 0.7..1.3"
+      "--hesitation 0.3" "--pixel-noise 2")
+    printf '%-28s %-10s %-5s %6s\n' variation task exact time
+    lines="$WORK/cells"; : >"$lines"
+    for t in "${tasks[@]}"; do
+      # Takes per order: two where the task has a single order (one take would leave
+      # nothing to differ), else one.
+      "$BIN" demos --task "$t" --out "$WORK/probe" --seed 0 --per-order 1 >/dev/null 2>&1 \
+        || { echo "cannot record $t" >&2; exit 1; }
+      per=1; [ "$(find "$WORK/probe" -maxdepth 1 -name 'demo_*' | wc -l)" -gt 1 ] || per=2
+      rm -rf "$WORK/probe"
+      for c in "${cells[@]}"; do
+        # shellcheck disable=SC2086
+        line="$(row "$c" "$t" "$n" "$per" $c)"
+        echo "$line"
+        printf '%s\t%s\t%s\n' "$c" "$(basename "$t" .toml)" \
+          "$(echo "${line:28}" | grep -o '[0-9]*/[0-9]*' | head -n 1)" >>"$lines"
+      done
+    done
+    # The grid: a row per task, a column per variation.
+    echo
+    printf '| task |'; for c in "${cells[@]}"; do printf ' `%s` |' "$c"; done; echo
+    printf '|---|'; for _ in "${cells[@]}"; do printf -- '---|'; done; echo
+    for t in "${tasks[@]}"; do
+      b="$(basename "$t" .toml)"
+      printf '| %s |' "$b"
+      for c in "${cells[@]}"; do
+        printf ' %s |' "$(awk -F '\t' -v c="$c" -v b="$b" '$1 == c && $2 == b { print $3 }' "$lines")"
+      done
+      echo
+    done
+    ;;
   *)
-    sed -n '2,17p' "$0"; exit 2
+    sed -n '2,22p' "$0"; exit 2
     ;;
 esac
