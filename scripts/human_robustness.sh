@@ -14,6 +14,7 @@
 #       five variations alone at --human's value} over seeds 0..N-1. A task with one
 #       sub-goal order is recorded with two takes per order, so that every cell has takes
 #       that differ; prints one line per cell, then the grid as a markdown table.
+#       RMI_CROSS_CELLS="FLAGS;FLAGS..." gives other columns (e.g. "--human --speed 0.5..1.6").
 #
 # Release build, runs one rmi process at a time. RMI_BIN overrides the binary;
 # RMI_INFER_FLAGS adds flags to every `rmi infer` (e.g. "--embedder efficientnet-lite0").
@@ -65,6 +66,8 @@ case "${1:-}" in
     # --human's values (src/demo/dataset.rs, Variation::human), each alone.
     cells=("--human" "--take-jitter 0.01" "--rest-frames 15..45" "--speed 0.7..1.3"
       "--hesitation 0.3" "--pixel-noise 2")
+    # RMI_CROSS_CELLS replaces the columns: `rmi demos` flags per column, split by ';'.
+    [ -z "${RMI_CROSS_CELLS:-}" ] || IFS=';' read -r -a cells <<<"$RMI_CROSS_CELLS"
     printf '%-28s %-10s %-5s %6s\n' variation task exact time
     lines="$WORK/cells"; : >"$lines"
     for t in "${tasks[@]}"; do
@@ -96,6 +99,6 @@ case "${1:-}" in
     done
     ;;
   *)
-    sed -n '2,22p' "$0"; exit 2
+    sed -n '2,20p' "$0"; exit 2
     ;;
 esac
