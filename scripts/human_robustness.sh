@@ -17,7 +17,8 @@
 #       RMI_CROSS_CELLS="FLAGS;FLAGS..." gives other columns (e.g. "--human --speed 0.5..1.6").
 #
 # Release build, runs one rmi process at a time. RMI_BIN overrides the binary;
-# RMI_INFER_FLAGS adds flags to every `rmi infer` (e.g. "--embedder efficientnet-lite0").
+# RMI_INFER_FLAGS adds flags to every `rmi infer` (e.g. "--embedder efficientnet-lite0");
+# RMI_FIRST_SEED=K runs seeds K..K+N-1 instead of 0..N-1 (to extend a table).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 BIN="${RMI_BIN:-target/release/rmi}"
@@ -39,7 +40,8 @@ exact() {
 row() {
   local label="$1" t="$2" n="$3" per="$4"; shift 4
   local ok=0 failed=() start=$SECONDS
-  for s in $(seq 0 $((n - 1))); do
+  local first="${RMI_FIRST_SEED:-0}"
+  for s in $(seq "$first" $((first + n - 1))); do
     if exact "$t" "$s" "$per" "$@"; then ok=$((ok + 1)); else failed+=("$s"); fi
   done
   printf '%-28s %-10s %2d/%-2d %5ds%s\n' "$label" "$(basename "$t" .toml)" "$ok" "$n" \
@@ -99,6 +101,6 @@ case "${1:-}" in
     done
     ;;
   *)
-    sed -n '2,20p' "$0"; exit 2
+    sed -n '2,21p' "$0"; exit 2
     ;;
 esac
