@@ -84,7 +84,7 @@ case "${1:-}" in
         line="$(row "$c" "$t" "$n" "$per" $c)"
         echo "$line"
         printf '%s\t%s\t%s\n' "$c" "$(basename "$t" .toml)" \
-          "$(echo "${line:28}" | grep -o '[0-9]*/[0-9]*' | head -n 1)" >>"$lines"
+          "$(echo "${line:${#c}}" | grep -o '[0-9]*/[0-9]*' | head -n 1)" >>"$lines"
       done
     done
     # The grid: a row per task, a column per variation.

@@ -161,9 +161,10 @@ fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embed
             params["chosen"]["subgoal_separation"].as_f64().unwrap(),
             params["chosen"]["start_spread"].as_f64().unwrap(),
         );
-        // The merge bound min(D, max(S, D/2)) lies below D: the start spread bounded it.
+        // The merge bound min(D, max(S, D/2)) lies below D exactly when S < D: the start
+        // spread bounded it.
         assert!(
-            d.min(s.max(d / 2.0)) < d,
+            s < d,
             "{task}: the start spread {s} did not bound the merge (D = {d})"
         );
         let labeling: serde_json::Value =

@@ -6,7 +6,8 @@ import textwrap
 
 import pytest
 
-mujoco = pytest.importorskip("mujoco")
+# The official package is not imported here: only the subprocesses load it. rmi's set-up
+# always installs it (its folder holds the libmujoco that rmi links), so it is not skipped.
 
 # An engine error inside `mj_makeData`/`mj_step` (MuJoCo's `mju_error`): its arena is too small.
 SCRIPT = textwrap.dedent(
