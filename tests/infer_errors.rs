@@ -83,6 +83,39 @@ fn a_video_that_never_rests_finds_no_cluster() {
 }
 
 #[test]
+fn a_merge_cap_that_is_not_a_positive_number_is_named() {
+    let task = SyntheticTask::place(2);
+    let demos: Vec<_> = task
+        .orders()
+        .iter()
+        .map(|o| task.render(o, 0).frames)
+        .collect();
+    let mut emb = ThumbnailEmbedder::default();
+    for c in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let p = InferenceParams {
+            merge_cap: Some(c),
+            ..Default::default()
+        };
+        let e = message(infer_reward_machine(&demos, &mut emb, &p));
+        assert!(
+            e.contains("merge-cap") && e.contains("positive finite"),
+            "{c}: {e}"
+        );
+    }
+    // Control: a positive cap runs, and is reported as given.
+    let p = InferenceParams {
+        merge_cap: Some(1.414),
+        ..Default::default()
+    };
+    let r = infer_reward_machine(&demos, &mut emb, &p).unwrap();
+    assert_eq!(r.params.merge_cap, 1.414);
+    assert_eq!(
+        r.params.merge_cap_source,
+        rmi::infer::params::Source::Override
+    );
+}
+
+#[test]
 fn a_too_large_kappa_reports_the_frames_with_two_propositions() {
     let task = SyntheticTask::place(2);
     let demos: Vec<_> = task

@@ -176,3 +176,59 @@ fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embed
         );
     }
 }
+
+/// `--merge-cap`: two Stack-3 takes laid out up to 3 cm apart. With the default bound
+/// (`min(D, max(S, D/2))` = `D`) a sub-goal's views in the two takes, up to 1.2-1.3 `D`
+/// apart, stay two states; capped at `sqrt(2) D` the bound is `sqrt(2) D` (their start
+/// spread is 1.58 `D`) and they merge into the exact machine (README, "A cap at
+/// `sqrt(2) D`").
+#[test]
+fn takes_3_cm_apart_split_with_the_default_merge_bound_and_join_below_a_larger_cap() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let demos = demos.to_str().unwrap();
+    rmi(&[
+        "demos",
+        "--task",
+        "stack3",
+        "--out",
+        demos,
+        "--seed",
+        "4",
+        "--per-order",
+        "2",
+        "--take-jitter",
+        "0.03",
+    ]);
+    let default = dir.path().join("default");
+    let default = default.to_str().unwrap();
+    let report = rmi(&["infer", "--demos", demos, "--out", default]);
+    let (isomorphic, verdict) = compare(default, demos);
+    assert!(
+        !isomorphic,
+        "the default bound merged the takes: {verdict}\n{report}"
+    );
+    let capped = dir.path().join("capped");
+    let capped = capped.to_str().unwrap();
+    let report = rmi(&[
+        "infer",
+        "--demos",
+        demos,
+        "--out",
+        capped,
+        "--merge-cap",
+        "1.414",
+    ]);
+    let (isomorphic, verdict) = compare(capped, demos);
+    assert!(isomorphic, "{verdict}\n{report}");
+    assert!(
+        report.contains("min(1.414 D, given, max(S, D/2))"),
+        "the report does not show the cap:\n{report}"
+    );
+    let params: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{capped}/params.json")).unwrap())
+            .unwrap();
+    assert_eq!(params["chosen"]["merge_cap"], 1.414);
+    assert_eq!(params["chosen"]["merge_cap_source"], "override");
+    assert_eq!(params["requested"]["merge_cap"], 1.414);
+}

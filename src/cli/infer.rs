@@ -39,6 +39,12 @@ pub struct Args {
     /// Reduce the embeddings to this many principal components before clustering.
     #[arg(long)]
     pub pca: Option<usize>,
+    /// Step 4b: merge one sub-goal's clusters of different takes while their means are
+    /// closer than min(C D, max(S, D/2)), with this C (default 1: D, the smallest sub-goal
+    /// change). 1.414 keeps takes laid out 2 cm apart in one state, where the default
+    /// splits them, at the risk of merging two sub-goals (see the README).
+    #[arg(long, value_name = "C")]
+    pub merge_cap: Option<f64>,
     /// Cells per side of the thumbnail embedder.
     #[arg(long, default_value_t = 16)]
     pub grid: usize,
@@ -127,6 +133,7 @@ pub fn run(args: Args) -> rmi::Result<()> {
             allow_overlap: args.allow_overlap,
             crop: args.crop,
             batch_size: 32,
+            merge_cap: args.merge_cap,
         },
         full_frame: args.full_frame,
         image_key: args.image_key.clone(),

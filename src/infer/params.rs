@@ -84,7 +84,8 @@
 //!    differ (`S` near 0) the takes still differ in what their motions left behind
 //!    (placement error, the arm's pose after a fast or a slow motion: Place-2 with
 //!    `--speed 0.25..2` has its goal views 0.02 `D` apart, in two DBSCAN clusters), so
-//!    `S` never bounds the merge below half a sub-goal change. `D` alone assumes that two sub-goals
+//!    `S` never bounds the merge below half a sub-goal change. `--merge-cap C` replaces the
+//!    cap `D` by `C D` ([`DEFAULT_MERGE_CAP`]: 1). `D` alone assumes that two sub-goals
 //!    two changes apart lie farther than one change; EfficientNet-Lite0 features of a noisy
 //!    camera break that (Place-2 `--human`: "first block placed" and "second block placed"
 //!    3.0-3.6 apart, `D` 4.1-4.5), while their start spread stays below (1.2-3.1). With one
@@ -112,7 +113,7 @@
 //!    diagnostic reports clusters whose own frames are not all within kappa of their
 //!    prototype.
 //!
-//! Every value can be overridden (`--eps`, `--min-points`, `--kappa`); the chosen
+//! Every value can be overridden (`--eps`, `--min-points`, `--kappa`, `--merge-cap`); the chosen
 //! values, and where each came from, are reported in [`ChosenParameters`].
 
 use ndarray::ArrayView2;
@@ -144,6 +145,10 @@ pub struct InferenceParams {
     pub crop: Option<PixelBox>,
     /// Frames per embedder call.
     pub batch_size: usize,
+    /// Step 4b's cap on the merge bound as a multiple `C` of the sub-goal separation `D`
+    /// (the bound is `min(C D, max(S, D/2))`; `None`: `C` = [`DEFAULT_MERGE_CAP`]).
+    #[serde(default)]
+    pub merge_cap: Option<f64>,
 }
 
 impl Default for InferenceParams {
@@ -158,6 +163,7 @@ impl Default for InferenceParams {
             allow_overlap: false,
             crop: None,
             batch_size: 32,
+            merge_cap: None,
         }
     }
 }
@@ -211,6 +217,11 @@ pub struct ChosenParameters {
     pub start_spread: Option<f64>,
     #[serde(default)]
     pub merged_clusters: Vec<Vec<usize>>,
+    /// Step 4b: `C`, the cap on the merge bound as a multiple of `D` ([`merge_bound`]).
+    #[serde(default = "default_merge_cap")]
+    pub merge_cap: f64,
+    #[serde(default = "automatic")]
+    pub merge_cap_source: Source,
 }
 
 /// A group of merged clusters: its clusters, feature sum, frame count, demonstrations with a dwell.
@@ -229,19 +240,29 @@ fn infinite() -> f64 {
     f64::INFINITY
 }
 
+fn default_merge_cap() -> f64 {
+    DEFAULT_MERGE_CAP
+}
+
+fn automatic() -> Source {
+    Source::Automatic
+}
+
 fn one() -> usize {
     1
 }
 
 /// Step 4b: merges the clusters of the same sub-goal seen in different takes (see the
-/// module documentation); relabels `clustering` in place (groups numbered by their first
-/// cluster) and returns `(D, the group of each cluster)`.
+/// module documentation), below [`merge_bound`] with the cap `cap` (a multiple of `D`);
+/// relabels `clustering` in place (groups numbered by their first cluster) and returns
+/// `(D, the group of each cluster)`.
 pub fn merge_across_takes(
     points: ArrayView2<'_, f64>,
     clustering: &mut Clustering,
     in_dwell: &[bool],
     frame_of: &[(usize, usize)],
     min_points: usize,
+    cap: f64,
 ) -> TakeMerge {
     let k = clustering.num_clusters;
     let mut groups = cluster_groups(points, clustering, in_dwell, frame_of, min_points);
@@ -254,7 +275,7 @@ pub fn merge_across_takes(
     starts.sort_unstable();
     starts.dedup();
     join_starts(&mut groups, &starts);
-    let threshold = MERGE_FRACTION * merge_bound(sep, spread);
+    let threshold = MERGE_FRACTION * merge_bound(sep, spread, cap);
     if threshold.is_finite() {
         merge_below(&mut groups, threshold, sep);
     }
@@ -276,17 +297,25 @@ pub fn merge_across_takes(
     }
 }
 
-/// Step 4b's bound on the distance of two merged clusters: `min(D, max(S, D / 2))`. The
-/// start spread `S` bounds it where the takes' layouts differ; where they do not (`S`
-/// near 0), the takes still differ in what their motions left behind (placement error
-/// and arm pose after a fast or slow motion), so `S` never bounds it below half a
-/// sub-goal change ([`SPREAD_FLOOR`]). Without `S` (one demonstration) it is `D`.
-pub fn merge_bound(separation: f64, start_spread: Option<f64>) -> f64 {
+/// Step 4b's bound on the distance of two merged clusters: `min(C D, max(S, D / 2))`,
+/// with the cap `C` = `cap` ([`DEFAULT_MERGE_CAP`] unless overridden). The start spread
+/// `S` bounds it where the takes' layouts differ; where they do not (`S` near 0), the
+/// takes still differ in what their motions left behind (placement error and arm pose
+/// after a fast or slow motion), so `S` never bounds it below half a sub-goal change
+/// ([`SPREAD_FLOOR`]). Without `S` (one demonstration) it is `C D`.
+pub fn merge_bound(separation: f64, start_spread: Option<f64>, cap: f64) -> f64 {
     match start_spread {
-        Some(s) => separation.min(s.max(SPREAD_FLOOR * separation)),
-        None => separation,
+        Some(s) => (cap * separation).min(s.max(SPREAD_FLOOR * separation)),
+        None => cap * separation,
     }
 }
+
+/// Step 4b's cap `C` on the merge bound, as a multiple of `D`: 1, so that two clusters
+/// merge only while closer than the smallest change any take shows between two of its
+/// sub-goals (module documentation). `--merge-cap` overrides it: `sqrt(2)` keeps takes
+/// 2 cm apart in one state where `D` splits them, and merged two different sub-goals of
+/// Place-3 at 2 cm (README, "A cap at `sqrt(2) D`").
+pub const DEFAULT_MERGE_CAP: f64 = 1.0;
 
 /// The fraction of `D` below which the start spread never bounds step 4b's merge.
 pub const SPREAD_FLOOR: f64 = 0.5;
@@ -804,6 +833,17 @@ pub fn choose_parameters(
         }
         (None, None) => unreachable!("dwells are only skipped when eps is given"),
     };
+    let (merge_cap, merge_cap_source) = match params.merge_cap {
+        Some(c) if c.is_finite() && c > 0.0 => (c, Source::Override),
+        Some(c) => {
+            return Err(Error::InvalidParameter {
+                name: "merge-cap",
+                value: c.to_string(),
+                reason: "must be a positive finite multiple of the sub-goal separation D (default 1; e.g. 1.414)".into(),
+            })
+        }
+        None => (DEFAULT_MERGE_CAP, Source::Automatic),
+    };
     let mut dwell_lengths = vec![Vec::new(); ranges.len()];
     if let Some(d) = &dwells {
         for &(demo, _, len) in &d.runs {
@@ -830,6 +870,8 @@ pub fn choose_parameters(
         subgoal_separation: f64::INFINITY,
         start_spread: None,
         merged_clusters: Vec::new(),
+        merge_cap,
+        merge_cap_source,
     };
     Ok((chosen, dwells))
 }
@@ -989,7 +1031,7 @@ mod tests {
             (2, 0.0, 1.0),
             (2, 11.0, 0.0),
         ]);
-        let m = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1, DEFAULT_MERGE_CAP);
         let (sep, group_of) = (m.separation, m.group_of);
         assert!((sep - 82f64.sqrt()).abs() < 1e-9, "{sep}");
         assert_eq!(group_of, vec![0, 1, 0, 1, 0, 1]);
@@ -1008,7 +1050,8 @@ mod tests {
             }
         }
         let (x, mut c, f) = shared;
-        let group_of = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1).group_of;
+        let group_of =
+            merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1, DEFAULT_MERGE_CAP).group_of;
         assert_eq!(group_of, vec![0, 1, 2, 3]);
     }
 
@@ -1026,7 +1069,7 @@ mod tests {
             (1, 16.0, 0.0),
             (1, 10.5, 12.0),
         ]);
-        let m = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1, DEFAULT_MERGE_CAP);
         assert!((m.separation - 10.0).abs() < 1e-9, "{}", m.separation);
         let spread = m.start_spread.expect("two demonstrations");
         assert!((spread - 1.0).abs() < 1e-9, "{spread}");
@@ -1042,17 +1085,21 @@ mod tests {
         // behind: they merge, below half a sub-goal change.
         let (x, mut c, f) =
             clusters(&[(0, 0.0, 0.0), (0, 10.0, 0.0), (1, 0.0, 0.0), (1, 10.0, 1.0)]);
-        let m = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1, DEFAULT_MERGE_CAP);
         assert!(m.start_spread.expect("two demonstrations") < 1e-9);
         assert_eq!(m.group_of, vec![0, 1, 0, 1]);
-        assert_eq!(merge_bound(10.0, Some(0.0)), 5.0);
-        assert_eq!(merge_bound(10.0, Some(7.0)), 7.0);
-        assert_eq!(merge_bound(10.0, Some(12.0)), 10.0);
-        assert_eq!(merge_bound(10.0, None), 10.0);
+        assert_eq!(merge_bound(10.0, Some(0.0), 1.0), 5.0);
+        assert_eq!(merge_bound(10.0, Some(7.0), 1.0), 7.0);
+        assert_eq!(merge_bound(10.0, Some(12.0), 1.0), 10.0);
+        // The cap: 1.5 D lets S = 1.2 D bound it, and caps S = 2 D at 1.5 D.
+        assert_eq!(merge_bound(10.0, Some(12.0), 1.5), 12.0);
+        assert_eq!(merge_bound(10.0, Some(20.0), 1.5), 15.0);
+        assert_eq!(merge_bound(10.0, Some(0.0), 1.5), 5.0);
+        assert_eq!(merge_bound(10.0, None, 1.0), 10.0);
         // One demonstration: no spread, D alone bounds the merge.
         let (x, mut c, f) = clusters(&[(0, 0.0, 0.0), (0, 10.0, 0.0)]);
         assert_eq!(
-            merge_across_takes(x.view(), &mut c, &[true; 4], &f, 1).start_spread,
+            merge_across_takes(x.view(), &mut c, &[true; 4], &f, 1, DEFAULT_MERGE_CAP).start_spread,
             None
         );
     }
@@ -1067,7 +1114,7 @@ mod tests {
             (1, 12.0, 0.0),
             (1, 10.5, 10.0),
         ]);
-        let m = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1);
+        let m = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1, DEFAULT_MERGE_CAP);
         let (sep, group_of) = (m.separation, m.group_of);
         assert!(
             12.0 > MERGE_FRACTION * sep,
@@ -1084,7 +1131,8 @@ mod tests {
         ]);
         f[3].0 = 1; // one frame of cluster 1 (demo 0's goal) is a dwell frame of demo 1 ...
         f[3].1 = 0; // ... its first.
-        let group_of = merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1).group_of;
+        let group_of =
+            merge_across_takes(x.view(), &mut c, &[true; 8], &f, 1, DEFAULT_MERGE_CAP).group_of;
         assert_eq!(group_of, vec![0, 1, 2, 3]);
     }
 

@@ -140,8 +140,12 @@ impl InferenceResult {
                     format!("{s:.6}")
                 });
             out.push_str(&format!(
-                "merged across takes (means closer than min(D, max(S, D/2)) = {:.6}; sub-goal separation D {:.6}, start spread S {}): {:?}\n",
-                merge_bound(p.subgoal_separation, p.start_spread),
+                "merged across takes (means closer than min({}, max(S, D/2)) = {:.6}; sub-goal separation D {:.6}, start spread S {}): {:?}\n",
+                match p.merge_cap_source {
+                    Source::Automatic => "D".to_string(),
+                    Source::Override => format!("{} D, given", p.merge_cap),
+                },
+                merge_bound(p.subgoal_separation, p.start_spread, p.merge_cap),
                 p.subgoal_separation,
                 spread,
                 p.merged_clusters
@@ -684,7 +688,14 @@ fn join_takes(
     frame_of: &[(usize, usize)],
     chosen: &mut ChosenParameters,
 ) -> Vec<(usize, Vec<f64>)> {
-    let merge = merge_across_takes(y, clustering, in_dwell, frame_of, chosen.min_points);
+    let merge = merge_across_takes(
+        y,
+        clustering,
+        in_dwell,
+        frame_of,
+        chosen.min_points,
+        chosen.merge_cap,
+    );
     chosen.subgoal_separation = merge.separation;
     chosen.start_spread = merge.start_spread;
     let group_of = merge.group_of;
