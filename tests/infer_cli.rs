@@ -153,3 +153,64 @@ fn infer_on_an_empty_or_unreadable_dataset_says_what_to_do() {
     let err = rmi_err(&infer_words(rec.path().to_str().unwrap(), out, &[]));
     assert!(err.contains("meta.json") && err.contains("JSON"), "{err}");
 }
+
+/// A machine with more propositions than the `reward_machines` text format can name (52):
+/// one take, a white square resting at 61 places in turn, is a chain of 61 states. The
+/// folder is written whole without rm.txt, and a warning says why; the run does not fail.
+#[test]
+fn a_machine_beyond_the_text_formats_52_propositions_is_written_without_rm_txt() {
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("frames/take_1");
+    std::fs::create_dir_all(&take).unwrap();
+    let frame_at = |x: f64, y: f64| {
+        ndarray::Array3::from_shape_fn((64, 64, 3), |(r, c, _)| {
+            let (r, c) = (r as f64, c as f64);
+            if r >= y && r < y + 8.0 && c >= x && c < x + 8.0 {
+                250
+            } else {
+                60
+            }
+        })
+    };
+    let place = |k: usize| (8.0 * (k % 8) as f64, 8.0 * (k / 8) as f64);
+    let mut t = 0;
+    let mut push = |f: &ndarray::Array3<u8>| {
+        save(f, &take.join(format!("{t:06}.png")));
+        t += 1;
+    };
+    let places = 61;
+    for k in 0..places {
+        let (x, y) = place(k);
+        for _ in 0..8 {
+            push(&frame_at(x, y));
+        }
+        if k + 1 < places {
+            let (x1, y1) = place(k + 1);
+            for s in 1..=3 {
+                let a = s as f64 / 4.0;
+                push(&frame_at(x + a * (x1 - x), y + a * (y1 - y)));
+            }
+        }
+    }
+    let out = dir.path().join("rm");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_rmi"))
+        .args(["infer", "--demos"])
+        .arg(dir.path().join("frames"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    let rm =
+        RewardMachine::from_json(&std::fs::read_to_string(out.join("rm.json")).unwrap()).unwrap();
+    assert_eq!(rm.num_states(), places, "{stderr}");
+    assert!(!out.join("rm.txt").exists());
+    assert!(
+        stderr.contains("rm.txt was not written") && stderr.contains("at most 52"),
+        "{stderr}"
+    );
+    for file in ["rm.dot", "labeling.json", "inference.json", "report.txt"] {
+        assert!(out.join(file).exists(), "{file} missing");
+    }
+}

@@ -1,4 +1,4 @@
-//! The folder `rmi infer` writes: the loadable [`Inference`] with rm.txt, rm.dot, rm.png, params.json and report.txt, published whole.
+//! The folder `rmi infer` writes: the loadable [`Inference`] with rm.txt (up to 52 propositions), rm.dot, rm.png, params.json and report.txt, published whole.
 use std::path::Path;
 
 use super::{Inference, InferenceParams, InferenceResult};
@@ -6,7 +6,8 @@ use crate::atomic::write_file as write_atomic;
 use crate::rm::DotOptions;
 
 /// Writes everything `rmi infer --out DIR` writes: the [`Inference`] (inference.json,
-/// rm.json, labeling.json, prototypes/) and rm.txt, rm.dot, rm.png (when Graphviz is
+/// rm.json, labeling.json, prototypes/) and rm.txt (when the machine has at most 52
+/// propositions, the `reward_machines` format's limit), rm.dot, rm.png (when Graphviz is
 /// installed), params.json (`requested`: the parameters as given, with `crop` set to the crop
 /// the inference used, `inference.crop`) and
 /// report.txt. The folder is written as `DIR.part` and renamed to `DIR` when complete, so
@@ -37,9 +38,20 @@ fn write_folder(
     inference: &Inference,
     requested: &InferenceParams,
 ) -> crate::infer::Result<()> {
-    let rm_text = result.rm.to_reward_machines_text()?;
+    // rm.txt is an export for another project's format, which cannot name more than 52
+    // propositions: a larger machine is still written whole, without it.
+    let rm_text = match result.rm.to_reward_machines_text() {
+        Ok(text) => Some(text),
+        Err(e @ crate::rm::Error::TooManyPropositionsForText { .. }) => {
+            tracing::warn!("rm.txt was not written: {e} (rm.json and rm.dot are)");
+            None
+        }
+        Err(e) => return Err(e.into()),
+    };
     inference.save(out)?;
-    write_atomic(&out.join("rm.txt"), rm_text.as_bytes())?;
+    if let Some(text) = rm_text {
+        write_atomic(&out.join("rm.txt"), text.as_bytes())?;
+    }
     let dot_path = out.join("rm.dot");
     write_atomic(
         &dot_path,
