@@ -154,6 +154,8 @@ fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embed
         let report = infer_with_cnn(demos, out);
         let (isomorphic, verdict) = compare(out, demos);
         assert!(isomorphic, "{task} --human seed 0: {verdict}\n{report}");
+        // Control of the note the 3 cm test sees: here S < D, and no note.
+        assert!(!report.contains("start views lie"), "{task}: {report}");
         let params: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(format!("{out}/params.json")).unwrap())
                 .unwrap();
@@ -207,6 +209,11 @@ fn takes_3_cm_apart_split_with_the_default_merge_bound_and_join_below_a_larger_c
     assert!(
         !isomorphic,
         "the default bound merged the takes: {verdict}\n{report}"
+    );
+    assert!(
+        report.contains("note: the takes' start views lie up to")
+            && report.contains("--merge-cap 1.414"),
+        "the report does not say that the takes lie beyond the merge bound:\n{report}"
     );
     let capped = dir.path().join("capped");
     let capped = capped.to_str().unwrap();

@@ -52,6 +52,13 @@ pub enum Diagnostic {
         demo: usize,
         frame: usize,
     },
+    /// Step 4b: the takes' start views lie farther apart (`S`) than the merge bound
+    /// (`C D`), so one sub-goal's views in two takes may stay two states.
+    TakesApartBeyondMergeBound {
+        start_spread: f64,
+        bound: f64,
+        cap: f64,
+    },
 }
 
 impl std::fmt::Display for Diagnostic {
@@ -77,6 +84,10 @@ impl std::fmt::Display for Diagnostic {
             Diagnostic::DiscardedCluster { frames, dwell_frames, demo, frame } => write!(
                 f,
                 "a dense cluster of {frames} frames ({dwell_frames} in dwells, from demo {demo} frame {frame}) is not a sub-goal and was dropped"
+            ),
+            Diagnostic::TakesApartBeyondMergeBound { start_spread, bound, cap } => write!(
+                f,
+                "the takes' start views lie up to {start_spread:.4} apart, beyond the merge across takes ({bound:.4} = {cap} x the smallest sub-goal change D): one sub-goal's views in two takes may stay two states. If every take shows the sub-goals in one order, --merge-cap 1.414 merges farther; with takes of different orders it can also merge two sub-goals (README: A cap at sqrt(2) D)"
             ),
         }
     }
@@ -374,6 +385,16 @@ fn subgoal_clusters(
             diagnostics,
         );
         take_protos = join_takes(y, &mut clustering, &in_dwell, frame_of, &mut chosen);
+        if let Some(spread) = chosen.start_spread {
+            let bound = merge_bound(chosen.subgoal_separation, Some(spread), chosen.merge_cap);
+            if spread > bound {
+                diagnostics.push(Diagnostic::TakesApartBeyondMergeBound {
+                    start_spread: spread,
+                    bound,
+                    cap: chosen.merge_cap,
+                });
+            }
+        }
     }
     if clustering.num_clusters < 2 {
         return Err(Error::TooFewClusters {
