@@ -82,14 +82,18 @@ fn a_video_that_never_rests_finds_no_cluster() {
     );
 }
 
-#[test]
-fn a_merge_cap_that_is_not_a_positive_number_is_named() {
+/// Synthetic Place-2, one demonstration per sub-goal order.
+fn place2_demos() -> Vec<Vec<ndarray::Array3<u8>>> {
     let task = SyntheticTask::place(2);
-    let demos: Vec<_> = task
-        .orders()
+    task.orders()
         .iter()
         .map(|o| task.render(o, 0).frames)
-        .collect();
+        .collect()
+}
+
+#[test]
+fn a_merge_cap_that_is_not_a_positive_number_is_named() {
+    let demos = place2_demos();
     let mut emb = ThumbnailEmbedder::default();
     for c in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         let p = InferenceParams {
@@ -117,12 +121,7 @@ fn a_merge_cap_that_is_not_a_positive_number_is_named() {
 
 #[test]
 fn a_too_large_kappa_reports_the_frames_with_two_propositions() {
-    let task = SyntheticTask::place(2);
-    let demos: Vec<_> = task
-        .orders()
-        .iter()
-        .map(|o| task.render(o, 0).frames)
-        .collect();
+    let demos = place2_demos();
     let mut emb = ThumbnailEmbedder::default();
     let p = InferenceParams {
         kappa: Some(100.0),

@@ -833,15 +833,13 @@ pub fn choose_parameters(
         }
         (None, None) => unreachable!("dwells are only skipped when eps is given"),
     };
-    let (merge_cap, merge_cap_source) = match params.merge_cap {
-        Some(c) if c.is_finite() && c > 0.0 => (c, Source::Override),
-        Some(c) => {
-            return Err(Error::InvalidParameter {
-                name: "merge-cap",
-                value: c.to_string(),
-                reason: "must be a positive finite multiple of the sub-goal separation D (default 1; e.g. 1.414)".into(),
-            })
-        }
+    let given_cap = positive_override(
+        "merge-cap",
+        params.merge_cap,
+        "must be a positive finite multiple of the sub-goal separation D (default 1; e.g. 1.414)",
+    )?;
+    let (merge_cap, merge_cap_source) = match given_cap {
+        Some(c) => (c, Source::Override),
         None => (DEFAULT_MERGE_CAP, Source::Automatic),
     };
     let mut dwell_lengths = vec![Vec::new(); ranges.len()];
@@ -874,6 +872,23 @@ pub fn choose_parameters(
         merge_cap_source,
     };
     Ok((chosen, dwells))
+}
+
+/// An override of parameter `name`: `given` when it is a positive finite number, `None`
+/// when not given; anything else is [`Error::InvalidParameter`] with `reason`.
+pub(crate) fn positive_override(
+    name: &'static str,
+    given: Option<f64>,
+    reason: &str,
+) -> crate::infer::Result<Option<f64>> {
+    match given {
+        Some(v) if !(v.is_finite() && v > 0.0) => Err(Error::InvalidParameter {
+            name,
+            value: v.to_string(),
+            reason: reason.into(),
+        }),
+        v => Ok(v),
+    }
 }
 
 /// Step 5: `min_s d_2(s)`, the largest kappa keeping the propositions exclusive on

@@ -9,7 +9,7 @@ use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
 use super::params::{
     choose_parameters, dwelling_demos, exclusive_kappa_of, merge_across_takes, merge_bound,
-    ChosenParameters, InferenceParams, Source,
+    positive_override, ChosenParameters, InferenceParams, Source,
 };
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
@@ -790,20 +790,14 @@ fn choose_kappa(
 ) -> crate::infer::Result<f64> {
     chosen.kappa_exclusive_max = exclusive_kappa_of(distance);
     chosen.kappa_separation = labeling.separation();
-    let (kappa, source) = match params.kappa {
-        Some(k) if k.is_finite() && k > 0.0 => (k, Source::Override),
-        Some(k) => {
-            return Err(Error::InvalidParameter {
-                name: "kappa",
-                value: k.to_string(),
-                reason: "must be a positive finite number".into(),
-            })
-        }
-        None => (
-            chosen.kappa_exclusive_max.min(chosen.kappa_separation) * (1.0 - 1e-9),
-            Source::Automatic,
-        ),
-    };
+    let (kappa, source) =
+        match positive_override("kappa", params.kappa, "must be a positive finite number")? {
+            Some(k) => (k, Source::Override),
+            None => (
+                chosen.kappa_exclusive_max.min(chosen.kappa_separation) * (1.0 - 1e-9),
+                Source::Automatic,
+            ),
+        };
     chosen.kappa = kappa;
     chosen.kappa_source = source;
     Ok(kappa)
