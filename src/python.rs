@@ -72,9 +72,15 @@ type PyInner = TimeLimit<RewardMachineEnv<PickPlaceEnv, AgentLabeler>>;
 
 /// Builds [`PyInner`]: `task` a built-in name or a task file, `rm` `ground-truth` or a
 /// folder written by `rmi infer` (from demonstrations of that task, at `image_size`).
-/// On an inferred machine the episode ends only on its goal state: the simulator's
-/// pose-based success never ends it.
-fn make_env(task: &str, rm: &str, image_size: usize, jitter: f64) -> crate::Result<PyInner> {
+/// The episode ends only on the machine's goal state, for the ground truth as for an
+/// inferred machine: the simulator's pose-based success never ends it (one source of
+/// termination).
+fn make_env(
+    task: &str,
+    rm: &str,
+    image_size: usize,
+    start_radius: Option<f64>,
+) -> crate::Result<PyInner> {
     let task = Task::load(task)?;
     let choice = RmChoice::parse(rm);
     if let RmChoice::Inferred(dir) = &choice {
@@ -86,8 +92,8 @@ fn make_env(task: &str, rm: &str, image_size: usize, jitter: f64) -> crate::Resu
     }
     let cfg = EnvConfig {
         size: image_size,
-        jitter,
-        end_on_success: choice == RmChoice::GroundTruth,
+        start_radius,
+        end_on_success: false,
         ..EnvConfig::default()
     };
     let mut inner = PickPlaceEnv::new(task.clone(), cfg)?;
@@ -371,21 +377,22 @@ impl PyEnv {
 impl PyEnv {
     /// Builds the environment of `task` (a built-in name or a task file) under `rm`
     /// (`"ground-truth"` or an `rmi infer` folder), rendering `image_size` pixels square,
-    /// with block starts jittered by up to `jitter` metres per episode (seeded by `reset`).
-    /// `id` names it in messages.
+    /// with every block's start drawn per episode (seeded by `reset`) uniformly in a disc of
+    /// `start_radius` metres around the task's start (`None`: the task's radius). `id`
+    /// names it in messages.
     #[new]
-    #[pyo3(signature = (task, rm="ground-truth", image_size=256, jitter=0.0, id=None))]
+    #[pyo3(signature = (task, rm="ground-truth", image_size=256, start_radius=None, id=None))]
     fn new(
         py: Python<'_>,
         task: &str,
         rm: &str,
         image_size: usize,
-        jitter: f64,
+        start_radius: Option<f64>,
         id: Option<String>,
     ) -> PyResult<Self> {
         let env = py.allow_threads(|| {
             guarded("environment construction", || {
-                make_env(task, rm, image_size, jitter).map_err(to_py_err)
+                make_env(task, rm, image_size, start_radius).map_err(to_py_err)
             })
         })?;
         let max_steps = crate::env::max_steps(env.inner.inner.task().num_blocks());
@@ -445,16 +452,16 @@ impl PyEnv {
     }
 
     /// Starts an episode: `(obs, info)`. The same seed gives the same episode; `None`
-    /// continues the environment's seed stream; `jitter` (metres) shifts the block starts
-    /// for this episode (gymnasium's `options={"jitter": ...}`).
-    #[pyo3(signature = (seed=None, jitter=None))]
+    /// continues the environment's seed stream; `start_radius` (metres) is this episode's
+    /// start radius (gymnasium's `options={"start_radius": ...}`).
+    #[pyo3(signature = (seed=None, start_radius=None))]
     fn reset(
         &self,
         py: Python<'_>,
         seed: Option<u64>,
-        jitter: Option<f64>,
+        start_radius: Option<f64>,
     ) -> PyResult<(PyObject, PyObject)> {
-        let options = crate::env::ResetOptions { jitter };
+        let options = crate::env::ResetOptions { start_radius };
         let (obs, info) = self.with_env(py, "reset", |env| env.reset_with(seed, &options))?;
         Ok((obs_to_py(py, obs)?, info_to_py(py, &info)?))
     }

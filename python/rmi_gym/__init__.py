@@ -12,7 +12,7 @@ camera)::
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.unwrapped.expert_action(0))
 
-    # Any task file, an inferred reward machine, another image size or jitter:
+    # Any task file, an inferred reward machine, another image size or start radius:
     env = gymnasium.make("rmi/PickPlace-v0", task="tasks/examples/stack4.toml",
                          rm="runs/stack4/rm", max_episode_steps=12)
 """
@@ -37,10 +37,10 @@ except ImportError as e:  # pragma: no cover - exercised by test_import_error_na
         "`source ~/.cache/rmi/env.sh` before starting Python."
     ) from e
 
-from rmi_gym.env import DEFAULT_JITTER, RmiEnv
+from rmi_gym.env import DEFAULT_START_RADIUS, RmiEnv
 
 __all__ = [
-    "DEFAULT_JITTER",
+    "DEFAULT_START_RADIUS",
     "GENERIC_ID",
     "MujocoError",
     "RmiEnv",
@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 #: The configurable id: ``gymnasium.make(GENERIC_ID, task=..., rm=..., image_size=...,
-#: jitter=..., max_episode_steps=...)``. Its spec has no ``max_episode_steps`` (the task is
+#: start_radius=..., max_episode_steps=...)``. Its spec has no ``max_episode_steps`` (the task is
 #: a keyword): pass one, e.g. ``default_max_episode_steps(task)``.
 GENERIC_ID = "rmi/PickPlace-v0"
 

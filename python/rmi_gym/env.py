@@ -37,10 +37,11 @@ def _value(v: Any) -> Any:
     return v
 
 
-#: Default block start jitter (metres): each ``reset(seed=...)`` lays the blocks out anew
-#: within 1 cm of the task's layout, so a seed changes the start observably. ``jitter=0``
-#: gives the task's exact layout (that of ``rmi demos`` without ``--jitter``).
-DEFAULT_JITTER = 0.01
+#: Default radius of the start distribution (metres): each ``reset(seed=...)`` draws every
+#: block's start uniformly in a disc of this radius around the task's start (a task file may
+#: give its own ``start_radius``; ``start_radius=None`` takes the task's). ``start_radius=0``
+#: gives the task's exact layout (that of ``rmi demos`` by default).
+DEFAULT_START_RADIUS = 0.03
 
 # Processes that made an rmi environment hold a GL context (and maybe ONNX Runtime threads);
 # neither survives fork, so a child forked from such a process must not make one.
@@ -85,8 +86,9 @@ class RmiEnv(gymnasium.Env):
     labeling function, eq. 5 of the paper, reads the front camera; the episode ends only
     on the machine's goal state, never on the simulator's pose-based success).
     ``image_size``: pixels of the square camera images (an inferred machine needs its
-    demonstrations' size). ``jitter``: metres by which each ``reset`` moves every block's
-    start (seeded; ``DEFAULT_JITTER``). ``render_camera``: what ``render()`` returns with
+    demonstrations' size). ``start_radius``: the radius (metres) of the disc each ``reset``
+    draws every block's start from (seeded; ``None``, the default, is the task's:
+    ``DEFAULT_START_RADIUS`` unless its file gives one). ``render_camera``: what ``render()`` returns with
     ``render_mode="rgb_array"``, ``"front"`` or ``"top"``.
 
     Observation (``Dict``): ``top_rgb`` (H, W, 3) uint8 and ``top_depth`` (H, W) float32
@@ -119,11 +121,20 @@ class RmiEnv(gymnasium.Env):
         task: str = "stack2",
         rm: str = "ground-truth",
         image_size: int = 256,
-        jitter: float = DEFAULT_JITTER,
+        start_radius: float | None = None,
         render_mode: str | None = None,
         render_camera: str = "front",
+        **renamed: Any,
     ):
         global _made_in_pid
+        if "jitter" in renamed:
+            raise TypeError(
+                "jitter= was renamed start_radius=: pass start_radius="
+                f"{renamed['jitter']!r} (metres; every block's start is drawn uniformly in a "
+                "disc of that radius around the task's start)"
+            )
+        if renamed:
+            raise TypeError(f"unexpected keyword arguments {sorted(renamed)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode {render_mode!r} is not supported: use one of "
@@ -145,7 +156,11 @@ class RmiEnv(gymnasium.Env):
         self.task, self.env_id = _resolve(str(task))
         self.rm = str(rm)
         self._env: _rmi.Env | None = _rmi.Env(
-            self.task, self.rm, int(image_size), float(jitter), self.env_id
+            self.task,
+            self.rm,
+            int(image_size),
+            None if start_radius is None else float(start_radius),
+            self.env_id,
         )
         _made_in_pid = os.getpid()
         self.observation_space = _space(self._env.observation_space())
@@ -159,7 +174,8 @@ class RmiEnv(gymnasium.Env):
 
     @property
     def reward_machine_json(self) -> str:
-        """The ground-truth reward machine in rmi's JSON format."""
+        """The environment's reward machine in rmi's JSON format: the task's ground truth with
+        ``rm="ground-truth"``, else the inferred machine of the ``rm`` folder."""
         return self._rust().reward_machine_json
 
     def _rust(self) -> _rmi.Env:
@@ -173,14 +189,20 @@ class RmiEnv(gymnasium.Env):
         if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
         options = dict(options or {})
-        jitter = options.pop("jitter", None)
+        if "jitter" in options:
+            raise ValueError(
+                "reset option 'jitter' was renamed 'start_radius' (metres; the radius of the "
+                "disc each block's start is drawn from)"
+            )
+        start_radius = options.pop("start_radius", None)
         if options:
             raise ValueError(
-                f"unknown reset options {sorted(options)}: rmi environments take only 'jitter' (metres)"
+                f"unknown reset options {sorted(options)}: rmi environments take only 'start_radius' (metres)"
             )
         super().reset(seed=seed)
         obs, info = self._rust().reset(
-            None if seed is None else int(seed), None if jitter is None else float(jitter)
+            None if seed is None else int(seed),
+            None if start_radius is None else float(start_radius),
         )
         obs = _value(obs)
         self._last = obs

@@ -35,7 +35,10 @@ pub struct Fingerprint {
     pub lr: f32,
     pub gamma: f64,
     pub seed: u64,
-    pub episodes: usize,
+    /// The episodes epsilon decays over (the run's `episodes` before a run could be
+    /// extended).
+    #[serde(alias = "episodes")]
+    pub epsilon_episodes: usize,
     pub updates_per_episode: usize,
     pub target_sync: usize,
     pub buffer_capacity: usize,
@@ -50,13 +53,30 @@ pub struct Fingerprint {
     /// The pick descriptor's gain ([`crate::nn::qnet::PICK_GAIN`]; 1 before it had one).
     #[serde(default = "unit_gain")]
     pub pick_gain: f32,
-    pub jitter: f64,
+    /// The start radius episodes draw with (metres; runs from before it was one started
+    /// from a layout jittered by `jitter`, 0 in every run that had it at its default).
+    #[serde(alias = "jitter")]
+    pub start_radius: f64,
+    /// Greedy episodes per evaluation (1 before it was a setting).
+    #[serde(default = "one")]
+    pub eval_episodes: usize,
+    /// How an inferred labeling function decides in the loop (eq. 5 before it was a setting).
+    #[serde(default = "eq5")]
+    pub labeling: crate::infer::LabelingMode,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).
     pub demos: String,
 }
 
 fn unit_gain() -> f32 {
     1.0
+}
+
+fn one() -> usize {
+    1
+}
+
+fn eq5() -> crate::infer::LabelingMode {
+    crate::infer::LabelingMode::Eq5
 }
 
 fn trunk_stride() -> usize {
@@ -247,5 +267,44 @@ impl Checkpoint {
             );
         }
         Ok(Checkpoint { meta, tensors })
+    }
+
+    /// As [`Checkpoint::load`], for a run that may still be training: a save that replaces
+    /// the checkpoint while it is read (its `state.json` changed between the start and the
+    /// end of the read, or a file vanished) is waited out and the read starts again, so the
+    /// checkpoint returned is one complete save. Only reads.
+    pub fn load_latest(run: &Path, expected: &Fingerprint) -> Result<Checkpoint> {
+        if !Checkpoint::exists(run) {
+            return Err(Error::Usage(format!(
+                "{}: no checkpoint yet; a run writes its first after --checkpoint-every episodes",
+                run.display()
+            )));
+        }
+        let state = || {
+            std::fs::read(checkpoint_dir(run).join("state.json"))
+                .or_else(|_| std::fs::read(run.join("checkpoint.old/state.json")))
+                .ok()
+        };
+        let mut failures = 0;
+        for _ in 0..40 {
+            let before = state();
+            match Checkpoint::load(run, expected) {
+                Ok(c) if before.is_some() && state() == before => return Ok(c),
+                Ok(_) => {}
+                // A file gone in a swap reads again; a checkpoint that is not this run's, or
+                // damaged, fails the same way every time.
+                Err(e) => {
+                    failures += 1;
+                    if failures >= 4 {
+                        return Err(e);
+                    }
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_millis(250));
+        }
+        Err(Error::Usage(format!(
+            "{}: the checkpoint kept changing while it was read (for 10 s); try again",
+            run.display()
+        )))
     }
 }

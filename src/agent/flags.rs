@@ -2,30 +2,37 @@
 use std::path::PathBuf;
 
 use super::{DqrmConfig, RmChoice};
+use crate::infer::LabelingMode;
 use crate::Result;
 
 /// `rmi train`'s flags (`rmi train --help` prints these docs).
 #[derive(Debug, clap::Args)]
 pub struct TrainFlags {
-    /// Task (built-in name or task file).
+    /// Task (built-in name or task file) [default: the task the `--rm` folder was inferred
+    /// for; needed with `--rm ground-truth`]. Given with an inferred machine of another
+    /// task, it is refused.
     #[arg(long)]
-    pub task: String,
-    /// The reward machine: a folder written by `rmi infer`, or `ground-truth`.
+    pub task: Option<String>,
+    /// The reward machine: a folder written by `rmi infer`, or `ground-truth` (also `gt`).
+    /// An existing folder of either name is the folder; write `./gt` to make that plain.
     #[arg(long)]
     pub rm: String,
     /// Demonstrations of the task (an `rmi demos` folder) for the replay buffers.
     #[arg(long)]
     pub demos: PathBuf,
-    /// Training episodes.
-    #[arg(long, default_value_t = 100)]
+    /// Training episodes. With `--resume`, a larger number extends a finished run: the
+    /// epsilon schedule keeps decaying over the episodes the run started with and stays at
+    /// its end value after them.
+    #[arg(long, default_value_t = defaults().episodes)]
     pub episodes: usize,
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the run: its start layouts, exploration, networks and evaluation layouts.
+    #[arg(long, default_value_t = defaults().seed)]
     pub seed: u64,
     /// Run folder (eval.csv, train.csv, config.json, checkpoint/, frames/, curves.png).
     #[arg(long)]
     pub out: PathBuf,
     /// Q-network trunk: efficientnet-lite0 (pretrained, bundled) or resnet50 (needs --weights).
-    #[arg(long, default_value = "efficientnet-lite0")]
+    #[arg(long, default_value_t = defaults().backbone)]
     pub backbone: String,
     /// Pretrained trunk weights (a torch checkpoint of the backbone).
     #[arg(long)]
@@ -37,27 +44,29 @@ pub struct TrainFlags {
     #[arg(long)]
     pub resume: bool,
     /// K: update steps of every Q-function after each episode.
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = defaults().updates_per_episode)]
     pub updates: usize,
     /// The target networks take the acting networks' parameters every this many episodes.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = defaults().target_sync)]
     pub target_sync: usize,
     /// Batch size of the updates.
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = defaults().batch)]
     pub batch: usize,
-    #[arg(long, default_value_t = 1e-4)]
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = defaults().lr)]
     pub lr: f32,
     /// Agent transitions kept per RM state (demonstrations are never evicted).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = defaults().buffer_capacity)]
     pub buffer: usize,
-    /// Fraction of each update batch drawn from the demonstrations.
-    #[arg(long, default_value_t = 0.25)]
+    /// Fraction of each update batch drawn from the demonstrations alone; the rest is drawn
+    /// from all of the state's transitions, demonstrations included.
+    #[arg(long, default_value_t = defaults().demo_fraction)]
     pub demo_fraction: f64,
     /// DQfD's large margin on demonstration frames (0: plain TD loss).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = defaults().demo_margin)]
     pub demo_margin: f64,
     /// DQfD pre-training: update steps of every Q-function on the demonstrations alone before episode 1.
-    #[arg(long, default_value_t = 160)]
+    #[arg(long, default_value_t = defaults().pretrain_updates)]
     pub pretrain_updates: usize,
     /// Counterfactual experiences (CRM): every transition also trains every other RM state.
     #[arg(long)]
@@ -66,26 +75,67 @@ pub struct TrainFlags {
     /// pick took (pick-conditioned is the default).
     #[arg(long)]
     pub no_pick_conditioning: bool,
-    /// A greedy evaluation episode every this many training episodes.
-    #[arg(long, default_value_t = 5)]
+    /// A greedy evaluation every this many training episodes.
+    #[arg(long, default_value_t = defaults().eval_every)]
     pub eval_every: usize,
+    /// Greedy episodes of each evaluation, one per held-out layout (the same layouts at
+    /// every evaluation, never drawn in training); eval.csv holds their means.
+    #[arg(long, default_value_t = defaults().eval_episodes)]
+    pub eval_episodes: usize,
     /// A checkpoint every this many episodes (and at the end).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = defaults().checkpoint_every)]
     pub checkpoint_every: usize,
-    /// Block start jitter of the episodes (metres).
-    #[arg(long, default_value_t = 0.0)]
-    pub jitter: f64,
+    /// Radius of the start distribution (metres): every episode draws each block's start
+    /// uniformly in a disc of this radius around the task's start [default: the task's,
+    /// 3 cm unless its file gives `start_radius`]. 0 trains on the task's exact layout.
+    #[arg(long)]
+    pub start_radius: Option<f64>,
+    /// How an inferred labeling function decides after each step: `transition` (whether the
+    /// frame moved from the RM state's prototype towards one of its successors') or `eq5`
+    /// (the paper's eq. 5 alone).
+    #[arg(long, default_value_t = defaults().labeling.name().to_string())]
+    pub labeling: String,
     /// ONNX Runtime threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = defaults().threads)]
     pub threads: usize,
+    /// The old name of --start-radius (refused, with a pointer to it).
+    #[arg(long = "jitter", hide = true, value_name = "M", allow_hyphen_values = true)]
+    pub jitter: Option<String>,
+}
+
+/// The library's defaults, the one source of the flags' defaults.
+fn defaults() -> DqrmConfig {
+    DqrmConfig::default()
 }
 
 impl TrainFlags {
-    /// The library configuration these flags give.
-    pub fn config(&self) -> DqrmConfig {
-        DqrmConfig {
-            task: self.task.clone(),
-            rm: RmChoice::parse(&self.rm),
+    /// The library configuration these flags give; a renamed flag or an unknown
+    /// `--labeling` is refused.
+    pub fn config(&self) -> Result<DqrmConfig> {
+        if let Some(v) = &self.jitter {
+            return Err(crate::Error::Usage(format!(
+                "--jitter was renamed --start-radius: pass --start-radius {v} (metres; every block's start is drawn uniformly in a disc of that radius around the task's start)"
+            )));
+        }
+        let labeling = LabelingMode::parse(&self.labeling).ok_or_else(|| {
+            crate::Error::Usage(format!(
+                "--labeling {:?}: use transition or eq5",
+                self.labeling
+            ))
+        })?;
+        let rm = RmChoice::parse(&self.rm);
+        let task = match (&self.task, &rm) {
+            (Some(t), _) => t.clone(),
+            (None, RmChoice::Inferred(dir)) => super::rm_source::inferred_task(dir)?,
+            (None, RmChoice::GroundTruth) => {
+                return Err(crate::Error::Usage(
+                    "--rm ground-truth needs --task (built-in name or task file)".into(),
+                ))
+            }
+        };
+        Ok(DqrmConfig {
+            task,
+            rm,
             demos: self.demos.clone(),
             episodes: self.episodes,
             seed: self.seed,
@@ -103,11 +153,13 @@ impl TrainFlags {
             counterfactual: self.crm,
             pick_conditioned: !self.no_pick_conditioning,
             eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
             checkpoint_every: self.checkpoint_every,
-            jitter: self.jitter,
+            start_radius: self.start_radius,
+            labeling,
             threads: self.threads,
             ..DqrmConfig::default()
-        }
+        })
     }
 }
 
@@ -130,5 +182,5 @@ pub fn config_from_words(words: &[String]) -> Result<DqrmConfig> {
             first.strip_prefix("error: ").unwrap_or(first)
         ))
     })?;
-    Ok(w.args.config())
+    w.args.config()
 }

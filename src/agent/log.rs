@@ -8,10 +8,14 @@ use crate::{Error, Result};
 
 /// The header of `eval.csv`, exactly.
 pub const EVAL_HEADER: &str = "episode,total_reward,placement_error,success,steps";
+/// The header of `eval_episodes.csv`: one row per greedy evaluation episode, with the
+/// training episodes done before it and its held-out layout.
+pub const EVAL_EPISODES_HEADER: &str =
+    "episode,layout,layout_seed,total_reward,placement_error,success,steps";
 /// The header of `train.csv`.
 pub const TRAIN_HEADER: &str = "episode,epsilon,steps,total_reward,placement_error,success,outcomes_done,loss_pick,loss_place,updates,env_s,label_s,act_s,update_s,refresh_s,episode_s";
 
-/// One greedy evaluation episode.
+/// One greedy evaluation: the means over its episodes, one per held-out layout.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EvalRow {
     /// Training episodes done before it.
@@ -20,16 +24,22 @@ pub struct EvalRow {
     pub total_reward: f64,
     /// Mean distance of the blocks to their goals at the end (m): evaluation only.
     pub placement_error: f64,
-    /// Every block within the task's tolerance at the end (poses): evaluation only.
-    pub success: bool,
-    pub steps: usize,
+    /// The share of episodes that ended with every block within the task's tolerance of
+    /// its goal (poses), in [0, 1]: evaluation only.
+    pub success: f64,
+    /// Actions per episode.
+    pub steps: f64,
 }
 
 impl EvalRow {
     pub fn csv(&self) -> String {
         format!(
             "{},{:.6},{:.6},{},{}",
-            self.episode, self.total_reward, self.placement_error, self.success as u8, self.steps
+            self.episode,
+            self.total_reward,
+            self.placement_error,
+            trim_float(self.success),
+            trim_float(self.steps)
         )
     }
 
@@ -48,9 +58,24 @@ impl EvalRow {
             episode: f[0].parse().map_err(|_| bad())?,
             total_reward: f[1].parse().map_err(|_| bad())?,
             placement_error: f[2].parse().map_err(|_| bad())?,
-            success: f[3] == "1" || f[3] == "true",
+            success: match f[3] {
+                "true" => 1.0,
+                "false" => 0.0,
+                x => x.parse().map_err(|_| bad())?,
+            },
             steps: f[4].parse().map_err(|_| bad())?,
         })
+    }
+}
+
+/// `x` with up to 4 decimals and no trailing zeros (`1`, `0.7`, `4.25`).
+fn trim_float(x: f64) -> String {
+    let s = format!("{x:.4}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" {
+        "0".into()
+    } else {
+        s.into()
     }
 }
 

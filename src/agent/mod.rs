@@ -14,11 +14,13 @@ pub mod demonstrations;
 pub mod flags;
 pub mod log;
 pub mod mask;
+pub mod policy;
 pub mod qfunction;
 pub mod replay;
 pub mod rm_source;
+pub mod runner;
 pub mod schedule;
 pub mod train;
 
 pub use rm_source::RmChoice;
-pub use train::{derive_seed, Dqrm, DqrmConfig, Summary, MARGIN_RADIUS};
+pub use train::{derive_seed, Dqrm, DqrmConfig, EvalEpisode, RunMode, Summary, MARGIN_RADIUS};

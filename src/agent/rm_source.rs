@@ -22,10 +22,11 @@ pub enum RmChoice {
 }
 
 impl RmChoice {
-    /// `ground-truth` (or `gt`), else a folder.
+    /// An existing folder of that name, else `ground-truth` (or `gt`), else a folder (which
+    /// loading then checks).
     pub fn parse(s: &str) -> Self {
         match s {
-            "ground-truth" | "gt" => RmChoice::GroundTruth,
+            "ground-truth" | "gt" if !Path::new(s).is_dir() => RmChoice::GroundTruth,
             dir => RmChoice::Inferred(PathBuf::from(dir)),
         }
     }
@@ -56,9 +57,29 @@ impl Labeler for AgentLabeler {
             AgentLabeler::GroundTruth => GroundTruthLabeler.labels(obs, info),
         }
     }
+    fn labels_in(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Vec<PropositionId>> {
+        match self {
+            AgentLabeler::Inferred(l) => l.labels_in(rm, u, obs, info),
+            AgentLabeler::GroundTruth => GroundTruthLabeler.labels(obs, info),
+        }
+    }
 }
 
 impl AgentLabeler {
+    /// An inferred labeler deciding by `mode` in the loop; the ground truth is unchanged.
+    pub fn with_mode(self, mode: crate::infer::LabelingMode) -> Self {
+        match self {
+            AgentLabeler::Inferred(l) => AgentLabeler::Inferred(l.with_mode(mode)),
+            g => g,
+        }
+    }
+
     /// `L(s)` at the given frames of a recorded demonstration: the front frames for an
     /// inferred machine, the recorded poses for the ground truth.
     pub fn label_demo(
@@ -110,7 +131,7 @@ impl AgentRm {
             RmChoice::GroundTruth => {
                 let rm = task.reward_machine().clone();
                 // Goal images: each state's configuration from the task's unjittered layout.
-                cell.reset_jittered(0, 0.0)?;
+                cell.reset_drawn(0, 0.0)?;
                 let starts = cell.starts.clone();
                 let images = rm
                     .states()
@@ -162,6 +183,25 @@ impl AgentRm {
             fingerprint,
             labeler,
         })
+    }
+}
+
+/// The task an inferred machine's folder was inferred for, as `--task` would name it: its
+/// built-in name; a task from a file needs `--task FILE`.
+pub fn inferred_task(dir: &Path) -> Result<String> {
+    let inf = Inference::load(dir)?;
+    let (Some(id), Some(spec)) = (&inf.task, &inf.task_spec) else {
+        return Err(Error::Usage(format!(
+            "{}: this reward machine does not say which task it was inferred for; pass --task",
+            dir.display()
+        )));
+    };
+    match Task::load(id) {
+        Ok(t) if &t.spec == spec => Ok(id.clone()),
+        _ => Err(Error::Usage(format!(
+            "{}: this reward machine was inferred for the task {id:?} of a task file; pass --task with that file",
+            dir.display()
+        ))),
     }
 }
 

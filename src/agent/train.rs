@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use ndarray::{Array3, ArrayView3};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sha2::{Digest, Sha256};
 
@@ -14,17 +14,23 @@ use super::checkpoint::{
     checkpoint_dir, Checkpoint, CheckpointMeta, Fingerprint, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
 };
 use super::demonstrations::{check_dataset, demo_transitions};
-use super::log::{plot_curves, write_atomic, CsvLog, EvalRow, TrainRow, EVAL_HEADER, TRAIN_HEADER};
+use super::log::{
+    plot_curves, write_atomic, CsvLog, EvalRow, TrainRow, EVAL_EPISODES_HEADER, EVAL_HEADER,
+    TRAIN_HEADER,
+};
 use super::mask::ActionMask;
+use super::policy::{row_col, Policy};
 use super::qfunction::{td_target, value_bounds, Losses, StateQ};
+use super::runner::run_episode;
 use super::replay::{counterfactuals, goal_candidates, Frame, ReplayBuffer, Transition};
 use super::rm_source::{AgentLabeler, AgentRm, RmChoice};
 use super::schedule::EpsilonSchedule;
 use crate::demo::Dataset;
 use crate::env::{
-    max_steps, Env, EnvConfig, Info, Labeler, Observation, Outcome, PickPlace, PickPlaceEnv,
+    max_steps, EnvConfig, Info, Labeler, Observation, Outcome, PickPlaceEnv,
     RewardMachineEnv, TimeLimit,
 };
+use crate::infer::LabelingMode;
 use crate::nn::backbone::BackboneKind;
 use crate::nn::graph::ParamValue;
 use crate::nn::qnet::QNetConfig;
@@ -33,9 +39,15 @@ use crate::rm::{PropositionId, RewardMachine, StateId};
 use crate::task::Task;
 use crate::{Error, Result};
 
-/// Settings of a training run (`rmi train`'s flags). Defaults are the paper's where it
-/// gives them (Adam, lr 1e-4, batch 16, gamma 0.9, epsilon 0.7 -> 0.1, evaluation every 5
-/// episodes).
+/// Settings of a training run (`rmi train`'s flags, whose defaults are these).
+///
+/// The paper's: Adam, lr 1e-4, batch 16, gamma 0.9, epsilon 0.7 -> 0.1, an evaluation every
+/// 5 episodes, one pick and one place network per RM state, every parameter trained.
+/// Beyond the paper: DQfD's pre-training on the demonstrations (`pretrain_updates`) and its
+/// large margin (`demo_margin`), place networks that see what the pick took
+/// (`pick_conditioned`), a random start layout per episode (`start_radius`), evaluations
+/// over several held-out layouts (`eval_episodes`), and the transition test in the inferred
+/// labeling function (`labeling`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DqrmConfig {
     /// Built-in task name or task file.
@@ -58,13 +70,21 @@ pub struct DqrmConfig {
     pub gamma: f64,
     pub epsilon_start: f64,
     pub epsilon_end: f64,
+    /// The episodes epsilon decays over (`None`: `episodes`). A run extended with `--resume
+    /// --episodes N` keeps the horizon it started with; epsilon stays at its end value
+    /// after it.
+    #[serde(default)]
+    pub epsilon_episodes: Option<usize>,
     /// K: update steps of every Q-function after each episode.
     pub updates_per_episode: usize,
     /// The target networks take the acting networks' parameters every this many episodes.
     pub target_sync: usize,
     /// Agent transitions kept per RM state (demonstrations are never evicted).
     pub buffer_capacity: usize,
-    /// The fraction of each update batch drawn from the state's demonstration transitions.
+    /// The fraction `f` of each update batch drawn from the state's demonstration
+    /// transitions; the rest is drawn from all its transitions, demonstrations included, so
+    /// the expected share of demonstrations in a batch is `f + (1 - f) D / (D + A)` for `D`
+    /// demonstration and `A` agent transitions in the buffer.
     pub demo_fraction: f64,
     /// The margin `l` of DQfD's large-margin loss on demonstration frames (0: off).
     pub demo_margin: f64,
@@ -79,26 +99,58 @@ pub struct DqrmConfig {
     #[serde(default)]
     pub pick_conditioned: bool,
     pub eval_every: usize,
+    /// Greedy episodes per evaluation, each on its own held-out layout (the same layouts at
+    /// every evaluation of a run, from a seed stream training never draws from).
+    #[serde(default = "one")]
+    pub eval_episodes: usize,
     pub checkpoint_every: usize,
-    /// Block start jitter of training and evaluation episodes (metres).
-    pub jitter: f64,
+    /// Radius of the start distribution of training and evaluation episodes (metres): each
+    /// draws every block's start uniformly in a disc of this radius around its task start.
+    /// `None`: the task's ([`Task::start_radius`], 3 cm unless its file says otherwise).
+    #[serde(default, alias = "jitter")]
+    pub start_radius: Option<f64>,
+    /// How an inferred labeling function decides in the loop (the transition test, or the
+    /// paper's eq. 5 alone); the ground truth reads poses either way.
+    #[serde(default = "legacy_labeling")]
+    pub labeling: LabelingMode,
     /// ONNX Runtime intra-op threads (0: one per core).
     pub threads: usize,
 }
 
 impl DqrmConfig {
+    /// The episodes epsilon decays over.
+    pub fn epsilon_horizon(&self) -> usize {
+        self.epsilon_episodes.unwrap_or(self.episodes)
+    }
+
     /// Checks the settings that need no file (the schedule, batch, intervals, gamma, learning
     /// rate, backbone name): what `Dqrm::new` checks first, and `rmi experiment` before
     /// anything of its grid runs.
     pub fn check(&self) -> Result<(EpsilonSchedule, BackboneKind)> {
-        let schedule = EpsilonSchedule::new(self.epsilon_start, self.epsilon_end, self.episodes)?;
+        let schedule = EpsilonSchedule::new(
+            self.epsilon_start,
+            self.epsilon_end,
+            self.epsilon_horizon(),
+        )?;
         if self.batch == 0 {
             return Err(Error::Usage("--batch must be at least 1".into()));
         }
-        if self.eval_every == 0 || self.checkpoint_every == 0 || self.target_sync == 0 {
+        if self.eval_every == 0
+            || self.eval_episodes == 0
+            || self.checkpoint_every == 0
+            || self.target_sync == 0
+        {
             return Err(Error::Usage(
-                "--eval-every, --checkpoint-every and --target-sync must be at least 1".into(),
+                "--eval-every, --eval-episodes, --checkpoint-every and --target-sync must be at least 1".into(),
             ));
+        }
+        if let Some(r) = self.start_radius {
+            if !(r.is_finite() && (0.0..=crate::task::MAX_START_RADIUS).contains(&r)) {
+                return Err(Error::Usage(format!(
+                    "--start-radius {r}: use 0..={} (metres)",
+                    crate::task::MAX_START_RADIUS
+                )));
+            }
         }
         if !(self.gamma > 0.0 && self.gamma <= 1.0 && self.lr > 0.0 && self.lr.is_finite()) {
             return Err(Error::Usage(format!(
@@ -108,6 +160,16 @@ impl DqrmConfig {
         }
         Ok((schedule, BackboneKind::parse(&self.backbone)?))
     }
+}
+
+/// Runs from before `eval_episodes` was a setting evaluated one episode.
+fn one() -> usize {
+    1
+}
+
+/// Runs from before `labeling` was a setting labelled with eq. 5 alone.
+fn legacy_labeling() -> LabelingMode {
+    LabelingMode::Eq5
 }
 
 impl Default for DqrmConfig {
@@ -127,6 +189,7 @@ impl Default for DqrmConfig {
             gamma: crate::env::DEFAULT_GAMMA,
             epsilon_start: 0.7,
             epsilon_end: 0.1,
+            epsilon_episodes: None,
             updates_per_episode: 16,
             target_sync: 2,
             buffer_capacity: 2000,
@@ -136,8 +199,10 @@ impl Default for DqrmConfig {
             counterfactual: false,
             pick_conditioned: true,
             eval_every: 5,
+            eval_episodes: 10,
             checkpoint_every: 10,
-            jitter: 0.0,
+            start_radius: None,
+            labeling: LabelingMode::Transition,
             threads: 0,
         }
     }
@@ -151,6 +216,8 @@ pub struct Summary {
     /// Mean over the last 3 evaluations (fewer when there are fewer).
     pub last3_total_reward: f64,
     pub last3_placement_error: f64,
+    /// Mean held-out success rate over the last 3 evaluations.
+    pub last3_success: f64,
     pub wall_seconds: f64,
 }
 
@@ -164,6 +231,19 @@ impl Labeler for TimedLabeler {
     fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>> {
         let t = Instant::now();
         let l = self.inner.labels(obs, info);
+        self.seconds
+            .set(self.seconds.get() + t.elapsed().as_secs_f64());
+        l
+    }
+    fn labels_in(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Vec<PropositionId>> {
+        let t = Instant::now();
+        let l = self.inner.labels_in(rm, u, obs, info);
         self.seconds
             .set(self.seconds.get() + t.elapsed().as_secs_f64());
         l
@@ -188,6 +268,7 @@ const RNG_STREAM: u64 = 0;
 const TRAIN_ENV_STREAM: u64 = 1;
 const EVAL_ENV_STREAM: u64 = 2;
 const PRETRAIN_STREAM: u64 = 3;
+const HELD_OUT_STREAM: u64 = 4;
 
 /// Update steps between refreshes of the acting networks during DQfD pre-training.
 pub const PRETRAIN_ROUND: usize = 2;
@@ -262,28 +343,64 @@ struct Sample {
 pub struct Dqrm {
     cfg: DqrmConfig,
     out: PathBuf,
+    /// How the run folder was opened: [`RunMode::Inspect`] never writes to it.
+    mode: RunMode,
     env: AgentEnv,
     rm: RewardMachine,
-    goal_images: Vec<Arc<Array3<u8>>>,
-    candidates: Vec<Vec<StateId>>,
     /// The range of returns from each state (bootstrapped values are clipped to it).
     bounds: Vec<(f64, f64)>,
-    /// Q-functions of every non-goal state.
-    qs: Vec<Option<StateQ>>,
+    policy: Policy,
     buffers: Vec<ReplayBuffer>,
-    mask: ActionMask,
     schedule: EpsilonSchedule,
     fingerprint: Fingerprint,
     episodes_done: usize,
     /// DQfD pre-training has run in this process (a resumed run never needs it).
     pretrained: bool,
     agent_frames: usize,
-    train_log: CsvLog,
-    eval_log: CsvLog,
+    /// The run's logs (none when inspecting).
+    logs: Option<RunLogs>,
     evals: Vec<EvalRow>,
     label_seconds: Rc<Cell<f64>>,
     task_name: String,
     timing: UpdateTiming,
+}
+
+/// How [`Dqrm::open`] opens a run folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunMode {
+    /// A new run: the folder must hold none.
+    New,
+    /// Continue the run in the folder from its checkpoint (or from episode 0 when it stopped
+    /// before its first).
+    Resume,
+    /// Look at the run at its last complete checkpoint, to evaluate it or read its networks:
+    /// nothing in the folder is written, and the run may still be training.
+    Inspect,
+}
+
+/// The logs a training run appends to.
+struct RunLogs {
+    train: CsvLog,
+    eval: CsvLog,
+    eval_episodes: CsvLog,
+}
+
+/// One greedy evaluation episode on a held-out layout.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EvalEpisode {
+    /// Index of the layout among the run's evaluation layouts.
+    pub layout: usize,
+    /// The environment seed the layout was drawn from.
+    pub layout_seed: u64,
+    pub total_reward: f64,
+    /// Mean distance of the blocks to their goals at the end (m): evaluation only.
+    pub placement_error: f64,
+    /// Every block within the task's tolerance at the end (poses): evaluation only.
+    pub success: bool,
+    pub steps: usize,
+    /// What the greedy policy did, step by step (for reading a run, not for training).
+    #[serde(skip)]
+    pub trace: Vec<serde_json::Value>,
 }
 
 /// Where the update rounds' time went, summed over the run (for `rmi bench train`).
@@ -443,19 +560,28 @@ fn read_frame(p: &Path) -> Result<Array3<u8>> {
     })
 }
 
-fn pixel(rc: (usize, usize)) -> [i64; 2] {
-    [rc.1 as i64, rc.0 as i64]
-}
-
-fn row_col(px: [i64; 2]) -> (usize, usize) {
-    (px[1].max(0) as usize, px[0].max(0) as usize)
-}
-
 impl Dqrm {
     /// Sets up a run in `out`: checks every input before any training (task, RM folder,
     /// demonstrations, weights), loads the demonstrations into the buffers, builds the
     /// networks, and with `resume` continues from `out`'s checkpoint.
     pub fn new(cfg: DqrmConfig, out: &Path, resume: bool) -> Result<Self> {
+        let mode = if resume {
+            RunMode::Resume
+        } else {
+            RunMode::New
+        };
+        Dqrm::open(cfg, out, mode)
+    }
+
+    /// As [`Dqrm::new`], opening the folder as `mode` says.
+    pub fn open(mut cfg: DqrmConfig, out: &Path, mode: RunMode) -> Result<Self> {
+        if mode == RunMode::Resume && cfg.epsilon_episodes.is_none() {
+            // Continuing a run: its epsilon decays over the episodes it started with, whatever
+            // `episodes` now asks for.
+            if let Ok(old) = Dqrm::run_config(out) {
+                cfg.epsilon_episodes = Some(old.epsilon_horizon());
+            }
+        }
         let task = Task::load(&cfg.task)?;
         let (schedule, backbone) = cfg.check()?;
         let weights = trunk_weights(&cfg, backbone)?;
@@ -466,19 +592,21 @@ impl Dqrm {
         let size = data.demos[0].meta.image_size;
         let env_cfg = EnvConfig {
             size,
-            jitter: cfg.jitter,
+            start_radius: cfg.start_radius,
             end_on_success: false,
             ..EnvConfig::default()
         };
+        let start_radius = cfg.start_radius.unwrap_or_else(|| task.start_radius());
         check_dataset(&data, &task, size)?;
         let mut inner = PickPlaceEnv::new(task.clone(), env_cfg)?;
         let AgentRm {
             rm,
             goal_images,
             fingerprint: rm_fingerprint,
-            mut labeler,
+            labeler,
             ..
         } = AgentRm::load(&cfg.rm, &task, cfg.gamma, inner.workcell_mut())?;
+        let mut labeler = labeler.with_mode(cfg.labeling);
         let mask = ActionMask::table_region(&inner.workcell().top_camera())?;
 
         // Demonstration transitions, labelled by the agent's own labeling function, into
@@ -501,9 +629,13 @@ impl Dqrm {
                 weights: weights_sha,
                 image_size: size,
                 demos: demos_sha,
+                start_radius,
             },
         );
-        let checkpoint = open_run_folder(out, resume, &fingerprint)?;
+        let checkpoint = match mode {
+            RunMode::Inspect => Some(Checkpoint::load_latest(out, &fingerprint)?),
+            _ => open_run_folder(out, mode == RunMode::Resume, &fingerprint)?,
+        };
 
         // The networks: a pick and a place Q-network per non-goal state.
         let qs = state_networks(&cfg, backbone, size, &rm, &candidates, weights.as_deref())?;
@@ -522,26 +654,31 @@ impl Dqrm {
         )?;
 
         let keep = checkpoint.as_ref().map(|c| c.meta.episodes_done);
-        let (train_log, eval_log) = open_logs(out, keep, &cfg, &fingerprint)?;
+        let logs = match mode {
+            RunMode::Inspect => None,
+            _ => Some(open_logs(out, keep, &cfg, &fingerprint)?),
+        };
         let bounds = value_bounds(&rm, cfg.gamma)?;
         let mut agent = Dqrm {
             cfg,
             out: out.to_path_buf(),
+            mode,
             env,
             rm,
-            goal_images: goal_images.into_iter().map(Arc::new).collect(),
             bounds,
-            candidates,
-            qs,
+            policy: Policy {
+                qs,
+                goal_images: goal_images.into_iter().map(Arc::new).collect(),
+                candidates,
+                mask,
+            },
             buffers,
-            mask,
             schedule,
             fingerprint,
             episodes_done: 0,
             pretrained: false,
             agent_frames: 0,
-            train_log,
-            eval_log,
+            logs,
             evals: Vec::new(),
             label_seconds,
             timing: UpdateTiming::default(),
@@ -585,7 +722,7 @@ impl Dqrm {
 
     /// The action mask.
     pub fn mask(&self) -> &ActionMask {
-        &self.mask
+        &self.policy.mask
     }
 
     /// The buffer of RM state `u`.
@@ -596,17 +733,37 @@ impl Dqrm {
     /// The pick Q map (row-major H x W) of state `u` on a top frame, from the acting network
     /// (to look at what a run learned; `None` for goal states).
     pub fn pick_q(&mut self, u: StateId, frame: ArrayView3<'_, u8>) -> Result<Option<Vec<f32>>> {
-        match self.qs.get_mut(u.0).and_then(|q| q.as_mut()) {
+        match self.policy.qs.get_mut(u.0).and_then(|q| q.as_mut()) {
             Some(q) => q.pick_q(frame).map(Some),
             None => Ok(None),
         }
     }
 
-    /// Opens the run `rmi train` wrote in `dir` at its checkpoint, with the settings of its
-    /// `config.json` (to look at what a run learned, or to continue it).
+    /// Opens the run `rmi train` wrote in `dir` at its last complete checkpoint, with the
+    /// settings of its `config.json`, to look at what it learned: nothing in the folder is
+    /// written (see [`RunMode::Inspect`]), and the run may still be training.
     pub fn open_run(dir: &Path) -> Result<Self> {
-        let cfg: DqrmConfig = run_config_entry(&dir.join("config.json"), "config", "")?;
-        Dqrm::new(cfg, dir, true)
+        let cfg = Dqrm::run_config(dir)?;
+        Dqrm::open(cfg, dir, RunMode::Inspect)
+    }
+
+    /// The settings a run folder's `config.json` records.
+    pub fn run_config(dir: &Path) -> Result<DqrmConfig> {
+        run_config_entry(
+            &dir.join("config.json"),
+            "config",
+            "; pass the folder `rmi train --out` wrote",
+        )
+    }
+
+    /// The settings of this run.
+    pub fn config(&self) -> &DqrmConfig {
+        &self.cfg
+    }
+
+    /// The start radius episodes draw with (metres).
+    pub fn start_radius(&self) -> f64 {
+        self.env.inner.inner.workcell().start_radius()
     }
 
     /// The place Q maps (row-major H x W, one per goal candidate of `u`) of a top frame after a
@@ -618,9 +775,9 @@ impl Dqrm {
         frame: ArrayView3<'_, u8>,
         pick: (usize, usize),
     ) -> Result<Option<Vec<Vec<f32>>>> {
-        let goals = self.goals_of(u);
+        let goals = self.policy.goals_of(u);
         let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
-        match self.qs.get_mut(u.0).and_then(|q| q.as_mut()) {
+        match self.policy.qs.get_mut(u.0).and_then(|q| q.as_mut()) {
             Some(q) => q.place_q(frame, &g, pick).map(Some),
             None => Ok(None),
         }
@@ -633,6 +790,12 @@ impl Dqrm {
         stop_after: Option<usize>,
         on_episode: &mut dyn FnMut(&TrainRow, Option<&EvalRow>),
     ) -> Result<Summary> {
+        if self.mode == RunMode::Inspect {
+            return Err(Error::Usage(format!(
+                "{}: opened to look at, not to train; continue it with `rmi train --resume`",
+                self.out.display()
+            )));
+        }
         let t0 = Instant::now();
         let end = stop_after
             .unwrap_or(self.cfg.episodes)
@@ -643,11 +806,11 @@ impl Dqrm {
         while self.episodes_done < end {
             let e = self.episodes_done;
             let row = self.episode(e)?;
-            self.train_log.append(&row.csv())?;
+            self.logs_mut()?.train.append(&row.csv())?;
             self.episodes_done += 1;
             let eval = if self.episodes_done.is_multiple_of(self.cfg.eval_every) {
-                let ev = self.evaluate()?;
-                self.eval_log.append(&ev.csv())?;
+                let episodes = self.evaluate_layouts(&self.evaluation_seeds(), &mut |_| {})?;
+                let ev = self.log_evaluation(&episodes)?;
                 self.evals.push(ev.clone());
                 Some(ev)
             } else {
@@ -664,6 +827,68 @@ impl Dqrm {
         Ok(self.summary(t0.elapsed().as_secs_f64()))
     }
 
+    fn logs_mut(&mut self) -> Result<&mut RunLogs> {
+        let out = self.out.display().to_string();
+        self.logs
+            .as_mut()
+            .ok_or_else(|| Error::Usage(format!("{out}: opened to look at: it has no logs to write")))
+    }
+
+    /// The environment seeds of the run's evaluation layouts: `eval_episodes` of them on
+    /// their own stream, the same at every evaluation.
+    pub fn evaluation_seeds(&self) -> Vec<u64> {
+        (0..self.cfg.eval_episodes as u64)
+            .map(|j| derive_seed(self.cfg.seed, EVAL_ENV_STREAM, j))
+            .collect()
+    }
+
+    /// `n` environment seeds of layouts for `rmi eval --seed s`: a stream of their own,
+    /// neither training's nor the run's evaluations'.
+    pub fn held_out_seeds(&self, s: u64, n: usize) -> Vec<u64> {
+        let stream = derive_seed(self.cfg.seed, HELD_OUT_STREAM, s);
+        (0..n as u64).map(|j| derive_seed(stream, 0, j)).collect()
+    }
+
+    /// Appends one evaluation (its episodes) to the logs and returns its row: means over the
+    /// episodes, `success` the share that succeeded.
+    fn log_evaluation(&mut self, episodes: &[EvalEpisode]) -> Result<EvalRow> {
+        let n = episodes.len().max(1) as f64;
+        let mean = |f: fn(&EvalEpisode) -> f64| episodes.iter().map(f).sum::<f64>() / n;
+        let row = EvalRow {
+            episode: self.episodes_done,
+            total_reward: mean(|e| e.total_reward),
+            placement_error: mean(|e| e.placement_error),
+            success: mean(|e| f64::from(u8::from(e.success))),
+            steps: mean(|e| e.steps as f64),
+        };
+        let episode = self.episodes_done;
+        let logs = self.logs_mut()?;
+        logs.eval.append(&row.csv())?;
+        for e in episodes {
+            logs.eval_episodes.append(&format!(
+                "{episode},{},{},{:.6},{:.6},{},{}",
+                e.layout,
+                e.layout_seed,
+                e.total_reward,
+                e.placement_error,
+                u8::from(e.success),
+                e.steps
+            ))?;
+        }
+        let p = self.out.join("eval_actions.jsonl");
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&p)
+            .map_err(|e| Error::io(format!("opening {}", p.display()), e))?;
+        for e in episodes {
+            let line = serde_json::json!({ "episode": episode, "layout": e.layout, "steps": e.trace });
+            std::io::Write::write_all(&mut f, format!("{line}\n").as_bytes())
+                .map_err(|e| Error::io(format!("writing {}", p.display()), e))?;
+        }
+        Ok(row)
+    }
+
     fn summary(&self, wall_seconds: f64) -> Summary {
         let last: Vec<&EvalRow> = self.evals.iter().rev().take(3).collect();
         let mean = |f: fn(&EvalRow) -> f64| {
@@ -678,6 +903,7 @@ impl Dqrm {
             evaluations: self.evals.len(),
             last3_total_reward: mean(|r| r.total_reward),
             last3_placement_error: mean(|r| r.placement_error),
+            last3_success: mean(|r| r.success),
             wall_seconds,
         }
     }
@@ -703,76 +929,6 @@ impl Dqrm {
         )
     }
 
-    /// A new agent frame: kept in memory and written once to `frames/` (checkpoints refer to it).
-    fn new_frame(&mut self, rgb: Array3<u8>) -> Result<Frame> {
-        let id = self.agent_frames;
-        let p = frame_path(&self.out, id);
-        let img = crate::frame_io::rgb_image(&rgb).expect("an (H, W, 3) observation");
-        crate::frame_io::write_png(&p, &img)
-            .map_err(|e| Error::Usage(format!("cannot write {}: {}", p.display(), e.reason)))?;
-        self.agent_frames += 1;
-        Ok(Frame {
-            id: Some(id),
-            rgb: Arc::new(rgb),
-        })
-    }
-
-    fn goals_of(&self, u: StateId) -> Vec<Arc<Array3<u8>>> {
-        self.candidates[u.0]
-            .iter()
-            .map(|v| self.goal_images[v.0].clone())
-            .collect()
-    }
-
-    /// Epsilon-greedy: with probability `eps` a random pick and place inside the mask (and a
-    /// random goal candidate), else the greedy action. Returns the action and its candidate.
-    fn act(
-        &mut self,
-        u: StateId,
-        frame: ArrayView3<'_, u8>,
-        eps: f64,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<(PickPlace, usize)> {
-        let goals = self.goals_of(u);
-        if eps > 0.0 && rng.random::<f64>() < eps {
-            let pick = self.mask.sample(rng);
-            let place = self.mask.sample(rng);
-            let goal = rng.random_range(0..goals.len());
-            return Ok((
-                PickPlace {
-                    pick: pixel(pick),
-                    place: pixel(place),
-                },
-                goal,
-            ));
-        }
-        let gref: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
-        let q = self.qs[u.0].as_mut().ok_or_else(|| {
-            Error::Usage(format!(
-                "state u{} is a goal state: no action to choose",
-                u.0
-            ))
-        })?;
-        let (pick, place, goal) = q.greedy(frame, &gref, &self.mask)?;
-        Ok((
-            PickPlace {
-                pick: pixel(pick),
-                place: pixel(place),
-            },
-            goal,
-        ))
-    }
-
-    fn store(&mut self, u: StateId, t: Transition) -> Result<()> {
-        if self.cfg.counterfactual {
-            for (v, c) in counterfactuals(&self.rm, u, &t)? {
-                self.buffers[v.0].push(c);
-            }
-        }
-        self.buffers[u.0].push(t);
-        Ok(())
-    }
-
     /// One training episode, then the updates.
     fn episode(&mut self, e: usize) -> Result<TrainRow> {
         let t_ep = Instant::now();
@@ -785,50 +941,64 @@ impl Dqrm {
             ..TrainRow::default()
         };
         let lab0 = self.label_seconds.get();
-        let t = Instant::now();
-        let (obs, _) = self
-            .env
-            .reset(Some(derive_seed(seed, TRAIN_ENV_STREAM, e as u64)))?;
-        row.env_s += t.elapsed().as_secs_f64();
-        let mut s = self.new_frame(obs.obs.top_rgb)?;
-        let mut u = StateId(obs.rm_state);
-        loop {
-            let t = Instant::now();
-            let (action, goal) = self.act(u, s.rgb.view(), eps, &mut rng)?;
-            row.act_s += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let step = self.env.step(&action)?;
-            row.env_s += t.elapsed().as_secs_f64();
-            let next = self.new_frame(step.obs.obs.top_rgb)?;
-            let u2 = StateId(step.obs.rm_state);
-            row.steps += 1;
-            row.total_reward += step.reward;
-            if step.info.outcome == Some(Outcome::Done) {
-                row.outcomes_done += 1;
-            }
-            self.store(
-                u,
-                Transition {
-                    s,
-                    action,
-                    goal,
+        let env_seed = derive_seed(seed, TRAIN_ENV_STREAM, e as u64);
+        // The frames of the transitions: each observation's top image, written once.
+        let out = self.out.clone();
+        let frames = Cell::new(self.agent_frames);
+        let new_frame = |rgb: &Array3<u8>| -> Result<Frame> {
+            let f = write_frame(&out, frames.get(), rgb)?;
+            frames.set(frames.get() + 1);
+            Ok(f)
+        };
+        let (policy, env, buffers, rm, counterfactual) = (
+            &mut self.policy,
+            &mut self.env,
+            &mut self.buffers,
+            &self.rm,
+            self.cfg.counterfactual,
+        );
+        // The frame the next transition starts from.
+        let s: std::cell::RefCell<Option<Frame>> = std::cell::RefCell::new(None);
+        let mut outcomes_done = 0;
+        let end = run_episode(
+            env,
+            env_seed,
+            &mut |u, obs| policy.act(u, obs.top_rgb.view(), eps, &mut rng),
+            &mut |obs| {
+                *s.borrow_mut() = Some(new_frame(&obs.top_rgb)?);
+                Ok(())
+            },
+            &mut |seen| {
+                let step = seen.step;
+                let next = new_frame(&step.obs.obs.top_rgb)?;
+                if step.info.outcome == Some(Outcome::Done) {
+                    outcomes_done += 1;
+                }
+                let t = Transition {
+                    s: s.borrow_mut()
+                        .replace(next.clone())
+                        .expect("a frame from the reset"),
+                    action: seen.action,
+                    goal: seen.goal,
                     reward: step.reward,
-                    next: next.clone(),
-                    next_state: u2,
+                    next,
+                    next_state: StateId(step.obs.rm_state),
                     terminated: step.terminated,
                     labels: step.info.labels.clone(),
                     place_executed: step.info.outcome != Some(Outcome::NothingGrasped),
                     demo: false,
-                },
-            )?;
-            if step.terminated || step.truncated {
-                row.placement_error = step.info.placement_error;
-                row.success = step.info.success;
-                break;
-            }
-            s = next;
-            u = u2;
-        }
+                };
+                store(buffers, rm, counterfactual, seen.u, t)
+            },
+        )?;
+        row.steps = end.steps;
+        row.total_reward = end.total_reward;
+        row.placement_error = end.placement_error;
+        row.success = end.success;
+        row.outcomes_done = outcomes_done;
+        row.env_s = end.env_s;
+        row.act_s = end.act_s;
+        self.agent_frames = frames.get();
         row.label_s = self.label_seconds.get() - lab0;
         row.env_s -= row.label_s;
 
@@ -853,7 +1023,7 @@ impl Dqrm {
     /// The acting networks take the trained parameters after a round of updates; the target
     /// networks too when `sync`.
     fn end_round(&mut self, sync: bool) -> Result<()> {
-        for q in self.qs.iter_mut().flatten() {
+        for q in self.policy.qs.iter_mut().flatten() {
             q.refresh()?;
             if sync {
                 q.sync_target()?;
@@ -908,13 +1078,13 @@ impl Dqrm {
                 match cache.get(&key) {
                     Some(&v) => v,
                     None => {
-                        let q = self.qs[t.next_state.0].as_mut().ok_or_else(|| {
+                        let q = self.policy.qs[t.next_state.0].as_mut().ok_or_else(|| {
                             Error::Usage(format!(
                                 "a transition into u{} is not terminal but u{} has no Q-function",
                                 t.next_state.0, t.next_state.0
                             ))
                         })?;
-                        let v = q.value(t.next.rgb.view(), &self.mask)?;
+                        let v = q.value(t.next.rgb.view(), &self.policy.mask)?;
                         self.timing.target_values += 1;
                         cache.insert(key, v);
                         v
@@ -970,7 +1140,7 @@ impl Dqrm {
         let sources: Vec<usize> = (0..batch.len())
             .filter(|&k| batch[k].demo && !slots.contains(&k))
             .collect();
-        let goals = self.goals_of(StateId(u));
+        let goals = self.policy.goals_of(StateId(u));
         let mut seen: std::collections::HashMap<_, usize> = std::collections::HashMap::new();
         for i in sources {
             let t = &batch[i];
@@ -983,7 +1153,7 @@ impl Dqrm {
             let pick = row_col(t.action.pick);
             let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal, pick, (er, ec));
             if let std::collections::hash_map::Entry::Vacant(slot) = maps.entry(key) {
-                let q = self.qs[u].as_mut().expect("a non-goal state");
+                let q = self.policy.qs[u].as_mut().expect("a non-goal state");
                 let own = t.goal.min(goals.len() - 1);
                 let all: Vec<Vec<f32>> = if place {
                     let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
@@ -992,7 +1162,7 @@ impl Dqrm {
                     vec![q.pick_q(t.s.rgb.view())?]
                 };
                 self.timing.margin_maps += 1;
-                let w = self.mask.shape().1;
+                let w = self.policy.mask.shape().1;
                 let mine = if place { own } else { 0 };
                 let demo_q = all[mine][er * w + ec];
                 let e = (er, ec);
@@ -1004,6 +1174,7 @@ impl Dqrm {
                         ((k, (r, c)) != (mine, e)).then(|| demo_q - margin(l, e, (r, c)))
                     };
                     for px in self
+                        .policy
                         .mask
                         .violators(map, floor, MARGIN_SPACING, MARGIN_SAMPLES)
                     {
@@ -1043,8 +1214,8 @@ impl Dqrm {
         let mut cache = std::collections::HashMap::new();
         let mut maps = MarginMaps::new();
         let n = self.cfg.batch;
-        for u in 0..self.qs.len() {
-            if self.qs[u].is_none() || self.buffers[u].is_empty() {
+        for u in 0..self.policy.qs.len() {
+            if self.policy.qs[u].is_none() || self.buffers[u].is_empty() {
                 continue;
             }
             for _ in 0..steps {
@@ -1070,7 +1241,7 @@ impl Dqrm {
                         .zip(y)
                         .map(|(t, y)| Sample {
                             frame: t.s.rgb.clone(),
-                            goal: t.goal.min(self.candidates[u].len() - 1),
+                            goal: t.goal.min(self.policy.candidates[u].len() - 1),
                             pick: row_col(t.action.pick),
                             px: row_col(if place { t.action.place } else { t.action.pick }),
                             y,
@@ -1086,9 +1257,9 @@ impl Dqrm {
                     let y: Vec<f32> = samples.iter().map(|s| s.y).collect();
                     let goals: Vec<ArrayView3<'_, u8>> = samples
                         .iter()
-                        .map(|s| self.goal_images[self.candidates[u][s.goal].0].view())
+                        .map(|s| self.policy.goal_images[self.policy.candidates[u][s.goal].0].view())
                         .collect();
-                    let q = self.qs[u].as_mut().expect("checked above");
+                    let q = self.policy.qs[u].as_mut().expect("checked above");
                     if place {
                         let picks: Vec<(usize, usize)> = samples.iter().map(|s| s.pick).collect();
                         let l = q.update_place(&frames, &goals, &picks, &px, &y)?;
@@ -1109,58 +1280,52 @@ impl Dqrm {
         Ok(total)
     }
 
-    /// One greedy episode (epsilon = 0) on the evaluation seed stream.
-    pub fn evaluate(&mut self) -> Result<EvalRow> {
-        let j = self.evals.len() as u64;
+    /// Greedy episodes (epsilon = 0), one from each environment seed in `seeds`, calling
+    /// `progress` after each; nothing is written.
+    pub fn evaluate_layouts(
+        &mut self,
+        seeds: &[u64],
+        progress: &mut dyn FnMut(&EvalEpisode),
+    ) -> Result<Vec<EvalEpisode>> {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let (obs, _) = self
-            .env
-            .reset(Some(derive_seed(self.cfg.seed, EVAL_ENV_STREAM, j)))?;
-        let mut frame = obs.obs.top_rgb;
-        let mut u = StateId(obs.rm_state);
-        let mut row = EvalRow {
-            episode: self.episodes_done,
-            total_reward: 0.0,
-            placement_error: f64::NAN,
-            success: false,
-            steps: 0,
-        };
-        let mut trace = Vec::new();
-        loop {
-            let (action, goal) = self.act(u, frame.view(), 0.0, &mut rng)?;
-            let step = self.env.step(&action)?;
-            trace.push(serde_json::json!({
-                "u": u.0, "action": action, "goal": goal, "outcome": step.info.outcome,
-                "u_next": step.obs.rm_state, "reward": step.reward,
-            }));
-            row.steps += 1;
-            row.total_reward += step.reward;
-            if step.terminated || step.truncated {
-                row.placement_error = step.info.placement_error;
-                row.success = step.info.success;
-                break;
-            }
-            frame = step.obs.obs.top_rgb;
-            u = StateId(step.obs.rm_state);
+        let mut out = Vec::with_capacity(seeds.len());
+        for (layout, &layout_seed) in seeds.iter().enumerate() {
+            let policy = &mut self.policy;
+            let mut trace = Vec::new();
+            let end = run_episode(
+                &mut self.env,
+                layout_seed,
+                &mut |u, obs| policy.act(u, obs.top_rgb.view(), 0.0, &mut rng),
+                &mut |_| Ok(()),
+                &mut |seen| {
+                    trace.push(serde_json::json!({
+                        "u": seen.u.0, "action": seen.action, "goal": seen.goal,
+                        "outcome": seen.step.info.outcome,
+                        "u_next": seen.step.obs.rm_state, "reward": seen.step.reward,
+                    }));
+                    Ok(())
+                },
+            )?;
+            let e = EvalEpisode {
+                layout,
+                layout_seed,
+                total_reward: end.total_reward,
+                placement_error: end.placement_error,
+                success: end.success,
+                steps: end.steps,
+                trace,
+            };
+            progress(&e);
+            out.push(e);
         }
-        // What the greedy policy did, step by step (for reading a run, not for training).
-        let line = serde_json::json!({ "episode": row.episode, "steps": trace });
-        let p = self.out.join("eval_actions.jsonl");
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&p)
-            .map_err(|e| Error::io(format!("opening {}", p.display()), e))?;
-        std::io::Write::write_all(&mut f, format!("{line}\n").as_bytes())
-            .map_err(|e| Error::io(format!("writing {}", p.display()), e))?;
-        Ok(row)
+        Ok(out)
     }
 
     /// Writes the checkpoint of the episodes done so far.
     pub fn checkpoint(&self) -> Result<()> {
         let mut tensors = std::collections::HashMap::new();
         let mut steps = Vec::new();
-        for (u, q) in self.qs.iter().enumerate() {
+        for (u, q) in self.policy.qs.iter().enumerate() {
             match q {
                 Some(q) => {
                     let (ts, st) = q.export_state()?;
@@ -1193,7 +1358,7 @@ impl Dqrm {
 
     fn restore(&mut self, mut c: Checkpoint) -> Result<()> {
         let m = &c.meta;
-        if m.buffers.len() != self.buffers.len() || m.steps.len() != self.qs.len() {
+        if m.buffers.len() != self.buffers.len() || m.steps.len() != self.policy.qs.len() {
             return Err(Error::Usage(format!(
                 "{}: the checkpoint has {} state buffers, this RM has {} states",
                 checkpoint_dir(&self.out).display(),
@@ -1221,7 +1386,12 @@ impl Dqrm {
             };
             Ok(Frame { id: Some(id), rgb })
         };
-        for (u, stored) in m.buffers.iter().enumerate() {
+        // Inspecting needs the networks only: the buffers (and their frames) stay on disk.
+        let buffers: &[Vec<super::replay::StoredTransition>] = match self.mode {
+            RunMode::Inspect => &[],
+            _ => &m.buffers,
+        };
+        for (u, stored) in buffers.iter().enumerate() {
             for st in stored {
                 let t = Transition {
                     s: frame(st.s)?,
@@ -1241,7 +1411,7 @@ impl Dqrm {
         self.episodes_done = m.episodes_done;
         self.agent_frames = m.agent_frames;
         let steps = m.steps.clone();
-        for (u, q) in self.qs.iter_mut().enumerate() {
+        for (u, q) in self.policy.qs.iter_mut().enumerate() {
             if let (Some(q), Some(st)) = (q.as_mut(), steps[u]) {
                 let prefix = format!("u{u}.target.");
                 let target: std::collections::HashMap<String, ParamValue> = c
@@ -1255,9 +1425,43 @@ impl Dqrm {
                 q.set_target_params(&target)?;
             }
         }
-        self.evals = super::log::read_eval(&self.out.join("eval.csv"))?;
+        let done = self.episodes_done;
+        self.evals = super::log::read_eval(&self.out.join("eval.csv"))?
+            .into_iter()
+            .filter(|r| r.episode <= done)
+            .collect();
         Ok(())
     }
+}
+
+/// Stores an agent transition taken in state `u` (and, with counterfactual experiences, its
+/// copy in every other state's buffer).
+fn store(
+    buffers: &mut [ReplayBuffer],
+    rm: &RewardMachine,
+    counterfactual: bool,
+    u: StateId,
+    t: Transition,
+) -> Result<()> {
+    if counterfactual {
+        for (v, c) in counterfactuals(rm, u, &t)? {
+            buffers[v.0].push(c);
+        }
+    }
+    buffers[u.0].push(t);
+    Ok(())
+}
+
+/// Writes agent frame `id` to the run's `frames/` and returns it (checkpoints refer to it).
+fn write_frame(out: &Path, id: usize, rgb: &Array3<u8>) -> Result<Frame> {
+    let p = frame_path(out, id);
+    let img = crate::frame_io::rgb_image(rgb).expect("an (H, W, 3) observation");
+    crate::frame_io::write_png(&p, &img)
+        .map_err(|e| Error::Usage(format!("cannot write {}: {}", p.display(), e.reason)))?;
+    Ok(Frame {
+        id: Some(id),
+        rgb: Arc::new(rgb.clone()),
+    })
 }
 
 /// One replay buffer per RM state, holding the demonstrations' transitions (and, with
@@ -1286,9 +1490,15 @@ fn open_logs(
     keep: Option<usize>,
     cfg: &DqrmConfig,
     fingerprint: &Fingerprint,
-) -> Result<(CsvLog, CsvLog)> {
-    let train_log = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
-    let eval_log = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
+) -> Result<RunLogs> {
+    let train = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
+    let eval = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
+    let per_episode = out.join("eval_episodes.csv");
+    let eval_episodes = CsvLog::open(
+        &per_episode,
+        EVAL_EPISODES_HEADER,
+        keep.filter(|_| per_episode.is_file()),
+    )?;
     super::log::open_jsonl(&out.join("eval_actions.jsonl"), keep)?;
     let config = serde_json::json!({ "config": cfg, "fingerprint": fingerprint });
     write_atomic(
@@ -1297,7 +1507,11 @@ fn open_logs(
             .expect("plain data")
             .as_bytes(),
     )?;
-    Ok((train_log, eval_log))
+    Ok(RunLogs {
+        train,
+        eval,
+        eval_episodes,
+    })
 }
 
 /// What a run's fingerprint takes from its inputs beyond the configuration.
@@ -1307,6 +1521,8 @@ struct RunIdentity {
     weights: Option<String>,
     image_size: usize,
     demos: String,
+    /// The start radius episodes draw with (metres).
+    start_radius: f64,
 }
 
 /// Everything a checkpoint must match to continue this run.
@@ -1334,7 +1550,7 @@ fn run_fingerprint(
         lr: cfg.lr,
         gamma: cfg.gamma,
         seed: cfg.seed,
-        episodes: cfg.episodes,
+        epsilon_episodes: cfg.epsilon_horizon(),
         updates_per_episode: cfg.updates_per_episode,
         target_sync: cfg.target_sync,
         buffer_capacity: cfg.buffer_capacity,
@@ -1344,7 +1560,9 @@ fn run_fingerprint(
         counterfactual: cfg.counterfactual,
         pick_conditioned: cfg.pick_conditioned,
         pick_gain: crate::nn::qnet::PICK_GAIN,
-        jitter: cfg.jitter,
+        start_radius: id.start_radius,
+        eval_episodes: cfg.eval_episodes,
+        labeling: cfg.labeling,
         demos: id.demos,
     }
 }

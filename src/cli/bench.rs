@@ -41,9 +41,9 @@ struct EnvArgs {
     /// Episodes of expert actions through the environment, per control profile.
     #[arg(long, default_value_t = 5)]
     episodes: usize,
-    /// Block start jitter of the episodes (metres), so they differ.
+    /// Radius of the start distribution of the episodes (metres), so they differ.
     #[arg(long, default_value_t = 0.01)]
-    jitter: f64,
+    start_radius: f64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -99,13 +99,13 @@ struct ProfileRun {
 fn expert_episodes(
     task: &rmi::task::Task,
     control: rmi::robot::ControlConfig,
-    jitter: f64,
+    start_radius: f64,
     episodes: usize,
 ) -> Result<ProfileRun> {
     use rmi::env::{Env, EnvConfig, Outcome, PickPlaceEnv};
     let cfg = EnvConfig {
         control,
-        jitter,
+        start_radius: Some(start_radius),
         ..EnvConfig::default()
     };
     let mut env = PickPlaceEnv::new(task.clone(), cfg)?;
@@ -495,17 +495,17 @@ fn env(a: EnvArgs) -> Result<()> {
     use rmi::robot::ControlConfig;
     let task = rmi::task::Task::load(&a.task)?;
     println!(
-        "environment: task {}, {} expert episodes per control profile, jitter {} m",
+        "environment: task {}, {} expert episodes per control profile, start radius {} m",
         task.id,
         a.episodes.max(1),
-        a.jitter
+        a.start_radius
     );
     let mut walls = Vec::new();
     for (name, control) in [
         ("demonstrator (default)", ControlConfig::default()),
         ("agent", ControlConfig::agent()),
     ] {
-        let p = expert_episodes(&task, control, a.jitter, a.episodes.max(1))?;
+        let p = expert_episodes(&task, control, a.start_radius, a.episodes.max(1))?;
         println!(
             "  {name:<24} wall per step median {:.3} s, {:.1} s simulated ({:.0}x real time, incl. rendering the observation); \
              primitives done {}/{}, episodes successful {}/{}, final placement error median {:.1} mm, max {:.1} mm",

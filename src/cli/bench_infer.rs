@@ -21,11 +21,11 @@ pub struct Args {
     /// Takes per sub-goal order to infer from, ascending; the recording holds the largest.
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
     takes: Vec<usize>,
-    /// Recording seed and block jitter (metres).
+    /// Recording seed and the start radius its layout is drawn with (metres).
     #[arg(long, default_value_t = 5)]
     seed: u64,
     #[arg(long, default_value_t = 0.01)]
-    jitter: f64,
+    start_radius: f64,
     /// Record with `rmi demos --human` (takes differ in layout, timing and noise).
     #[arg(long)]
     human: bool,
@@ -64,10 +64,10 @@ pub fn run(a: Args) -> Result<()> {
     let data = match &a.data {
         Some(d) => d.clone(),
         None => cache_dir()?.join("bench-infer").join(format!(
-            "{}-seed{}-jitter{}{}-x{most}",
+            "{}-seed{}-radius{}{}-x{most}",
             a.task,
             a.seed,
-            a.jitter,
+            a.start_radius,
             if a.human { "-human" } else { "" }
         )),
     };
@@ -278,8 +278,8 @@ fn record(a: &Args, per_order: usize, out: &std::path::Path) -> Result<()> {
         .args([
             "--seed",
             &a.seed.to_string(),
-            "--jitter",
-            &a.jitter.to_string(),
+            "--start-radius",
+            &a.start_radius.to_string(),
         ])
         .arg("--out")
         .arg(out);

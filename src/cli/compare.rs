@@ -30,6 +30,21 @@ pub struct Args {
     /// Leave self-loops out of the comparison.
     #[arg(long)]
     pub ignore_self_loops: bool,
+    /// Also judge the labeling function on N start layouts the demonstrations never showed:
+    /// the expert moves the blocks, and after each action the inferred machine's state (from
+    /// the front frame alone) is checked against the ground truth on the poses. Prints its
+    /// JSON line last, e.g. `{"radius":0.03,"mode":"transition","accuracy":1.0,...}`.
+    /// Needs `--rm` to be the folder `rmi infer` wrote.
+    #[arg(long, requires = "demos")]
+    pub layouts: Option<usize>,
+    /// The radius (metres) of the start distribution those layouts are drawn from
+    /// [default: the task's, 3 cm unless its file says otherwise].
+    #[arg(long, requires = "layouts")]
+    pub start_radius: Option<f64>,
+    /// How the labeler decides in the loop: `transition` (the transition test, as agents
+    /// use it) or `eq5` (the paper's eq. 5 alone).
+    #[arg(long, default_value = "transition", requires = "layouts")]
+    pub labeling: String,
 }
 
 fn read(path: &std::path::Path) -> rmi::Result<String> {
@@ -45,7 +60,13 @@ pub fn run(args: Args) -> rmi::Result<()> {
     };
     let inferred = RewardMachine::from_json(&read(&rm_file)?)?;
     let (gt, mapping) = match (&args.demos, &args.ground_truth, &args.mapping) {
-        (Some(dir), _, _) => return print_against_demos(&inferred, dir, !args.ignore_self_loops),
+        (Some(dir), _, _) => {
+            print_against_demos(&inferred, dir, !args.ignore_self_loops)?;
+            if let Some(n) = args.layouts {
+                print_labeling_accuracy(&args, dir, n)?;
+            }
+            return Ok(());
+        }
         (None, Some(gt), Some(map)) => {
             let gt = RewardMachine::from_json(&read(gt)?)?;
             let mapping: Vec<Option<usize>> = serde_json::from_str(&read(map)?).map_err(|e| {
@@ -94,6 +115,42 @@ pub fn print_against_demos(
     }
     let mapping = rmi::eval::ground_truth::mapping_of(&matches);
     print_verdict(inferred, task.reward_machine(), &mapping, self_loops)
+}
+
+/// `--layouts N`: the labeling function's accuracy on held-out layouts, as a JSON line.
+fn print_labeling_accuracy(args: &Args, demos: &std::path::Path, n: usize) -> rmi::Result<()> {
+    let mode = rmi::infer::LabelingMode::parse(&args.labeling).ok_or_else(|| {
+        Error::Usage(format!(
+            "--labeling {:?}: use transition or eq5",
+            args.labeling
+        ))
+    })?;
+    if !args.rm.is_dir() {
+        return Err(Error::Usage(format!(
+            "--layouts needs --rm to be the folder `rmi infer` wrote (its labeling function), not {}",
+            args.rm.display()
+        )));
+    }
+    if n == 0 {
+        return Err(Error::Usage("--layouts must be at least 1".into()));
+    }
+    let radius = match args.start_radius {
+        Some(r) => r,
+        None => {
+            let data = rmi::demo::Dataset::open(demos)?;
+            let m = &data.demos[0].meta;
+            rmi::task::Task::new(&m.task, m.task_spec.clone())?.start_radius()
+        }
+    };
+    let cfg = rmi::eval::labeling::AccuracyConfig {
+        radius,
+        layouts: n,
+        first_seed: rmi::eval::labeling::HELD_OUT_SEED,
+        mode,
+    };
+    let acc = rmi::eval::labeling::labeling_accuracy(&args.rm, demos, &cfg)?;
+    println!("{}", serde_json::to_string(&acc).expect("plain data"));
+    Ok(())
 }
 
 fn print_verdict(

@@ -20,16 +20,19 @@ pub struct DemosArgs {
     /// Output dataset folder.
     #[arg(long)]
     pub(crate) out: PathBuf,
-    /// Seed of the start layout's jitter; every demonstration of the set starts from the
+    /// Seed of the start layout drawn from the start distribution; every demonstration of the set starts from the
     /// same layout, as a demonstrator resetting the scene between takes.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
     /// Demonstrations per valid sub-goal order.
     #[arg(long, default_value_t = 1)]
     pub(crate) per_order: usize,
-    /// Block start jitter in metres.
+    /// Radius of the start distribution the set's layout is drawn from (metres; 0: the
+    /// task's exact layout, as the paper's demonstrations).
     #[arg(long, default_value_t = 0.0)]
-    pub(crate) jitter: f64,
+    pub(crate) start_radius: f64,
+    #[command(flatten)]
+    pub(crate) renamed: super::task::RenamedJitter,
     /// Frames per second of simulated time.
     #[arg(long, default_value_t = 10.0)]
     pub(crate) fps: f64,
@@ -116,11 +119,12 @@ impl DemosArgs {
 }
 
 pub fn demos(a: DemosArgs) -> Result<()> {
+    a.renamed.refuse()?;
     let task = Task::load(&a.task)?;
     let (rest_frames, variation) = a.variation()?;
     let cfg = DemoSetConfig {
         seed: a.seed,
-        jitter: a.jitter,
+        start_radius: a.start_radius,
         per_order: a.per_order,
         record: RecordConfig {
             frame_rate: a.fps,
@@ -184,12 +188,16 @@ pub struct ExpertArgs {
     /// Seed of the first episode.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
-    /// Block start jitter in metres (seeded per episode).
-    #[arg(long, default_value_t = 0.01)]
-    pub(crate) jitter: f64,
+    /// Radius of the start distribution each episode is drawn from (metres) [default: the
+    /// task's, 3 cm unless its file says otherwise].
+    #[arg(long)]
+    pub(crate) start_radius: Option<f64>,
+    #[command(flatten)]
+    pub(crate) renamed: super::task::RenamedJitter,
 }
 
 pub fn expert(a: ExpertArgs) -> Result<()> {
+    a.renamed.refuse()?;
     if a.episodes == 0 {
         return Err(Error::Usage("--episodes must be at least 1".into()));
     }
@@ -208,7 +216,7 @@ pub fn expert(a: ExpertArgs) -> Result<()> {
         let mut cell = Workcell::new(
             task.clone(),
             EnvConfig {
-                jitter: a.jitter,
+                start_radius: a.start_radius,
                 ..EnvConfig::default()
             },
         )?;

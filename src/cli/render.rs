@@ -36,20 +36,23 @@ pub struct Args {
     /// Output PNG file.
     #[arg(long)]
     out: PathBuf,
-    /// Seed of the layout jitter.
+    /// Seed of the start layout drawn from the start distribution.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Shift each block by up to this many metres in x and y (0: the fixed layout).
+    /// Radius of the start distribution (metres): every block drawn uniformly in a disc of
+    /// this radius around its task start (0: the task's layout).
     #[arg(long, default_value_t = 0.0)]
-    jitter: f64,
+    start_radius: f64,
+    #[command(flatten)]
+    renamed: super::task::RenamedJitter,
     /// Image size in pixels (square).
     #[arg(long, default_value_t = rmi::render::DEFAULT_SIZE)]
     size: usize,
 }
 
 /// Loads a task's scene, resets it to the `home` keyframe and returns model and data.
-pub(crate) fn load_task(task: &str, seed: u64, jitter: f64) -> Result<(Arc<Model>, Data)> {
-    let spec = super::task::scene_jittered(task, seed, jitter)?;
+pub(crate) fn load_task(task: &str, seed: u64, radius: f64) -> Result<(Arc<Model>, Data)> {
+    let spec = super::task::scene_drawn(task, seed, radius)?;
     let xml = rmi::scene::workcell_xml(&spec)?;
     let model = Arc::new(Model::from_xml_string(&xml)?);
     let mut data = Data::new(&model)?;
@@ -80,7 +83,8 @@ pub fn run(args: Args) -> Result<()> {
             args.size
         )));
     }
-    let (model, mut data) = load_task(&args.task, args.seed, args.jitter)?;
+    args.renamed.refuse()?;
+    let (model, mut data) = load_task(&args.task, args.seed, args.start_radius)?;
     let mut renderer = Renderer::new(&model, args.size, args.size)?;
     let frame = renderer.render(&mut data, model.camera(args.camera.name())?)?;
     write_png(&frame, &args.out)?;

@@ -17,12 +17,16 @@ pub struct Args {
     /// Output folder; the job writes OUT/<task>/{scene,demos,rm}.
     #[arg(long, default_value = "out")]
     out: PathBuf,
-    /// Seed of the start layout's jitter.
+    /// Seed of the training run (its episodes' start layouts, exploration and networks).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Block start jitter in metres (0: the task's fixed layout).
-    #[arg(long, default_value_t = 0.0)]
-    jitter: f64,
+    /// Radius of the start distribution of the training episodes (metres) [default: the
+    /// task's, 3 cm unless its file says otherwise]; the demonstrations start from the
+    /// task's exact layout.
+    #[arg(long)]
+    start_radius: Option<f64>,
+    #[command(flatten)]
+    renamed: super::task::RenamedJitter,
     /// Feature extractor for inference (thumbnail, efficientnet-lite0, resnet50).
     #[arg(long, default_value = "thumbnail")]
     embedder: String,
@@ -43,7 +47,8 @@ pub fn run(args: Args) -> Result<()> {
     let demos = root.join("demos");
     println!("{}: {}", task.spec.name, task.spec.description);
 
-    let (model, mut data) = super::render::load_task(&args.task, args.seed, args.jitter)?;
+    args.renamed.refuse()?;
+    let (model, mut data) = super::render::load_task(&args.task, 0, 0.0)?;
     let mut renderer = Renderer::new(&model, rmi::render::DEFAULT_SIZE, rmi::render::DEFAULT_SIZE)?;
     for cam in ["front", "top"] {
         let frame = renderer.render(&mut data, model.camera(cam)?)?;
@@ -54,11 +59,7 @@ pub fn run(args: Args) -> Result<()> {
     drop(renderer);
 
     let t = Instant::now();
-    let set = rmi::demo::DemoSetConfig {
-        seed: args.seed,
-        jitter: args.jitter,
-        ..rmi::demo::DemoSetConfig::default()
-    };
+    let set = rmi::demo::DemoSetConfig::default();
     super::demos::record_with_progress(&task, &set, &demos)?;
     println!("recorded in {:.1} s", t.elapsed().as_secs_f64());
 
@@ -92,6 +93,7 @@ pub fn run(args: Args) -> Result<()> {
         episodes: args.episodes,
         seed: args.seed,
         updates_per_episode: args.updates,
+        start_radius: args.start_radius,
         ..rmi::agent::DqrmConfig::default()
     };
     let resume = out.join("config.json").is_file();

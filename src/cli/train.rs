@@ -9,7 +9,7 @@ pub use rmi::agent::flags::TrainFlags as Args;
 
 /// Runs `rmi train`.
 pub fn run(a: Args) -> Result<()> {
-    let cfg = a.config();
+    let cfg = a.config()?;
     let episodes = cfg.episodes;
     let mut agent = Dqrm::new(cfg, &a.out, a.resume)?;
     let bar = ProgressBar::new(episodes as u64).with_style(

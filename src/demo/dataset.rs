@@ -222,7 +222,9 @@ pub struct DemoMeta {
     pub task: String,
     pub task_spec: TaskSpec,
     pub seed: u64,
-    pub jitter: f64,
+    /// Radius of the start distribution the layout was drawn from (metres).
+    #[serde(alias = "jitter")]
+    pub start_radius: f64,
     /// Sub-goal order: block indices and names.
     pub order: Vec<usize>,
     pub order_names: Vec<String>,
@@ -353,7 +355,7 @@ pub fn record_take(
     let tseed = take_seed(seed, take);
     let mut draws = TakeDraws::new(tseed, variation);
     let take_offsets = draws.layout(cell.task.num_blocks(), variation.take_jitter);
-    cell.reset_layout(seed, cell.cfg.jitter, &take_offsets)?;
+    cell.reset_layout(seed, cell.start_radius(), &take_offsets)?;
     let period = 1.0 / cfg.frame_rate;
     let mut rec = Recorder {
         period,
@@ -377,7 +379,7 @@ pub fn record_take(
         task: cell.task.id.clone(),
         task_spec: cell.task.spec.clone(),
         seed,
-        jitter: cell.cfg.jitter,
+        start_radius: cell.start_radius(),
         order: order.to_vec(),
         order_names: order
             .iter()
@@ -650,7 +652,9 @@ pub struct RecordingManifest {
     pub task: String,
     pub task_spec: TaskSpec,
     pub seed: u64,
-    pub jitter: f64,
+    /// Radius of the start distribution the layout was drawn from (metres).
+    #[serde(alias = "jitter")]
+    pub start_radius: f64,
     pub per_order: usize,
     /// The sub-goal order of each take, in take order.
     pub orders: Vec<Vec<usize>>,
@@ -670,7 +674,12 @@ impl RecordingManifest {
         let mut out = Vec::new();
         cmp(&mut out, "task", &self.task, &other.task);
         cmp(&mut out, "--seed", &self.seed, &other.seed);
-        cmp(&mut out, "--jitter", &self.jitter, &other.jitter);
+        cmp(
+            &mut out,
+            "--start-radius",
+            &self.start_radius,
+            &other.start_radius,
+        );
         cmp(&mut out, "--per-order", &self.per_order, &other.per_order);
         cmp(&mut out, "--fps", &self.frame_rate, &other.frame_rate);
         cmp(

@@ -14,8 +14,9 @@ use crate::task::Task;
 pub struct DemoSetConfig {
     /// Seed of the set's start layout: every take starts from it (plus its own variation).
     pub seed: u64,
-    /// Block start jitter in metres.
-    pub jitter: f64,
+    /// Radius of the start distribution the set's layout is drawn from (metres; 0, the
+    /// default: the task's exact layout).
+    pub start_radius: f64,
     /// Takes per valid sub-goal order.
     pub per_order: usize,
     /// Frame rate and rest length.
@@ -28,7 +29,7 @@ impl Default for DemoSetConfig {
     fn default() -> Self {
         DemoSetConfig {
             seed: 0,
-            jitter: 0.0,
+            start_radius: 0.0,
             per_order: 1,
             record: RecordConfig::default(),
             variation: Variation::none(),
@@ -63,7 +64,7 @@ pub fn record_demonstration_set(
     let mut cell = Workcell::new(
         task.clone(),
         EnvConfig {
-            jitter: cfg.jitter,
+            start_radius: Some(cfg.start_radius),
             ..EnvConfig::default()
         },
     )?;
@@ -80,7 +81,7 @@ pub fn record_demonstration_set(
             task: task.id.clone(),
             task_spec: task.spec.clone(),
             seed: cfg.seed,
-            jitter: cfg.jitter,
+            start_radius: cfg.start_radius,
             per_order: cfg.per_order,
             orders: takes.clone(),
             frame_rate: cfg.record.frame_rate,

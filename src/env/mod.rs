@@ -238,8 +238,8 @@ pub struct Info {
 /// Per-episode options of `reset` (gymnasium's `options`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct ResetOptions {
-    /// Block start jitter in metres for this episode, instead of the configured one.
-    pub jitter: Option<f64>,
+    /// The start radius of this episode in metres, instead of the configured one.
+    pub start_radius: Option<f64>,
 }
 
 /// The result of one `step`.

@@ -40,8 +40,12 @@ pub struct PickPlace {
 pub struct EnvConfig {
     /// Image size (square), pixels.
     pub size: usize,
-    /// Block start jitter in metres (0: the task's fixed layout).
-    pub jitter: f64,
+    /// Radius of the start distribution in metres: each episode draws every block's start
+    /// uniformly in a disc of this radius around its task start ([`Task::scene`]). `None`:
+    /// the task's own ([`Task::start_radius`]: its file's `start_radius`, else 3 cm); 0: the
+    /// task's exact layout.
+    #[serde(default)]
+    pub start_radius: Option<f64>,
     /// Controller settings.
     pub control: ControlConfig,
     /// Pick and place heights.
@@ -62,7 +66,7 @@ impl Default for EnvConfig {
     fn default() -> Self {
         EnvConfig {
             size: crate::render::DEFAULT_SIZE,
-            jitter: 0.0,
+            start_radius: None,
             control: ControlConfig::default(),
             skills: SkillConfig::default(),
             end_on_success: true,
@@ -91,6 +95,11 @@ pub struct Workcell {
 impl Workcell {
     /// Builds the workcell of `task`.
     pub fn new(task: Task, cfg: EnvConfig) -> crate::env::Result<Self> {
+        if let Some(r) = cfg.start_radius {
+            task.check_start_region(r, "the start radius")?;
+        } else {
+            task.check_start_region(task.start_radius(), "the task's start radius")?;
+        }
         let xml = crate::scene::workcell_xml(&task.scene(0, 0.0)?)?;
         let model = Arc::new(Model::from_xml_string(&xml)?);
         let mut data = Data::new(&model)?;
@@ -127,28 +136,36 @@ impl Workcell {
         Ok(w)
     }
 
-    /// Resets to the rest pose with the blocks at their (seeded, jittered) start.
+    /// The start radius episodes draw with: the configured one, else the task's.
+    pub fn start_radius(&self) -> f64 {
+        self.cfg
+            .start_radius
+            .unwrap_or_else(|| self.task.start_radius())
+    }
+
+    /// Resets to the rest pose with the blocks at a start drawn with `seed` from the start
+    /// distribution ([`Workcell::start_radius`]).
     pub fn reset(&mut self, seed: u64) -> crate::env::Result<()> {
-        self.reset_jittered(seed, self.cfg.jitter)
+        self.reset_drawn(seed, self.start_radius())
     }
 
-    /// As [`Workcell::reset`] with a given start jitter (metres).
-    pub fn reset_jittered(&mut self, seed: u64, jitter: f64) -> crate::env::Result<()> {
-        self.reset_layout(seed, jitter, &[])
+    /// As [`Workcell::reset`] with a given start radius (metres; 0: the task's layout).
+    pub fn reset_drawn(&mut self, seed: u64, radius: f64) -> crate::env::Result<()> {
+        self.reset_layout(seed, radius, &[])
     }
 
-    /// As [`Workcell::reset_jittered`], with block `i` moved further by `offsets[i]`
+    /// As [`Workcell::reset_drawn`], with block `i` moved further by `offsets[i]`
     /// (x, y metres; missing entries are zero): one take of a demonstrator who lays the
     /// blocks out again by hand. The moved layout must still pass the scene's checks
     /// (inside the workspace, no two blocks overlapping).
     pub fn reset_layout(
         &mut self,
         seed: u64,
-        jitter: f64,
+        radius: f64,
         offsets: &[[f64; 2]],
     ) -> crate::env::Result<()> {
         self.data.reset_keyframe(self.home)?;
-        let mut spec = self.task.scene(seed, jitter)?;
+        let mut spec = self.task.scene(seed, radius)?;
         if offsets.iter().any(|o| o != &[0.0, 0.0]) {
             for (b, o) in spec.blocks.iter_mut().zip(offsets) {
                 b.pos[0] += o[0];
@@ -431,8 +448,14 @@ impl Env for PickPlaceEnv {
             self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
         }
         let episode_seed: u64 = self.rng.random();
-        self.cell
-            .reset_jittered(episode_seed, options.jitter.unwrap_or(self.cell.cfg.jitter))?;
+        let radius = match options.start_radius {
+            Some(r) => {
+                self.cell.task.check_start_region(r, "options.start_radius")?;
+                r
+            }
+            None => self.cell.start_radius(),
+        };
+        self.cell.reset_drawn(episode_seed, radius)?;
         self.done = false;
         let obs = self.cell.observe()?;
         self.depth = obs.top_depth.clone();

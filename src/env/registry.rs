@@ -43,8 +43,12 @@ pub fn make(id: &str) -> crate::env::Result<RegisteredEnv> {
     make_with(id, EnvConfig::default())
 }
 
-/// Makes a registered environment with a given configuration.
-pub fn make_with(id: &str, cfg: EnvConfig) -> crate::env::Result<RegisteredEnv> {
+/// Makes a registered environment with a given configuration. Its episodes end on the
+/// reward machine's goal state alone (or the time limit): `cfg.end_on_success` is turned off,
+/// so the simulator's pose-based success, which can come while the machine has not reached its
+/// goal, never ends an episode the machine goes on with.
+pub fn make_with(id: &str, mut cfg: EnvConfig) -> crate::env::Result<RegisteredEnv> {
+    cfg.end_on_success = false;
     let task = task_of(id)?;
     let rm = task.reward_machine().clone().with_shaping(DEFAULT_GAMMA)?;
     let steps = max_steps(task.num_blocks());

@@ -7,6 +7,21 @@ use crate::rm::{PropositionId, RewardMachine, StateId};
 pub trait Labeler {
     /// The propositions true in the state behind `obs`/`info`.
     fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>>;
+
+    /// The propositions the machine `rm`, in state `u`, reads after a step: what
+    /// [`RewardMachineEnv`] asks. By default [`Labeler::labels`], which ignores `u`; a
+    /// labeler may instead decide among the transitions `u` has (the inferred labeler's
+    /// transition test).
+    fn labels_in(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Vec<PropositionId>> {
+        let _ = (rm, u);
+        self.labels(obs, info)
+    }
 }
 
 /// The ground-truth labeling function: the environment's own `info.true_propositions`,
@@ -17,6 +32,15 @@ pub struct GroundTruthLabeler;
 impl<L: Labeler + ?Sized> Labeler for Box<L> {
     fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>> {
         (**self).labels(obs, info)
+    }
+    fn labels_in(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Vec<PropositionId>> {
+        (**self).labels_in(rm, u, obs, info)
     }
 }
 
@@ -148,7 +172,7 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
             return Err(super::Error::NotReset);
         }
         let s = self.inner.step(action)?;
-        let labels = self.labeler.labels(&s.obs, &s.info)?;
+        let labels = self.labeler.labels_in(&self.rm, self.u, &s.obs, &s.info)?;
         let out = self.rm.step(self.u, &labels)?;
         self.u = out.next;
         let mut info = s.info;

@@ -9,6 +9,7 @@
 
 pub mod compare;
 pub mod ground_truth;
+pub mod labeling;
 
 pub use compare::{compare, structurally_isomorphic, Difference, Verdict};
 
@@ -27,6 +28,15 @@ pub enum Error {
     Task(#[from] crate::task::Error),
     #[error(transparent)]
     Rm(#[from] crate::rm::Error),
+    /// The inferred machine's folder or its labeler.
+    #[error(transparent)]
+    Infer(#[from] crate::infer::Error),
+    /// The demonstrations, or the expert's action.
+    #[error(transparent)]
+    Demo(#[from] crate::demo::DatasetError),
+    /// The environment the labeler is judged in.
+    #[error(transparent)]
+    Env(#[from] crate::env::Error),
 }
 
 /// `Result` with evaluation's [`Error`] as the default error type.

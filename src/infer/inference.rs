@@ -726,6 +726,8 @@ pub struct InferredLabeler {
     crop: Option<PixelBox>,
     labeling: LabelingFunction,
     frame_shape: Option<(usize, usize)>,
+    /// How [`crate::env::Labeler::labels_in`] decides (the environment's loop).
+    mode: super::LabelingMode,
 }
 
 impl std::fmt::Debug for InferredLabeler {
@@ -766,7 +768,59 @@ impl InferredLabeler {
             crop,
             labeling,
             frame_shape,
+            mode: super::LabelingMode::default(),
         })
+    }
+
+    /// The labeler deciding by `mode` in the environment's loop
+    /// ([`crate::env::Labeler::labels_in`]; the default is the transition test).
+    pub fn with_mode(mut self, mode: super::LabelingMode) -> Self {
+        self.mode = mode;
+        self
+    }
+
+    /// How it decides in the environment's loop.
+    pub fn mode(&self) -> super::LabelingMode {
+        self.mode
+    }
+
+    /// The projected feature `phi(s)` of one front frame (the clustering space).
+    pub fn feature(&mut self, front: ArrayView3<'_, u8>) -> crate::infer::Result<ndarray::Array1<f64>> {
+        let mut out = ndarray::Array1::zeros(0);
+        let labeling = &self.labeling;
+        embed_frames(
+            self.embedder.as_mut(),
+            self.crop,
+            self.frame_shape,
+            &[front],
+            |phi| out = labeling.project(phi.mapv(f64::from).view()),
+        )?;
+        Ok(out)
+    }
+
+    /// The propositions the machine `rm` reads in state `u` from a front frame: eq. 5's
+    /// [`Self::label_frame`], or with the transition test the proposition of the
+    /// successor of `u` the frame has moved to ([`LabelingFunction::transition`]), else `u`'s
+    /// own. A state without a proposition (none linked) falls back to eq. 5.
+    pub fn label_in(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        front: ArrayView3<'_, u8>,
+    ) -> crate::infer::Result<Vec<PropositionId>> {
+        let from = rm.state(u).ok().and_then(|s| s.proposition);
+        let (super::LabelingMode::Transition, Some(from)) = (self.mode, from) else {
+            return self.label_frame(front);
+        };
+        let to: Vec<PropositionId> = rm
+            .outgoing(u)
+            .map_err(|e| Error::Output(format!("the reward machine: {e}")))?
+            .into_iter()
+            .filter(|(v, _)| *v != u)
+            .filter_map(|(_, t)| t.guard.as_proposition())
+            .collect();
+        let x = self.feature(front)?;
+        Ok(vec![self.labeling.transition(x.view(), from, &to).unwrap_or(from)])
     }
 
     /// The labeling function applied to phi(s).
@@ -855,6 +909,18 @@ impl crate::env::Labeler for InferredLabeler {
         _info: &crate::env::Info,
     ) -> crate::env::Result<Vec<PropositionId>> {
         self.label_frame(obs.front_rgb.view())
+            .map_err(|e| crate::env::Error::Labeler(Box::new(e)))
+    }
+
+    /// [`InferredLabeler::label_in`] on `obs.front_rgb`; `info` is never read.
+    fn labels_in(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &crate::env::Observation,
+        _info: &crate::env::Info,
+    ) -> crate::env::Result<Vec<PropositionId>> {
+        self.label_in(rm, u, obs.front_rgb.view())
             .map_err(|e| crate::env::Error::Labeler(Box::new(e)))
     }
 }

@@ -1,8 +1,16 @@
-//! The labeling function L(s) = { p_i : ||phi(s) - phi(s_i*)|| < kappa } (eq. 5).
+//! The labeling function L(s) = { p_i : ||phi(s) - phi(s_i*)|| < kappa } (eq. 5), and the transition test the agent's loop labels with.
 //!
 //! A state merged from the clusters of several takes (step 4b of the parameter choice)
 //! keeps the prototype of each of them: `p_i` is true within kappa of any of its
 //! prototypes, the distance to `p_i` being the distance to the nearest one.
+//!
+//! Eq. 5 compares a whole frame with each prototype. A frame whose blocks not yet moved
+//! lie elsewhere than in the demonstrations is far from every prototype, beyond kappa, and
+//! the machine misses the sub-goal. The transition test ([`LabelingFunction::transition`])
+//! instead asks, in RM state `u`, whether the frame has moved from `u`'s prototype towards
+//! the prototype of a state `u` has a transition to. Whatever differs from both prototypes
+//! alike (blocks at other starts, the same in both) adds the same amount to both squared
+//! distances and cancels; only what tells the two states apart decides.
 
 use std::borrow::Cow;
 
@@ -110,6 +118,99 @@ impl LabelingFunction {
     }
 }
 
+/// How the labeling function in an agent's loop decides, after a step from RM state `u`,
+/// which proposition holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LabelingMode {
+    /// The paper's eq. 5: every proposition within kappa of the frame, `u` not consulted.
+    Eq5,
+    /// The transition test ([`LabelingFunction::transition`]) between `u` and the states it
+    /// has transitions to.
+    #[default]
+    Transition,
+}
+
+impl LabelingMode {
+    /// `eq5` or `transition`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "eq5" => Some(LabelingMode::Eq5),
+            "transition" => Some(LabelingMode::Transition),
+            _ => None,
+        }
+    }
+
+    /// The name [`LabelingMode::parse`] reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            LabelingMode::Eq5 => "eq5",
+            LabelingMode::Transition => "transition",
+        }
+    }
+}
+
+/// The share of the way from the current state's prototype to a successor's that a frame
+/// must have gone, projected on the line between them, for the transition test to fire.
+/// 1/2 is the bisector (nearer the successor than the current state); a block that left its
+/// start without reaching its goal (dropped elsewhere) sits near 1/2, as it shows half of
+/// what tells the two states apart, so the test asks for 3/4.
+pub const TRANSITION_SHARE: f64 = 0.75;
+
+impl LabelingFunction {
+    /// Proposition `i`'s prototype (its own or a take view) nearest to `x`.
+    fn nearest_prototype<'a>(&'a self, i: usize, x: &[f64]) -> Option<&'a [f64]> {
+        std::iter::once(self.prototypes.get(i)?.as_slice())
+            .chain(
+                self.take_prototypes
+                    .iter()
+                    .filter(|(j, _)| *j == i)
+                    .map(|(_, p)| p.as_slice()),
+            )
+            .min_by(|a, b| euclidean(a, x).total_cmp(&euclidean(b, x)))
+    }
+
+    /// The share `t` of the way from `from`'s prototype `a` to `to`'s prototype `b` that the
+    /// projected feature `x` has gone: `t = <x - a, b - a> / ||b - a||^2` (0 at `a`, 1 at
+    /// `b`), with `a` and `b` each the proposition's prototype nearest to `x`. Equivalently
+    /// `||x - a||^2 - ||x - b||^2 = (2t - 1) ||b - a||^2`: components of `x` off the line
+    /// from `a` to `b` do not change it. `None` for an unknown proposition or equal prototypes.
+    pub fn transition_share(
+        &self,
+        x: ArrayView1<'_, f64>,
+        from: PropositionId,
+        to: PropositionId,
+    ) -> Option<f64> {
+        let x = contiguous(x);
+        let a = self.nearest_prototype(from.0, &x)?;
+        let b = self.nearest_prototype(to.0, &x)?;
+        let (mut num, mut den) = (0.0, 0.0);
+        for ((xi, ai), bi) in x.iter().zip(a).zip(b) {
+            num += (xi - ai) * (bi - ai);
+            den += (bi - ai) * (bi - ai);
+        }
+        (den > 0.0).then(|| num / den)
+    }
+
+    /// The transition test in the RM state whose proposition is `from`, among the
+    /// propositions `to` of the states it has transitions to: the one whose
+    /// [`Self::transition_share`] is largest, if it is at least [`TRANSITION_SHARE`]; `None`
+    /// (no transition) otherwise. `x` is projected.
+    pub fn transition(
+        &self,
+        x: ArrayView1<'_, f64>,
+        from: PropositionId,
+        to: &[PropositionId],
+    ) -> Option<PropositionId> {
+        to.iter()
+            .filter(|&&p| p != from)
+            .filter_map(|&p| self.transition_share(x, from, p).map(|t| (p, t)))
+            .filter(|(_, t)| *t >= TRANSITION_SHARE)
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(p, _)| p)
+    }
+}
+
 /// `x` as a slice, copied only when its elements are not contiguous.
 fn contiguous<'a>(x: ArrayView1<'a, f64>) -> Cow<'a, [f64]> {
     match x.to_slice() {
@@ -139,6 +240,35 @@ mod tests {
             wide.label(array![1.0, 0.0].view()),
             vec![PropositionId(0), PropositionId(1)]
         );
+    }
+
+    #[test]
+    fn the_transition_test_ignores_what_both_states_share() {
+        // u0's prototype at the origin, u1's one unit along x, u2's along y.
+        let l = LabelingFunction {
+            prototypes: vec![vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0]],
+            kappa: 0.4,
+            pca: None,
+            take_prototypes: Vec::new(),
+        };
+        let (p0, p1, p2) = (PropositionId(0), PropositionId(1), PropositionId(2));
+        // At u1's prototype but far along a third axis (blocks elsewhere than in the
+        // demonstrations): eq. 5 sees nothing, the transition test sees u1.
+        let x = array![1.0, 0.0, 5.0];
+        assert!(l.label(x.view()).is_empty());
+        assert_eq!(l.transition_share(x.view(), p0, p1), Some(1.0));
+        assert_eq!(l.transition(x.view(), p0, &[p1, p2]), Some(p1));
+        // Half way (a block off its start but not at its goal): no transition.
+        let half = array![0.5, 0.0, 5.0];
+        assert_eq!(l.transition(half.view(), p0, &[p1, p2]), None);
+        // Still at u0 with the same offset: none either; and the largest share wins.
+        assert_eq!(l.transition(array![0.0, 0.1, 5.0].view(), p0, &[p1, p2]), None);
+        assert_eq!(
+            l.transition(array![0.8, 0.9, 0.0].view(), p0, &[p1, p2]),
+            Some(p2)
+        );
+        // The test is relative to the current state: from u1, u1's own prototype is no move.
+        assert_eq!(l.transition(x.view(), p1, &[p1]), None);
     }
 
     #[test]

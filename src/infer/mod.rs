@@ -36,7 +36,7 @@ pub use dbscan::{
 pub use inference::{
     infer_dataset_dir, EmbedderSpec, InferConfig, Inference, InferredLabeler, PrototypeImages,
 };
-pub use labeling::LabelingFunction;
+pub use labeling::{LabelingFunction, LabelingMode, TRANSITION_SHARE};
 pub use output::write_inference_dir;
 pub use params::{choose_parameters, ChosenParameters, InferenceParams};
 pub use pca::Pca;

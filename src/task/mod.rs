@@ -40,8 +40,9 @@ pub enum Error {
     Invalid { task: String, message: String },
     #[error("unknown task {name:?}: use one of {} or the path of a task file (.toml)", known.join(", "))]
     Unknown { name: String, known: Vec<String> },
-    #[error("jitter {jitter} m is out of range: use 0..=0.02")]
-    BadJitter { jitter: f64 },
+    /// A start radius that is no distance or too large a one.
+    #[error("start radius {radius} m is out of range: use 0..={max} (metres)", max = MAX_START_RADIUS)]
+    BadStartRadius { radius: f64 },
     #[error("{context}: {source}")]
     Io {
         context: String,
@@ -106,7 +107,26 @@ pub struct TaskSpec {
     /// Distance within which every block must end for an episode to succeed (metres).
     #[serde(default = "default_success")]
     pub success_tolerance: f64,
+    /// Radius of the start distribution (metres): each episode draws every block's start
+    /// uniformly in a disc of this radius around its `start`. Absent:
+    /// [`DEFAULT_START_RADIUS`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_radius: Option<f64>,
 }
+
+/// The start distribution's radius when neither the task file nor the caller gives one
+/// (metres): every block uniform in a 3 cm disc around its task start.
+pub const DEFAULT_START_RADIUS: f64 = 0.03;
+
+/// The largest start radius accepted (metres).
+pub const MAX_START_RADIUS: f64 = 0.08;
+
+/// The gap kept between two blocks of a drawn layout (metres): their centres lie at least
+/// the wider one's edge plus this apart, so the fingers, which close along x, fit between them.
+pub const START_MARGIN: f64 = 0.01;
+
+/// Layouts drawn before a start radius is refused as one whose discs leave no room.
+const START_DRAWS: usize = 1000;
 
 /// A validated task with its ground-truth reward machine.
 #[derive(Debug, Clone)]
@@ -244,6 +264,10 @@ impl Task {
         crate::scene::workcell_xml(&task.scene(0, 0.0)?)?;
         task.check_configurations()?;
         task.check_reachable()?;
+        if let Some(r) = task.spec.start_radius {
+            task.check_start_region(r, "start_radius")?;
+            task.scene(0, r)?;
+        }
         Ok(task)
     }
 
@@ -357,14 +381,20 @@ impl Task {
         format!("rmi/{stem}-v0")
     }
 
-    /// The start scene; with `jitter > 0`, each block's start is shifted in x and y by up
-    /// to `jitter` metres drawn from a ChaCha8 RNG seeded with `seed`.
-    pub fn scene(&self, seed: u64, jitter: f64) -> Result<SceneSpec> {
+    /// The start distribution's radius: the task file's `start_radius`, else
+    /// [`DEFAULT_START_RADIUS`].
+    pub fn start_radius(&self) -> f64 {
+        self.spec.start_radius.unwrap_or(DEFAULT_START_RADIUS)
+    }
+
+    /// The start scene drawn with `seed` from the start distribution of radius `radius`
+    /// (metres): each block uniform in the disc of that radius around its task start, no two
+    /// centres closer than the wider block's edge plus [`START_MARGIN`], every block inside
+    /// the workspace (the top camera's table region); layouts breaking a rule are drawn
+    /// again. Radius 0 is the task's exact layout for every seed.
+    pub fn scene(&self, seed: u64, radius: f64) -> Result<SceneSpec> {
         use rand::{Rng, SeedableRng};
-        if !(0.0..=0.02).contains(&jitter) {
-            return Err(Error::BadJitter { jitter });
-        }
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        check_radius(radius)?;
         let mut spec = SceneSpec::with_blocks(self.num_blocks());
         spec.blocks = self
             .spec
@@ -378,32 +408,115 @@ impl Task {
                         .map(|(_, c)| *c)
                         .unwrap_or([0.5, 0.5, 0.5, 1.0])
                 });
-                let (dx, dy) = if jitter > 0.0 {
-                    (
-                        rng.random_range(-jitter..=jitter),
-                        rng.random_range(-jitter..=jitter),
-                    )
-                } else {
-                    (0.0, 0.0)
-                };
                 BlockSpec {
                     name: b.name.clone(),
                     rgba,
                     half_size: 0.5 * b.size,
-                    pos: [b.start[0] + dx, b.start[1] + dy, TABLE_TOP_Z + 0.5 * b.size],
+                    pos: [b.start[0], b.start[1], TABLE_TOP_Z + 0.5 * b.size],
                 }
             })
             .collect();
-        if jitter > 0.0 {
-            // A jittered layout is checked as the task's own is (workspace, overlaps).
-            spec.validate().map_err(|e| Error::Invalid {
-                task: self.spec.name.clone(),
-                message: format!(
-                    "the start layout jittered by up to {jitter} m with seed {seed} is not valid: {e}; space the blocks further apart or lower the jitter"
-                ),
-            })?;
+        if radius == 0.0 {
+            return Ok(spec);
         }
-        Ok(spec)
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut last = String::new();
+        for _ in 0..START_DRAWS {
+            let mut drawn = spec.clone();
+            for (d, b) in drawn.blocks.iter_mut().zip(&self.spec.blocks) {
+                // Uniform in the disc: the radius as the square root of a uniform draw.
+                let r = radius * rng.random::<f64>().sqrt();
+                let a = std::f64::consts::TAU * rng.random::<f64>();
+                d.pos[0] = b.start[0] + r * a.cos();
+                d.pos[1] = b.start[1] + r * a.sin();
+            }
+            match self.layout_problem(&drawn) {
+                None => return Ok(drawn),
+                Some(p) => last = p,
+            }
+        }
+        Err(Error::Invalid {
+            task: self.spec.name.clone(),
+            message: format!(
+                "no valid start layout in {START_DRAWS} draws with start radius {radius} m (seed {seed}; the last one: {last}); give a smaller radius (--start-radius, or start_radius in the task file) or space the blocks' starts further apart"
+            ),
+        })
+    }
+
+    /// What is wrong with a drawn start layout: two blocks too close for the fingers, or a
+    /// block outside the workspace.
+    fn layout_problem(&self, spec: &SceneSpec) -> Option<String> {
+        let b = &spec.blocks;
+        for i in 0..b.len() {
+            for j in i + 1..b.len() {
+                let d = ((b[i].pos[0] - b[j].pos[0]).powi(2) + (b[i].pos[1] - b[j].pos[1]).powi(2))
+                    .sqrt();
+                let least = 2.0 * b[i].half_size.max(b[j].half_size) + START_MARGIN;
+                if d < least {
+                    return Some(format!(
+                        "{} and {} {:.3} m apart, closer than {least:.3} m",
+                        b[i].name, b[j].name, d
+                    ));
+                }
+            }
+        }
+        spec.validate().err().map(|e| e.to_string())
+    }
+
+    /// Every start the distribution of radius `radius` can draw is inside the workspace and
+    /// reachable with the hand pointing down: the discs' four extreme points of every block,
+    /// and the approach pose above each, solve the inverse kinematics. `field` names where the
+    /// radius came from, for the error.
+    pub fn check_start_region(&self, radius: f64, field: &str) -> Result<()> {
+        use crate::robot::{top_down, ArmQ, Kinematics, SkillConfig, GRASP_YAW};
+        check_radius(radius).map_err(|_| Error::Invalid {
+            task: self.spec.name.clone(),
+            message: format!(
+                "{field} = {radius} is out of range: use 0..={MAX_START_RADIUS} (metres)"
+            ),
+        })?;
+        if radius == 0.0 {
+            return Ok(());
+        }
+        let ik = crate::robot::IkConfig::default();
+        let mut kin = Kinematics::new()?;
+        let home = ArmQ::from(crate::scene::HOME_ARM_QPOS);
+        let above = Vector3::new(0.0, 0.0, SkillConfig::default().approach_height);
+        for b in &self.spec.blocks {
+            let h = 0.5 * b.size;
+            for (dx, dy) in [(radius, 0.0), (-radius, 0.0), (0.0, radius), (0.0, -radius)] {
+                let p = Vector3::new(b.start[0] + dx, b.start[1] + dy, TABLE_TOP_Z + h);
+                let inside = (0..2).all(|k| {
+                    p[k] - h >= crate::scene::WORKSPACE_MIN[k] - 1e-12
+                        && p[k] + h <= crate::scene::WORKSPACE_MAX[k] + 1e-12
+                });
+                let problem = if !inside {
+                    Some(format!(
+                        "outside the workspace (x {:.2}..{:.2}, y {:.2}..{:.2} m)",
+                        crate::scene::WORKSPACE_MIN[0],
+                        crate::scene::WORKSPACE_MAX[0],
+                        crate::scene::WORKSPACE_MIN[1],
+                        crate::scene::WORKSPACE_MAX[1]
+                    ))
+                } else {
+                    [p, p + above].iter().find_map(|t| {
+                        kin.solve(&top_down(*t, GRASP_YAW), &home, &ik)
+                            .err()
+                            .map(|e| format!("out of the arm's reach ({e})"))
+                    })
+                };
+                if let Some(problem) = problem {
+                    return Err(Error::Invalid {
+                        task: self.spec.name.clone(),
+                        message: format!(
+                            "{field} = {radius}: block {:?} can start at ({:.3}, {:.3}), {problem}; give a smaller radius or move its start",
+                            b.name, p.x, p.y
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Goal positions of the blocks.
@@ -468,6 +581,15 @@ impl Task {
             })
             .filter_map(|(_, s)| s.proposition)
             .collect()
+    }
+}
+
+/// A start radius must be a distance in `0..=MAX_START_RADIUS`.
+fn check_radius(radius: f64) -> Result<()> {
+    if radius.is_finite() && (0.0..=MAX_START_RADIUS).contains(&radius) {
+        Ok(())
+    } else {
+        Err(Error::BadStartRadius { radius })
     }
 }
 
@@ -631,31 +753,76 @@ mod tests {
     }
 
     #[test]
-    fn jittered_layouts_are_checked_for_overlap() {
-        // Two blocks 5 cm apart (touching is 5 cm): any jitter can make them overlap.
-        let text = "name = 'T'\n[[blocks]]\nname = 'red'\nstart = [0.5, 0.025]\ngoal = [0.40, -0.10, 0.025]\n\
-                    [[blocks]]\nname = 'green'\nstart = [0.5, -0.025]\ngoal = [0.40, 0.10, 0.025]\n";
+    fn drawn_layouts_keep_the_blocks_apart_and_refuse_discs_without_room() {
+        // Two blocks 6 cm apart, just above 5 cm + the margin: a 2 cm disc often draws them
+        // closer, and every layout returned keeps them apart.
+        let text = "name = 'T'\n[[blocks]]\nname = 'red'\nstart = [0.5, 0.03]\ngoal = [0.40, -0.10, 0.025]\n\
+                    [[blocks]]\nname = 'green'\nstart = [0.5, -0.03]\ngoal = [0.40, 0.10, 0.025]\n";
         let t = Task::from_toml("t", text, "t.toml").unwrap();
-        let bad = (0..20).find_map(|seed| t.scene(seed, 0.02).err());
-        let e = bad.expect("some seed makes them overlap").to_string();
-        assert!(e.contains("jittered") && e.contains("overlap"), "{e}");
-        // The built-in tasks' layouts stay valid under the largest jitter.
+        for seed in 0..20 {
+            let s = t.scene(seed, 0.02).unwrap();
+            let d = ((s.blocks[0].pos[0] - s.blocks[1].pos[0]).powi(2)
+                + (s.blocks[0].pos[1] - s.blocks[1].pos[1]).powi(2))
+            .sqrt();
+            assert!(d >= 0.05 + START_MARGIN - 1e-12, "seed {seed}: {d}");
+        }
+        // Touching blocks in 1 mm discs can never be 6 cm apart: refused, naming the radius.
+        let close = text.replace("0.03]", "0.025]").replace("-0.03]", "-0.025]");
+        let t = Task::from_toml("t", &close, "t.toml").unwrap();
+        let e = t.scene(3, 0.001).unwrap_err().to_string();
+        assert!(e.contains("start radius 0.001") && e.contains("closer than"), "{e}");
+        // The built-in tasks draw valid layouts at their default radius.
         for id in Task::builtin_ids() {
             let t = Task::load(id).unwrap();
-            for seed in 0..20 {
-                t.scene(seed, 0.02).unwrap();
+            assert_eq!(t.start_radius(), DEFAULT_START_RADIUS);
+            t.check_start_region(t.start_radius(), "--start-radius").unwrap();
+            for seed in 0..50 {
+                t.scene(seed, t.start_radius()).unwrap();
             }
         }
     }
 
     #[test]
-    fn jitter_is_seeded_and_bounded() {
+    fn starts_are_seeded_uniform_in_the_disc() {
         let t = Task::load("place3").unwrap();
-        let a = t.scene(7, 0.01).unwrap();
-        assert_eq!(a, t.scene(7, 0.01).unwrap());
-        assert_ne!(a, t.scene(8, 0.01).unwrap());
-        for (b, s) in a.blocks.iter().zip(&t.spec.blocks) {
-            assert!((b.pos[0] - s.start[0]).abs() <= 0.01 && (b.pos[1] - s.start[1]).abs() <= 0.01);
+        let a = t.scene(7, 0.03).unwrap();
+        assert_eq!(a, t.scene(7, 0.03).unwrap());
+        assert_ne!(a, t.scene(8, 0.03).unwrap());
+        assert_eq!(t.scene(7, 0.0).unwrap(), t.scene(8, 0.0).unwrap());
+        // Over many draws: every offset within the radius, and about a quarter of them within
+        // half of it (the area of the inner disc), as a uniform draw in the disc gives (a
+        // uniform radius would put half there).
+        let (mut inner, mut n) = (0, 0);
+        for seed in 0..400 {
+            for (b, s) in t.scene(seed, 0.03).unwrap().blocks.iter().zip(&t.spec.blocks) {
+                let r = ((b.pos[0] - s.start[0]).powi(2) + (b.pos[1] - s.start[1]).powi(2)).sqrt();
+                assert!(r <= 0.03 + 1e-12, "{r}");
+                inner += usize::from(r < 0.015);
+                n += 1;
+            }
         }
+        let share = inner as f64 / n as f64;
+        assert!((0.2..0.3).contains(&share), "{share}");
+    }
+
+    #[test]
+    fn a_task_files_start_radius_is_checked_and_named() {
+        let base = with_red_goal("[0.40, -0.10, 0.025]");
+        let t = Task::from_toml("t", &format!("start_radius = 0.05\n{base}"), "t.toml").unwrap();
+        assert_eq!(t.start_radius(), 0.05);
+        let e = Task::from_toml("t", &format!("start_radius = -0.01\n{base}"), "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("start_radius = -0.01") && e.contains("out of range"), "{e}");
+        let e = Task::from_toml("t", &format!("start_radius = nan\n{base}"), "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("start_radius"), "{e}");
+        // 8 cm around a start at y = 0.10 reaches y = 0.205: inside; around x = 0.62 it reaches
+        // 0.70 + a half block: outside the workspace, named.
+        let e = Task::from_toml("t", &format!("start_radius = 0.08\n{base}"), "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("start_radius = 0.08") && e.contains("workspace"), "{e}");
     }
 }

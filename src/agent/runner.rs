@@ -1,0 +1,86 @@
+//! One episode runner: an episode of an agent's environment from one seed, acting through a policy and handing every step to its caller; shared by training, evaluation and `rmi eval`.
+use std::time::Instant;
+
+use crate::env::{Env, Observation, PickPlace, Step, WithRmState};
+use crate::rm::StateId;
+use crate::Result;
+
+/// How an episode went. Placement error and success come from the last step's info (the
+/// simulator's poses): they judge, and never reach the agent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeEnd {
+    /// The RM's rewards summed.
+    pub total_reward: f64,
+    /// Mean distance of the blocks to their goals at the end (m).
+    pub placement_error: f64,
+    /// Every block within the task's tolerance of its goal at the end.
+    pub success: bool,
+    /// Actions taken.
+    pub steps: usize,
+    /// Wall seconds in the environment's reset and steps (labeling included) and in choosing
+    /// actions.
+    pub env_s: f64,
+    pub act_s: f64,
+}
+
+/// One step as the runner hands it over: the RM state it was taken in, the action and the
+/// goal candidate it was chosen for, and what the environment returned.
+pub struct StepSeen<'a> {
+    pub u: StateId,
+    pub action: PickPlace,
+    pub goal: usize,
+    pub step: &'a Step<WithRmState<Observation>>,
+}
+
+/// Runs one episode of `env` from `seed`: `on_reset` sees the first observation, `act`
+/// chooses each action (and its goal candidate) from the RM state and the observation,
+/// `on_step` sees each step; the episode ends when the environment terminates (the RM's
+/// goal) or truncates it (the time limit).
+pub fn run_episode<E>(
+    env: &mut E,
+    seed: u64,
+    act: &mut dyn FnMut(StateId, &Observation) -> Result<(PickPlace, usize)>,
+    on_reset: &mut dyn FnMut(&Observation) -> Result<()>,
+    on_step: &mut dyn FnMut(StepSeen<'_>) -> Result<()>,
+) -> Result<EpisodeEnd>
+where
+    E: Env<Action = PickPlace, Obs = WithRmState<Observation>>,
+{
+    let mut end = EpisodeEnd {
+        total_reward: 0.0,
+        placement_error: f64::NAN,
+        success: false,
+        steps: 0,
+        env_s: 0.0,
+        act_s: 0.0,
+    };
+    let t = Instant::now();
+    let (obs, _) = env.reset(Some(seed))?;
+    end.env_s += t.elapsed().as_secs_f64();
+    on_reset(&obs.obs)?;
+    let mut u = StateId(obs.rm_state);
+    let mut current = obs.obs;
+    loop {
+        let t = Instant::now();
+        let (action, goal) = act(u, &current)?;
+        end.act_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let step = env.step(&action)?;
+        end.env_s += t.elapsed().as_secs_f64();
+        end.steps += 1;
+        end.total_reward += step.reward;
+        on_step(StepSeen {
+            u,
+            action,
+            goal,
+            step: &step,
+        })?;
+        if step.terminated || step.truncated {
+            end.placement_error = step.info.placement_error;
+            end.success = step.info.success;
+            return Ok(end);
+        }
+        u = StateId(step.obs.rm_state);
+        current = step.obs.obs;
+    }
+}
