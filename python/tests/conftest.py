@@ -1,9 +1,14 @@
 """Shared fixtures of the rmi_gym tests: environments made through gymnasium's registry."""
 
-import gymnasium
 import pytest
 
-import rmi_gym  # noqa: F401  (registers the ids)
+try:
+    import gymnasium
+    import rmi_gym  # noqa: F401  (registers the ids)
+except ImportError:
+    # Only test_docs_links.py runs without the wheel (pure Python); every other test module
+    # imports rmi_gym or runs it itself, and fails there.
+    gymnasium = None
 
 
 @pytest.fixture
