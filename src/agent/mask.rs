@@ -89,6 +89,32 @@ impl ActionMask {
         best
     }
 
+    /// As [`ActionMask::argmax`], leaving out every pixel within Chebyshev distance `radius`
+    /// of one in `avoid`; the plain argmax when that leaves none.
+    pub fn argmax_avoiding(
+        &self,
+        q: &[f32],
+        avoid: &[(usize, usize)],
+        radius: usize,
+    ) -> ((usize, usize), f32) {
+        if avoid.is_empty() {
+            return self.argmax(q);
+        }
+        let near = |(r, c): (usize, usize)| {
+            avoid
+                .iter()
+                .any(|a| a.0.abs_diff(r).max(a.1.abs_diff(c)) <= radius)
+        };
+        let mut best: Option<((usize, usize), f32)> = None;
+        for &(r, c) in &self.pixels {
+            let v = q[r * self.width + c];
+            if v > best.map_or(f32::NEG_INFINITY, |b| b.1) && !near((r, c)) {
+                best = Some(((r, c), v));
+            }
+        }
+        best.unwrap_or_else(|| self.argmax(q))
+    }
+
     /// The inside pixels whose value exceeds their floor (`floor(row, col)`; `None` leaves a
     /// pixel out), more than `spacing` pixels (Chebyshev) from each other, best first, at
     /// most `max` of them (a greedy non-maximum suppression over the map). NaN values never

@@ -42,12 +42,16 @@ impl Policy {
     }
 
     /// Epsilon-greedy: with probability `eps` a random pick and place inside the mask (and a
-    /// random goal candidate), else the greedy action. Returns the action and its candidate.
+    /// random goal candidate), else the greedy action, whose pick leaves out the
+    /// neighbourhood of every pick in `avoid` (picks that closed on nothing since the scene
+    /// last changed: the robot felt its gripper close on nothing, and the same greedy pick in
+    /// the same scene would do it again). Returns the action and its candidate.
     pub fn act(
         &mut self,
         u: StateId,
         frame: ArrayView3<'_, u8>,
         eps: f64,
+        avoid: &[(usize, usize)],
         rng: &mut ChaCha8Rng,
     ) -> Result<(PickPlace, usize)> {
         let goals = self.goals_of(u);
@@ -70,7 +74,7 @@ impl Policy {
                 u.0
             ))
         })?;
-        let (pick, place, goal) = q.greedy(frame, &gref, &self.mask)?;
+        let (pick, place, goal) = q.greedy_avoiding(frame, &gref, &self.mask, avoid)?;
         Ok((
             PickPlace {
                 pick: pixel(pick),

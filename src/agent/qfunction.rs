@@ -110,6 +110,11 @@ impl std::fmt::Debug for StateQ {
 /// A pixel as (row, column).
 pub type Pixel = (usize, usize);
 
+/// Half the side (pixels, Chebyshev) of the square around a pick that closed on nothing
+/// that the next greedy pick in the same scene leaves out: about 1.6 cm on the table, a
+/// third of a block, so the next pick is not the same bare spot's neighbour.
+pub const AVOID_RADIUS: usize = 6;
+
 /// A head's optimiser state for a checkpoint: named tensors and the step count of each head.
 pub type HeadStates = (Vec<(String, ParamValue)>, [u64; 2]);
 
@@ -288,7 +293,19 @@ impl StateQ {
         goals: &[&Array3<u8>],
         mask: &ActionMask,
     ) -> Result<(Pixel, Pixel, usize)> {
-        let (pick, _) = mask.argmax(&self.pick_q(frame)?);
+        self.greedy_avoiding(frame, goals, mask, &[])
+    }
+
+    /// As [`StateQ::greedy`], the pick leaving out the pixels within [`AVOID_RADIUS`] of
+    /// the picks in `avoid` (picks that closed on nothing in this scene).
+    pub fn greedy_avoiding(
+        &mut self,
+        frame: ArrayView3<'_, u8>,
+        goals: &[&Array3<u8>],
+        mask: &ActionMask,
+        avoid: &[Pixel],
+    ) -> Result<(Pixel, Pixel, usize)> {
+        let (pick, _) = mask.argmax_avoiding(&self.pick_q(frame)?, avoid, AVOID_RADIUS);
         let mut best: Option<(Pixel, f32, usize)> = None;
         for (k, q) in self.place_q(frame, goals, pick)?.iter().enumerate() {
             let (px, v) = mask.argmax(q);

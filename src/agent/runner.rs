@@ -1,7 +1,7 @@
 //! One episode runner: an episode of an agent's environment from one seed, acting through a policy and handing every step to its caller; shared by training, evaluation and `rmi eval`.
 use std::time::Instant;
 
-use crate::env::{Env, Observation, PickPlace, Step, WithRmState};
+use crate::env::{Env, Observation, Outcome, PickPlace, Step, WithRmState};
 use crate::rm::StateId;
 use crate::Result;
 
@@ -33,13 +33,14 @@ pub struct StepSeen<'a> {
 }
 
 /// Runs one episode of `env` from `seed`: `on_reset` sees the first observation, `act`
-/// chooses each action (and its goal candidate) from the RM state and the observation,
-/// `on_step` sees each step; the episode ends when the environment terminates (the RM's
-/// goal) or truncates it (the time limit).
+/// chooses each action (and its goal candidate) from the RM state, the observation and the
+/// picks (row, col) that closed on nothing since the scene last changed, `on_step` sees each
+/// step; the episode ends when the environment terminates (the RM's goal) or truncates it
+/// (the time limit).
 pub fn run_episode<E>(
     env: &mut E,
     seed: u64,
-    act: &mut dyn FnMut(StateId, &Observation) -> Result<(PickPlace, usize)>,
+    act: &mut dyn FnMut(StateId, &Observation, &[(usize, usize)]) -> Result<(PickPlace, usize)>,
     on_reset: &mut dyn FnMut(&Observation) -> Result<()>,
     on_step: &mut dyn FnMut(StepSeen<'_>) -> Result<()>,
 ) -> Result<EpisodeEnd>
@@ -60,15 +61,23 @@ where
     on_reset(&obs.obs)?;
     let mut u = StateId(obs.rm_state);
     let mut current = obs.obs;
+    let mut empty_picks: Vec<(usize, usize)> = Vec::new();
     loop {
         let t = Instant::now();
-        let (action, goal) = act(u, &current)?;
+        let (action, goal) = act(u, &current, &empty_picks)?;
         end.act_s += t.elapsed().as_secs_f64();
         let t = Instant::now();
         let step = env.step(&action)?;
         end.env_s += t.elapsed().as_secs_f64();
         end.steps += 1;
         end.total_reward += step.reward;
+        // The gripper's own report, not the simulator's poses: a grasp that closed on nothing
+        // left the scene as it was.
+        if step.info.outcome == Some(Outcome::NothingGrasped) {
+            empty_picks.push(super::policy::row_col(action.pick));
+        } else {
+            empty_picks.clear();
+        }
         on_step(StepSeen {
             u,
             action,

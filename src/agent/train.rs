@@ -766,6 +766,21 @@ impl Dqrm {
         self.env.inner.inner.workcell().start_radius()
     }
 
+    /// Draws the episodes from here on with start radius `radius` (to evaluate a policy on
+    /// another start distribution than it trained on); refused while training a run, whose
+    /// checkpoints record its radius.
+    pub fn set_start_radius(&mut self, radius: f64) -> Result<()> {
+        if self.mode != RunMode::Inspect {
+            return Err(Error::Usage(
+                "the start radius of a training run is one of its settings: pass --start-radius to rmi train".into(),
+            ));
+        }
+        let cell = self.env.inner.inner.workcell_mut();
+        cell.task.check_start_region(radius, "--start-radius")?;
+        cell.cfg.start_radius = Some(radius);
+        Ok(())
+    }
+
     /// The place Q maps (row-major H x W, one per goal candidate of `u`) of a top frame after a
     /// pick at `pick`, from the acting network (to look at what a run learned; `None` for goal
     /// states).
@@ -963,7 +978,7 @@ impl Dqrm {
         let end = run_episode(
             env,
             env_seed,
-            &mut |u, obs| policy.act(u, obs.top_rgb.view(), eps, &mut rng),
+            &mut |u, obs, avoid| policy.act(u, obs.top_rgb.view(), eps, avoid, &mut rng),
             &mut |obs| {
                 *s.borrow_mut() = Some(new_frame(&obs.top_rgb)?);
                 Ok(())
@@ -1295,7 +1310,7 @@ impl Dqrm {
             let end = run_episode(
                 &mut self.env,
                 layout_seed,
-                &mut |u, obs| policy.act(u, obs.top_rgb.view(), 0.0, &mut rng),
+                &mut |u, obs, avoid| policy.act(u, obs.top_rgb.view(), 0.0, avoid, &mut rng),
                 &mut |_| Ok(()),
                 &mut |seen| {
                     trace.push(serde_json::json!({

@@ -10,6 +10,7 @@ mod bench_train;
 mod classify;
 pub mod compare;
 mod demos;
+mod eval;
 mod experiment;
 pub mod infer;
 mod plot;
@@ -46,6 +47,8 @@ enum Command {
     Compare(compare::Args),
     /// Train the DQRM agent on an inferred reward machine (or the ground truth).
     Train(train::Args),
+    /// Evaluate a training run's greedy policy on new held-out layouts (one JSON line).
+    Eval(eval::Args),
     /// Learning curves of several runs (mean ± std per agent), the paper's Fig. 4 layout.
     Plot(plot::Args),
     /// The paper's experiment: every task x agent x seed trained (locally or on Ray), its
@@ -74,6 +77,7 @@ pub fn main() -> ExitCode {
         Command::Infer(a) => infer::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Train(a) => train::run(a),
+        Command::Eval(a) => eval::run(a),
         Command::Plot(a) => plot::run(a),
         Command::Experiment(a) => experiment::run(a),
     };
