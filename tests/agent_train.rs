@@ -1,4 +1,4 @@
-//! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv is written, a resumed run equals an uninterrupted one, and bad inputs are refused before training. Learning itself is shown by the runs in the README, not here.
+//! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv holds the means of the held-out episodes of eval_episodes.csv, a resumed run equals an uninterrupted one, a finished run extends, opening a run to look at it changes nothing, and bad inputs are refused before training. Learning itself is shown by the runs in the docs, not here.
 use std::path::{Path, PathBuf};
 
 use rmi::agent::{Dqrm, DqrmConfig, RmChoice, MARGIN_RADIUS};
@@ -30,10 +30,29 @@ fn small(demos: &Path, rm: RmChoice) -> DqrmConfig {
         updates_per_episode: 1,
         pretrain_updates: 3,
         eval_every: 2,
+        eval_episodes: 2,
         checkpoint_every: 2,
         threads: 1,
         ..DqrmConfig::default()
     }
+}
+
+/// Every file of a folder with its bytes, by relative path.
+fn snapshot(dir: &Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().to_path_buf();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
 }
 
 /// `train.csv` without its wall-time columns.
@@ -89,6 +108,26 @@ fn training_fills_buffers_logs_finite_losses_and_a_resumed_run_equals_an_uninter
         rows[0].starts_with("2,") && rows[1].starts_with("4,"),
         "{eval}"
     );
+    // Each evaluation row is the mean of its held-out episodes, one per layout, the same
+    // layouts at every evaluation; success is a rate.
+    let per = std::fs::read_to_string(a.join("eval_episodes.csv")).unwrap();
+    let mut plines = per.lines();
+    assert_eq!(
+        plines.next(),
+        Some("episode,layout,layout_seed,total_reward,placement_error,success,steps")
+    );
+    let prow: Vec<Vec<&str>> = plines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(prow.len(), 4, "two evaluations of two layouts: {per}");
+    assert_eq!(prow[0][2], prow[2][2], "the same layouts at every evaluation");
+    assert_ne!(prow[0][2], prow[1][2], "two layouts");
+    for (k, row) in rows.iter().enumerate() {
+        let f: Vec<f64> = row.split(',').map(|x| x.parse().unwrap()).collect();
+        let eps = &prow[2 * k..2 * k + 2];
+        let mean = |i: usize| eps.iter().map(|r| r[i].parse::<f64>().unwrap()).sum::<f64>() / 2.0;
+        assert!((f[1] - mean(3)).abs() < 1e-5, "total reward mean: {row} {eps:?}");
+        assert!((f[3] - mean(5)).abs() < 1e-9, "success rate: {row} {eps:?}");
+        assert!((0.0..=1.0).contains(&f[3]));
+    }
     let train = train_rows(&a);
     assert_eq!(train.len(), 5);
     for row in &train[1..] {
@@ -144,22 +183,59 @@ fn training_fills_buffers_logs_finite_losses_and_a_resumed_run_equals_an_uninter
         train,
         "training episodes of the resumed run"
     );
+
+    // Opening the run to look at it writes nothing, and its policy runs on new layouts.
+    let before = snapshot(&a);
+    let mut look = Dqrm::open_run(&a).unwrap();
+    assert_eq!(look.episodes_done(), 4);
+    let seeds = look.held_out_seeds(0, 2);
+    assert!(!look.evaluation_seeds().iter().any(|s| seeds.contains(s)));
+    let episodes = look.evaluate_layouts(&seeds, &mut |_| {}).unwrap();
+    assert_eq!(episodes.len(), 2);
+    assert!(look.train(None, &mut |_, _| {}).is_err(), "inspecting is not training");
+    drop(look);
+    assert!(before == snapshot(&a), "the run folder changed while it was looked at");
+
+    // A finished run extends to more episodes; epsilon keeps its horizon of 4 episodes.
+    let longer = DqrmConfig {
+        episodes: 6,
+        ..cfg.clone()
+    };
+    let mut more = Dqrm::new(longer, &b, true).unwrap();
+    let s = more.train(None, &mut |_, _| {}).unwrap();
+    assert_eq!(s.episodes, 6);
+    drop(more);
+    let rows = train_rows(&b);
+    assert_eq!(rows.len(), 7, "{rows:?}");
+    let eps: Vec<f64> = rows[1..]
+        .iter()
+        .map(|r| r.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!((eps[3] - cfg.epsilon_end).abs() < 1e-6, "{eps:?}");
+    assert!((eps[4] - cfg.epsilon_end).abs() < 1e-6 && (eps[5] - cfg.epsilon_end).abs() < 1e-6);
 }
 
 #[test]
 fn bad_inputs_are_refused_before_training() {
     let (_keep, demos, rm) = stack2();
     let tmp = tempfile::tempdir().unwrap();
-    // An RM inferred for Stack-2 used on Place-2.
+    // An RM inferred for Stack-2 used on Place-2, with Place-2's own demonstrations: the
+    // inferred-task check is what refuses.
+    let place2 = tmp.path().join("place2");
+    std::fs::create_dir_all(&place2).unwrap();
+    let (place2_demos, _) = cli_util::record_and_infer("place2", &place2);
     let cfg = DqrmConfig {
         task: "place2".into(),
-        ..small(demos, RmChoice::Inferred(rm.clone()))
+        ..small(&place2_demos, RmChoice::Inferred(rm.clone()))
     };
     let err = Dqrm::new(cfg, &tmp.path().join("x"), false)
         .err()
         .expect("refused")
         .to_string();
-    assert!(err.contains("stack2") || err.contains("Stack-2"), "{err}");
+    assert!(
+        err.contains("inferred from demonstrations of task \"stack2\""),
+        "{err}"
+    );
     // Stack-2 demonstrations for a Place-2 agent on the ground truth.
     let cfg = DqrmConfig {
         task: "place2".into(),

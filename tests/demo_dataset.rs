@@ -127,7 +127,7 @@ fn the_expert_succeeds_on_every_task_over_a_small_seed_sample() {
         let mut cell = Workcell::new(
             task.clone(),
             EnvConfig {
-                jitter: 0.01,
+                start_radius: Some(0.01),
                 ..EnvConfig::default()
             },
         )

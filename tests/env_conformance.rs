@@ -94,18 +94,49 @@ fn every_registered_env_conforms() {
         );
         let (other, _) = env.reset(Some(4)).unwrap();
         assert!(obs_space.contains(&other.to_value()));
-        // Options: a jittered layout for this episode only, seeded like the rest.
-        let opts = ResetOptions { jitter: Some(0.01) };
+        // Options: this episode's start radius, seeded like the rest.
+        let opts = ResetOptions {
+            start_radius: Some(0.01),
+        };
         let (j1, ji1) = env.reset_with(Some(5), &opts).unwrap();
         let (j2, _) = twin.reset_with(Some(5), &opts).unwrap();
-        assert_eq!(j1, j2, "{id}: jittered resets with the same seed differ");
+        assert_eq!(j1, j2, "{id}: drawn resets with the same seed differ");
         assert_ne!(
             ji1.object_poses, info0.object_poses,
-            "{id}: jitter option ignored"
+            "{id}: start radius option ignored"
         );
-        assert!(env
-            .reset_with(Some(5), &ResetOptions { jitter: Some(0.5) })
-            .is_err());
+        // Radius 0: the task's exact layout, whatever the seed.
+        let exact = ResetOptions {
+            start_radius: Some(0.0),
+        };
+        let (_, e1) = env.reset_with(Some(6), &exact).unwrap();
+        let (_, e2) = env.reset_with(Some(7), &exact).unwrap();
+        let task = env.inner.inner.task().clone();
+        for (p, b) in e1.object_poses.iter().zip(&task.spec.blocks) {
+            assert!(
+                (p[0] - b.start[0]).abs() < 2e-3 && (p[1] - b.start[1]).abs() < 2e-3,
+                "{id}: {p:?} against {:?}",
+                b.start
+            );
+        }
+        assert_eq!(e1.object_poses, e2.object_poses, "{id}");
+        // The default start radius is the task's, 3 cm: every block within it of its start.
+        let (_, d) = env.reset(Some(8)).unwrap();
+        for (p, b) in d.object_poses.iter().zip(&task.spec.blocks) {
+            let r = ((p[0] - b.start[0]).powi(2) + (p[1] - b.start[1]).powi(2)).sqrt();
+            assert!(r <= 0.03 + 2e-3, "{id}: {r}");
+        }
+        let e = env
+            .reset_with(
+                Some(5),
+                &ResetOptions {
+                    start_radius: Some(0.5),
+                },
+            )
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains("start_radius") && e.contains("0.5"), "{id}: {e}");
     }
 }
 
@@ -215,4 +246,68 @@ fn the_expert_completes_an_episode_and_terminates_with_reward_one() {
         .is_err(),
         "stepping a finished episode must be an error"
     );
+}
+
+/// A labeling function that never sees a sub-goal.
+struct Blind;
+
+impl rmi::env::Labeler for Blind {
+    fn labels(
+        &mut self,
+        _obs: &rmi::env::Observation,
+        _info: &rmi::env::Info,
+    ) -> rmi::env::Result<Vec<rmi::rm::PropositionId>> {
+        Ok(Vec::new())
+    }
+}
+
+#[test]
+fn only_the_reward_machine_ends_an_episode() {
+    // A registered environment turns the pose-based ending off, whatever its configuration
+    // asked: the machine is the one source of termination.
+    let env = rmi::env::make_with(
+        "rmi/Stack2-v0",
+        rmi::env::EnvConfig {
+            end_on_success: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(!env.inner.inner.workcell().cfg.end_on_success);
+    // The pose success without the machine's goal (a labeler that never fires) ends
+    // nothing: the episode goes on, and the next step is accepted.
+    let task = rmi::task::Task::load("stack2").unwrap();
+    let inner = rmi::env::PickPlaceEnv::new(
+        task.clone(),
+        rmi::env::EnvConfig {
+            end_on_success: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let rm = task.reward_machine().clone().with_shaping(0.9).unwrap();
+    let mut env = rmi::env::RewardMachineEnv::new(inner, rm, Blind);
+    env.reset(Some(1)).unwrap();
+    let mut last = None;
+    for b in task.orders()[0].clone() {
+        let a = rmi::demo::action_for(env.inner.workcell(), b).unwrap();
+        last = Some(env.step(&a).unwrap());
+    }
+    let s = last.unwrap();
+    assert!(s.info.success, "the expert succeeded on the poses");
+    assert!(!s.terminated, "but the machine is not at its goal");
+    env.step(&PickPlace {
+        pick: [1, 1],
+        place: [1, 1],
+    })
+    .expect("the episode goes on");
+    // The control: the ground-truth labeler on the same episode ends it at the goal.
+    let mut gt = make("rmi/Stack2-v0").unwrap();
+    gt.reset(Some(1)).unwrap();
+    let mut last = None;
+    for b in task.orders()[0].clone() {
+        let a = rmi::demo::action_for(gt.inner.inner.workcell(), b).unwrap();
+        last = Some(gt.step(&a).unwrap());
+    }
+    assert!(last.unwrap().terminated);
 }

@@ -5,11 +5,11 @@ mod cli_util;
 use cli_util::rmi;
 
 /// Records, infers and compares; returns the number of demonstrations recorded.
-fn infer_and_compare(task: &str, seed: u64, jitter: f64) -> usize {
+fn infer_and_compare(task: &str, seed: u64, start_radius: f64) -> usize {
     let dir = tempfile::tempdir().unwrap();
     let demos = dir.path().join("demos");
     let out = dir.path().join("rm");
-    let (seed, jitter) = (seed.to_string(), jitter.to_string());
+    let (seed, radius) = (seed.to_string(), start_radius.to_string());
     rmi(&[
         "demos",
         "--task",
@@ -18,8 +18,8 @@ fn infer_and_compare(task: &str, seed: u64, jitter: f64) -> usize {
         demos.to_str().unwrap(),
         "--seed",
         &seed,
-        "--jitter",
-        &jitter,
+        "--start-radius",
+        &radius,
     ]);
     let report = rmi(&[
         "infer",

@@ -70,8 +70,11 @@ def test_bad_configurations_are_clear_errors(tmp_path):
         rmi_gym.RmiEnv("stack2", render_camera="side")
     with pytest.raises(ValueError, match="image_size"):
         rmi_gym.RmiEnv("stack2", image_size=12.5)
-    with pytest.raises(ValueError, match="jitter"):
-        rmi_gym.RmiEnv("stack2", jitter=0.5)
+    with pytest.raises(ValueError, match="start radius"):
+        rmi_gym.RmiEnv("stack2", start_radius=0.5)
+    # The old name is refused with a pointer to the new one.
+    with pytest.raises(TypeError, match="renamed start_radius"):
+        rmi_gym.RmiEnv("stack2", jitter=0.01)
 
 
 def test_an_inferred_reward_machine_labels_from_the_front_camera(make, stack2_inferred):
@@ -80,6 +83,9 @@ def test_an_inferred_reward_machine_labels_from_the_front_camera(make, stack2_in
     u = env.unwrapped
     rm = json.loads(u.reward_machine_json)
     assert len(rm["states"]) == env.observation_space["rm_state"].n == 3
+    # It is the environment's machine, the inferred one, not the task's ground truth.
+    gt = json.loads(rmi_gym.RmiEnv("stack2").reward_machine_json)
+    assert rm != gt
     obs, _ = env.reset(seed=0)
     assert obs["rm_state"] == rm["initial"]
     states, total = [obs["rm_state"]], 0.0
@@ -120,13 +126,15 @@ def test_a_different_seed_gives_a_different_start_and_the_same_seed_the_same(mak
     assert not np.array_equal(ia["object_poses"], ib["object_poses"])
     assert not np.array_equal(a["top_rgb"], b["top_rgb"])
     assert np.array_equal(a["top_rgb"], a2["top_rgb"])
-    # The default jitter is what the seed draws; jitter=0 is the task's exact layout.
-    still = make("rmi/Stack2-v0", jitter=0.0)
+    # The default start radius (3 cm, as in Rust and the CLI) is what the seed draws from;
+    # start_radius=0 is the task's exact layout.
+    assert rmi_gym.DEFAULT_START_RADIUS == 0.03
+    still = make("rmi/Stack2-v0", start_radius=0.0)
     _, s0 = still.reset(seed=0)
     _, s1 = still.reset(seed=1)
     assert np.array_equal(s0["object_poses"], s1["object_poses"])
-    moved = np.abs(ia["object_poses"][:, :2] - s0["object_poses"][:, :2]).max()
-    assert 0 < moved <= rmi_gym.DEFAULT_JITTER + 1e-3
+    moved = np.linalg.norm(ia["object_poses"][:, :2] - s0["object_poses"][:, :2], axis=1).max()
+    assert 0 < moved <= rmi_gym.DEFAULT_START_RADIUS + 2e-3
 
 
 def test_render_returns_the_front_or_the_top_view(make):

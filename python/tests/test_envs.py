@@ -294,15 +294,17 @@ def test_envs_made_on_one_thread_step_on_others_concurrently(make):
         assert np.array_equal(results[name][4]["object_poses"], expected[4]["object_poses"])
 
 
-def test_reset_option_jitter_moves_the_layout_reproducibly():
+def test_reset_option_start_radius_moves_the_layout_reproducibly():
     env = gymnasium.make("rmi/Stack2-v0")
-    _, plain = env.reset(seed=5, options={"jitter": 0.0})
-    _, a = env.reset(seed=5, options={"jitter": 0.01})
-    _, b = env.reset(seed=5, options={"jitter": 0.01})
+    _, plain = env.reset(seed=5, options={"start_radius": 0.0})
+    _, a = env.reset(seed=5, options={"start_radius": 0.01})
+    _, b = env.reset(seed=5, options={"start_radius": 0.01})
     assert np.array_equal(a["object_poses"], b["object_poses"])
     assert not np.array_equal(a["object_poses"], plain["object_poses"])
-    with pytest.raises(ValueError, match="jitter"):
-        env.reset(seed=5, options={"jitter": 0.5})
+    with pytest.raises(ValueError, match="start_radius"):
+        env.reset(seed=5, options={"start_radius": 0.5})
+    with pytest.raises(ValueError, match="renamed 'start_radius'"):
+        env.reset(seed=5, options={"jitter": 0.01})
     env.close()
 
 

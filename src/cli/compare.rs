@@ -45,6 +45,10 @@ pub struct Args {
     /// use it) or `eq5` (the paper's eq. 5 alone).
     #[arg(long, default_value = "transition", requires = "layouts")]
     pub labeling: String,
+    /// Before each sub-goal, move its block to a free spot that is not its goal (a decoy),
+    /// after which the machine must stay in its state; counts `decoys_correct` of `decoys`.
+    #[arg(long, requires = "layouts")]
+    pub decoys: bool,
 }
 
 fn read(path: &std::path::Path) -> rmi::Result<String> {
@@ -147,6 +151,7 @@ fn print_labeling_accuracy(args: &Args, demos: &std::path::Path, n: usize) -> rm
         layouts: n,
         first_seed: rmi::eval::labeling::HELD_OUT_SEED,
         mode,
+        decoys: args.decoys,
     };
     let acc = rmi::eval::labeling::labeling_accuracy(&args.rm, demos, &cfg)?;
     println!("{}", serde_json::to_string(&acc).expect("plain data"));

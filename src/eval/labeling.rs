@@ -31,6 +31,9 @@ pub struct AccuracyConfig {
     pub first_seed: u64,
     /// How the labeler decides in the loop.
     pub mode: LabelingMode,
+    /// Before each sub-goal, a decoy action: the next block to a free spot of the table
+    /// that is not its goal, where the machine must stay in its state.
+    pub decoys: bool,
 }
 
 /// What [`labeling_accuracy`] measured.
@@ -49,6 +52,35 @@ pub struct Accuracy {
     pub reached_goal: usize,
     /// Layouts where the expert's primitive failed (excluded from `actions` from then on).
     pub expert_failures: usize,
+    /// Decoy actions done, and those after which the machine stayed in its state.
+    pub decoys: usize,
+    pub decoys_correct: usize,
+}
+
+/// Distance (m) a decoy spot keeps from every block and every goal.
+const DECOY_CLEARANCE: f64 = 0.08;
+
+/// A free spot of the table for a decoy: inside the workspace, [`DECOY_CLEARANCE`] from
+/// every block and goal; `None` when 200 draws find none.
+fn decoy_spot(
+    cell: &crate::env::Workcell,
+    rng: &mut impl rand::Rng,
+) -> Option<nalgebra::Vector3<f64>> {
+    use crate::scene::{TABLE_TOP_Z, WORKSPACE_MAX, WORKSPACE_MIN};
+    let taken: Vec<nalgebra::Vector3<f64>> =
+        cell.positions().into_iter().chain(cell.task.goals()).collect();
+    let m = 0.06;
+    (0..200).find_map(|_| {
+        let p = nalgebra::Vector3::new(
+            rng.random_range(WORKSPACE_MIN[0] + m..WORKSPACE_MAX[0] - m),
+            rng.random_range(WORKSPACE_MIN[1] + m..WORKSPACE_MAX[1] - m),
+            TABLE_TOP_Z,
+        );
+        taken
+            .iter()
+            .all(|t| (t.xy() - p.xy()).norm() >= DECOY_CLEARANCE)
+            .then_some(p)
+    })
 }
 
 /// Drives the inferred machine of `rm_dir` with the expert on held-out layouts of the
@@ -87,12 +119,36 @@ pub fn labeling_accuracy(
         accuracy: f64::NAN,
         reached_goal: 0,
         expert_failures: 0,
+        decoys: 0,
+        decoys_correct: 0,
     };
+    use rand::SeedableRng;
     for j in 0..cfg.layouts {
         env.reset(Some(cfg.first_seed + j as u64))?;
         let mut g = gt.initial();
         let mut goal = false;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.first_seed + j as u64);
         for &block in &orders[j % orders.len()] {
+            if cfg.decoys {
+                let cell = env.inner.workcell();
+                let spot = decoy_spot(cell, &mut rng);
+                let place = spot.and_then(|p| cell.top_camera().pixel_of(p));
+                if let Some((pu, pv)) = place {
+                    let mut decoy = crate::demo::action_for(cell, block)?;
+                    decoy.place = [pu as i64, pv as i64];
+                    let before = StateId(env.rm_state().0);
+                    let step = env.step(&decoy)?;
+                    if step.info.outcome == Some(Outcome::Done) {
+                        out.decoys += 1;
+                        // The block is off its start and not at its goal: the task's state
+                        // is what it was.
+                        out.decoys_correct += usize::from(StateId(step.obs.rm_state) == before);
+                    }
+                    if step.terminated {
+                        break; // a decoy took the machine to its goal: the layout is over
+                    }
+                }
+            }
             let action = crate::demo::action_for(env.inner.workcell(), block)?;
             let step = env.step(&action)?;
             if step.info.outcome != Some(Outcome::Done) {

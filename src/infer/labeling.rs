@@ -152,10 +152,13 @@ impl LabelingMode {
 
 /// The share of the way from the current state's prototype to a successor's that a frame
 /// must have gone, projected on the line between them, for the transition test to fire.
-/// 1/2 is the bisector (nearer the successor than the current state); a block that left its
-/// start without reaching its goal (dropped elsewhere) sits near 1/2, as it shows half of
-/// what tells the two states apart, so the test asks for 3/4.
-pub const TRANSITION_SHARE: f64 = 0.75;
+/// 1/2 is the bisector (nearer the successor than the current state). A block that left its
+/// start without reaching its goal (put down elsewhere) shows only the part of what tells
+/// the two states apart that its start holds; in the front camera's perspective a start
+/// nearer the camera holds most of it, and such frames measured 0.68-0.82 on Place-2, where
+/// blocks placed at their goals measured 0.99-1.00 (`rmi compare --layouts 10 --decoys`);
+/// hence 0.9.
+pub const TRANSITION_SHARE: f64 = 0.9;
 
 impl LabelingFunction {
     /// Proposition `i`'s prototype (its own or a take view) nearest to `x`.
@@ -205,6 +208,7 @@ impl LabelingFunction {
         to.iter()
             .filter(|&&p| p != from)
             .filter_map(|&p| self.transition_share(x, from, p).map(|t| (p, t)))
+            .inspect(|(p, t)| tracing::debug!(from = from.0, to = p.0, share = t, "transition test"))
             .filter(|(_, t)| *t >= TRANSITION_SHARE)
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(p, _)| p)
