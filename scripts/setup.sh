@@ -8,6 +8,18 @@ CACHE="${RMI_CACHE:-$HOME/.cache/rmi}"
 mkdir -p "$CACHE"
 log() { printf '[setup] %s\n' "$*" >&2; }
 
+# --- A Rust toolchain at least Cargo.toml's rust-version --------------------
+check_rust() {
+  local need have
+  need="$(sed -n 's/^rust-version *= *"\([0-9.]*\)".*/\1/p' "$ROOT/Cargo.toml")"
+  have="$(cargo --version 2>/dev/null | sed -n 's/^cargo \([0-9][0-9.]*\).*/\1/p')"
+  if [ -z "$have" ] || [ "$(printf '%s\n%s\n' "$need" "$have" | sort -V | head -n 1)" != "$need" ]; then
+    log "rmi needs a Rust toolchain $need or newer (found: ${have:-no cargo on the PATH}); install or update it with rustup: https://rustup.rs, then 'rustup update stable'"
+    return 1
+  fi
+}
+check_rust || exit 1
+
 # --- Debian packages -------------------------------------------------------
 APT_PKGS=(
   libmujoco-dev libmujoco2.2.2 libmujoco-samples          # MuJoCo 2.2.2 + mujoco-testspeed
@@ -30,7 +42,7 @@ if [ "${#missing[@]}" -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-# --- MuJoCo 2.2.2 with AVX and -O3, from Debian's source (issue 16); Debian's stays if it cannot be built ---
+# --- MuJoCo 2.2.2 with AVX and -O3, from Debian's source; Debian's stays if it cannot be built ---
 MUJOCO_LIB_DIR="$(bash "$ROOT/scripts/build_mujoco.sh")" || {
   [ "${RMI_MUJOCO:-}" = avx ] && { log "RMI_MUJOCO=avx but the AVX build failed"; exit 1; }
   MUJOCO_LIB_DIR=""
@@ -110,7 +122,7 @@ PY
   rm -rf "$tmp"
 fi
 
-# Environment for the rest of the project (sourced by scripts/test.sh and scripts/main.sh).
+# Environment for the rest of the project (sourced by scripts/test.sh and scripts/run.sh).
 cat > "$CACHE/env.sh" <<ENV
 export RMI_CACHE="$CACHE"
 export ORT_DYLIB_PATH="\${ORT_DYLIB_PATH:-$CACHE/onnxruntime/libonnxruntime.so}"
