@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# MuJoCo 2.2.2 built from Debian's own upstream source with AVX and -O3 (issue 16), cached;
+# MuJoCo 2.2.2 built from Debian's own upstream source with AVX and -O3, cached;
 # rmi links it instead of Debian's binary (built for baseline x86-64) when it is there.
 #
 #   bash scripts/build_mujoco.sh        # idempotent: returns at once when the build is cached

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Inference on recordings converted to other tools' formats, for the README's table.
+# Inference on recordings converted to other tools' formats, for the table in
+# docs/robustness.md ("Recordings from other tools").
 #
 #   bash scripts/foreign_recordings.sh [TASK...]   (default: the five built-in tasks)
 #

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's DQRM learning runs: for each task, record its demonstration set, infer its RM
+# The DQRM learning runs of docs/runs/README.md: for each task, record its demonstration set, infer its RM
 # with automatic parameters, then train the inferred-RM and the ground-truth-RM agent on
 # each seed (one ONNX Runtime thread per run), and draw each task's mean +- std curves.
 #   scripts/learning_runs.sh OUT "stack2 place2" "0 1 2" EPISODES [extra rmi train flags]

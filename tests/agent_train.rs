@@ -1,4 +1,4 @@
-//! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv is written, a resumed run equals an uninterrupted one, and bad inputs are refused before training. Learning itself is shown by the runs in the README, not here.
+//! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv is written, a resumed run equals an uninterrupted one, and bad inputs are refused before training. Learning itself is shown by the runs in docs/runs/README.md and docs/results.md, not here.
 use std::path::{Path, PathBuf};
 
 use rmi::agent::{Dqrm, DqrmConfig, RmChoice, MARGIN_RADIUS};

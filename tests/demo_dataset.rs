@@ -121,7 +121,7 @@ fn corrupt_datasets_name_the_file_and_the_problem() {
 
 #[test]
 fn the_expert_succeeds_on_every_task_over_a_small_seed_sample() {
-    // CI's sample of `rmi expert` (the README quotes the 100-seed table).
+    // CI's sample of `rmi expert` (docs/results.md and docs/performance.md quote the 100-seed table).
     for id in Task::builtin_ids() {
         let task = Task::load(id).unwrap();
         let mut cell = Workcell::new(

@@ -412,7 +412,8 @@ fn frames_downscaled_to_84x84_and_to_the_thumbnail_grid_infer_the_same_rm() {
             vec![rmi::rm::PropositionId(i)]
         );
     }
-    // The smallest size the README states: the default thumbnail's 16x16 grid, one pixel a cell.
+    // The smallest size docs/recordings.md states ("Smallest frames"): the default
+    // thumbnail's 16x16 grid, one pixel a cell.
     let (s16, _) = downscaled(dir.path(), 16);
     infer_same_rm(&s16, &o.join("r3"), &[], "16x16 whole frames");
     // Control: below the grid the embedder refuses the frames and says what to do.

@@ -182,8 +182,8 @@ fn several_orders_with_a_noisy_camera_infer_the_exact_machine_with_the_cnn_embed
 /// `--merge-cap`: two Stack-3 takes laid out up to 3 cm apart. With the default bound
 /// (`min(D, max(S, D/2))` = `D`) a sub-goal's views in the two takes, up to 1.2-1.3 `D`
 /// apart, stay two states; capped at `sqrt(2) D` the bound is `sqrt(2) D` (their start
-/// spread is 1.58 `D`) and they merge into the exact machine (README, "A cap at
-/// `sqrt(2) D`").
+/// spread is 1.58 `D`) and they merge into the exact machine (docs/robustness.md, "The
+/// merge cap").
 #[test]
 fn takes_3_cm_apart_split_with_the_default_merge_bound_and_join_below_a_larger_cap() {
     let dir = tempfile::tempdir().unwrap();

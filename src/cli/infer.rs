@@ -42,7 +42,8 @@ pub struct Args {
     /// Step 4b: merge one sub-goal's clusters of different takes while their means are
     /// closer than min(C D, max(S, D/2)), with this C (default 1: D, the smallest sub-goal
     /// change). 1.414 keeps takes laid out 2 cm apart in one state, where the default
-    /// splits them, at the risk of merging two sub-goals (see the README).
+    /// splits them, at the risk of merging two sub-goals (docs/robustness.md#the-merge-cap,
+    /// docs/inference.md).
     #[arg(long, value_name = "C")]
     pub merge_cap: Option<f64>,
     /// Cells per side of the thumbnail embedder.

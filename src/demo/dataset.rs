@@ -89,7 +89,7 @@ impl Variation {
         }
     }
 
-    /// `--human`: a person re-laying blocks by hand within 1 cm, resting 1.5-4.5 s at
+    /// `--human`: a person re-laying blocks within 1 cm, resting 1.5-4.5 s at
     /// 10 frames/s, moving 30 % slower to 30 % faster, hesitating in 30 % of the motions,
     /// behind a camera with sensor noise of sigma 2 levels.
     pub fn human() -> Self {

@@ -314,7 +314,7 @@ pub fn merge_bound(separation: f64, start_spread: Option<f64>, cap: f64) -> f64 
 /// merge only while closer than the smallest change any take shows between two of its
 /// sub-goals (module documentation). `--merge-cap` overrides it: `sqrt(2)` keeps takes
 /// 2 cm apart in one state where `D` splits them, and merged two different sub-goals of
-/// Place-3 at 2 cm (README, "A cap at `sqrt(2) D`").
+/// Place-3 at 2 cm (docs/robustness.md, "The merge cap").
 pub const DEFAULT_MERGE_CAP: f64 = 1.0;
 
 /// The fraction of `D` below which the start spread never bounds step 4b's merge.

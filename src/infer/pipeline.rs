@@ -87,7 +87,7 @@ impl std::fmt::Display for Diagnostic {
             ),
             Diagnostic::TakesApartBeyondMergeBound { start_spread, bound, cap } => write!(
                 f,
-                "the takes' start views lie up to {start_spread:.4} apart, beyond the merge across takes ({bound:.4} = {cap} x the smallest sub-goal change D): one sub-goal's views in two takes may stay two states. If every take shows the sub-goals in one order, --merge-cap 1.414 merges farther; with takes of different orders it can also merge two sub-goals (README: A cap at sqrt(2) D)"
+                "the takes' start views lie up to {start_spread:.4} apart, beyond the merge across takes ({bound:.4} = {cap} x the smallest sub-goal change D): one sub-goal's views in two takes may stay two states. If every take shows the sub-goals in one order, --merge-cap 1.414 merges farther; with takes of different orders it can also merge two sub-goals (docs/robustness.md#the-merge-cap)"
             ),
         }
     }
