@@ -249,8 +249,8 @@ mod tests {
             episode,
             total_reward,
             placement_error,
-            success: false,
-            steps: 2,
+            success: 0.0,
+            steps: 2.0,
         }
     }
 
