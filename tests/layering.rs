@@ -1,9 +1,11 @@
 //! The library's modules depend on each other in one direction, down the pipeline, with no
-//! import cycle, and no library module imports the command line (`src/cli/`).
+//! import cycle, and no library module imports the command line (`src/cli/`); inside each
+//! module its files depend on each other one way too.
 //!
 //! Read from the source: every `crate::<module>` path in a file counts as an edge from the
-//! file's top-level module of `src/` to `<module>` (`super::` stays inside a module). Comments
-//! are left out.
+//! file's top-level module of `src/` to `<module>`; inside a module, `super::x` and
+//! `crate::<module>::x` paths are edges between its files (`file_graph`). Comments are left
+//! out.
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
@@ -224,53 +226,218 @@ fn the_cycle_check_finds_a_cycle() {
     );
 }
 
-/// The submodules of `nn` (`backbone` for `src/nn/backbone/`) and the ones each names
-/// through `super::` or `crate::nn::`.
-fn nn_graph() -> BTreeMap<String, BTreeSet<String>> {
-    let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    for (rel, text) in sources() {
-        let parts: Vec<String> = rel
-            .components()
-            .map(|c| {
-                c.as_os_str()
-                    .to_string_lossy()
-                    .trim_end_matches(".rs")
-                    .to_string()
-            })
-            .collect();
-        if parts.first().map(String::as_str) != Some("nn") || parts.len() < 2 || parts[1] == "mod" {
+/// The first identifier of each entry of a `{...}` list (`rest` starts after the `{`),
+/// nested lists skipped: `dbscan::{a, b}, neighbours}` gives `dbscan` and `neighbours`.
+fn list_heads(rest: &str) -> Vec<String> {
+    let mut heads = vec![String::new()];
+    let (mut depth, mut at_start) = (0usize, true);
+    for c in rest.chars() {
+        match c {
+            '{' => depth += 1,
+            '}' if depth == 0 => break,
+            '}' => depth -= 1,
+            ',' if depth == 0 => {
+                heads.push(String::new());
+                at_start = true;
+            }
+            c if depth == 0 && at_start => {
+                if c.is_ascii_alphanumeric() || c == '_' {
+                    heads.last_mut().unwrap().push(c);
+                } else if !c.is_whitespace() {
+                    at_start = false;
+                }
+            }
+            _ => {}
+        }
+    }
+    heads.retain(|h| !h.is_empty());
+    heads
+}
+
+/// The names after each occurrence of `prefix` in `text`: `super::dbscan::x` and
+/// `super::{dbscan::x, neighbours}` give `dbscan` (and `neighbours`). An occurrence right
+/// before or after another `super::` is a longer path, not this one.
+fn names_after(text: &str, prefix: &str) -> Vec<String> {
+    let ident = |s: &str| -> String {
+        s.chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    let mut out = Vec::new();
+    for (i, _) in text.match_indices(prefix) {
+        if text[..i].ends_with("super::") {
             continue;
         }
-        let m = parts[1].clone();
-        // In src/nn/backbone/*.rs, `super::` is backbone itself and `super::super::` is nn.
-        let nn_prefixes: &[&str] = if parts.len() > 2 {
-            &["super::super::", "crate::nn::"]
-        } else {
-            &["super::", "crate::nn::"]
+        let after = &text[i + prefix.len()..];
+        if after.starts_with("super::") {
+            continue;
+        }
+        match after.strip_prefix('{') {
+            Some(list) => out.extend(list_heads(list)),
+            None => out.push(ident(after)),
+        }
+    }
+    out
+}
+
+/// The items `src/<module>/mod.rs` re-exports from its files (`pub use dbscan::{dbscan,
+/// NeighbourSearch};`) and the file each comes from, so `super::NeighbourSearch` counts as
+/// an edge to `dbscan`.
+fn module_reexports(text: &str, files: &BTreeSet<String>) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    for (i, _) in text.match_indices("pub use ") {
+        let stmt = &text[i + 8..];
+        let stmt = stmt[..stmt.find(';').unwrap_or(stmt.len())].trim();
+        let stmt = stmt.strip_prefix("self::").unwrap_or(stmt);
+        let Some((file, items)) = stmt.split_once("::") else {
+            continue;
         };
-        let text = strip_comments(&text);
-        let deps = g.entry(m.clone()).or_default();
-        for prefix in nn_prefixes {
-            for (i, _) in text.match_indices(prefix) {
-                if *prefix == "super::" && text[..i].ends_with("super::") {
-                    continue;
-                }
-                let name: String = text[i + prefix.len()..]
-                    .chars()
-                    .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
-                    .collect();
-                if !name.is_empty() && name != m {
-                    deps.insert(name);
-                }
+        if !files.contains(file) {
+            continue;
+        }
+        for item in items.trim_matches(|c| c == '{' || c == '}').split(',') {
+            // `x as y` re-exports `y`.
+            if let Some(name) = item.split_whitespace().last() {
+                out.insert(name.to_string(), file.to_string());
             }
         }
     }
-    // Names that are items of nn/mod.rs (`super::graph_err`, `super::Result`) are not modules.
-    let modules: BTreeSet<String> = g.keys().cloned().collect();
-    for deps in g.values_mut() {
-        deps.retain(|d| modules.contains(d));
+    out
+}
+
+/// The files of top-level module `module` (`dbscan` for `src/infer/dbscan.rs`, `backbone`
+/// for everything under `src/nn/backbone/`) and the ones each names: a sibling through
+/// `super::x` (`super::super::x` one folder down, and in a `#[cfg(test)]` module, where
+/// `super::` is the file itself) or `crate::<module>::x`, directly or through an item its
+/// `mod.rs` re-exports from `x`. `mod.rs` is the module's root, which declares and
+/// re-exports the files; names of its own items (`super::Error`) are not edges.
+fn file_graph(module: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let files: Vec<(Vec<String>, String)> = sources()
+        .into_iter()
+        .filter_map(|(rel, text)| {
+            let parts: Vec<String> = rel
+                .components()
+                .map(|c| {
+                    c.as_os_str()
+                        .to_string_lossy()
+                        .trim_end_matches(".rs")
+                        .to_string()
+                })
+                .collect();
+            (parts.len() >= 2 && parts[0] == module).then(|| (parts[1..].to_vec(), text))
+        })
+        .collect();
+    let names: BTreeSet<String> = files
+        .iter()
+        .map(|(p, _)| p[0].clone())
+        .filter(|n| n != "mod")
+        .collect();
+    let reexports = files
+        .iter()
+        .find(|(p, _)| p == &["mod"])
+        .map(|(_, text)| module_reexports(&strip_comments(text), &names))
+        .unwrap_or_default();
+    let mut g: BTreeMap<String, BTreeSet<String>> =
+        names.iter().map(|n| (n.clone(), BTreeSet::new())).collect();
+    for (parts, text) in &files {
+        if parts[0] == "mod" {
+            continue;
+        }
+        let me = &parts[0];
+        // How many `super::` lead from this file to the module: 1 for `dbscan.rs`, 2 for
+        // `backbone/resnet.rs`, 1 for `backbone/mod.rs`.
+        let depth = parts.len() - usize::from(parts.last().is_some_and(|p| p == "mod"));
+        let text = strip_comments(text);
+        // The unit-test module (at the end of the file) is one level further down.
+        let (code, tests) = text.split_at(text.find("\n#[cfg(test)]").unwrap_or(text.len()));
+        let crate_prefix = format!("crate::{module}::");
+        let mut found = Vec::new();
+        for (part, depth) in [(code, depth), (tests, depth + 1)] {
+            found.extend(names_after(part, &"super::".repeat(depth)));
+            found.extend(names_after(part, &crate_prefix));
+        }
+        let deps = g.get_mut(me).unwrap();
+        for name in found {
+            let target = if names.contains(&name) {
+                name
+            } else if let Some(file) = reexports.get(&name) {
+                file.clone()
+            } else {
+                continue;
+            };
+            if &target != me {
+                deps.insert(target);
+            }
+        }
     }
     g
+}
+
+/// The top-level modules of `src/` that are folders of files (`infer`, `nn`, ...).
+fn folder_modules() -> BTreeSet<String> {
+    sources()
+        .into_iter()
+        .filter(|(rel, _)| rel.components().count() >= 2)
+        .map(|(rel, _)| module_of(&rel))
+        .collect()
+}
+
+/// Inside every top-level module the files depend on each other one way: no import cycle
+/// between the files of `src/<module>/`.
+#[test]
+fn no_import_cycle_between_the_files_of_a_module() {
+    let modules = folder_modules();
+    for m in ["infer", "nn", "demo", "rm", "sim", "cli"] {
+        assert!(modules.contains(m), "{m} not found in {modules:?}");
+    }
+    for m in &modules {
+        let g = file_graph(m);
+        if let Some(c) = cycle(&g) {
+            panic!("import cycle between the files of {m}: {}", c.join(" -> "));
+        }
+    }
+}
+
+/// Control: the file graph reads each kind of path, and finds a cycle when one is added.
+#[test]
+fn the_file_cycle_check_finds_a_cycle() {
+    let infer = file_graph("infer");
+    // `use super::neighbours::NeighbourIndex;`: a path through a sibling.
+    assert!(infer["dbscan"].contains("neighbours"), "{infer:?}");
+    // `use super::clustering::{Clustering, DbscanParams};` in the index.
+    assert!(infer["neighbours"].contains("clustering"), "{infer:?}");
+    // `super::dbscan::{dbscan, Clustering, DbscanParams}` in the pipeline.
+    assert!(infer["pipeline"].contains("dbscan"), "{infer:?}");
+    // `crate::demo::Result` in the expert is the item mod.rs re-exports from error.rs.
+    let demo = file_graph("demo");
+    assert!(demo["expert"].contains("error"), "{demo:?}");
+    assert!(demo["set"].contains("dataset"), "{demo:?}");
+    // `super::graph::{...}` in nn/backbone/mod.rs (one folder down: `super::` is nn) is an
+    // edge from backbone to graph.
+    let nn = file_graph("nn");
+    assert!(nn["backbone"].contains("graph"), "{nn:?}");
+    // The lists and paths the graph reads.
+    assert_eq!(
+        list_heads("dbscan::{a, b}, neighbours, self} rest"),
+        ["dbscan", "neighbours", "self"]
+    );
+    assert_eq!(
+        names_after("use super::super::x; use super::y::Z;", "super::"),
+        ["y"]
+    );
+    assert!(cycle(&infer).is_none());
+    // Injected: the index naming DBSCAN again closes the circle there was.
+    let mut back = infer.clone();
+    back.get_mut("neighbours").unwrap().insert("dbscan".into());
+    let c = cycle(&back).expect("neighbours -> dbscan -> neighbours not found");
+    assert!(
+        c.contains(&"neighbours".to_string()) && c.contains(&"dbscan".to_string()),
+        "{c:?}"
+    );
+    // Re-exports of mod.rs are read, so a path through one (`super::DatasetError`) is an edge.
+    let files: BTreeSet<String> = ["dataset", "error", "expert"].map(String::from).into();
+    let re = module_reexports("pub use error::{DatasetError, Result};", &files);
+    assert_eq!(re.get("DatasetError").map(String::as_str), Some("error"));
 }
 
 /// `nn` in layers: the IR (ONNX messages, graph) <- autodiff <- lowering (NCHWc, fused
@@ -278,7 +445,7 @@ fn nn_graph() -> BTreeMap<String, BTreeSet<String>> {
 /// one above it.
 #[test]
 fn nn_is_layered_without_cycles() {
-    let g = nn_graph();
+    let g = file_graph("nn");
     for m in [
         "onnx", "graph", "autodiff", "nchwc", "fused", "runtime", "train", "qnet",
     ] {

@@ -19,6 +19,7 @@ use ndarray::{Array1, Array2, Array3};
 use ndarray_npy::write_npy;
 use serde::{Deserialize, Serialize};
 
+use super::error::{DatasetError, Result};
 use super::expert::{run_order, SubgoalResult};
 use crate::env::{Outcome, Workcell};
 use crate::io_error::IoError;
@@ -26,9 +27,6 @@ use crate::render::CameraModel;
 use crate::robot::Observer;
 use crate::sim::Data;
 use crate::task::TaskSpec;
-
-/// `Result` with this module's [`DatasetError`] as the default error type.
-pub type Result<T, E = DatasetError> = std::result::Result<T, E>;
 
 /// Format tag and version of `meta.json`. Version 2 adds the take's variation (per-rest
 /// lengths, speed factors, hesitations, layout offsets, pixel noise); version 1 files (one
@@ -786,40 +784,6 @@ impl Recording {
     pub fn take_dir(&self, k: usize) -> PathBuf {
         self.dir.join(format!("demo_{k:03}"))
     }
-}
-
-/// Errors of datasets: always the exact file and what is wrong with it.
-#[derive(Debug, thiserror::Error)]
-pub enum DatasetError {
-    #[error("{path}: {problem}")]
-    Corrupt { path: PathBuf, problem: String },
-    #[error("{path}: no demonstrations found (expected demo_NNN folders; record some with `rmi demos --task TASK --out {path}`)")]
-    Empty { path: PathBuf },
-    /// A recording setting out of range; the message names the flag and what to give.
-    #[error("{0}")]
-    InvalidSetting(String),
-    /// A folder that would be overwritten.
-    #[error("{path} exists already: refusing to overwrite a recorded demonstration (a folder without rmi's recording.json cannot be resumed; pass another --out)")]
-    Exists { path: PathBuf },
-    /// A dataset folder holding another recording than the command would make.
-    #[error("{path} holds another recording: {differences}; rerun with its settings to complete it, or pass another --out")]
-    OtherRecording { path: PathBuf, differences: String },
-    /// A point the expert needs that the top camera does not see.
-    #[error("the {what} of block {block} is outside the top camera's view")]
-    OutOfView { what: String, block: usize },
-    #[error(transparent)]
-    Io(#[from] IoError),
-    /// The workcell or the expert's environment failed while recording.
-    #[error(transparent)]
-    Env(#[from] crate::env::Error),
-    #[error(transparent)]
-    Robot(#[from] crate::robot::Error),
-    #[error(transparent)]
-    Sim(#[from] crate::sim::Error),
-    #[error(transparent)]
-    Render(#[from] crate::render::Error),
-    #[error(transparent)]
-    Task(#[from] crate::task::Error),
 }
 
 fn corrupt(path: &Path, problem: impl Into<String>) -> DatasetError {

@@ -21,6 +21,7 @@ use kiddo::SquaredEuclidean;
 use ndarray::{s, Array1, ArrayView2, Axis};
 use serde::{Deserialize, Serialize};
 
+pub use super::clustering::{Clustering, DbscanParams};
 use super::neighbours::NeighbourIndex;
 use super::Error;
 
@@ -39,67 +40,6 @@ pub enum NeighbourSearch {
     Projected,
     /// All pairwise distances.
     BruteForce,
-}
-
-/// Checked DBSCAN parameters: `eps > 0` finite and `min_points >= 1`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct DbscanParams {
-    eps: f64,
-    min_points: usize,
-}
-
-impl DbscanParams {
-    /// Validates the parameters.
-    pub fn new(eps: f64, min_points: usize) -> crate::infer::Result<Self> {
-        if !(eps.is_finite() && eps > 0.0) {
-            return Err(Error::InvalidParameter {
-                name: "eps",
-                value: eps.to_string(),
-                reason: "DBSCAN's radius must be a positive finite number".into(),
-            });
-        }
-        if min_points == 0 {
-            return Err(Error::InvalidParameter {
-                name: "min_points",
-                value: "0".into(),
-                reason: "a dense region needs at least 1 point".into(),
-            });
-        }
-        Ok(DbscanParams { eps, min_points })
-    }
-
-    pub fn eps(&self) -> f64 {
-        self.eps
-    }
-
-    pub fn min_points(&self) -> usize {
-        self.min_points
-    }
-}
-
-/// The result of DBSCAN.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Clustering {
-    /// Cluster of each point; `None` is noise.
-    pub labels: Vec<Option<usize>>,
-    /// Whether each point is a core point.
-    pub core: Vec<bool>,
-    /// Number of clusters `k`.
-    pub num_clusters: usize,
-}
-
-impl Clustering {
-    /// The members of cluster `c`, ascending.
-    pub fn members(&self, c: usize) -> Vec<usize> {
-        (0..self.labels.len())
-            .filter(|&i| self.labels[i] == Some(c))
-            .collect()
-    }
-
-    /// Number of noise points.
-    pub fn noise(&self) -> usize {
-        self.labels.iter().filter(|l| l.is_none()).count()
-    }
 }
 
 fn resolve(search: NeighbourSearch, dim: usize) -> crate::infer::Result<NeighbourSearch> {
@@ -342,15 +282,17 @@ pub fn dbscan_with_threads(
     let dim = points.ncols();
     Ok(match resolve(search, dim)? {
         // Balls of radius eps / 2 are cliques: their members are decided together.
-        NeighbourSearch::Projected => NeighbourIndex::new(points, params.eps / 2.0).dbscan(params),
+        NeighbourSearch::Projected => {
+            NeighbourIndex::new(points, params.eps() / 2.0).dbscan(params)
+        }
         // The flat lists index with u32; beyond that, the sorted lists below.
         NeighbourSearch::KdTree if points.nrows() <= u32::MAX as usize => {
-            let nb = with_dim!(dim, kd_neighbourhoods, points, params.eps, threads.max(1));
-            expand(points.nrows(), params.min_points, |i| nb.of(i))
+            let nb = with_dim!(dim, kd_neighbourhoods, points, params.eps(), threads.max(1));
+            expand(points.nrows(), params.min_points(), |i| nb.of(i))
         }
         _ => {
-            let neighbours = radius_neighbours(points, params.eps, search)?;
-            dbscan_from_neighbours(&neighbours, params.min_points)
+            let neighbours = radius_neighbours(points, params.eps(), search)?;
+            dbscan_from_neighbours(&neighbours, params.min_points())
         }
     })
 }
@@ -561,5 +503,104 @@ mod tests {
         let x = Array2::<f64>::zeros((4, MAX_KD_DIM + 1));
         assert!(radius_neighbours(x.view(), 1.0, NeighbourSearch::KdTree).is_err());
         assert!(radius_neighbours(x.view(), 1.0, NeighbourSearch::Auto).is_ok());
+    }
+
+    // The projected index against brute force.
+
+    /// Blobs in `dim` dimensions with runs of near-identical rows (dwells) and scattered rows.
+    fn video_like(seed: u64, dim: usize) -> Array2<f64> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let centres: Vec<Vec<f64>> = (0..4)
+            .map(|_| (0..dim).map(|_| rng.random_range(-3.0..3.0)).collect())
+            .collect();
+        let mut rows = Vec::new();
+        for take in 0..6 {
+            for c in &centres {
+                let shift = 0.05 * take as f64;
+                for _ in 0..25 {
+                    rows.push(
+                        c.iter()
+                            .map(|v| v + shift + rng.random_range(-0.02..0.02))
+                            .collect::<Vec<f64>>(),
+                    );
+                }
+                for _ in 0..10 {
+                    rows.push((0..dim).map(|_| rng.random_range(-4.0..4.0)).collect());
+                }
+            }
+        }
+        let n = rows.len();
+        Array2::from_shape_vec((n, dim), rows.concat()).unwrap()
+    }
+
+    #[test]
+    fn equals_brute_force_on_dwell_like_data() {
+        for (seed, dim, copies) in [(1, 12, 1), (2, 48, 1), (3, 200, 1), (5, 40, 3)] {
+            // `copies` identical takes: bit-identical rows collapse into weighted ones.
+            let one = video_like(seed, dim);
+            let views = vec![one.view(); copies];
+            let x = ndarray::concatenate(ndarray::Axis(0), &views).unwrap();
+            for rho in [0.0, 0.05, 0.3] {
+                let index = NeighbourIndex::new(x.view(), rho);
+                for k in [1, 5, 13, 40] {
+                    let fast = index.k_distances(k);
+                    let exact = k_distances(x.view(), k, NeighbourSearch::BruteForce).unwrap();
+                    for (i, (f, e)) in fast.iter().zip(&exact).enumerate() {
+                        assert!(
+                            (f - e).abs() < 1e-6,
+                            "dim {dim} rho {rho} k {k} row {i}: {f} vs {e}"
+                        );
+                    }
+                }
+                for k in [1, 6, 24] {
+                    let exact = k_distances(x.view(), k, NeighbourSearch::BruteForce).unwrap();
+                    let dwell: Vec<bool> = (0..x.nrows()).map(|r| r % 35 < 25).collect();
+                    let moving: Vec<bool> = dwell.iter().map(|d| !d).collect();
+                    let want_max = exact
+                        .iter()
+                        .zip(&dwell)
+                        .filter(|(_, &w)| w)
+                        .fold(0.0f64, |a, (k, _)| a.max(*k));
+                    let want_min = exact
+                        .iter()
+                        .zip(&moving)
+                        .filter(|(_, &w)| w)
+                        .fold(f64::INFINITY, |a, (k, _)| a.min(*k));
+                    let (got_max, got_min) = index.k_distance_extremes(k, &dwell, &moving);
+                    assert!(
+                        (got_max - want_max).abs() < 1e-9,
+                        "k {k}: {got_max} vs {want_max}"
+                    );
+                    assert!(
+                        (got_min - want_min).abs() < 1e-9,
+                        "k {k}: {got_min} vs {want_min}"
+                    );
+                }
+                for (eps, m) in [(0.1, 5), (0.5, 13), (2.0, 30), (6.0, 3)] {
+                    let p = DbscanParams::new(eps, m).unwrap();
+                    let exact = dbscan(x.view(), p, NeighbourSearch::BruteForce).unwrap();
+                    assert_eq!(
+                        index.dbscan(p),
+                        exact,
+                        "dim {dim} rho {rho} eps {eps} m {m}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_comparison_can_fail() {
+        // Control: a different eps gives a different clustering, so equality above means something.
+        let x = video_like(1, 12);
+        let index = NeighbourIndex::new(x.view(), 0.05);
+        let a = index.dbscan(DbscanParams::new(0.5, 13).unwrap());
+        let b = dbscan(
+            x.view(),
+            DbscanParams::new(0.05, 13).unwrap(),
+            NeighbourSearch::BruteForce,
+        )
+        .unwrap();
+        assert_ne!(a, b);
     }
 }

@@ -14,6 +14,7 @@
 //! [`InferredLabeler`] labels new frames exactly as inference did.
 
 pub mod algorithm;
+mod clustering;
 pub mod crop;
 pub mod dbscan;
 pub mod inference;
@@ -28,11 +29,9 @@ pub mod thumbnail;
 
 pub use crate::embed::Embedder;
 pub use algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
+pub use clustering::{Clustering, DbscanParams};
 pub use crop::PixelBox;
-pub use dbscan::{
-    dbscan, dbscan_with_threads, k_distances, radius_neighbours, Clustering, DbscanParams,
-    NeighbourSearch,
-};
+pub use dbscan::{dbscan, dbscan_with_threads, k_distances, radius_neighbours, NeighbourSearch};
 pub use inference::{
     infer_dataset_dir, EmbedderSpec, InferConfig, Inference, InferredLabeler, PrototypeImages,
 };

@@ -31,7 +31,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use ndarray::{Array2, ArrayView2, CowArray, Ix2};
 use rand::{Rng, SeedableRng};
 
-use super::dbscan::{Clustering, DbscanParams};
+use super::clustering::{Clustering, DbscanParams};
 
 /// Dimension of the projection the KD-tree indexes.
 pub const PROJECTED_DIM: usize = 8;
@@ -688,108 +688,13 @@ impl UnionFind {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::infer::dbscan::{dbscan, k_distances, NeighbourSearch};
-
-    /// Blobs in `dim` dimensions with runs of near-identical rows (dwells) and scattered rows.
-    fn video_like(seed: u64, dim: usize) -> Array2<f64> {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let centres: Vec<Vec<f64>> = (0..4)
-            .map(|_| (0..dim).map(|_| rng.random_range(-3.0..3.0)).collect())
-            .collect();
-        let mut rows = Vec::new();
-        for take in 0..6 {
-            for c in &centres {
-                let shift = 0.05 * take as f64;
-                for _ in 0..25 {
-                    rows.push(
-                        c.iter()
-                            .map(|v| v + shift + rng.random_range(-0.02..0.02))
-                            .collect::<Vec<f64>>(),
-                    );
-                }
-                for _ in 0..10 {
-                    rows.push((0..dim).map(|_| rng.random_range(-4.0..4.0)).collect());
-                }
-            }
-        }
-        let n = rows.len();
-        Array2::from_shape_vec((n, dim), rows.concat()).unwrap()
-    }
-
-    #[test]
-    fn equals_brute_force_on_dwell_like_data() {
-        for (seed, dim, copies) in [(1, 12, 1), (2, 48, 1), (3, 200, 1), (5, 40, 3)] {
-            // `copies` identical takes: bit-identical rows collapse into weighted ones.
-            let one = video_like(seed, dim);
-            let views = vec![one.view(); copies];
-            let x = ndarray::concatenate(ndarray::Axis(0), &views).unwrap();
-            for rho in [0.0, 0.05, 0.3] {
-                let index = NeighbourIndex::new(x.view(), rho);
-                for k in [1, 5, 13, 40] {
-                    let fast = index.k_distances(k);
-                    let exact = k_distances(x.view(), k, NeighbourSearch::BruteForce).unwrap();
-                    for (i, (f, e)) in fast.iter().zip(&exact).enumerate() {
-                        assert!(
-                            (f - e).abs() < 1e-6,
-                            "dim {dim} rho {rho} k {k} row {i}: {f} vs {e}"
-                        );
-                    }
-                }
-                for k in [1, 6, 24] {
-                    let exact = k_distances(x.view(), k, NeighbourSearch::BruteForce).unwrap();
-                    let dwell: Vec<bool> = (0..x.nrows()).map(|r| r % 35 < 25).collect();
-                    let moving: Vec<bool> = dwell.iter().map(|d| !d).collect();
-                    let want_max = exact
-                        .iter()
-                        .zip(&dwell)
-                        .filter(|(_, &w)| w)
-                        .fold(0.0f64, |a, (k, _)| a.max(*k));
-                    let want_min = exact
-                        .iter()
-                        .zip(&moving)
-                        .filter(|(_, &w)| w)
-                        .fold(f64::INFINITY, |a, (k, _)| a.min(*k));
-                    let (got_max, got_min) = index.k_distance_extremes(k, &dwell, &moving);
-                    assert!(
-                        (got_max - want_max).abs() < 1e-9,
-                        "k {k}: {got_max} vs {want_max}"
-                    );
-                    assert!(
-                        (got_min - want_min).abs() < 1e-9,
-                        "k {k}: {got_min} vs {want_min}"
-                    );
-                }
-                for (eps, m) in [(0.1, 5), (0.5, 13), (2.0, 30), (6.0, 3)] {
-                    let p = DbscanParams::new(eps, m).unwrap();
-                    let exact = dbscan(x.view(), p, NeighbourSearch::BruteForce).unwrap();
-                    assert_eq!(
-                        index.dbscan(p),
-                        exact,
-                        "dim {dim} rho {rho} eps {eps} m {m}"
-                    );
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn the_comparison_can_fail() {
-        // Control: a different eps gives a different clustering, so equality above means something.
-        let x = video_like(1, 12);
-        let index = NeighbourIndex::new(x.view(), 0.05);
-        let a = index.dbscan(DbscanParams::new(0.5, 13).unwrap());
-        let b = dbscan(
-            x.view(),
-            DbscanParams::new(0.05, 13).unwrap(),
-            NeighbourSearch::BruteForce,
-        )
-        .unwrap();
-        assert_ne!(a, b);
-    }
 
     #[test]
     fn projection_is_a_contraction() {
-        let x = video_like(4, 30);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let x = Array2::from_shape_fn((300, 30), |(i, j)| {
+            (i % 4) as f64 * (j % 3) as f64 + rng.random_range(-0.5..0.5)
+        });
         let q = leading_directions(x.view(), PROJECTED_DIM);
         let g = q.t().dot(&q);
         for i in 0..PROJECTED_DIM {
