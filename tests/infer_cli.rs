@@ -69,6 +69,33 @@ fn infer_writes_the_machine_prototypes_and_report_and_compare_says_isomorphic() 
         has_dot,
         "rm.png is drawn exactly when Graphviz is installed"
     );
+    // rm.dot labels each state once and names no pictures, so it draws anywhere; rm.png has
+    // each state's front prototype inside its node (1.55 in boxes, taller than the circles
+    // rm.dot alone gives).
+    let dot = std::fs::read_to_string(out.join("rm.dot")).unwrap();
+    assert!(dot.contains("u0 [label=\"u0\", shape=circle];"), "{dot}");
+    assert!(!dot.contains("image="), "{dot}");
+    if has_dot {
+        let height = |png: &std::path::Path| {
+            let b = std::fs::read(png).unwrap();
+            u32::from_be_bytes([b[20], b[21], b[22], b[23]])
+        };
+        let plain = dir.path().join("plain.png");
+        let drawn = std::process::Command::new("dot")
+            .arg("-Tpng")
+            .arg(out.join("rm.dot"))
+            .arg("-o")
+            .arg(&plain)
+            .status()
+            .unwrap();
+        assert!(drawn.success());
+        assert!(
+            height(&out.join("rm.png")) > height(&plain),
+            "rm.png ({} px high) is not the pictured graph (rm.dot alone: {} px)",
+            height(&out.join("rm.png")),
+            height(&plain)
+        );
+    }
     let rm =
         RewardMachine::from_json(&std::fs::read_to_string(out.join("rm.json")).unwrap()).unwrap();
     assert_eq!(rm.num_states(), 4);

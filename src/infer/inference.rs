@@ -256,7 +256,8 @@ struct PrototypeFiles {
     top: Option<String>,
 }
 
-fn front_file(i: usize) -> String {
+/// Where the folder keeps state `u<i>`'s front prototype, relative to it.
+pub(super) fn front_file(i: usize) -> String {
     format!("prototypes/u{i}_front.png")
 }
 

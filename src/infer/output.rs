@@ -1,6 +1,7 @@
 //! The folder `rmi infer` writes: the loadable [`Inference`] with rm.txt (up to 52 propositions), rm.dot, rm.png, params.json and report.txt, published whole.
 use std::path::Path;
 
+use super::inference::front_file;
 use super::{Inference, InferenceParams, InferenceResult};
 use crate::atomic::write_file as write_atomic;
 use crate::rm::DotOptions;
@@ -32,6 +33,44 @@ pub fn write_inference_dir(
     Ok(crate::atomic::publish_dir(&part, out)?)
 }
 
+/// rm.png: the machine with each state's front prototype inside its node, drawn by Graphviz
+/// `dot` in `out` (where the prototypes' relative paths resolve) from a DOT text that names
+/// the pictures; rm.dot itself names none, so it draws anywhere. Where the pictured graph
+/// cannot be drawn, rm.png is drawn from rm.dot; without Graphviz it is left out, with a
+/// warning.
+fn draw_picture(out: &Path, result: &InferenceResult) {
+    let pictured = result.rm.to_dot_with_images(DotOptions::default(), |u| {
+        let file = front_file(u.0);
+        out.join(&file).is_file().then_some(file)
+    });
+    let dot = |input: Option<&str>| -> bool {
+        use std::io::Write;
+        let mut cmd = std::process::Command::new("dot");
+        cmd.current_dir(out)
+            .args(["-Tpng", "-o", "rm.png"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null());
+        match input {
+            Some(_) => cmd.stdin(std::process::Stdio::piped()),
+            None => cmd.arg("rm.dot").stdin(std::process::Stdio::null()),
+        };
+        let Ok(mut child) = cmd.spawn() else {
+            return false;
+        };
+        if let (Some(text), Some(mut stdin)) = (input, child.stdin.take()) {
+            if stdin.write_all(text.as_bytes()).is_err() {
+                let _ = child.kill();
+                let _ = child.wait();
+                return false;
+            }
+        }
+        child.wait().is_ok_and(|s| s.success())
+    };
+    if !dot(Some(&pictured)) && !dot(None) {
+        tracing::warn!("Graphviz `dot` is not available; rm.png was not drawn (rm.dot is written)");
+    }
+}
+
 fn write_folder(
     out: &Path,
     result: &InferenceResult,
@@ -57,15 +96,7 @@ fn write_folder(
         &dot_path,
         result.rm.to_dot(DotOptions::default()).as_bytes(),
     )?;
-    let picture = std::process::Command::new("dot")
-        .arg("-Tpng")
-        .arg(&dot_path)
-        .arg("-o")
-        .arg(out.join("rm.png"))
-        .status();
-    if !picture.is_ok_and(|s| s.success()) {
-        tracing::warn!("Graphviz `dot` is not available; rm.png was not drawn (rm.dot is written)");
-    }
+    draw_picture(out, result);
     let requested = InferenceParams {
         crop: inference.crop,
         ..requested.clone()
