@@ -11,6 +11,7 @@ use rmi::sim::Data;
 use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi bench sim")]
 pub struct Args {
     #[command(subcommand)]
     target: Target,
@@ -34,6 +35,7 @@ enum Target {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi bench env --episodes 3")]
 struct EnvArgs {
     /// Task.
     #[arg(long, default_value = "place3")]
@@ -47,6 +49,7 @@ struct EnvArgs {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi bench sim --task place3 --steps 20000")]
 struct SimArgs {
     /// Task whose scene is simulated.
     #[arg(long, default_value = super::task::DEFAULT_TASK)]

@@ -14,6 +14,7 @@ use rmi::recording::{OpenOptions, Recording};
 use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi bench infer --human")]
 pub struct Args {
     /// Task recorded.
     #[arg(long, default_value = "place3")]

@@ -16,6 +16,7 @@ use rmi::Result;
 
 /// Arguments of `rmi bench nn`.
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi bench nn --backbone resnet50 --skip-portable --reps 2")]
 pub struct Args {
     /// Image side (square) of the Q-network and embedder inputs.
     #[arg(long, default_value_t = 256)]

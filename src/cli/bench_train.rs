@@ -13,6 +13,9 @@ use rmi::task::Task;
 use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Example:\n  rmi bench train --task place3 --episodes 2 --pretrain-updates 16"
+)]
 pub struct Args {
     /// Task (its demonstrations are recorded and its RM inferred first, in a temporary folder).
     #[arg(long, default_value = "stack2")]

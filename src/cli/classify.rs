@@ -9,6 +9,7 @@ use rmi::Result;
 
 /// Arguments of `rmi classify`.
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi classify out/pyramid3/scene/front.png --top 3")]
 pub struct Args {
     /// PNG images to classify.
     #[arg(required = true)]

@@ -13,6 +13,7 @@ use rmi::task::Task;
 use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi demos --task place2 --out out/place2/demos")]
 pub struct DemosArgs {
     /// Task (built-in name or task file).
     #[arg(long)]
@@ -178,6 +179,7 @@ pub fn record_with_progress(task: &Task, cfg: &DemoSetConfig, out: &std::path::P
 }
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi expert --task place3 --episodes 10")]
 pub struct ExpertArgs {
     /// Tasks (built-in names or task files); all built-in tasks when omitted.
     #[arg(long, num_args = 1..)]

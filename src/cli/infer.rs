@@ -15,6 +15,7 @@ use rmi::infer::{
 /// files (one per demonstration, decoded by ffmpeg), or a robomimic-style HDF5 file
 /// (`data/demo_<k>/obs/<camera>_image`, the camera picked by `--image-key`).
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi infer --demos out/place2/demos --out out/place2/rm")]
 pub struct Args {
     /// The demonstrations: a dataset folder, a folder of frame folders, a video file or a
     /// folder of videos, or an HDF5 file.

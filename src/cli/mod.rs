@@ -19,8 +19,25 @@ mod task;
 pub mod train;
 
 /// rmi: reward machines inferred from robot demonstrations.
+///
+/// Simulates a Franka Emika Panda doing block manipulation in MuJoCo, records camera
+/// demonstrations with an algorithmic expert, infers a reward machine from the front-camera
+/// video, and trains a DQRM agent on it. A task is a built-in name (stack2, place2, pyramid3,
+/// stack3, place3) or the path of a task file.
 #[derive(Debug, Parser)]
-#[command(name = "rmi", version, about, long_about = None)]
+#[command(
+    name = "rmi",
+    version,
+    verbatim_doc_comment,
+    after_help = "Example: the main job, then its steps one at a time:
+  rmi run --task pyramid3
+  rmi demos --task place2 --out out/place2/demos
+  rmi infer --demos out/place2/demos --out out/place2/rm
+  rmi compare --rm out/place2/rm --demos out/place2/demos
+  rmi train --rm out/place2/rm --demos out/place2/demos --out runs/place2 --episodes 100
+
+`rmi COMMAND --help` gives a command's flags and an example; docs/cli.md every output file."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -28,29 +45,31 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Render a task's scene from one camera to a PNG file.
-    Render(render::Args),
-    /// Benchmarks that print figures and ratios against a reference from the same run.
-    Bench(bench::Args),
-    /// The main job on its defaults (see README).
+    /// The main job: scene, demonstration set, inferred RM, verdict and a short training run.
     Run(run::Args),
+    /// Render a task's start scene from one camera to a PNG file.
+    Render(render::Args),
     /// Record the demonstration set of a task (every valid sub-goal order).
     Demos(demos::DemosArgs),
     /// Run the expert without recording and print its success table.
     Expert(demos::ExpertArgs),
-    /// Print each image's top-5 ImageNet classes (checks a backbone and its weights).
-    Classify(classify::Args),
-    /// Infer a reward machine from recorded demonstrations.
+    /// Infer a reward machine from recorded demonstrations or another tool's recording.
     Infer(infer::Args),
     /// Compare an inferred reward machine with the ground truth of its demonstrations.
     Compare(compare::Args),
+    /// Print each image's top-5 ImageNet classes (checks a backbone and its weights).
+    Classify(classify::Args),
     /// Train the DQRM agent on an inferred reward machine (or the ground truth).
+    #[command(after_help = "Example:\n  \
+        rmi train --rm out/place2/rm --demos out/place2/demos --out runs/place2 --episodes 100")]
     Train(train::Args),
     /// Learning curves of several runs (mean ± std per agent), the paper's Fig. 4 layout.
     Plot(plot::Args),
     /// The paper's experiment: every task x agent x seed trained (locally or on Ray), its
     /// Fig. 4 figure and summary table.
     Experiment(experiment::Args),
+    /// Benchmarks that print figures and ratios against a reference from the same run.
+    Bench(bench::Args),
 }
 
 /// Entry point of the `rmi` binary: runs the subcommand, prints errors with their causes.

@@ -26,6 +26,7 @@ impl Camera {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi render --task pyramid3 --camera front --out front.png")]
 pub struct Args {
     /// Task whose scene to render (stack2, place2, pyramid3, stack3, place3).
     #[arg(long, default_value = super::task::DEFAULT_TASK)]

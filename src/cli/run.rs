@@ -10,6 +10,7 @@ use rmi::task::Task;
 use rmi::Result;
 
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi run --task pyramid3")]
 pub struct Args {
     /// Task to run (built-in name or task file).
     #[arg(long, default_value = super::task::DEFAULT_TASK)]
