@@ -1,4 +1,4 @@
-//! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv holds the means of the held-out episodes of eval_episodes.csv, a resumed run equals an uninterrupted one, a finished run extends, opening a run to look at it changes nothing, and bad inputs are refused before training. Learning itself is shown by the runs in the docs, not here.
+//! DQRM mechanics end to end on Stack-2 (real MuJoCo, renderer and ONNX Runtime): demonstrations fill the buffers, losses are finite, eval.csv holds the means of the held-out episodes of eval_episodes.csv, a resumed run equals an uninterrupted one, a finished run extends, opening a run to look at it changes nothing, and bad inputs are refused before training. Learning itself is shown by the runs in docs/results.md, not here.
 use std::path::{Path, PathBuf};
 
 use rmi::agent::{Dqrm, DqrmConfig, RmChoice, MARGIN_RADIUS};

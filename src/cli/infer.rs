@@ -15,6 +15,7 @@ use rmi::infer::{
 /// files (one per demonstration, decoded by ffmpeg), or a robomimic-style HDF5 file
 /// (`data/demo_<k>/obs/<camera>_image`, the camera picked by `--image-key`).
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Example:\n  rmi infer --demos out/place2/demos --out out/place2/rm")]
 pub struct Args {
     /// The demonstrations: a dataset folder, a folder of frame folders, a video file or a
     /// folder of videos, or an HDF5 file.
@@ -42,7 +43,8 @@ pub struct Args {
     /// Step 4b: merge one sub-goal's clusters of different takes while their means are
     /// closer than min(C D, max(S, D/2)), with this C (default 1: D, the smallest sub-goal
     /// change). 1.414 keeps takes laid out 2 cm apart in one state, where the default
-    /// splits them, at the risk of merging two sub-goals (see the README).
+    /// splits them, at the risk of merging two sub-goals (docs/robustness.md#the-merge-cap,
+    /// docs/inference.md).
     #[arg(long, value_name = "C")]
     pub merge_cap: Option<f64>,
     /// Cells per side of the thumbnail embedder.
