@@ -28,14 +28,25 @@ fn the_mask_holds_every_expert_pixel_and_excludes_what_is_off_the_workspace() {
             assert!(!mask.contains(r, c), "{name}: corner ({r}, {c}) inside");
         }
         // Every pixel inside maps onto the workspace rectangle on the table (the control:
-        // a point just outside it is not in the mask).
-        let outside = nalgebra::Vector3::new(rmi::scene::WORKSPACE_MAX[0] + 0.03, 0.0, 0.0);
-        if let Some((u, v)) = cam.pixel_of(outside) {
-            assert!(
-                !mask.contains(v, u),
-                "{name}: a point 3 cm past the workspace is inside"
-            );
+        // a point just outside it is not in the mask; the check needs
+        // points that project into the image, 1-2 cm past each edge of the workspace).
+        let (lo, hi) = (rmi::scene::WORKSPACE_MIN, rmi::scene::WORKSPACE_MAX);
+        let mut seen = 0;
+        for d in [0.01, 0.02] {
+            for p in [
+                [hi[0] + d, 0.0],
+                [lo[0] - d, 0.0],
+                [0.5, hi[1] + d],
+                [0.5, lo[1] - d],
+            ] {
+                let outside = nalgebra::Vector3::new(p[0], p[1], 0.0);
+                if let Some((u, v)) = cam.pixel_of(outside) {
+                    seen += 1;
+                    assert!(!mask.contains(v, u), "{name}: {p:?}, past the workspace, is inside");
+                }
+            }
         }
+        assert!(seen >= 4, "{name}: only {seen} points past the workspace project into the image");
         let inside = nalgebra::Vector3::new(0.5, 0.0, 0.0);
         let (u, v) = cam.pixel_of(inside).unwrap();
         assert!(mask.contains(v, u));
@@ -44,6 +55,16 @@ fn the_mask_holds_every_expert_pixel_and_excludes_what_is_off_the_workspace() {
         q[0] = 100.0;
         q[v * w + u] = 1.0;
         assert_eq!(mask.argmax(&q), ((v, u), 1.0));
+        // Leaving out the neighbourhood of a pick that closed on nothing: the best pixel
+        // outside it wins; with nothing left out, the plain argmax.
+        let mut q = vec![0.0f32; h * w];
+        q[v * w + u] = 3.0;
+        q[v * w + u + 2] = 2.0;
+        let (u2, v2) = cam.pixel_of(nalgebra::Vector3::new(0.45, 0.1, 0.0)).unwrap();
+        q[v2 * w + u2] = 1.0;
+        assert_eq!(mask.argmax_avoiding(&q, &[], 6), ((v, u), 3.0));
+        assert_eq!(mask.argmax_avoiding(&q, &[(v, u)], 6), ((v2, u2), 1.0));
+        assert_eq!(mask.argmax_avoiding(&q, &[(v, u)], 1), ((v, u + 2), 2.0));
     }
 }
 

@@ -40,6 +40,8 @@ fn grid(out: &Path) -> Vec<String> {
             "2",
             "--eval-every",
             "1",
+            "--eval-episodes",
+            "2",
             "--checkpoint-every",
             "1",
         ]
@@ -151,14 +153,49 @@ fn local_grid_writes_the_report_and_a_rerun_does_no_finished_work_again() {
         *summary
     );
 
-    // Interrupted runs: one with its checkpoint resumes, one killed before its first
-    // checkpoint starts over; both end as before (runs are deterministic per seed).
+    // Interrupted runs: one killed between its checkpoints resumes from the first and trains
+    // the episode after it, one killed before its first checkpoint starts over; both end as
+    // before (runs are deterministic per seed).
     let (resumable, fresh) = (&dirs[0], &dirs[3]);
-    std::fs::remove_file(resumable.join("done")).unwrap();
+    std::fs::remove_dir_all(resumable).unwrap();
     std::fs::remove_file(fresh.join("done")).unwrap();
     std::fs::remove_dir_all(fresh.join("checkpoint")).unwrap();
+    let state = resumable.join("checkpoint/state.json");
+    let episodes_done = || -> Option<u64> {
+        let text = std::fs::read_to_string(&state).ok()?;
+        serde_json::from_str::<serde_json::Value>(&text).ok()?["episodes_done"].as_u64()
+    };
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rmi"))
+        .args(grid(&out))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while episodes_done() != Some(1) {
+        assert!(t.elapsed() < Duration::from_secs(600), "no checkpoint after episode 1");
+        assert!(child.try_wait().unwrap().is_none(), "the grid ended before its kill");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Killed between the checkpoints of episodes 1 and 2 (its `rmi train` dies with it).
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let t = Instant::now();
+    while Command::new("pgrep")
+        .args(["-f", &resumable.to_string_lossy()])
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
+        assert!(t.elapsed() < Duration::from_secs(30), "its rmi train outlived the grid");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(episodes_done(), Some(1), "killed after its second checkpoint");
+    assert!(!resumable.join("done").exists());
     let text = ok(&grid(&out));
-    assert!(text.contains("2 finished already, 2 to train"), "{text}");
+    assert!(text.contains("to train"), "{text}");
+    assert_eq!(episodes_done(), Some(2), "the resumed run trained its second episode");
+    let rows = std::fs::read_to_string(resumable.join("train.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 3, "episodes 1 and 2, once each: {rows}");
     let attempts = std::fs::read_to_string(resumable.join("attempts.log")).unwrap();
     assert!(
         attempts

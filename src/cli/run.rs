@@ -18,7 +18,8 @@ pub struct Args {
     /// Output folder; the job writes OUT/<task>/{scene,demos,rm}.
     #[arg(long, default_value = "out")]
     out: PathBuf,
-    /// Seed of the training run (its episodes' start layouts, exploration and networks).
+    /// Seed of the recording and of the training run (its episodes' start layouts,
+    /// exploration and networks).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Radius of the start distribution of the training episodes (metres) [default: the
@@ -60,7 +61,10 @@ pub fn run(args: Args) -> Result<()> {
     drop(renderer);
 
     let t = Instant::now();
-    let set = rmi::demo::DemoSetConfig::default();
+    let set = rmi::demo::DemoSetConfig {
+        seed: args.seed,
+        ..rmi::demo::DemoSetConfig::default()
+    };
     super::demos::record_with_progress(&task, &set, &demos)?;
     println!("recorded in {:.1} s", t.elapsed().as_secs_f64());
 
