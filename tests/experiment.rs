@@ -4,7 +4,7 @@ use std::process::{Command, Stdio};
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant, SystemTime};
 
-const HEADER: &str = "task,agent,runs,final_total_reward_mean,final_total_reward_std,final_placement_error_mean,final_placement_error_std,episodes_to_0.9_mean";
+const HEADER: &str = "task,agent,runs,final_success_mean,final_success_std,final_total_reward_mean,final_total_reward_std,final_placement_error_mean,final_placement_error_std,episodes_to_success_0.9_mean,runs_to_success_0.9";
 
 /// The grids share the machine's cores: one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -115,8 +115,8 @@ fn local_grid_writes_the_report_and_a_rerun_does_no_finished_work_again() {
     assert!(lines[2].starts_with("stack2,ground-truth,2,"), "{summary}");
     for l in &lines[1..] {
         let f: Vec<&str> = l.split(',').collect();
-        assert_eq!(f.len(), 8, "{l}");
-        for x in &f[3..7] {
+        assert_eq!(f.len(), 11, "{l}");
+        for x in &f[3..9] {
             let v: f64 = x.parse().unwrap_or_else(|_| panic!("{l}"));
             assert!(v.is_finite(), "{l}");
         }

@@ -252,8 +252,9 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     )
 }
 
-/// Draws total reward (top) and placement error (bottom) against episode: for each series
-/// (an agent), the mean over its runs with a ± std band.
+/// Draws the held-out success rate (top), total reward (middle) and placement error
+/// (bottom) against episode: for each series (an agent), the mean over its runs with a ± std
+/// band.
 pub fn plot_curves(path: &Path, title: &str, series: &[Series]) -> Result<()> {
     let names: Vec<String> = series.iter().map(|(n, _)| n.clone()).collect();
     plot_grid(path, title, &names, &[(String::new(), series.to_vec())])
@@ -262,9 +263,10 @@ pub fn plot_curves(path: &Path, title: &str, series: &[Series]) -> Result<()> {
 /// A labelled set of runs (an agent's), each run its evaluations.
 pub type Series = (String, Vec<Vec<EvalRow>>);
 
-/// The paper's Fig. 4 layout: one column per `(title, series)` entry of `columns` (a task),
-/// total reward per evaluation on top and placement error below, each series (an agent) as
-/// its mean over runs with a ± std band. A series' colour is its name's place in `colour_order`,
+/// The paper's Fig. 4 layout, with a success-rate row on top: one column per `(title,
+/// series)` entry of `columns` (a task), the held-out success rate, the total reward and the
+/// placement error per evaluation, each series (an agent) as its mean over runs with a ± std
+/// band. Success spans [0, 1], total reward at least [-1, 1], placement error millimetres from 0. A series' colour is its name's place in `colour_order`,
 /// so an agent has the same colour in every column.
 pub fn plot_grid(
     path: &Path,
@@ -275,16 +277,21 @@ pub fn plot_grid(
     let err = |e: String| Error::Usage(format!("drawing {}: {e}", path.display()));
     let ncol = columns.len().max(1);
     let width = if ncol == 1 { 640 } else { 480 * ncol as u32 };
-    let root = BitMapBackend::new(path, (width, 720)).into_drawing_area();
+    let root = BitMapBackend::new(path, (width, 960)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let root = root
         .titled(title, ("sans-serif", 22))
         .map_err(|e| err(e.to_string()))?;
-    let cells = root.split_evenly((2, ncol));
+    let cells = root.split_evenly((3, ncol));
     type Pick = fn(&EvalRow) -> f64;
-    let metrics: [(&str, Pick); 2] = [
-        ("total reward", |r| r.total_reward),
-        ("placement error (m)", |r| r.placement_error),
+    let metrics: [(&str, Pick, Axis); 3] = [
+        ("held-out success rate", |r| r.success, Axis::Fixed(0.0, 1.0)),
+        ("total reward", |r| r.total_reward, Axis::AtLeast(-1.0, 1.0)),
+        (
+            "placement error (mm)",
+            |r| 1000.0 * r.placement_error,
+            Axis::FromZero,
+        ),
     ];
     for (c, (col_title, series)) in columns.iter().enumerate() {
         let max_ep = series
@@ -293,7 +300,7 @@ pub fn plot_grid(
             .max()
             .unwrap_or(1)
             .max(1) as f64;
-        for (m, (label, value)) in metrics.into_iter().enumerate() {
+        for (m, (label, value, axis)) in metrics.into_iter().enumerate() {
             let curves: Vec<Curve> = series
                 .iter()
                 .map(|(_, runs)| curve_of(runs, value))
@@ -303,6 +310,7 @@ pub fn plot_grid(
                 caption,
                 y_label: label,
                 max_episode: max_ep,
+                axis,
             };
             panel
                 .draw(&cells[m * ncol + c], &curves, series, colour_order)
@@ -313,11 +321,23 @@ pub fn plot_grid(
     Ok(())
 }
 
+/// How a panel's y axis spans its values.
+#[derive(Clone, Copy)]
+enum Axis {
+    /// Exactly this range (a rate).
+    Fixed(f64, f64),
+    /// At least this range, wider when a curve leaves it.
+    AtLeast(f64, f64),
+    /// From 0 to a little above the largest value.
+    FromZero,
+}
+
 /// One chart of [`plot_grid`]: a metric's mean ± std curve per series over the episodes.
 struct Panel<'a> {
     caption: Option<&'a str>,
     y_label: &'a str,
     max_episode: f64,
+    axis: Axis,
 }
 
 impl Panel<'_> {
@@ -335,12 +355,17 @@ impl Panel<'_> {
             RGBColor(214, 39, 40),
         ];
         let (lo, hi) = y_range(curves);
+        let (lo, hi) = match self.axis {
+            Axis::Fixed(a, b) => (a, b),
+            Axis::AtLeast(a, b) => (lo.min(a), hi.max(b)),
+            Axis::FromZero => (0.0, if hi > 0.0 { hi } else { 1.0 }),
+        };
         let pad = 0.05 * (hi - lo);
         let mut builder = ChartBuilder::on(area);
         builder
             .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(56);
+            .x_label_area_size(40)
+            .y_label_area_size(72);
         if let Some(c) = self.caption {
             builder.caption(c, ("sans-serif", 18));
         }
@@ -352,6 +377,8 @@ impl Panel<'_> {
             .configure_mesh()
             .x_desc("episode")
             .y_desc(self.y_label)
+            .y_labels(6)
+            .y_label_formatter(&|v| tick_label(*v, hi - lo))
             .draw()
             .map_err(|x| e(&x))?;
         for (i, c) in curves.iter().enumerate() {
@@ -372,7 +399,10 @@ impl Panel<'_> {
                     col.stroke_width(2),
                 ))
                 .map_err(|x| e(&x))?
-                .label(format!("{name} ({} runs)", series[i].1.len()))
+                .label(match series[i].1.len() {
+                    1 => format!("{name} (1 run)"),
+                    n => format!("{name} ({n} runs)"),
+                })
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2))
                 });
@@ -385,6 +415,17 @@ impl Panel<'_> {
             .map_err(|x| e(&x))?;
         Ok(())
     }
+}
+
+/// A tick label with as many decimals as the axis's span needs to tell ticks apart.
+fn tick_label(v: f64, span: f64) -> String {
+    let step = span / 6.0;
+    let decimals = if step >= 1.0 {
+        0
+    } else {
+        (-step.log10()).ceil().clamp(0.0, 6.0) as usize
+    };
+    format!("{v:.decimals$}")
 }
 
 /// The y range covering every curve's mean ± std band (0..1 when there is none; at least

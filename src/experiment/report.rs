@@ -1,4 +1,4 @@
-//! The grid's report from whatever runs have finished: `DIR/summary.csv` (final total reward and placement error, episodes to 0.9, per task and agent) and `DIR/figure.png` (the paper's Fig. 4 layout, one column per task).
+//! The grid's report from whatever runs have finished: `DIR/summary.csv` (final held-out success rate, total reward and placement error, episodes to a held-out success of 0.9, per task and agent) and `DIR/figure.png` (the paper's Fig. 4 layout with a success-rate row, one column per task).
 use std::path::{Path, PathBuf};
 
 use super::{read_done, Agent, DONE};
@@ -7,7 +7,7 @@ use crate::task::Task;
 use crate::{Error, Result};
 
 /// The header of `summary.csv`, exactly.
-pub const SUMMARY_HEADER: &str = "task,agent,runs,final_total_reward_mean,final_total_reward_std,final_placement_error_mean,final_placement_error_std,episodes_to_0.9_mean";
+pub const SUMMARY_HEADER: &str = "task,agent,runs,final_success_mean,final_success_std,final_total_reward_mean,final_total_reward_std,final_placement_error_mean,final_placement_error_std,episodes_to_success_0.9_mean,runs_to_success_0.9";
 
 /// How many evaluations at the end of a run make its "final" figures.
 pub const FINAL_EVALS: usize = 3;
@@ -20,26 +20,31 @@ pub struct SummaryRow {
     pub runs: usize,
     /// Per run, the mean of its last 3 evaluations; then mean and population standard
     /// deviation over runs (as the figure's bands).
+    pub final_success: (f64, f64),
     pub final_total_reward: (f64, f64),
     pub final_placement_error: (f64, f64),
-    /// Per run, the episode of its first evaluation with total reward >= 0.9; the mean over
-    /// the runs that reached it (`None` when none did).
+    /// Per run, the episode of its first evaluation with a held-out success rate >= 0.9; the
+    /// mean over the runs that reached it (`None` when none did), and how many did.
     pub episodes_to_09: Option<f64>,
+    pub reached_09: usize,
 }
 
 impl SummaryRow {
     pub fn csv(&self) -> String {
         format!(
-            "{},{},{},{:.6},{:.6},{:.6},{:.6},{}",
+            "{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
             self.task,
             self.agent,
             self.runs,
+            self.final_success.0,
+            self.final_success.1,
             self.final_total_reward.0,
             self.final_total_reward.1,
             self.final_placement_error.0,
             self.final_placement_error.1,
             self.episodes_to_09
-                .map_or(String::new(), |e| format!("{e}"))
+                .map_or(String::new(), |e| format!("{e}")),
+            self.reached_09
         )
     }
 }
@@ -131,6 +136,10 @@ pub fn summarise(runs: &Runs) -> Vec<SummaryRow> {
     let mut rows = Vec::new();
     for (task, agents) in runs {
         for (agent, rs) in agents {
+            let success: Vec<f64> = rs
+                .iter()
+                .map(|(_, e)| final_mean(e, |r| r.success))
+                .collect();
             let reward: Vec<f64> = rs
                 .iter()
                 .map(|(_, e)| final_mean(e, |r| r.total_reward))
@@ -141,17 +150,19 @@ pub fn summarise(runs: &Runs) -> Vec<SummaryRow> {
                 .collect();
             let reached: Vec<f64> = rs
                 .iter()
-                .filter_map(|(_, e)| e.iter().find(|r| r.total_reward >= 0.9))
+                .filter_map(|(_, e)| e.iter().find(|r| r.success >= 0.9))
                 .map(|r| r.episode as f64)
                 .collect();
             rows.push(SummaryRow {
                 task: task.clone(),
                 agent: agent.name().into(),
                 runs: rs.len(),
+                final_success: mean_std(&success),
                 final_total_reward: mean_std(&reward),
                 final_placement_error: mean_std(&error),
                 episodes_to_09: (!reached.is_empty())
                     .then(|| reached.iter().sum::<f64>() / reached.len() as f64),
+                reached_09: reached.len(),
             });
         }
     }
@@ -244,12 +255,13 @@ pub fn write_report(out: &Path) -> Result<Report> {
 mod tests {
     use super::*;
 
+    /// An evaluation whose success rate is its total reward (a success rate of 1 pays 1).
     fn ev(episode: usize, total_reward: f64, placement_error: f64) -> EvalRow {
         EvalRow {
             episode,
             total_reward,
             placement_error,
-            success: 0.0,
+            success: total_reward.clamp(0.0, 1.0),
             steps: 2.0,
         }
     }
@@ -275,12 +287,19 @@ mod tests {
         let fb = (0.1 + 0.2) / 2.0;
         assert!((r.final_total_reward.0 - (fa + fb) / 2.0).abs() < 1e-12);
         assert!((r.final_total_reward.1 - (fa - fb).abs() / 2.0).abs() < 1e-12);
+        assert!((r.final_success.0 - (fa + fb) / 2.0).abs() < 1e-12);
         assert_eq!(r.episodes_to_09, Some(10.0), "only the run that reached it");
+        assert_eq!(r.reached_09, 1);
+        // The first evaluation at a held-out success of 0.9 counts, whatever its reward.
+        let mut c = vec![ev(5, 0.2, 0.1), ev(10, 0.3, 0.1)];
+        c[0].success = 0.9;
+        let rc = summarise(&vec![("stack2".into(), vec![(Agent::Inferred, vec![(0, c)])])]);
+        assert_eq!(rc[0].episodes_to_09, Some(5.0));
         let none = summarise(&vec![(
             "stack2".into(),
             vec![(Agent::GroundTruth, vec![(0, vec![ev(5, 0.1, 0.2)])])],
         )]);
-        assert!(none[0].csv().ends_with(','), "{}", none[0].csv());
+        assert!(none[0].csv().ends_with(",,0"), "{}", none[0].csv());
         assert_eq!(
             none[0].csv().split(',').count(),
             SUMMARY_HEADER.split(',').count()
