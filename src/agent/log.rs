@@ -379,6 +379,7 @@ impl Panel<'_> {
             .y_desc(self.y_label)
             .y_labels(6)
             .y_label_formatter(&|v| tick_label(*v, hi - lo))
+            .x_label_formatter(&|v| format!("{v:.0}"))
             .draw()
             .map_err(|x| e(&x))?;
         for (i, c) in curves.iter().enumerate() {
