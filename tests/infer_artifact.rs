@@ -238,8 +238,13 @@ fn the_labeler_follows_the_expert_in_the_environment() {
     let f = fixture();
     let inference = Inference::load(&f.out).unwrap();
     let task = Task::load(inference.task.as_deref().unwrap()).unwrap();
+    // On the demonstrations' own layout, where eq. 5 itself holds.
+    let exact = EnvConfig {
+        start_radius: Some(0.0),
+        ..EnvConfig::default()
+    };
     let mut env = RewardMachineEnv::new(
-        PickPlaceEnv::new(task.clone(), EnvConfig::default()).unwrap(),
+        PickPlaceEnv::new(task.clone(), exact).unwrap(),
         inference.rm.clone(),
         inference.labeler().unwrap(),
     );
@@ -266,6 +271,33 @@ fn the_labeler_follows_the_expert_in_the_environment() {
         assert_eq!(s.obs.rm_state, k + 1);
     }
     assert!(inference.rm.goals().contains(&StateId(env.rm_state().0)));
+
+    // On layouts drawn from the default start distribution (3 cm), the blocks not yet moved
+    // lie elsewhere than in every prototype: the transition test still follows the expert
+    // to the goal, where eq. 5 alone (the control) loses it on some layout.
+    let followed = |mode: rmi::infer::LabelingMode, seed: u64| -> bool {
+        let mut env = RewardMachineEnv::new(
+            PickPlaceEnv::new(task.clone(), EnvConfig::default()).unwrap(),
+            inference.rm.clone(),
+            inference.labeler().unwrap().with_mode(mode),
+        );
+        env.reset(Some(seed)).unwrap();
+        let mut states = Vec::new();
+        for &block in &task.orders()[0] {
+            let action = action_for(env.inner.workcell(), block).unwrap();
+            states.push(env.step(&action).unwrap().obs.rm_state);
+        }
+        states == (1..=task.orders()[0].len()).collect::<Vec<_>>()
+    };
+    let seeds = 0..8u64;
+    assert!(
+        seeds.clone().all(|s| followed(rmi::infer::LabelingMode::Transition, s)),
+        "the transition test lost a sub-goal"
+    );
+    assert!(
+        !seeds.clone().all(|s| followed(rmi::infer::LabelingMode::Eq5, s)),
+        "eq. 5 alone followed every layout: the control shows nothing"
+    );
 }
 
 #[test]

@@ -42,7 +42,7 @@ fn infer_and_compare(task: &str, seed: u64, start_radius: f64) -> usize {
     let v: serde_json::Value = serde_json::from_str(last).unwrap();
     assert_eq!(
         v["isomorphic"], true,
-        "{task} (seed {seed}, jitter {jitter}): {verdict}\n{report}"
+        "{task} (seed {seed}, start radius {start_radius}): {verdict}\n{report}"
     );
     std::fs::read_dir(&demos)
         .unwrap()

@@ -41,7 +41,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub threads_per_run: usize,
     /// Submit the runs to the Ray cluster at this address (`local`: start a one-node cluster
-    /// on 127.0.0.1); see README.
+    /// on 127.0.0.1); see docs/experiments.md.
     #[arg(long, value_name = "ADDRESS")]
     pub ray: Option<String>,
     /// The Python with Ray that runs the Ray driver (default: $RMI_PYTHON, the set-up's venv).

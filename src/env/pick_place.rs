@@ -156,7 +156,7 @@ impl Workcell {
 
     /// As [`Workcell::reset_drawn`], with block `i` moved further by `offsets[i]`
     /// (x, y metres; missing entries are zero): one take of a demonstrator who lays the
-    /// blocks out again by hand. The moved layout must still pass the scene's checks
+    /// blocks out again. The moved layout must still pass the scene's checks
     /// (inside the workspace, no two blocks overlapping).
     pub fn reset_layout(
         &mut self,
