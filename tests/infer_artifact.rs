@@ -15,7 +15,12 @@ use rmi::task::Task;
 /// short rests so the test stays quick.
 fn record_stack2(demos: &Path) {
     let task = Task::load("stack2").unwrap();
-    let mut cell = Workcell::new(task.clone(), EnvConfig::default()).unwrap();
+    // From the task's exact layout, as `rmi demos` records.
+    let exact = EnvConfig {
+        start_radius: Some(0.0),
+        ..EnvConfig::default()
+    };
+    let mut cell = Workcell::new(task.clone(), exact).unwrap();
     let cfg = RecordConfig {
         frame_rate: 5.0,
         rest_frames: 6,

@@ -36,6 +36,8 @@ fn args(demos: &str, rm: &str, out: &Path, resume: bool) -> Vec<String> {
         "3",
         "--eval-every",
         "2",
+        "--eval-episodes",
+        "2",
         "--checkpoint-every",
         "1",
         "--threads",

@@ -525,7 +525,11 @@ fn env(a: EnvArgs) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("rmi-bench-env-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let orders = task.orders();
-    let mut cell = rmi::env::Workcell::new(task.clone(), rmi::env::EnvConfig::default())?;
+    let exact = rmi::env::EnvConfig {
+        start_radius: Some(0.0),
+        ..rmi::env::EnvConfig::default()
+    };
+    let mut cell = rmi::env::Workcell::new(task.clone(), exact)?;
     let cfg = rmi::demo::RecordConfig::default();
     let mut fps = Vec::new();
     for (k, order) in orders.iter().enumerate().take(3) {

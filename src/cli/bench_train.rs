@@ -91,7 +91,12 @@ fn record_and_infer(
     let demos = dir.join("demos");
     std::fs::create_dir_all(&demos)
         .map_err(|e| Error::io(format!("creating {}", demos.display()), e))?;
-    let mut cell = Workcell::new(task.clone(), EnvConfig::default())?;
+    // The demonstrations as `rmi demos` records them: from the task's exact layout.
+    let exact = EnvConfig {
+        start_radius: Some(0.0),
+        ..EnvConfig::default()
+    };
+    let mut cell = Workcell::new(task.clone(), exact)?;
     for (k, order) in task.orders().iter().enumerate() {
         record_demo(
             &mut cell,
