@@ -184,3 +184,38 @@ pub fn config_from_words(words: &[String]) -> Result<DqrmConfig> {
     })?;
     w.args.config()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn words(w: &[&str]) -> Vec<String> {
+        w.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn defaults_are_the_librarys_and_renamed_or_missing_flags_are_refused() {
+        let base = ["--rm", "ground-truth", "--demos", "d", "--out", "o"];
+        let mut w = words(&base);
+        w.extend(words(&["--task", "stack2"]));
+        let cfg = config_from_words(&w).unwrap();
+        let d = DqrmConfig::default();
+        assert_eq!(
+            (cfg.episodes, cfg.eval_episodes, cfg.start_radius, cfg.labeling),
+            (d.episodes, d.eval_episodes, None, d.labeling)
+        );
+        assert_eq!((cfg.batch, cfg.updates_per_episode, cfg.lr), (d.batch, d.updates_per_episode, d.lr));
+        // The ground truth needs a task: nothing to read it from.
+        let e = config_from_words(&words(&base)).unwrap_err().to_string();
+        assert!(e.contains("needs --task"), "{e}");
+        // --jitter points to --start-radius.
+        let mut j = w.clone();
+        j.extend(words(&["--jitter", "0.02"]));
+        let e = config_from_words(&j).unwrap_err().to_string();
+        assert!(e.contains("--start-radius 0.02"), "{e}");
+        let mut l = w.clone();
+        l.extend(words(&["--labeling", "nearest"]));
+        let e = config_from_words(&l).unwrap_err().to_string();
+        assert!(e.contains("transition or eq5"), "{e}");
+    }
+}
