@@ -42,11 +42,17 @@ fn the_mask_holds_every_expert_pixel_and_excludes_what_is_off_the_workspace() {
                 let outside = nalgebra::Vector3::new(p[0], p[1], 0.0);
                 if let Some((u, v)) = cam.pixel_of(outside) {
                     seen += 1;
-                    assert!(!mask.contains(v, u), "{name}: {p:?}, past the workspace, is inside");
+                    assert!(
+                        !mask.contains(v, u),
+                        "{name}: {p:?}, past the workspace, is inside"
+                    );
                 }
             }
         }
-        assert!(seen >= 4, "{name}: only {seen} points past the workspace project into the image");
+        assert!(
+            seen >= 4,
+            "{name}: only {seen} points past the workspace project into the image"
+        );
         let inside = nalgebra::Vector3::new(0.5, 0.0, 0.0);
         let (u, v) = cam.pixel_of(inside).unwrap();
         assert!(mask.contains(v, u));
@@ -60,7 +66,9 @@ fn the_mask_holds_every_expert_pixel_and_excludes_what_is_off_the_workspace() {
         let mut q = vec![0.0f32; h * w];
         q[v * w + u] = 3.0;
         q[v * w + u + 2] = 2.0;
-        let (u2, v2) = cam.pixel_of(nalgebra::Vector3::new(0.45, 0.1, 0.0)).unwrap();
+        let (u2, v2) = cam
+            .pixel_of(nalgebra::Vector3::new(0.45, 0.1, 0.0))
+            .unwrap();
         q[v2 * w + u2] = 1.0;
         assert_eq!(mask.argmax_avoiding(&q, &[], 6), ((v, u), 3.0));
         assert_eq!(mask.argmax_avoiding(&q, &[(v, u)], 6), ((v2, u2), 1.0));

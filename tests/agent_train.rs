@@ -118,13 +118,24 @@ fn training_fills_buffers_logs_finite_losses_and_a_resumed_run_equals_an_uninter
     );
     let prow: Vec<Vec<&str>> = plines.map(|l| l.split(',').collect()).collect();
     assert_eq!(prow.len(), 4, "two evaluations of two layouts: {per}");
-    assert_eq!(prow[0][2], prow[2][2], "the same layouts at every evaluation");
+    assert_eq!(
+        prow[0][2], prow[2][2],
+        "the same layouts at every evaluation"
+    );
     assert_ne!(prow[0][2], prow[1][2], "two layouts");
     for (k, row) in rows.iter().enumerate() {
         let f: Vec<f64> = row.split(',').map(|x| x.parse().unwrap()).collect();
         let eps = &prow[2 * k..2 * k + 2];
-        let mean = |i: usize| eps.iter().map(|r| r[i].parse::<f64>().unwrap()).sum::<f64>() / 2.0;
-        assert!((f[1] - mean(3)).abs() < 1e-5, "total reward mean: {row} {eps:?}");
+        let mean = |i: usize| {
+            eps.iter()
+                .map(|r| r[i].parse::<f64>().unwrap())
+                .sum::<f64>()
+                / 2.0
+        };
+        assert!(
+            (f[1] - mean(3)).abs() < 1e-5,
+            "total reward mean: {row} {eps:?}"
+        );
         assert!((f[3] - mean(5)).abs() < 1e-9, "success rate: {row} {eps:?}");
         assert!((0.0..=1.0).contains(&f[3]));
     }
@@ -192,9 +203,15 @@ fn training_fills_buffers_logs_finite_losses_and_a_resumed_run_equals_an_uninter
     assert!(!look.evaluation_seeds().iter().any(|s| seeds.contains(s)));
     let episodes = look.evaluate_layouts(&seeds, &mut |_| {}).unwrap();
     assert_eq!(episodes.len(), 2);
-    assert!(look.train(None, &mut |_, _| {}).is_err(), "inspecting is not training");
+    assert!(
+        look.train(None, &mut |_, _| {}).is_err(),
+        "inspecting is not training"
+    );
     drop(look);
-    assert!(before == snapshot(&a), "the run folder changed while it was looked at");
+    assert!(
+        before == snapshot(&a),
+        "the run folder changed while it was looked at"
+    );
 
     // A finished run extends to more episodes; epsilon keeps its horizon of 4 episodes.
     let longer = DqrmConfig {

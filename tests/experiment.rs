@@ -173,8 +173,14 @@ fn local_grid_writes_the_report_and_a_rerun_does_no_finished_work_again() {
         .unwrap();
     let t = Instant::now();
     while episodes_done() != Some(1) {
-        assert!(t.elapsed() < Duration::from_secs(600), "no checkpoint after episode 1");
-        assert!(child.try_wait().unwrap().is_none(), "the grid ended before its kill");
+        assert!(
+            t.elapsed() < Duration::from_secs(600),
+            "no checkpoint after episode 1"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the grid ended before its kill"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     // Killed between the checkpoints of episodes 1 and 2 (its `rmi train` dies with it).
@@ -186,16 +192,31 @@ fn local_grid_writes_the_report_and_a_rerun_does_no_finished_work_again() {
         .output()
         .is_ok_and(|o| o.status.success())
     {
-        assert!(t.elapsed() < Duration::from_secs(30), "its rmi train outlived the grid");
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "its rmi train outlived the grid"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert_eq!(episodes_done(), Some(1), "killed after its second checkpoint");
+    assert_eq!(
+        episodes_done(),
+        Some(1),
+        "killed after its second checkpoint"
+    );
     assert!(!resumable.join("done").exists());
     let text = ok(&grid(&out));
     assert!(text.contains("to train"), "{text}");
-    assert_eq!(episodes_done(), Some(2), "the resumed run trained its second episode");
+    assert_eq!(
+        episodes_done(),
+        Some(2),
+        "the resumed run trained its second episode"
+    );
     let rows = std::fs::read_to_string(resumable.join("train.csv")).unwrap();
-    assert_eq!(rows.lines().count(), 3, "episodes 1 and 2, once each: {rows}");
+    assert_eq!(
+        rows.lines().count(),
+        3,
+        "episodes 1 and 2, once each: {rows}"
+    );
     let attempts = std::fs::read_to_string(resumable.join("attempts.log")).unwrap();
     assert!(
         attempts

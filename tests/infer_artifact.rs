@@ -296,11 +296,15 @@ fn the_labeler_follows_the_expert_in_the_environment() {
     };
     let seeds = 0..8u64;
     assert!(
-        seeds.clone().all(|s| followed(rmi::infer::LabelingMode::Transition, s)),
+        seeds
+            .clone()
+            .all(|s| followed(rmi::infer::LabelingMode::Transition, s)),
         "the transition test lost a sub-goal"
     );
     assert!(
-        !seeds.clone().all(|s| followed(rmi::infer::LabelingMode::Eq5, s)),
+        !seeds
+            .clone()
+            .all(|s| followed(rmi::infer::LabelingMode::Eq5, s)),
         "eq. 5 alone followed every layout: the control shows nothing"
     );
 }

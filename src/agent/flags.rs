@@ -99,7 +99,12 @@ pub struct TrainFlags {
     #[arg(long, default_value_t = defaults().threads)]
     pub threads: usize,
     /// The old name of --start-radius (refused, with a pointer to it).
-    #[arg(long = "jitter", hide = true, value_name = "M", allow_hyphen_values = true)]
+    #[arg(
+        long = "jitter",
+        hide = true,
+        value_name = "M",
+        allow_hyphen_values = true
+    )]
     pub jitter: Option<String>,
 }
 
@@ -201,10 +206,18 @@ mod tests {
         let cfg = config_from_words(&w).unwrap();
         let d = DqrmConfig::default();
         assert_eq!(
-            (cfg.episodes, cfg.eval_episodes, cfg.start_radius, cfg.labeling),
+            (
+                cfg.episodes,
+                cfg.eval_episodes,
+                cfg.start_radius,
+                cfg.labeling
+            ),
             (d.episodes, d.eval_episodes, None, d.labeling)
         );
-        assert_eq!((cfg.batch, cfg.updates_per_episode, cfg.lr), (d.batch, d.updates_per_episode, d.lr));
+        assert_eq!(
+            (cfg.batch, cfg.updates_per_episode, cfg.lr),
+            (d.batch, d.updates_per_episode, d.lr)
+        );
         // The ground truth needs a task: nothing to read it from.
         let e = config_from_words(&words(&base)).unwrap_err().to_string();
         assert!(e.contains("needs --task"), "{e}");

@@ -285,7 +285,11 @@ pub fn plot_grid(
     let cells = root.split_evenly((3, ncol));
     type Pick = fn(&EvalRow) -> f64;
     let metrics: [(&str, Pick, Axis); 3] = [
-        ("held-out success rate", |r| r.success, Axis::Fixed(0.0, 1.0)),
+        (
+            "held-out success rate",
+            |r| r.success,
+            Axis::Fixed(0.0, 1.0),
+        ),
         ("total reward", |r| r.total_reward, Axis::AtLeast(-1.0, 1.0)),
         (
             "placement error (mm)",

@@ -21,14 +21,14 @@ use super::log::{
 use super::mask::ActionMask;
 use super::policy::{row_col, Policy};
 use super::qfunction::{td_target, value_bounds, Losses, StateQ};
-use super::runner::run_episode;
 use super::replay::{counterfactuals, goal_candidates, Frame, ReplayBuffer, Transition};
 use super::rm_source::{AgentLabeler, AgentRm, RmChoice};
+use super::runner::run_episode;
 use super::schedule::EpsilonSchedule;
 use crate::demo::Dataset;
 use crate::env::{
-    max_steps, EnvConfig, Info, Labeler, Observation, Outcome, PickPlaceEnv,
-    RewardMachineEnv, TimeLimit,
+    max_steps, EnvConfig, Info, Labeler, Observation, Outcome, PickPlaceEnv, RewardMachineEnv,
+    TimeLimit,
 };
 use crate::infer::LabelingMode;
 use crate::nn::backbone::BackboneKind;
@@ -127,11 +127,8 @@ impl DqrmConfig {
     /// rate, backbone name): what `Dqrm::new` checks first, and `rmi experiment` before
     /// anything of its grid runs.
     pub fn check(&self) -> Result<(EpsilonSchedule, BackboneKind)> {
-        let schedule = EpsilonSchedule::new(
-            self.epsilon_start,
-            self.epsilon_end,
-            self.epsilon_horizon(),
-        )?;
+        let schedule =
+            EpsilonSchedule::new(self.epsilon_start, self.epsilon_end, self.epsilon_horizon())?;
         if self.batch == 0 {
             return Err(Error::Usage("--batch must be at least 1".into()));
         }
@@ -844,9 +841,9 @@ impl Dqrm {
 
     fn logs_mut(&mut self) -> Result<&mut RunLogs> {
         let out = self.out.display().to_string();
-        self.logs
-            .as_mut()
-            .ok_or_else(|| Error::Usage(format!("{out}: opened to look at: it has no logs to write")))
+        self.logs.as_mut().ok_or_else(|| {
+            Error::Usage(format!("{out}: opened to look at: it has no logs to write"))
+        })
     }
 
     /// The environment seeds of the run's evaluation layouts: `eval_episodes` of them on
@@ -897,7 +894,8 @@ impl Dqrm {
             .open(&p)
             .map_err(|e| Error::io(format!("opening {}", p.display()), e))?;
         for e in episodes {
-            let line = serde_json::json!({ "episode": episode, "layout": e.layout, "steps": e.trace });
+            let line =
+                serde_json::json!({ "episode": episode, "layout": e.layout, "steps": e.trace });
             std::io::Write::write_all(&mut f, format!("{line}\n").as_bytes())
                 .map_err(|e| Error::io(format!("writing {}", p.display()), e))?;
         }
@@ -1272,7 +1270,9 @@ impl Dqrm {
                     let y: Vec<f32> = samples.iter().map(|s| s.y).collect();
                     let goals: Vec<ArrayView3<'_, u8>> = samples
                         .iter()
-                        .map(|s| self.policy.goal_images[self.policy.candidates[u][s.goal].0].view())
+                        .map(|s| {
+                            self.policy.goal_images[self.policy.candidates[u][s.goal].0].view()
+                        })
                         .collect();
                     let q = self.policy.qs[u].as_mut().expect("checked above");
                     if place {

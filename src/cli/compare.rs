@@ -14,7 +14,9 @@ use rmi::Error;
 /// (RM JSON) and `--mapping`: a JSON array with one entry per inferred state, the index
 /// of the ground-truth state it stands for, or null.
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Example:\n  rmi compare --rm out/place2/rm --demos out/place2/demos --layouts 20 --start-radius 0.03")]
+#[command(
+    after_help = "Example:\n  rmi compare --rm out/place2/rm --demos out/place2/demos --layouts 20 --start-radius 0.03"
+)]
 pub struct Args {
     /// The inferred reward machine: rm.json, or the folder `rmi infer` wrote it to.
     #[arg(long)]

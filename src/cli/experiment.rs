@@ -12,7 +12,9 @@ use rmi::{Error, Result};
 /// interrupted ones resume from their checkpoint. Further `rmi train` flags go after `--`
 /// (e.g. `-- --updates 4 --crm`).
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Example:\n  rmi experiment --tasks stack2,place2 --runs 3 --episodes 20 --out grid")]
+#[command(
+    after_help = "Example:\n  rmi experiment --tasks stack2,place2 --runs 3 --episodes 20 --out grid"
+)]
 pub struct Args {
     /// Tasks, comma-separated (built-in names or task files).
     #[arg(long, value_delimiter = ',')]

@@ -5,7 +5,9 @@ use rmi::agent::log::{plot_curves, read_eval};
 use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Example:\n  rmi plot --out place2.png inferred=runs/i0,runs/i1 ground-truth=runs/g0,runs/g1")]
+#[command(
+    after_help = "Example:\n  rmi plot --out place2.png inferred=runs/i0,runs/i1 ground-truth=runs/g0,runs/g1"
+)]
 pub struct Args {
     /// Output PNG.
     #[arg(long)]

@@ -21,7 +21,12 @@ pub fn scene(name: &str) -> Result<SceneSpec> {
 /// with a pointer to the new name (its meaning changed from a square to a disc).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct RenamedJitter {
-    #[arg(long = "jitter", hide = true, value_name = "M", allow_hyphen_values = true)]
+    #[arg(
+        long = "jitter",
+        hide = true,
+        value_name = "M",
+        allow_hyphen_values = true
+    )]
     jitter: Option<String>,
 }
 

@@ -450,7 +450,9 @@ impl Env for PickPlaceEnv {
         let episode_seed: u64 = self.rng.random();
         let radius = match options.start_radius {
             Some(r) => {
-                self.cell.task.check_start_region(r, "options.start_radius")?;
+                self.cell
+                    .task
+                    .check_start_region(r, "options.start_radius")?;
                 r
             }
             None => self.cell.start_radius(),

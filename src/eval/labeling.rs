@@ -67,8 +67,11 @@ fn decoy_spot(
     rng: &mut impl rand::Rng,
 ) -> Option<nalgebra::Vector3<f64>> {
     use crate::scene::{TABLE_TOP_Z, WORKSPACE_MAX, WORKSPACE_MIN};
-    let taken: Vec<nalgebra::Vector3<f64>> =
-        cell.positions().into_iter().chain(cell.task.goals()).collect();
+    let taken: Vec<nalgebra::Vector3<f64>> = cell
+        .positions()
+        .into_iter()
+        .chain(cell.task.goals())
+        .collect();
     let m = 0.06;
     (0..200).find_map(|_| {
         let p = nalgebra::Vector3::new(
@@ -156,7 +159,10 @@ pub fn labeling_accuracy(
                 break;
             }
             g = gt
-                .step(g, &crate::env::GroundTruthLabeler.labels(&step.obs.obs, &step.info)?)?
+                .step(
+                    g,
+                    &crate::env::GroundTruthLabeler.labels(&step.obs.obs, &step.info)?,
+                )?
                 .next;
             out.actions += 1;
             let u = StateId(step.obs.rm_state);

@@ -293,7 +293,10 @@ mod tests {
         // The first evaluation at a held-out success of 0.9 counts, whatever its reward.
         let mut c = vec![ev(5, 0.2, 0.1), ev(10, 0.3, 0.1)];
         c[0].success = 0.9;
-        let rc = summarise(&vec![("stack2".into(), vec![(Agent::Inferred, vec![(0, c)])])]);
+        let rc = summarise(&vec![(
+            "stack2".into(),
+            vec![(Agent::Inferred, vec![(0, c)])],
+        )]);
         assert_eq!(rc[0].episodes_to_09, Some(5.0));
         let none = summarise(&vec![(
             "stack2".into(),

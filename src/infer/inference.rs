@@ -786,7 +786,10 @@ impl InferredLabeler {
     }
 
     /// The projected feature `phi(s)` of one front frame (the clustering space).
-    pub fn feature(&mut self, front: ArrayView3<'_, u8>) -> crate::infer::Result<ndarray::Array1<f64>> {
+    pub fn feature(
+        &mut self,
+        front: ArrayView3<'_, u8>,
+    ) -> crate::infer::Result<ndarray::Array1<f64>> {
         let mut out = ndarray::Array1::zeros(0);
         let labeling = &self.labeling;
         embed_frames(
@@ -821,7 +824,10 @@ impl InferredLabeler {
             .filter_map(|(_, t)| t.guard.as_proposition())
             .collect();
         let x = self.feature(front)?;
-        Ok(vec![self.labeling.transition(x.view(), from, &to).unwrap_or(from)])
+        Ok(vec![self
+            .labeling
+            .transition(x.view(), from, &to)
+            .unwrap_or(from)])
     }
 
     /// The labeling function applied to phi(s).

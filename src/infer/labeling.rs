@@ -208,7 +208,9 @@ impl LabelingFunction {
         to.iter()
             .filter(|&&p| p != from)
             .filter_map(|&p| self.transition_share(x, from, p).map(|t| (p, t)))
-            .inspect(|(p, t)| tracing::debug!(from = from.0, to = p.0, share = t, "transition test"))
+            .inspect(|(p, t)| {
+                tracing::debug!(from = from.0, to = p.0, share = t, "transition test")
+            })
             .filter(|(_, t)| *t >= TRANSITION_SHARE)
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(p, _)| p)
@@ -250,7 +252,11 @@ mod tests {
     fn the_transition_test_ignores_what_both_states_share() {
         // u0's prototype at the origin, u1's one unit along x, u2's along y.
         let l = LabelingFunction {
-            prototypes: vec![vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0]],
+            prototypes: vec![
+                vec![0.0, 0.0, 0.0],
+                vec![1.0, 0.0, 0.0],
+                vec![0.0, 1.0, 0.0],
+            ],
             kappa: 0.4,
             pca: None,
             take_prototypes: Vec::new(),
@@ -266,7 +272,10 @@ mod tests {
         let half = array![0.5, 0.0, 5.0];
         assert_eq!(l.transition(half.view(), p0, &[p1, p2]), None);
         // Still at u0 with the same offset: none either; and the largest share wins.
-        assert_eq!(l.transition(array![0.0, 0.1, 5.0].view(), p0, &[p1, p2]), None);
+        assert_eq!(
+            l.transition(array![0.0, 0.1, 5.0].view(), p0, &[p1, p2]),
+            None
+        );
         assert_eq!(
             l.transition(array![0.8, 0.9, 0.0].view(), p0, &[p1, p2]),
             Some(p2)

@@ -770,12 +770,16 @@ mod tests {
         let close = text.replace("0.03]", "0.025]").replace("-0.03]", "-0.025]");
         let t = Task::from_toml("t", &close, "t.toml").unwrap();
         let e = t.scene(3, 0.001).unwrap_err().to_string();
-        assert!(e.contains("start radius 0.001") && e.contains("closer than"), "{e}");
+        assert!(
+            e.contains("start radius 0.001") && e.contains("closer than"),
+            "{e}"
+        );
         // The built-in tasks draw valid layouts at their default radius.
         for id in Task::builtin_ids() {
             let t = Task::load(id).unwrap();
             assert_eq!(t.start_radius(), DEFAULT_START_RADIUS);
-            t.check_start_region(t.start_radius(), "--start-radius").unwrap();
+            t.check_start_region(t.start_radius(), "--start-radius")
+                .unwrap();
             for seed in 0..50 {
                 t.scene(seed, t.start_radius()).unwrap();
             }
@@ -794,7 +798,13 @@ mod tests {
         // uniform radius would put half there).
         let (mut inner, mut n) = (0, 0);
         for seed in 0..400 {
-            for (b, s) in t.scene(seed, 0.03).unwrap().blocks.iter().zip(&t.spec.blocks) {
+            for (b, s) in t
+                .scene(seed, 0.03)
+                .unwrap()
+                .blocks
+                .iter()
+                .zip(&t.spec.blocks)
+            {
                 let r = ((b.pos[0] - s.start[0]).powi(2) + (b.pos[1] - s.start[1]).powi(2)).sqrt();
                 assert!(r <= 0.03 + 1e-12, "{r}");
                 inner += usize::from(r < 0.015);
@@ -813,7 +823,10 @@ mod tests {
         let e = Task::from_toml("t", &format!("start_radius = -0.01\n{base}"), "t.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("start_radius = -0.01") && e.contains("out of range"), "{e}");
+        assert!(
+            e.contains("start_radius = -0.01") && e.contains("out of range"),
+            "{e}"
+        );
         let e = Task::from_toml("t", &format!("start_radius = nan\n{base}"), "t.toml")
             .unwrap_err()
             .to_string();
@@ -823,6 +836,9 @@ mod tests {
         let e = Task::from_toml("t", &format!("start_radius = 0.08\n{base}"), "t.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("start_radius = 0.08") && e.contains("workspace"), "{e}");
+        assert!(
+            e.contains("start_radius = 0.08") && e.contains("workspace"),
+            "{e}"
+        );
     }
 }
