@@ -142,12 +142,8 @@ impl DqrmConfig {
             ));
         }
         if let Some(r) = self.start_radius {
-            if !(r.is_finite() && (0.0..=crate::task::MAX_START_RADIUS).contains(&r)) {
-                return Err(Error::Usage(format!(
-                    "--start-radius {r}: use 0..={} (metres)",
-                    crate::task::MAX_START_RADIUS
-                )));
-            }
+            crate::task::check_start_radius(r)
+                .map_err(|e| Error::Usage(format!("--start-radius: {e}")))?;
         }
         if !(self.gamma > 0.0 && self.gamma <= 1.0 && self.lr > 0.0 && self.lr.is_finite()) {
             return Err(Error::Usage(format!(
@@ -224,13 +220,20 @@ struct TimedLabeler {
     seconds: Rc<Cell<f64>>,
 }
 
-impl Labeler for TimedLabeler {
-    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>> {
+impl TimedLabeler {
+    /// `f`'s result, its wall time added to the labeling seconds.
+    fn timed<T>(&mut self, f: impl FnOnce(&mut AgentLabeler) -> T) -> T {
         let t = Instant::now();
-        let l = self.inner.labels(obs, info);
+        let out = f(&mut self.inner);
         self.seconds
             .set(self.seconds.get() + t.elapsed().as_secs_f64());
-        l
+        out
+    }
+}
+
+impl Labeler for TimedLabeler {
+    fn labels(&mut self, obs: &Observation, info: &Info) -> crate::env::Result<Vec<PropositionId>> {
+        self.timed(|l| l.labels(obs, info))
     }
     fn labels_in(
         &mut self,
@@ -239,11 +242,7 @@ impl Labeler for TimedLabeler {
         obs: &Observation,
         info: &Info,
     ) -> crate::env::Result<Vec<PropositionId>> {
-        let t = Instant::now();
-        let l = self.inner.labels_in(rm, u, obs, info);
-        self.seconds
-            .set(self.seconds.get() + t.elapsed().as_secs_f64());
-        l
+        self.timed(|l| l.labels_in(rm, u, obs, info))
     }
 }
 

@@ -868,16 +868,8 @@ impl InferredLabeler {
 
     /// `||phi(s) - phi(s_i*)||` (in the clustering space) of one front frame, for every proposition.
     pub fn distances(&mut self, front: ArrayView3<'_, u8>) -> crate::infer::Result<Vec<f64>> {
-        let mut out = Vec::new();
-        let labeling = &self.labeling;
-        embed_frames(
-            self.embedder.as_mut(),
-            self.crop,
-            self.frame_shape,
-            &[front],
-            |phi| out = labeling.distances(labeling.project(phi.mapv(f64::from).view()).view()),
-        )?;
-        Ok(out)
+        let x = self.feature(front)?;
+        Ok(self.labeling.distances(x.view()))
     }
 }
 

@@ -394,7 +394,7 @@ impl Task {
     /// again. Radius 0 is the task's exact layout for every seed.
     pub fn scene(&self, seed: u64, radius: f64) -> Result<SceneSpec> {
         use rand::{Rng, SeedableRng};
-        check_radius(radius)?;
+        check_start_radius(radius)?;
         let mut spec = SceneSpec::with_blocks(self.num_blocks());
         spec.blocks = self
             .spec
@@ -469,7 +469,7 @@ impl Task {
     /// radius came from, for the error.
     pub fn check_start_region(&self, radius: f64, field: &str) -> Result<()> {
         use crate::robot::{top_down, ArmQ, Kinematics, SkillConfig, GRASP_YAW};
-        check_radius(radius).map_err(|_| Error::Invalid {
+        check_start_radius(radius).map_err(|_| Error::Invalid {
             task: self.spec.name.clone(),
             message: format!(
                 "{field} = {radius} is out of range: use 0..={MAX_START_RADIUS} (metres)"
@@ -585,7 +585,7 @@ impl Task {
 }
 
 /// A start radius must be a distance in `0..=MAX_START_RADIUS`.
-fn check_radius(radius: f64) -> Result<()> {
+pub fn check_start_radius(radius: f64) -> Result<()> {
     if radius.is_finite() && (0.0..=MAX_START_RADIUS).contains(&radius) {
         Ok(())
     } else {
