@@ -1,4 +1,4 @@
-//! Human-like variation of `rmi demos` (`--take-jitter`, `--rest-frames A..B`, `--speed`, `--hesitation`, `--pixel-noise`, `--human`): reproducible takes, a truthful meta.json, version 1 datasets still load, bad flags named.
+//! Human-like variation of `rmi demos` (`--take-jitter`, `--rest-frames A..B`, `--speed`, `--hesitation`, `--pixel-noise`, `--human`; the sessions' `--camera-jitter`, `--camera-tilt`, `--light-jitter`, `--rest-pose`): reproducible takes, a truthful meta.json, version 1 datasets still load, bad flags named.
 use std::path::Path;
 use std::process::Command;
 
@@ -139,6 +139,10 @@ fn bad_variation_flags_are_named_with_what_to_give() {
         (&["--hesitation", "1.5"][..], "--hesitation 1.5"),
         (&["--take-jitter", "0.5"][..], "--take-jitter 0.5"),
         (&["--speed", "fast"][..], "--speed"),
+        (&["--camera-jitter", "0.2"][..], "--camera-jitter 0.2"),
+        (&["--camera-tilt", "-1"][..], "--camera-tilt -1"),
+        (&["--light-jitter", "1.5"][..], "--light-jitter 1.5"),
+        (&["--rest-pose", "sideways"][..], "--rest-pose \"sideways\""),
     ] {
         let o = Command::new(env!("CARGO_BIN_EXE_rmi"))
             .args(["demos", "--task", "stack2", "--out", out.to_str().unwrap()])
@@ -149,5 +153,98 @@ fn bad_variation_flags_are_named_with_what_to_give() {
         assert!(!o.status.success(), "{flags:?} was accepted");
         assert!(err.contains(want), "{flags:?}: {err}");
         assert!(!out.exists(), "{flags:?} recorded something");
+    }
+}
+
+/// A Stack-2 take (take 0 of seed 3) with `v` and short fixed rests, and its robot.npy.
+fn session_take(cell: &mut Workcell, v: &Variation, dir: &Path) -> (rmi::demo::DemoMeta, Dataset) {
+    let cfg = RecordConfig {
+        frame_rate: 5.0,
+        rest_frames: 8,
+    };
+    let order = cell.task.orders()[0].clone();
+    let meta = record_take(cell, &order, 3, 0, &cfg, v, &dir.join("demo_000")).unwrap();
+    (meta, Dataset::open(dir).unwrap())
+}
+
+#[test]
+fn a_session_moves_the_front_camera_changes_the_lights_and_the_arm_rests_above_its_block() {
+    let tmp = tempfile::tempdir().unwrap();
+    let task = Task::load("stack2").unwrap();
+    let mut cell = Workcell::new(task, EnvConfig::default()).unwrap();
+    let (plain, pd) = session_take(&mut cell, &Variation::none(), &tmp.path().join("plain"));
+    assert!(plain.session.is_zero(), "no variation, no session");
+    // The camera alone: the front view changes, the top view does not.
+    let camera = Variation {
+        camera_jitter: 0.01,
+        camera_tilt: 1.0,
+        ..Variation::none()
+    };
+    let (cm, cd) = session_take(&mut cell, &camera, &tmp.path().join("camera"));
+    assert!(cm.session.camera_offset.iter().all(|x| x.abs() <= 0.01));
+    assert!(cm.session.camera_offset.iter().any(|x| x.abs() > 0.0));
+    assert!(cm.session.light_gains.is_empty());
+    let (p, c) = (&pd.demos[0], &cd.demos[0]);
+    assert_eq!(p.frame("top", 0).unwrap(), c.frame("top", 0).unwrap());
+    assert_ne!(p.frame("front", 0).unwrap(), c.frame("front", 0).unwrap());
+    // The scene's camera is recorded, the session's move beside it.
+    assert_eq!(plain.cameras, cm.cameras);
+    // The lights alone: both views change, by the drawn gains (brighter on the whole when
+    // every gain is above 1, dimmer when every one is below).
+    let light = Variation {
+        light_jitter: 0.5,
+        ..Variation::none()
+    };
+    let (lm, ld) = session_take(&mut cell, &light, &tmp.path().join("light"));
+    let scene_lights = rmi::demo::SessionDraw::scene_lights(&cell.model);
+    assert_eq!(lm.session.light_gains.len(), scene_lights);
+    assert!(lm
+        .session
+        .light_gains
+        .iter()
+        .all(|g| (0.5..=1.5).contains(g)));
+    let mean = |a: ndarray::Array3<u8>| a.iter().map(|&v| v as f64).sum::<f64>() / a.len() as f64;
+    let (m0, m1) = (
+        mean(pd.demos[0].frame("top", 0).unwrap()),
+        mean(ld.demos[0].frame("top", 0).unwrap()),
+    );
+    assert_ne!(m0, m1, "the lights changed nothing");
+    let g = &lm.session.light_gains;
+    if g.iter().all(|&g| g > 1.0) {
+        assert!(m1 > m0, "brighter lights, darker frame: {m0} -> {m1}");
+    } else if g.iter().all(|&g| g < 1.0) {
+        assert!(m1 < m0, "dimmer lights, brighter frame: {m0} -> {m1}");
+    }
+    // The rest pose: at each rest after a placement the arm is away from home with
+    // `above`, at home with `home`; the take succeeds either way.
+    let above = Variation {
+        rest_pose: rmi::demo::RestPose::Above,
+        ..Variation::none()
+    };
+    let (am, ad) = session_take(&mut cell, &above, &tmp.path().join("above"));
+    assert!(plain.success && am.success, "{plain:?}\n{am:?}");
+    let joints = |d: &Dataset, f: usize| -> Vec<f64> {
+        let r: ndarray::Array2<f64> =
+            ndarray_npy::read_npy(d.demos[0].dir.join("robot.npy")).unwrap();
+        r.row(f).iter().take(7).copied().collect()
+    };
+    let away = |d: &Dataset, m: &rmi::demo::DemoMeta, k: usize| {
+        let (home, rest) = (joints(d, 0), joints(d, m.subgoal_frames[k] + 4));
+        home.iter()
+            .zip(&rest)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    };
+    for k in 0..2 {
+        assert!(
+            away(&pd, &plain, k) < 0.02,
+            "home rest {k}: {}",
+            away(&pd, &plain, k)
+        );
+        assert!(
+            away(&ad, &am, k) > 0.1,
+            "above rest {k}: {}",
+            away(&ad, &am, k)
+        );
     }
 }

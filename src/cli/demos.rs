@@ -5,7 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::median;
 use rmi::demo::{
-    record_demonstration_set, run_order, DemoSetConfig, RecordConfig, SetEvent, Variation,
+    record_demonstration_set, run_order, DemoSetConfig, RecordConfig, RestPose, SetEvent, Variation,
 };
 use rmi::env::{EnvConfig, Outcome, Workcell};
 use rmi::robot::NoObserver;
@@ -58,10 +58,31 @@ pub struct DemosArgs {
     /// [default: 0; --human: 2].
     #[arg(long, allow_hyphen_values = true, value_name = "SIGMA")]
     pub(crate) pixel_noise: Option<f64>,
+    /// Each take's front camera moved by up to M metres on each axis (uniform) [default: 0;
+    /// --sessions: 0.005].
+    #[arg(long, allow_hyphen_values = true, value_name = "M")]
+    pub(crate) camera_jitter: Option<f64>,
+    /// Each take's front camera turned by up to DEG degrees about a random axis [default: 0;
+    /// --sessions: 0.5].
+    #[arg(long, allow_hyphen_values = true, value_name = "DEG")]
+    pub(crate) camera_tilt: Option<f64>,
+    /// Each take's lights: every diffuse intensity scaled by 1 ± F, their direction turned by
+    /// up to F x 45 degrees [default: 0; --sessions: 0.2].
+    #[arg(long, allow_hyphen_values = true, value_name = "F")]
+    pub(crate) light_jitter: Option<f64>,
+    /// Where the arm rests after each placement: `home`, or `above` the block it placed (in
+    /// view) [default: home; --sessions: above].
+    #[arg(long, value_name = "home|above")]
+    pub(crate) rest_pose: Option<String>,
     /// Demonstrations as a person records them: --take-jitter 0.01 --rest-frames 15..45
     /// --speed 0.7..1.3 --hesitation 0.3 --pixel-noise 2 (flags given as well override these).
     #[arg(long)]
     pub(crate) human: bool,
+    /// --human with every take in a session of its own: --camera-jitter 0.005
+    /// --camera-tilt 0.5 --light-jitter 0.2 --rest-pose above (flags given as well override
+    /// these).
+    #[arg(long)]
+    pub(crate) sessions: bool,
 }
 
 /// `A..B` (inclusive) or a single value `A` (= `A..A`).
@@ -89,10 +110,17 @@ impl<T: std::str::FromStr + Copy> std::str::FromStr for Span<T> {
 impl DemosArgs {
     /// The recording's variation: the flags given, else `--human`'s values, else none.
     pub fn variation(&self) -> Result<(usize, Variation)> {
-        let base = if self.human {
+        let base = if self.sessions {
+            Variation::sessions()
+        } else if self.human {
             Variation::human()
         } else {
             Variation::none()
+        };
+        let rest_pose = match &self.rest_pose {
+            None => base.rest_pose,
+            Some(w) => RestPose::parse(w)
+                .ok_or_else(|| Error::Usage(format!("--rest-pose {w:?}: use home or above")))?,
         };
         let rest = match self.rest_frames {
             Some(Span(a, b)) => Some((a, b)),
@@ -104,6 +132,10 @@ impl DemosArgs {
             speed: self.speed.map_or(base.speed, |Span(a, b)| (a, b)),
             hesitation: self.hesitation.unwrap_or(base.hesitation),
             pixel_noise: self.pixel_noise.unwrap_or(base.pixel_noise),
+            camera_jitter: self.camera_jitter.unwrap_or(base.camera_jitter),
+            camera_tilt: self.camera_tilt.unwrap_or(base.camera_tilt),
+            light_jitter: self.light_jitter.unwrap_or(base.light_jitter),
+            rest_pose,
         };
         let fixed = rest.map_or(30, |(a, _)| a);
         if let Some((a, b)) = rest {

@@ -20,7 +20,9 @@ use ndarray_npy::write_npy;
 use serde::{Deserialize, Serialize};
 
 use super::error::{DatasetError, Result};
-use super::expert::{run_order, SubgoalResult};
+pub use super::expert::RestPose;
+use super::expert::{run_order_resting, SubgoalResult};
+use super::session::{SessionDraw, MAX_CAMERA_JITTER, MAX_CAMERA_TILT, MAX_LIGHT_JITTER};
 use crate::env::{Outcome, Workcell};
 use crate::io_error::IoError;
 use crate::render::CameraModel;
@@ -58,6 +60,22 @@ pub struct Variation {
     /// Standard deviation of the Gaussian noise added to every recorded pixel (0-255
     /// levels, independently per channel; clamped to 0..255).
     pub pixel_noise: f64,
+    /// Each take's front camera is moved by a uniform draw of up to this much on each axis
+    /// (metres; at most [`MAX_CAMERA_JITTER`]).
+    #[serde(default)]
+    pub camera_jitter: f64,
+    /// Each take's front camera is turned by up to this many degrees about a random axis
+    /// (at most [`MAX_CAMERA_TILT`]).
+    #[serde(default)]
+    pub camera_tilt: f64,
+    /// Each take scales every light's diffuse intensity by `1 ± light_jitter` and turns the
+    /// lights' direction by up to `light_jitter *` [`crate::demo::LIGHT_TURN_PER_JITTER`] degrees (at most
+    /// [`MAX_LIGHT_JITTER`]).
+    #[serde(default)]
+    pub light_jitter: f64,
+    /// Where the arm rests after each placement.
+    #[serde(default)]
+    pub rest_pose: RestPose,
 }
 
 /// Largest `--take-jitter` (m): blocks start 14 cm apart, so with the 2 cm of `--jitter`
@@ -84,6 +102,10 @@ impl Variation {
             speed: (1.0, 1.0),
             hesitation: 0.0,
             pixel_noise: 0.0,
+            camera_jitter: 0.0,
+            camera_tilt: 0.0,
+            light_jitter: 0.0,
+            rest_pose: RestPose::Home,
         }
     }
 
@@ -97,6 +119,20 @@ impl Variation {
             speed: (0.7, 1.3),
             hesitation: 0.3,
             pixel_noise: 2.0,
+            ..Variation::none()
+        }
+    }
+
+    /// `--sessions`: `--human`, with each take recorded in a session of its own: the front
+    /// camera moved by up to 5 mm and turned by up to 0.5 degrees, the lights 20 % brighter
+    /// or dimmer, and the arm resting above each block it placed.
+    pub fn sessions() -> Self {
+        Variation {
+            camera_jitter: 0.005,
+            camera_tilt: 0.5,
+            light_jitter: 0.2,
+            rest_pose: RestPose::Above,
+            ..Variation::human()
         }
     }
 
@@ -139,6 +175,30 @@ impl Variation {
                 "--pixel-noise {}: give a standard deviation in pixel levels in 0..={MAX_PIXEL_NOISE}",
                 self.pixel_noise
             ));
+        }
+        for (flag, v, max, what) in [
+            (
+                "--camera-jitter",
+                self.camera_jitter,
+                MAX_CAMERA_JITTER,
+                "a distance in metres",
+            ),
+            (
+                "--camera-tilt",
+                self.camera_tilt,
+                MAX_CAMERA_TILT,
+                "an angle in degrees",
+            ),
+            (
+                "--light-jitter",
+                self.light_jitter,
+                MAX_LIGHT_JITTER,
+                "a fraction of the intensity",
+            ),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return bad(format!("{flag} {v}: give {what} in 0..={max}"));
+            }
         }
         Ok(())
     }
@@ -258,6 +318,10 @@ pub struct DemoMeta {
     /// Hesitation of each executed primitive, if any.
     #[serde(default)]
     pub hesitations: Vec<Option<Hesitation>>,
+    /// The take's session: how its front camera was moved and its lights changed (zero
+    /// when the variation has none). `cameras` keeps the scene's camera.
+    #[serde(default)]
+    pub session: SessionDraw,
 }
 
 impl DemoMeta {
@@ -363,13 +427,20 @@ pub fn record_take(
     };
     let performed = perform(cell, order, cfg, variation, &mut draws, &mut rec)?;
     let success = cell.task.success(&cell.positions());
+    let session = SessionDraw::draw(
+        &mut draws.session,
+        variation.camera_jitter,
+        variation.camera_tilt,
+        variation.light_jitter,
+        SessionDraw::scene_lights(&cell.model),
+    );
 
     // Everything goes into `<dir>.part` first and is published as `dir` when complete.
     let part = dir.with_extension("part");
     if part.exists() {
         std::fs::remove_dir_all(&part).map_err(io(format!("removing stale {}", part.display())))?;
     }
-    let (poses, robot) = render_states(cell, &rec.qpos, &mut draws.noise, &part)?;
+    let (poses, robot) = render_states(cell, &rec.qpos, &mut draws.noise, &session, &part)?;
     write_arrays(&part, &poses, &robot, &rec.time)?;
     let meta = DemoMeta {
         format: DEMO_FORMAT.into(),
@@ -406,6 +477,7 @@ pub fn record_take(
         take_offsets,
         speed_factors: performed.speed_factors,
         hesitations: performed.hesitations,
+        session,
     };
     let text = serde_json::to_string_pretty(&meta)
         .map_err(|e| IoError::new("serialising meta.json", std::io::Error::other(e)))?;
@@ -424,6 +496,7 @@ struct TakeDraws {
     speed: rand_chacha::ChaCha8Rng,
     pause: rand_chacha::ChaCha8Rng,
     noise: PixelNoise,
+    session: rand_chacha::ChaCha8Rng,
 }
 
 impl TakeDraws {
@@ -443,6 +516,7 @@ impl TakeDraws {
                 sigma: variation.pixel_noise,
                 rng: stream(5),
             },
+            session: stream(6),
         }
     }
 
@@ -533,9 +607,13 @@ fn perform(
     };
     cell.panda
         .hold(&mut cell.data, done.rest_lengths[0] as f64 * period, rec)?;
-    for &block in order {
+    for (k, &block) in order.iter().enumerate() {
         let factor = draws.speed(variation.speed);
         cell.panda.set_speed_factor(factor)?;
+        if k > 0 && variation.rest_pose == RestPose::Above {
+            // The arm rested above the last block: home first, as part of this motion.
+            cell.panda.go_home(&mut cell.data, rec)?;
+        }
         let hesitation = draws.hesitation(variation.hesitation, rests.0);
         match hesitation {
             Some(h) => cell
@@ -546,7 +624,13 @@ fn perform(
         done.speed_factors.push(factor);
         done.hesitations.push(hesitation);
         let rest = draws.rest(rests);
-        let r = run_order(cell, &[block], rest as f64 * period, rec)?;
+        let r = run_order_resting(
+            cell,
+            &[block],
+            rest as f64 * period,
+            variation.rest_pose,
+            rec,
+        )?;
         cell.panda.clear_pause();
         cell.panda.set_speed_factor(1.0)?;
         let ok = r.iter().all(|x| x.outcome == Outcome::Done);
@@ -569,6 +653,22 @@ fn render_states(
     cell: &mut Workcell,
     states: &[Vec<f64>],
     noise: &mut PixelNoise,
+    session: &SessionDraw,
+    part: &Path,
+) -> Result<(Array3<f64>, Array2<f64>)> {
+    session.apply_lights(&mut cell.renderer)?;
+    let out = render_session(cell, states, noise, session, part);
+    // The workcell renders with the model's lights again, whatever happened.
+    cell.renderer.set_light_gains(&[])?;
+    out
+}
+
+/// [`render_states`] with the session's lights set.
+fn render_session(
+    cell: &mut Workcell,
+    states: &[Vec<f64>],
+    noise: &mut PixelNoise,
+    session: &SessionDraw,
     part: &Path,
 ) -> Result<(Array3<f64>, Array2<f64>)> {
     for sub in ["front", "top"] {
@@ -595,6 +695,7 @@ fn render_states(
     for (f, q) in states.iter().enumerate() {
         scratch.qpos_mut().copy_from_slice(q);
         scratch.forward()?;
+        session.apply_pose(&mut scratch, cell.front);
         for (cam, sub) in [(cell.front, "front"), (cell.top, "top")] {
             let frame = cell.renderer.render(&mut scratch, cam)?;
             let path = part.join(sub).join(format!("{f:06}.png"));

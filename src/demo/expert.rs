@@ -1,6 +1,8 @@
 //! The algorithmic expert: completes a task in a given sub-goal order through the same pick-and-place primitive as the agent.
 use nalgebra::Vector3;
 
+use serde::{Deserialize, Serialize};
+
 use crate::env::{Outcome, PickPlace, Workcell};
 use crate::robot::Observer;
 
@@ -40,6 +42,37 @@ pub fn action_for(cell: &Workcell, block: usize) -> crate::demo::Result<PickPlac
     })
 }
 
+/// Where the arm rests after each placement of a recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestPose {
+    /// At its home pose, out of the blocks' way (the paper's recordings).
+    #[default]
+    Home,
+    /// Above the block it just placed, in view, as teleoperated recordings and other
+    /// simulators' leave it; it goes home at the start of the next primitive.
+    Above,
+}
+
+impl RestPose {
+    /// `home` or `above`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "home" => Some(RestPose::Home),
+            "above" => Some(RestPose::Above),
+            _ => None,
+        }
+    }
+
+    /// The name [`RestPose::parse`] reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            RestPose::Home => "home",
+            RestPose::Above => "above",
+        }
+    }
+}
+
 /// Runs the expert through `order` (block indices): one primitive per sub-goal, then,
 /// like a human demonstrator, a rest of `rest_seconds` with the arm at its rest pose
 /// (RM inference relies on sub-goals being the densest states of the video). `obs` sees
@@ -48,6 +81,20 @@ pub fn run_order(
     cell: &mut Workcell,
     order: &[usize],
     rest_seconds: f64,
+    obs: &mut impl Observer,
+) -> crate::demo::Result<Vec<SubgoalResult>> {
+    run_order_resting(cell, order, rest_seconds, RestPose::Home, obs)
+}
+
+/// [`run_order`] with the arm resting at `rest_pose` after each placement. With
+/// [`RestPose::Above`] it stays above the block it placed (its next motion, if any, starts
+/// from there: call [`crate::robot::Panda::go_home`] first, as the recorder does, so that
+/// the top camera sees the scene unoccluded).
+pub fn run_order_resting(
+    cell: &mut Workcell,
+    order: &[usize],
+    rest_seconds: f64,
+    rest_pose: RestPose,
     obs: &mut impl Observer,
 ) -> crate::demo::Result<Vec<SubgoalResult>> {
     let mut results = Vec::new();
@@ -61,7 +108,7 @@ pub fn run_order(
         let action = action_for(cell, block)?;
         let depth = cell.top_depth()?;
         let t = std::time::Instant::now();
-        let outcome = cell.pick_place(&action, &depth, obs)?;
+        let outcome = cell.pick_place_to(&action, &depth, rest_pose == RestPose::Home, obs)?;
         let wall_seconds = t.elapsed().as_secs_f64();
         let placement_error = (cell.positions()[block] - cell.task.goals()[block]).norm();
         let ok = outcome == Outcome::Done;

@@ -60,6 +60,9 @@ pub struct Renderer {
     height: usize,
     rgb: Vec<u8>,
     depth_raw: Vec<f32>,
+    /// Gains on the diffuse light of the scene's lights, in scene order (the headlight
+    /// first when it is on); empty: as the model says.
+    light_gains: Vec<f32>,
     gl: GlContext,
 }
 
@@ -129,6 +132,7 @@ impl Renderer {
             height,
             rgb: vec![0; width * height * 3],
             depth_raw: vec![0.0; width * height],
+            light_gains: Vec::new(),
             gl,
         };
         if let Err(message) = setup {
@@ -140,6 +144,19 @@ impl Renderer {
             });
         }
         Ok(r)
+    }
+
+    /// Scales the diffuse light of the scene's lights by `gains` (in scene order: the
+    /// headlight first when it is on, then the model's lights) in every frame from now on;
+    /// empty restores the model's. A gain must be finite and non-negative.
+    pub fn set_light_gains(&mut self, gains: &[f32]) -> Result<(), Error> {
+        if let Some(g) = gains.iter().find(|g| !(g.is_finite() && **g >= 0.0)) {
+            return Err(Error::Mujoco {
+                message: format!("light gain {g}: a gain must be finite and at least 0"),
+            });
+        }
+        self.light_gains = gains.to_vec();
+        Ok(())
     }
 
     /// The frame size.
@@ -196,10 +213,15 @@ impl Renderer {
             width: self.width as i32,
             height: self.height as i32,
         };
+        let gains = match self.light_gains.is_empty() {
+            true => std::ptr::null(),
+            false => self.light_gains.as_ptr(),
+        };
+        // The four calls run as one guarded call that returns on a MuJoCo error. `gains`
+        // points to `light_gains.len()` floats (or is null), read only during the call.
         // SAFETY: model and data belong together (checked above), all structs were made
         // for this model, the context is current, and the buffers hold width*height
         // pixels (3 bytes RGB, one f32 depth) as mjr_readPixels writes for this viewport.
-        // The four calls run as one guarded call that returns on a MuJoCo error.
         let rc = unsafe {
             crate::sim::rmi_mjr_frame(
                 self.model.as_ptr(),
@@ -212,6 +234,8 @@ impl Renderer {
                 viewport,
                 self.rgb.as_mut_ptr(),
                 self.depth_raw.as_mut_ptr(),
+                gains,
+                self.light_gains.len() as std::os::raw::c_int,
             )
         };
         if let Err(message) = crate::sim::guarded(rc) {

@@ -296,9 +296,11 @@ impl Data {
         /// Geom positions (length 3*ngeom).
         geom_xpos: f64, len = |m| 3 * m.ngeom;
         /// Camera positions (length 3*ncam).
-        cam_xpos: f64, len = |m| 3 * m.ncam;
+        cam_xpos: f64, len = |m| 3 * m.ncam, mut cam_xpos_mut;
         /// Camera orientations, row-major 3x3 (length 9*ncam).
-        cam_xmat: f64, len = |m| 9 * m.ncam;
+        cam_xmat: f64, len = |m| 9 * m.ncam, mut cam_xmat_mut;
+        /// Light directions (length 3*nlight).
+        light_xdir: f64, len = |m| 3 * m.nlight, mut light_xdir_mut;
         /// Sensor readings (length nsensordata).
         sensordata: f64, len = |m| m.nsensordata;
     }
@@ -331,6 +333,15 @@ impl Data {
             Vector3::from_column_slice(&self.cam_xpos()[3 * c.0..3 * c.0 + 3]),
             Matrix3::from_row_slice(&self.cam_xmat()[9 * c.0..9 * c.0 + 9]),
         )
+    }
+
+    /// Places camera `c` at `pos` with orientation `mat` (camera to world, the columns its
+    /// axes) until the next `forward`/`step` recomputes it from the model: rendering in
+    /// between sees the camera there.
+    pub fn set_camera_pose(&mut self, c: CameraId, pos: &Vector3<f64>, mat: &Matrix3<f64>) {
+        self.cam_xpos_mut()[3 * c.0..3 * c.0 + 3].copy_from_slice(pos.as_slice());
+        let rows = mat.transpose();
+        self.cam_xmat_mut()[9 * c.0..9 * c.0 + 9].copy_from_slice(rows.as_slice());
     }
 
     /// The active contacts after the last step/forward.

@@ -94,6 +94,8 @@ extern "C" {
         viewport: ffi::mjrRect,
         rgb: *mut u8,
         depth: *mut f32,
+        gain: *const f32,
+        ngain: c_int,
     ) -> c_int;
 }
 

@@ -264,6 +264,14 @@ impl Model {
     pub fn ncam(&self) -> usize {
         self.raw().ncam as usize
     }
+    /// Number of lights (the headlight is not one).
+    pub fn nlight(&self) -> usize {
+        self.raw().nlight as usize
+    }
+    /// Whether the headlight is on (`<visual><headlight active>`).
+    pub fn headlight_active(&self) -> bool {
+        self.raw().vis.headlight.active != 0
+    }
     /// Number of keyframes.
     pub fn nkey(&self) -> usize {
         self.raw().nkey as usize
