@@ -215,6 +215,11 @@ fn takes_3_cm_apart_split_with_the_default_merge_bound_and_join_below_a_larger_c
             && report.contains("--merge-cap 1.414"),
         "the report does not say that the takes lie beyond the merge bound:\n{report}"
     );
+    // It names the two takes and the frames of their start views.
+    assert!(
+        report.contains("(1 pair): demo 0 frames 0-") && report.contains(" and demo 1 frames 0-"),
+        "the report does not name the takes and frames that lie apart:\n{report}"
+    );
     let capped = dir.path().join("capped");
     let capped = capped.to_str().unwrap();
     let report = rmi(&[

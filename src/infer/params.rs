@@ -270,7 +270,7 @@ pub fn merge_across_takes(
     let demos: Vec<std::collections::BTreeSet<usize>> =
         groups.iter().map(|g| g.3.clone()).collect();
     let start_of = start_clusters(clustering, in_dwell, frame_of, &demos);
-    let spread = start_spread(points, clustering, in_dwell, frame_of, &start_of);
+    let (spread, start_pairs) = start_spread(points, clustering, in_dwell, frame_of, &start_of);
     let mut starts: Vec<usize> = start_of.values().copied().collect();
     starts.sort_unstable();
     starts.dedup();
@@ -293,6 +293,7 @@ pub fn merge_across_takes(
     TakeMerge {
         separation: sep,
         start_spread: spread,
+        start_pairs,
         group_of,
     }
 }
@@ -326,47 +327,66 @@ pub const SPREAD_FLOOR: f64 = 0.5;
 pub struct TakeMerge {
     pub separation: f64,
     pub start_spread: Option<f64>,
+    /// Every pair of demonstrations' views of the start state, farthest first.
+    pub start_pairs: Vec<StartPair>,
     pub group_of: Vec<usize>,
+}
+
+/// Two demonstrations' views of the start state: each the mean of the demonstration's dwell
+/// frames in its start cluster (frames `first..=last` of it), and their distance.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StartPair {
+    pub demos: (usize, usize),
+    pub frames: ((usize, usize), (usize, usize)),
+    pub distance: f64,
 }
 
 /// Step 4b's `S`: the largest distance between two demonstrations' views of the start
 /// state, each the mean of the demonstration's dwell frames in its start cluster. The
 /// start is where two takes differ most (every block lies at its take's layout, and each
 /// sub-goal achieved puts one at a fixed target), so two takes' views of any one state
-/// lie no farther apart than this. `None` with fewer than two demonstrations.
+/// lie no farther apart than this. `None` with fewer than two demonstrations. Returns it
+/// with every pair of views, farthest first.
 fn start_spread(
     points: ArrayView2<'_, f64>,
     clustering: &Clustering,
     in_dwell: &[bool],
     frame_of: &[(usize, usize)],
     start_of: &std::collections::BTreeMap<usize, usize>,
-) -> Option<f64> {
-    let mut views: std::collections::BTreeMap<usize, (Vec<f64>, usize)> = Default::default();
+) -> (Option<f64>, Vec<StartPair>) {
+    // Per demonstration: the feature sum, the frame count and the first and last frame.
+    type View = (Vec<f64>, usize, (usize, usize));
+    let mut views: std::collections::BTreeMap<usize, View> = Default::default();
     for (r, l) in clustering.labels.iter().enumerate() {
-        let d = frame_of[r].0;
+        let (d, f) = frame_of[r];
         if !in_dwell[r] || l.is_none() || *l != start_of.get(&d).copied() {
             continue;
         }
-        let (sum, n) = views
+        let (sum, n, span) = views
             .entry(d)
-            .or_insert_with(|| (vec![0.0; points.ncols()], 0));
+            .or_insert_with(|| (vec![0.0; points.ncols()], 0, (f, f)));
         for (s, v) in sum.iter_mut().zip(points.row(r)) {
             *s += v;
         }
         *n += 1;
+        *span = (span.0.min(f), span.1.max(f));
     }
-    let means: Vec<Vec<f64>> = views
-        .into_values()
-        .map(|(sum, n)| sum.into_iter().map(|s| s / n as f64).collect())
+    let means: Vec<(usize, Vec<f64>, (usize, usize))> = views
+        .into_iter()
+        .map(|(d, (sum, n, span))| (d, sum.into_iter().map(|s| s / n as f64).collect(), span))
         .collect();
-    let mut spread: Option<f64> = None;
+    let mut pairs = Vec::new();
     for a in 0..means.len() {
         for b in a + 1..means.len() {
-            let d = super::neighbours::euclidean(&means[a], &means[b]);
-            spread = Some(spread.map_or(d, |s| s.max(d)));
+            pairs.push(StartPair {
+                demos: (means[a].0, means[b].0),
+                frames: (means[a].2, means[b].2),
+                distance: super::neighbours::euclidean(&means[a].1, &means[b].1),
+            });
         }
     }
-    spread
+    pairs.sort_by(|x, y| y.distance.total_cmp(&x.distance));
+    (pairs.first().map(|p| p.distance), pairs)
 }
 
 /// One group per DBSCAN cluster: the cluster, its feature sum and frame count, and the
@@ -1047,6 +1067,24 @@ mod tests {
             (2, 11.0, 0.0),
         ]);
         let m = merge_across_takes(x.view(), &mut c, &[true; 12], &f, 1, DEFAULT_MERGE_CAP);
+        // Every pair of start views, farthest first, with the frames each was taken from.
+        let pairs: Vec<((usize, usize), f64)> = m
+            .start_pairs
+            .iter()
+            .map(|p| (p.demos, p.distance))
+            .collect();
+        assert_eq!(pairs.len(), 3);
+        assert_eq!(pairs[0].0, (1, 2));
+        assert!((pairs[0].1 - 2f64.sqrt()).abs() < 1e-9, "{pairs:?}");
+        assert!(
+            pairs.iter().skip(1).all(|p| (p.1 - 1.0).abs() < 1e-9),
+            "{pairs:?}"
+        );
+        assert_eq!(m.start_spread, Some(pairs[0].1));
+        for p in &m.start_pairs {
+            let ((a0, a1), (b0, b1)) = p.frames;
+            assert!(a0 <= a1 && b0 <= b1, "{p:?}");
+        }
         let (sep, group_of) = (m.separation, m.group_of);
         assert!((sep - 82f64.sqrt()).abs() < 1e-9, "{sep}");
         assert_eq!(group_of, vec![0, 1, 0, 1, 0, 1]);

@@ -55,6 +55,10 @@ pub enum Diagnostic {
     /// Step 4b: the takes' start views lie farther apart (`S`) than the merge bound
     /// (`C D`), so one sub-goal's views in two takes may stay two states.
     TakesApartBeyondMergeBound {
+        /// The pairs of demonstrations whose start views lie beyond the bound, farthest
+        /// first: (demo, its start frames first..=last) twice, and their distance.
+        #[serde(default)]
+        pairs: Vec<super::params::StartPair>,
         start_spread: f64,
         bound: f64,
         cap: f64,
@@ -85,10 +89,32 @@ impl std::fmt::Display for Diagnostic {
                 f,
                 "a dense cluster of {frames} frames ({dwell_frames} in dwells, from demo {demo} frame {frame}) is not a sub-goal and was dropped"
             ),
-            Diagnostic::TakesApartBeyondMergeBound { start_spread, bound, cap } => write!(
-                f,
-                "the takes' start views lie up to {start_spread:.4} apart, beyond the merge across takes ({bound:.4} = {cap} x the smallest sub-goal change D): one sub-goal's views in two takes may stay two states. If every take shows the sub-goals in one order, --merge-cap 1.414 merges farther; with takes of different orders it can also merge two sub-goals (docs/robustness.md#the-merge-cap)"
-            ),
+            Diagnostic::TakesApartBeyondMergeBound { pairs, start_spread, bound, cap } => {
+                write!(
+                    f,
+                    "the takes' start views lie up to {start_spread:.4} apart, beyond the merge across takes ({bound:.4} = {cap} x the smallest sub-goal change D): one sub-goal's views in two takes may stay two states. If every take shows the sub-goals in one order, --merge-cap 1.414 merges farther; with takes of different orders it can also merge two sub-goals (docs/robustness.md#the-merge-cap)"
+                )?;
+                const SHOWN: usize = 5;
+                let named: Vec<String> = pairs
+                    .iter()
+                    .take(SHOWN)
+                    .map(|p| {
+                        let ((a0, a1), (b0, b1)) = p.frames;
+                        format!(
+                            "demo {} frames {a0}-{a1} and demo {} frames {b0}-{b1}: {:.4}",
+                            p.demos.0, p.demos.1, p.distance
+                        )
+                    })
+                    .collect();
+                write!(
+                    f,
+                    ". The start views beyond it ({} pair{}{}): {}. Look at those frames: a camera moved or a light changed between the takes shows there",
+                    pairs.len(),
+                    if pairs.len() == 1 { "" } else { "s" },
+                    if pairs.len() > SHOWN { format!(", the {SHOWN} farthest named") } else { String::new() },
+                    named.join("; ")
+                )
+            }
         }
     }
 }
@@ -384,11 +410,17 @@ fn subgoal_clusters(
             chosen.min_points,
             diagnostics,
         );
-        take_protos = join_takes(y, &mut clustering, &in_dwell, frame_of, &mut chosen);
+        let start_pairs;
+        (take_protos, start_pairs) =
+            join_takes(y, &mut clustering, &in_dwell, frame_of, &mut chosen);
         if let Some(spread) = chosen.start_spread {
             let bound = merge_bound(chosen.subgoal_separation, Some(spread), chosen.merge_cap);
             if spread > bound {
                 diagnostics.push(Diagnostic::TakesApartBeyondMergeBound {
+                    pairs: start_pairs
+                        .into_iter()
+                        .filter(|p| p.distance > bound)
+                        .collect(),
                     start_spread: spread,
                     bound,
                     cap: chosen.merge_cap,
@@ -701,14 +733,14 @@ fn keep_subgoal_clusters(
 /// Steps 4b-4c: the clusters that show one sub-goal in different takes become one
 /// ([`merge_across_takes`]); records `D`, `S` and the merged groups in `chosen`. Returns
 /// the take views of the states ([`take_views`]), so a frame close to any take's view of a
-/// state is labelled with it.
+/// state is labelled with it, and the pairs of start views, farthest first.
 fn join_takes(
     y: ndarray::ArrayView2<'_, f64>,
     clustering: &mut Clustering,
     in_dwell: &[bool],
     frame_of: &[(usize, usize)],
     chosen: &mut ChosenParameters,
-) -> Vec<(usize, Vec<f64>)> {
+) -> (Vec<(usize, Vec<f64>)>, Vec<super::params::StartPair>) {
     let merge = merge_across_takes(
         y,
         clustering,
@@ -728,7 +760,10 @@ fn join_takes(
         })
         .filter(|m| m.len() > 1)
         .collect();
-    take_views(y, clustering, in_dwell, frame_of, chosen.min_points)
+    (
+        take_views(y, clustering, in_dwell, frame_of, chosen.min_points),
+        merge.start_pairs,
+    )
 }
 
 /// The take views: for every state that several demonstrations dwell in (min points of
