@@ -233,6 +233,58 @@ fn training_fills_buffers_logs_finite_losses_and_a_resumed_run_equals_an_uninter
 }
 
 #[test]
+fn update_rounds_train_the_states_the_episode_fed_or_every_state() {
+    use rmi::agent::schedule::UpdateStates;
+    let (_keep, demos, rm) = stack2();
+    let tmp = tempfile::tempdir().unwrap();
+    let mut fewer = 0;
+    for setting in [UpdateStates::All, UpdateStates::Visited] {
+        let cfg = DqrmConfig {
+            update_states: setting,
+            updates_per_episode: 2,
+            episodes: 4,
+            eval_every: 100,
+            checkpoint_every: 100,
+            ..small(demos, RmChoice::Inferred(rm.clone()))
+        };
+        let mut agent = Dqrm::new(cfg, &tmp.path().join(setting.name()), false).unwrap();
+        let machine = agent.reward_machine().clone();
+        let non_goal: Vec<usize> = (0..machine.num_states())
+            .filter(|&u| !machine.is_goal(StateId(u)))
+            .collect();
+        assert_eq!(non_goal.len(), 2, "Stack-2: u0 and u1");
+        for e in 1..=4 {
+            let before = agent.buffer_sizes();
+            let mut updates = None;
+            agent
+                .train(Some(e), &mut |r, _| updates = Some(r.updates))
+                .unwrap();
+            let after = agent.buffer_sizes();
+            let fed = non_goal.iter().filter(|&&u| after[u] > before[u]).count();
+            assert!(fed >= 1, "every episode starts in u0");
+            let trained = match setting {
+                UpdateStates::All => non_goal.len(),
+                UpdateStates::Visited => fed,
+            };
+            // Every non-goal state holds a demonstration whose place ran: both heads train.
+            assert_eq!(
+                updates,
+                Some(2 * 2 * trained),
+                "{} episode {e}: buffers {before:?} -> {after:?}",
+                setting.name()
+            );
+            if setting == UpdateStates::Visited && fed < non_goal.len() {
+                fewer += 1;
+            }
+        }
+    }
+    assert!(
+        fewer >= 1,
+        "control: some episode stayed in u0, where `visited` trains less than `all`"
+    );
+}
+
+#[test]
 fn bad_inputs_are_refused_before_training() {
     let (_keep, demos, rm) = stack2();
     let tmp = tempfile::tempdir().unwrap();

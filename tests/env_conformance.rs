@@ -133,8 +133,7 @@ fn every_registered_env_conforms() {
                     start_radius: Some(0.5),
                 },
             )
-            .err()
-            .expect("refused")
+            .expect_err("refused")
             .to_string();
         assert!(e.contains("start_radius") && e.contains("0.5"), "{id}: {e}");
     }

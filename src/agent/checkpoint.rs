@@ -1,12 +1,18 @@
-//! Checkpoints of a training run: the networks and their Adam state (safetensors), the agent's part of the replay buffers (frames by id), the episode count; and the fingerprint that refuses a checkpoint of another architecture, task or RM.
+//! Checkpoints of a training run: the networks and their Adam state (safetensors), the agent's part of the replay buffers (frames by id), the episode count; taken from and restored into an agent; and the fingerprint that refuses a checkpoint of another architecture, task or RM.
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
-use super::replay::StoredTransition;
+use std::sync::Arc;
+
+use ndarray::Array3;
+
+use super::qfunction::StateQ;
+use super::replay::{Frame, FrameId, ReplayBuffer, StoredTransition, Transition};
 use crate::nn::graph::ParamValue;
+use crate::rm::{PropositionId, StateId};
 use crate::{Error, Result};
 
 pub const CHECKPOINT_FORMAT: &str = "rmi-dqrm-checkpoint";
@@ -40,6 +46,9 @@ pub struct Fingerprint {
     #[serde(alias = "episodes")]
     pub epsilon_episodes: usize,
     pub updates_per_episode: usize,
+    /// Which states an update round trains (every state before it was a setting).
+    #[serde(default = "all_states")]
+    pub update_states: super::schedule::UpdateStates,
     pub target_sync: usize,
     pub buffer_capacity: usize,
     pub demo_fraction: f64,
@@ -65,6 +74,10 @@ pub struct Fingerprint {
     pub labeling: crate::infer::LabelingMode,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).
     pub demos: String,
+}
+
+fn all_states() -> super::schedule::UpdateStates {
+    super::schedule::UpdateStates::All
 }
 
 fn unit_gain() -> f32 {
@@ -133,6 +146,138 @@ pub fn checkpoint_dir(run: &Path) -> PathBuf {
 }
 
 impl Checkpoint {
+    /// The checkpoint of a run after `episodes_done` episodes and `agent_frames` frames: each
+    /// non-goal state's networks with their Adam state and target parameters, and the agent
+    /// part of every state's buffer (frames by number).
+    pub fn capture(
+        fingerprint: &Fingerprint,
+        episodes_done: usize,
+        agent_frames: usize,
+        qs: &[Option<StateQ>],
+        buffers: &[ReplayBuffer],
+    ) -> Result<Checkpoint> {
+        let mut tensors = HashMap::new();
+        let mut steps = Vec::new();
+        for (u, q) in qs.iter().enumerate() {
+            match q {
+                Some(q) => {
+                    let (ts, st) = q.export_state()?;
+                    for (k, v) in ts {
+                        tensors.insert(format!("u{u}.{k}"), v);
+                    }
+                    for (k, v) in q.target_params() {
+                        tensors.insert(format!("u{u}.target.{k}"), v);
+                    }
+                    steps.push(Some(st));
+                }
+                None => steps.push(None),
+            }
+        }
+        let meta = CheckpointMeta {
+            format: CHECKPOINT_FORMAT.into(),
+            version: CHECKPOINT_VERSION,
+            fingerprint: fingerprint.clone(),
+            episodes_done,
+            agent_frames,
+            buffers: buffers
+                .iter()
+                .map(|b| b.agent().filter_map(|t| t.stored()).collect())
+                .collect(),
+            steps,
+        };
+        Ok(Checkpoint { meta, tensors })
+    }
+
+    /// Checks that the checkpoint fits a machine of `states` states (`run` names the folder
+    /// in the error).
+    pub fn check_states(&self, run: &Path, states: usize) -> Result<()> {
+        let m = &self.meta;
+        if m.buffers.len() != states || m.steps.len() != states {
+            return Err(Error::Usage(format!(
+                "{}: the checkpoint has {} state buffers, this RM has {states} states",
+                checkpoint_dir(run).display(),
+                m.buffers.len(),
+            )));
+        }
+        Ok(())
+    }
+
+    /// The agent transitions of each state's buffer, oldest first, with their frames from
+    /// `read_frame` (each read once, shared by the transitions that refer to it); `run`
+    /// names the folder in the errors.
+    pub fn transitions(
+        &self,
+        run: &Path,
+        read_frame: impl Fn(usize) -> Result<Array3<u8>>,
+    ) -> Result<Vec<Vec<Transition>>> {
+        let m = &self.meta;
+        let mut frames: HashMap<usize, Arc<Array3<u8>>> = HashMap::new();
+        let mut frame = |id: usize| -> Result<Frame> {
+            if id >= m.agent_frames {
+                return Err(Error::Usage(format!(
+                    "{}: a buffer refers to frame {id}, beyond the {} frames it recorded; the checkpoint is damaged",
+                    checkpoint_dir(run).display(),
+                    m.agent_frames
+                )));
+            }
+            let rgb = match frames.get(&id) {
+                Some(f) => f.clone(),
+                None => {
+                    let f = Arc::new(read_frame(id)?);
+                    frames.insert(id, f.clone());
+                    f
+                }
+            };
+            Ok(Frame {
+                id: FrameId::Agent(id),
+                rgb,
+            })
+        };
+        m.buffers
+            .iter()
+            .map(|stored| {
+                stored
+                    .iter()
+                    .map(|st| {
+                        Ok(Transition {
+                            s: frame(st.s)?,
+                            action: st.action,
+                            goal: st.goal,
+                            reward: st.reward,
+                            next: frame(st.next)?,
+                            next_state: StateId(st.next_state),
+                            terminated: st.terminated,
+                            labels: st.labels.iter().map(|&p| PropositionId(p)).collect(),
+                            place_executed: st.place_executed,
+                            demo: false,
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Every non-goal state's networks take the checkpoint's parameters, Adam state and
+    /// target parameters (the tensors are moved out).
+    pub fn restore_networks(&mut self, qs: &mut [Option<StateQ>]) -> Result<()> {
+        let steps = self.meta.steps.clone();
+        for (u, q) in qs.iter_mut().enumerate() {
+            if let (Some(q), Some(st)) = (q.as_mut(), steps[u]) {
+                let prefix = format!("u{u}.target.");
+                let target: HashMap<String, ParamValue> = self
+                    .tensors
+                    .iter()
+                    .filter_map(|(k, v)| {
+                        k.strip_prefix(&prefix).map(|n| (n.to_string(), v.clone()))
+                    })
+                    .collect();
+                q.import_state(&mut self.tensors, &format!("u{u}."), st)?;
+                q.set_target_params(&target)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Writes `run/checkpoint/` (state.json, networks.safetensors) atomically: a new
     /// checkpoint replaces the old one only once it is complete.
     pub fn save(&self, run: &Path) -> Result<()> {

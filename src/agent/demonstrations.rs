@@ -1,7 +1,7 @@
 //! Demonstration transitions for the replay buffers: each recorded primitive's before and after top frames, its pick and place pixels, and the RM states the agent's labeling function assigns.
 use std::sync::Arc;
 
-use super::replay::{candidate_index, goal_candidates, Frame, Transition};
+use super::replay::{candidate_index, goal_candidates, Frame, FrameId, Transition};
 use super::rm_source::AgentLabeler;
 use crate::demo::{Dataset, Demo};
 use crate::env::Outcome;
@@ -62,7 +62,7 @@ pub fn demo_transitions(
     labeler: &mut AgentLabeler,
 ) -> Result<Vec<(StateId, Transition)>> {
     let mut out = Vec::new();
-    for demo in &data.demos {
+    for (d, demo) in data.demos.iter().enumerate() {
         let done = demo
             .meta
             .results
@@ -82,14 +82,20 @@ pub fn demo_transitions(
             let candidates = goal_candidates(rm, u)?;
             let t = Transition {
                 s: Frame {
-                    id: None,
+                    id: FrameId::Demo {
+                        demo: d,
+                        frame: before,
+                    },
                     rgb: Arc::new(demo.frame("top", before)?),
                 },
                 action: demo.meta.results[k].action,
                 goal: candidate_index(&candidates, step.next, 0),
                 reward: step.reward,
                 next: Frame {
-                    id: None,
+                    id: FrameId::Demo {
+                        demo: d,
+                        frame: after,
+                    },
                     rgb: Arc::new(demo.frame("top", after)?),
                 },
                 next_state: step.next,

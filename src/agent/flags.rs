@@ -1,6 +1,7 @@
 //! The `rmi train` flags as a library type: parsed from command-line words and turned into a [`DqrmConfig`], for the CLI and for `rmi experiment`'s check of the flags it passes on.
 use std::path::PathBuf;
 
+use super::schedule::UpdateStates;
 use super::{DqrmConfig, RmChoice};
 use crate::infer::LabelingMode;
 use crate::Result;
@@ -43,9 +44,14 @@ pub struct TrainFlags {
     /// Continue the run in --out from its checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// K: update steps of every Q-function after each episode.
+    /// K: update steps of each trained Q-function after each episode.
     #[arg(long, default_value_t = defaults().updates_per_episode)]
     pub updates: usize,
+    /// Which RM states those K steps train: `visited` (the states whose buffers took
+    /// transitions in the episode; every state under --crm) or `all` (the paper's: every
+    /// state after every episode).
+    #[arg(long, default_value_t = defaults().update_states.name().to_string())]
+    pub update_states: String,
     /// The target networks take the acting networks' parameters every this many episodes.
     #[arg(long, default_value_t = defaults().target_sync)]
     pub target_sync: usize,
@@ -128,6 +134,12 @@ impl TrainFlags {
                 self.labeling
             ))
         })?;
+        let update_states = UpdateStates::parse(&self.update_states).ok_or_else(|| {
+            crate::Error::Usage(format!(
+                "--update-states {:?}: use visited or all",
+                self.update_states
+            ))
+        })?;
         let rm = RmChoice::parse(&self.rm);
         let task = match (&self.task, &rm) {
             (Some(t), _) => t.clone(),
@@ -150,6 +162,7 @@ impl TrainFlags {
             lr: self.lr,
             batch: self.batch,
             updates_per_episode: self.updates,
+            update_states,
             target_sync: self.target_sync,
             buffer_capacity: self.buffer,
             demo_fraction: self.demo_fraction,
@@ -215,8 +228,13 @@ mod tests {
             (d.episodes, d.eval_episodes, None, d.labeling)
         );
         assert_eq!(
-            (cfg.batch, cfg.updates_per_episode, cfg.lr),
-            (d.batch, d.updates_per_episode, d.lr)
+            (
+                cfg.batch,
+                cfg.updates_per_episode,
+                cfg.update_states,
+                cfg.lr
+            ),
+            (d.batch, d.updates_per_episode, d.update_states, d.lr)
         );
         // The ground truth needs a task: nothing to read it from.
         let e = config_from_words(&words(&base)).unwrap_err().to_string();
@@ -230,5 +248,15 @@ mod tests {
         l.extend(words(&["--labeling", "nearest"]));
         let e = config_from_words(&l).unwrap_err().to_string();
         assert!(e.contains("transition or eq5"), "{e}");
+        let mut u = w.clone();
+        u.extend(words(&["--update-states", "some"]));
+        let e = config_from_words(&u).unwrap_err().to_string();
+        assert!(e.contains("visited or all"), "{e}");
+        u.pop();
+        u.push("all".into());
+        assert_eq!(
+            config_from_words(&u).unwrap().update_states,
+            UpdateStates::All
+        );
     }
 }

@@ -1,4 +1,4 @@
-//! Training logs: `eval.csv` (one row per greedy evaluation), `train.csv` (one row per training episode), and learning curves drawn with plotters (mean ± std over runs, the paper's Fig. 4 layout, one column per task).
+//! Training logs: `eval.csv` (one row per greedy evaluation, the mean of its held-out episodes), `eval_episodes.csv` (one row per episode), `train.csv` (one row per training episode), and learning curves drawn with plotters (mean ± std over runs, the paper's Fig. 4 layout, one column per task).
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -29,6 +29,24 @@ pub struct EvalRow {
     pub success: f64,
     /// Actions per episode.
     pub steps: f64,
+}
+
+/// One greedy evaluation episode on a held-out layout.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EvalEpisode {
+    /// Index of the layout among the run's evaluation layouts.
+    pub layout: usize,
+    /// The environment seed the layout was drawn from.
+    pub layout_seed: u64,
+    pub total_reward: f64,
+    /// Mean distance of the blocks to their goals at the end (m): evaluation only.
+    pub placement_error: f64,
+    /// Every block within the task's tolerance at the end (poses): evaluation only.
+    pub success: bool,
+    pub steps: usize,
+    /// What the greedy policy did, step by step (for reading a run, not for training).
+    #[serde(skip)]
+    pub trace: Vec<serde_json::Value>,
 }
 
 impl EvalRow {

@@ -55,6 +55,34 @@ impl ActionMask {
         })
     }
 
+    /// The pixels of a `height` x `width` image for which `inside(row, col)` holds; an error
+    /// when none does.
+    pub fn from_fn(
+        height: usize,
+        width: usize,
+        inside: impl Fn(usize, usize) -> bool,
+    ) -> crate::Result<Self> {
+        let pixels: Vec<(usize, usize)> = (0..height)
+            .flat_map(|r| (0..width).map(move |c| (r, c)))
+            .filter(|&(r, c)| inside(r, c))
+            .collect();
+        if pixels.is_empty() {
+            return Err(crate::Error::Usage(format!(
+                "an action mask of {height}x{width} pixels with none inside: no action can be chosen"
+            )));
+        }
+        let mut flags = vec![false; height * width];
+        for &(r, c) in &pixels {
+            flags[r * width + c] = true;
+        }
+        Ok(ActionMask {
+            height,
+            width,
+            inside: flags,
+            pixels,
+        })
+    }
+
     /// Image height and width.
     pub fn shape(&self) -> (usize, usize) {
         (self.height, self.width)

@@ -4,20 +4,23 @@
 //!   front camera; ground truth: poses), and each state's top-down goal image.
 //! - [`demonstrations`]: `rmi demos` recordings as transitions for the buffers.
 //! - [`replay`]: one buffer per RM state; counterfactual experiences (CRM).
+//! - [`learner`]: an update round's losses (TD targets, large margins, batches).
 //! - [`qfunction`]: a state's pick and place networks, the TD target, the greedy action.
 //! - [`mask`]: the table region of the top image.
 //! - [`schedule`]: epsilon 0.7 -> 0.1, exponentially.
 //! - [`train`]: the loop, evaluation and checkpoints ([`Dqrm`]).
-//! - [`checkpoint`], [`log`]: what a run writes.
+//! - [`run_dir`]: the run folder; [`checkpoint`], [`log`]: what a run writes.
 pub mod checkpoint;
 pub mod demonstrations;
 pub mod flags;
+pub mod learner;
 pub mod log;
 pub mod mask;
 pub mod policy;
 pub mod qfunction;
 pub mod replay;
 pub mod rm_source;
+pub mod run_dir;
 pub mod runner;
 pub mod schedule;
 pub mod train;

@@ -22,6 +22,24 @@ pub struct Policy {
     pub mask: ActionMask,
 }
 
+/// What the place networks are shown: every state's goal image, every state's goal
+/// candidates, and the action mask.
+pub struct Shown<'a> {
+    pub goal_images: &'a [Arc<Array3<u8>>],
+    pub candidates: &'a [Vec<StateId>],
+    pub mask: &'a ActionMask,
+}
+
+impl Shown<'_> {
+    /// The goal images of state `u`'s candidates, in candidate order.
+    pub fn goals_of(&self, u: StateId) -> Vec<Arc<Array3<u8>>> {
+        self.candidates[u.0]
+            .iter()
+            .map(|v| self.goal_images[v.0].clone())
+            .collect()
+    }
+}
+
 /// `(row, col)` as the environment's pixel `[u, v]`.
 pub fn pixel(rc: (usize, usize)) -> [i64; 2] {
     [rc.1 as i64, rc.0 as i64]
@@ -35,10 +53,12 @@ pub fn row_col(px: [i64; 2]) -> (usize, usize) {
 impl Policy {
     /// The goal images of state `u`'s candidates, in candidate order.
     pub fn goals_of(&self, u: StateId) -> Vec<Arc<Array3<u8>>> {
-        self.candidates[u.0]
-            .iter()
-            .map(|v| self.goal_images[v.0].clone())
-            .collect()
+        Shown {
+            goal_images: &self.goal_images,
+            candidates: &self.candidates,
+            mask: &self.mask,
+        }
+        .goals_of(u)
     }
 
     /// Epsilon-greedy: with probability `eps` a random pick and place inside the mask (and a

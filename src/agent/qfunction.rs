@@ -1,4 +1,4 @@
-//! The Q-functions of one RM state: a pick and a place fully-convolutional Q-network, their training steps on windows, and the batch-1 networks that act and give TD targets.
+//! The Q-functions of one RM state: a pick and a place fully-convolutional Q-network, their training steps on windows, and the batch-1 networks that act and give TD targets; the `QFunction` trait an update round trains through.
 //!
 //! How the two-part action's value is formed: both heads regress the same TD target `y` at
 //! their executed pixel, `Q_pick^u(s, a_pick) <- y` and `Q_place^u(s, g, a_place) <- y`, where
@@ -127,6 +127,123 @@ pub struct Losses {
     pub place_steps: usize,
 }
 
+/// What an update round needs of a state's Q-function: its maps, its value for a TD
+/// target, and one Adam step of each head.
+pub trait QFunction {
+    /// The pick Q map of `frame`, row-major (H, W).
+    fn pick_q(&mut self, frame: ArrayView3<'_, u8>) -> Result<Vec<f32>>;
+    /// The place Q maps of `frame` after a pick at `pick`, one per goal image.
+    fn place_q(
+        &mut self,
+        frame: ArrayView3<'_, u8>,
+        goals: &[&Array3<u8>],
+        pick: Pixel,
+    ) -> Result<Vec<Vec<f32>>>;
+    /// `V^u(s)` for a TD target.
+    fn value(&mut self, frame: ArrayView3<'_, u8>, mask: &ActionMask) -> Result<f32>;
+    /// One step of the pick head towards `targets` at the pixels `picks`; the loss.
+    fn update_pick(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+        picks: &[Pixel],
+        targets: &[f32],
+    ) -> Result<f32>;
+    /// One step of the place head towards `targets` at the pixels `places`; the loss.
+    fn update_place(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+        goals: &[ArrayView3<'_, u8>],
+        picks: &[Pixel],
+        places: &[Pixel],
+        targets: &[f32],
+    ) -> Result<f32>;
+}
+
+impl QFunction for StateQ {
+    /// The pick Q map of `frame`, row-major (H, W).
+    fn pick_q(&mut self, frame: ArrayView3<'_, u8>) -> Result<Vec<f32>> {
+        let x = self.pick_act.frames_tensor(IMAGE, &[frame])?;
+        let out = self.pick_model.run(vec![(IMAGE.to_string(), &x)])?;
+        Ok(q_map(&out)?.1)
+    }
+
+    /// The place Q maps of `frame` after a pick at `pick` for each goal candidate image, one
+    /// batched forward pass.
+    fn place_q(
+        &mut self,
+        frame: ArrayView3<'_, u8>,
+        goals: &[&Array3<u8>],
+        pick: Pixel,
+    ) -> Result<Vec<Vec<f32>>> {
+        if goals.len() != self.candidates {
+            return Err(crate::Error::Usage(format!(
+                "{} goal images for a place network of {} candidates",
+                goals.len(),
+                self.candidates
+            )));
+        }
+        let frames = vec![frame; self.candidates];
+        let gv: Vec<ArrayView3<'_, u8>> = goals.iter().map(|g| g.view()).collect();
+        let x = self.place_act.frames_tensor(IMAGE, &frames)?;
+        let g = self.place_act.frames_tensor(GOAL, &gv)?;
+        let p = match self.place_act.takes_picks() {
+            true => Some(
+                self.place_act
+                    .picks_tensor(&frames, &vec![pick; self.candidates])?,
+            ),
+            false => None,
+        };
+        let mut inputs = vec![(IMAGE.to_string(), &x), (GOAL.to_string(), &g)];
+        if let Some(p) = &p {
+            inputs.push((PICK.to_string(), p));
+        }
+        let out = self.place_model.run(inputs)?;
+        let (_, q) = q_map(&out)?;
+        let n = q.len() / self.candidates;
+        Ok(q.chunks(n).map(|c| c.to_vec()).collect())
+    }
+
+    /// `V^u(s)` for a TD target, as double DQN forms it: the online (acting) pick network
+    /// chooses the best masked pixel, the target network values it (one forward pass each).
+    /// Evaluating the maximum of one noisy map over thousands of pixels with that same map
+    /// overestimates it, and the overestimate feeds back through every target.
+    fn value(&mut self, frame: ArrayView3<'_, u8>, mask: &ActionMask) -> Result<f32> {
+        let ((r, c), _) = mask.argmax(&self.pick_q(frame)?);
+        let x = self.pick_target.frames_tensor(IMAGE, &[frame])?;
+        let out = self.target_model.run(vec![(IMAGE.to_string(), &x)])?;
+        let (_, q) = q_map(&out)?;
+        Ok(q[r * mask.shape().1 + c])
+    }
+
+    /// One Adam step of the pick head: frames, executed pick pixels (row, col), TD targets.
+    fn update_pick(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+        picks: &[Pixel],
+        targets: &[f32],
+    ) -> Result<f32> {
+        Ok(self
+            .pick_trainer
+            .step(&self.pick, frames, None, None, picks, targets)?)
+    }
+
+    /// One Adam step of the place head: frames, the goal images of the candidates the
+    /// places were chosen for, the executed pick and place pixels (row, col), TD targets.
+    fn update_place(
+        &mut self,
+        frames: &[ArrayView3<'_, u8>],
+        goals: &[ArrayView3<'_, u8>],
+        picks: &[Pixel],
+        places: &[Pixel],
+        targets: &[f32],
+    ) -> Result<f32> {
+        let picks = self.place.takes_picks().then_some(picks);
+        Ok(self
+            .place_trainer
+            .step(&self.place, frames, Some(goals), picks, places, targets)?)
+    }
+}
+
 impl StateQ {
     /// Builds the two networks (the backbone's pretrained trunk unless `cfg.pretrained` is
     /// off; `weights` overrides its file) for a state with `candidates` goal candidates.
@@ -194,66 +311,11 @@ impl StateQ {
         Ok(())
     }
 
-    /// The pick Q map of `frame`, row-major (H, W).
-    pub fn pick_q(&mut self, frame: ArrayView3<'_, u8>) -> Result<Vec<f32>> {
-        let x = self.pick_act.frames_tensor(IMAGE, &[frame])?;
-        let out = self.pick_model.run(vec![(IMAGE.to_string(), &x)])?;
-        Ok(q_map(&out)?.1)
-    }
-
-    /// The place Q maps of `frame` after a pick at `pick` for each goal candidate image, one
-    /// batched forward pass.
-    pub fn place_q(
-        &mut self,
-        frame: ArrayView3<'_, u8>,
-        goals: &[&Array3<u8>],
-        pick: Pixel,
-    ) -> Result<Vec<Vec<f32>>> {
-        if goals.len() != self.candidates {
-            return Err(crate::Error::Usage(format!(
-                "{} goal images for a place network of {} candidates",
-                goals.len(),
-                self.candidates
-            )));
-        }
-        let frames = vec![frame; self.candidates];
-        let gv: Vec<ArrayView3<'_, u8>> = goals.iter().map(|g| g.view()).collect();
-        let x = self.place_act.frames_tensor(IMAGE, &frames)?;
-        let g = self.place_act.frames_tensor(GOAL, &gv)?;
-        let p = match self.place_act.takes_picks() {
-            true => Some(
-                self.place_act
-                    .picks_tensor(&frames, &vec![pick; self.candidates])?,
-            ),
-            false => None,
-        };
-        let mut inputs = vec![(IMAGE.to_string(), &x), (GOAL.to_string(), &g)];
-        if let Some(p) = &p {
-            inputs.push((PICK.to_string(), p));
-        }
-        let out = self.place_model.run(inputs)?;
-        let (_, q) = q_map(&out)?;
-        let n = q.len() / self.candidates;
-        Ok(q.chunks(n).map(|c| c.to_vec()).collect())
-    }
-
     /// The target network takes the acting network's current parameters.
     pub fn sync_target(&mut self) -> Result<()> {
         self.pick_target.copy_params_from(self.pick_act.graph())?;
         self.target_model = self.pick_target.forward_model(&self.opts)?;
         Ok(())
-    }
-
-    /// `V^u(s)` for a TD target, as double DQN forms it: the online (acting) pick network
-    /// chooses the best masked pixel, the target network values it (one forward pass each).
-    /// Evaluating the maximum of one noisy map over thousands of pixels with that same map
-    /// overestimates it, and the overestimate feeds back through every target.
-    pub fn value(&mut self, frame: ArrayView3<'_, u8>, mask: &ActionMask) -> Result<f32> {
-        let ((r, c), _) = mask.argmax(&self.pick_q(frame)?);
-        let x = self.pick_target.frames_tensor(IMAGE, &[frame])?;
-        let out = self.target_model.run(vec![(IMAGE.to_string(), &x)])?;
-        let (_, q) = q_map(&out)?;
-        Ok(q[r * mask.shape().1 + c])
     }
 
     /// The target network's parameters (for a checkpoint).
@@ -315,34 +377,6 @@ impl StateQ {
         }
         let best = best.expect("at least one candidate");
         Ok((pick, best.0, best.2))
-    }
-
-    /// One Adam step of the pick head: frames, executed pick pixels (row, col), TD targets.
-    pub fn update_pick(
-        &mut self,
-        frames: &[ArrayView3<'_, u8>],
-        picks: &[Pixel],
-        targets: &[f32],
-    ) -> Result<f32> {
-        Ok(self
-            .pick_trainer
-            .step(&self.pick, frames, None, None, picks, targets)?)
-    }
-
-    /// One Adam step of the place head: frames, the goal images of the candidates the
-    /// places were chosen for, the executed pick and place pixels (row, col), TD targets.
-    pub fn update_place(
-        &mut self,
-        frames: &[ArrayView3<'_, u8>],
-        goals: &[ArrayView3<'_, u8>],
-        picks: &[Pixel],
-        places: &[Pixel],
-        targets: &[f32],
-    ) -> Result<f32> {
-        let picks = self.place.takes_picks().then_some(picks);
-        Ok(self
-            .place_trainer
-            .step(&self.place, frames, Some(goals), picks, places, targets)?)
     }
 
     /// The optimiser state of both heads (tensors prefixed `pick.` / `place.`) and their

@@ -9,13 +9,31 @@ use serde::{Deserialize, Serialize};
 use crate::env::PickPlace;
 use crate::rm::{PropositionId, RewardMachine, StateId};
 
-/// A top-down frame of a transition. Agent frames have an id (their PNG in the run's
-/// `frames/` folder, so checkpoints refer to them instead of copying them); demonstration
-/// frames have none (they are re-read from the dataset).
+/// Which frame a transition's image is: the key of the caches of an update round.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FrameId {
+    /// An agent frame: its PNG in the run's `frames/` folder (checkpoints refer to it
+    /// instead of copying it).
+    Agent(usize),
+    /// Frame `frame` of the dataset's demonstration `demo` (re-read from the dataset).
+    Demo { demo: usize, frame: usize },
+}
+
+/// A top-down frame of a transition.
 #[derive(Debug, Clone)]
 pub struct Frame {
-    pub id: Option<usize>,
+    pub id: FrameId,
     pub rgb: Arc<Array3<u8>>,
+}
+
+impl Frame {
+    /// The frame's number in the run's `frames/` folder (`None` for a demonstration frame).
+    pub fn agent_id(&self) -> Option<usize> {
+        match self.id {
+            FrameId::Agent(id) => Some(id),
+            FrameId::Demo { .. } => None,
+        }
+    }
 }
 
 /// One transition `(s, u, a, r, s', u')` of the MDPRM, stored in the buffer of `u`.
@@ -65,11 +83,11 @@ impl Transition {
             return None;
         }
         Some(StoredTransition {
-            s: self.s.id?,
+            s: self.s.agent_id()?,
             action: self.action,
             goal: self.goal,
             reward: self.reward,
-            next: self.next.id?,
+            next: self.next.agent_id()?,
             next_state: self.next_state.0,
             terminated: self.terminated,
             labels: self.labels.iter().map(|p| p.0).collect(),
@@ -245,7 +263,7 @@ mod tests {
 
     fn frame() -> Frame {
         Frame {
-            id: Some(0),
+            id: FrameId::Agent(0),
             rgb: Arc::new(Array3::zeros((2, 2, 3))),
         }
     }

@@ -32,6 +32,11 @@ pub struct StepSeen<'a> {
     pub step: &'a Step<WithRmState<Observation>>,
 }
 
+/// Chooses an action and its goal candidate from the RM state, the observation and the picks
+/// to avoid.
+pub type Chooser<'a> =
+    dyn FnMut(StateId, &Observation, &[(usize, usize)]) -> Result<(PickPlace, usize)> + 'a;
+
 /// Runs one episode of `env` from `seed`: `on_reset` sees the first observation, `act`
 /// chooses each action (and its goal candidate) from the RM state, the observation and the
 /// picks (row, col) that closed on nothing since the scene last changed, `on_step` sees each
@@ -40,7 +45,7 @@ pub struct StepSeen<'a> {
 pub fn run_episode<E>(
     env: &mut E,
     seed: u64,
-    act: &mut dyn FnMut(StateId, &Observation, &[(usize, usize)]) -> Result<(PickPlace, usize)>,
+    act: &mut Chooser<'_>,
     on_reset: &mut dyn FnMut(&Observation) -> Result<()>,
     on_step: &mut dyn FnMut(StepSeen<'_>) -> Result<()>,
 ) -> Result<EpisodeEnd>

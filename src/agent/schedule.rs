@@ -1,4 +1,4 @@
-//! The exploration schedule: epsilon decays exponentially from 0.7 to 0.1 over the run (the paper's schedule).
+//! The training schedules: epsilon's exponential decay from 0.7 to 0.1 over the run (the paper's), and which RM states' Q-functions an update round trains.
 use serde::{Deserialize, Serialize};
 
 /// `epsilon(e) = start * (end / start)^(e / (episodes - 1))` for training episode
@@ -40,9 +40,66 @@ impl EpsilonSchedule {
     }
 }
 
+/// Which RM states' Q-functions the K update steps after an episode train.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum UpdateStates {
+    /// Every non-goal state, whatever the episode visited (K steps per state and head).
+    All,
+    /// The states whose buffers took transitions in the episode: those it visited, every
+    /// state under counterfactual experiences. A state's data, and so what its K steps fit,
+    /// changes only then; the K steps per state and head are the same. On Place-3 an episode
+    /// visits 3 of its 7 non-goal states.
+    #[default]
+    Visited,
+}
+
+impl UpdateStates {
+    /// `all` or `visited`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "all" => Some(UpdateStates::All),
+            "visited" => Some(UpdateStates::Visited),
+            _ => None,
+        }
+    }
+
+    /// The name [`UpdateStates::parse`] reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            UpdateStates::All => "all",
+            UpdateStates::Visited => "visited",
+        }
+    }
+
+    /// Whether a round trains state `u`, given whether its buffer took transitions in the
+    /// episode.
+    pub fn trains(self, fed: bool) -> bool {
+        match self {
+            UpdateStates::All => true,
+            UpdateStates::Visited => fed,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn update_states_parse_their_names_and_choose_states() {
+        for s in [UpdateStates::All, UpdateStates::Visited] {
+            assert_eq!(UpdateStates::parse(s.name()), Some(s));
+        }
+        assert_eq!(UpdateStates::parse("some"), None);
+        assert!(UpdateStates::All.trains(false));
+        assert!(UpdateStates::Visited.trains(true));
+        assert!(!UpdateStates::Visited.trains(false));
+        assert_eq!(
+            serde_json::to_string(&UpdateStates::Visited).unwrap(),
+            "\"visited\""
+        );
+    }
 
     #[test]
     fn decays_exponentially_from_start_to_end() {

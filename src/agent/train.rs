@@ -1,4 +1,4 @@
-//! The DQRM training loop: episodes on the MDPRM with epsilon-greedy pick-and-place actions, per-state replay, K updates of every Q-function after each episode, greedy evaluations every few episodes, checkpoints.
+//! The DQRM training loop: episodes on the MDPRM with epsilon-greedy pick-and-place actions, per-state replay, K updates of the visited states' Q-functions after each episode (every state's with `--update-states all`), greedy evaluations every few episodes, checkpoints.
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
@@ -10,21 +10,21 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sha2::{Digest, Sha256};
 
-use super::checkpoint::{
-    checkpoint_dir, Checkpoint, CheckpointMeta, Fingerprint, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
-};
+use super::checkpoint::{Checkpoint, Fingerprint};
 use super::demonstrations::{check_dataset, demo_transitions};
-use super::log::{
-    plot_curves, write_atomic, CsvLog, EvalRow, TrainRow, EVAL_EPISODES_HEADER, EVAL_HEADER,
-    TRAIN_HEADER,
-};
+use super::learner::Learner;
+pub use super::learner::{margin, UpdateTiming, MARGIN_RADIUS};
+pub use super::log::EvalEpisode;
+use super::log::{plot_curves, EvalRow, TrainRow};
 use super::mask::ActionMask;
-use super::policy::{row_col, Policy};
-use super::qfunction::{td_target, value_bounds, Losses, StateQ};
+use super::policy::{Policy, Shown};
+use super::qfunction::{value_bounds, Losses, QFunction, StateQ};
 use super::replay::{counterfactuals, goal_candidates, Frame, ReplayBuffer, Transition};
 use super::rm_source::{AgentLabeler, AgentRm, RmChoice};
+use super::run_dir::RunDir;
+pub use super::run_dir::RunMode;
 use super::runner::run_episode;
-use super::schedule::EpsilonSchedule;
+use super::schedule::{EpsilonSchedule, UpdateStates};
 use crate::demo::Dataset;
 use crate::env::{
     max_steps, EnvConfig, Info, Labeler, Observation, Outcome, PickPlaceEnv, RewardMachineEnv,
@@ -32,7 +32,6 @@ use crate::env::{
 };
 use crate::infer::LabelingMode;
 use crate::nn::backbone::BackboneKind;
-use crate::nn::graph::ParamValue;
 use crate::nn::qnet::QNetConfig;
 use crate::nn::runtime::SessionOptions;
 use crate::rm::{PropositionId, RewardMachine, StateId};
@@ -43,7 +42,8 @@ use crate::{Error, Result};
 ///
 /// The paper's: Adam, lr 1e-4, batch 16, gamma 0.9, epsilon 0.7 -> 0.1, an evaluation every
 /// 5 episodes, one pick and one place network per RM state, every parameter trained.
-/// Beyond the paper: DQfD's pre-training on the demonstrations (`pretrain_updates`) and its
+/// Beyond the paper: update rounds that train only the states an episode visited
+/// (`update_states`; the paper updates every Q-function after every episode), DQfD's pre-training on the demonstrations (`pretrain_updates`) and its
 /// large margin (`demo_margin`), place networks that see what the pick took
 /// (`pick_conditioned`), a random start layout per episode (`start_radius`), evaluations
 /// over several held-out layouts (`eval_episodes`), and the transition test in the inferred
@@ -75,8 +75,12 @@ pub struct DqrmConfig {
     /// after it.
     #[serde(default)]
     pub epsilon_episodes: Option<usize>,
-    /// K: update steps of every Q-function after each episode.
+    /// K: update steps of each trained Q-function after each episode.
     pub updates_per_episode: usize,
+    /// Which states' Q-functions those K steps train: the states the episode fed
+    /// (default), or all of them (every run before this was a setting).
+    #[serde(default = "legacy_update_states")]
+    pub update_states: UpdateStates,
     /// The target networks take the acting networks' parameters every this many episodes.
     pub target_sync: usize,
     /// Agent transitions kept per RM state (demonstrations are never evicted).
@@ -161,6 +165,10 @@ fn one() -> usize {
 }
 
 /// Runs from before `labeling` was a setting labelled with eq. 5 alone.
+fn legacy_update_states() -> UpdateStates {
+    UpdateStates::All
+}
+
 fn legacy_labeling() -> LabelingMode {
     LabelingMode::Eq5
 }
@@ -184,6 +192,7 @@ impl Default for DqrmConfig {
             epsilon_end: 0.1,
             epsilon_episodes: None,
             updates_per_episode: 16,
+            update_states: UpdateStates::Visited,
             target_sync: 2,
             buffer_capacity: 2000,
             demo_fraction: 0.25,
@@ -269,82 +278,21 @@ const HELD_OUT_STREAM: u64 = 4;
 /// Update steps between refreshes of the acting networks during DQfD pre-training.
 pub const PRETRAIN_ROUND: usize = 2;
 
-fn check_loss(u: usize, head: &str, l: f32) -> Result<()> {
-    if l.is_finite() {
-        return Ok(());
-    }
-    Err(Error::Usage(format!(
-        "the TD loss of state u{u}'s {head} network is {l}: training diverged; lower --lr"
-    )))
-}
-
-/// The distance (Chebyshev, pixels) from a demonstrated action beyond which the large
-/// margin is whole: [`margin`] grows linearly up to it (a pixel is about 2.7 mm on the table,
-/// a block's top face about 18 pixels wide in a 256-pixel top image).
-pub const MARGIN_RADIUS: usize = 4;
-
 /// The stride of the Q head's last convolution ([`QNetConfig::head_stride`]): at 2 the
 /// greedy pixel can be any but one in two of a 256-pixel map; at the trunk's 8 a demonstrated
 /// place between two cells could not be the greedy one, and Stack-2's greedy place stayed 3
 /// pixels (8 mm) from the demonstrated one.
 pub const HEAD_STRIDE: usize = 2;
 
-/// The most large-margin samples one demonstration frame gives per batch.
-pub const MARGIN_SAMPLES: usize = 8;
-
-/// The least distance (Chebyshev, pixels) between the margin samples of one frame.
-pub const MARGIN_SPACING: usize = 2;
-
-/// DQfD's margin `l(a_E, a)` for pixel actions: 0 at the demonstrated pixel, `l * d / R`
-/// at Chebyshev distance `d` up to `R` = [`MARGIN_RADIUS`], `l` beyond. Graded rather than
-/// DQfD's constant `l` for every other action because neighbouring pixels are nearly the same
-/// action: a constant margin one pixel away would ask a smooth map for a step it cannot
-/// make, and none within a radius would leave the greedy action anywhere in it (placements
-/// up to a centimetre off).
-pub fn margin(l: f32, demo: (usize, usize), a: (usize, usize)) -> f32 {
-    let d = demo.0.abs_diff(a.0).max(demo.1.abs_diff(a.1));
-    l * (d.min(MARGIN_RADIUS) as f32 / MARGIN_RADIUS as f32)
-}
-
-/// Per round: (state, head, frame, candidate, pick, demonstrated pixel) -> (`Q(s, a_E)`,
-/// violators).
-type MarginMaps = std::collections::HashMap<
-    (
-        usize,
-        bool,
-        *const Array3<u8>,
-        usize,
-        (usize, usize),
-        (usize, usize),
-    ),
-    (f32, Vec<Violator>),
->;
-
-/// A margin violator: its candidate (always the demonstration's own for the pick head) and
-/// pixel.
-type Violator = (usize, (usize, usize));
-
-/// One sample of an update batch.
-struct Sample {
-    frame: Arc<Array3<u8>>,
-    /// The goal candidate (place head).
-    goal: usize,
-    /// The executed pick (what a pick-conditioned place head sees).
-    pick: (usize, usize),
-    px: (usize, usize),
-    y: f32,
-}
-
 /// A DQRM agent and its run folder.
 pub struct Dqrm {
     cfg: DqrmConfig,
-    out: PathBuf,
-    /// How the run folder was opened: [`RunMode::Inspect`] never writes to it.
-    mode: RunMode,
+    /// The run folder (opened [`RunMode::Inspect`], it is never written to).
+    run: RunDir,
     env: AgentEnv,
     rm: RewardMachine,
-    /// The range of returns from each state (bootstrapped values are clipped to it).
-    bounds: Vec<(f64, f64)>,
+    /// Builds the update rounds' losses.
+    learner: Learner,
     policy: Policy,
     buffers: Vec<ReplayBuffer>,
     schedule: EpsilonSchedule,
@@ -352,68 +300,9 @@ pub struct Dqrm {
     episodes_done: usize,
     /// DQfD pre-training has run in this process (a resumed run never needs it).
     pretrained: bool,
-    agent_frames: usize,
-    /// The run's logs (none when inspecting).
-    logs: Option<RunLogs>,
     evals: Vec<EvalRow>,
     label_seconds: Rc<Cell<f64>>,
     task_name: String,
-    timing: UpdateTiming,
-}
-
-/// How [`Dqrm::open`] opens a run folder.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum RunMode {
-    /// A new run: the folder must hold none.
-    New,
-    /// Continue the run in the folder from its checkpoint (or from episode 0 when it stopped
-    /// before its first).
-    Resume,
-    /// Look at the run at its last complete checkpoint, to evaluate it or read its networks:
-    /// nothing in the folder is written, and the run may still be training.
-    Inspect,
-}
-
-/// The logs a training run appends to.
-struct RunLogs {
-    train: CsvLog,
-    eval: CsvLog,
-    eval_episodes: CsvLog,
-}
-
-/// One greedy evaluation episode on a held-out layout.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct EvalEpisode {
-    /// Index of the layout among the run's evaluation layouts.
-    pub layout: usize,
-    /// The environment seed the layout was drawn from.
-    pub layout_seed: u64,
-    pub total_reward: f64,
-    /// Mean distance of the blocks to their goals at the end (m): evaluation only.
-    pub placement_error: f64,
-    /// Every block within the task's tolerance at the end (poses): evaluation only.
-    pub success: bool,
-    pub steps: usize,
-    /// What the greedy policy did, step by step (for reading a run, not for training).
-    #[serde(skip)]
-    pub trace: Vec<serde_json::Value>,
-}
-
-/// Where the update rounds' time went, summed over the run (for `rmi bench train`).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct UpdateTiming {
-    /// Computing TD targets: `V^{u'}(s')` of next frames not yet cached this round.
-    pub targets_s: f64,
-    /// Values computed for targets (two forward passes each, double DQN).
-    pub target_values: usize,
-    /// Finding the large-margin samples of demonstration frames.
-    pub margin_s: f64,
-    /// Q maps computed for margins (one forward pass each, batched over candidates).
-    pub margin_maps: usize,
-    /// The windowed Adam steps themselves.
-    pub steps_s: f64,
-    /// Adam steps taken.
-    pub steps: usize,
 }
 
 /// The trunk's pretrained weights: `--weights`, else the backbone's bundled file; none
@@ -472,88 +361,9 @@ fn state_qnet_config(
     }
 }
 
-/// The entry `key` of a run's `config.json` (`config` or `fingerprint`); a file that is not
-/// one is refused with its path, followed by `hint`.
-fn run_config_entry<T: serde::de::DeserializeOwned>(
-    path: &Path,
-    key: &str,
-    hint: &str,
-) -> Result<T> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
-    serde_json::from_str::<serde_json::Value>(&text)
-        .ok()
-        .and_then(|v| serde_json::from_value(v[key].clone()).ok())
-        .ok_or_else(|| {
-            Error::Usage(format!(
-                "{}: not the config.json of an rmi training run{hint}",
-                path.display()
-            ))
-        })
-}
-
-/// The run folder: a new run never overwrites one, and `--resume` continues only a run of
-/// the same fingerprint, from its checkpoint (from episode 0 if it stopped before its
-/// first). Returns the checkpoint to restore.
-fn open_run_folder(
-    out: &Path,
-    resume: bool,
-    fingerprint: &Fingerprint,
-) -> Result<Option<Checkpoint>> {
-    let checkpoint = if resume && !Checkpoint::exists(out) && out.join("config.json").is_file() {
-        // Stopped before its first checkpoint: nothing to continue from but its settings,
-        // which must be this run's; it starts again from episode 0.
-        let old: Fingerprint = run_config_entry(
-            &out.join("config.json"),
-            "fingerprint",
-            "; --resume needs a run folder written by `rmi train`",
-        )?;
-        let diff = old.differences(fingerprint);
-        if !diff.is_empty() {
-            return Err(Error::Usage(format!(
-                "{}: this run folder is another run's and cannot be resumed by this one: {}; resume with the run's own settings or train into another --out",
-                out.display(),
-                diff.join("; ")
-            )));
-        }
-        tracing::warn!(
-            "{} has no checkpoint yet (the run stopped before its first): training from episode 0",
-            out.display()
-        );
-        None
-    } else if resume {
-        Some(Checkpoint::load(out, fingerprint)?)
-    } else {
-        if checkpoint_dir(out).exists() || out.join("eval.csv").exists() {
-            return Err(Error::Usage(format!(
-                "{} holds a training run already: pass --resume to continue it, or another --out",
-                out.display()
-            )));
-        }
-        None
-    };
-    std::fs::create_dir_all(out.join("frames"))
-        .map_err(|e| Error::io(format!("creating {}", out.join("frames").display()), e))?;
-    Ok(checkpoint)
-}
-
 fn sha256_file(p: &Path) -> Result<String> {
     let bytes = std::fs::read(p).map_err(|e| Error::io(format!("reading {}", p.display()), e))?;
     Ok(format!("{:x}", Sha256::digest(&bytes)))
-}
-
-fn frame_path(out: &Path, id: usize) -> PathBuf {
-    out.join("frames").join(format!("{id:07}.png"))
-}
-
-fn read_frame(p: &Path) -> Result<Array3<u8>> {
-    crate::frame_io::read_rgb(p).map_err(|e| {
-        Error::Usage(format!(
-            "{}: cannot read a replay frame ({}); the run folder is damaged, train into a new --out",
-            p.display(),
-            e.reason
-        ))
-    })
 }
 
 impl Dqrm {
@@ -574,7 +384,7 @@ impl Dqrm {
         if mode == RunMode::Resume && cfg.epsilon_episodes.is_none() {
             // Continuing a run: its epsilon decays over the episodes it started with, whatever
             // `episodes` now asks for.
-            if let Ok(old) = Dqrm::run_config(out) {
+            if let Ok(old) = RunDir::config::<DqrmConfig>(out) {
                 cfg.epsilon_episodes = Some(old.epsilon_horizon());
             }
         }
@@ -628,10 +438,7 @@ impl Dqrm {
                 start_radius,
             },
         );
-        let checkpoint = match mode {
-            RunMode::Inspect => Some(Checkpoint::load_latest(out, &fingerprint)?),
-            _ => open_run_folder(out, mode == RunMode::Resume, &fingerprint)?,
-        };
+        let (mut run, checkpoint) = RunDir::open(out, mode, &fingerprint)?;
 
         // The networks: a pick and a place Q-network per non-goal state.
         let qs = state_networks(&cfg, backbone, size, &rm, &candidates, weights.as_deref())?;
@@ -650,18 +457,20 @@ impl Dqrm {
         )?;
 
         let keep = checkpoint.as_ref().map(|c| c.meta.episodes_done);
-        let logs = match mode {
-            RunMode::Inspect => None,
-            _ => Some(open_logs(out, keep, &cfg, &fingerprint)?),
+        run.start_logs(keep, &cfg, &fingerprint)?;
+        let learner = Learner {
+            gamma: cfg.gamma,
+            batch: cfg.batch,
+            demo_margin: cfg.demo_margin as f32,
+            bounds: value_bounds(&rm, cfg.gamma)?,
+            timing: UpdateTiming::default(),
         };
-        let bounds = value_bounds(&rm, cfg.gamma)?;
         let mut agent = Dqrm {
             cfg,
-            out: out.to_path_buf(),
-            mode,
+            run,
             env,
             rm,
-            bounds,
+            learner,
             policy: Policy {
                 qs,
                 goal_images: goal_images.into_iter().map(Arc::new).collect(),
@@ -673,11 +482,8 @@ impl Dqrm {
             fingerprint,
             episodes_done: 0,
             pretrained: false,
-            agent_frames: 0,
-            logs,
             evals: Vec::new(),
             label_seconds,
-            timing: UpdateTiming::default(),
             task_name: task.spec.name.clone(),
         };
         if let Some(c) = checkpoint {
@@ -693,7 +499,7 @@ impl Dqrm {
 
     /// Where the update rounds' time has gone so far in this process.
     pub fn update_timing(&self) -> UpdateTiming {
-        self.timing
+        self.learner.timing
     }
 
     /// Episodes trained so far.
@@ -745,11 +551,7 @@ impl Dqrm {
 
     /// The settings a run folder's `config.json` records.
     pub fn run_config(dir: &Path) -> Result<DqrmConfig> {
-        run_config_entry(
-            &dir.join("config.json"),
-            "config",
-            "; pass the folder `rmi train --out` wrote",
-        )
+        RunDir::config(dir)
     }
 
     /// The settings of this run.
@@ -766,7 +568,7 @@ impl Dqrm {
     /// another start distribution than it trained on); refused while training a run, whose
     /// checkpoints record its radius.
     pub fn set_start_radius(&mut self, radius: f64) -> Result<()> {
-        if self.mode != RunMode::Inspect {
+        if self.run.mode() != RunMode::Inspect {
             return Err(Error::Usage(
                 "the start radius of a training run is one of its settings: pass --start-radius to rmi train".into(),
             ));
@@ -801,10 +603,10 @@ impl Dqrm {
         stop_after: Option<usize>,
         on_episode: &mut dyn FnMut(&TrainRow, Option<&EvalRow>),
     ) -> Result<Summary> {
-        if self.mode == RunMode::Inspect {
+        if self.run.mode() == RunMode::Inspect {
             return Err(Error::Usage(format!(
                 "{}: opened to look at, not to train; continue it with `rmi train --resume`",
-                self.out.display()
+                self.run.path().display()
             )));
         }
         let t0 = Instant::now();
@@ -817,7 +619,7 @@ impl Dqrm {
         while self.episodes_done < end {
             let e = self.episodes_done;
             let row = self.episode(e)?;
-            self.logs_mut()?.train.append(&row.csv())?;
+            self.run.log_episode(&row)?;
             self.episodes_done += 1;
             let eval = if self.episodes_done.is_multiple_of(self.cfg.eval_every) {
                 let episodes = self.evaluate_layouts(&self.evaluation_seeds(), &mut |_| {})?;
@@ -836,13 +638,6 @@ impl Dqrm {
             on_episode(&row, eval.as_ref());
         }
         Ok(self.summary(t0.elapsed().as_secs_f64()))
-    }
-
-    fn logs_mut(&mut self) -> Result<&mut RunLogs> {
-        let out = self.out.display().to_string();
-        self.logs.as_mut().ok_or_else(|| {
-            Error::Usage(format!("{out}: opened to look at: it has no logs to write"))
-        })
     }
 
     /// The environment seeds of the run's evaluation layouts: `eval_episodes` of them on
@@ -872,32 +667,8 @@ impl Dqrm {
             success: mean(|e| f64::from(u8::from(e.success))),
             steps: mean(|e| e.steps as f64),
         };
-        let episode = self.episodes_done;
-        let logs = self.logs_mut()?;
-        logs.eval.append(&row.csv())?;
-        for e in episodes {
-            logs.eval_episodes.append(&format!(
-                "{episode},{},{},{:.6},{:.6},{},{}",
-                e.layout,
-                e.layout_seed,
-                e.total_reward,
-                e.placement_error,
-                u8::from(e.success),
-                e.steps
-            ))?;
-        }
-        let p = self.out.join("eval_actions.jsonl");
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&p)
-            .map_err(|e| Error::io(format!("opening {}", p.display()), e))?;
-        for e in episodes {
-            let line =
-                serde_json::json!({ "episode": episode, "layout": e.layout, "steps": e.trace });
-            std::io::Write::write_all(&mut f, format!("{line}\n").as_bytes())
-                .map_err(|e| Error::io(format!("writing {}", p.display()), e))?;
-        }
+        self.run
+            .log_evaluation(self.episodes_done, &row, episodes)?;
         Ok(row)
     }
 
@@ -932,7 +703,7 @@ impl Dqrm {
             self.cfg.seed
         );
         plot_curves(
-            &self.out.join("curves.png"),
+            &self.run.curves_path(),
             &title,
             &[(
                 self.cfg.rm.agent_name().to_string(),
@@ -955,23 +726,19 @@ impl Dqrm {
         let lab0 = self.label_seconds.get();
         let env_seed = derive_seed(seed, TRAIN_ENV_STREAM, e as u64);
         // The frames of the transitions: each observation's top image, written once.
-        let out = self.out.clone();
-        let frames = Cell::new(self.agent_frames);
-        let new_frame = |rgb: &Array3<u8>| -> Result<Frame> {
-            let f = write_frame(&out, frames.get(), rgb)?;
-            frames.set(frames.get() + 1);
-            Ok(f)
-        };
-        let (policy, env, buffers, rm, counterfactual) = (
+        let (policy, env, buffers, rm, counterfactual, run) = (
             &mut self.policy,
             &mut self.env,
             &mut self.buffers,
             &self.rm,
             self.cfg.counterfactual,
+            &self.run,
         );
+        let new_frame = |rgb: &Array3<u8>| run.write_frame(rgb);
         // The frame the next transition starts from.
         let s: std::cell::RefCell<Option<Frame>> = std::cell::RefCell::new(None);
         let mut outcomes_done = 0;
+        let mut fed = vec![false; buffers.len()];
         let end = run_episode(
             env,
             env_seed,
@@ -1000,9 +767,13 @@ impl Dqrm {
                     place_executed: step.info.outcome != Some(Outcome::NothingGrasped),
                     demo: false,
                 };
-                store(buffers, rm, counterfactual, seen.u, t)
+                store(buffers, &mut fed, rm, counterfactual, seen.u, t)
             },
         )?;
+        let trained: Vec<bool> = fed
+            .iter()
+            .map(|&f| self.cfg.update_states.trains(f))
+            .collect();
         row.steps = end.steps;
         row.total_reward = end.total_reward;
         row.placement_error = end.placement_error;
@@ -1010,15 +781,15 @@ impl Dqrm {
         row.outcomes_done = outcomes_done;
         row.env_s = end.env_s;
         row.act_s = end.act_s;
-        self.agent_frames = frames.get();
         row.label_s = self.label_seconds.get() - lab0;
         row.env_s -= row.label_s;
 
         let t = Instant::now();
-        let l = self.update_all(
+        let l = self.update_round(
             &mut rng,
             self.cfg.updates_per_episode,
             self.cfg.demo_fraction,
+            &trained,
         )?;
         row.update_s = t.elapsed().as_secs_f64();
         row.updates = l.pick_steps + l.place_steps;
@@ -1061,7 +832,8 @@ impl Dqrm {
         let rounds = self.cfg.pretrain_updates.div_ceil(PRETRAIN_ROUND);
         for round in 0..rounds {
             let steps = PRETRAIN_ROUND.min(self.cfg.pretrain_updates - round * PRETRAIN_ROUND);
-            let l = self.update_all(&mut rng, steps, 1.0)?;
+            let every = vec![true; self.buffers.len()];
+            let l = self.update_round(&mut rng, steps, 1.0, &every)?;
             self.end_round((round + 1).is_multiple_of(self.cfg.target_sync))?;
             tracing::debug!(
                 round = round + 1,
@@ -1073,225 +845,27 @@ impl Dqrm {
         Ok(())
     }
 
-    /// TD targets of a batch (eq. 2 with cross-state bootstrapping): `V^{u'}(s')` from the
-    /// networks of each transition's own next RM state (double DQN), clipped to the returns
-    /// the RM can pay from `u'` ([`value_bounds`]), cached per round.
-    fn targets(
+    /// One update round of the learner over the buffers (see [`Learner::round`]).
+    fn update_round(
         &mut self,
-        batch: &[Transition],
-        cache: &mut std::collections::HashMap<(usize, *const Array3<u8>), f32>,
-    ) -> Result<Vec<f32>> {
-        let mut targets = Vec::with_capacity(batch.len());
-        for t in batch {
-            let v = if t.terminated {
-                0.0
-            } else {
-                let key = (t.next_state.0, Arc::as_ptr(&t.next.rgb));
-                match cache.get(&key) {
-                    Some(&v) => v,
-                    None => {
-                        let q = self.policy.qs[t.next_state.0].as_mut().ok_or_else(|| {
-                            Error::Usage(format!(
-                                "a transition into u{} is not terminal but u{} has no Q-function",
-                                t.next_state.0, t.next_state.0
-                            ))
-                        })?;
-                        let v = q.value(t.next.rgb.view(), &self.policy.mask)?;
-                        self.timing.target_values += 1;
-                        cache.insert(key, v);
-                        v
-                    }
-                }
-            };
-            let (lo, hi) = self.bounds[t.next_state.0];
-            let v = (v as f64).clamp(lo, hi);
-            targets.push(td_target(t.reward, self.cfg.gamma, t.terminated, v) as f32);
-        }
-        Ok(targets)
-    }
-
-    /// The large-margin samples of DQfD (Hester et al. 2018) for a batch: on each
-    /// demonstration frame of the batch, the acting network's masked pixels `a != a_E` that
-    /// violate the margin, `Q(s, a) + l(a_E, a) > Q(s, a_E)` ([`margin`], `l` =
-    /// `--demo-margin`), best first and each more than [`MARGIN_SPACING`] from the ones
-    /// before: the k-th occurrence of a demonstration in the batch gives a sample that
-    /// regresses its k-th violator to `Q(s, a_E) - l(a_E, a)`, the subgradient of
-    /// `max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)` there, through the same one-pixel loss. Each
-    /// replaces one of the batch's agent samples (in a demonstrations-only batch of
-    /// pre-training, one of its second half). The TD loss alone only lowers pixels the agent
-    /// has tried; this lowers, on the frames a demonstrator showed, whatever pixels the
-    /// network wrongly prefers.
-    ///
-    /// The place head's actions are (goal candidate, pixel) pairs, so its violators come from
-    /// every candidate's map after the demonstrated pick: the greedy place maximises over
-    /// candidates too, and the margin of DQfD is over the whole action set. A pixel of
-    /// another candidate's map is the same physical place as on the demonstration's, so its
-    /// margin is graded by the pixel distance alone. Without this a candidate never shown
-    /// after a pick (Place-2: the first block's goal after the second block's pick) is never
-    /// lowered there, and the greedy place sends the block to the other block's goal.
-    fn apply_margin(
-        &mut self,
-        u: usize,
-        place: bool,
-        batch: &[Transition],
-        samples: &mut [Sample],
-        maps: &mut MarginMaps,
-    ) -> Result<()> {
-        let l = self.cfg.demo_margin as f32;
-        if l <= 0.0 {
-            return Ok(());
-        }
-        // The samples a margin sample may replace (taken from the back) and the
-        // demonstration samples that give them.
-        let agent: Vec<usize> = (0..batch.len()).filter(|&k| !batch[k].demo).collect();
-        let mut slots: Vec<usize> = if agent.is_empty() {
-            (batch.len() / 2..batch.len()).collect()
-        } else {
-            agent
+        rng: &mut ChaCha8Rng,
+        steps: usize,
+        frac: f64,
+        states: &[bool],
+    ) -> Result<Losses> {
+        let Policy {
+            qs,
+            goal_images,
+            candidates,
+            mask,
+        } = &mut self.policy;
+        let shown = Shown {
+            goal_images,
+            candidates,
+            mask,
         };
-        let sources: Vec<usize> = (0..batch.len())
-            .filter(|&k| batch[k].demo && !slots.contains(&k))
-            .collect();
-        let goals = self.policy.goals_of(StateId(u));
-        let mut seen: std::collections::HashMap<_, usize> = std::collections::HashMap::new();
-        for i in sources {
-            let t = &batch[i];
-            if slots.is_empty() {
-                break;
-            }
-            // The acting networks do not change within a round: one list of violators per
-            // demonstration frame, head, candidate and demonstrated pixel.
-            let (er, ec) = samples[i].px;
-            let pick = row_col(t.action.pick);
-            let key = (u, place, Arc::as_ptr(&t.s.rgb), t.goal, pick, (er, ec));
-            if let std::collections::hash_map::Entry::Vacant(slot) = maps.entry(key) {
-                let q = self.policy.qs[u].as_mut().expect("a non-goal state");
-                let own = t.goal.min(goals.len() - 1);
-                let all: Vec<Vec<f32>> = if place {
-                    let g: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
-                    q.place_q(t.s.rgb.view(), &g, pick)?
-                } else {
-                    vec![q.pick_q(t.s.rgb.view())?]
-                };
-                self.timing.margin_maps += 1;
-                let w = self.policy.mask.shape().1;
-                let mine = if place { own } else { 0 };
-                let demo_q = all[mine][er * w + ec];
-                let e = (er, ec);
-                // Per map, its violators; then the worst over all maps, by how far each
-                // exceeds its floor.
-                let mut vs: Vec<(f32, Violator)> = Vec::new();
-                for (k, map) in all.iter().enumerate() {
-                    let floor = |r: usize, c: usize| {
-                        ((k, (r, c)) != (mine, e)).then(|| demo_q - margin(l, e, (r, c)))
-                    };
-                    for px in self
-                        .policy
-                        .mask
-                        .violators(map, floor, MARGIN_SPACING, MARGIN_SAMPLES)
-                    {
-                        let excess = map[px.0 * w + px.1] - floor(px.0, px.1).unwrap_or(demo_q);
-                        vs.push((excess, (if place { k } else { own }, px)));
-                    }
-                }
-                vs.sort_by(|a, b| b.0.total_cmp(&a.0));
-                vs.truncate(MARGIN_SAMPLES);
-                let vs: Vec<Violator> = vs.into_iter().map(|(_, v)| v).collect();
-                tracing::trace!(u, place, demo = ?(er, ec), demo_q, violators = vs.len(), "margin samples");
-                slot.insert((demo_q, vs));
-            }
-            let (demo_q, violators) = &maps[&key];
-            let k = seen.entry((Arc::as_ptr(&t.s.rgb), t.goal)).or_insert(0);
-            if let Some(&(goal, px)) = violators.get(*k) {
-                *k += 1;
-                let j = slots.pop().expect("checked above");
-                samples[j] = Sample {
-                    frame: t.s.rgb.clone(),
-                    goal,
-                    pick,
-                    px,
-                    y: demo_q - margin(l, (er, ec), px),
-                };
-            }
-        }
-        Ok(())
-    }
-
-    /// K update steps of every non-goal state's Q-functions from its own buffer: the pick
-    /// head on a batch of all its transitions, the place head on a batch of those whose
-    /// place was executed, each with its large-margin samples. TD targets come from the
-    /// acting networks, which hold the parameters as they were before this round.
-    fn update_all(&mut self, rng: &mut ChaCha8Rng, steps: usize, frac: f64) -> Result<Losses> {
-        let mut total = Losses::default();
-        let mut cache = std::collections::HashMap::new();
-        let mut maps = MarginMaps::new();
-        let n = self.cfg.batch;
-        for u in 0..self.policy.qs.len() {
-            if self.policy.qs[u].is_none() || self.buffers[u].is_empty() {
-                continue;
-            }
-            for _ in 0..steps {
-                let picks: Vec<Transition> = self.buffers[u]
-                    .sample(n, frac, rng)
-                    .into_iter()
-                    .cloned()
-                    .collect();
-                let places: Vec<Transition> = self.buffers[u]
-                    .sample_where(n, frac, rng, |t| t.place_executed)
-                    .into_iter()
-                    .cloned()
-                    .collect();
-                for (place, batch) in [(false, &picks), (true, &places)] {
-                    if batch.is_empty() {
-                        continue;
-                    }
-                    let clock = Instant::now();
-                    let y = self.targets(batch, &mut cache)?;
-                    self.timing.targets_s += clock.elapsed().as_secs_f64();
-                    let mut samples: Vec<Sample> = batch
-                        .iter()
-                        .zip(y)
-                        .map(|(t, y)| Sample {
-                            frame: t.s.rgb.clone(),
-                            goal: t.goal.min(self.policy.candidates[u].len() - 1),
-                            pick: row_col(t.action.pick),
-                            px: row_col(if place { t.action.place } else { t.action.pick }),
-                            y,
-                        })
-                        .collect();
-                    let clock = Instant::now();
-                    self.apply_margin(u, place, batch, &mut samples, &mut maps)?;
-                    self.timing.margin_s += clock.elapsed().as_secs_f64();
-                    let clock = Instant::now();
-                    let frames: Vec<ArrayView3<'_, u8>> =
-                        samples.iter().map(|s| s.frame.view()).collect();
-                    let px: Vec<(usize, usize)> = samples.iter().map(|s| s.px).collect();
-                    let y: Vec<f32> = samples.iter().map(|s| s.y).collect();
-                    let goals: Vec<ArrayView3<'_, u8>> = samples
-                        .iter()
-                        .map(|s| {
-                            self.policy.goal_images[self.policy.candidates[u][s.goal].0].view()
-                        })
-                        .collect();
-                    let q = self.policy.qs[u].as_mut().expect("checked above");
-                    if place {
-                        let picks: Vec<(usize, usize)> = samples.iter().map(|s| s.pick).collect();
-                        let l = q.update_place(&frames, &goals, &picks, &px, &y)?;
-                        check_loss(u, "place", l)?;
-                        total.place += l as f64;
-                        total.place_steps += 1;
-                    } else {
-                        let l = q.update_pick(&frames, &px, &y)?;
-                        check_loss(u, "pick", l)?;
-                        total.pick += l as f64;
-                        total.pick_steps += 1;
-                    }
-                    self.timing.steps_s += clock.elapsed().as_secs_f64();
-                    self.timing.steps += 1;
-                }
-            }
-        }
-        Ok(total)
+        self.learner
+            .round(qs, &self.buffers, &shown, rng, steps, frac, states)
     }
 
     /// Greedy episodes (epsilon = 0), one from each environment seed in `seeds`, calling
@@ -1337,121 +911,44 @@ impl Dqrm {
 
     /// Writes the checkpoint of the episodes done so far.
     pub fn checkpoint(&self) -> Result<()> {
-        let mut tensors = std::collections::HashMap::new();
-        let mut steps = Vec::new();
-        for (u, q) in self.policy.qs.iter().enumerate() {
-            match q {
-                Some(q) => {
-                    let (ts, st) = q.export_state()?;
-                    for (k, v) in ts {
-                        tensors.insert(format!("u{u}.{k}"), v);
-                    }
-                    for (k, v) in q.target_params() {
-                        tensors.insert(format!("u{u}.target.{k}"), v);
-                    }
-                    steps.push(Some(st));
-                }
-                None => steps.push(None),
-            }
-        }
-        let meta = CheckpointMeta {
-            format: CHECKPOINT_FORMAT.into(),
-            version: CHECKPOINT_VERSION,
-            fingerprint: self.fingerprint.clone(),
-            episodes_done: self.episodes_done,
-            agent_frames: self.agent_frames,
-            buffers: self
-                .buffers
-                .iter()
-                .map(|b| b.agent().filter_map(|t| t.stored()).collect())
-                .collect(),
-            steps,
-        };
-        Checkpoint { meta, tensors }.save(&self.out)
+        let c = Checkpoint::capture(
+            &self.fingerprint,
+            self.episodes_done,
+            self.run.frames_written(),
+            &self.policy.qs,
+            &self.buffers,
+        )?;
+        self.run.save_checkpoint(&c)
     }
 
+    /// Continues from checkpoint `c`: its buffers (not when inspecting: the networks are
+    /// all a look needs), networks, episode count and evaluations.
     fn restore(&mut self, mut c: Checkpoint) -> Result<()> {
-        let m = &c.meta;
-        if m.buffers.len() != self.buffers.len() || m.steps.len() != self.policy.qs.len() {
-            return Err(Error::Usage(format!(
-                "{}: the checkpoint has {} state buffers, this RM has {} states",
-                checkpoint_dir(&self.out).display(),
-                m.buffers.len(),
-                self.buffers.len()
-            )));
-        }
-        let mut frames: std::collections::HashMap<usize, Arc<Array3<u8>>> =
-            std::collections::HashMap::new();
-        let mut frame = |id: usize| -> Result<Frame> {
-            if id >= m.agent_frames {
-                return Err(Error::Usage(format!(
-                    "{}: a buffer refers to frame {id}, beyond the {} frames it recorded; the checkpoint is damaged",
-                    checkpoint_dir(&self.out).display(),
-                    m.agent_frames
-                )));
-            }
-            let rgb = match frames.get(&id) {
-                Some(f) => f.clone(),
-                None => {
-                    let f = Arc::new(read_frame(&frame_path(&self.out, id))?);
-                    frames.insert(id, f.clone());
-                    f
+        c.check_states(self.run.path(), self.buffers.len())?;
+        if self.run.mode() != RunMode::Inspect {
+            let run = &self.run;
+            for (u, ts) in c
+                .transitions(run.path(), |id| run.read_frame(id))?
+                .into_iter()
+                .enumerate()
+            {
+                for t in ts {
+                    self.buffers[u].push(t);
                 }
-            };
-            Ok(Frame { id: Some(id), rgb })
-        };
-        // Inspecting needs the networks only: the buffers (and their frames) stay on disk.
-        let buffers: &[Vec<super::replay::StoredTransition>] = match self.mode {
-            RunMode::Inspect => &[],
-            _ => &m.buffers,
-        };
-        for (u, stored) in buffers.iter().enumerate() {
-            for st in stored {
-                let t = Transition {
-                    s: frame(st.s)?,
-                    action: st.action,
-                    goal: st.goal,
-                    reward: st.reward,
-                    next: frame(st.next)?,
-                    next_state: StateId(st.next_state),
-                    terminated: st.terminated,
-                    labels: st.labels.iter().map(|&p| PropositionId(p)).collect(),
-                    place_executed: st.place_executed,
-                    demo: false,
-                };
-                self.buffers[u].push(t);
             }
         }
-        self.episodes_done = m.episodes_done;
-        self.agent_frames = m.agent_frames;
-        let steps = m.steps.clone();
-        for (u, q) in self.policy.qs.iter_mut().enumerate() {
-            if let (Some(q), Some(st)) = (q.as_mut(), steps[u]) {
-                let prefix = format!("u{u}.target.");
-                let target: std::collections::HashMap<String, ParamValue> = c
-                    .tensors
-                    .iter()
-                    .filter_map(|(k, v)| {
-                        k.strip_prefix(&prefix).map(|n| (n.to_string(), v.clone()))
-                    })
-                    .collect();
-                q.import_state(&mut c.tensors, &format!("u{u}."), st)?;
-                q.set_target_params(&target)?;
-            }
-        }
-        let done = self.episodes_done;
-        self.evals = super::log::read_eval(&self.out.join("eval.csv"))?
-            .into_iter()
-            .filter(|r| r.episode <= done)
-            .collect();
+        c.restore_networks(&mut self.policy.qs)?;
+        self.episodes_done = c.meta.episodes_done;
+        self.evals = self.run.evaluations(self.episodes_done)?;
         Ok(())
     }
 }
 
 /// Stores an agent transition taken in state `u` (and, with counterfactual experiences, its
-/// copy in every other state's buffer).
+/// copy in every other state's buffer). Marks in `fed` every state whose buffer took it.
 fn store(
     buffers: &mut [ReplayBuffer],
+    fed: &mut [bool],
     rm: &RewardMachine,
     counterfactual: bool,
     u: StateId,
@@ -1460,22 +957,12 @@ fn store(
     if counterfactual {
         for (v, c) in counterfactuals(rm, u, &t)? {
             buffers[v.0].push(c);
+            fed[v.0] = true;
         }
     }
     buffers[u.0].push(t);
+    fed[u.0] = true;
     Ok(())
-}
-
-/// Writes agent frame `id` to the run's `frames/` and returns it (checkpoints refer to it).
-fn write_frame(out: &Path, id: usize, rgb: &Array3<u8>) -> Result<Frame> {
-    let p = frame_path(out, id);
-    let img = crate::frame_io::rgb_image(rgb).expect("an (H, W, 3) observation");
-    crate::frame_io::write_png(&p, &img)
-        .map_err(|e| Error::Usage(format!("cannot write {}: {}", p.display(), e.reason)))?;
-    Ok(Frame {
-        id: Some(id),
-        rgb: Arc::new(rgb.clone()),
-    })
 }
 
 /// One replay buffer per RM state, holding the demonstrations' transitions (and, with
@@ -1495,37 +982,6 @@ fn demo_buffers(
         buffers[u.0].push(t);
     }
     Ok(buffers)
-}
-
-/// The run's logs, continued from the checkpoint's episode `keep` on a resume (rows after
-/// it dropped), and its `config.json`.
-fn open_logs(
-    out: &Path,
-    keep: Option<usize>,
-    cfg: &DqrmConfig,
-    fingerprint: &Fingerprint,
-) -> Result<RunLogs> {
-    let train = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
-    let eval = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
-    let per_episode = out.join("eval_episodes.csv");
-    let eval_episodes = CsvLog::open(
-        &per_episode,
-        EVAL_EPISODES_HEADER,
-        keep.filter(|_| per_episode.is_file()),
-    )?;
-    super::log::open_jsonl(&out.join("eval_actions.jsonl"), keep)?;
-    let config = serde_json::json!({ "config": cfg, "fingerprint": fingerprint });
-    write_atomic(
-        &out.join("config.json"),
-        serde_json::to_string_pretty(&config)
-            .expect("plain data")
-            .as_bytes(),
-    )?;
-    Ok(RunLogs {
-        train,
-        eval,
-        eval_episodes,
-    })
 }
 
 /// What a run's fingerprint takes from its inputs beyond the configuration.
@@ -1566,6 +1022,7 @@ fn run_fingerprint(
         seed: cfg.seed,
         epsilon_episodes: cfg.epsilon_horizon(),
         updates_per_episode: cfg.updates_per_episode,
+        update_states: cfg.update_states,
         target_sync: cfg.target_sync,
         buffer_capacity: cfg.buffer_capacity,
         demo_fraction: cfg.demo_fraction,

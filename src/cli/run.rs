@@ -35,7 +35,7 @@ pub struct Args {
     /// Training episodes of the DQRM agent on the inferred RM (0: no training).
     #[arg(long, default_value_t = 10)]
     episodes: usize,
-    /// Update steps of every Q-function after each episode.
+    /// Update steps of each visited state's Q-functions after each episode.
     #[arg(long, default_value_t = 4)]
     updates: usize,
 }

@@ -287,6 +287,18 @@ impl Workcell {
         depth: &Array2<f32>,
         obs: &mut impl Observer,
     ) -> crate::env::Result<Outcome> {
+        self.pick_place_to(action, depth, true, obs)
+    }
+
+    /// [`Workcell::pick_place`], the arm going home at the end only when `home` (else it
+    /// stays where the primitive left it: above the block it placed, or where it gave up).
+    pub fn pick_place_to(
+        &mut self,
+        action: &PickPlace,
+        depth: &Array2<f32>,
+        home: bool,
+        obs: &mut impl Observer,
+    ) -> crate::env::Result<Outcome> {
         let cam = self.top_camera();
         let point = |px: [i64; 2]| -> Result<Vector3<f64>, Outcome> {
             let (w, h) = (cam.width as i64, cam.height as i64);
@@ -336,7 +348,9 @@ impl Workcell {
             Ok(held) => self.place_held(held, place_surface, support, &skills, obs)?,
             Err(e) => robot_outcome(e)?,
         };
-        self.panda.go_home(&mut self.data, obs)?;
+        if home {
+            self.panda.go_home(&mut self.data, obs)?;
+        }
         Ok(outcome)
     }
 
