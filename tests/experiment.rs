@@ -263,6 +263,26 @@ fn local_grid_writes_the_report_and_a_rerun_does_no_finished_work_again() {
         text.contains("another grid") && text.contains("episodes is 2 there, 3 here"),
         "{text}"
     );
+
+    // A grid written before a setting existed reads as the value its runs trained with,
+    // and the error gives the flag that continues it.
+    let json = out.join("experiment.json");
+    let kept = std::fs::read_to_string(&json).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&kept).unwrap();
+    v["train"]
+        .as_object_mut()
+        .unwrap()
+        .remove("update_states")
+        .expect("the grid records update_states");
+    std::fs::write(&json, v.to_string()).unwrap();
+    let (success, text) = rmi(&grid(&out));
+    std::fs::write(&json, kept).unwrap();
+    assert!(!success);
+    assert!(
+        text.contains("update_states is \"all\" there, \"visited\" here")
+            && text.contains("pass `-- --update-states all` to continue it"),
+        "{text}"
+    );
 }
 
 #[test]

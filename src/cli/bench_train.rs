@@ -1,8 +1,9 @@
-//! `rmi bench train`: the cost of a DQRM training episode from one run, split into environment steps (the primitive), labeling, action selection, updates and refreshing the acting networks, beside one Q-network forward pass measured in the same run.
+//! `rmi bench train`: the cost of a DQRM training episode per task and update setting from one run, split into environment steps (the primitive), labeling, action selection, updates and refreshing the acting networks, beside one Q-network forward pass measured in the same run.
 use std::time::Instant;
 
 use super::median;
 use rmi::agent::log::TrainRow;
+use rmi::agent::schedule::UpdateStates;
 use rmi::agent::{Dqrm, DqrmConfig, RmChoice};
 use rmi::demo::{record_demo, RecordConfig};
 use rmi::env::{EnvConfig, Workcell};
@@ -14,18 +15,23 @@ use rmi::{Error, Result};
 
 #[derive(Debug, clap::Args)]
 #[command(
-    after_help = "Example:\n  rmi bench train --task place3 --episodes 2 --pretrain-updates 16"
+    after_help = "Example:\n  rmi bench train --task place3 --episodes 2 --pretrain-updates 16\n  rmi bench train --task all --update-states all,visited --episodes 3 --pretrain-updates 16"
 )]
 pub struct Args {
-    /// Task (its demonstrations are recorded and its RM inferred first, in a temporary folder).
+    /// Tasks, comma-separated, or `all` (each has its demonstrations recorded and its RM
+    /// inferred first, in a temporary folder).
     #[arg(long, default_value = "stack2")]
     task: String,
     /// Training episodes timed.
     #[arg(long, default_value_t = 5)]
     episodes: usize,
-    /// Update steps of every Q-function after each episode.
+    /// Update steps of each trained Q-function after each episode.
     #[arg(long, default_value_t = 16)]
     updates: usize,
+    /// Which states the update rounds train, comma-separated to time several in one run
+    /// (`all`, `visited`; the first is the reference of the ratios).
+    #[arg(long, default_value = "visited")]
+    update_states: String,
     /// Train on the ground-truth RM instead of the inferred one.
     #[arg(long)]
     ground_truth: bool,
@@ -35,51 +41,131 @@ pub struct Args {
     pretrain_updates: Option<usize>,
 }
 
+/// One task and update setting's timed episodes.
+struct Timed {
+    task: String,
+    setting: UpdateStates,
+    rows: Vec<TrainRow>,
+    /// Non-goal states, and those on a shortest path from the initial state to a goal.
+    states: usize,
+    path: usize,
+}
+
 pub fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         return Err(Error::Usage("--episodes must be positive".into()));
     }
-    let task = Task::load(&a.task)?;
-    let dir = std::env::temp_dir().join(format!("rmi-bench-train-{}", std::process::id()));
-    let (demos, rm_dir) = record_and_infer(&task, &dir)?;
-    let cfg = DqrmConfig {
-        task: a.task.clone(),
-        rm: if a.ground_truth {
-            RmChoice::GroundTruth
-        } else {
-            RmChoice::Inferred(rm_dir)
-        },
-        demos,
-        episodes: a.episodes,
-        updates_per_episode: a.updates,
-        eval_every: a.episodes + 1,
-        checkpoint_every: a.episodes + 1,
-        pretrain_updates: a
-            .pretrain_updates
-            .unwrap_or(DqrmConfig::default().pretrain_updates),
-        ..DqrmConfig::default()
+    let tasks: Vec<String> = if a.task == "all" {
+        Task::builtin_ids().iter().map(|t| t.to_string()).collect()
+    } else {
+        a.task.split(',').map(|t| t.trim().to_string()).collect()
     };
-    let t = Instant::now();
-    let mut agent = Dqrm::new(cfg.clone(), &dir.join("run"), false)?;
-    let setup = t.elapsed().as_secs_f64();
-    let mut rows: Vec<TrainRow> = Vec::new();
-    agent.train(Some(a.episodes), &mut |r, _| rows.push(r.clone()))?;
-    let states = agent.reward_machine().num_states();
-    let timing = agent.update_timing();
-    drop(agent);
+    let settings = a
+        .update_states
+        .split(',')
+        .map(|w| {
+            UpdateStates::parse(w.trim())
+                .ok_or_else(|| Error::Usage(format!("--update-states {w:?}: use visited or all")))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let fwd = pick_forward_seconds()?;
-    let _ = std::fs::remove_dir_all(&dir);
-    println!(
-        "{}: {} RM states, {} episodes of {} steps (median), K = {}, batch {}; set-up {setup:.1} s",
-        task.spec.name,
-        states,
-        rows.len(),
-        median(rows.iter().map(|r| r.steps as f64).collect()).max(1.0),
-        a.updates,
-        cfg.batch
-    );
-    report(&rows, &timing, fwd);
+    let mut timed = Vec::new();
+    for name in &tasks {
+        let task = Task::load(name)?;
+        let dir = std::env::temp_dir().join(format!("rmi-bench-train-{}", std::process::id()));
+        let (demos, rm_dir) = record_and_infer(&task, &dir)?;
+        for &setting in &settings {
+            let cfg = DqrmConfig {
+                task: name.clone(),
+                rm: if a.ground_truth {
+                    RmChoice::GroundTruth
+                } else {
+                    RmChoice::Inferred(rm_dir.clone())
+                },
+                demos: demos.clone(),
+                episodes: a.episodes,
+                updates_per_episode: a.updates,
+                update_states: setting,
+                eval_every: a.episodes + 1,
+                checkpoint_every: a.episodes + 1,
+                pretrain_updates: a
+                    .pretrain_updates
+                    .unwrap_or(DqrmConfig::default().pretrain_updates),
+                ..DqrmConfig::default()
+            };
+            let run_dir = dir.join(format!("run-{}", setting.name()));
+            let t = Instant::now();
+            let mut agent = Dqrm::new(cfg.clone(), &run_dir, false)?;
+            let setup = t.elapsed().as_secs_f64();
+            let mut rows: Vec<TrainRow> = Vec::new();
+            agent.train(Some(a.episodes), &mut |r, _| rows.push(r.clone()))?;
+            let rm = agent.reward_machine();
+            let d = rm.goal_distances();
+            let states = (0..rm.num_states())
+                .filter(|&u| !rm.is_goal(rmi::rm::StateId(u)))
+                .count();
+            let path = d[rm.initial().0].unwrap_or(0);
+            let timing = agent.update_timing();
+            drop(agent);
+            println!(
+                "{} ({} update states): {} RM states ({states} trained by `all`, {path} on a shortest path to the goal), {} episodes of {} steps (median), K = {}, batch {}; set-up {setup:.1} s",
+                task.spec.name,
+                setting.name(),
+                d.len(),
+                rows.len(),
+                median(rows.iter().map(|r| r.steps as f64).collect()).max(1.0),
+                a.updates,
+                cfg.batch
+            );
+            report(&rows, &timing, fwd);
+            timed.push(Timed {
+                task: task.spec.name.clone(),
+                setting,
+                rows,
+                states,
+                path,
+            });
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    summary(&timed, a.updates);
     Ok(())
+}
+
+/// The per-task table: each setting's measured episodes per hour and its ratio to the first
+/// setting's, and the same for an episode that solves the task (every state of a shortest
+/// path visited), from this run's per-step costs.
+fn summary(timed: &[Timed], k: usize) {
+    println!();
+    println!("task | update states | head steps per episode | episodes/hour (measured) | ratio | episodes/hour, a solving episode (derived) | ratio");
+    let mut reference: Option<(&str, f64, f64)> = None;
+    for t in timed {
+        let col = |f: fn(&TrainRow) -> f64| median(t.rows.iter().map(f).collect());
+        let episode = col(|r| r.episode_s);
+        let updates = col(|r| r.updates as f64);
+        let head = col(|r| r.update_s) / updates.max(1.0);
+        let other = col(|r| r.env_s + r.label_s + r.act_s + r.refresh_s);
+        // A solving episode visits `path` states, each trained by both heads K times under
+        // `visited`; `all` trains every non-goal state.
+        let trained = match t.setting {
+            UpdateStates::All => t.states,
+            UpdateStates::Visited => t.path,
+        };
+        let solving = other + (2 * k * trained) as f64 * head;
+        let (measured, derived) = (3600.0 / episode, 3600.0 / solving);
+        let (r1, r2) = match reference {
+            Some((task, m, d)) if task == t.task => (measured / m, derived / d),
+            _ => {
+                reference = Some((&t.task, measured, derived));
+                (1.0, 1.0)
+            }
+        };
+        println!(
+            "{} | {} | {updates:.0} | {measured:.0} | {r1:.2} | {derived:.0} | {r2:.2}",
+            t.task,
+            t.setting.name()
+        );
+    }
 }
 
 /// Records the task's demonstration set (one take per order) under `dir/demos` and infers

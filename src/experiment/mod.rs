@@ -538,13 +538,32 @@ fn check_folder(spec: &GridSpec, settings: &serde_json::Value) -> Result<()> {
                     json.display()
                 )));
         }
-        let diff = differences(
-            old.get("train").unwrap_or(&serde_json::Value::Null),
-            settings,
-        );
+        let raw = old.get("train").unwrap_or(&serde_json::Value::Null);
+        let current = as_current(raw);
+        let diff = differences(&current, settings);
         if !diff.is_empty() {
+            // Settings added since that grid was written: the flags that continue it.
+            let added: Vec<String> = current
+                .as_object()
+                .into_iter()
+                .flatten()
+                .filter(|(k, v)| {
+                    raw.get(k.as_str()).is_none() && settings.get(k.as_str()) != Some(v)
+                })
+                .map(|(k, v)| {
+                    let v = v.as_str().map_or(v.to_string(), str::to_string);
+                    format!("--{} {v}", k.replace('_', "-"))
+                })
+                .collect();
+            let hint = match added.is_empty() {
+                true => String::new(),
+                false => format!(
+                    "; settings added since it was written keep the values its runs trained with: pass `-- {}` to continue it",
+                    added.join(" ")
+                ),
+            };
             return Err(Error::Usage(format!(
-                    "{} holds another grid's runs, trained with other settings: {}; rerun with that grid's settings (its experiment.json records its --episodes, --threads-per-run and training flags {}) or pass another --out",
+                    "{} holds another grid's runs, trained with other settings: {}; rerun with that grid's settings (its experiment.json records its --episodes, --threads-per-run and training flags {}) or pass another --out{hint}",
                     spec.out.display(),
                     diff.join("; "),
                     old.get("train_flags").map(|f| f.to_string()).unwrap_or_default()
@@ -602,13 +621,42 @@ fn settings(spec: &GridSpec, task_arg: &str) -> Result<serde_json::Value> {
             cfg.episodes, cfg.eval_every, cfg.episodes
         )));
     }
-    let mut v = serde_json::to_value(&cfg).expect("plain data");
+    Ok(shared_settings(&cfg))
+}
+
+/// The settings each run sets for itself: not part of the grid's shared settings.
+const PER_RUN: [&str; 4] = ["task", "rm", "demos", "seed"];
+
+/// A run's configuration without its per-run settings ([`PER_RUN`]).
+fn shared_settings(cfg: &crate::agent::DqrmConfig) -> serde_json::Value {
+    let mut v = serde_json::to_value(cfg).expect("plain data");
     if let Some(m) = v.as_object_mut() {
-        for k in ["task", "rm", "demos", "seed"] {
+        for k in PER_RUN {
             m.remove(k);
         }
     }
-    Ok(v)
+    v
+}
+
+/// A grid's stored training settings as this rmi reads them: a setting added since they were
+/// written takes the value those runs trained with (the one its `serde` default gives), so a
+/// difference names it (`update_states is "all" there`) instead of `(unset)`. Settings this
+/// rmi cannot read stay as written.
+fn as_current(old: &serde_json::Value) -> serde_json::Value {
+    let Some(map) = old.as_object() else {
+        return old.clone();
+    };
+    let mut full = map.clone();
+    let d = serde_json::to_value(crate::agent::DqrmConfig::default()).expect("plain data");
+    for k in PER_RUN {
+        if let Some(v) = d.get(k) {
+            full.insert(k.to_string(), v.clone());
+        }
+    }
+    match serde_json::from_value::<crate::agent::DqrmConfig>(serde_json::Value::Object(full)) {
+        Ok(cfg) => shared_settings(&cfg),
+        Err(_) => old.clone(),
+    }
 }
 
 /// `key: there X, here Y` for each setting that differs.
