@@ -47,6 +47,11 @@ pub struct Args {
     /// docs/inference.md).
     #[arg(long, value_name = "C")]
     pub merge_cap: Option<f64>,
+    /// Step 0 off: embed the frames as they are, without masking the image cells that
+    /// change at one rest and again at the next (a demonstrator's arm resting in view;
+    /// docs/inference.md#the-transient-mask).
+    #[arg(long)]
+    pub no_transient_mask: bool,
     /// Cells per side of the thumbnail embedder.
     #[arg(long, default_value_t = 16)]
     pub grid: usize,
@@ -136,6 +141,7 @@ pub fn run(args: Args) -> rmi::Result<()> {
             crop: args.crop,
             batch_size: 32,
             merge_cap: args.merge_cap,
+            transient_mask: !args.no_transient_mask,
         },
         full_frame: args.full_frame,
         image_key: args.image_key.clone(),

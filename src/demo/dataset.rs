@@ -607,13 +607,9 @@ fn perform(
     };
     cell.panda
         .hold(&mut cell.data, done.rest_lengths[0] as f64 * period, rec)?;
-    for (k, &block) in order.iter().enumerate() {
+    for &block in order {
         let factor = draws.speed(variation.speed);
         cell.panda.set_speed_factor(factor)?;
-        if k > 0 && variation.rest_pose == RestPose::Above {
-            // The arm rested above the last block: home first, as part of this motion.
-            cell.panda.go_home(&mut cell.data, rec)?;
-        }
         let hesitation = draws.hesitation(variation.hesitation, rests.0);
         match hesitation {
             Some(h) => cell

@@ -87,9 +87,9 @@ pub fn run_order(
 }
 
 /// [`run_order`] with the arm resting at `rest_pose` after each placement. With
-/// [`RestPose::Above`] it stays above the block it placed (its next motion, if any, starts
-/// from there: call [`crate::robot::Panda::go_home`] first, as the recorder does, so that
-/// the top camera sees the scene unoccluded).
+/// [`RestPose::Above`] it stays above the block it placed, and its next motion starts from
+/// there, as a teleoperator's does; the expert then plans on the top depth map without the
+/// arm ([`Workcell::top_depth_without_arm`]).
 pub fn run_order_resting(
     cell: &mut Workcell,
     order: &[usize],
@@ -106,7 +106,10 @@ pub fn run_order_resting(
             )));
         }
         let action = action_for(cell, block)?;
-        let depth = cell.top_depth()?;
+        let depth = match rest_pose {
+            RestPose::Home => cell.top_depth()?,
+            RestPose::Above => cell.top_depth_without_arm()?,
+        };
         let t = std::time::Instant::now();
         let outcome = cell.pick_place_to(&action, &depth, rest_pose == RestPose::Home, obs)?;
         let wall_seconds = t.elapsed().as_secs_f64();

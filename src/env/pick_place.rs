@@ -264,6 +264,17 @@ impl Workcell {
         Ok(Array2::from_shape_vec((s, s), top.depth).expect("renderer size"))
     }
 
+    /// The top depth map of the scene without the arm (its geoms hidden): what the expert
+    /// plans on when the arm rests above the blocks instead of at home, where it would
+    /// occlude the top camera. Frames and the agent's observations always show the arm.
+    pub fn top_depth_without_arm(&mut self) -> crate::env::Result<Array2<f32>> {
+        let group = crate::scene::ARM_GEOM_GROUP;
+        self.renderer.set_geom_group_visible(group, false)?;
+        let depth = self.top_depth();
+        self.renderer.set_geom_group_visible(group, true)?;
+        depth
+    }
+
     /// The info for the current state.
     pub fn info(&self, outcome: Option<Outcome>, env_reward: f64) -> Info {
         let pos = self.positions();

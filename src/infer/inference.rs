@@ -15,7 +15,11 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::labeling::LabelingFunction;
-use super::pipeline::{embed_demo, infer_from_features, InferenceResult, MIN_FRAMES};
+use super::pipeline::{
+    embed_demo, embed_demo_filled, infer_from_features, learn_mask, Fill, InferenceResult,
+    MASK_GRID, MIN_FRAMES,
+};
+use super::transient::TransientMask;
 use super::{Embedder, Error, InferenceParams, PixelBox, ThumbnailEmbedder};
 use crate::nn::backbone::BackboneKind;
 use crate::nn::embedder::CnnEmbedder;
@@ -231,7 +235,30 @@ pub struct Inference {
     pub crop: Option<PixelBox>,
     /// In state order: prototype i is state u_i's (proposition p_i).
     pub prototypes: Vec<PrototypeImages>,
+    /// Step 0's transient mask and the frame (uncropped) that fills its cells, when
+    /// inference masked cells: every frame is filled so before it is embedded.
+    pub transient_mask: Option<MaskFill>,
 }
+
+/// A transient mask with its reference frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MaskFill {
+    pub mask: TransientMask,
+    /// The uncropped frame (the recording's first) whose pixels fill the masked cells.
+    pub reference: Array3<u8>,
+}
+
+/// `inference.json`'s record of the mask.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MaskFile {
+    grid: usize,
+    cells: Vec<usize>,
+    reference: String,
+}
+
+/// Where the folder keeps the mask's reference frame, relative to it.
+const MASK_REFERENCE_FILE: &str = "mask_reference.png";
 
 /// `inference.json`.
 #[derive(Serialize, Deserialize)]
@@ -247,6 +274,8 @@ struct IndexFile {
     labeling: String,
     /// In state order.
     prototypes: Vec<PrototypeFiles>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    transient_mask: Option<MaskFile>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -320,6 +349,18 @@ impl Inference {
             };
             files.push(PrototypeFiles { front, top });
         }
+        let transient_mask = match &self.transient_mask {
+            Some(m) => {
+                let path = dir.join(MASK_REFERENCE_FILE);
+                write_atomic(&path, &png_bytes(&m.reference, &path)?)?;
+                Some(MaskFile {
+                    grid: m.mask.grid,
+                    cells: m.mask.cells.clone(),
+                    reference: MASK_REFERENCE_FILE.into(),
+                })
+            }
+            None => None,
+        };
         let index = IndexFile {
             format: INFERENCE_FORMAT.into(),
             version: self.format_version,
@@ -330,6 +371,7 @@ impl Inference {
             rm: RM_FILE.into(),
             labeling: LABELING_FILE.into(),
             prototypes: files,
+            transient_mask,
         };
         Ok(write_atomic(
             &dir.join(INFERENCE_FILE),
@@ -374,6 +416,7 @@ impl Inference {
             .into_iter()
             .chain(index.prototypes.iter().map(|p| &p.front))
             .chain(index.prototypes.iter().filter_map(|p| p.top.as_ref()))
+            .chain(index.transient_mask.iter().map(|m| &m.reference))
         {
             check_relative(name).map_err(|problem| artifact(index_path.clone(), problem, RERUN))?;
         }
@@ -413,6 +456,26 @@ impl Inference {
                 },
             });
         }
+        let transient_mask = match index.transient_mask {
+            Some(m) => {
+                let mask = TransientMask {
+                    grid: m.grid,
+                    cells: m.cells,
+                };
+                mask.check().map_err(|problem| {
+                    artifact(
+                        index_path.clone(),
+                        format!("transient_mask: {problem}"),
+                        RERUN,
+                    )
+                })?;
+                Some(MaskFill {
+                    mask,
+                    reference: read_prototype(&dir.join(&m.reference))?,
+                })
+            }
+            None => None,
+        };
         let inference = Inference {
             format_version: index.version,
             task: index.task,
@@ -422,6 +485,7 @@ impl Inference {
             embedder: index.embedder,
             crop: index.crop,
             prototypes,
+            transient_mask,
         };
         if let Some((file, problem)) = inference.problem() {
             let path = match file.as_str() {
@@ -598,12 +662,16 @@ impl Inference {
             let (h, w, _) = p.front.dim();
             (h, w)
         });
-        InferredLabeler::new(
+        let labeler = InferredLabeler::new(
             self.embedder.build()?,
             self.crop,
             self.labeling.clone(),
             frame_shape,
-        )
+        )?;
+        match &self.transient_mask {
+            Some(m) => labeler.with_mask(m.clone()),
+            None => Ok(labeler),
+        }
     }
 
     /// The front-camera prototype image of state u (the uncropped frame).
@@ -729,6 +797,9 @@ pub struct InferredLabeler {
     frame_shape: Option<(usize, usize)>,
     /// How [`crate::env::Labeler::labels_in`] decides (the environment's loop).
     mode: super::LabelingMode,
+    /// Step 0's mask and its reference frame, cropped: masked cells of every frame are
+    /// filled from it before embedding, as inference filled the demonstrations'.
+    mask: Option<(TransientMask, Array3<u8>)>,
 }
 
 impl std::fmt::Debug for InferredLabeler {
@@ -770,7 +841,29 @@ impl InferredLabeler {
             labeling,
             frame_shape,
             mode: super::LabelingMode::default(),
+            mask: None,
         })
+    }
+
+    /// The labeler filling `fill`'s masked cells of every frame from its reference frame
+    /// before embedding (the frames inference saw were filled so). The reference must be
+    /// of the frame size the labeler accepts.
+    pub fn with_mask(mut self, fill: MaskFill) -> crate::infer::Result<Self> {
+        let (h, w, _) = fill.reference.dim();
+        if self.frame_shape.is_some_and(|s| s != (h, w)) {
+            let (eh, ew) = self.frame_shape.unwrap_or((h, w));
+            return Err(Error::LabelFrameShape {
+                frame: 0,
+                got: fill.reference.shape().to_vec(),
+                expected: vec![eh, ew, 3],
+            });
+        }
+        let reference = match self.crop {
+            Some(c) => c.apply(fill.reference.view())?.to_owned(),
+            None => fill.reference,
+        };
+        self.mask = (!fill.mask.is_empty()).then_some((fill.mask, reference));
+        Ok(self)
     }
 
     /// The labeler deciding by `mode` in the environment's loop
@@ -795,6 +888,10 @@ impl InferredLabeler {
         embed_frames(
             self.embedder.as_mut(),
             self.crop,
+            self.mask.as_ref().map(|(mask, reference)| Fill {
+                mask,
+                reference: reference.view(),
+            }),
             self.frame_shape,
             &[front],
             |phi| out = labeling.project(phi.mapv(f64::from).view()),
@@ -859,6 +956,10 @@ impl InferredLabeler {
         embed_frames(
             self.embedder.as_mut(),
             self.crop,
+            self.mask.as_ref().map(|(mask, reference)| Fill {
+                mask,
+                reference: reference.view(),
+            }),
             self.frame_shape,
             fronts,
             |phi| out.push(labeling.label_embedding(phi)),
@@ -877,6 +978,7 @@ impl InferredLabeler {
 fn embed_frames(
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
+    fill: Option<Fill<'_>>,
     frame_shape: Option<(usize, usize)>,
     fronts: &[ArrayView3<'_, u8>],
     mut each: impl FnMut(ndarray::ArrayView1<'_, f32>),
@@ -894,7 +996,7 @@ fn embed_frames(
     }
     let dim = embedder.dim();
     for chunk in fronts.chunks(LABEL_BATCH) {
-        let e = super::pipeline::embed_batch(chunk, embedder, crop, dim)?;
+        let e = super::pipeline::embed_batch(chunk, embedder, crop, fill, dim)?;
         e.rows().into_iter().for_each(&mut each);
     }
     Ok(())
@@ -998,7 +1100,14 @@ pub fn infer_dataset_dir(
         cfg.grid,
     )?;
     let mut embedder = spec.build()?;
+    // Step 0's thumbnails: a thumbnail embedder's own phi, else a thumbnail beside it.
+    let (mask_grid, phi_is_thumbnail) = match spec {
+        EmbedderSpec::Thumbnail { grid } => (grid, true),
+        _ => (MASK_GRID, false),
+    };
+    let mut thumbnail = ThumbnailEmbedder::new(mask_grid)?;
     let mut features = Vec::with_capacity(recording.len());
+    let mut thumbs = Vec::with_capacity(recording.len());
     for (d, frames) in recording.demos().enumerate() {
         let frames = frames?;
         if frames.len() < MIN_FRAMES {
@@ -1012,8 +1121,61 @@ pub fn infer_dataset_dir(
             params.crop,
             params.batch_size,
         )?);
+        if params.transient_mask && !phi_is_thumbnail {
+            thumbs.push(embed_demo(
+                d,
+                &views,
+                &mut thumbnail,
+                params.crop,
+                params.batch_size,
+            )?);
+        }
     }
-    let result = infer_from_features(&features, &params)?;
+    let mut mask_fill = None;
+    let mut found = None;
+    if params.transient_mask {
+        found = learn_mask(
+            if phi_is_thumbnail { &features } else { &thumbs },
+            mask_grid,
+        );
+    }
+    if let Some((mask, _)) = found.as_ref().filter(|(m, _)| !m.is_empty()) {
+        let reference = recording.frame(0, 0)?;
+        let cropped = match params.crop {
+            Some(c) => c.apply(reference.view())?.to_owned(),
+            None => reference.clone(),
+        };
+        if phi_is_thumbnail {
+            // A thumbnail of the filled frames is the thumbnail with the reference's cells.
+            let row = features[0].row(0).to_owned();
+            for f in &mut features {
+                mask.fill_thumbnails(f, row.view());
+            }
+        } else {
+            let fill = Fill {
+                mask,
+                reference: cropped.view(),
+            };
+            for (d, frames) in recording.demos().enumerate() {
+                let frames = frames?;
+                let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+                features[d] = embed_demo_filled(
+                    d,
+                    &views,
+                    embedder.as_mut(),
+                    params.crop,
+                    Some(fill),
+                    params.batch_size,
+                )?;
+            }
+        }
+        mask_fill = Some(MaskFill {
+            mask: mask.clone(),
+            reference,
+        });
+    }
+    let mut result = infer_from_features(&features, &params)?;
+    result.set_mask(found);
     let mut prototypes = Vec::with_capacity(result.prototypes.len());
     for p in &result.prototypes {
         prototypes.push(PrototypeImages {
@@ -1030,6 +1192,7 @@ pub fn infer_dataset_dir(
         embedder: spec,
         crop: params.crop,
         prototypes,
+        transient_mask: mask_fill,
     };
     Ok((result, inference))
 }

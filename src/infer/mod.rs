@@ -26,6 +26,7 @@ pub mod pca;
 pub mod pipeline;
 pub mod prototype;
 pub mod thumbnail;
+pub mod transient;
 
 pub use crate::embed::Embedder;
 pub use algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
@@ -44,6 +45,7 @@ pub use pipeline::{
 };
 pub use prototype::{prototypes, Prototype};
 pub use thumbnail::ThumbnailEmbedder;
+pub use transient::TransientMask;
 
 /// A frame with two or more propositions true: the paper requires at most one.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -194,6 +196,12 @@ pub enum Error {
         frame: usize,
         got: Vec<usize>,
         expected: Vec<usize>,
+    },
+    #[error("the transient mask of a {grid}x{grid} grid cannot fill a frame of shape {frame:?} from a reference of shape {reference:?}: label frames of the size inference ran on (its reference frame's), at least {grid} pixels a side")]
+    MaskReference {
+        frame: Vec<usize>,
+        reference: Vec<usize>,
+        grid: usize,
     },
     #[error("the embedder gives {embedder}-dimensional phi(s), the labeling function takes {labeling}: build the labeler from one Inference")]
     LabelerDim { embedder: usize, labeling: usize },

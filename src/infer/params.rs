@@ -149,6 +149,14 @@ pub struct InferenceParams {
     /// (the bound is `min(C D, max(S, D/2))`; `None`: `C` = [`DEFAULT_MERGE_CAP`]).
     #[serde(default)]
     pub merge_cap: Option<f64>,
+    /// Step 0: learn the transient mask and fill its cells before embedding
+    /// ([`super::transient`]); `false` embeds the frames as they are.
+    #[serde(default = "yes")]
+    pub transient_mask: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for InferenceParams {
@@ -164,6 +172,7 @@ impl Default for InferenceParams {
             crop: None,
             batch_size: 32,
             merge_cap: None,
+            transient_mask: true,
         }
     }
 }

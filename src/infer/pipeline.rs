@@ -13,6 +13,8 @@ use super::params::{
 };
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
+use super::thumbnail::ThumbnailEmbedder;
+use super::transient::{MaskReport, TransientMask};
 use super::{Embedder, Error, Overlap};
 use crate::rm::{PropositionId, PrototypeRef, RewardMachine, StateId};
 
@@ -62,6 +64,13 @@ pub enum Diagnostic {
         start_spread: f64,
         bound: f64,
         cap: f64,
+    },
+    /// Step 0: the transient cells would hide every change between two rests of a
+    /// demonstration, so no mask was used.
+    MaskWouldHideSubgoal {
+        demo: usize,
+        rests: (usize, usize),
+        cells: usize,
     },
 }
 
@@ -115,6 +124,11 @@ impl std::fmt::Display for Diagnostic {
                     named.join("; ")
                 )
             }
+            Diagnostic::MaskWouldHideSubgoal { demo, rests, cells } => write!(
+                f,
+                "step 0 found {cells} transient cells, but they hold every change between rests {} and {} of demo {demo}; no cell was masked",
+                rests.0, rests.1
+            ),
         }
     }
 }
@@ -135,9 +149,28 @@ pub struct InferenceResult {
     /// DBSCAN's output (labels are DBSCAN's cluster ids, see `Prototype::cluster`).
     pub clustering: Clustering,
     pub diagnostics: Vec<Diagnostic>,
+    /// Step 0: the transient mask the frames were embedded with (`None`: none, or empty).
+    pub transient_mask: Option<TransientMask>,
+    /// What step 0 found (`None`: not run, or the takes showed no rests to compare).
+    pub mask_report: Option<MaskReport>,
 }
 
 impl InferenceResult {
+    /// Records step 0's outcome: the mask (kept only when it masks cells) and its report.
+    pub(crate) fn set_mask(&mut self, found: Option<(TransientMask, MaskReport)>) {
+        if let Some((mask, report)) = found {
+            if let Some(hidden) = report.hidden_change {
+                self.diagnostics.push(Diagnostic::MaskWouldHideSubgoal {
+                    demo: hidden.0,
+                    rests: (hidden.1, hidden.2),
+                    cells: report.transient_cells,
+                });
+            }
+            self.transient_mask = (!mask.is_empty()).then_some(mask);
+            self.mask_report = Some(report);
+        }
+    }
+
     /// A short human-readable report.
     pub fn report(&self) -> String {
         let p = &self.params;
@@ -170,6 +203,16 @@ impl InferenceResult {
             "still threshold {:.6} (on a moving average over {} frames); dwells per demo {:?}; shortest dwell {} frames; dwell k-distance <= {:.6}, moving k-distance >= {:.6}; exclusive kappa bound {:.6}, prototype separation / 2 {:.6}; largest cluster radius {:.6}\n",
             p.still_threshold, p.dwell_smoothing, p.dwell_lengths, p.shortest_dwell, p.dwell_k_distance_max, p.moving_k_distance_min, p.kappa_exclusive_max, p.kappa_separation, p.cluster_radius_max
         ));
+        if let Some(m) = &self.mask_report {
+            out.push_str(&format!(
+                "transient mask (step 0): {} of {}x{} cells {} (a cell changes between two rests beyond {:.6})\n",
+                m.transient_cells,
+                m.grid,
+                m.grid,
+                if m.used { "masked" } else { "transient, none masked" },
+                m.change_threshold
+            ));
+        }
         if !p.merged_clusters.is_empty() {
             let spread = p
                 .start_spread
@@ -207,11 +250,20 @@ impl InferenceResult {
     }
 }
 
-/// Crops and embeds one batch of frames into a (frames, `dim`) array, checking its shape.
+/// The transient mask with the frame that fills its cells (cropped as the frames are).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Fill<'a> {
+    pub mask: &'a TransientMask,
+    pub reference: ArrayView3<'a, u8>,
+}
+
+/// Crops and embeds one batch of frames into a (frames, `dim`) array, checking its shape;
+/// with `fill`, the masked cells of each cropped frame are the reference's.
 pub(crate) fn embed_batch(
     chunk: &[ArrayView3<'_, u8>],
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
+    fill: Option<Fill<'_>>,
     dim: usize,
 ) -> crate::infer::Result<Array2<f32>> {
     let cropped: Vec<ArrayView3<'_, u8>> = match crop {
@@ -221,7 +273,19 @@ pub(crate) fn embed_batch(
             .collect::<crate::infer::Result<_>>()?,
         None => chunk.to_vec(),
     };
-    let e = embedder.embed(&cropped)?;
+    let filled: Vec<ndarray::Array3<u8>> = match fill {
+        Some(f) if !f.mask.is_empty() => cropped
+            .iter()
+            .map(|c| f.mask.filled(c.view(), f.reference))
+            .collect::<crate::infer::Result<_>>()?,
+        _ => Vec::new(),
+    };
+    let e = if filled.is_empty() {
+        embedder.embed(&cropped)?
+    } else {
+        let views: Vec<ArrayView3<'_, u8>> = filled.iter().map(|f| f.view()).collect();
+        embedder.embed(&views)?
+    };
     if e.dim() != (chunk.len(), dim) {
         return Err(Error::EmbeddingShape {
             frames: chunk.len(),
@@ -238,6 +302,18 @@ pub fn embed_demo(
     frames: &[ArrayView3<'_, u8>],
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
+    batch_size: usize,
+) -> crate::infer::Result<Array2<f32>> {
+    embed_demo_filled(demo, frames, embedder, crop, None, batch_size)
+}
+
+/// [`embed_demo`] with the transient mask's cells filled from its reference.
+pub(crate) fn embed_demo_filled(
+    demo: usize,
+    frames: &[ArrayView3<'_, u8>],
+    embedder: &mut dyn Embedder,
+    crop: Option<PixelBox>,
+    fill: Option<Fill<'_>>,
     batch_size: usize,
 ) -> crate::infer::Result<Array2<f32>> {
     let Some(first) = frames.first() else {
@@ -261,7 +337,7 @@ pub fn embed_demo(
     let dim = embedder.dim();
     let mut out = Array2::<f32>::zeros((frames.len(), dim));
     for (b, chunk) in frames.chunks(batch_size.max(1)).enumerate() {
-        let e = embed_batch(chunk, embedder, crop, dim)?;
+        let e = embed_batch(chunk, embedder, crop, fill, dim)?;
         let lo = b * batch_size.max(1);
         out.slice_mut(ndarray::s![lo..lo + chunk.len(), ..])
             .assign(&e);
@@ -296,7 +372,66 @@ pub fn infer_reward_machine(
             params.batch_size,
         )?);
     }
-    infer_from_features(&features, params)
+    let mut mask = None;
+    if params.transient_mask {
+        // Step 0: the transient mask, on thumbnails of the cropped frames.
+        let mut thumbnail = ThumbnailEmbedder::new(MASK_GRID)?;
+        let mut thumbs = Vec::with_capacity(demos.len());
+        for (d, frames) in demos.iter().enumerate() {
+            let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|f| f.view()).collect();
+            thumbs.push(embed_demo(
+                d,
+                &views,
+                &mut thumbnail,
+                params.crop,
+                params.batch_size,
+            )?);
+        }
+        mask = learn_mask(&thumbs, MASK_GRID);
+        if let Some((m, _)) = mask.as_ref().filter(|(m, _)| !m.is_empty()) {
+            let reference = match params.crop {
+                Some(c) => c.apply(demos[0][0].view())?,
+                None => demos[0][0].view(),
+            };
+            let fill = Fill { mask: m, reference };
+            for (d, frames) in demos.iter().enumerate() {
+                let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|f| f.view()).collect();
+                features[d] = embed_demo_filled(
+                    d,
+                    &views,
+                    embedder,
+                    params.crop,
+                    Some(fill),
+                    params.batch_size,
+                )?;
+            }
+        }
+    }
+    let mut result = infer_from_features(&features, params)?;
+    result.set_mask(mask);
+    Ok(result)
+}
+
+/// Cells per side of the transient mask when the embedder is not a thumbnail (a
+/// thumbnail embedder's mask has its own grid, so that the mask fills its cells exactly).
+pub const MASK_GRID: usize = 16;
+
+/// Step 0 ([`super::transient`]): the transient mask of the recording, from each
+/// demonstration's thumbnails at `grid` cells a side (cropped frames).
+pub(crate) fn learn_mask(
+    thumbs: &[Array2<f32>],
+    grid: usize,
+) -> Option<(TransientMask, MaskReport)> {
+    let found = super::transient::learn(thumbs, grid);
+    if let Some((m, r)) = &found {
+        tracing::debug!(
+            cells = m.cells.len(),
+            transient = r.transient_cells,
+            used = r.used,
+            "inference: step 0, the transient mask"
+        );
+    }
+    found
 }
 
 /// Infers the reward machine from the embeddings `phi(s)` of each demonstration (one row per frame).
@@ -364,6 +499,8 @@ pub fn infer_from_features(
         abstract_demos,
         clustering: sub.clustering,
         diagnostics,
+        transient_mask: None,
+        mask_report: None,
     })
 }
 

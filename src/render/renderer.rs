@@ -159,6 +159,21 @@ impl Renderer {
         Ok(())
     }
 
+    /// Shows or hides the model's geoms of `group` (MuJoCo's geom groups 0-5) in every frame
+    /// from now on; all groups MuJoCo shows by default are shown until this is called.
+    pub fn set_geom_group_visible(&mut self, group: usize, visible: bool) -> Result<(), Error> {
+        let n = self.option.geomgroup.len();
+        let slot = self
+            .option
+            .geomgroup
+            .get_mut(group)
+            .ok_or_else(|| Error::Mujoco {
+                message: format!("geom group {group}: MuJoCo has groups 0 to {}", n - 1),
+            })?;
+        *slot = u8::from(visible);
+        Ok(())
+    }
+
     /// The frame size.
     pub fn size(&self) -> (usize, usize) {
         (self.width, self.height)

@@ -73,6 +73,9 @@ pub const ARM_SERVO_KP: [f64; 7] = [4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000
 /// Stiffness of the gripper servo on the pad distance (N / m).
 pub const GRIPPER_SERVO_KP: f64 = 1000.0;
 
+/// The MuJoCo geom group of every geom of the Panda (`mjcf/panda.xml`'s `panda` class).
+pub const ARM_GEOM_GROUP: usize = 1;
+
 /// The arm and hand alone (`mjcf/panda.xml`), a standalone MJCF with the
 /// same base pose and kinematics as the workcell's: the robot controller
 /// uses it for forward kinematics and Jacobians without the blocks.
