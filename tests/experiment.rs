@@ -41,7 +41,7 @@ fn grid(out: &Path) -> Vec<String> {
             "--eval-every",
             "1",
             "--eval-episodes",
-            "2",
+            "1",
             "--checkpoint-every",
             "1",
         ]

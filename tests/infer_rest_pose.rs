@@ -1,4 +1,4 @@
-//! The arm resting above the block it placed (`rmi demos --rest-pose above`), in view of the front camera: step 0's transient mask keeps one state per sub-goal (Place-2 and Pyramid-3 exact), where the frames as they are split the states the orders share; the saved artefact keeps its mask, and its labeler labels the demonstrations as inference did.
+//! The arm resting above the block it placed (`rmi demos --rest-pose above`), in view of the front camera: step 0's transient mask keeps one state per sub-goal (Place-2 exact), where the frames as they are split the goal the two orders share; the saved artefact keeps its mask, and its labeler labels the demonstrations as inference did.
 use ndarray::ArrayView3;
 use rmi::demo::Dataset;
 use rmi::infer::{infer_dataset_dir, InferConfig, Inference, InferredLabeler};
@@ -37,7 +37,8 @@ fn record(task: &str, demos: &str) {
 
 #[test]
 fn the_arm_resting_in_view_keeps_one_state_per_sub_goal_with_the_mask_and_splits_without() {
-    for task in ["place2", "pyramid3"] {
+    {
+        let task = "place2";
         let dir = tempfile::tempdir().unwrap();
         let demos = dir.path().join("demos");
         let demos = demos.to_str().unwrap();

@@ -1,4 +1,4 @@
-//! `rmi train` killed with SIGKILL at any moment leaves a checkpoint that loads (or none, before the first), and `rmi train --resume` continues the run to the logs of an uninterrupted one: a kill costs at most the episodes since the last checkpoint.
+//! `rmi train` killed with SIGKILL at any moment leaves a checkpoint that loads (or none, before the first), and `rmi train --resume` continues the run to the logs of an uninterrupted one (from episode 0 when it stopped before its first checkpoint, or before writing anything): a kill costs at most the episodes since the last checkpoint.
 mod cli_util;
 
 use std::path::Path;
@@ -157,6 +157,20 @@ fn resuming_a_run_that_stopped_before_its_first_checkpoint_starts_it_again_but_o
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("another run's") && err.contains("seed"),
+        "{err}"
+    );
+    // A folder with a run's log but no config.json is not taken for an empty one.
+    let stray = dir.path().join("stray");
+    std::fs::create_dir_all(&stray).unwrap();
+    std::fs::write(stray.join("train.csv"), "episode\n1\n").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_rmi"))
+        .args(args(&demos, &rm, &stray, true))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("checkpoint") && err.contains("--resume"),
         "{err}"
     );
     // The same settings train it from the start.

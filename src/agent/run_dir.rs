@@ -19,7 +19,7 @@ pub enum RunMode {
     /// A new run: the folder must hold none.
     New,
     /// Continue the run in the folder from its checkpoint (or from episode 0 when it stopped
-    /// before its first).
+    /// before its first, or before it wrote anything).
     Resume,
     /// Look at the run at its last complete checkpoint, to evaluate it or read its networks:
     /// nothing in the folder is written, and the run may still be training.
@@ -75,6 +75,20 @@ impl RunDir {
                 }
                 tracing::warn!(
                     "{} has no checkpoint yet (the run stopped before its first): training from episode 0",
+                    out.display()
+                );
+                None
+            }
+            RunMode::Resume
+                if !Checkpoint::exists(out)
+                    && ["config.json", "train.csv", "eval.csv"]
+                        .iter()
+                        .all(|f| !out.join(f).exists()) =>
+            {
+                // Stopped before it wrote its settings (or never started): nothing of a run
+                // to continue or to protect; it starts from episode 0.
+                tracing::warn!(
+                    "{} holds no run yet (it stopped before writing its config.json): training from episode 0",
                     out.display()
                 );
                 None

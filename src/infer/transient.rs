@@ -14,15 +14,16 @@
 //! - **Changes.** The colour change of each cell between consecutive rests of a take;
 //!   Otsu's threshold on their logarithm (with step 1's floor of 1/1000 of the largest)
 //!   splits unchanged cells from changed ones.
-//! - **Transient cells.** A cell is transient at rest `k` of a take when it changed both
-//!   from rest `k - 1` and to rest `k + 1`, and rest `k + 1` either shows there what rest
-//!   `k - 1` showed (the arm moved away) or something that changes again at a later rest
-//!   (the arm moved to a pose that also covers the cell). New content at `k + 1` that
-//!   stays to the take's end is a sub-goal's (a block put where the arm rested before,
-//!   as on a stack) and keeps the cell. The mask is every cell transient at some rest of
-//!   some take. A take's last rest has no successor, so the arm over the block placed
-//!   last is masked by the takes that placed that block earlier (every valid order
-//!   demonstrated, as the paper's set has).
+//! - **Transient cells.** A cell is transient at rest `k` of a take when it changed from
+//!   rest `k - 1` and again to rest `k + 1`, and rest `k + 1` shows there what rest
+//!   `k - 1` showed: what came at `k` went (the arm moved on). New content at `k + 1` is
+//!   a sub-goal's (a block put where the arm rested, or a stack growing) and keeps the
+//!   cell, even where it changes at every rest: cell by cell, a stack growing and an arm
+//!   covering the cell in a new pose at every rest look alike, and hiding a sub-goal is
+//!   worse than keeping the arm. The mask is every cell transient at some rest of some
+//!   take. A take's last rest has no successor, so the arm over the block placed last is
+//!   masked by the takes that placed that block earlier (every valid order demonstrated,
+//!   as the paper's set has).
 //! - **Safety.** A mask that would hide every changed cell of some pair of consecutive
 //!   rests (a sub-goal the masked frames could not see) is not used, and the report says
 //!   so.
@@ -123,13 +124,8 @@ pub fn learn(thumbs: &[Array2<f32>], grid: usize) -> Option<(TransientMask, Mask
                 if !(changed(d, k - 1, c) && changed(d, k, c)) {
                     continue;
                 }
-                // What rest k + 1 shows there: the old content back, or new content that
-                // stays to the take's end (a sub-goal's, kept), or changes again.
-                let back = change(&r[k - 1], &r[k + 1], c) <= threshold;
-                let stays = r[k + 2..]
-                    .iter()
-                    .all(|later| change(&r[k + 1], later, c) <= threshold);
-                *t |= back || !stays;
+                // Rest k + 1 shows there what rest k - 1 showed: what came, went.
+                *t |= change(&r[k - 1], &r[k + 1], c) <= threshold;
             }
         }
     }
@@ -266,17 +262,17 @@ mod tests {
     fn a_cell_the_arm_covers_at_a_rest_and_leaves_or_covers_otherwise_is_masked() {
         // Cell 0: the arm over it at rest 1 only (back at rest 2). Cell 1: a block arrives
         // at rest 1 and stays. Cell 2: the arm at rest 1, then a block that stays (a stack's
-        // next block where the arm rested): kept. Cell 3: the arm over it at every rest, in
-        // other poses (never back, never settled). Cells 4 and 5: blocks arriving at rests
-        // 2 and 3.
+        // next block where the arm rested): kept. Cell 3: new content at every rest (a
+        // stack growing, or an arm in a new pose each time): kept. Cell 6: the arm at rest
+        // 2 only. Cells 4 and 5: blocks arriving at rests 2 and 3.
         let t = take(&[
             [BG, BG, BG, BG, BG, BG, BG, BG, BG],
             [0.1, 0.9, 0.1, 0.2, BG, BG, BG, BG, BG],
-            [BG, 0.9, 0.8, 0.4, 0.3, BG, BG, BG, BG],
+            [BG, 0.9, 0.8, 0.4, 0.3, BG, 0.1, BG, BG],
             [BG, 0.9, 0.8, 0.7, 0.3, 0.6, BG, BG, BG],
         ]);
         let (mask, report) = learn(&[t], 3).unwrap();
-        assert_eq!(mask.cells, vec![0, 3]);
+        assert_eq!(mask.cells, vec![0, 6]);
         assert!(report.used && report.transient_cells == 2, "{report:?}");
         // Control: the same take without the arm masks nothing.
         let plain = take(&[
