@@ -69,6 +69,12 @@ impl Labeler for AgentLabeler {
             AgentLabeler::GroundTruth => GroundTruthLabeler.labels(obs, info),
         }
     }
+    fn begin_episode(&mut self, obs: &Observation) -> crate::env::Result<()> {
+        match self {
+            AgentLabeler::Inferred(l) => l.begin_episode(obs),
+            AgentLabeler::GroundTruth => Ok(()),
+        }
+    }
 }
 
 impl AgentLabeler {
@@ -95,6 +101,8 @@ impl AgentLabeler {
                     .map(|&f| demo.frame("front", f))
                     .collect::<crate::demo::Result<_>>()?;
                 let views: Vec<ArrayView3<'_, u8>> = fronts.iter().map(|f| f.view()).collect();
+                // The take's colours are mapped as inference mapped them: from its first frame.
+                l.begin_take(demo.frame("front", 0)?.view())?;
                 Ok(l.label_frames(&views)?)
             }
             AgentLabeler::GroundTruth => {

@@ -253,6 +253,9 @@ impl Labeler for TimedLabeler {
     ) -> crate::env::Result<Vec<PropositionId>> {
         self.timed(|l| l.labels_in(rm, u, obs, info))
     }
+    fn begin_episode(&mut self, obs: &Observation) -> crate::env::Result<()> {
+        self.timed(|l| l.begin_episode(obs))
+    }
 }
 
 type AgentEnv = TimeLimit<RewardMachineEnv<PickPlaceEnv, TimedLabeler>>;

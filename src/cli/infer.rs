@@ -52,6 +52,10 @@ pub struct Args {
     /// docs/inference.md#the-transient-mask).
     #[arg(long)]
     pub no_transient_mask: bool,
+    /// Step 0's tone off: embed every take's colours as they are, without mapping them
+    /// onto the first take's (takes under other light; docs/inference.md#the-takes-tone).
+    #[arg(long)]
+    pub no_take_tone: bool,
     /// Cells per side of the thumbnail embedder.
     #[arg(long, default_value_t = 16)]
     pub grid: usize,
@@ -142,6 +146,7 @@ pub fn run(args: Args) -> rmi::Result<()> {
             batch_size: 32,
             merge_cap: args.merge_cap,
             transient_mask: !args.no_transient_mask,
+            take_tone: !args.no_take_tone,
         },
         full_frame: args.full_frame,
         image_key: args.image_key.clone(),

@@ -22,6 +22,14 @@ pub trait Labeler {
         let _ = (rm, u);
         self.labels(obs, info)
     }
+
+    /// A new episode begins with `obs`, before its first labels: a labeler that adapts to
+    /// each take (the inferred labeler maps its colours onto the recording's) starts over.
+    /// By default nothing happens.
+    fn begin_episode(&mut self, obs: &Observation) -> crate::env::Result<()> {
+        let _ = obs;
+        Ok(())
+    }
 }
 
 /// The ground-truth labeling function: the environment's own `info.true_propositions`,
@@ -41,6 +49,9 @@ impl<L: Labeler + ?Sized> Labeler for Box<L> {
         info: &Info,
     ) -> crate::env::Result<Vec<PropositionId>> {
         (**self).labels_in(rm, u, obs, info)
+    }
+    fn begin_episode(&mut self, obs: &Observation) -> crate::env::Result<()> {
+        (**self).begin_episode(obs)
     }
 }
 
@@ -158,6 +169,7 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
         let (obs, mut info) = self.inner.reset_with(seed, options)?;
         self.u = self.rm.initial();
         self.ended = false;
+        self.labeler.begin_episode(&obs)?;
         info.labels = self.labeler.labels(&obs, &info)?;
         Ok((
             WithRmState {

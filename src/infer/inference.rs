@@ -16,9 +16,10 @@ use serde::{Deserialize, Serialize};
 
 use super::labeling::LabelingFunction;
 use super::pipeline::{
-    embed_demo, embed_demo_filled, infer_from_features, learn_mask, Fill, InferenceResult,
+    embed_demo_filled, infer_from_features, learn_mask, take_tone, Fill, InferenceResult,
     MASK_GRID, MIN_FRAMES,
 };
+use super::tone::{Tone, TONE_GRID};
 use super::transient::TransientMask;
 use super::{Embedder, Error, InferenceParams, PixelBox, ThumbnailEmbedder};
 use crate::nn::backbone::BackboneKind;
@@ -238,6 +239,11 @@ pub struct Inference {
     /// Step 0's transient mask and the frame (uncropped) that fills its cells, when
     /// inference masked cells: every frame is filled so before it is embedded.
     pub transient_mask: Option<MaskFill>,
+    /// Step 0's tone reference: the thumbnail ([`TONE_GRID`] cells a side) of the
+    /// recording's first frame, cropped, whose colours every take was mapped onto; the
+    /// labeler maps each episode's colours onto it the same way. `None`: step 0's tone
+    /// was off.
+    pub tone_reference: Option<Vec<f32>>,
 }
 
 /// A transient mask with its reference frame.
@@ -276,6 +282,8 @@ struct IndexFile {
     prototypes: Vec<PrototypeFiles>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     transient_mask: Option<MaskFile>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    tone_reference: Option<Vec<f32>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -372,6 +380,7 @@ impl Inference {
             labeling: LABELING_FILE.into(),
             prototypes: files,
             transient_mask,
+            tone_reference: self.tone_reference.clone(),
         };
         Ok(write_atomic(
             &dir.join(INFERENCE_FILE),
@@ -486,6 +495,7 @@ impl Inference {
             crop: index.crop,
             prototypes,
             transient_mask,
+            tone_reference: index.tone_reference,
         };
         if let Some((file, problem)) = inference.problem() {
             let path = match file.as_str() {
@@ -504,6 +514,29 @@ impl Inference {
         self.machine_problem()
             .or_else(|| self.labeling_problem())
             .or_else(|| self.image_problem())
+            .or_else(|| self.tone_problem())
+    }
+
+    /// The tone reference is a thumbnail of [`TONE_GRID`] cells a side, values in [0, 1].
+    fn tone_problem(&self) -> Option<(String, String)> {
+        let r = self.tone_reference.as_ref()?;
+        let n = 3 * TONE_GRID * TONE_GRID;
+        if r.len() != n {
+            return Some((
+                INFERENCE_FILE.into(),
+                format!(
+                    "tone_reference holds {} values; a {TONE_GRID}x{TONE_GRID} thumbnail has {n}",
+                    r.len()
+                ),
+            ));
+        }
+        if let Some(v) = r.iter().find(|v| !(0.0..=1.0).contains(*v)) {
+            return Some((
+                INFERENCE_FILE.into(),
+                format!("tone_reference holds {v}, outside a colour's [0, 1]"),
+            ));
+        }
+        None
     }
 
     /// One prototype image and one proposition per state, state u_i labelled p_i.
@@ -662,12 +695,15 @@ impl Inference {
             let (h, w, _) = p.front.dim();
             (h, w)
         });
-        let labeler = InferredLabeler::new(
+        let mut labeler = InferredLabeler::new(
             self.embedder.build()?,
             self.crop,
             self.labeling.clone(),
             frame_shape,
         )?;
+        if let Some(r) = &self.tone_reference {
+            labeler = labeler.with_tone_reference(ndarray::Array1::from(r.clone()));
+        }
         match &self.transient_mask {
             Some(m) => labeler.with_mask(m.clone()),
             None => Ok(labeler),
@@ -800,6 +836,10 @@ pub struct InferredLabeler {
     /// Step 0's mask and its reference frame, cropped: masked cells of every frame are
     /// filled from it before embedding, as inference filled the demonstrations'.
     mask: Option<(TransientMask, Array3<u8>)>,
+    /// Step 0's tone reference (a thumbnail), when inference mapped takes onto it.
+    tone_reference: Option<ndarray::Array1<f32>>,
+    /// The current take's map onto the reference ([`Self::begin_take`]).
+    tone: Option<Tone>,
 }
 
 impl std::fmt::Debug for InferredLabeler {
@@ -842,7 +882,48 @@ impl InferredLabeler {
             frame_shape,
             mode: super::LabelingMode::default(),
             mask: None,
+            tone_reference: None,
+            tone: None,
         })
+    }
+
+    /// The labeler mapping the colours of each take it is shown ([`Self::begin_take`])
+    /// onto the thumbnail `reference`'s, as inference mapped every take onto its first
+    /// ([`super::tone`]).
+    pub fn with_tone_reference(mut self, reference: ndarray::Array1<f32>) -> Self {
+        self.tone_reference = Some(reference);
+        self
+    }
+
+    /// Starts a new take (an episode, a recorded demonstration) whose first front frame is
+    /// `first`: with a tone reference, every frame labelled until the next take has its
+    /// colours mapped by the fit of `first` onto the reference (none when they share a
+    /// light). Without one, nothing changes.
+    pub fn begin_take(&mut self, first: ArrayView3<'_, u8>) -> crate::infer::Result<()> {
+        let Some(reference) = &self.tone_reference else {
+            return Ok(());
+        };
+        let (h, w, c) = first.dim();
+        if c != 3 || self.frame_shape.is_some_and(|s| s != (h, w)) {
+            let (eh, ew) = self.frame_shape.unwrap_or((h, w));
+            return Err(Error::LabelFrameShape {
+                frame: 0,
+                got: vec![h, w, c],
+                expected: vec![eh, ew, 3],
+            });
+        }
+        let first = match self.crop {
+            Some(b) => b.apply(first)?,
+            None => first,
+        };
+        let t = ThumbnailEmbedder::new(TONE_GRID)?.embed_frames(&[first])?;
+        self.tone = Tone::fit(t.row(0), reference.view());
+        Ok(())
+    }
+
+    /// The map the current take's colours are labelled with (`None`: as they are).
+    pub fn tone(&self) -> Option<Tone> {
+        self.tone
     }
 
     /// The labeler filling `fill`'s masked cells of every frame from its reference frame
@@ -888,6 +969,7 @@ impl InferredLabeler {
         embed_frames(
             self.embedder.as_mut(),
             self.crop,
+            self.tone.as_ref(),
             self.mask.as_ref().map(|(mask, reference)| Fill {
                 mask,
                 reference: reference.view(),
@@ -956,6 +1038,7 @@ impl InferredLabeler {
         embed_frames(
             self.embedder.as_mut(),
             self.crop,
+            self.tone.as_ref(),
             self.mask.as_ref().map(|(mask, reference)| Fill {
                 mask,
                 reference: reference.view(),
@@ -978,6 +1061,7 @@ impl InferredLabeler {
 fn embed_frames(
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
+    tone: Option<&Tone>,
     fill: Option<Fill<'_>>,
     frame_shape: Option<(usize, usize)>,
     fronts: &[ArrayView3<'_, u8>],
@@ -996,7 +1080,7 @@ fn embed_frames(
     }
     let dim = embedder.dim();
     for chunk in fronts.chunks(LABEL_BATCH) {
-        let e = super::pipeline::embed_batch(chunk, embedder, crop, fill, dim)?;
+        let e = super::pipeline::embed_batch(chunk, embedder, crop, tone, fill, dim)?;
         e.rows().into_iter().for_each(&mut each);
     }
     Ok(())
@@ -1022,6 +1106,12 @@ impl crate::env::Labeler for InferredLabeler {
         _info: &crate::env::Info,
     ) -> crate::env::Result<Vec<PropositionId>> {
         self.label_in(rm, u, obs.front_rgb.view())
+            .map_err(|e| crate::env::Error::Labeler(Box::new(e)))
+    }
+
+    /// [`InferredLabeler::begin_take`] on the episode's first front frame.
+    fn begin_episode(&mut self, obs: &crate::env::Observation) -> crate::env::Result<()> {
+        self.begin_take(obs.front_rgb.view())
             .map_err(|e| crate::env::Error::Labeler(Box::new(e)))
     }
 }
@@ -1108,25 +1198,46 @@ pub fn infer_dataset_dir(
     let mut thumbnail = ThumbnailEmbedder::new(mask_grid)?;
     let mut features = Vec::with_capacity(recording.len());
     let mut thumbs = Vec::with_capacity(recording.len());
+    let mut tones = Vec::with_capacity(recording.len());
+    let first = recording.frame(0, 0)?;
+    let tone_reference = match params.take_tone {
+        true => {
+            let cropped = match params.crop {
+                Some(c) => c.apply(first.view())?,
+                None => first.view(),
+            };
+            let t = ThumbnailEmbedder::new(TONE_GRID)?.embed_frames(&[cropped])?;
+            Some(t.row(0).to_vec())
+        }
+        false => None,
+    };
     for (d, frames) in recording.demos().enumerate() {
         let frames = frames?;
         if frames.len() < MIN_FRAMES {
             return Err(recording.too_few_frames(d, frames.len(), MIN_FRAMES).into());
         }
+        tones.push(match params.take_tone {
+            true => take_tone(frames[0].view(), first.view(), params.crop)?,
+            false => None,
+        });
         let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
-        features.push(embed_demo(
+        features.push(embed_demo_filled(
             d,
             &views,
             embedder.as_mut(),
             params.crop,
+            tones[d].as_ref(),
+            None,
             params.batch_size,
         )?);
         if params.transient_mask && !phi_is_thumbnail {
-            thumbs.push(embed_demo(
+            thumbs.push(embed_demo_filled(
                 d,
                 &views,
                 &mut thumbnail,
                 params.crop,
+                tones[d].as_ref(),
+                None,
                 params.batch_size,
             )?);
         }
@@ -1164,6 +1275,7 @@ pub fn infer_dataset_dir(
                     &views,
                     embedder.as_mut(),
                     params.crop,
+                    tones[d].as_ref(),
                     Some(fill),
                     params.batch_size,
                 )?;
@@ -1176,6 +1288,7 @@ pub fn infer_dataset_dir(
     }
     let mut result = infer_from_features(&features, &params)?;
     result.set_mask(found);
+    result.tones = tones;
     let mut prototypes = Vec::with_capacity(result.prototypes.len());
     for p in &result.prototypes {
         prototypes.push(PrototypeImages {
@@ -1193,6 +1306,7 @@ pub fn infer_dataset_dir(
         crop: params.crop,
         prototypes,
         transient_mask: mask_fill,
+        tone_reference,
     };
     Ok((result, inference))
 }

@@ -26,6 +26,7 @@ pub mod pca;
 pub mod pipeline;
 pub mod prototype;
 pub mod thumbnail;
+pub mod tone;
 pub mod transient;
 
 pub use crate::embed::Embedder;

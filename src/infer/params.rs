@@ -153,6 +153,10 @@ pub struct InferenceParams {
     /// ([`super::transient`]); `false` embeds the frames as they are.
     #[serde(default = "yes")]
     pub transient_mask: bool,
+    /// Step 0: map each take's colours onto the first take's ([`super::tone`]); `false`
+    /// embeds every take's colours as they are.
+    #[serde(default = "yes")]
+    pub take_tone: bool,
 }
 
 fn yes() -> bool {
@@ -173,6 +177,7 @@ impl Default for InferenceParams {
             batch_size: 32,
             merge_cap: None,
             transient_mask: true,
+            take_tone: true,
         }
     }
 }

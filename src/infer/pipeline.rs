@@ -14,6 +14,7 @@ use super::params::{
 use super::pca::Pca;
 use super::prototype::{prototypes, Prototype};
 use super::thumbnail::ThumbnailEmbedder;
+use super::tone::{Tone, TONE_GRID};
 use super::transient::{MaskReport, TransientMask};
 use super::{Embedder, Error, Overlap};
 use crate::rm::{PropositionId, PrototypeRef, RewardMachine, StateId};
@@ -153,6 +154,9 @@ pub struct InferenceResult {
     pub transient_mask: Option<TransientMask>,
     /// What step 0 found (`None`: not run, or the takes showed no rests to compare).
     pub mask_report: Option<MaskReport>,
+    /// Step 0's tone of each take ([`super::tone`]; `None`: under the first take's light,
+    /// or not run). Empty when the features were given.
+    pub tones: Vec<Option<Tone>>,
 }
 
 impl InferenceResult {
@@ -213,6 +217,27 @@ impl InferenceResult {
                 m.change_threshold
             ));
         }
+        let toned: Vec<String> = self
+            .tones
+            .iter()
+            .enumerate()
+            .filter_map(|(d, t)| {
+                t.map(|t| {
+                    format!(
+                        "demo {d} (gain {:.3} {:.3} {:.3}, offset {:.1} {:.1} {:.1})",
+                        t.gain[0], t.gain[1], t.gain[2], t.offset[0], t.offset[1], t.offset[2]
+                    )
+                })
+            })
+            .collect();
+        if !toned.is_empty() {
+            out.push_str(&format!(
+                "takes' tone (step 0): {} of {} takes mapped onto demo 0's colours: {}\n",
+                toned.len(),
+                self.tones.len(),
+                toned.join(", ")
+            ));
+        }
         if !p.merged_clusters.is_empty() {
             let spread = p
                 .start_spread
@@ -258,21 +283,30 @@ pub(crate) struct Fill<'a> {
 }
 
 /// Crops and embeds one batch of frames into a (frames, `dim`) array, checking its shape;
-/// with `fill`, the masked cells of each cropped frame are the reference's.
+/// with `tone`, each cropped frame's colours are mapped first ([`Tone`]); with `fill`, the
+/// masked cells of each cropped frame are then the reference's.
 pub(crate) fn embed_batch(
     chunk: &[ArrayView3<'_, u8>],
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
+    tone: Option<&Tone>,
     fill: Option<Fill<'_>>,
     dim: usize,
 ) -> crate::infer::Result<Array2<f32>> {
-    let cropped: Vec<ArrayView3<'_, u8>> = match crop {
+    let mut cropped: Vec<ArrayView3<'_, u8>> = match crop {
         Some(c) => chunk
             .iter()
             .map(|f| c.apply(f.view()))
             .collect::<crate::infer::Result<_>>()?,
         None => chunk.to_vec(),
     };
+    let toned: Vec<ndarray::Array3<u8>> = match tone {
+        Some(t) => cropped.iter().map(|c| t.apply(c.view())).collect(),
+        None => Vec::new(),
+    };
+    if !toned.is_empty() {
+        cropped = toned.iter().map(|t| t.view()).collect();
+    }
     let filled: Vec<ndarray::Array3<u8>> = match fill {
         Some(f) if !f.mask.is_empty() => cropped
             .iter()
@@ -304,15 +338,17 @@ pub fn embed_demo(
     crop: Option<PixelBox>,
     batch_size: usize,
 ) -> crate::infer::Result<Array2<f32>> {
-    embed_demo_filled(demo, frames, embedder, crop, None, batch_size)
+    embed_demo_filled(demo, frames, embedder, crop, None, None, batch_size)
 }
 
-/// [`embed_demo`] with the transient mask's cells filled from its reference.
+/// [`embed_demo`] with the take's colours mapped by `tone` and the transient mask's cells
+/// filled from its reference.
 pub(crate) fn embed_demo_filled(
     demo: usize,
     frames: &[ArrayView3<'_, u8>],
     embedder: &mut dyn Embedder,
     crop: Option<PixelBox>,
+    tone: Option<&Tone>,
     fill: Option<Fill<'_>>,
     batch_size: usize,
 ) -> crate::infer::Result<Array2<f32>> {
@@ -337,7 +373,7 @@ pub(crate) fn embed_demo_filled(
     let dim = embedder.dim();
     let mut out = Array2::<f32>::zeros((frames.len(), dim));
     for (b, chunk) in frames.chunks(batch_size.max(1)).enumerate() {
-        let e = embed_batch(chunk, embedder, crop, fill, dim)?;
+        let e = embed_batch(chunk, embedder, crop, tone, fill, dim)?;
         let lo = b * batch_size.max(1);
         out.slice_mut(ndarray::s![lo..lo + chunk.len(), ..])
             .assign(&e);
@@ -354,6 +390,7 @@ pub fn infer_reward_machine(
     if demos.is_empty() {
         return Err(Error::EmptyDataset);
     }
+    let mut tones = Vec::with_capacity(demos.len());
     let mut features = Vec::with_capacity(demos.len());
     for (d, frames) in demos.iter().enumerate() {
         if frames.len() < MIN_FRAMES {
@@ -363,12 +400,18 @@ pub fn infer_reward_machine(
                 needed: MIN_FRAMES,
             });
         }
+        tones.push(match params.take_tone {
+            true => take_tone(frames[0].view(), demos[0][0].view(), params.crop)?,
+            false => None,
+        });
         let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|f| f.view()).collect();
-        features.push(embed_demo(
+        features.push(embed_demo_filled(
             d,
             &views,
             embedder,
             params.crop,
+            tones[d].as_ref(),
+            None,
             params.batch_size,
         )?);
     }
@@ -379,11 +422,13 @@ pub fn infer_reward_machine(
         let mut thumbs = Vec::with_capacity(demos.len());
         for (d, frames) in demos.iter().enumerate() {
             let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|f| f.view()).collect();
-            thumbs.push(embed_demo(
+            thumbs.push(embed_demo_filled(
                 d,
                 &views,
                 &mut thumbnail,
                 params.crop,
+                tones[d].as_ref(),
+                None,
                 params.batch_size,
             )?);
         }
@@ -401,6 +446,7 @@ pub fn infer_reward_machine(
                     &views,
                     embedder,
                     params.crop,
+                    tones[d].as_ref(),
                     Some(fill),
                     params.batch_size,
                 )?;
@@ -408,8 +454,29 @@ pub fn infer_reward_machine(
         }
     }
     let mut result = infer_from_features(&features, params)?;
+    result.tones = tones;
     result.set_mask(mask);
     Ok(result)
+}
+
+/// Step 0, the takes' tone ([`super::tone`]): the map that brings the colours of the take
+/// whose first frame is `first` onto those of the recording's first take (first frame
+/// `reference`), both cropped by `crop` first; `None` where the two share one light.
+pub(crate) fn take_tone(
+    first: ArrayView3<'_, u8>,
+    reference: ArrayView3<'_, u8>,
+    crop: Option<PixelBox>,
+) -> crate::infer::Result<Option<Tone>> {
+    let (first, reference) = match crop {
+        Some(c) => (c.apply(first)?, c.apply(reference)?),
+        None => (first, reference),
+    };
+    if first.dim() != reference.dim() {
+        return Ok(None);
+    }
+    let mut thumbnail = ThumbnailEmbedder::new(TONE_GRID)?;
+    let t = thumbnail.embed_frames(&[first, reference])?;
+    Ok(Tone::fit(t.row(0), t.row(1)))
 }
 
 /// Cells per side of the transient mask when the embedder is not a thumbnail (a
@@ -501,6 +568,7 @@ pub fn infer_from_features(
         diagnostics,
         transient_mask: None,
         mask_report: None,
+        tones: Vec::new(),
     })
 }
 

@@ -1,0 +1,121 @@
+//! Takes under other light (`rmi demos --light-jitter`): step 0's tone maps each take's colours onto the first take's, so Stack-2 stays exact where the colours as they are split its states; the saved artefact keeps the tone reference, and its labeler, started on each take, labels the demonstrations as inference did.
+use ndarray::ArrayView3;
+use rmi::demo::Dataset;
+use rmi::infer::{infer_dataset_dir, InferConfig, Inference, InferredLabeler};
+
+mod cli_util;
+use cli_util::rmi;
+
+/// `rmi compare --rm OUT/rm.json --demos DEMOS`: whether it says isomorphic, and its output.
+fn isomorphic(out: &str, demos: &str) -> (bool, String) {
+    let verdict = rmi(&[
+        "compare",
+        "--rm",
+        &format!("{out}/rm.json"),
+        "--demos",
+        demos,
+    ]);
+    let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
+    (v["isomorphic"] == true, verdict)
+}
+
+/// Stack-2, two takes, each under its own light: intensities scaled by up to 30 % and the
+/// sun turned by up to 13.5 degrees (seed 0 splits without the tone).
+fn record(demos: &str) {
+    rmi(&[
+        "demos",
+        "--task",
+        "stack2",
+        "--out",
+        demos,
+        "--seed",
+        "0",
+        "--per-order",
+        "2",
+        "--light-jitter",
+        "0.3",
+    ]);
+}
+
+#[test]
+fn takes_under_other_light_give_the_exact_machine_with_the_tone_and_split_without() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let demos = demos.to_str().unwrap();
+    record(demos);
+    let out = dir.path().join("rm");
+    let out = out.to_str().unwrap();
+    rmi(&["infer", "--demos", demos, "--out", out]);
+    let report = std::fs::read_to_string(format!("{out}/report.txt")).unwrap();
+    let (exact, verdict) = isomorphic(out, demos);
+    assert!(exact, "stack2 --light-jitter 0.3: {verdict}\n{report}");
+    assert!(
+        report.contains("takes' tone (step 0): 1 of 2 takes mapped onto demo 0's colours: demo 1"),
+        "no tone in\n{report}"
+    );
+    // Control: the same takes with their colours as they are.
+    let plain = dir.path().join("plain");
+    let plain = plain.to_str().unwrap();
+    rmi(&["infer", "--demos", demos, "--out", plain, "--no-take-tone"]);
+    let (exact, verdict) = isomorphic(plain, demos);
+    assert!(
+        !exact,
+        "stack2 --light-jitter 0.3 without the tone was exact: {verdict}"
+    );
+    let report = std::fs::read_to_string(format!("{plain}/report.txt")).unwrap();
+    assert!(!report.contains("takes' tone"), "{report}");
+}
+
+#[test]
+fn the_saved_tone_reference_labels_each_take_as_inference_did() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    record(demos.to_str().unwrap());
+    let (result, inference) = infer_dataset_dir(&demos, &InferConfig::default()).unwrap();
+    assert!(result.tones[0].is_none(), "demo 0 is the reference");
+    assert!(result.tones[1].is_some(), "demo 1 is under other light");
+    let out = dir.path().join("rm");
+    inference.save(&out).unwrap();
+    let loaded = Inference::load(&out).unwrap();
+    assert_eq!(loaded.tone_reference, inference.tone_reference);
+    assert!(loaded.tone_reference.is_some());
+
+    let data = Dataset::open(&demos).unwrap();
+    let mut labeler = loaded.labeler().unwrap();
+    // Control: the same labeling function without the tone reference.
+    let mut plain = InferredLabeler::new(
+        loaded.embedder.build().unwrap(),
+        loaded.crop,
+        loaded.labeling.clone(),
+        None,
+    )
+    .unwrap();
+    let mut differs = false;
+    for (d, demo) in data.demos.iter().enumerate() {
+        let frames = demo.frames("front").unwrap();
+        let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|x| x.view()).collect();
+        labeler.begin_take(views[0]).unwrap();
+        assert_eq!(labeler.tone(), result.tones[d], "demo {d}'s tone");
+        assert_eq!(
+            labeler.label_frames(&views).unwrap(),
+            result.abstract_demos[d],
+            "demo {d}"
+        );
+        plain.begin_take(views[0]).unwrap();
+        assert_eq!(plain.tone(), None, "no reference, no tone");
+        differs |= plain.label_frames(&views).unwrap() != result.abstract_demos[d];
+    }
+    assert!(differs, "the tone made no difference to any label");
+
+    // A broken reference is an error naming inference.json and the field.
+    let index = out.join("inference.json");
+    let text = std::fs::read_to_string(&index).unwrap();
+    let broken = text.replacen("\"tone_reference\": [", "\"tone_reference\": [7.5,", 1);
+    assert_ne!(broken, text);
+    std::fs::write(&index, broken).unwrap();
+    let e = Inference::load(&out).unwrap_err().to_string();
+    assert!(
+        e.contains("inference.json") && e.contains("tone_reference") && e.contains("769"),
+        "{e}"
+    );
+}
