@@ -119,3 +119,44 @@ fn the_saved_tone_reference_labels_each_take_as_inference_did() {
         "{e}"
     );
 }
+
+/// The labeler of `demos`' inference, started on the first frames of `n` episodes of the
+/// environment (random start layouts within the default 3 cm): how many it maps.
+fn episodes_mapped(task: &str, demos: &std::path::Path, n: u64) -> usize {
+    use rmi::env::{Env, EnvConfig, PickPlaceEnv};
+    let (_, inference) = infer_dataset_dir(demos, &InferConfig::default()).unwrap();
+    let mut labeler = inference.labeler().unwrap();
+    let mut env =
+        PickPlaceEnv::new(rmi::task::Task::load(task).unwrap(), EnvConfig::default()).unwrap();
+    (0..n)
+        .filter(|&seed| {
+            let (obs, _) = env.reset(Some(seed)).unwrap();
+            labeler.begin_take(obs.front_rgb.view()).unwrap();
+            labeler.tone().is_some()
+        })
+        .count()
+}
+
+#[test]
+fn episodes_under_the_recordings_light_are_labelled_as_they_are_and_others_are_mapped() {
+    let dir = tempfile::tempdir().unwrap();
+    // Under the environment's own light: no episode's colours change, whatever its layout,
+    // so an agent's labels are the frames' own.
+    let plain = dir.path().join("plain");
+    rmi(&[
+        "demos",
+        "--task",
+        "place2",
+        "--out",
+        plain.to_str().unwrap(),
+        "--seed",
+        "0",
+        "--per-order",
+        "1",
+    ]);
+    assert_eq!(episodes_mapped("place2", &plain, 12), 0);
+    // Control: a recording whose first take saw another light maps every episode onto it.
+    let lit = dir.path().join("lit");
+    record(lit.to_str().unwrap());
+    assert_eq!(episodes_mapped("stack2", &lit, 4), 4);
+}

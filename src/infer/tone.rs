@@ -19,8 +19,15 @@ use ndarray::{Array3, ArrayView1, ArrayView3};
 /// Cells per side of the thumbnails the fit compares.
 pub const TONE_GRID: usize = 16;
 
-/// Share of the cells the fit keeps after its first pass (the closest to the first fit).
+/// Share of the cells the fit keeps: the closest to its line.
 const KEEP: f64 = 0.75;
+
+/// Concentration steps at most (they stop earlier, once the kept cells repeat).
+const MAX_STEPS: usize = 20;
+
+/// Below this spread of the kept cells' colours (two grey levels, as a standard
+/// deviation), a slope is rounding noise: a gain alone is fitted.
+const FLAT: f64 = 2.0 / 255.0;
 
 /// The per-channel affine map `p -> gain p + offset` (pixel values in 0..=255) that
 /// brings one take's colours onto the reference take's.
@@ -49,17 +56,7 @@ impl Tone {
             let y: Vec<f64> = (0..cells)
                 .map(|c| f64::from(reference[3 * c + k]))
                 .collect();
-            let all: Vec<usize> = (0..cells).collect();
-            let (a, b) = least_squares(&x, &y, &all)?;
-            // Trim: keep the cells closest to the first fit, and fit again.
-            let mut by_residual = all;
-            by_residual.sort_by(|&i, &j| {
-                let ri = (a * x[i] + b - y[i]).abs();
-                let rj = (a * x[j] + b - y[j]).abs();
-                ri.total_cmp(&rj)
-            });
-            let keep = ((cells as f64 * KEEP).ceil() as usize).clamp(2, cells);
-            let (a, b) = least_squares(&x, &y, &by_residual[..keep])?;
+            let (a, b) = fit_channel(&x, &y)?;
             gain[k] = a as f32;
             offset[k] = (255.0 * b) as f32;
         }
@@ -97,23 +94,64 @@ impl Tone {
     }
 }
 
+/// One channel's map `y ~ a x + b`: the orthogonal line over every cell, then
+/// concentration steps of least trimmed squares (Rousseeuw and Van Driessen): keep the
+/// [`KEEP`] share of the cells closest to the line, fit again, until the kept cells repeat.
+/// Where the kept cells show one colour (a flat table filling most of the view), the line
+/// through the origin, a gain alone, is fitted to them instead. `None` when nothing spreads.
+fn fit_channel(x: &[f64], y: &[f64]) -> Option<(f64, f64)> {
+    let all: Vec<usize> = (0..x.len()).collect();
+    let keep = ((x.len() as f64 * KEEP).ceil() as usize).clamp(2, x.len());
+    let mut line = orthogonal_line(x, y, &all).or_else(|| gain_line(x, y, &all))?;
+    let mut kept: Vec<usize> = Vec::new();
+    for _ in 0..MAX_STEPS {
+        let (a, b) = line;
+        let mut closest = all.clone();
+        closest.sort_by(|&i, &j| {
+            let ri = (a * x[i] + b - y[i]).abs();
+            let rj = (a * x[j] + b - y[j]).abs();
+            ri.total_cmp(&rj)
+        });
+        closest.truncate(keep);
+        closest.sort_unstable();
+        if closest == kept {
+            break;
+        }
+        kept = closest;
+        line = orthogonal_line(x, y, &kept).or_else(|| gain_line(x, y, &kept))?;
+    }
+    Some(line)
+}
+
 /// The line `y ~ a x + b` through the points `idx` that is closest to them orthogonally
 /// (total least squares): both views are noisy alike, so a fit of `y` on `x` alone would
 /// flatten the slope (a view shifted by a pixel would read as a darker light). `None` when
-/// the points do not spread.
-fn least_squares(x: &[f64], y: &[f64], idx: &[usize]) -> Option<(f64, f64)> {
+/// the points' `x` spread less than [`FLAT`].
+fn orthogonal_line(x: &[f64], y: &[f64], idx: &[usize]) -> Option<(f64, f64)> {
     let n = idx.len() as f64;
     let mx = idx.iter().map(|&i| x[i]).sum::<f64>() / n;
     let my = idx.iter().map(|&i| y[i]).sum::<f64>() / n;
     let sxx: f64 = idx.iter().map(|&i| (x[i] - mx).powi(2)).sum();
     let syy: f64 = idx.iter().map(|&i| (y[i] - my).powi(2)).sum();
     let sxy: f64 = idx.iter().map(|&i| (x[i] - mx) * (y[i] - my)).sum();
-    if sxx <= 1e-12 || sxy.abs() <= 1e-12 {
+    if sxx / n < FLAT * FLAT || sxy.abs() <= 1e-12 {
         return None;
     }
     let d = syy - sxx;
     let a = (d + (d * d + 4.0 * sxy * sxy).sqrt()) / (2.0 * sxy);
     Some((a, my - a * mx))
+}
+
+/// The orthogonal line through the origin, `y ~ a x` (a gain alone), over the points `idx`.
+fn gain_line(x: &[f64], y: &[f64], idx: &[usize]) -> Option<(f64, f64)> {
+    let sxx: f64 = idx.iter().map(|&i| x[i] * x[i]).sum();
+    let syy: f64 = idx.iter().map(|&i| y[i] * y[i]).sum();
+    let sxy: f64 = idx.iter().map(|&i| x[i] * y[i]).sum();
+    if sxy <= 1e-12 {
+        return None;
+    }
+    let d = syy - sxx;
+    Some(((d + (d * d + 4.0 * sxy * sxy).sqrt()) / (2.0 * sxy), 0.0))
 }
 
 #[cfg(test)]
@@ -151,7 +189,7 @@ mod tests {
         let x: Vec<f64> = take.iter().step_by(3).map(|&v| f64::from(v)).collect();
         let y: Vec<f64> = reference.iter().step_by(3).map(|&v| f64::from(v)).collect();
         let all: Vec<usize> = (0..x.len()).collect();
-        let (a, _) = least_squares(&x, &y, &all).unwrap();
+        let (a, _) = orthogonal_line(&x, &y, &all).unwrap();
         assert!((a as f32 - 1.0 / 1.2).abs() > (tone.gain[0] - 1.0 / 1.2).abs());
     }
 
@@ -166,7 +204,7 @@ mod tests {
         let x: Vec<f64> = take.iter().step_by(3).map(|&v| f64::from(v)).collect();
         let y: Vec<f64> = reference.iter().step_by(3).map(|&v| f64::from(v)).collect();
         let all: Vec<usize> = (0..x.len()).collect();
-        let (a, _) = least_squares(&x, &y, &all).unwrap();
+        let (a, _) = orthogonal_line(&x, &y, &all).unwrap();
         assert!((a - 1.0).abs() < 0.06, "orthogonal slope {a}");
         let (mx, my) = (
             x.iter().sum::<f64>() / x.len() as f64,
@@ -175,6 +213,30 @@ mod tests {
         let sxy: f64 = x.iter().zip(&y).map(|(a, b)| (a - mx) * (b - my)).sum();
         let sxx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
         assert!(sxy / sxx < 0.9, "ordinary slope {}", sxy / sxx);
+    }
+
+    #[test]
+    fn a_view_mostly_of_one_colour_is_fitted_by_a_gain() {
+        // Four cells in five show the table's one colour; the rest spread. 20 % brighter.
+        let spread = thumb(6);
+        let reference = Array1::from_iter((0..spread.len()).map(|i| {
+            if (i / 3) % 5 == 0 {
+                spread[i]
+            } else {
+                0.5
+            }
+        }));
+        let take = reference.mapv(|v| 1.2 * v);
+        let tone = Tone::fit(take.view(), reference.view()).expect("a light change");
+        for k in 0..3 {
+            assert!((tone.gain[k] - 1.0 / 1.2).abs() < 0.01, "{tone:?}");
+            assert!(tone.offset[k].abs() < 1.0, "{tone:?}");
+        }
+        // The control: the kept cells, all of the table, give no orthogonal line.
+        let x: Vec<f64> = take.iter().step_by(3).map(|&v| f64::from(v)).collect();
+        let y: Vec<f64> = reference.iter().step_by(3).map(|&v| f64::from(v)).collect();
+        let table: Vec<usize> = (0..x.len()).filter(|c| c % 5 != 0).collect();
+        assert_eq!(orthogonal_line(&x, &y, &table), None);
     }
 
     #[test]
