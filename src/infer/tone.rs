@@ -11,8 +11,10 @@
 //! shadow), undoes the light and keeps the layout. The fit sees only the recording's own
 //! frames.
 //!
-//! A map that moves no grey level of `0..=255` by half a level or more is no map: takes
-//! under one light are embedded byte for byte as without this step.
+//! A map that moves no grey level of `0..=255` by half a level or more is no map, nor is
+//! one that explains the kept cells no better than no map does, by the Bayesian information
+//! criterion: takes under one light, with a block or two elsewhere, are embedded byte for
+//! byte as without this step.
 
 use ndarray::{Array3, ArrayView1, ArrayView3};
 
@@ -43,7 +45,8 @@ impl Tone {
     /// The map that brings the view whose thumbnail is `take` onto the view whose
     /// thumbnail is `reference` (both [`super::ThumbnailEmbedder`] rows of one grid,
     /// values in [0, 1]), or `None` where it would change no pixel (under half a grey
-    /// level everywhere) or the thumbnails cannot be compared.
+    /// level everywhere), where it explains the two views no better than no map does
+    /// (the same light, some cells elsewhere), or where the thumbnails cannot be compared.
     pub fn fit(take: ArrayView1<'_, f32>, reference: ArrayView1<'_, f32>) -> Option<Tone> {
         if take.len() != reference.len() || take.len() < 3 * 4 {
             return None;
@@ -51,17 +54,27 @@ impl Tone {
         let cells = take.len() / 3;
         let mut gain = [1.0f32; 3];
         let mut offset = [0.0f32; 3];
+        let (mut rss_map, mut rss_none) = (0.0, 0.0);
         for k in 0..3 {
             let x: Vec<f64> = (0..cells).map(|c| f64::from(take[3 * c + k])).collect();
             let y: Vec<f64> = (0..cells)
                 .map(|c| f64::from(reference[3 * c + k]))
                 .collect();
             let (a, b) = fit_channel(&x, &y)?;
+            rss_map += trimmed_rss(&x, &y, (a, b));
+            rss_none += trimmed_rss(&x, &y, (1.0, 0.0));
             gain[k] = a as f32;
             offset[k] = (255.0 * b) as f32;
         }
         let tone = Tone { gain, offset };
-        (tone.largest_change() >= 0.5).then_some(tone)
+        // The map must explain the kept cells better than no map by more than its six
+        // parameters cost (the Bayesian information criterion over the kept cells, each
+        // residual floored at half a grey level): a take under the reference's light, with
+        // a block or two elsewhere, is then left as it is.
+        let n = (3 * keep_of(cells)) as f64;
+        let floor = n * (0.5f64 / 255.0).powi(2);
+        let gain_of_map = n * ((rss_none + floor) / (rss_map + floor)).ln();
+        (gain_of_map > 6.0 * n.ln() && tone.largest_change() >= 0.5).then_some(tone)
     }
 
     /// The largest change it makes to a grey level of `0..=255`, over the three channels.
@@ -101,7 +114,7 @@ impl Tone {
 /// through the origin, a gain alone, is fitted to them instead. `None` when nothing spreads.
 fn fit_channel(x: &[f64], y: &[f64]) -> Option<(f64, f64)> {
     let all: Vec<usize> = (0..x.len()).collect();
-    let keep = ((x.len() as f64 * KEEP).ceil() as usize).clamp(2, x.len());
+    let keep = keep_of(x.len());
     let mut line = orthogonal_line(x, y, &all).or_else(|| gain_line(x, y, &all))?;
     let mut kept: Vec<usize> = Vec::new();
     for _ in 0..MAX_STEPS {
@@ -121,6 +134,23 @@ fn fit_channel(x: &[f64], y: &[f64]) -> Option<(f64, f64)> {
         line = orthogonal_line(x, y, &kept).or_else(|| gain_line(x, y, &kept))?;
     }
     Some(line)
+}
+
+/// The cells a trimmed fit keeps of `cells`.
+fn keep_of(cells: usize) -> usize {
+    ((cells as f64 * KEEP).ceil() as usize).clamp(2, cells)
+}
+
+/// The sum of the [`KEEP`] share of smallest squared residuals `y - (a x + b)`: how well
+/// the line explains the cells it fits best.
+fn trimmed_rss(x: &[f64], y: &[f64], (a, b): (f64, f64)) -> f64 {
+    let mut r: Vec<f64> = x
+        .iter()
+        .zip(y)
+        .map(|(&x, &y)| (a * x + b - y).powi(2))
+        .collect();
+    r.sort_by(f64::total_cmp);
+    r[..keep_of(x.len())].iter().sum()
 }
 
 /// The line `y ~ a x + b` through the points `idx` that is closest to them orthogonally
@@ -237,6 +267,46 @@ mod tests {
         let y: Vec<f64> = reference.iter().step_by(3).map(|&v| f64::from(v)).collect();
         let table: Vec<usize> = (0..x.len()).filter(|c| c % 5 != 0).collect();
         assert_eq!(orthogonal_line(&x, &y, &table), None);
+    }
+
+    #[test]
+    fn one_light_with_blocks_elsewhere_is_no_map() {
+        // The same light; a fifth of the cells show other content, brighter on the whole
+        // (blocks moved), which pulls a fit off the identity.
+        let reference = thumb(7);
+        let noise = thumb(8);
+        // Both views noisy (a camera's), by up to 4 grey levels.
+        let mut take =
+            Array1::from_iter((0..reference.len()).map(|i| reference[i] + 0.03 * (noise[i] - 0.5)));
+        for c in (0..take.len() / 3).filter(|c| c % 5 == 0) {
+            for k in 0..3 {
+                take[3 * c + k] = (reference[3 * c + k] + 0.3).min(1.0);
+            }
+        }
+        assert_eq!(Tone::fit(take.view(), reference.view()), None);
+        // The control: the lines fitted alone move a grey level by half a level or more.
+        let moved = (0..3)
+            .map(|k| {
+                let x: Vec<f64> = take
+                    .iter()
+                    .skip(k)
+                    .step_by(3)
+                    .map(|&v| f64::from(v))
+                    .collect();
+                let y: Vec<f64> = reference
+                    .iter()
+                    .skip(k)
+                    .step_by(3)
+                    .map(|&v| f64::from(v))
+                    .collect();
+                let (a, b) = fit_channel(&x, &y).unwrap();
+                255.0 * (b.abs()).max((a + b - 1.0).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            moved >= 0.5,
+            "the fit alone stays at the identity ({moved})"
+        );
     }
 
     #[test]
