@@ -1,20 +1,7 @@
 //! `rmi demos --human` (take jitter, rest lengths, speeds, hesitations, pixel noise) on every built-in task infers the exact reward machine with automatic parameters (one seed each; `scripts/human_robustness.sh` measures more), and the default exact index gives what brute force gives.
 
 mod cli_util;
-use cli_util::rmi;
-
-/// `rmi compare --rm OUT/rm.json --demos DEMOS`: whether it says isomorphic, and its output.
-fn compare(out: &str, demos: &str) -> (bool, String) {
-    let verdict = rmi(&[
-        "compare",
-        "--rm",
-        &format!("{out}/rm.json"),
-        "--demos",
-        demos,
-    ]);
-    let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
-    (v["isomorphic"] == true, verdict)
-}
+use cli_util::{isomorphic as compare, rmi};
 
 /// `rmi infer --demos DEMOS --out OUT --embedder efficientnet-lite0`: its output.
 fn infer_with_cnn(demos: &str, out: &str) -> String {

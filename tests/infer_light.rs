@@ -4,20 +4,7 @@ use rmi::demo::Dataset;
 use rmi::infer::{infer_dataset_dir, InferConfig, Inference, InferredLabeler};
 
 mod cli_util;
-use cli_util::rmi;
-
-/// `rmi compare --rm OUT/rm.json --demos DEMOS`: whether it says isomorphic, and its output.
-fn isomorphic(out: &str, demos: &str) -> (bool, String) {
-    let verdict = rmi(&[
-        "compare",
-        "--rm",
-        &format!("{out}/rm.json"),
-        "--demos",
-        demos,
-    ]);
-    let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
-    (v["isomorphic"] == true, verdict)
-}
+use cli_util::{isomorphic, rmi};
 
 /// Stack-2, two takes, each under its own light: intensities scaled by up to 30 % and the
 /// sun turned by up to 13.5 degrees (seed 0 splits without the tone).

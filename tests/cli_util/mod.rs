@@ -54,3 +54,17 @@ pub fn record_and_infer(
     ]);
     (demos, rm)
 }
+
+/// `rmi compare --rm OUT/rm.json --demos DEMOS`: whether it says isomorphic, and its output.
+#[allow(dead_code)] // not every test binary compares
+pub fn isomorphic(out: &str, demos: &str) -> (bool, String) {
+    let verdict = rmi(&[
+        "compare",
+        "--rm",
+        &format!("{out}/rm.json"),
+        "--demos",
+        demos,
+    ]);
+    let v: serde_json::Value = serde_json::from_str(verdict.lines().last().unwrap()).unwrap();
+    (v["isomorphic"] == true, verdict)
+}
