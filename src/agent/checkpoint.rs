@@ -74,6 +74,12 @@ pub struct Fingerprint {
     pub labeling: crate::infer::LabelingMode,
     /// SHA-256 of the demonstration transitions (frames, actions, labels).
     pub demos: String,
+    /// The keep-paths rule acts in training (runs without it have no entry).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_paths: bool,
+    /// The environment's perturbation of every episode (runs without one have no entry).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perturbation: Option<String>,
 }
 
 fn all_states() -> super::schedule::UpdateStates {

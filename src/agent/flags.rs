@@ -104,6 +104,17 @@ pub struct TrainFlags {
     /// ONNX Runtime threads (0: one per core).
     #[arg(long, default_value_t = defaults().threads)]
     pub threads: usize,
+    /// When the greedy attempt at one outgoing transition of the RM state leaves the RM where
+    /// it was, take the best action toward another transition of that state (ranked by the
+    /// place network's values); without it, the greedy policy only avoids picks that closed
+    /// on nothing.
+    #[arg(long)]
+    pub keep_paths: bool,
+    /// Perturb every training and evaluation episode: `hold:BLOCK:K` (the block cannot be
+    /// grasped for the first K actions), `hold:random:K`, or `displace:BLOCK` (moved back to
+    /// its start the first time it reaches its goal). BLOCK: an index or a block name.
+    #[arg(long, value_name = "SPEC")]
+    pub perturb: Option<String>,
     /// The old name of --start-radius (refused, with a pointer to it).
     #[arg(
         long = "jitter",
@@ -176,6 +187,15 @@ impl TrainFlags {
             start_radius: self.start_radius,
             labeling,
             threads: self.threads,
+            keep_paths: self.keep_paths,
+            perturbation: self
+                .perturb
+                .as_deref()
+                .map(|p| {
+                    p.parse()
+                        .map_err(|e| crate::Error::Usage(format!("--perturb: {e}")))
+                })
+                .transpose()?,
             ..DqrmConfig::default()
         })
     }

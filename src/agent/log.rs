@@ -12,6 +12,10 @@ pub const EVAL_HEADER: &str = "episode,total_reward,placement_error,success,step
 /// training episodes done before it and its held-out layout.
 pub const EVAL_EPISODES_HEADER: &str =
     "episode,layout,layout_seed,total_reward,placement_error,success,steps";
+/// The header of `eval_episodes.csv` of a run whose episodes are perturbed: the episode's
+/// perturbation, its block drawn, is the last column.
+pub const EVAL_EPISODES_PERTURBED_HEADER: &str =
+    "episode,layout,layout_seed,total_reward,placement_error,success,steps,perturbation";
 /// The header of `train.csv`.
 pub const TRAIN_HEADER: &str = "episode,epsilon,steps,total_reward,placement_error,success,outcomes_done,loss_pick,loss_place,updates,env_s,label_s,act_s,update_s,refresh_s,episode_s";
 
@@ -44,9 +48,33 @@ pub struct EvalEpisode {
     /// Every block within the task's tolerance at the end (poses): evaluation only.
     pub success: bool,
     pub steps: usize,
+    /// The environment's perturbation of the episode, its block drawn (`hold:1:3`): evaluation
+    /// only.
+    pub perturbation: Option<String>,
     /// What the greedy policy did, step by step (for reading a run, not for training).
     #[serde(skip)]
     pub trace: Vec<serde_json::Value>,
+}
+
+impl EvalEpisode {
+    /// Its `eval_episodes.csv` row after `episode` training episodes: the perturbation, when
+    /// it had one, as the last column.
+    pub fn csv(&self, episode: usize) -> String {
+        let mut row = format!(
+            "{episode},{},{},{:.6},{:.6},{},{}",
+            self.layout,
+            self.layout_seed,
+            self.total_reward,
+            self.placement_error,
+            u8::from(self.success),
+            self.steps
+        );
+        if let Some(p) = &self.perturbation {
+            row.push(',');
+            row.push_str(p);
+        }
+        row
+    }
 }
 
 impl EvalRow {

@@ -7,6 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::mask::ActionMask;
 use super::qfunction::StateQ;
+use super::runner::{Choice, Memory};
 use crate::env::PickPlace;
 use crate::rm::StateId;
 use crate::{Error, Result};
@@ -62,30 +63,30 @@ impl Policy {
     }
 
     /// Epsilon-greedy: with probability `eps` a random pick and place inside the mask (and a
-    /// random goal candidate), else the greedy action, whose pick leaves out the
-    /// neighbourhood of every pick in `avoid` (picks that closed on nothing since the scene
-    /// last changed: the robot felt its gripper close on nothing, and the same greedy pick in
-    /// the same scene would do it again). Returns the action and its candidate.
+    /// random goal candidate), else the greedy action under `rule` ([`PathRule`]), from the
+    /// episode's `memory`.
     pub fn act(
         &mut self,
         u: StateId,
         frame: ArrayView3<'_, u8>,
         eps: f64,
-        avoid: &[(usize, usize)],
+        rule: PathRule,
+        memory: &Memory,
         rng: &mut ChaCha8Rng,
-    ) -> Result<(PickPlace, usize)> {
+    ) -> Result<Choice> {
         let goals = self.goals_of(u);
         if eps > 0.0 && rng.random::<f64>() < eps {
             let pick = self.mask.sample(rng);
             let place = self.mask.sample(rng);
             let goal = rng.random_range(0..goals.len());
-            return Ok((
-                PickPlace {
+            return Ok(Choice {
+                action: PickPlace {
                     pick: pixel(pick),
                     place: pixel(place),
                 },
                 goal,
-            ));
+                greedy: false,
+            });
         }
         let gref: Vec<&Array3<u8>> = goals.iter().map(|g| g.as_ref()).collect();
         let q = self.qs[u.0].as_mut().ok_or_else(|| {
@@ -94,13 +95,106 @@ impl Policy {
                 u.0
             ))
         })?;
-        let (pick, place, goal) = q.greedy_avoiding(frame, &gref, &self.mask, avoid)?;
-        Ok((
-            PickPlace {
+        let avoid: &[(usize, usize)] = match rule {
+            PathRule::Repeat => &[],
+            PathRule::AvoidEmptyPicks | PathRule::KeepPaths => &memory.empty_picks,
+        };
+        let open = open_candidates(rule, goals.len(), &memory.failed_candidates);
+        let (pick, place, goal) = match open {
+            None => q.greedy_avoiding(frame, &gref, &self.mask, avoid)?,
+            Some(open) => q.greedy_among(frame, &gref, &self.mask, avoid, &open)?,
+        };
+        Ok(Choice {
+            action: PickPlace {
                 pick: pixel(pick),
                 place: pixel(place),
             },
             goal,
-        ))
+            greedy: true,
+        })
+    }
+}
+
+/// What the greedy policy does after an action that left the reward machine where it was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PathRule {
+    /// The paper's DQRM: the argmax action of the state's Q-functions, whatever happened
+    /// before; in an unchanged scene it repeats the same action.
+    Repeat,
+    /// The argmax, its pick leaving out the neighbourhood of every pick that closed on
+    /// nothing since the scene last changed (the robot felt its gripper close on nothing).
+    #[default]
+    AvoidEmptyPicks,
+    /// As `avoid-empty-picks`, and once the greedy attempt at one of the state's outgoing
+    /// transitions (a goal candidate) has left the RM where it was, the best action toward
+    /// another transition of the state, ranked by the place network's values for each
+    /// candidate; when every transition has failed, all of them again.
+    KeepPaths,
+}
+
+impl PathRule {
+    /// `repeat`, `avoid-empty-picks` or `keep-paths`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "repeat" => Ok(PathRule::Repeat),
+            "avoid-empty-picks" => Ok(PathRule::AvoidEmptyPicks),
+            "keep-paths" => Ok(PathRule::KeepPaths),
+            other => Err(Error::Usage(format!(
+                "path rule {other:?}: expected repeat (the paper's greedy policy), avoid-empty-picks or keep-paths"
+            ))),
+        }
+    }
+
+    /// The name `parse` reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            PathRule::Repeat => "repeat",
+            PathRule::AvoidEmptyPicks => "avoid-empty-picks",
+            PathRule::KeepPaths => "keep-paths",
+        }
+    }
+}
+
+/// The goal candidates (of `n`) the greedy action may aim at under `rule`, given the ones
+/// whose attempt failed in this visit of the state: `None` for all of them (every rule but
+/// keep-paths, no failure yet, or every candidate failed: try them all again).
+pub fn open_candidates(rule: PathRule, n: usize, failed: &[usize]) -> Option<Vec<usize>> {
+    if rule != PathRule::KeepPaths || failed.is_empty() {
+        return None;
+    }
+    let open: Vec<usize> = (0..n).filter(|k| !failed.contains(k)).collect();
+    (!open.is_empty()).then_some(open)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keep_paths_opens_the_transitions_that_have_not_failed_and_all_once_every_one_has() {
+        // No failure yet, or another rule: the plain argmax over every candidate.
+        assert_eq!(open_candidates(PathRule::KeepPaths, 3, &[]), None);
+        assert_eq!(open_candidates(PathRule::AvoidEmptyPicks, 3, &[0]), None);
+        assert_eq!(open_candidates(PathRule::Repeat, 3, &[0, 1]), None);
+        // Place-3's first state: two failed, the third open.
+        assert_eq!(
+            open_candidates(PathRule::KeepPaths, 3, &[2, 0]),
+            Some(vec![1])
+        );
+        // One path (Stack-2): its only transition failed; it is tried again.
+        assert_eq!(open_candidates(PathRule::KeepPaths, 1, &[0]), None);
+        assert_eq!(open_candidates(PathRule::KeepPaths, 2, &[1, 0]), None);
+        for r in [
+            PathRule::Repeat,
+            PathRule::AvoidEmptyPicks,
+            PathRule::KeepPaths,
+        ] {
+            assert_eq!(PathRule::parse(r.name()).unwrap(), r);
+        }
+        assert!(PathRule::parse("greedy")
+            .unwrap_err()
+            .to_string()
+            .contains("keep-paths"));
     }
 }

@@ -115,6 +115,14 @@ pub type Pixel = (usize, usize);
 /// third of a block, so the next pick is not the same bare spot's neighbour.
 pub const AVOID_RADIUS: usize = 6;
 
+/// Picks the keep-paths rule weighs ([`StateQ::greedy_among`]): the best of the pick map,
+/// one place-network pass each.
+pub const PATH_PEAKS: usize = 6;
+
+/// Least distance (pixels, Chebyshev) between two of those picks: about 2.7 cm on the table,
+/// half a block, so the picks spread over the blocks instead of one block's top.
+pub const PEAK_SPACING: usize = 10;
+
 /// A head's optimiser state for a checkpoint: named tensors and the step count of each head.
 pub type HeadStates = (Vec<(String, ParamValue)>, [u64; 2]);
 
@@ -377,6 +385,61 @@ impl StateQ {
         }
         let best = best.expect("at least one candidate");
         Ok((pick, best.0, best.2))
+    }
+
+    /// The best action toward one of the goal candidates in `open` (indices into `goals`):
+    /// over the [`PATH_PEAKS`] best picks of the pick map, at least [`PEAK_SPACING`] apart
+    /// and away from the picks in `avoid`, the pick, place and candidate of the highest place
+    /// value, a candidate outside `open` never chosen. How the keep-paths rule reaches
+    /// another outgoing transition of the state: the pick network's argmax serves the
+    /// transition that failed, the place network ranks what each other pick serves.
+    pub fn greedy_among(
+        &mut self,
+        frame: ArrayView3<'_, u8>,
+        goals: &[&Array3<u8>],
+        mask: &ActionMask,
+        avoid: &[Pixel],
+        open: &[usize],
+    ) -> Result<(Pixel, Pixel, usize)> {
+        let pick_q = self.pick_q(frame)?;
+        let near = |p: Pixel| {
+            avoid
+                .iter()
+                .any(|a| a.0.abs_diff(p.0).max(a.1.abs_diff(p.1)) <= AVOID_RADIUS)
+        };
+        let mut picks: Vec<Pixel> = mask
+            .violators(
+                &pick_q,
+                |_, _| Some(f32::NEG_INFINITY),
+                PEAK_SPACING,
+                2 * PATH_PEAKS,
+            )
+            .into_iter()
+            .filter(|&p| !near(p))
+            .take(PATH_PEAKS)
+            .collect();
+        if picks.is_empty() {
+            picks.push(mask.argmax_avoiding(&pick_q, avoid, AVOID_RADIUS).0);
+        }
+        let mut best: Option<(Pixel, Pixel, f32, usize)> = None;
+        for pick in picks {
+            for (k, q) in self.place_q(frame, goals, pick)?.iter().enumerate() {
+                if !open.contains(&k) {
+                    continue;
+                }
+                let (px, v) = mask.argmax(q);
+                if best.is_none_or(|b| v > b.2) {
+                    best = Some((pick, px, v, k));
+                }
+            }
+        }
+        let (pick, place, _, k) = best.ok_or_else(|| {
+            crate::Error::Usage(format!(
+                "no open goal candidate among {open:?} of {} candidates",
+                goals.len()
+            ))
+        })?;
+        Ok((pick, place, k))
     }
 
     /// The optimiser state of both heads (tensors prefixed `pick.` / `place.`) and their

@@ -8,7 +8,7 @@ use ndarray::Array3;
 use super::checkpoint::{checkpoint_dir, Checkpoint, Fingerprint};
 use super::log::{
     open_jsonl, write_atomic, CsvLog, EvalEpisode, EvalRow, TrainRow, EVAL_EPISODES_HEADER,
-    EVAL_HEADER, TRAIN_HEADER,
+    EVAL_EPISODES_PERTURBED_HEADER, EVAL_HEADER, TRAIN_HEADER,
 };
 use super::replay::{Frame, FrameId};
 use crate::{Error, Result};
@@ -152,11 +152,12 @@ impl RunDir {
         let train = CsvLog::open(&out.join("train.csv"), TRAIN_HEADER, keep)?;
         let eval = CsvLog::open(&out.join("eval.csv"), EVAL_HEADER, keep)?;
         let per_episode = out.join("eval_episodes.csv");
-        let eval_episodes = CsvLog::open(
-            &per_episode,
-            EVAL_EPISODES_HEADER,
-            keep.filter(|_| per_episode.is_file()),
-        )?;
+        let header = match fingerprint.perturbation {
+            Some(_) => EVAL_EPISODES_PERTURBED_HEADER,
+            None => EVAL_EPISODES_HEADER,
+        };
+        let eval_episodes =
+            CsvLog::open(&per_episode, header, keep.filter(|_| per_episode.is_file()))?;
         open_jsonl(&out.join("eval_actions.jsonl"), keep)?;
         let config = serde_json::json!({ "config": cfg, "fingerprint": fingerprint });
         write_atomic(
@@ -196,15 +197,7 @@ impl RunDir {
         let logs = self.logs_mut()?;
         logs.eval.append(&row.csv())?;
         for e in episodes {
-            logs.eval_episodes.append(&format!(
-                "{episode},{},{},{:.6},{:.6},{},{}",
-                e.layout,
-                e.layout_seed,
-                e.total_reward,
-                e.placement_error,
-                u8::from(e.success),
-                e.steps
-            ))?;
+            logs.eval_episodes.append(&e.csv(episode))?;
         }
         let p = self.out.join("eval_actions.jsonl");
         let mut f = std::fs::OpenOptions::new()

@@ -7,7 +7,7 @@ use crate::Result;
 
 /// How an episode went. Placement error and success come from the last step's info (the
 /// simulator's poses): they judge, and never reach the agent.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeEnd {
     /// The RM's rewards summed.
     pub total_reward: f64,
@@ -21,6 +21,8 @@ pub struct EpisodeEnd {
     /// actions.
     pub env_s: f64,
     pub act_s: f64,
+    /// The environment's perturbation of the episode, as its last info said: evaluation only.
+    pub perturbation: Option<String>,
 }
 
 /// One step as the runner hands it over: the RM state it was taken in, the action and the
@@ -32,16 +34,34 @@ pub struct StepSeen<'a> {
     pub step: &'a Step<WithRmState<Observation>>,
 }
 
-/// Chooses an action and its goal candidate from the RM state, the observation and the picks
-/// to avoid.
-pub type Chooser<'a> =
-    dyn FnMut(StateId, &Observation, &[(usize, usize)]) -> Result<(PickPlace, usize)> + 'a;
+/// What the agent remembers of its episode, from its own actions, the RM states its labeling
+/// function gave and its gripper's report (never the simulator's poses).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Memory {
+    /// Picks (row, col) that closed on nothing since the scene last changed: the same
+    /// greedy pick in the same scene would do it again.
+    pub empty_picks: Vec<(usize, usize)>,
+    /// Goal candidates of the current RM state whose greedy attempt left the RM where it
+    /// was, since the agent entered that state.
+    pub failed_candidates: Vec<usize>,
+}
+
+/// An action, the goal candidate it was chosen for, and whether it was the greedy one (an
+/// exploratory action's failure says nothing about its candidate).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Choice {
+    pub action: PickPlace,
+    pub goal: usize,
+    pub greedy: bool,
+}
+
+/// Chooses an action from the RM state, the observation and the episode's memory.
+pub type Chooser<'a> = dyn FnMut(StateId, &Observation, &Memory) -> Result<Choice> + 'a;
 
 /// Runs one episode of `env` from `seed`: `on_reset` sees the first observation, `act`
 /// chooses each action (and its goal candidate) from the RM state, the observation and the
-/// picks (row, col) that closed on nothing since the scene last changed, `on_step` sees each
-/// step; the episode ends when the environment terminates (the RM's goal) or truncates it
-/// (the time limit).
+/// episode's [`Memory`], `on_step` sees each step; the episode ends when the environment
+/// terminates (the RM's goal) or truncates it (the time limit).
 pub fn run_episode<E>(
     env: &mut E,
     seed: u64,
@@ -59,6 +79,7 @@ where
         steps: 0,
         env_s: 0.0,
         act_s: 0.0,
+        perturbation: None,
     };
     let t = Instant::now();
     let (obs, _) = env.reset(Some(seed))?;
@@ -66,10 +87,14 @@ where
     on_reset(&obs.obs)?;
     let mut u = StateId(obs.rm_state);
     let mut current = obs.obs;
-    let mut empty_picks: Vec<(usize, usize)> = Vec::new();
+    let mut memory = Memory::default();
     loop {
         let t = Instant::now();
-        let (action, goal) = act(u, &current, &empty_picks)?;
+        let Choice {
+            action,
+            goal,
+            greedy,
+        } = act(u, &current, &memory)?;
         end.act_s += t.elapsed().as_secs_f64();
         let t = Instant::now();
         let step = env.step(&action)?;
@@ -79,10 +104,16 @@ where
         // The gripper's own report, not the simulator's poses: a grasp that closed on nothing
         // left the scene as it was.
         if step.info.outcome == Some(Outcome::NothingGrasped) {
-            empty_picks.push(super::policy::row_col(action.pick));
+            memory.empty_picks.push(super::policy::row_col(action.pick));
         } else {
-            empty_picks.clear();
+            memory.empty_picks.clear();
         }
+        if step.obs.rm_state != u.0 {
+            memory.failed_candidates.clear();
+        } else if greedy && !memory.failed_candidates.contains(&goal) {
+            memory.failed_candidates.push(goal);
+        }
+        end.perturbation.clone_from(&step.info.perturbation);
         on_step(StepSeen {
             u,
             action,

@@ -17,7 +17,7 @@ pub use super::learner::{margin, UpdateTiming, MARGIN_RADIUS};
 pub use super::log::EvalEpisode;
 use super::log::{plot_curves, EvalRow, TrainRow};
 use super::mask::ActionMask;
-use super::policy::{Policy, Shown};
+use super::policy::{PathRule, Policy, Shown};
 use super::qfunction::{value_bounds, Losses, QFunction, StateQ};
 use super::replay::{counterfactuals, goal_candidates, Frame, ReplayBuffer, Transition};
 use super::rm_source::{AgentLabeler, AgentRm, RmChoice};
@@ -27,8 +27,8 @@ use super::runner::run_episode;
 use super::schedule::{EpsilonSchedule, UpdateStates};
 use crate::demo::Dataset;
 use crate::env::{
-    max_steps, EnvConfig, Info, Labeler, Observation, Outcome, PickPlaceEnv, RewardMachineEnv,
-    TimeLimit,
+    max_steps, EnvConfig, Info, Labeler, Observation, Outcome, Perturbation, PickPlaceEnv,
+    RewardMachineEnv, TimeLimit,
 };
 use crate::infer::LabelingMode;
 use crate::nn::backbone::BackboneKind;
@@ -119,6 +119,15 @@ pub struct DqrmConfig {
     pub labeling: LabelingMode,
     /// ONNX Runtime intra-op threads (0: one per core).
     pub threads: usize,
+    /// The greedy policy takes another outgoing transition of its RM state when its attempt
+    /// at one left the RM where it was ([`PathRule::KeepPaths`]); off, it avoids only picks
+    /// that closed on nothing ([`PathRule::AvoidEmptyPicks`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_paths: bool,
+    /// A perturbation of every training and evaluation episode (`hold:random:3`, ...): part
+    /// of the environment, never told to the agent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perturbation: Option<Perturbation>,
 }
 
 impl DqrmConfig {
@@ -206,6 +215,8 @@ impl Default for DqrmConfig {
             start_radius: None,
             labeling: LabelingMode::Transition,
             threads: 0,
+            keep_paths: false,
+            perturbation: None,
         }
     }
 }
@@ -306,6 +317,8 @@ pub struct Dqrm {
     evals: Vec<EvalRow>,
     label_seconds: Rc<Cell<f64>>,
     task_name: String,
+    /// What the greedy policy does after an attempt that left the RM where it was.
+    path_rule: PathRule,
 }
 
 /// The trunk's pretrained weights: `--weights`, else the backbone's bundled file; none
@@ -403,6 +416,7 @@ impl Dqrm {
             size,
             start_radius: cfg.start_radius,
             end_on_success: false,
+            perturbation: cfg.perturbation.clone(),
             ..EnvConfig::default()
         };
         let start_radius = cfg.start_radius.unwrap_or_else(|| task.start_radius());
@@ -468,6 +482,7 @@ impl Dqrm {
             bounds: value_bounds(&rm, cfg.gamma)?,
             timing: UpdateTiming::default(),
         };
+        let keep_paths = cfg.keep_paths;
         let mut agent = Dqrm {
             cfg,
             run,
@@ -488,6 +503,10 @@ impl Dqrm {
             evals: Vec::new(),
             label_seconds,
             task_name: task.spec.name.clone(),
+            path_rule: match keep_paths {
+                true => PathRule::KeepPaths,
+                false => PathRule::AvoidEmptyPicks,
+            },
         };
         if let Some(c) = checkpoint {
             agent.restore(c)?;
@@ -579,6 +598,40 @@ impl Dqrm {
         let cell = self.env.inner.inner.workcell_mut();
         cell.task.check_start_region(radius, "--start-radius")?;
         cell.cfg.start_radius = Some(radius);
+        Ok(())
+    }
+
+    /// What the greedy policy does after an attempt that left the RM where it was.
+    pub fn path_rule(&self) -> PathRule {
+        self.path_rule
+    }
+
+    /// Acts under `rule` from here on (to evaluate a run's networks under another rule than
+    /// it trained with); refused while training a run, whose checkpoints record its rule.
+    pub fn set_path_rule(&mut self, rule: PathRule) -> Result<()> {
+        if self.run.mode() != RunMode::Inspect && rule != self.path_rule {
+            return Err(Error::Usage(
+                "the path rule of a training run is one of its settings: pass --keep-paths to rmi train".into(),
+            ));
+        }
+        self.path_rule = rule;
+        Ok(())
+    }
+
+    /// Perturbs the episodes from here on with `p` (to evaluate a policy under a
+    /// perturbation it did not train with); refused while training a run.
+    pub fn set_perturbation(&mut self, p: Option<Perturbation>) -> Result<()> {
+        if self.run.mode() != RunMode::Inspect {
+            return Err(Error::Usage(
+                "the perturbation of a training run is one of its settings: pass --perturb to rmi train".into(),
+            ));
+        }
+        let cell = self.env.inner.inner.workcell_mut();
+        if let Some(p) = &p {
+            p.check(&cell.task)
+                .map_err(|e| Error::Usage(format!("--perturb: {e}")))?;
+        }
+        cell.cfg.perturbation = p;
         Ok(())
     }
 
@@ -729,6 +782,7 @@ impl Dqrm {
         let lab0 = self.label_seconds.get();
         let env_seed = derive_seed(seed, TRAIN_ENV_STREAM, e as u64);
         // The frames of the transitions: each observation's top image, written once.
+        let rule = self.path_rule;
         let (policy, env, buffers, rm, counterfactual, run) = (
             &mut self.policy,
             &mut self.env,
@@ -745,7 +799,7 @@ impl Dqrm {
         let end = run_episode(
             env,
             env_seed,
-            &mut |u, obs, avoid| policy.act(u, obs.top_rgb.view(), eps, avoid, &mut rng),
+            &mut |u, obs, memory| policy.act(u, obs.top_rgb.view(), eps, rule, memory, &mut rng),
             &mut |obs| {
                 *s.borrow_mut() = Some(new_frame(&obs.top_rgb)?);
                 Ok(())
@@ -879,6 +933,7 @@ impl Dqrm {
         progress: &mut dyn FnMut(&EvalEpisode),
     ) -> Result<Vec<EvalEpisode>> {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let rule = self.path_rule;
         let mut out = Vec::with_capacity(seeds.len());
         for (layout, &layout_seed) in seeds.iter().enumerate() {
             let policy = &mut self.policy;
@@ -886,7 +941,9 @@ impl Dqrm {
             let end = run_episode(
                 &mut self.env,
                 layout_seed,
-                &mut |u, obs, avoid| policy.act(u, obs.top_rgb.view(), 0.0, avoid, &mut rng),
+                &mut |u, obs, memory| {
+                    policy.act(u, obs.top_rgb.view(), 0.0, rule, memory, &mut rng)
+                },
                 &mut |_| Ok(()),
                 &mut |seen| {
                     trace.push(serde_json::json!({
@@ -904,6 +961,7 @@ impl Dqrm {
                 placement_error: end.placement_error,
                 success: end.success,
                 steps: end.steps,
+                perturbation: end.perturbation,
                 trace,
             };
             progress(&e);
@@ -1038,6 +1096,8 @@ fn run_fingerprint(
         eval_episodes: cfg.eval_episodes,
         labeling: cfg.labeling,
         demos: id.demos,
+        keep_paths: cfg.keep_paths,
+        perturbation: cfg.perturbation.as_ref().map(|p| p.to_string()),
     }
 }
 

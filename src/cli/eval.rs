@@ -3,7 +3,8 @@ use std::path::PathBuf;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use rmi::agent::Dqrm;
+use rmi::agent::log::{EVAL_EPISODES_HEADER, EVAL_EPISODES_PERTURBED_HEADER};
+use rmi::agent::{Dqrm, PathRule};
 use rmi::{Error, Result};
 
 /// Evaluate a run's greedy policy (its last complete checkpoint) on N new start layouts.
@@ -33,6 +34,19 @@ pub struct Args {
     /// Which checkpoint: `latest` (the last complete one, the only one a run keeps).
     #[arg(long, default_value = "latest")]
     checkpoint: String,
+    /// Perturb every episode: `hold:BLOCK:K` (the block cannot be grasped for the first K
+    /// actions), `hold:random:K`, or `displace:BLOCK` (moved back to its start the first time
+    /// it reaches its goal) [default: the run's]. BLOCK: an index or a block name.
+    #[arg(long, value_name = "SPEC")]
+    perturb: Option<String>,
+    /// What the greedy policy does after an attempt that left the RM where it was: `repeat`
+    /// (the paper's DQRM), `avoid-empty-picks`, or `keep-paths` [default: the run's].
+    #[arg(long)]
+    path_rule: Option<String>,
+    /// Also write one row per episode to this CSV (`eval_episodes.csv`'s columns, the
+    /// perturbation last when there is one).
+    #[arg(long, value_name = "FILE")]
+    episodes_csv: Option<PathBuf>,
 }
 
 /// The last line `rmi eval` prints.
@@ -43,6 +57,9 @@ struct EvalSummary {
     total_reward_mean: f64,
     placement_error_mean_m: f64,
     steps_mean: f64,
+    path_rule: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    perturbation: Option<String>,
 }
 
 /// Runs `rmi eval`.
@@ -56,9 +73,24 @@ pub fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         return Err(Error::Usage("--episodes must be at least 1".into()));
     }
+    let perturbation = a
+        .perturb
+        .as_deref()
+        .map(|p| {
+            p.parse()
+                .map_err(|e| Error::Usage(format!("--perturb: {e}")))
+        })
+        .transpose()?;
+    let rule = a.path_rule.as_deref().map(PathRule::parse).transpose()?;
     let mut agent = Dqrm::open_run(&a.run)?;
     if let Some(r) = a.start_radius {
         agent.set_start_radius(r)?;
+    }
+    if perturbation.is_some() {
+        agent.set_perturbation(perturbation)?;
+    }
+    if let Some(rule) = rule {
+        agent.set_path_rule(rule)?;
     }
     let seeds = agent.held_out_seeds(a.seed, a.episodes);
     let bar = ProgressBar::new(a.episodes as u64).with_style(
@@ -73,6 +105,18 @@ pub fn run(a: Args) -> Result<()> {
         bar.inc(1);
     })?;
     bar.finish_and_clear();
+    if let Some(path) = &a.episodes_csv {
+        let header = match episodes.iter().any(|e| e.perturbation.is_some()) {
+            true => EVAL_EPISODES_PERTURBED_HEADER,
+            false => EVAL_EPISODES_HEADER,
+        };
+        let mut text = format!("{header}\n");
+        for e in &episodes {
+            text.push_str(&e.csv(agent.episodes_done()));
+            text.push('\n');
+        }
+        rmi::atomic::write_file(path, text.as_bytes())?;
+    }
     let n = episodes.len() as f64;
     let mean = |f: fn(&rmi::agent::EvalEpisode) -> f64| episodes.iter().map(f).sum::<f64>() / n;
     let s = EvalSummary {
@@ -81,13 +125,20 @@ pub fn run(a: Args) -> Result<()> {
         total_reward_mean: mean(|e| e.total_reward),
         placement_error_mean_m: mean(|e| e.placement_error),
         steps_mean: mean(|e| e.steps as f64),
+        path_rule: agent.path_rule().name(),
+        perturbation: a.perturb.clone(),
     };
     eprintln!(
-        "{}: {} episodes at checkpoint episode {}, start radius {} m",
+        "{}: {} episodes at checkpoint episode {}, start radius {} m, path rule {}{}",
         a.run.display(),
         s.episodes,
         agent.episodes_done(),
-        agent.start_radius()
+        agent.start_radius(),
+        agent.path_rule().name(),
+        a.perturb
+            .as_deref()
+            .map(|p| format!(", perturbation {p}"))
+            .unwrap_or_default()
     );
     println!("{}", serde_json::to_string(&s).expect("plain data"));
     Ok(())

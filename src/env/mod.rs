@@ -41,11 +41,13 @@ pub enum Error {
 /// `Result` with the environments' [`Error`] as the default error type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+mod perturb;
 mod pick_place;
 mod registry;
 mod spaces;
 mod wrappers;
 
+pub use perturb::{BlockChoice, EpisodePerturbation, Perturbation};
 pub use pick_place::{EnvConfig, PickPlace, PickPlaceEnv, Workcell, SETTLE_SECONDS};
 pub use registry::{ids, make, make_with, max_steps, task_of, RegisteredEnv, DEFAULT_GAMMA};
 
@@ -233,6 +235,10 @@ pub struct Info {
     pub rm_reward: Option<f64>,
     /// Propositions the RM wrapper's labeling function returned.
     pub labels: Vec<PropositionId>,
+    /// This episode's perturbation, its block drawn (`hold:1:3`, `displace:0@2` once the
+    /// block was moved back after action 2): for evaluation, never for an agent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perturbation: Option<String>,
 }
 
 /// Per-episode options of `reset` (gymnasium's `options`).

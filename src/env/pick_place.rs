@@ -12,6 +12,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 use ndarray::{Array2, Array3};
 
+use super::perturb::{EpisodePerturbation, Perturbation};
 use super::{observation_space, Env, Info, Observation, Outcome, ResetOptions, Space, Step, Value};
 use crate::render::{CameraModel, Renderer};
 use crate::robot::{ControlConfig, Held, NoObserver, Observer, Panda, SkillConfig};
@@ -56,6 +57,10 @@ pub struct EnvConfig {
     /// `info`, for evaluation only.
     #[serde(default = "yes")]
     pub end_on_success: bool,
+    /// A perturbation of every episode ([`Perturbation`]): part of the environment, decided
+    /// by poses, never told to an agent. `None`: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perturbation: Option<Perturbation>,
 }
 
 fn yes() -> bool {
@@ -70,6 +75,7 @@ impl Default for EnvConfig {
             control: ControlConfig::default(),
             skills: SkillConfig::default(),
             end_on_success: true,
+            perturbation: None,
         }
     }
 }
@@ -88,8 +94,12 @@ pub struct Workcell {
     home: KeyId,
     blocks: Vec<BodyId>,
     block_qpos: Vec<usize>,
+    block_dof: Vec<usize>,
     /// Block positions at the start of the episode (the unachieved sub-goals' places).
     pub starts: Vec<Vector3<f64>>,
+    /// A block the primitive cannot grasp (a perturbation, [`super::perturb`]): a grasp on
+    /// it closes on nothing and leaves it where it is.
+    pub unavailable: Option<usize>,
 }
 
 impl Workcell {
@@ -99,6 +109,13 @@ impl Workcell {
             task.check_start_region(r, "the start radius")?;
         } else {
             task.check_start_region(task.start_radius(), "the task's start radius")?;
+        }
+        if let Some(p) = &cfg.perturbation {
+            p.check(&task)
+                .map_err(|reason| super::Error::InvalidArgument {
+                    what: "the perturbation".into(),
+                    reason,
+                })?;
         }
         let xml = crate::scene::workcell_xml(&task.scene(0, 0.0)?)?;
         let model = Arc::new(Model::from_xml_string(&xml)?);
@@ -113,6 +130,13 @@ impl Workcell {
                 model
                     .joint(&format!("block{i}_free"))
                     .map(|j| model.joint_qpos_adr(j))
+            })
+            .collect::<Result<_, _>>()?;
+        let block_dof = (0..task.num_blocks())
+            .map(|i| {
+                model
+                    .joint(&format!("block{i}_free"))
+                    .map(|j| model.joint_dof_adr(j))
             })
             .collect::<Result<_, _>>()?;
         let renderer = Renderer::new(&model, cfg.size, cfg.size)?;
@@ -130,7 +154,9 @@ impl Workcell {
             home,
             blocks,
             block_qpos,
+            block_dof,
             starts: Vec::new(),
+            unavailable: None,
         };
         w.reset(0)?;
         Ok(w)
@@ -165,6 +191,7 @@ impl Workcell {
         offsets: &[[f64; 2]],
     ) -> crate::env::Result<()> {
         self.data.reset_keyframe(self.home)?;
+        self.unavailable = None;
         let mut spec = self.task.scene(seed, radius)?;
         if offsets.iter().any(|o| o != &[0.0, 0.0]) {
             for (b, o) in spec.blocks.iter_mut().zip(offsets) {
@@ -287,6 +314,7 @@ impl Workcell {
             env_reward,
             rm_reward: None,
             labels: Vec::new(),
+            perturbation: None,
         }
     }
 
@@ -352,17 +380,68 @@ impl Workcell {
         // A block comes to rest on the highest surface under its footprint, not on the one
         // seen through a gap at the place pixel (a pyramid's top block spans two blocks).
         let support = footprint_height(&cam, depth, action.place, half);
-        let outcome = match self
-            .panda
-            .pick(&mut self.data, grasp, GRASP_YAW, &skills, obs)
-        {
-            Ok(held) => self.place_held(held, place_surface, support, &skills, obs)?,
-            Err(e) => robot_outcome(e)?,
+        let unavailable = self
+            .unavailable
+            .filter(|&b| self.grasp_would_close_on(b, grasp));
+        let outcome = if unavailable.is_some() {
+            match self
+                .panda
+                .grasp_nothing(&mut self.data, grasp, GRASP_YAW, &skills, obs)
+            {
+                Ok(()) => Outcome::NothingGrasped,
+                Err(e) => robot_outcome(e)?,
+            }
+        } else {
+            match self
+                .panda
+                .pick(&mut self.data, grasp, GRASP_YAW, &skills, obs)
+            {
+                Ok(held) => self.place_held(held, place_surface, support, &skills, obs)?,
+                Err(e) => robot_outcome(e)?,
+            }
         };
         if home {
             self.panda.go_home(&mut self.data, obs)?;
         }
         Ok(outcome)
+    }
+
+    /// Whether a grasp centred at `grasp` would close on block `b`: the point lies inside
+    /// the block grown by a centimetre on every side (the fingers' reach around it).
+    fn grasp_would_close_on(&self, b: usize, grasp: Vector3<f64>) -> bool {
+        let reach = crate::scene::BLOCK_HALF_SIZE + 0.01;
+        let d = grasp - self.data.body_pos(self.blocks[b]);
+        d.x.abs() <= reach && d.y.abs() <= reach && d.z.abs() <= reach
+    }
+
+    /// Whether block `b` lies within the task's success tolerance of its goal.
+    pub fn at_goal(&self, b: usize) -> bool {
+        let goal = Vector3::from(self.task.spec.blocks[b].goal);
+        (self.data.body_pos(self.blocks[b]) - goal).norm() < self.task.spec.success_tolerance
+    }
+
+    /// Moves block `b` back to where it started the episode, upright and at rest, and lets
+    /// the scene settle with the arm holding still; `false` (nothing moved) when another
+    /// block now covers that place.
+    pub fn move_back_to_start(&mut self, b: usize) -> crate::env::Result<bool> {
+        let start = self.starts[b];
+        let width = 2.0 * crate::scene::BLOCK_HALF_SIZE;
+        let covered = self.positions().iter().enumerate().any(|(i, p)| {
+            i != b && (p.x - start.x).abs() < width + 0.002 && (p.y - start.y).abs() < width + 0.002
+        });
+        if covered {
+            return Ok(false);
+        }
+        let adr = self.block_qpos[b];
+        let q = self.data.qpos_mut();
+        q[adr..adr + 3].copy_from_slice(&[start.x, start.y, start.z]);
+        q[adr + 3..adr + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        let dof = self.block_dof[b];
+        self.data.qvel_mut()[dof..dof + 6].fill(0.0);
+        self.data.forward()?;
+        self.panda
+            .hold(&mut self.data, SETTLE_SECONDS, &mut NoObserver)?;
+        Ok(true)
     }
 
     fn place_held(
@@ -427,6 +506,10 @@ pub struct PickPlaceEnv {
     depth: Array2<f32>,
     rng: rand_chacha::ChaCha8Rng,
     done: bool,
+    /// This episode's perturbation, its block drawn.
+    perturbed: Option<EpisodePerturbation>,
+    /// Actions taken in this episode.
+    actions: usize,
 }
 
 impl PickPlaceEnv {
@@ -440,6 +523,8 @@ impl PickPlaceEnv {
             depth: Array2::zeros((s, s)),
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(0),
             done: false,
+            perturbed: None,
+            actions: 0,
         })
     }
 
@@ -456,6 +541,26 @@ impl PickPlaceEnv {
     /// The workcell, mutable (e.g. to render goal images from a scratch state).
     pub fn workcell_mut(&mut self) -> &mut Workcell {
         &mut self.cell
+    }
+}
+
+impl PickPlaceEnv {
+    /// The block a displacement perturbation still waits to move back, if any.
+    fn displaced_block(&self) -> Option<usize> {
+        match self.perturbed {
+            Some(EpisodePerturbation::Displace {
+                block,
+                after_action: None,
+            }) => Some(block),
+            _ => None,
+        }
+    }
+
+    /// The workcell's info with this episode's perturbation.
+    fn info(&self, outcome: Option<Outcome>, env_reward: f64) -> Info {
+        let mut info = self.cell.info(outcome, env_reward);
+        info.perturbation = self.perturbed.map(|p| p.to_string());
+        info
     }
 }
 
@@ -484,20 +589,49 @@ impl Env for PickPlaceEnv {
         };
         self.cell.reset_drawn(episode_seed, radius)?;
         self.done = false;
+        self.actions = 0;
+        self.perturbed = match &self.cell.cfg.perturbation {
+            Some(p) => Some(p.resolve(&self.cell.task, episode_seed).map_err(|reason| {
+                super::Error::InvalidArgument {
+                    what: "the perturbation".into(),
+                    reason,
+                }
+            })?),
+            None => None,
+        };
+        if let Some(EpisodePerturbation::Hold { block, .. }) = self.perturbed {
+            self.cell.unavailable = Some(block);
+        }
         let obs = self.cell.observe()?;
         self.depth = obs.top_depth.clone();
-        Ok((obs, self.cell.info(None, 0.0)))
+        Ok((obs, self.info(None, 0.0)))
     }
 
     fn step(&mut self, action: &PickPlace) -> crate::env::Result<Step> {
         if self.done {
             return Err(super::Error::NotReset);
         }
+        if let Some(EpisodePerturbation::Hold { actions, .. }) = self.perturbed {
+            if self.actions >= actions {
+                self.cell.unavailable = None;
+            }
+        }
+        let placed_before = self.displaced_block().map(|b| self.cell.at_goal(b));
         let depth = std::mem::take(&mut self.depth);
         let outcome = self.cell.pick_place(action, &depth, &mut NoObserver)?;
+        self.actions += 1;
+        if let (Some(b), Some(false)) = (self.displaced_block(), placed_before) {
+            if self.cell.at_goal(b) && self.cell.move_back_to_start(b)? {
+                if let Some(EpisodePerturbation::Displace { after_action, .. }) =
+                    &mut self.perturbed
+                {
+                    *after_action = Some(self.actions);
+                }
+            }
+        }
         let obs = self.cell.observe()?;
         self.depth = obs.top_depth.clone();
-        let mut info = self.cell.info(Some(outcome), 0.0);
+        let mut info = self.info(Some(outcome), 0.0);
         let reward = if info.success { 1.0 } else { 0.0 };
         let terminated = info.success && self.cell.cfg.end_on_success;
         info.env_reward = reward;

@@ -132,6 +132,31 @@ impl Panda {
         })
     }
 
+    /// A grasp at `grasp` that closes on nothing (a block the environment holds out of
+    /// reach): open, approach from above, descend around what is there, lift back to the
+    /// approach height with the fingers still open. What the fingers straddled stays where
+    /// it was. Unreachable poses fail before the arm moves toward them.
+    pub fn grasp_nothing(
+        &mut self,
+        data: &mut Data,
+        grasp: Vector3<f64>,
+        yaw: f64,
+        cfg: &SkillConfig,
+        obs: &mut impl Observer,
+    ) -> Result<()> {
+        cfg.validate()?;
+        let above = grasp + Vector3::new(0.0, 0.0, cfg.approach_height);
+        let seed = self.commanded_q();
+        let ik = self.config().ik.clone();
+        self.kinematics().solve(&top_down(above, yaw), &seed, &ik)?;
+        self.kinematics().solve(&top_down(grasp, yaw), &seed, &ik)?;
+        self.open_gripper(data, obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
+        self.descend(data, grasp, yaw, cfg, obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
+        Ok(())
+    }
+
     /// Places the block `held` so that its centre ends at `target` (world,
     /// m), hand pointing down at `yaw`: carry at the approach height, lower to
     /// `release_clearance` above the target (or until what is below stops it
