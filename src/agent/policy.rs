@@ -95,14 +95,17 @@ impl Policy {
                 u.0
             ))
         })?;
-        let avoid: &[(usize, usize)] = match rule {
-            PathRule::Repeat => &[],
-            PathRule::AvoidEmptyPicks | PathRule::KeepPaths => &memory.empty_picks,
-        };
-        let open = open_candidates(rule, goals.len(), &memory.failed_candidates);
-        let (pick, place, goal) = match open {
-            None => q.greedy_avoiding(frame, &gref, &self.mask, avoid)?,
-            Some(open) => q.greedy_among(frame, &gref, &self.mask, avoid, &open)?,
+        let empty = &memory.empty_picks;
+        let (pick, place, goal) = match rule {
+            PathRule::Repeat => q.greedy(frame, &gref, &self.mask)?,
+            PathRule::AvoidEmptyPicks => q.greedy_avoiding(frame, &gref, &self.mask, empty)?,
+            PathRule::KeepPaths => {
+                match open_candidates(rule, goals.len(), &memory.failed_candidates) {
+                    Some(open) => q.greedy_among(frame, &gref, &self.mask, empty, &open)?,
+                    // No other transition to take: wait for this one, as the paper's does.
+                    None => q.greedy(frame, &gref, &self.mask)?,
+                }
+            }
         };
         Ok(Choice {
             action: PickPlace {
@@ -126,10 +129,11 @@ pub enum PathRule {
     /// nothing since the scene last changed (the robot felt its gripper close on nothing).
     #[default]
     AvoidEmptyPicks,
-    /// As `avoid-empty-picks`, and once the greedy attempt at one of the state's outgoing
-    /// transitions (a goal candidate) has left the RM where it was, the best action toward
-    /// another transition of the state, ranked by the place network's values for each
-    /// candidate; when every transition has failed, all of them again.
+    /// Once the greedy attempt at one of the state's outgoing transitions (a goal candidate)
+    /// has left the RM where it was, the best action toward another transition of the state,
+    /// ranked by the place network's values for each candidate, away from the picks that
+    /// closed on nothing; when no other transition is open (one path, or every one tried),
+    /// the argmax again, as the paper's policy: the block it needs may come free.
     KeepPaths,
 }
 
