@@ -102,8 +102,9 @@ impl Policy {
             PathRule::KeepPaths => {
                 match open_candidates(rule, goals.len(), &memory.failed_candidates) {
                     Some(open) => q.greedy_among(frame, &gref, &self.mask, empty, &open)?,
-                    // No other transition to take: wait for this one, as the paper's does.
-                    None => q.greedy(frame, &gref, &self.mask)?,
+                    // No other transition to take: wait for this one, as the paper's does,
+                    // only never picking bare table again.
+                    None => q.greedy_avoiding(frame, &gref, &self.mask, &memory.bare_picks)?,
                 }
             }
         };
@@ -133,7 +134,8 @@ pub enum PathRule {
     /// has left the RM where it was, the best action toward another transition of the state,
     /// ranked by the place network's values for each candidate, away from the picks that
     /// closed on nothing; when no other transition is open (one path, or every one tried),
-    /// the argmax again, as the paper's policy: the block it needs may come free.
+    /// the argmax again, as the paper's policy (the block it needs may come free), leaving
+    /// out only the picks that closed on bare table.
     KeepPaths,
 }
 

@@ -41,6 +41,9 @@ pub struct Memory {
     /// Picks (row, col) that closed on nothing since the scene last changed: the same
     /// greedy pick in the same scene would do it again.
     pub empty_picks: Vec<(usize, usize)>,
+    /// Those of them on bare table: the top depth image shows nothing raised at the pick
+    /// ([`on_bare_table`]). The others were on something that did not come.
+    pub bare_picks: Vec<(usize, usize)>,
     /// Goal candidates of the current RM state whose greedy attempt left the RM where it
     /// was, since the agent entered that state.
     pub failed_candidates: Vec<usize>,
@@ -104,9 +107,14 @@ where
         // The gripper's own report, not the simulator's poses: a grasp that closed on nothing
         // left the scene as it was.
         if step.info.outcome == Some(Outcome::NothingGrasped) {
-            memory.empty_picks.push(super::policy::row_col(action.pick));
+            let px = super::policy::row_col(action.pick);
+            memory.empty_picks.push(px);
+            if on_bare_table(&current.top_depth, px) {
+                memory.bare_picks.push(px);
+            }
         } else {
             memory.empty_picks.clear();
+            memory.bare_picks.clear();
         }
         if step.obs.rm_state != u.0 {
             memory.failed_candidates.clear();
@@ -127,5 +135,51 @@ where
         }
         u = StateId(step.obs.rm_state);
         current = step.obs.obs;
+    }
+}
+
+/// Half the side (pixels) of the square of the top depth image [`on_bare_table`] looks at:
+/// about 4 cm on the table, so it holds bare table beside any block.
+const BARE_WINDOW: usize = 15;
+
+/// Whether pixel `(row, col)` of a top depth image shows bare table: nothing in the square
+/// around it lies more than [`BARE_MARGIN`] farther from the camera than it (a block's top
+/// face is a block's height above the table beside it).
+pub fn on_bare_table(depth: &ndarray::Array2<f32>, (r, c): (usize, usize)) -> bool {
+    let (h, w) = depth.dim();
+    if r >= h || c >= w {
+        return false;
+    }
+    let d = depth[(r, c)];
+    let (r0, r1) = (r.saturating_sub(BARE_WINDOW), (r + BARE_WINDOW).min(h - 1));
+    let (c0, c1) = (c.saturating_sub(BARE_WINDOW), (c + BARE_WINDOW).min(w - 1));
+    let farthest = depth
+        .slice(ndarray::s![r0..=r1, c0..=c1])
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(f32::NEG_INFINITY, f32::max);
+    farthest - d < BARE_MARGIN
+}
+
+/// Metres: less than this between a pixel's depth and the farthest around it is bare table.
+pub const BARE_MARGIN: f32 = 0.015;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_raised_square_is_not_bare_table_and_the_table_beside_it_is() {
+        // A table 1 m from the camera with a 5 cm block on it.
+        let mut depth = ndarray::Array2::from_elem((64, 64), 1.0f32);
+        depth.slice_mut(ndarray::s![20..30, 20..30]).fill(0.95);
+        assert!(!on_bare_table(&depth, (25, 25)), "the block's top");
+        assert!(on_bare_table(&depth, (50, 50)), "bare table");
+        assert!(
+            on_bare_table(&depth, (25, 32)),
+            "the table right beside the block"
+        );
+        assert!(!on_bare_table(&depth, (64, 0)), "outside the image");
     }
 }
