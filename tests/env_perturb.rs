@@ -1,12 +1,13 @@
 //! Perturbations of an episode against the real MuJoCo: a held block stays put and a grasp on it closes on nothing until its K actions pass; a displaced block goes back to its start once; drawn blocks leave the layouts unchanged.
 use rmi::demo::action_for;
-use rmi::env::{Env, EnvConfig, Outcome, PickPlaceEnv};
+use rmi::env::{Env, EnvConfig, GroundTruthLabeler, Outcome, PickPlaceEnv, RewardMachineEnv};
 use rmi::task::Task;
 
 fn env(task: &str, perturb: Option<&str>) -> PickPlaceEnv {
     let cfg = EnvConfig {
         start_radius: Some(0.0),
         perturbation: perturb.map(|p| p.parse().unwrap()),
+        end_on_success: false,
         ..EnvConfig::default()
     };
     PickPlaceEnv::new(Task::load(task).unwrap(), cfg).unwrap()
@@ -47,17 +48,24 @@ fn a_held_block_stays_put_and_grasps_on_it_close_on_nothing_until_its_actions_pa
 }
 
 #[test]
-fn a_displaced_block_goes_back_to_its_start_the_first_time_it_reaches_its_goal() {
+fn a_displaced_block_goes_back_to_its_start_as_the_action_after_its_placement_begins() {
     let mut e = env("place2", Some("displace:0"));
     let (_, info) = e.reset(Some(2)).unwrap();
     assert_eq!(info.perturbation.as_deref(), Some("displace:0"));
     let start = e.workcell().positions()[0];
     // Block 1 first: nothing happens to it.
-    let s = e.step(&action_for(e.workcell(), 1).unwrap()).unwrap();
+    e.step(&action_for(e.workcell(), 1).unwrap()).unwrap();
     assert!(e.workcell().at_goal(1));
-    assert_eq!(s.info.perturbation.as_deref(), Some("displace:0"));
+    // The step that places block 0 shows it placed (the machine sees the sub-goal) ...
     let s = e.step(&action_for(e.workcell(), 0).unwrap()).unwrap();
     assert_eq!(s.info.outcome, Some(Outcome::Done));
+    assert!(s.info.success && e.workcell().at_goal(0));
+    assert_eq!(s.info.perturbation.as_deref(), Some("displace:0"));
+    // ... and the next moves it back before its primitive: a pick where the block was closes
+    // on nothing.
+    let stale = action_for(e.workcell(), 0).unwrap();
+    let s = e.step(&stale).unwrap();
+    assert_eq!(s.info.outcome, Some(Outcome::NothingGrasped));
     let back = (e.workcell().positions()[0] - start).norm();
     assert!(back < 2e-3, "block 0 is {back} m from its start");
     assert!(!s.info.success && e.workcell().at_goal(1));
@@ -65,6 +73,8 @@ fn a_displaced_block_goes_back_to_its_start_the_first_time_it_reaches_its_goal()
     // Only once: placed again, it stays.
     let s = e.step(&action_for(e.workcell(), 0).unwrap()).unwrap();
     assert!(s.info.success);
+    let s = e.step(&action_for(e.workcell(), 1).unwrap()).unwrap();
+    assert!(s.info.success && e.workcell().at_goal(0));
     assert_eq!(s.info.perturbation.as_deref(), Some("displace:0@2"));
 }
 
@@ -98,4 +108,41 @@ fn drawn_blocks_follow_the_episode_and_leave_its_layout_as_it_is() {
     };
     let e = PickPlaceEnv::new(task, bad).err().unwrap().to_string();
     assert!(e.contains("perturbation") && e.contains("block 9"), "{e}");
+}
+
+#[test]
+fn with_resync_the_machine_follows_a_displaced_block_back_to_the_state_the_scene_shows() {
+    let run = |resync: bool| {
+        let e = env("place2", Some("displace:0"));
+        let rm = e.task().reward_machine().clone().with_shaping(0.9).unwrap();
+        let mut env = RewardMachineEnv::new(e, rm.clone(), GroundTruthLabeler).with_resync(resync);
+        env.reset(Some(3)).unwrap();
+        // Block 0 first: the machine leaves u0 for the state with block 0 placed.
+        let s = env
+            .step(&action_for(env.inner.workcell(), 0).unwrap())
+            .unwrap();
+        let placed0 = s.obs.rm_state;
+        assert_ne!(placed0, rm.initial().0);
+        // Block 0 goes back as the next action begins; that action places block 1: the
+        // scene shows block 1 placed alone, a state the machine has no transition to.
+        let s = env
+            .step(&action_for(env.inner.workcell(), 1).unwrap())
+            .unwrap();
+        assert_eq!(s.info.perturbation.as_deref(), Some("displace:0@1"));
+        (rm, placed0, s.obs.rm_state, s.reward, s.terminated)
+    };
+    let (rm, placed0, stuck, _, _) = run(false);
+    assert_eq!(stuck, placed0, "without resync the machine stays");
+    let (_, placed0, followed, reward, done) = run(true);
+    assert_ne!(followed, placed0);
+    assert!(!done && !rm.is_goal(rmi::rm::StateId(followed)));
+    let task = rmi::task::Task::load("place2").unwrap();
+    assert_eq!(
+        task.achieved(rmi::rm::StateId(followed)),
+        &[1],
+        "the state with block 1 placed"
+    );
+    // Both states are one sub-goal from the goal (potential 0.9): the move is paid as a step
+    // that stays, gamma Psi - Psi (eq. 7 with no sparse reward).
+    assert!((reward - (0.9 * 0.9 - 0.9)).abs() < 1e-12, "{reward}");
 }

@@ -77,6 +77,9 @@ pub struct Fingerprint {
     /// The keep-paths rule acts in training (runs without it have no entry).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub keep_paths: bool,
+    /// The RM follows the scene back (runs without it have no entry).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub resync: bool,
     /// The environment's perturbation of every episode (runs without one have no entry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub perturbation: Option<String>,

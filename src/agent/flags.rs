@@ -110,6 +110,12 @@ pub struct TrainFlags {
     /// on nothing.
     #[arg(long)]
     pub keep_paths: bool,
+    /// After a step on which the RM took no transition, move it to the state whose
+    /// configuration the labeling function finds in the scene (a block moved back shows an
+    /// earlier state), with that move's shaped reward; without it the RM moves only along
+    /// its transitions, as the paper's.
+    #[arg(long)]
+    pub resync: bool,
     /// Perturb every training and evaluation episode: `hold:BLOCK:K` (the block cannot be
     /// grasped for the first K actions), `hold:random:K`, or `displace:BLOCK` (moved back to
     /// its start the first time it reaches its goal). BLOCK: an index or a block name.
@@ -188,6 +194,7 @@ impl TrainFlags {
             labeling,
             threads: self.threads,
             keep_paths: self.keep_paths,
+            resync: self.resync,
             perturbation: self
                 .perturb
                 .as_deref()

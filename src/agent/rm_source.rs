@@ -75,6 +75,18 @@ impl Labeler for AgentLabeler {
             AgentLabeler::GroundTruth => Ok(()),
         }
     }
+    fn scene_state(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Option<StateId>> {
+        match self {
+            AgentLabeler::Inferred(l) => crate::env::Labeler::scene_state(l, rm, u, obs, info),
+            AgentLabeler::GroundTruth => GroundTruthLabeler.scene_state(rm, u, obs, info),
+        }
+    }
 }
 
 impl AgentLabeler {

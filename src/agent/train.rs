@@ -124,6 +124,10 @@ pub struct DqrmConfig {
     /// that closed on nothing ([`PathRule::AvoidEmptyPicks`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub keep_paths: bool,
+    /// After a step on which the RM took no transition, the RM follows the scene back to the
+    /// state whose configuration it shows ([`RewardMachineEnv::with_resync`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub resync: bool,
     /// A perturbation of every training and evaluation episode (`hold:random:3`, ...): part
     /// of the environment, never told to the agent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -216,6 +220,7 @@ impl Default for DqrmConfig {
             labeling: LabelingMode::Transition,
             threads: 0,
             keep_paths: false,
+            resync: false,
             perturbation: None,
         }
     }
@@ -266,6 +271,15 @@ impl Labeler for TimedLabeler {
     }
     fn begin_episode(&mut self, obs: &Observation) -> crate::env::Result<()> {
         self.timed(|l| l.begin_episode(obs))
+    }
+    fn scene_state(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Option<StateId>> {
+        self.timed(|l| l.scene_state(rm, u, obs, info))
     }
 }
 
@@ -319,6 +333,8 @@ pub struct Dqrm {
     task_name: String,
     /// What the greedy policy does after an attempt that left the RM where it was.
     path_rule: PathRule,
+    /// The RM follows the scene back.
+    resync_on: bool,
 }
 
 /// The trunk's pretrained weights: `--weights`, else the backbone's bundled file; none
@@ -469,7 +485,8 @@ impl Dqrm {
                     inner: labeler,
                     seconds: label_seconds.clone(),
                 },
-            ),
+            )
+            .with_resync(cfg.resync),
             max_steps(task.num_blocks()),
         )?;
 
@@ -482,7 +499,7 @@ impl Dqrm {
             bounds: value_bounds(&rm, cfg.gamma)?,
             timing: UpdateTiming::default(),
         };
-        let keep_paths = cfg.keep_paths;
+        let (keep_paths, resync) = (cfg.keep_paths, cfg.resync);
         let mut agent = Dqrm {
             cfg,
             run,
@@ -503,6 +520,7 @@ impl Dqrm {
             evals: Vec::new(),
             label_seconds,
             task_name: task.spec.name.clone(),
+            resync_on: resync,
             path_rule: match keep_paths {
                 true => PathRule::KeepPaths,
                 false => PathRule::AvoidEmptyPicks,
@@ -615,6 +633,24 @@ impl Dqrm {
             ));
         }
         self.path_rule = rule;
+        Ok(())
+    }
+
+    /// Whether the RM follows the scene back ([`RewardMachineEnv::with_resync`]).
+    pub fn resync(&self) -> bool {
+        self.resync_on
+    }
+
+    /// Lets the RM follow the scene back from here on, or not (to evaluate a run under
+    /// another setting than it trained with); refused while training a run.
+    pub fn set_resync(&mut self, on: bool) -> Result<()> {
+        if self.run.mode() != RunMode::Inspect && on != self.resync_on {
+            return Err(Error::Usage(
+                "resync is one of a training run's settings: pass --resync to rmi train".into(),
+            ));
+        }
+        self.env.inner.set_resync(on);
+        self.resync_on = on;
         Ok(())
     }
 
@@ -1097,6 +1133,7 @@ fn run_fingerprint(
         labeling: cfg.labeling,
         demos: id.demos,
         keep_paths: cfg.keep_paths,
+        resync: cfg.resync,
         perturbation: cfg.perturbation.as_ref().map(|p| p.to_string()),
     }
 }

@@ -43,6 +43,10 @@ pub struct Args {
     /// (the paper's DQRM), `avoid-empty-picks`, or `keep-paths` [default: the run's].
     #[arg(long)]
     path_rule: Option<String>,
+    /// Let the RM follow the scene back after a step on which it took no transition
+    /// (`rmi train --resync`) [default: the run's].
+    #[arg(long)]
+    resync: bool,
     /// Also write one row per episode to this CSV (`eval_episodes.csv`'s columns, the
     /// perturbation last when there is one).
     #[arg(long, value_name = "FILE")]
@@ -58,6 +62,7 @@ struct EvalSummary {
     placement_error_mean_m: f64,
     steps_mean: f64,
     path_rule: &'static str,
+    resync: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     perturbation: Option<String>,
 }
@@ -91,6 +96,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     if let Some(rule) = rule {
         agent.set_path_rule(rule)?;
+    }
+    if a.resync {
+        agent.set_resync(true)?;
     }
     let seeds = agent.held_out_seeds(a.seed, a.episodes);
     let bar = ProgressBar::new(a.episodes as u64).with_style(
@@ -126,6 +134,7 @@ pub fn run(a: Args) -> Result<()> {
         placement_error_mean_m: mean(|e| e.placement_error),
         steps_mean: mean(|e| e.steps as f64),
         path_rule: agent.path_rule().name(),
+        resync: agent.resync(),
         perturbation: a.perturb.clone(),
     };
     eprintln!(

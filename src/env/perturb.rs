@@ -5,8 +5,9 @@
 //!   primitive ends in [`Outcome::NothingGrasped`](super::Outcome) and the block stays where it is.
 //! - `hold:random:K`: the same, the block drawn per episode.
 //! - `displace:BLOCK` (or `displace:random`): the first time BLOCK is placed at its goal, the
-//!   simulator moves it back to where it started the episode. The scene then shows an earlier
-//!   sub-goal than the one the reward machine reached.
+//!   simulator moves it back to where it started the episode, at the start of the next action
+//!   (the step that placed it shows it placed). The scene then shows an earlier sub-goal than
+//!   the one the reward machine reached.
 //!
 //! BLOCK is a block's index (`0`) or its name in the task (`red`). The drawn block comes from
 //! the episode's own seed, so the layouts of a seed stream are the same with and without a
@@ -188,8 +189,8 @@ fn block_names(task: &Task) -> String {
 pub enum EpisodePerturbation {
     /// `block` cannot be grasped during the first `actions` actions.
     Hold { block: usize, actions: usize },
-    /// `block` goes back to its start the first time it reaches its goal; `after_action`:
-    /// the action after which it did (1-based), once it has.
+    /// `block` goes back to its start the first time it reaches its goal, as the next action
+    /// begins; `after_action`: the number of actions before it did, once it has.
     Displace {
         block: usize,
         after_action: Option<usize>,

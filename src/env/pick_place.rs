@@ -510,6 +510,8 @@ pub struct PickPlaceEnv {
     perturbed: Option<EpisodePerturbation>,
     /// Actions taken in this episode.
     actions: usize,
+    /// The displaced block reached its goal at the last step: it goes back at the next.
+    displace_pending: bool,
 }
 
 impl PickPlaceEnv {
@@ -525,6 +527,7 @@ impl PickPlaceEnv {
             done: false,
             perturbed: None,
             actions: 0,
+            displace_pending: false,
         })
     }
 
@@ -590,6 +593,7 @@ impl Env for PickPlaceEnv {
         self.cell.reset_drawn(episode_seed, radius)?;
         self.done = false;
         self.actions = 0;
+        self.displace_pending = false;
         self.perturbed = match &self.cell.cfg.perturbation {
             Some(p) => Some(p.resolve(&self.cell.task, episode_seed).map_err(|reason| {
                 super::Error::InvalidArgument {
@@ -616,18 +620,24 @@ impl Env for PickPlaceEnv {
                 self.cell.unavailable = None;
             }
         }
-        let placed_before = self.displaced_block().map(|b| self.cell.at_goal(b));
-        let depth = std::mem::take(&mut self.depth);
-        let outcome = self.cell.pick_place(action, &depth, &mut NoObserver)?;
-        self.actions += 1;
-        if let (Some(b), Some(false)) = (self.displaced_block(), placed_before) {
-            if self.cell.at_goal(b) && self.cell.move_back_to_start(b)? {
+        // The block placed at the last step goes back to its start while the arm begins
+        // this one: the machine saw it placed, the scene no longer shows it.
+        if let (Some(b), true) = (self.displaced_block(), self.displace_pending) {
+            self.displace_pending = false;
+            if self.cell.move_back_to_start(b)? {
                 if let Some(EpisodePerturbation::Displace { after_action, .. }) =
                     &mut self.perturbed
                 {
                     *after_action = Some(self.actions);
                 }
             }
+        }
+        let placed_before = self.displaced_block().map(|b| self.cell.at_goal(b));
+        let depth = std::mem::take(&mut self.depth);
+        let outcome = self.cell.pick_place(action, &depth, &mut NoObserver)?;
+        self.actions += 1;
+        if let (Some(b), Some(false)) = (self.displaced_block(), placed_before) {
+            self.displace_pending = self.cell.at_goal(b);
         }
         let obs = self.cell.observe()?;
         self.depth = obs.top_depth.clone();

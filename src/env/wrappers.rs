@@ -30,6 +30,20 @@ pub trait Labeler {
         let _ = obs;
         Ok(())
     }
+
+    /// After a step on which the machine in state `u` took no transition: the state other
+    /// than `u` and its successors whose configuration the scene now shows, if the labeling
+    /// function can tell (a block moved back shows an earlier state). `None` by default.
+    fn scene_state(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Option<StateId>> {
+        let _ = (rm, u, obs, info);
+        Ok(None)
+    }
 }
 
 /// The ground-truth labeling function: the environment's own `info.true_propositions`,
@@ -53,6 +67,15 @@ impl<L: Labeler + ?Sized> Labeler for Box<L> {
     fn begin_episode(&mut self, obs: &Observation) -> crate::env::Result<()> {
         (**self).begin_episode(obs)
     }
+    fn scene_state(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Option<StateId>> {
+        (**self).scene_state(rm, u, obs, info)
+    }
 }
 
 impl Labeler for GroundTruthLabeler {
@@ -62,6 +85,26 @@ impl Labeler for GroundTruthLabeler {
         info: &Info,
     ) -> crate::env::Result<Vec<PropositionId>> {
         Ok(info.true_propositions.clone())
+    }
+
+    /// The one state other than `u` whose proposition holds (poses), if exactly one does.
+    fn scene_state(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        _obs: &Observation,
+        info: &Info,
+    ) -> crate::env::Result<Option<StateId>> {
+        let shown: Vec<StateId> = info
+            .true_propositions
+            .iter()
+            .filter_map(|&p| rm.state_of_proposition(p))
+            .filter(|&v| v != u)
+            .collect();
+        Ok(match shown.as_slice() {
+            [v] => Some(*v),
+            _ => None,
+        })
     }
 }
 
@@ -134,6 +177,8 @@ pub struct RewardMachineEnv<E, L> {
     u: StateId,
     /// The machine reached a goal state: `step` needs a `reset` first.
     ended: bool,
+    /// Follow the scene back: see [`RewardMachineEnv::with_resync`].
+    resync: bool,
 }
 
 impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
@@ -146,7 +191,23 @@ impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
             labeler,
             u,
             ended: false,
+            resync: false,
         }
+    }
+
+    /// With `on`, after a step on which the machine took no transition, the machine moves to
+    /// the non-goal state whose configuration the labeling function finds in the scene
+    /// ([`Labeler::scene_state`]; a block moved back shows an earlier state), with the
+    /// shaped reward of that move ([`RewardMachine::jump`]). Off (the default), the machine
+    /// moves only along its transitions, as the paper's.
+    pub fn with_resync(mut self, on: bool) -> Self {
+        self.resync = on;
+        self
+    }
+
+    /// Turns [`RewardMachineEnv::with_resync`] on or off from the next step.
+    pub fn set_resync(&mut self, on: bool) {
+        self.resync = on;
     }
     /// The reward machine.
     pub fn reward_machine(&self) -> &RewardMachine {
@@ -185,7 +246,16 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
         }
         let s = self.inner.step(action)?;
         let labels = self.labeler.labels_in(&self.rm, self.u, &s.obs, &s.info)?;
-        let out = self.rm.step(self.u, &labels)?;
+        let mut out = self.rm.step(self.u, &labels)?;
+        if self.resync && out.next == self.u {
+            if let Some(v) = self
+                .labeler
+                .scene_state(&self.rm, self.u, &s.obs, &s.info)?
+                .filter(|&v| v != self.u && !self.rm.is_goal(v))
+            {
+                out = self.rm.jump(self.u, v)?;
+            }
+        }
         self.u = out.next;
         let mut info = s.info;
         info.labels = labels;

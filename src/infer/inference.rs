@@ -1009,6 +1009,40 @@ impl InferredLabeler {
             .unwrap_or(from)])
     }
 
+    /// The state of `rm` other than `u` and its successors whose configuration a front frame
+    /// shows: the transition test from `u`'s prototype toward every other non-goal state's
+    /// ([`LabelingFunction::transition`], the same share of 0.9), the one the frame has gone
+    /// furthest toward. `None` when `u` has no proposition or no such state passes.
+    pub fn scene_state(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        front: ArrayView3<'_, u8>,
+    ) -> crate::infer::Result<Option<StateId>> {
+        let Some(from) = rm.state(u).ok().and_then(|s| s.proposition) else {
+            return Ok(None);
+        };
+        let next: Vec<StateId> = rm
+            .outgoing(u)
+            .map_err(|e| Error::Output(format!("the reward machine: {e}")))?
+            .into_iter()
+            .map(|(v, _)| v)
+            .collect();
+        let others: Vec<PropositionId> = rm
+            .states()
+            .filter(|(v, _)| *v != u && !next.contains(v) && !rm.is_goal(*v))
+            .filter_map(|(_, s)| s.proposition)
+            .collect();
+        if others.is_empty() {
+            return Ok(None);
+        }
+        let x = self.feature(front)?;
+        Ok(self
+            .labeling
+            .transition(x.view(), from, &others)
+            .and_then(|p| rm.state_of_proposition(p)))
+    }
+
     /// The labeling function applied to phi(s).
     pub fn labeling(&self) -> &LabelingFunction {
         &self.labeling
@@ -1112,6 +1146,18 @@ impl crate::env::Labeler for InferredLabeler {
     /// [`InferredLabeler::begin_take`] on the episode's first front frame.
     fn begin_episode(&mut self, obs: &crate::env::Observation) -> crate::env::Result<()> {
         self.begin_take(obs.front_rgb.view())
+            .map_err(|e| crate::env::Error::Labeler(Box::new(e)))
+    }
+
+    /// [`InferredLabeler::scene_state`] on `obs.front_rgb`; `info` is never read.
+    fn scene_state(
+        &mut self,
+        rm: &RewardMachine,
+        u: StateId,
+        obs: &crate::env::Observation,
+        _info: &crate::env::Info,
+    ) -> crate::env::Result<Option<StateId>> {
+        InferredLabeler::scene_state(self, rm, u, obs.front_rgb.view())
             .map_err(|e| crate::env::Error::Labeler(Box::new(e)))
     }
 }

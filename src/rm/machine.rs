@@ -415,6 +415,25 @@ impl RewardMachine {
         })
     }
 
+    /// A move from `u` to `v` that is no transition of the machine: the labeling function
+    /// found the scene back in `v`'s configuration (a block moved back). No sparse reward;
+    /// with shaping, `gamma Psi(v) - Psi(u)` (eq. 7 with `delta_r' = 0`), so the shaping
+    /// still telescopes over the episode and moving away from the goal costs what moving
+    /// toward it paid.
+    pub fn jump(&self, u: StateId, v: StateId) -> Result<StepOutcome> {
+        self.check_state(u)?;
+        self.check_state(v)?;
+        let reward = match self.shaping_gamma {
+            Some(gamma) => gamma * self.potentials[v.0] - self.potentials[u.0],
+            None => 0.0,
+        };
+        Ok(StepOutcome {
+            next: v,
+            reward,
+            done: self.is_goal(v),
+        })
+    }
+
     /// `d_goal(u)` for every state: the length in edges of the shortest path to a goal
     /// state (breadth-first search backwards from the goals). `None` when no goal is
     /// reachable from `u` (or the machine has no goal).
