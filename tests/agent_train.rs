@@ -400,3 +400,81 @@ fn pre_training_on_the_demonstrations_makes_the_greedy_pick_the_demonstrated_one
         "greedy picks {after:?} pixels from the demonstrated ones after pre-training"
     );
 }
+
+#[test]
+fn a_perturbed_run_records_each_episodes_perturbation_and_its_rule_is_a_setting() {
+    use rmi::agent::log::{EVAL_EPISODES_HEADER, EVAL_EPISODES_PERTURBED_HEADER};
+    use rmi::agent::PathRule;
+    let (_keep, demos, rm) = stack2();
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = DqrmConfig {
+        episodes: 2,
+        keep_paths: true,
+        resync: true,
+        perturbation: Some("hold:random:2".parse().unwrap()),
+        ..small(demos, RmChoice::Inferred(rm.clone()))
+    };
+    let out = tmp.path().join("held");
+    let mut agent = Dqrm::new(cfg.clone(), &out, false).unwrap();
+    assert_eq!(agent.path_rule(), PathRule::KeepPaths);
+    agent.train(None, &mut |_, _| {}).unwrap();
+    drop(agent);
+    let text = std::fs::read_to_string(out.join("eval_episodes.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some(EVAL_EPISODES_PERTURBED_HEADER));
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 2, "one evaluation of 2 episodes: {rows:?}");
+    for r in &rows {
+        let p = r.rsplit(',').next().unwrap();
+        assert!(p == "hold:0:2" || p == "hold:1:2", "{r}");
+    }
+    // The perturbation and the rule are settings of the run: a resume with others is refused.
+    for other in [
+        DqrmConfig {
+            perturbation: None,
+            ..cfg.clone()
+        },
+        DqrmConfig {
+            keep_paths: false,
+            ..cfg.clone()
+        },
+    ] {
+        let err = Dqrm::new(other, &out, true)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(
+            err.contains("perturbation") || err.contains("keep_paths"),
+            "{err}"
+        );
+    }
+    // Looked at, the run's networks play under any rule and perturbation, and write nothing.
+    let mut look = Dqrm::open_run(&out).unwrap();
+    look.set_path_rule(PathRule::Repeat).unwrap();
+    look.set_perturbation(None).unwrap();
+    let seeds = look.held_out_seeds(0, 1);
+    let e = look.evaluate_layouts(&seeds, &mut |_| {}).unwrap();
+    assert_eq!(e[0].perturbation, None);
+    let err = look
+        .set_perturbation(Some("hold:purple:2".parse().unwrap()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--perturb") && err.contains("purple"), "{err}");
+    drop(look);
+    // An unperturbed run keeps the header of the runs before perturbations.
+    let plain = tmp.path().join("plain");
+    let mut agent = Dqrm::new(
+        DqrmConfig {
+            episodes: 2,
+            ..small(demos, RmChoice::Inferred(rm.clone()))
+        },
+        &plain,
+        false,
+    )
+    .unwrap();
+    agent.train(None, &mut |_, _| {}).unwrap();
+    drop(agent);
+    let text = std::fs::read_to_string(plain.join("eval_episodes.csv")).unwrap();
+    assert_eq!(text.lines().next(), Some(EVAL_EPISODES_HEADER));
+    assert_eq!(text.lines().nth(1).unwrap().split(',').count(), 7);
+}

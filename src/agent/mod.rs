@@ -6,9 +6,10 @@
 //! - [`replay`]: one buffer per RM state; counterfactual experiences (CRM).
 //! - [`learner`]: an update round's losses (TD targets, large margins, batches).
 //! - [`qfunction`]: a state's pick and place networks, the TD target, the greedy action.
-//! - [`policy`]: epsilon-greedy actions, and what the greedy one does after a failed attempt
-//!   ([`PathRule`]: the paper's repeat, avoid empty picks, keep paths).
-//! - [`runner`]: one episode, and what the agent remembers of it.
+//! - [`policy`]: epsilon-greedy actions from what the agent remembers of its episode, and
+//!   what the greedy one does after a failed attempt ([`PathRule`]: the paper's repeat,
+//!   avoid empty picks, keep paths).
+//! - [`runner`]: one episode, shared by training, evaluation and `rmi eval`.
 //! - [`mask`]: the table region of the top image.
 //! - [`schedule`]: epsilon 0.7 -> 0.1, exponentially.
 //! - [`train`]: the loop, evaluation and checkpoints ([`Dqrm`]).

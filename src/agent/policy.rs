@@ -7,10 +7,33 @@ use rand_chacha::ChaCha8Rng;
 
 use super::mask::ActionMask;
 use super::qfunction::StateQ;
-use super::runner::{Choice, Memory};
 use crate::env::PickPlace;
 use crate::rm::StateId;
 use crate::{Error, Result};
+
+/// What the agent remembers of its episode, from its own actions, the RM states its labeling
+/// function gave and its gripper's report (never the simulator's poses).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Memory {
+    /// Picks (row, col) that closed on nothing since the scene last changed: the same
+    /// greedy pick in the same scene would do it again.
+    pub empty_picks: Vec<(usize, usize)>,
+    /// Those of them on bare table: the top depth image shows nothing raised at the pick
+    /// ([`on_bare_table`]). The others were on something that did not come.
+    pub bare_picks: Vec<(usize, usize)>,
+    /// Goal candidates of the current RM state whose greedy attempt left the RM where it
+    /// was, since the agent entered that state.
+    pub failed_candidates: Vec<usize>,
+}
+
+/// An action, the goal candidate it was chosen for, and whether it was the greedy one (an
+/// exploratory action's failure says nothing about its candidate).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Choice {
+    pub action: PickPlace,
+    pub goal: usize,
+    pub greedy: bool,
+}
 
 /// What acts: the Q-functions of every RM state and what their place networks are shown.
 pub struct Policy {

@@ -1,6 +1,7 @@
 //! One episode runner: an episode of an agent's environment from one seed, acting through a policy and handing every step to its caller; shared by training, evaluation and `rmi eval`.
 use std::time::Instant;
 
+use super::policy::{Choice, Memory};
 use crate::env::{Env, Observation, Outcome, PickPlace, Step, WithRmState};
 use crate::rm::StateId;
 use crate::Result;
@@ -32,30 +33,6 @@ pub struct StepSeen<'a> {
     pub action: PickPlace,
     pub goal: usize,
     pub step: &'a Step<WithRmState<Observation>>,
-}
-
-/// What the agent remembers of its episode, from its own actions, the RM states its labeling
-/// function gave and its gripper's report (never the simulator's poses).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Memory {
-    /// Picks (row, col) that closed on nothing since the scene last changed: the same
-    /// greedy pick in the same scene would do it again.
-    pub empty_picks: Vec<(usize, usize)>,
-    /// Those of them on bare table: the top depth image shows nothing raised at the pick
-    /// ([`on_bare_table`]). The others were on something that did not come.
-    pub bare_picks: Vec<(usize, usize)>,
-    /// Goal candidates of the current RM state whose greedy attempt left the RM where it
-    /// was, since the agent entered that state.
-    pub failed_candidates: Vec<usize>,
-}
-
-/// An action, the goal candidate it was chosen for, and whether it was the greedy one (an
-/// exploratory action's failure says nothing about its candidate).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Choice {
-    pub action: PickPlace,
-    pub goal: usize,
-    pub greedy: bool,
 }
 
 /// Chooses an action from the RM state, the observation and the episode's memory.
