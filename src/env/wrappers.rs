@@ -31,9 +31,9 @@ pub trait Labeler {
         Ok(())
     }
 
-    /// After a step on which the machine in state `u` took no transition: the state other
-    /// than `u` and its successors whose configuration the scene now shows, if the labeling
-    /// function can tell (a block moved back shows an earlier state). `None` by default.
+    /// After a step from state `u`: the state other than `u` whose configuration the scene
+    /// now shows, if the labeling function can tell (a block moved back shows a state the
+    /// machine has no transition to). `None` by default.
     fn scene_state(
         &mut self,
         rm: &RewardMachine,
@@ -195,11 +195,12 @@ impl<E: Env, L: Labeler> RewardMachineEnv<E, L> {
         }
     }
 
-    /// With `on`, after a step on which the machine took no transition, the machine moves to
-    /// the non-goal state whose configuration the labeling function finds in the scene
-    /// ([`Labeler::scene_state`]; a block moved back shows an earlier state), with the
-    /// shaped reward of that move ([`RewardMachine::jump`]). Off (the default), the machine
-    /// moves only along its transitions, as the paper's.
+    /// With `on`, after each step the machine moves to the non-goal state whose configuration
+    /// the labeling function finds in the scene ([`Labeler::scene_state`]; a block moved back
+    /// shows a state the machine has no transition to) when that is neither where it was nor
+    /// where its transitions took it, with the shaped reward of that move
+    /// ([`RewardMachine::jump`]). Off (the default), the machine moves only along its
+    /// transitions, as the paper's.
     pub fn with_resync(mut self, on: bool) -> Self {
         self.resync = on;
         self
@@ -247,11 +248,13 @@ impl<E: Env<Obs = Observation>, L: Labeler> Env for RewardMachineEnv<E, L> {
         let s = self.inner.step(action)?;
         let labels = self.labeler.labels_in(&self.rm, self.u, &s.obs, &s.info)?;
         let mut out = self.rm.step(self.u, &labels)?;
-        if self.resync && out.next == self.u {
+        if self.resync {
+            // The scene shows a non-goal state other than the one the transitions reached:
+            // the machine follows the scene.
             if let Some(v) = self
                 .labeler
                 .scene_state(&self.rm, self.u, &s.obs, &s.info)?
-                .filter(|&v| v != self.u && !self.rm.is_goal(v))
+                .filter(|&v| v != self.u && v != out.next && !self.rm.is_goal(v))
             {
                 out = self.rm.jump(self.u, v)?;
             }

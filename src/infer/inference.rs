@@ -1009,10 +1009,10 @@ impl InferredLabeler {
             .unwrap_or(from)])
     }
 
-    /// The state of `rm` other than `u` and its successors whose configuration a front frame
-    /// shows: the transition test from `u`'s prototype toward every other non-goal state's
-    /// ([`LabelingFunction::transition`], the same share of 0.9), the one the frame has gone
-    /// furthest toward. `None` when `u` has no proposition or no such state passes.
+    /// The state of `rm` other than `u` whose configuration a front frame shows: the
+    /// transition test's share from `u`'s prototype toward every other state's, the one
+    /// with the least residual among those at 0.9 or more ([`LabelingFunction::scene_match`]).
+    /// `None` when `u` has no proposition or no state passes.
     pub fn scene_state(
         &mut self,
         rm: &RewardMachine,
@@ -1022,15 +1022,9 @@ impl InferredLabeler {
         let Some(from) = rm.state(u).ok().and_then(|s| s.proposition) else {
             return Ok(None);
         };
-        let next: Vec<StateId> = rm
-            .outgoing(u)
-            .map_err(|e| Error::Output(format!("the reward machine: {e}")))?
-            .into_iter()
-            .map(|(v, _)| v)
-            .collect();
         let others: Vec<PropositionId> = rm
             .states()
-            .filter(|(v, _)| *v != u && !next.contains(v) && !rm.is_goal(*v))
+            .filter(|(v, _)| *v != u)
             .filter_map(|(_, s)| s.proposition)
             .collect();
         if others.is_empty() {
@@ -1039,7 +1033,7 @@ impl InferredLabeler {
         let x = self.feature(front)?;
         Ok(self
             .labeling
-            .transition(x.view(), from, &others)
+            .scene_match(x.view(), from, &others)
             .and_then(|p| rm.state_of_proposition(p)))
     }
 

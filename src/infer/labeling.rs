@@ -195,6 +195,42 @@ impl LabelingFunction {
         (den > 0.0).then(|| num / den)
     }
 
+    /// The state the frame shows, judged from `from`'s prototype: among the propositions
+    /// `to` whose [`Self::transition_share`] is at least [`TRANSITION_SHARE`], the one with
+    /// the least residual off the line from `a` to `b`, `||x - a - t (b - a)||`. The share
+    /// alone cannot tell two targets apart that both explain the change the frame shows
+    /// (a block placed while another went back to its start matches the goal's share and
+    /// the other branch's state's alike); what the frame shows beyond it can. `x` is
+    /// projected.
+    pub fn scene_match(
+        &self,
+        x: ArrayView1<'_, f64>,
+        from: PropositionId,
+        to: &[PropositionId],
+    ) -> Option<PropositionId> {
+        let xs = contiguous(x);
+        let a = self.nearest_prototype(from.0, &xs)?;
+        to.iter()
+            .filter(|&&p| p != from)
+            .filter_map(|&p| {
+                let t = self.transition_share(x, from, p)?;
+                let b = self.nearest_prototype(p.0, &xs)?;
+                let residual: f64 = xs
+                    .iter()
+                    .zip(a)
+                    .zip(b)
+                    .map(|((xi, ai), bi)| {
+                        let r = xi - ai - t * (bi - ai);
+                        r * r
+                    })
+                    .sum();
+                tracing::debug!(from = from.0, to = p.0, share = t, residual, "scene match");
+                (t >= TRANSITION_SHARE).then_some((p, residual))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(p, _)| p)
+    }
+
     /// The transition test in the RM state whose proposition is `from`, among the
     /// propositions `to` of the states it has transitions to: the one whose
     /// [`Self::transition_share`] is largest, if it is at least [`TRANSITION_SHARE`]; `None`
@@ -245,6 +281,32 @@ mod tests {
         assert_eq!(
             wide.label(array![1.0, 0.0].view()),
             vec![PropositionId(0), PropositionId(1)]
+        );
+    }
+
+    #[test]
+    fn the_scene_match_takes_the_target_that_explains_the_whole_frame() {
+        // Axis 0: block B placed; axis 1: block A back at its start. From the state with A
+        // placed (origin), the goal shows B placed; the other branch's state shows B placed
+        // and A back.
+        let l = LabelingFunction {
+            prototypes: vec![vec![0.0, 0.0], vec![1.0, 0.0], vec![1.0, 1.0]],
+            kappa: 0.1,
+            pca: None,
+            take_prototypes: Vec::new(),
+        };
+        let (from, goal, other) = (PropositionId(0), PropositionId(1), PropositionId(2));
+        // B placed, A back: both shares reach 1, the other branch explains the frame.
+        let x = array![1.0, 1.0];
+        assert_eq!(l.transition(x.view(), from, &[goal]), Some(goal));
+        assert_eq!(l.scene_match(x.view(), from, &[goal, other]), Some(other));
+        // B placed, A where it was: the goal (the other's share is 0.5).
+        let x = array![1.0, 0.05];
+        assert_eq!(l.scene_match(x.view(), from, &[goal, other]), Some(goal));
+        // Nothing changed: no target.
+        assert_eq!(
+            l.scene_match(array![0.02, 0.0].view(), from, &[goal, other]),
+            None
         );
     }
 
