@@ -608,15 +608,22 @@ impl Dqrm {
     /// another start distribution than it trained on); refused while training a run, whose
     /// checkpoints record its radius.
     pub fn set_start_radius(&mut self, radius: f64) -> Result<()> {
-        if self.run.mode() != RunMode::Inspect {
-            return Err(Error::Usage(
-                "the start radius of a training run is one of its settings: pass --start-radius to rmi train".into(),
-            ));
-        }
+        self.inspecting("the start radius", "--start-radius")?;
         let cell = self.env.inner.inner.workcell_mut();
         cell.task.check_start_region(radius, "--start-radius")?;
         cell.cfg.start_radius = Some(radius);
         Ok(())
+    }
+
+    /// Refuses to change `what` of a run opened to train: its checkpoints record it (`flag`
+    /// of `rmi train` sets it).
+    fn inspecting(&self, what: &str, flag: &str) -> Result<()> {
+        match self.run.mode() {
+            RunMode::Inspect => Ok(()),
+            _ => Err(Error::Usage(format!(
+                "{what} of a training run is one of its settings: pass {flag} to rmi train"
+            ))),
+        }
     }
 
     /// What the greedy policy does after an attempt that left the RM where it was.
@@ -627,10 +634,8 @@ impl Dqrm {
     /// Acts under `rule` from here on (to evaluate a run's networks under another rule than
     /// it trained with); refused while training a run, whose checkpoints record its rule.
     pub fn set_path_rule(&mut self, rule: PathRule) -> Result<()> {
-        if self.run.mode() != RunMode::Inspect && rule != self.path_rule {
-            return Err(Error::Usage(
-                "the path rule of a training run is one of its settings: pass --keep-paths to rmi train".into(),
-            ));
+        if rule != self.path_rule {
+            self.inspecting("the path rule", "--keep-paths")?;
         }
         self.path_rule = rule;
         Ok(())
@@ -644,10 +649,8 @@ impl Dqrm {
     /// Lets the RM follow the scene back from here on, or not (to evaluate a run under
     /// another setting than it trained with); refused while training a run.
     pub fn set_resync(&mut self, on: bool) -> Result<()> {
-        if self.run.mode() != RunMode::Inspect && on != self.resync_on {
-            return Err(Error::Usage(
-                "resync is one of a training run's settings: pass --resync to rmi train".into(),
-            ));
+        if on != self.resync_on {
+            self.inspecting("resync", "--resync")?;
         }
         self.env.inner.set_resync(on);
         self.resync_on = on;
@@ -657,11 +660,7 @@ impl Dqrm {
     /// Perturbs the episodes from here on with `p` (to evaluate a policy under a
     /// perturbation it did not train with); refused while training a run.
     pub fn set_perturbation(&mut self, p: Option<Perturbation>) -> Result<()> {
-        if self.run.mode() != RunMode::Inspect {
-            return Err(Error::Usage(
-                "the perturbation of a training run is one of its settings: pass --perturb to rmi train".into(),
-            ));
-        }
+        self.inspecting("the perturbation", "--perturb")?;
         let cell = self.env.inner.inner.workcell_mut();
         if let Some(p) = &p {
             p.check(&cell.task)

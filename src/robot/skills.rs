@@ -102,16 +102,7 @@ impl Panda {
         cfg: &SkillConfig,
         obs: &mut impl Observer,
     ) -> Result<Held> {
-        cfg.validate()?;
-        let above = grasp + Vector3::new(0.0, 0.0, cfg.approach_height);
-        // Check both poses before moving at all.
-        let seed = self.commanded_q();
-        let ik = self.config().ik.clone();
-        self.kinematics().solve(&top_down(above, yaw), &seed, &ik)?;
-        self.kinematics().solve(&top_down(grasp, yaw), &seed, &ik)?;
-        self.open_gripper(data, obs)?;
-        self.move_to(data, &top_down(above, yaw), obs)?;
-        self.descend(data, grasp, yaw, cfg, obs)?;
+        let above = self.approach_open(data, grasp, yaw, cfg, obs)?;
         let grasped = self.close_gripper(data, obs)?;
         self.move_to(data, &top_down(above, yaw), obs)?;
         let Grasp::Holding { block, .. } = grasped else {
@@ -144,6 +135,21 @@ impl Panda {
         cfg: &SkillConfig,
         obs: &mut impl Observer,
     ) -> Result<()> {
+        let above = self.approach_open(data, grasp, yaw, cfg, obs)?;
+        self.move_to(data, &top_down(above, yaw), obs)?;
+        Ok(())
+    }
+
+    /// The start of a grasp at `grasp`: both poses checked before the arm moves at all,
+    /// then open, approach from above, descend. Returns the approach pose's point.
+    fn approach_open(
+        &mut self,
+        data: &mut Data,
+        grasp: Vector3<f64>,
+        yaw: f64,
+        cfg: &SkillConfig,
+        obs: &mut impl Observer,
+    ) -> Result<Vector3<f64>> {
         cfg.validate()?;
         let above = grasp + Vector3::new(0.0, 0.0, cfg.approach_height);
         let seed = self.commanded_q();
@@ -153,8 +159,7 @@ impl Panda {
         self.open_gripper(data, obs)?;
         self.move_to(data, &top_down(above, yaw), obs)?;
         self.descend(data, grasp, yaw, cfg, obs)?;
-        self.move_to(data, &top_down(above, yaw), obs)?;
-        Ok(())
+        Ok(above)
     }
 
     /// Places the block `held` so that its centre ends at `target` (world,
