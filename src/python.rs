@@ -80,8 +80,15 @@ fn make_env(
     rm: &str,
     image_size: usize,
     start_radius: Option<f64>,
+    perturb: Option<&str>,
 ) -> crate::Result<PyInner> {
     let task = Task::load(task)?;
+    let perturbation = perturb
+        .map(|p| {
+            p.parse::<crate::env::Perturbation>()
+                .map_err(|e| crate::Error::Usage(format!("perturb={p:?}: {e}")))
+        })
+        .transpose()?;
     let choice = RmChoice::parse(rm);
     if let RmChoice::Inferred(dir) = &choice {
         if !dir.is_dir() {
@@ -94,6 +101,7 @@ fn make_env(
         size: image_size,
         start_radius,
         end_on_success: false,
+        perturbation,
         ..EnvConfig::default()
     };
     let mut inner = PickPlaceEnv::new(task.clone(), cfg)?;
@@ -378,10 +386,11 @@ impl PyEnv {
     /// Builds the environment of `task` (a built-in name or a task file) under `rm`
     /// (`"ground-truth"` or an `rmi infer` folder), rendering `image_size` pixels square,
     /// with every block's start drawn per episode (seeded by `reset`) uniformly in a disc of
-    /// `start_radius` metres around the task's start (`None`: the task's radius). `id`
-    /// names it in messages.
+    /// `start_radius` metres around the task's start (`None`: the task's radius), every
+    /// episode perturbed by `perturb` (`"hold:random:3"`, ...; `None`: none). `id` names it
+    /// in messages.
     #[new]
-    #[pyo3(signature = (task, rm="ground-truth", image_size=256, start_radius=None, id=None))]
+    #[pyo3(signature = (task, rm="ground-truth", image_size=256, start_radius=None, id=None, perturb=None))]
     fn new(
         py: Python<'_>,
         task: &str,
@@ -389,10 +398,11 @@ impl PyEnv {
         image_size: usize,
         start_radius: Option<f64>,
         id: Option<String>,
+        perturb: Option<String>,
     ) -> PyResult<Self> {
         let env = py.allow_threads(|| {
             guarded("environment construction", || {
-                make_env(task, rm, image_size, start_radius).map_err(to_py_err)
+                make_env(task, rm, image_size, start_radius, perturb.as_deref()).map_err(to_py_err)
             })
         })?;
         let max_steps = crate::env::max_steps(env.inner.inner.task().num_blocks());

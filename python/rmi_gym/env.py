@@ -89,7 +89,10 @@ class RmiEnv(gymnasium.Env):
     demonstrations' size). ``start_radius``: the radius (metres) of the disc each ``reset``
     draws every block's start from (seeded; ``None``, the default, is the task's:
     ``DEFAULT_START_RADIUS`` unless its file gives one). ``render_camera``: what ``render()`` returns with
-    ``render_mode="rgb_array"``, ``"front"`` or ``"top"``.
+    ``render_mode="rgb_array"``, ``"front"`` or ``"top"``. ``perturb``: a perturbation of
+    every episode, ``"hold:BLOCK:K"`` (the block cannot be grasped for the first K actions),
+    ``"hold:random:K"`` or ``"displace:BLOCK"`` (moved back to its start after its
+    placement); ``info["perturbation"]`` says what each episode drew.
 
     Observation (``Dict``): ``top_rgb`` (H, W, 3) uint8 and ``top_depth`` (H, W) float32
     metres (at most the camera's far plane) from the top-down camera the actions refer to,
@@ -124,6 +127,7 @@ class RmiEnv(gymnasium.Env):
         start_radius: float | None = None,
         render_mode: str | None = None,
         render_camera: str = "front",
+        perturb: str | None = None,
         **renamed: Any,
     ):
         global _made_in_pid
@@ -161,6 +165,7 @@ class RmiEnv(gymnasium.Env):
             int(image_size),
             None if start_radius is None else float(start_radius),
             self.env_id,
+            None if perturb is None else str(perturb),
         )
         _made_in_pid = os.getpid()
         self.observation_space = _space(self._env.observation_space())

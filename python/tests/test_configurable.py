@@ -226,3 +226,23 @@ def test_a_missing_extension_is_an_import_error_naming_the_set_up():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "scripts/setup.sh" in out.stdout and "compiled extension" in out.stdout
+
+
+def test_a_perturbation_holds_a_block_and_is_named_in_info(make):
+    env = make(rmi_gym.GENERIC_ID, task="place2", start_radius=0.0, perturb="hold:0:2",
+               max_episode_steps=6)
+    obs, info = env.reset(seed=1)
+    assert info["perturbation"] == "hold:0:2"
+    before = info["object_poses"][0].copy()
+    for _ in range(2):
+        _, _, _, _, info = env.step(env.unwrapped.expert_action(0))
+        assert info["outcome"] == {"kind": "nothing_grasped"}
+        assert np.abs(info["object_poses"][0][:3] - before[:3]).max() < 1e-3
+    _, _, _, _, info = env.step(env.unwrapped.expert_action(0))
+    assert info["outcome"] == {"kind": "done"}
+    # Unperturbed, info has no such key; a bad spec is refused by name.
+    plain = make(rmi_gym.GENERIC_ID, task="place2", max_episode_steps=6)
+    _, info = plain.reset(seed=1)
+    assert "perturbation" not in info
+    with pytest.raises(ValueError, match="no block \"purple\""):
+        make(rmi_gym.GENERIC_ID, task="place2", perturb="hold:purple:2", max_episode_steps=6)
