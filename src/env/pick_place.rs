@@ -409,7 +409,7 @@ impl Workcell {
     /// Whether a grasp centred at `grasp` would close on block `b`: the point lies inside
     /// the block grown by a centimetre on every side (the fingers' reach around it).
     fn grasp_would_close_on(&self, b: usize, grasp: Vector3<f64>) -> bool {
-        let reach = crate::scene::BLOCK_HALF_SIZE + 0.01;
+        let reach = 0.5 * self.task.spec.blocks[b].size + 0.01;
         let d = grasp - self.data.body_pos(self.blocks[b]);
         d.x.abs() <= reach && d.y.abs() <= reach && d.z.abs() <= reach
     }
@@ -425,9 +425,10 @@ impl Workcell {
     /// block now covers that place.
     pub fn move_back_to_start(&mut self, b: usize) -> crate::env::Result<bool> {
         let start = self.starts[b];
-        let width = 2.0 * crate::scene::BLOCK_HALF_SIZE;
+        let sizes: Vec<f64> = self.task.spec.blocks.iter().map(|k| k.size).collect();
         let covered = self.positions().iter().enumerate().any(|(i, p)| {
-            i != b && (p.x - start.x).abs() < width + 0.002 && (p.y - start.y).abs() < width + 0.002
+            let apart = 0.5 * (sizes[i] + sizes[b]) + 0.002;
+            i != b && (p.x - start.x).abs() < apart && (p.y - start.y).abs() < apart
         });
         if covered {
             return Ok(false);
