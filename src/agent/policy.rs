@@ -19,7 +19,7 @@ pub struct Memory {
     /// greedy pick in the same scene would do it again.
     pub empty_picks: Vec<(usize, usize)>,
     /// Those of them on bare table: the top depth image shows nothing raised at the pick
-    /// ([`on_bare_table`]). The others were on something that did not come.
+    /// (`runner::on_bare_table`). The others were on something that did not come.
     pub bare_picks: Vec<(usize, usize)>,
     /// Goal candidates of the current RM state whose greedy attempt left the RM where it
     /// was, since the agent entered that state.

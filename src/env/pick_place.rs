@@ -97,7 +97,7 @@ pub struct Workcell {
     block_dof: Vec<usize>,
     /// Block positions at the start of the episode (the unachieved sub-goals' places).
     pub starts: Vec<Vector3<f64>>,
-    /// A block the primitive cannot grasp (a perturbation, [`super::perturb`]): a grasp on
+    /// A block the primitive cannot grasp (a perturbation, [`super::Perturbation`]): a grasp on
     /// it closes on nothing and leaves it where it is.
     pub unavailable: Option<usize>,
 }
