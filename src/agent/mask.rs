@@ -128,11 +128,7 @@ impl ActionMask {
         if avoid.is_empty() {
             return self.argmax(q);
         }
-        let near = |(r, c): (usize, usize)| {
-            avoid
-                .iter()
-                .any(|a| a.0.abs_diff(r).max(a.1.abs_diff(c)) <= radius)
-        };
+        let near = |p: (usize, usize)| within(p, avoid, radius);
         let mut best: Option<((usize, usize), f32)> = None;
         for &(r, c) in &self.pixels {
             let v = q[r * self.width + c];
@@ -182,4 +178,11 @@ impl ActionMask {
     pub fn sample(&self, rng: &mut impl Rng) -> (usize, usize) {
         self.pixels[rng.random_range(0..self.pixels.len())]
     }
+}
+
+/// Whether pixel `p` lies within Chebyshev distance `radius` of one in `avoid`.
+pub fn within(p: (usize, usize), avoid: &[(usize, usize)], radius: usize) -> bool {
+    avoid
+        .iter()
+        .any(|a| a.0.abs_diff(p.0).max(a.1.abs_diff(p.1)) <= radius)
 }

@@ -402,11 +402,7 @@ impl StateQ {
         open: &[usize],
     ) -> Result<(Pixel, Pixel, usize)> {
         let pick_q = self.pick_q(frame)?;
-        let near = |p: Pixel| {
-            avoid
-                .iter()
-                .any(|a| a.0.abs_diff(p.0).max(a.1.abs_diff(p.1)) <= AVOID_RADIUS)
-        };
+        let near = |p: Pixel| super::mask::within(p, avoid, AVOID_RADIUS);
         let mut picks: Vec<Pixel> = mask
             .violators(
                 &pick_q,
