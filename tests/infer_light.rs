@@ -61,6 +61,13 @@ fn the_saved_tone_reference_labels_each_take_as_inference_did() {
     let (result, inference) = infer_dataset_dir(&demos, &InferConfig::default()).unwrap();
     assert!(result.tones[0].is_none(), "demo 0 is the reference");
     assert!(result.tones[1].is_some(), "demo 1 is under other light");
+    // One camera took both: nothing to align, nothing kept for it.
+    assert!(
+        result.shifts.iter().all(|s| s.is_zero()),
+        "{:?}",
+        result.shifts
+    );
+    assert!(inference.align_reference.is_none());
     let out = dir.path().join("rm");
     inference.save(&out).unwrap();
     let loaded = Inference::load(&out).unwrap();

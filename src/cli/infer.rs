@@ -56,6 +56,11 @@ pub struct Args {
     /// onto the first take's (takes under other light; docs/inference.md#the-takes-tone).
     #[arg(long)]
     pub no_take_tone: bool,
+    /// Step 0's alignment off: read every take's frames where they are, without shifting
+    /// them onto the first take's view (a camera moved between takes;
+    /// docs/inference.md#the-takes-alignment).
+    #[arg(long)]
+    pub no_take_align: bool,
     /// Cells per side of the thumbnail embedder.
     #[arg(long, default_value_t = 16)]
     pub grid: usize,
@@ -147,6 +152,7 @@ pub fn run(args: Args) -> rmi::Result<()> {
             merge_cap: args.merge_cap,
             transient_mask: !args.no_transient_mask,
             take_tone: !args.no_take_tone,
+            take_align: !args.no_take_align,
         },
         full_frame: args.full_frame,
         image_key: args.image_key.clone(),

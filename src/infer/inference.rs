@@ -16,8 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use super::labeling::LabelingFunction;
 use super::pipeline::{
-    embed_demo_filled, infer_from_features, learn_mask, take_tone, Fill, InferenceResult,
-    MASK_GRID, MIN_FRAMES,
+    align_takes, embed_demo_filled, infer_from_features, learn_mask, take_tone, Fill,
+    InferenceResult, MASK_GRID, MIN_FRAMES,
 };
 use super::tone::{Tone, TONE_GRID};
 use super::transient::TransientMask;
@@ -244,6 +244,11 @@ pub struct Inference {
     /// labeler maps each episode's colours onto it the same way. `None`: step 0's tone
     /// was off.
     pub tone_reference: Option<Vec<f32>>,
+    /// Step 0's alignment reference: the recording's first frame (uncropped), when
+    /// inference read some take shifted ([`super::align`]); the labeler reads each episode
+    /// at the shift that brings its first frame onto it. `None`: no camera moved, or the
+    /// step was off.
+    pub align_reference: Option<Array3<u8>>,
 }
 
 /// A transient mask with its reference frame.
@@ -266,6 +271,9 @@ struct MaskFile {
 /// Where the folder keeps the mask's reference frame, relative to it.
 const MASK_REFERENCE_FILE: &str = "mask_reference.png";
 
+/// Where the folder keeps the alignment's reference frame, relative to it.
+const ALIGN_REFERENCE_FILE: &str = "align_reference.png";
+
 /// `inference.json`.
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -284,6 +292,8 @@ struct IndexFile {
     transient_mask: Option<MaskFile>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     tone_reference: Option<Vec<f32>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    align_reference: Option<String>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -369,6 +379,14 @@ impl Inference {
             }
             None => None,
         };
+        let align_reference = match &self.align_reference {
+            Some(frame) => {
+                let path = dir.join(ALIGN_REFERENCE_FILE);
+                write_atomic(&path, &png_bytes(frame, &path)?)?;
+                Some(ALIGN_REFERENCE_FILE.to_string())
+            }
+            None => None,
+        };
         let index = IndexFile {
             format: INFERENCE_FORMAT.into(),
             version: self.format_version,
@@ -381,6 +399,7 @@ impl Inference {
             prototypes: files,
             transient_mask,
             tone_reference: self.tone_reference.clone(),
+            align_reference,
         };
         Ok(write_atomic(
             &dir.join(INFERENCE_FILE),
@@ -426,6 +445,7 @@ impl Inference {
             .chain(index.prototypes.iter().map(|p| &p.front))
             .chain(index.prototypes.iter().filter_map(|p| p.top.as_ref()))
             .chain(index.transient_mask.iter().map(|m| &m.reference))
+            .chain(index.align_reference.iter())
         {
             check_relative(name).map_err(|problem| artifact(index_path.clone(), problem, RERUN))?;
         }
@@ -485,6 +505,10 @@ impl Inference {
             }
             None => None,
         };
+        let align_reference = match &index.align_reference {
+            Some(name) => Some(read_prototype(&dir.join(name))?),
+            None => None,
+        };
         let inference = Inference {
             format_version: index.version,
             task: index.task,
@@ -496,6 +520,7 @@ impl Inference {
             prototypes,
             transient_mask,
             tone_reference: index.tone_reference,
+            align_reference,
         };
         if let Some((file, problem)) = inference.problem() {
             let path = match file.as_str() {
@@ -515,6 +540,29 @@ impl Inference {
             .or_else(|| self.labeling_problem())
             .or_else(|| self.image_problem())
             .or_else(|| self.tone_problem())
+            .or_else(|| self.align_problem())
+    }
+
+    /// The alignment reference is a frame of the prototypes' size, read with a crop.
+    fn align_problem(&self) -> Option<(String, String)> {
+        let r = self.align_reference.as_ref()?;
+        if self.crop.is_none() {
+            return Some((
+                INFERENCE_FILE.into(),
+                "align_reference is given but crop is not: a shifted take is read in a crop".into(),
+            ));
+        }
+        let p = self.prototypes.first()?;
+        (r.dim() != p.front.dim()).then(|| {
+            (
+                ALIGN_REFERENCE_FILE.into(),
+                format!(
+                    "a {:?} frame, the prototypes are {:?}",
+                    r.shape(),
+                    p.front.shape()
+                ),
+            )
+        })
     }
 
     /// The tone reference is a thumbnail of [`TONE_GRID`] cells a side, values in [0, 1].
@@ -704,6 +752,9 @@ impl Inference {
         if let Some(r) = &self.tone_reference {
             labeler = labeler.with_tone_reference(ndarray::Array1::from(r.clone()));
         }
+        if let Some(r) = &self.align_reference {
+            labeler = labeler.with_align_reference(r.clone());
+        }
         match &self.transient_mask {
             Some(m) => labeler.with_mask(m.clone()),
             None => Ok(labeler),
@@ -840,6 +891,11 @@ pub struct InferredLabeler {
     tone_reference: Option<ndarray::Array1<f32>>,
     /// The current take's map onto the reference ([`Self::begin_take`]).
     tone: Option<Tone>,
+    /// Step 0's alignment reference (the recording's first frame, uncropped), when
+    /// inference read takes shifted.
+    align_reference: Option<Array3<u8>>,
+    /// Where the current take is read ([`Self::begin_take`]; `None`: at the crop).
+    take_crop: Option<PixelBox>,
 }
 
 impl std::fmt::Debug for InferredLabeler {
@@ -884,6 +940,8 @@ impl InferredLabeler {
             mask: None,
             tone_reference: None,
             tone: None,
+            align_reference: None,
+            take_crop: None,
         })
     }
 
@@ -895,14 +953,26 @@ impl InferredLabeler {
         self
     }
 
+    /// The labeler reading each take it is shown ([`Self::begin_take`]) at the shift that
+    /// brings the take's first frame onto `reference` (the recording's first frame,
+    /// uncropped), as inference read every take ([`super::align`]). Without a crop there
+    /// is nothing to shift, and this does nothing.
+    pub fn with_align_reference(mut self, reference: Array3<u8>) -> Self {
+        if self.crop.is_some() {
+            self.align_reference = Some(reference);
+        }
+        self
+    }
+
     /// Starts a new take (an episode, a recorded demonstration) whose first front frame is
-    /// `first`: with a tone reference, every frame labelled until the next take has its
-    /// colours mapped by the fit of `first` onto the reference (none when they share a
-    /// light). Without one, nothing changes.
+    /// `first`. With an alignment reference, every frame labelled until the next take is
+    /// read at the shift that brings `first` onto it (none when one camera took both);
+    /// with a tone reference, its colours are mapped by the fit of `first`, so read, onto
+    /// the reference (none when they share a light). Without either, nothing changes.
     pub fn begin_take(&mut self, first: ArrayView3<'_, u8>) -> crate::infer::Result<()> {
-        let Some(reference) = &self.tone_reference else {
+        if self.tone_reference.is_none() && self.align_reference.is_none() {
             return Ok(());
-        };
+        }
         let (h, w, c) = first.dim();
         if c != 3 || self.frame_shape.is_some_and(|s| s != (h, w)) {
             let (eh, ew) = self.frame_shape.unwrap_or((h, w));
@@ -912,13 +982,34 @@ impl InferredLabeler {
                 expected: vec![eh, ew, 3],
             });
         }
-        let first = match self.crop {
+        self.take_crop = match (&self.align_reference, self.crop) {
+            // Estimated over the whole view, as inference estimated it.
+            (Some(reference), Some(base)) => super::align::inner_region(w, h)
+                .and_then(|probe| super::align::estimate(first, reference.view(), probe))
+                .and_then(|s| s.apply(base, w, h)),
+            _ => None,
+        };
+        let Some(reference) = &self.tone_reference else {
+            return Ok(());
+        };
+        let first = match self.view_crop() {
             Some(b) => b.apply(first)?,
             None => first,
         };
         let t = ThumbnailEmbedder::new(TONE_GRID)?.embed_frames(&[first])?;
         self.tone = Tone::fit(t.row(0), reference.view());
         Ok(())
+    }
+
+    /// Where the current take's frames are read: the crop, at the take's shift.
+    fn view_crop(&self) -> Option<PixelBox> {
+        self.take_crop.or(self.crop)
+    }
+
+    /// The region of the frame the current take is read in (the crop, moved by step 0's
+    /// alignment; `None`: whole frames).
+    pub fn take_region(&self) -> Option<PixelBox> {
+        self.view_crop()
     }
 
     /// The map the current take's colours are labelled with (`None`: as they are).
@@ -966,9 +1057,10 @@ impl InferredLabeler {
     ) -> crate::infer::Result<ndarray::Array1<f64>> {
         let mut out = ndarray::Array1::zeros(0);
         let labeling = &self.labeling;
+        let crop = self.view_crop();
         embed_frames(
             self.embedder.as_mut(),
-            self.crop,
+            crop,
             self.tone.as_ref(),
             self.mask.as_ref().map(|(mask, reference)| Fill {
                 mask,
@@ -1063,9 +1155,10 @@ impl InferredLabeler {
     ) -> crate::infer::Result<Vec<Vec<PropositionId>>> {
         let mut out = Vec::with_capacity(fronts.len());
         let labeling = &self.labeling;
+        let crop = self.view_crop();
         embed_frames(
             self.embedder.as_mut(),
-            self.crop,
+            crop,
             self.tone.as_ref(),
             self.mask.as_ref().map(|(mask, reference)| Fill {
                 mask,
@@ -1240,6 +1333,23 @@ pub fn infer_dataset_dir(
     let mut thumbs = Vec::with_capacity(recording.len());
     let mut tones = Vec::with_capacity(recording.len());
     let first = recording.frame(0, 0)?;
+    // Step 0's alignment: every take's first frame against the recording's first.
+    let firsts: Vec<Array3<u8>> = (0..recording.len())
+        .map(|d| recording.frame(d, 0))
+        .collect::<Result<_, _>>()?;
+    let views_of = {
+        let views: Vec<ArrayView3<'_, u8>> = firsts.iter().map(|f| f.view()).collect();
+        align_takes(&views, params.crop, params.take_align)
+    };
+    let align_reference = views_of
+        .shifts
+        .iter()
+        .any(|s| !s.is_zero())
+        .then(|| first.clone());
+    let params = InferenceParams {
+        crop: views_of.base,
+        ..params
+    };
     let tone_reference = match params.take_tone {
         true => {
             let cropped = match params.crop {
@@ -1256,8 +1366,9 @@ pub fn infer_dataset_dir(
         if frames.len() < MIN_FRAMES {
             return Err(recording.too_few_frames(d, frames.len(), MIN_FRAMES).into());
         }
+        let crop = views_of.crop(d);
         tones.push(match params.take_tone {
-            true => take_tone(frames[0].view(), first.view(), params.crop)?,
+            true => take_tone(frames[0].view(), crop, first.view(), params.crop)?,
             false => None,
         });
         let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
@@ -1265,7 +1376,7 @@ pub fn infer_dataset_dir(
             d,
             &views,
             embedder.as_mut(),
-            params.crop,
+            crop,
             tones[d].as_ref(),
             None,
             params.batch_size,
@@ -1275,7 +1386,7 @@ pub fn infer_dataset_dir(
                 d,
                 &views,
                 &mut thumbnail,
-                params.crop,
+                crop,
                 tones[d].as_ref(),
                 None,
                 params.batch_size,
@@ -1314,7 +1425,7 @@ pub fn infer_dataset_dir(
                     d,
                     &views,
                     embedder.as_mut(),
-                    params.crop,
+                    views_of.crop(d),
                     tones[d].as_ref(),
                     Some(fill),
                     params.batch_size,
@@ -1329,6 +1440,7 @@ pub fn infer_dataset_dir(
     let mut result = infer_from_features(&features, &params)?;
     result.set_mask(found);
     result.tones = tones;
+    result.shifts = views_of.shifts;
     let mut prototypes = Vec::with_capacity(result.prototypes.len());
     for p in &result.prototypes {
         prototypes.push(PrototypeImages {
@@ -1347,6 +1459,7 @@ pub fn infer_dataset_dir(
         prototypes,
         transient_mask: mask_fill,
         tone_reference,
+        align_reference,
     };
     Ok((result, inference))
 }

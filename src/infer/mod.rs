@@ -14,6 +14,7 @@
 //! [`InferredLabeler`] labels new frames exactly as inference did.
 
 pub mod algorithm;
+pub mod align;
 mod clustering;
 pub mod crop;
 pub mod dbscan;

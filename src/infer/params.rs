@@ -157,6 +157,10 @@ pub struct InferenceParams {
     /// embeds every take's colours as they are.
     #[serde(default = "yes")]
     pub take_tone: bool,
+    /// Step 0: read each take's frames at the whole-pixel shift that brings its first frame
+    /// onto the first take's ([`super::align`]); `false` reads every take where it is.
+    #[serde(default = "yes")]
+    pub take_align: bool,
 }
 
 fn yes() -> bool {
@@ -178,6 +182,7 @@ impl Default for InferenceParams {
             merge_cap: None,
             transient_mask: true,
             take_tone: true,
+            take_align: true,
         }
     }
 }

@@ -4,6 +4,7 @@ use ndarray::{Array2, ArrayView3, Axis};
 use serde::{Deserialize, Serialize};
 
 use super::algorithm::{build_reward_machine, infer_delta_u, AbstractDemo};
+use super::align::Shift;
 use super::crop::PixelBox;
 use super::dbscan::{dbscan, Clustering, DbscanParams};
 use super::labeling::LabelingFunction;
@@ -157,6 +158,10 @@ pub struct InferenceResult {
     /// Step 0's tone of each take ([`super::tone`]; `None`: under the first take's light,
     /// or not run). Empty when the features were given.
     pub tones: Vec<Option<Tone>>,
+    /// Step 0's alignment: each take's shift from the first take's view
+    /// ([`super::align`]; all zero where no camera moved). Empty when the features were
+    /// given.
+    pub shifts: Vec<Shift>,
 }
 
 impl InferenceResult {
@@ -230,6 +235,21 @@ impl InferenceResult {
                 })
             })
             .collect();
+        let moved: Vec<String> = self
+            .shifts
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.is_zero())
+            .map(|(d, s)| format!("demo {d} ({s})"))
+            .collect();
+        if !moved.is_empty() {
+            out.push_str(&format!(
+                "takes' alignment (step 0): {} of {} takes read shifted onto demo 0's view: {}\n",
+                moved.len(),
+                self.shifts.len(),
+                moved.join(", ")
+            ));
+        }
         if !toned.is_empty() {
             out.push_str(&format!(
                 "takes' tone (step 0): {} of {} takes mapped onto demo 0's colours: {}\n",
@@ -390,8 +410,6 @@ pub fn infer_reward_machine(
     if demos.is_empty() {
         return Err(Error::EmptyDataset);
     }
-    let mut tones = Vec::with_capacity(demos.len());
-    let mut features = Vec::with_capacity(demos.len());
     for (d, frames) in demos.iter().enumerate() {
         if frames.len() < MIN_FRAMES {
             return Err(Error::TooFewFrames {
@@ -400,8 +418,19 @@ pub fn infer_reward_machine(
                 needed: MIN_FRAMES,
             });
         }
+    }
+    let firsts: Vec<ArrayView3<'_, u8>> = demos.iter().map(|f| f[0].view()).collect();
+    let views_of = align_takes(&firsts, params.crop, params.take_align);
+    let params = &InferenceParams {
+        crop: views_of.base,
+        ..params.clone()
+    };
+    let mut tones = Vec::with_capacity(demos.len());
+    let mut features = Vec::with_capacity(demos.len());
+    for (d, frames) in demos.iter().enumerate() {
+        let crop = views_of.crop(d);
         tones.push(match params.take_tone {
-            true => take_tone(frames[0].view(), demos[0][0].view(), params.crop)?,
+            true => take_tone(frames[0].view(), crop, demos[0][0].view(), params.crop)?,
             false => None,
         });
         let views: Vec<ArrayView3<'_, u8>> = frames.iter().map(|f| f.view()).collect();
@@ -409,7 +438,7 @@ pub fn infer_reward_machine(
             d,
             &views,
             embedder,
-            params.crop,
+            crop,
             tones[d].as_ref(),
             None,
             params.batch_size,
@@ -426,7 +455,7 @@ pub fn infer_reward_machine(
                 d,
                 &views,
                 &mut thumbnail,
-                params.crop,
+                views_of.crop(d),
                 tones[d].as_ref(),
                 None,
                 params.batch_size,
@@ -445,7 +474,7 @@ pub fn infer_reward_machine(
                     d,
                     &views,
                     embedder,
-                    params.crop,
+                    views_of.crop(d),
                     tones[d].as_ref(),
                     Some(fill),
                     params.batch_size,
@@ -455,21 +484,102 @@ pub fn infer_reward_machine(
     }
     let mut result = infer_from_features(&features, params)?;
     result.tones = tones;
+    result.shifts = views_of.shifts;
     result.set_mask(mask);
     Ok(result)
 }
 
+/// Where each take's frames are read: step 0's alignment ([`super::align`]).
+#[derive(Clone, Debug)]
+pub(crate) struct TakeViews {
+    /// The region the first take is read in (the crop; for whole frames that moved, the
+    /// frame less [`super::align::ALIGN_RADIUS`] pixels on every side).
+    pub base: Option<PixelBox>,
+    /// Each take's shift from `base` (all zero: every take is read in `base`).
+    pub shifts: Vec<Shift>,
+    /// The frames' (width, height).
+    size: (usize, usize),
+}
+
+impl TakeViews {
+    /// The region take `d` is read in.
+    pub fn crop(&self, d: usize) -> Option<PixelBox> {
+        let shift = self.shifts.get(d).copied().unwrap_or(Shift::ZERO);
+        self.base
+            .map(|b| shift.apply(b, self.size.0, self.size.1).unwrap_or(b))
+    }
+}
+
+/// Step 0, the takes' alignment ([`super::align`]): each take's shift, estimated on its
+/// first frame against the recording's first (`firsts[0]`) over the whole view (the frame
+/// less the largest shift on every side: a camera's move shifts all of it). The takes are
+/// then read in `crop` (whole frames: that inner region), narrowed where a take's shifted
+/// window would leave the frame, so that every take reads the same part of the scene.
+/// Where no take moved by a whole pixel, or `enabled` is false, every take is read in
+/// `crop` itself.
+pub(crate) fn align_takes(
+    firsts: &[ArrayView3<'_, u8>],
+    crop: Option<PixelBox>,
+    enabled: bool,
+) -> TakeViews {
+    let size = firsts.first().map_or((0, 0), |f| (f.dim().1, f.dim().0));
+    let unmoved = TakeViews {
+        base: crop,
+        shifts: vec![Shift::ZERO; firsts.len()],
+        size,
+    };
+    let probe = super::align::inner_region(size.0, size.1);
+    let (true, Some(probe), Some(reference)) = (enabled, probe, firsts.first()) else {
+        return unmoved;
+    };
+    let shifts: Vec<Shift> = firsts
+        .iter()
+        .map(|f| super::align::estimate(f.view(), reference.view(), probe).unwrap_or(Shift::ZERO))
+        .collect();
+    if shifts.iter().all(|s| s.is_zero()) {
+        return unmoved;
+    }
+    let wanted = crop.unwrap_or(probe);
+    let (w, h) = (size.0 as i64, size.1 as i64);
+    let lo_x = shifts.iter().map(|s| i64::from(s.dx)).min().unwrap_or(0);
+    let hi_x = shifts.iter().map(|s| i64::from(s.dx)).max().unwrap_or(0);
+    let lo_y = shifts.iter().map(|s| i64::from(s.dy)).min().unwrap_or(0);
+    let hi_y = shifts.iter().map(|s| i64::from(s.dy)).max().unwrap_or(0);
+    let x0 = (wanted.x as i64).max(-lo_x);
+    let y0 = (wanted.y as i64).max(-lo_y);
+    let x1 = ((wanted.x + wanted.width) as i64).min(w - hi_x);
+    let y1 = ((wanted.y + wanted.height) as i64).min(h - hi_y);
+    if x1 - x0 < 8 || y1 - y0 < 8 {
+        return unmoved;
+    }
+    TakeViews {
+        base: Some(PixelBox {
+            x: x0 as usize,
+            y: y0 as usize,
+            width: (x1 - x0) as usize,
+            height: (y1 - y0) as usize,
+        }),
+        shifts,
+        size,
+    }
+}
+
 /// Step 0, the takes' tone ([`super::tone`]): the map that brings the colours of the take
-/// whose first frame is `first` onto those of the recording's first take (first frame
-/// `reference`), both cropped by `crop` first; `None` where the two share one light.
+/// whose first frame is `first` (read in `first_crop`) onto those of the recording's first
+/// take (first frame `reference`, read in `crop`); `None` where the two share one light.
 pub(crate) fn take_tone(
     first: ArrayView3<'_, u8>,
+    first_crop: Option<PixelBox>,
     reference: ArrayView3<'_, u8>,
     crop: Option<PixelBox>,
 ) -> crate::infer::Result<Option<Tone>> {
-    let (first, reference) = match crop {
-        Some(c) => (c.apply(first)?, c.apply(reference)?),
-        None => (first, reference),
+    let first = match first_crop {
+        Some(c) => c.apply(first)?,
+        None => first,
+    };
+    let reference = match crop {
+        Some(c) => c.apply(reference)?,
+        None => reference,
     };
     if first.dim() != reference.dim() {
         return Ok(None);
@@ -569,6 +679,7 @@ pub fn infer_from_features(
         transient_mask: None,
         mask_report: None,
         tones: Vec::new(),
+        shifts: Vec::new(),
     })
 }
 
