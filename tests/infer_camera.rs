@@ -26,7 +26,8 @@ fn record(demos: &str) {
 }
 
 #[test]
-fn takes_from_a_moved_camera_give_the_exact_machine_aligned_and_split_without() {
+fn takes_from_a_moved_camera_give_the_exact_machine_aligned_and_split_without_and_the_labeler_reads_them_as_inference_did(
+) {
     let dir = tempfile::tempdir().unwrap();
     let demos = dir.path().join("demos");
     let demos = demos.to_str().unwrap();
@@ -52,13 +53,13 @@ fn takes_from_a_moved_camera_give_the_exact_machine_aligned_and_split_without() 
     );
     let report = std::fs::read_to_string(format!("{plain}/report.txt")).unwrap();
     assert!(!report.contains("takes' alignment"), "{report}");
+    the_saved_reference_reads_each_take_and_episode_as_inference_did(&dir.path().join("demos"));
 }
 
-#[test]
-fn the_saved_reference_reads_each_take_and_episode_as_inference_did() {
+/// On the same recording (recorded once: it is the slow part).
+fn the_saved_reference_reads_each_take_and_episode_as_inference_did(demos: &std::path::Path) {
     let dir = tempfile::tempdir().unwrap();
-    let demos = dir.path().join("demos");
-    record(demos.to_str().unwrap());
+    let demos = demos.to_path_buf();
     let (result, inference) = infer_dataset_dir(&demos, &InferConfig::default()).unwrap();
     assert!(result.shifts[0].is_zero(), "demo 0 is the reference");
     assert!(!result.shifts[1].is_zero(), "demo 1's camera moved");
