@@ -95,7 +95,8 @@ fn resnet50_without_weights_is_an_error_unless_random_weights_are_asked_for() {
     assert_eq!(
         EmbedderSpec::resolve("resnet50", None, true, 16).unwrap(),
         EmbedderSpec::RandomCnn {
-            backbone: "resnet50".into()
+            backbone: "resnet50".into(),
+            blur: 0.0
         }
     );
     CnnEmbedder::random(kind).unwrap();

@@ -84,3 +84,51 @@ fn bad_frames_and_weights_give_clear_errors() {
     .to_string();
     assert!(err.contains("missing.pth"), "{err}");
 }
+
+#[test]
+fn the_low_pass_keeps_a_shifted_view_closer_than_a_changed_one_and_bad_values_are_refused() {
+    // The ratio of a 1-pixel move of the whole view to a change of the scene (the block's
+    // colour), without a low-pass and with one of 2 pixels.
+    let ratio = |sigma: f32| {
+        let mut e = CnnEmbedder::new(BackboneKind::EfficientNetLite0, None)
+            .unwrap()
+            .with_blur(sigma)
+            .unwrap();
+        let frames = [scene(0, true), scene(1, true), scene(0, false)];
+        let views: Vec<_> = frames.iter().map(|f| f.view()).collect();
+        let a = e.embed(&views).unwrap();
+        dist(a.row(0), a.row(1)) / dist(a.row(0), a.row(2))
+    };
+    let (sharp, blurred) = (ratio(0.0), ratio(2.0));
+    println!("shift / change: {sharp:.3} as it is, {blurred:.3} low-passed");
+    assert!(
+        blurred < sharp,
+        "the low-pass did not bring the shifted view closer ({blurred} >= {sharp})"
+    );
+    for bad in [-1.0, f32::NAN, 9.0] {
+        let err = CnnEmbedder::new(BackboneKind::EfficientNetLite0, None)
+            .unwrap()
+            .with_blur(bad)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("cnn-blur"), "{bad}: {err}");
+    }
+    // The thumbnail has no low-pass; a spec written before it existed reads as none.
+    use rmi::infer::EmbedderSpec;
+    let thumb = EmbedderSpec::resolve("thumbnail", None, false, 16).unwrap();
+    let err = thumb.with_blur(1.0).unwrap_err().to_string();
+    assert!(err.contains("cnn-blur") && err.contains("CNN"), "{err}");
+    let old: EmbedderSpec =
+        serde_json::from_str(r#"{"kind":"random-cnn","backbone":"resnet50"}"#).unwrap();
+    assert_eq!(
+        old,
+        EmbedderSpec::RandomCnn {
+            backbone: "resnet50".into(),
+            blur: 0.0
+        }
+    );
+    assert_eq!(
+        serde_json::to_string(&old).unwrap(),
+        r#"{"kind":"random-cnn","backbone":"resnet50"}"#
+    );
+}

@@ -64,6 +64,11 @@ pub struct Args {
     /// Cells per side of the thumbnail embedder.
     #[arg(long, default_value_t = 16)]
     pub grid: usize,
+    /// A CNN embedder's Gaussian low-pass before its backbone, as a standard deviation in
+    /// pixels (0: none). It makes the pooled features vary less with a sub-pixel move of the
+    /// view (docs/inference.md#the-embedder-phi).
+    #[arg(long, value_name = "SIGMA", default_value_t = 0.0)]
+    pub cnn_blur: f32,
     /// Feature extractor phi: `thumbnail` (deterministic grid of mean colours, no network)
     /// or a pretrained CNN through ONNX Runtime: `efficientnet-lite0`, `resnet50`.
     #[arg(long, default_value = "thumbnail")]
@@ -138,6 +143,7 @@ pub fn run(args: Args) -> rmi::Result<()> {
         embedder: args.embedder.clone(),
         weights: args.weights.clone(),
         random_weights: args.random_weights,
+        cnn_blur: args.cnn_blur,
         grid: args.grid,
         params: InferenceParams {
             eps: args.eps,

@@ -53,10 +53,22 @@ pub enum EmbedderSpec {
         backbone: String,
         weights: PathBuf,
         sha256: String,
+        /// The Gaussian low-pass before the backbone, its standard deviation in pixels
+        /// (0: none; [`CnnEmbedder::with_blur`]).
+        #[serde(default, skip_serializing_if = "is_zero")]
+        blur: f32,
     },
     /// A CNN backbone with no weights file: its seeded random initialisation (seed 0,
     /// [`CnnEmbedder::random`]), asked for with `--random-weights`.
-    RandomCnn { backbone: String },
+    RandomCnn {
+        backbone: String,
+        #[serde(default, skip_serializing_if = "is_zero")]
+        blur: f32,
+    },
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
 }
 
 impl EmbedderSpec {
@@ -92,6 +104,7 @@ impl EmbedderSpec {
             }
             return Ok(EmbedderSpec::RandomCnn {
                 backbone: kind.name().into(),
+                blur: 0.0,
             });
         }
         let file = match weights {
@@ -123,7 +136,38 @@ impl EmbedderSpec {
             backbone: kind.name().into(),
             weights,
             sha256,
+            blur: 0.0,
         })
+    }
+
+    /// The same embedder with a Gaussian low-pass of `sigma` pixels before its backbone
+    /// (`rmi infer --cnn-blur`; 0: none). Only a CNN has one.
+    pub fn with_blur(self, sigma: f32) -> crate::infer::Result<Self> {
+        if sigma == 0.0 {
+            return Ok(self);
+        }
+        crate::nn::embedder::check_blur(sigma)?;
+        match self {
+            EmbedderSpec::Thumbnail { .. } => Err(Error::InvalidParameter {
+                name: "cnn-blur",
+                value: sigma.to_string(),
+                reason: "the thumbnail embedder averages each cell already: --cnn-blur is for a CNN embedder (--embedder efficientnet-lite0 or resnet50)".into(),
+            }),
+            EmbedderSpec::Cnn {
+                backbone,
+                weights,
+                sha256,
+                ..
+            } => Ok(EmbedderSpec::Cnn {
+                backbone,
+                weights,
+                sha256,
+                blur: sigma,
+            }),
+            EmbedderSpec::RandomCnn { backbone, .. } => {
+                Ok(EmbedderSpec::RandomCnn { backbone, blur: sigma })
+            }
+        }
     }
 
     /// Checks what can be checked without building the network: the backbone name and, for
@@ -137,8 +181,10 @@ impl EmbedderSpec {
                 backbone,
                 weights,
                 sha256,
+                blur,
             } => {
                 BackboneKind::parse(backbone)?;
+                crate::nn::embedder::check_blur(*blur)?;
                 let found = sha256_file(weights).map_err(|e| Error::WeightsUnreadable {
                     path: weights.clone(),
                     reason: e.to_string(),
@@ -151,8 +197,9 @@ impl EmbedderSpec {
                     });
                 }
             }
-            EmbedderSpec::RandomCnn { backbone } => {
+            EmbedderSpec::RandomCnn { backbone, blur } => {
                 BackboneKind::parse(backbone)?;
+                crate::nn::embedder::check_blur(*blur)?;
             }
         }
         Ok(())
@@ -165,13 +212,16 @@ impl EmbedderSpec {
         Ok(match self {
             EmbedderSpec::Thumbnail { grid } => Box::new(ThumbnailEmbedder::new(*grid)?),
             EmbedderSpec::Cnn {
-                backbone, weights, ..
-            } => Box::new(CnnEmbedder::new(
-                BackboneKind::parse(backbone)?,
-                Some(weights),
-            )?),
-            EmbedderSpec::RandomCnn { backbone } => {
-                Box::new(CnnEmbedder::random(BackboneKind::parse(backbone)?)?)
+                backbone,
+                weights,
+                blur,
+                ..
+            } => Box::new(
+                CnnEmbedder::new(BackboneKind::parse(backbone)?, Some(weights))?
+                    .with_blur(*blur)?,
+            ),
+            EmbedderSpec::RandomCnn { backbone, blur } => {
+                Box::new(CnnEmbedder::random(BackboneKind::parse(backbone)?)?.with_blur(*blur)?)
             }
         })
     }
@@ -180,7 +230,7 @@ impl EmbedderSpec {
     pub fn dim(&self) -> crate::infer::Result<usize> {
         Ok(match self {
             EmbedderSpec::Thumbnail { grid } => 3 * grid * grid,
-            EmbedderSpec::Cnn { backbone, .. } | EmbedderSpec::RandomCnn { backbone } => {
+            EmbedderSpec::Cnn { backbone, .. } | EmbedderSpec::RandomCnn { backbone, .. } => {
                 BackboneKind::parse(backbone)?.feature_dim()
             }
         })
@@ -191,10 +241,23 @@ impl EmbedderSpec {
         match self {
             EmbedderSpec::Thumbnail { grid } => format!("thumbnail {grid}x{grid}"),
             EmbedderSpec::Cnn {
-                backbone, weights, ..
-            } => format!("{backbone} ({})", weights.display()),
-            EmbedderSpec::RandomCnn { backbone } => format!("{backbone} (random initialisation)"),
+                backbone,
+                weights,
+                blur,
+                ..
+            } => format!("{backbone} ({}){}", weights.display(), blur_text(*blur)),
+            EmbedderSpec::RandomCnn { backbone, blur } => {
+                format!("{backbone} (random initialisation){}", blur_text(*blur))
+            }
         }
+    }
+}
+
+fn blur_text(sigma: f32) -> String {
+    if sigma > 0.0 {
+        format!(", blurred by {sigma} px")
+    } else {
+        String::new()
     }
 }
 
@@ -1260,6 +1323,8 @@ pub struct InferConfig {
     pub random_weights: bool,
     /// Cells per side of the thumbnail embedder.
     pub grid: usize,
+    /// A CNN embedder's Gaussian low-pass before its backbone, in pixels (0: none).
+    pub cnn_blur: f32,
     /// The inference parameters. `params.crop: None` means the default crop: for datasets
     /// recorded by `rmi demos`, the table region seen by the front camera; otherwise (or
     /// with `full_frame`) the whole frame.
@@ -1277,6 +1342,7 @@ impl Default for InferConfig {
             weights: None,
             random_weights: false,
             grid: 16,
+            cnn_blur: 0.0,
             params: InferenceParams::default(),
             full_frame: false,
             image_key: None,
@@ -1321,7 +1387,8 @@ pub fn infer_dataset_dir(
         cfg.weights.as_deref(),
         cfg.random_weights,
         cfg.grid,
-    )?;
+    )?
+    .with_blur(cfg.cnn_blur)?;
     let mut embedder = spec.build()?;
     // Step 0's thumbnails: a thumbnail embedder's own phi, else a thumbnail beside it.
     let (mask_grid, phi_is_thumbnail) = match spec {

@@ -23,6 +23,8 @@ pub struct CnnEmbedder {
     /// Seeded random initialisation instead of weights, asked for on purpose.
     random: bool,
     models: HashMap<(usize, usize), Model>,
+    /// Standard deviation, in pixels, of the Gaussian low-pass before the backbone (0: none).
+    blur: f32,
     /// Frames per ONNX Runtime call.
     pub batch: usize,
     opts: SessionOptions,
@@ -56,11 +58,25 @@ impl CnnEmbedder {
             weights: weights.map(Path::to_path_buf),
             random,
             models: HashMap::new(),
+            blur: 0.0,
             batch: 16,
             opts: SessionOptions::default(),
         };
         e.graph(64, 64)?;
         Ok(e)
+    }
+
+    /// The same embedder with a Gaussian low-pass of `sigma` pixels (0: none) on each
+    /// colour channel before the backbone (after its normalisation; the frame's edge padded
+    /// with the normalisation's mean colour). Why: a pretrained CNN's pooled features move
+    /// with a sub-pixel shift of the view (its strided layers alias), and a low-pass before
+    /// them makes such a shift a small change (Zhang, "Making Convolutional Networks
+    /// Shift-Invariant Again", 2019).
+    pub fn with_blur(mut self, sigma: f32) -> Result<Self> {
+        check_blur(sigma)?;
+        self.blur = sigma;
+        self.models.clear();
+        Ok(self)
     }
 
     /// The backbone.
@@ -77,7 +93,15 @@ impl CnnEmbedder {
             &[None, Some(h as i64), Some(w as i64), Some(3)],
         )?;
         let (mean, std) = self.kind.normalization();
-        let x = g.preprocess(frames, mean, std)?;
+        let mut x = g.preprocess(frames, mean, std)?;
+        if self.blur > 0.0 {
+            let (k, taps) = gaussian_taps(self.blur);
+            let kernel: Vec<f32> = (0..3)
+                .flat_map(|_| taps.iter().flat_map(|a| taps.iter().map(move |b| a * b)))
+                .collect();
+            let w = g.constant_f32("blur_kernel", &[3, 1, k, k], &kernel)?;
+            x = g.conv(x, w, None, 1, super::graph::Padding::Symmetric, 3)?;
+        }
         let mut wts = if self.random {
             self.kind.random_weights(0)
         } else {
@@ -97,6 +121,31 @@ impl CnnEmbedder {
         }
         Ok(self.models.get_mut(&(h, w)).expect("inserted above"))
     }
+}
+
+/// The largest low-pass accepted, in pixels.
+pub const MAX_BLUR: f32 = 8.0;
+
+/// A low-pass's standard deviation must be a number in `[0, MAX_BLUR]` pixels.
+pub fn check_blur(sigma: f32) -> Result<()> {
+    if sigma.is_finite() && (0.0..=MAX_BLUR).contains(&sigma) {
+        return Ok(());
+    }
+    Err(Error::InputShape {
+        name: "cnn-blur".into(),
+        expected: format!("a standard deviation in pixels from 0 (none) to {MAX_BLUR}"),
+        got: sigma.to_string(),
+    })
+}
+
+/// The normalised 1-D Gaussian of standard deviation `sigma`, `2 ceil(3 sigma) + 1` taps.
+fn gaussian_taps(sigma: f32) -> (usize, Vec<f32>) {
+    let r = (3.0 * sigma).ceil().max(1.0) as i64;
+    let taps: Vec<f32> = (-r..=r)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let sum: f32 = taps.iter().sum();
+    ((2 * r + 1) as usize, taps.iter().map(|t| t / sum).collect())
 }
 
 impl Embedder for CnnEmbedder {
