@@ -45,6 +45,21 @@ impl Shift {
         self == Shift::ZERO
     }
 
+    /// The shift, each axis limited so that `region` moved by it stays inside a `width` x
+    /// `height` frame (an episode whose camera moved farther than any take's is read as
+    /// near its shift as the frame allows).
+    pub fn clamped(self, region: PixelBox, width: usize, height: usize) -> Shift {
+        let lim = |d: i32, at: usize, len: usize, side: usize| {
+            let lo = -(at as i64);
+            let hi = side as i64 - (at + len) as i64;
+            i64::from(d).clamp(lo.min(0), hi.max(0)) as i32
+        };
+        Shift {
+            dx: lim(self.dx, region.x, region.width, width),
+            dy: lim(self.dy, region.y, region.height, height),
+        }
+    }
+
     /// `region` moved by the shift, or `None` where it would leave a `width` x `height`
     /// frame.
     pub fn apply(self, region: PixelBox, width: usize, height: usize) -> Option<PixelBox> {
@@ -245,6 +260,15 @@ mod tests {
             })
         );
         assert_eq!(Shift { dx: 3, dy: 0 }.apply(region, 12, 8), None);
+        // Clamped, a shift past the edge stops at it.
+        assert_eq!(
+            Shift { dx: 3, dy: -5 }.clamped(region, 12, 8),
+            Shift { dx: 2, dy: -2 }
+        );
+        assert_eq!(
+            Shift { dx: -1, dy: 1 }.clamped(region, 12, 8),
+            Shift { dx: 0, dy: 1 }
+        );
         assert_eq!(inner_region(20, 20), None);
     }
 }

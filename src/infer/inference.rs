@@ -1049,7 +1049,7 @@ impl InferredLabeler {
             // Estimated over the whole view, as inference estimated it.
             (Some(reference), Some(base)) => super::align::inner_region(w, h)
                 .and_then(|probe| super::align::estimate(first, reference.view(), probe))
-                .and_then(|s| s.apply(base, w, h)),
+                .and_then(|s| s.clamped(base, w, h).apply(base, w, h)),
             _ => None,
         };
         let Some(reference) = &self.tone_reference else {
