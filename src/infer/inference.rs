@@ -1399,11 +1399,11 @@ pub fn infer_dataset_dir(
     let mut features = Vec::with_capacity(recording.len());
     let mut thumbs = Vec::with_capacity(recording.len());
     let mut tones = Vec::with_capacity(recording.len());
-    let first = recording.frame(0, 0)?;
     // Step 0's alignment: every take's first frame against the recording's first.
     let firsts: Vec<Array3<u8>> = (0..recording.len())
         .map(|d| recording.frame(d, 0))
         .collect::<Result<_, _>>()?;
+    let first = &firsts[0];
     let views_of = {
         let views: Vec<ArrayView3<'_, u8>> = firsts.iter().map(|f| f.view()).collect();
         align_takes(&views, params.crop, params.take_align)
@@ -1469,7 +1469,7 @@ pub fn infer_dataset_dir(
         );
     }
     if let Some((mask, _)) = found.as_ref().filter(|(m, _)| !m.is_empty()) {
-        let reference = recording.frame(0, 0)?;
+        let reference = first.clone();
         let cropped = match params.crop {
             Some(c) => c.apply(reference.view())?.to_owned(),
             None => reference.clone(),
